@@ -1,0 +1,290 @@
+"""The 10 ms loop: the only clocked code in polarstar.
+
+One loop runs ticks on **absolute deadlines** ``t0 + n * period`` from an injectable :class:`Clock`
+(:class:`MonotonicClock` in production, :class:`FakeClock` in tests: no test sleeps).
+
+Overrun policy (ros2_control style): when a tick finishes after the next deadline has already
+passed, the loop does **not** try to catch up by running the missed ticks back to back (that would
+send the rig a burst of commands). It skips whole periods, counts each skipped period in
+``missed_ticks`` (and the event in ``overruns``) and resumes on the same grid at the first deadline
+that is not yet past. A tick finishing exactly on the next deadline is on time. Time on the grid
+therefore never drifts: tick ``n`` always belongs to ``t0 + n * period``.
+
+Jitter is the lateness of each tick's start against its deadline (``now - deadline`` when the tick
+is called, never negative with a correct clock). It is kept in a fixed-size histogram (exact max,
+percentiles to the bin width) and a ring buffer of the most recent values (for the dashboard):
+memory stays bounded however long the loop runs.
+
+Parameter updates from other threads (viser runs GUI callbacks on its own thread pool) go through
+a :class:`Mailbox`: callers only enqueue; the loop drains the mailbox at a tick boundary, so a
+tick always sees one consistent set of parameters.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable, Generic, Protocol, TypeVar
+
+import numpy as np
+
+NS_PER_S = 1_000_000_000
+
+
+class Clock(Protocol):
+    """A monotonic clock in integer nanoseconds that can sleep until an absolute time."""
+
+    def now_ns(self) -> int: ...
+
+    def sleep_until_ns(self, t_ns: int) -> None: ...
+
+
+class MonotonicClock:
+    """``time.monotonic_ns`` with an accurate absolute sleep.
+
+    ``sleep_until_ns`` sleeps in the kernel until ``spin_ns`` before the deadline, then polls
+    the clock (yielding the CPU between polls) until the deadline: the kernel's timer slack
+    (~50-100 us on Linux) no longer shows in the tick jitter, at the price of ``spin_ns`` of CPU
+    per tick (2 % at 200 us and 100 Hz). Measured by ``benchmarks/bench_loop.py``.
+    """
+
+    def __init__(self, spin_ns: int = 200_000) -> None:
+        if spin_ns < 0:
+            raise ValueError(f"spin_ns must be >= 0, got {spin_ns!r}")
+        self.spin_ns = int(spin_ns)
+
+    def now_ns(self) -> int:
+        return time.monotonic_ns()
+
+    def sleep_until_ns(self, t_ns: int) -> None:
+        remaining_ns = t_ns - time.monotonic_ns()
+        if remaining_ns > self.spin_ns:
+            time.sleep((remaining_ns - self.spin_ns) / NS_PER_S)
+        while time.monotonic_ns() < t_ns:
+            time.sleep(0)  # yield: other threads (the source, the dashboard) may run
+
+
+class FakeClock:
+    """A clock for tests: time moves only when told (``advance_ns``) or when the loop sleeps.
+
+    ``sleep_until_ns`` jumps to the target (never backwards) and records it in ``sleeps``.
+    """
+
+    def __init__(self, start_ns: int = 0) -> None:
+        self.t_ns = int(start_ns)
+        self.sleeps: list[int] = []
+
+    def now_ns(self) -> int:
+        return self.t_ns
+
+    def advance_ns(self, dt_ns: int) -> None:
+        if dt_ns < 0:
+            raise ValueError(f"a clock does not go backwards (dt_ns={dt_ns!r})")
+        self.t_ns += int(dt_ns)
+
+    def sleep_until_ns(self, t_ns: int) -> None:
+        self.sleeps.append(int(t_ns))
+        self.t_ns = max(self.t_ns, int(t_ns))
+
+
+# --------------------------------------------------------------------------------------------
+# Bounded statistics
+# --------------------------------------------------------------------------------------------
+
+
+class LatencyHistogram:
+    """Non-negative durations (ns) in fixed bins: count, exact max, percentiles to ``bin_ns``.
+
+    Values beyond ``bin_ns * n_bins`` land in an overflow bin (their percentile reads as the
+    exact max). Percentiles are the upper edge of the bin holding them (conservative).
+    """
+
+    def __init__(self, bin_ns: int = 5_000, n_bins: int = 4_000) -> None:
+        if bin_ns <= 0 or n_bins <= 0:
+            raise ValueError(f"bin_ns and n_bins must be > 0, got {bin_ns!r}, {n_bins!r}")
+        self.bin_ns = int(bin_ns)
+        self.counts = [0] * (int(n_bins) + 1)  # last bin: overflow
+        self.count = 0
+        self.max_ns = 0
+
+    def add(self, value_ns: int) -> None:
+        v = max(0, int(value_ns))
+        i = min(v // self.bin_ns, len(self.counts) - 1)
+        self.counts[i] += 1
+        self.count += 1
+        if v > self.max_ns:
+            self.max_ns = v
+
+    def percentile_ns(self, q: float) -> int:
+        """The ``q``-quantile (0 < q <= 1), ns; 0 when empty."""
+        if not 0.0 < q <= 1.0:
+            raise ValueError(f"q must be in (0, 1], got {q!r}")
+        if self.count == 0:
+            return 0
+        rank = q * self.count
+        seen = 0
+        for i, c in enumerate(self.counts):
+            seen += c
+            if seen >= rank and c:
+                if i == len(self.counts) - 1:
+                    return self.max_ns
+                return min((i + 1) * self.bin_ns, self.max_ns)
+        return self.max_ns
+
+
+class RecentWindow:
+    """The last ``size`` values (ns) in a ring buffer, for live (windowed) statistics."""
+
+    def __init__(self, size: int = 1_000) -> None:
+        if size <= 0:
+            raise ValueError(f"size must be > 0, got {size!r}")
+        self._buf = np.zeros(int(size), dtype=np.int64)
+        self._n = 0
+        self._lock = threading.Lock()
+
+    def add(self, value_ns: int) -> None:
+        with self._lock:
+            self._buf[self._n % self._buf.size] = value_ns
+            self._n += 1
+
+    def values(self) -> np.ndarray:
+        with self._lock:
+            if self._n < self._buf.size:
+                return self._buf[: self._n].copy()
+            i = self._n % self._buf.size
+            return np.concatenate([self._buf[i:], self._buf[:i]])
+
+
+@dataclass(frozen=True, slots=True)
+class LoopStats:
+    """What a loop run did. Durations in ns.
+
+    - ``ticks``: ticks executed; ``missed_ticks``: periods skipped after overruns;
+      ``overruns``: ticks that finished after the next deadline.
+    - ``jitter_*_ns``: lateness of a tick's start against its deadline (p50, p99, max).
+    - ``tick_*_ns``: how long the tick function took (p99, max).
+    """
+
+    ticks: int
+    missed_ticks: int
+    overruns: int
+    jitter_p50_ns: int
+    jitter_p99_ns: int
+    jitter_max_ns: int
+    tick_p99_ns: int
+    tick_max_ns: int
+
+
+class LoopMonitor:
+    """Live counters of a running loop, readable from other threads (the dashboard)."""
+
+    def __init__(self, recent: int = 1_000) -> None:
+        self.ticks = 0
+        self.missed_ticks = 0
+        self.overruns = 0
+        self.jitter = LatencyHistogram()
+        self.tick_duration = LatencyHistogram()
+        self.recent_jitter = RecentWindow(recent)
+        self.recent_start_ns = RecentWindow(recent)
+
+    def stats(self) -> LoopStats:
+        return LoopStats(
+            ticks=self.ticks,
+            missed_ticks=self.missed_ticks,
+            overruns=self.overruns,
+            jitter_p50_ns=self.jitter.percentile_ns(0.5),
+            jitter_p99_ns=self.jitter.percentile_ns(0.99),
+            jitter_max_ns=self.jitter.max_ns,
+            tick_p99_ns=self.tick_duration.percentile_ns(0.99),
+            tick_max_ns=self.tick_duration.max_ns,
+        )
+
+    def recent(self) -> dict[str, float]:
+        """Windowed figures: ``rate_hz`` (tick starts per second), ``jitter_p99_ms``, ``jitter_max_ms``."""
+        starts = self.recent_start_ns.values()
+        jit = self.recent_jitter.values()
+        rate = 0.0
+        if starts.size >= 2 and starts[-1] > starts[0]:
+            rate = (starts.size - 1) * NS_PER_S / float(starts[-1] - starts[0])
+        p99 = float(np.percentile(jit, 99)) / 1e6 if jit.size else 0.0
+        mx = float(jit.max()) / 1e6 if jit.size else 0.0
+        return {"rate_hz": rate, "jitter_p99_ms": p99, "jitter_max_ms": mx}
+
+
+def run_loop(
+    clock: Clock,
+    period_ns: int,
+    tick: Callable[[int, int], None],
+    should_stop: Callable[[int], bool],
+    *,
+    monitor: LoopMonitor | None = None,
+) -> LoopStats:
+    """Call ``tick(k, deadline_ns)`` on absolute deadlines ``t0 + n * period_ns`` until ``should_stop(k)``.
+
+    ``k`` counts executed ticks; ``deadline_ns`` is the tick's slot on the grid (``t0`` is the
+    clock's time at the call). Overruns skip whole periods (see the module docstring).
+    """
+    if period_ns <= 0:
+        raise ValueError(f"period_ns must be > 0, got {period_ns!r}")
+    mon = monitor if monitor is not None else LoopMonitor()
+    k = 0
+    next_deadline_ns = clock.now_ns()
+    while not should_stop(k):
+        start_ns = clock.now_ns()
+        late_start_ns = start_ns - next_deadline_ns
+        mon.jitter.add(late_start_ns)
+        mon.recent_jitter.add(max(0, late_start_ns))
+        mon.recent_start_ns.add(start_ns)
+        tick(k, next_deadline_ns)
+        end_ns = clock.now_ns()
+        mon.tick_duration.add(end_ns - start_ns)
+        next_deadline_ns += period_ns
+        late_ns = end_ns - next_deadline_ns
+        if late_ns > 0:  # overran: skip whole periods and count them
+            skipped = -(-late_ns // period_ns)
+            next_deadline_ns += skipped * period_ns
+            mon.missed_ticks += skipped
+            mon.overruns += 1
+        k += 1
+        mon.ticks = k
+        clock.sleep_until_ns(next_deadline_ns)
+    return mon.stats()
+
+
+# --------------------------------------------------------------------------------------------
+# Mailbox: other threads enqueue, the loop applies at tick boundaries
+# --------------------------------------------------------------------------------------------
+
+T = TypeVar("T")
+
+
+class Mailbox(Generic[T]):
+    """A thread-safe, bounded FIFO of updates that the loop drains between ticks.
+
+    ``post`` never blocks: when ``capacity`` updates are already waiting, the oldest one is
+    dropped and counted in ``dropped`` (a GUI slider dragged faster than the loop runs only needs
+    its latest value). ``drain`` returns everything waiting, oldest first.
+    """
+
+    def __init__(self, capacity: int = 256) -> None:
+        if capacity <= 0:
+            raise ValueError(f"capacity must be > 0, got {capacity!r}")
+        self._q: collections.deque[T] = collections.deque()
+        self._capacity = int(capacity)
+        self._lock = threading.Lock()
+        self.dropped = 0
+
+    def post(self, update: T) -> None:
+        with self._lock:
+            if len(self._q) >= self._capacity:
+                self._q.popleft()
+                self.dropped += 1
+            self._q.append(update)
+
+    def drain(self) -> list[T]:
+        with self._lock:
+            out = list(self._q)
+            self._q.clear()
+        return out
