@@ -1,0 +1,1 @@
+"""Sub-commands of ``polarstar`` (see :mod:`app.cli`)."""

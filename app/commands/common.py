@@ -1,0 +1,26 @@
+"""Argument and parameter handling shared by the sub-commands."""
+
+from __future__ import annotations
+
+import argparse
+
+from cueing.params import ALGORITHMS, DEFAULT_PARAMS, CueingParams, ParamsError, load_params
+
+
+def add_cueing_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--algorithm`` and ``--config``, the same in every command."""
+    parser.add_argument("--algorithm", choices=ALGORITHMS, default=None, help="cueing algorithm (default: the config's, else roma)")
+    parser.add_argument("--config", metavar="FILE", default=None, help="TOML file of cueing parameters (see docs/cueing.md)")
+
+
+def params_from_args(args: argparse.Namespace) -> CueingParams:
+    """The parameters a command runs with: defaults, then ``--config``, then ``--algorithm``."""
+    from app.cli import UsageError
+
+    try:
+        params = load_params(args.config) if getattr(args, "config", None) else DEFAULT_PARAMS
+        if getattr(args, "algorithm", None):
+            params = params.replace(algorithm=args.algorithm)
+    except ParamsError as exc:
+        raise UsageError(str(exc)) from None
+    return params

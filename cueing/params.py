@@ -1,0 +1,184 @@
+"""All cueing parameters in one frozen, validated type (defaults: DESIGN.md / paper Appendix B).
+
+SI units inside (rad, rad/s, rad/s^2, m, s). A TOML file (``--config``) may give any field by its
+name, or a ``*_rad``/``*_radps``/``*_radps2`` field in degrees as ``*_deg``/``*_degps``/``*_degps2``.
+Unknown keys and out-of-range values are rejected with a message naming the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+ALGORITHMS = ("roma", "classical")
+RESAMPLERS = ("hold", "linear", "extrapolate")
+ONSET_MODES = ("damped", "paper")
+
+_D = math.radians
+
+
+class ParamsError(ValueError):
+    """A parameter is unknown or out of range; the message names it."""
+
+
+#: field -> (min, max) inclusive, for numeric fields
+_RANGES: dict[str, tuple[float, float]] = {
+    "dt_s": (0.001, 0.1),
+    "head_offset_m": (0.1, 2.0),
+    "yaw_bound_rad": (_D(1), _D(180)),
+    "pitch_bound_rad": (_D(1), _D(60)),
+    "roll_bound_rad": (_D(1), _D(60)),
+    "yaw_rate_bound_radps": (_D(1), _D(360)),
+    "pitch_rate_bound_radps": (_D(1), _D(360)),
+    "roll_rate_bound_radps": (_D(1), _D(360)),
+    "yaw_accel_bound_radps2": (_D(10), _D(3600)),
+    "pitch_accel_bound_radps2": (_D(10), _D(3600)),
+    "roll_accel_bound_radps2": (_D(10), _D(3600)),
+    "software_bound_fraction": (0.5, 1.0),
+    "tilt_rate_limit_radps": (_D(0.1), _D(30)),
+    "yaw_indifference_radps": (_D(0.1), _D(20)),
+    "sf_highpass_radps": (0.05, 50.0),
+    "sf_highpass_damping": (0.2, 3.0),
+    "tilt_lowpass_radps": (0.05, 50.0),
+    "tilt_lowpass_damping": (0.2, 3.0),
+    "rot_highpass_pitch_roll_radps": (0.01, 20.0),
+    "rot_highpass_yaw_radps": (0.01, 20.0),
+    "tilt_scale": (0.0, 1.0),
+    "onset_gain_kp": (0.0, 1000.0),
+    "onset_decay_ke": (0.0, 100.0),
+    "onset_washout_radps": (0.1, 50.0),
+    "onset_washout_damping": (0.2, 3.0),
+    "stale_timeout_s": (0.02, 10.0),
+    "awf_epsilon_rad": (0.0, _D(1)),
+}
+
+
+@dataclass(frozen=True)
+class CueingParams:
+    """Parameters of the whole cueing chain. Construct with keywords; invalid values raise ParamsError.
+
+    Algorithm and structure:
+    - ``algorithm``: "roma" (the paper's optimal cueing) or "classical" (CLWF baseline).
+    - ``onset_mode``: how ROMA builds its onset angle ``c`` (eqs. 14/20): "paper" from the cab's actual
+      last two angles (an undamped spring, see docs/cueing.md), "damped" from a washed-out onset state.
+    - ``resampler``: "hold", "linear" (one source period of delay) or "extrapolate".
+
+    Platform (hardware) bounds, XYZ fixed angles: ``*_bound_rad``, ``*_rate_bound_radps``,
+    ``*_accel_bound_radps2``; ``software_bound_fraction`` of them is the AWF's software bound.
+    """
+
+    algorithm: str = "roma"
+    onset_mode: str = "damped"
+    resampler: str = "linear"
+    dt_s: float = 0.01
+    head_offset_m: float = 0.55
+    yaw_bound_rad: float = _D(120)
+    pitch_bound_rad: float = _D(30)
+    roll_bound_rad: float = _D(30)
+    yaw_rate_bound_radps: float = _D(90)
+    pitch_rate_bound_radps: float = _D(60)
+    roll_rate_bound_radps: float = _D(60)
+    yaw_accel_bound_radps2: float = _D(300)
+    pitch_accel_bound_radps2: float = _D(300)
+    roll_accel_bound_radps2: float = _D(300)
+    software_bound_fraction: float = 0.9
+    tilt_rate_limit_radps: float = _D(3)
+    yaw_indifference_radps: float = _D(2.6)
+    sf_highpass_radps: float = 2.5
+    sf_highpass_damping: float = 1.0
+    tilt_lowpass_radps: float = 5.0
+    tilt_lowpass_damping: float = 1.0
+    rot_highpass_pitch_roll_radps: float = 1.0
+    rot_highpass_yaw_radps: float = 0.5
+    tilt_scale: float = 0.6
+    onset_gain_kp: float = 2.0
+    onset_decay_ke: float = 4.0
+    onset_washout_radps: float = 6.0
+    onset_washout_damping: float = 1.0
+    stale_timeout_s: float = 0.5
+    awf_epsilon_rad: float = _D(0.05)
+
+    def __post_init__(self) -> None:
+        for name, allowed in (("algorithm", ALGORITHMS), ("resampler", RESAMPLERS), ("onset_mode", ONSET_MODES)):
+            if getattr(self, name) not in allowed:
+                raise ParamsError(f"{name}: must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        for name, (lo, hi) in _RANGES.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ParamsError(f"{name}: must be a number, got {v!r}")
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise ParamsError(f"{name}: {v!r} is out of range [{lo:g}, {hi:g}]")
+            object.__setattr__(self, name, float(v))
+        if self.stale_timeout_s < 2 * self.dt_s:
+            raise ParamsError(f"stale_timeout_s: must be at least 2 * dt_s ({2 * self.dt_s:g} s)")
+
+    # per-axis views, in (yaw, pitch, roll) order -------------------------------------------
+    @property
+    def angle_bounds_rad(self) -> tuple[float, float, float]:
+        return (self.yaw_bound_rad, self.pitch_bound_rad, self.roll_bound_rad)
+
+    @property
+    def rate_bounds_radps(self) -> tuple[float, float, float]:
+        return (self.yaw_rate_bound_radps, self.pitch_rate_bound_radps, self.roll_rate_bound_radps)
+
+    @property
+    def accel_bounds_radps2(self) -> tuple[float, float, float]:
+        return (self.yaw_accel_bound_radps2, self.pitch_accel_bound_radps2, self.roll_accel_bound_radps2)
+
+    def replace(self, **changes) -> "CueingParams":
+        """A validated copy with ``changes`` (unknown names raise ParamsError)."""
+        known = {f.name for f in fields(self)}
+        for k in changes:
+            if k not in known:
+                raise ParamsError(f"{k}: unknown parameter")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+DEFAULT_PARAMS = CueingParams()
+
+_DEG_SUFFIXES = {"_deg": "_rad", "_degps": "_radps", "_degps2": "_radps2"}
+
+
+def params_from_mapping(mapping: dict, base: CueingParams = DEFAULT_PARAMS) -> CueingParams:
+    """Apply a flat mapping (as from TOML) to ``base``: field names, or degree aliases."""
+    known = {f.name for f in fields(CueingParams)}
+    changes: dict = {}
+    for key, value in mapping.items():
+        if isinstance(value, dict):
+            raise ParamsError(f"{key}: tables are not supported; give parameters as top-level keys")
+        name, conv = key, None
+        for suf, si in _DEG_SUFFIXES.items():
+            if key.endswith(suf) and key[: -len(suf)] + si in known:
+                name, conv = key[: -len(suf)] + si, math.radians
+        if name not in known:
+            raise ParamsError(f"{key}: unknown parameter")
+        if name in changes:
+            raise ParamsError(f"{key}: given twice (as {name} and in degrees)")
+        if conv is not None:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParamsError(f"{key}: must be a number, got {value!r}")
+            value = conv(value)
+        changes[name] = value
+    return base.replace(**changes)
+
+
+def load_params(path: str | Path, base: CueingParams = DEFAULT_PARAMS) -> CueingParams:
+    """Parameters from a TOML file; raises ParamsError naming the file and key on any problem."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ParamsError(f"{path}: no such config file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ParamsError(f"{path}: not valid TOML ({exc})") from None
+    try:
+        return params_from_mapping(data, base)
+    except ParamsError as exc:
+        raise ParamsError(f"{path}: {exc}") from None

@@ -1,0 +1,353 @@
+"""The whole cueing chain as one pure ``step``, and ``simulate`` as a plain loop over it.
+
+Per 10 ms tick (DESIGN.md pipeline):
+
+1. resample the source samples at the tick (:mod:`cueing.resample`);
+2. classical split (:mod:`cueing.filters`): specific force x/y into high-pass (onset) and
+   low-pass (sustained) parts; the sustained part to tilt coordination
+   (``pitch = asin(ks f_x,lp / g)``, ``roll = -asin(ks f_y,lp / g)``) rate-limited to the tilt-rate
+   threshold; body rates high-passed and integrated (the rotational channel);
+3. YWF (eq. 54) on yaw;
+4. ROMA per axis (:mod:`cueing.roma`), ``b`` = rotational + tilt angle, ``c`` = onset angle,
+   ``W = Kp |f_hp| exp(-Ke |x_k|)``; the classical washout is the same problem with ``W = 0``;
+5. AWF (eqs. 55-58) against the software bounds;
+6. platform limits (:mod:`cueing.limits`): angle, rate, acceleration, braking in time;
+7. continuous inverse kinematics to motor angles, and the cues at the pilot's head (physics).
+
+A source that delivers nothing for ``stale_timeout_s`` makes the cab fade home at the
+indifference rates (tilt-rate limit for pitch/roll, yaw indifference rate for yaw); when samples
+return, the filters restart in steady state on the new input, so the cueing re-engages without
+a jolt (the tilt and the limiter bring the cab back smoothly).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Iterable, Sequence
+
+from kinematics.head import G_MPS2, head_cues
+from kinematics.polarstar import MotorState, continuous_inverse_step
+
+from . import resample as rs
+from .filters import Biquad, biquad_steady_state, design_highpass1, design_highpass2, design_lowpass2
+from .limits import LIMIT_NONE, limit_axis
+from .params import CueingParams
+from .roma import adaptive_weight, paper_onset_pitch, paper_onset_roll, solve_axis_scalar
+from .types import CueFrame, MotionSample
+
+Z0 = (0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class Coefficients:
+    """Everything derived from the parameters once (design kept apart from running)."""
+
+    hp_f: Biquad
+    lp_f: Biquad
+    hp_pr: Biquad
+    hp_yaw: Biquad
+
+
+def design(params: CueingParams) -> Coefficients:
+    dt = params.dt_s
+    return Coefficients(
+        hp_f=design_highpass2(params.sf_highpass_radps, params.sf_highpass_damping, dt),
+        lp_f=design_lowpass2(params.tilt_lowpass_radps, params.tilt_lowpass_damping, dt),
+        hp_pr=design_highpass1(params.rot_highpass_pitch_roll_radps, dt),
+        hp_yaw=design_highpass1(params.rot_highpass_yaw_radps, dt),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class PipelineState:
+    """The chain's whole memory. ``filters`` holds the (z1, z2) of hp_fx, hp_fy, lp_fx, lp_fy, hp_p, hp_q, hp_r."""
+
+    resampler: rs.ResamplerState = rs.ResamplerState()
+    filters: tuple = (Z0,) * 7
+    filters_primed: bool = False
+    tilt_rad: tuple[float, float] = (0.0, 0.0)  # pitch, roll
+    rot_rad: tuple[float, float] = (0.0, 0.0)  # pitch, roll rotational channel
+    onset: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # e_pitch, de_pitch, e_roll, de_roll
+    angles: tuple[float, float, float] = (0.0, 0.0, 0.0)  # yaw, pitch, roll
+    rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    prev_angles: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    motors: MotorState = MotorState()
+    stale: bool = True
+    latest: MotionSample | None = None
+    ticks: int = 0
+
+
+def initial_state(params: CueingParams | None = None) -> PipelineState:
+    """Cab at home, no source yet (stale until the first sample)."""
+    return PipelineState()
+
+
+def _row(s: MotionSample) -> rs.Row:
+    f = s.specific_force_body_mps2
+    w = s.omega_body_radps
+    return (s.t_s, f[0], f[1], f[2], w[0], w[1], w[2])
+
+
+def _sign(x: float) -> float:
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+def _fade(x: float, rate: float, dt: float) -> float:
+    """One step of ``x`` toward 0 at ``rate`` (no overshoot: the AWF's anti-hunting, eq. 56)."""
+    step = rate * dt
+    return x - step if x > step else (x + step if x < -step else 0.0)
+
+
+def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequence[MotionSample], coefficients: Coefficients | None = None) -> tuple[PipelineState, CueFrame]:
+    """One tick at loop time ``t_s`` with the samples that arrived since the last tick."""
+    c = coefficients or design(params)
+    dt = params.dt_s
+    l = params.head_offset_m
+    rstate = state.resampler
+    latest = state.latest
+    for s in samples:
+        before = rstate.rejected
+        rstate = rs.push(rstate, t_s, _row(s))
+        if rstate.rejected == before:
+            latest = s
+    rstate, ref = rs.read(rstate, t_s, params.resampler)
+    last_arrival = rstate.last_arrival_tick_s
+    stale = ref is None or last_arrival is None or (t_s - last_arrival) > params.stale_timeout_s
+
+    yaw_k, pitch_k, roll_k = state.angles
+    filters = state.filters
+    primed = state.filters_primed
+    tilt_p, tilt_r = state.tilt_rad
+    rot_p, rot_r = state.rot_rad
+    e_p, de_p, e_r, de_r = state.onset
+    cases = (1, 1, 1)
+
+    if stale:
+        # fade home at the indifference rates; forget the filters (restart clean on return)
+        if ref is None:
+            ref = (t_s, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
+        tr = params.tilt_rate_limit_radps
+        tgt_yaw = _fade(yaw_k, params.yaw_indifference_radps, dt)
+        tgt_pitch = _fade(pitch_k, tr, dt)
+        tgt_roll = _fade(roll_k, tr, dt)
+        # keep the channel states consistent with the cab, so re-engaging starts from here
+        tilt_p, tilt_r, rot_p, rot_r = tgt_pitch, tgt_roll, 0.0, 0.0
+        e_p = de_p = e_r = de_r = 0.0
+        primed = False
+    else:
+        _, fx, fy, fz, p, q, r = ref
+        if not primed:
+            filters = (
+                biquad_steady_state(c.hp_f, fx),
+                biquad_steady_state(c.hp_f, fy),
+                biquad_steady_state(c.lp_f, fx),
+                biquad_steady_state(c.lp_f, fy),
+                biquad_steady_state(c.hp_pr, p),
+                biquad_steady_state(c.hp_pr, q),
+                biquad_steady_state(c.hp_yaw, r),
+            )
+            primed = True
+        z = filters
+        # --- classical split (inlined biquads: the 10 ms path) ---
+        hb = c.hp_f
+        hp_fx = hb.b0 * fx + z[0][0]
+        z_hfx = (hb.b1 * fx - hb.a1 * hp_fx + z[0][1], hb.b2 * fx - hb.a2 * hp_fx)
+        hp_fy = hb.b0 * fy + z[1][0]
+        z_hfy = (hb.b1 * fy - hb.a1 * hp_fy + z[1][1], hb.b2 * fy - hb.a2 * hp_fy)
+        lb = c.lp_f
+        lp_fx = lb.b0 * fx + z[2][0]
+        z_lfx = (lb.b1 * fx - lb.a1 * lp_fx + z[2][1], lb.b2 * fx - lb.a2 * lp_fx)
+        lp_fy = lb.b0 * fy + z[3][0]
+        z_lfy = (lb.b1 * fy - lb.a1 * lp_fy + z[3][1], lb.b2 * fy - lb.a2 * lp_fy)
+        pb = c.hp_pr
+        hp_p = pb.b0 * p + z[4][0]
+        z_hp = (pb.b1 * p - pb.a1 * hp_p + z[4][1], 0.0)
+        hp_q = pb.b0 * q + z[5][0]
+        z_hq = (pb.b1 * q - pb.a1 * hp_q + z[5][1], 0.0)
+        yb = c.hp_yaw
+        hp_r = yb.b0 * r + z[6][0]
+        z_hr = (yb.b1 * r - yb.a1 * hp_r + z[6][1], 0.0)
+        filters = (z_hfx, z_hfy, z_lfx, z_lfy, z_hp, z_hq, z_hr)
+
+        # --- tilt coordination, rate-limited to the tilt-rate threshold ---
+        ks = params.tilt_scale
+        smax = math.sin(params.software_bound_fraction * min(params.pitch_bound_rad, params.roll_bound_rad))
+        sp = ks * lp_fx / G_MPS2
+        sr = ks * lp_fy / G_MPS2
+        want_tp = math.asin(smax if sp > smax else (-smax if sp < -smax else sp))
+        want_tr = -math.asin(smax if sr > smax else (-smax if sr < -smax else sr))
+        tstep = params.tilt_rate_limit_radps * dt
+        d = want_tp - tilt_p
+        tilt_p += tstep if d > tstep else (-tstep if d < -tstep else d)
+        d = want_tr - tilt_r
+        tilt_r += tstep if d > tstep else (-tstep if d < -tstep else d)
+
+        # --- rotational channel ---
+        rot_p += hp_q * dt
+        rot_r += hp_p * dt
+        b_pitch = rot_p + tilt_p
+        b_roll = rot_r + tilt_r
+
+        # --- YWF (eq. 54) ---
+        ind = params.yaw_indifference_radps
+        if abs(hp_r) <= ind:
+            b_yaw = _fade(yaw_k, ind, dt)
+        else:
+            b_yaw = yaw_k + hp_r * dt
+
+        # --- ROMA (classical: W = 0) ---
+        if params.algorithm == "roma":
+            kp, ke = params.onset_gain_kp, params.onset_decay_ke
+            w_pitch = adaptive_weight(kp, ke, hp_fx, pitch_k)
+            w_roll = adaptive_weight(kp, ke, hp_fy, roll_k)
+            if params.onset_mode == "paper":
+                _, pitch_km1, roll_km1 = state.prev_angles
+                c_pitch = paper_onset_pitch(pitch_k, pitch_km1, hp_fx, dt, l)
+                c_roll = paper_onset_roll(roll_k, roll_km1, hp_fy, dt, l)
+            else:
+                # damped onset: e'' = -+f_hp / l - 2 zeta w e' - w^2 e (semi-implicit Euler)
+                wn = params.onset_washout_radps
+                zt = params.onset_washout_damping
+                de_p += dt * (-hp_fx / l - 2.0 * zt * wn * de_p - wn * wn * e_p)
+                e_p += dt * de_p
+                de_r += dt * (hp_fy / l - 2.0 * zt * wn * de_r - wn * wn * e_r)
+                e_r += dt * de_r
+                c_pitch = b_pitch + e_p
+                c_roll = b_roll + e_r
+        else:
+            w_pitch = w_roll = 0.0
+            c_pitch, c_roll = b_pitch, b_roll
+        tgt_yaw, case_y, _ = solve_axis_scalar(b_yaw, b_yaw, 0.0, yaw_k, params.yaw_bound_rad, params.yaw_rate_bound_radps, dt)
+        tgt_pitch, case_p, _ = solve_axis_scalar(b_pitch, c_pitch, w_pitch, pitch_k, params.pitch_bound_rad, params.pitch_rate_bound_radps, dt)
+        tgt_roll, case_r, _ = solve_axis_scalar(b_roll, c_roll, w_roll, roll_k, params.roll_bound_rad, params.roll_rate_bound_radps, dt)
+        cases = (case_y, case_p, case_r)
+
+    # --- AWF (eqs. 55-58) against the software bounds ---
+    frac = params.software_bound_fraction
+    awf = [False, False, False]
+    soft_y = frac * params.yaw_bound_rad
+    if abs(yaw_k) > soft_y:
+        tgt_yaw = yaw_k - _sign(yaw_k) * params.yaw_indifference_radps * dt  # (55)
+        awf[0] = True
+    if yaw_k * tgt_yaw < 0.0 or abs(tgt_yaw) <= params.awf_epsilon_rad and abs(yaw_k) <= params.awf_epsilon_rad:
+        tgt_yaw = 0.0  # (56) no hunting about home
+    if abs(pitch_k) > frac * params.pitch_bound_rad and abs(tgt_pitch) > abs(pitch_k):
+        tgt_pitch, awf[1] = pitch_k, True  # (58): no further outward motion
+    if abs(roll_k) > frac * params.roll_bound_rad and abs(tgt_roll) > abs(roll_k):
+        tgt_roll, awf[2] = roll_k, True  # (57)
+
+    # --- platform limits ---
+    vy, vp, vr = state.rates
+    y1, vy1, ay, why_y = limit_axis(tgt_yaw, yaw_k, vy, params.yaw_bound_rad, params.yaw_rate_bound_radps, params.yaw_accel_bound_radps2, dt)
+    p1, vp1, ap, why_p = limit_axis(tgt_pitch, pitch_k, vp, params.pitch_bound_rad, params.pitch_rate_bound_radps, params.pitch_accel_bound_radps2, dt)
+    r1, vr1, ar, why_r = limit_axis(tgt_roll, roll_k, vr, params.roll_bound_rad, params.roll_rate_bound_radps, params.roll_accel_bound_radps2, dt)
+    limits = (
+        why_y or ("awf" if awf[0] else LIMIT_NONE),
+        why_p or ("awf" if awf[1] else LIMIT_NONE),
+        why_r or ("awf" if awf[2] else LIMIT_NONE),
+    )
+
+    # --- kinematics and what the pilot feels ---
+    motors = continuous_inverse_step(state.motors, y1, p1, r1, dt).state
+    f_cab, w_cab = head_cues((y1, p1, r1), (vy1, vp1, vr1), (ay, ap, ar), l)
+
+    new_state = PipelineState(
+        resampler=rstate,
+        filters=filters,
+        filters_primed=primed,
+        tilt_rad=(tilt_p, tilt_r),
+        rot_rad=(rot_p, rot_r),
+        onset=(e_p, de_p, e_r, de_r),
+        angles=(y1, p1, r1),
+        rates=(vy1, vp1, vr1),
+        prev_angles=state.angles,
+        motors=motors,
+        stale=stale,
+        latest=latest,
+        ticks=state.ticks + 1,
+    )
+    frame = CueFrame(
+        t_s=t_s,
+        ref_specific_force_mps2=(ref[1], ref[2], ref[3]),
+        ref_omega_radps=(ref[4], ref[5], ref[6]),
+        cab_rad=(y1, p1, r1),
+        cab_rate_radps=(vy1, vp1, vr1),
+        cab_accel_radps2=(ay, ap, ar),
+        motors_rad=motors.m_rad,
+        motor_speed_radps=motors.speed_radps,
+        cab_specific_force_mps2=f_cab,
+        cab_omega_radps=w_cab,
+        kkt_case=cases,
+        limit_active=limits,
+        stale=stale,
+        rejected_samples=rstate.rejected,
+        aircraft=latest,
+    )
+    return new_state, frame
+
+
+class Pipeline:
+    """A thin object over :func:`step`: owns the state and the designed coefficients.
+
+    Not thread-safe by design: one loop owns it; parameter changes go through :meth:`set_params`
+    between ticks.
+    """
+
+    def __init__(self, params: CueingParams, state: PipelineState | None = None):
+        self._params = params
+        self._coefficients = design(params)
+        self.state = state or initial_state(params)
+
+    @property
+    def params(self) -> CueingParams:
+        return self._params
+
+    def set_params(self, params: CueingParams) -> None:
+        """Apply new parameters at a tick boundary. Filter states carry over (same structure)."""
+        self._params = params
+        self._coefficients = design(params)
+
+    def reset(self) -> None:
+        self.state = initial_state(self._params)
+
+    def step(self, t_s: float, samples: Sequence[MotionSample] = ()) -> CueFrame:
+        self.state, frame = step(self._params, self.state, t_s, samples, self._coefficients)
+        return frame
+
+
+def simulate(
+    params: CueingParams,
+    samples: Iterable[MotionSample],
+    *,
+    state: PipelineState | None = None,
+    t_start_s: float | None = None,
+    t_end_s: float | None = None,
+) -> tuple[PipelineState, list[CueFrame]]:
+    """Offline run: ticks every ``dt_s`` from ``t_start_s`` (default: the first sample's time) to
+    ``t_end_s`` (default: the last sample's time); each sample is delivered at the first tick at or
+    after its timestamp. Samples must be in time order (out-of-order ones are rejected, counted).
+
+    Chunking: ``simulate(p, a + b)`` equals ``simulate(p, b, state=s1, t_start_s=<next tick>)`` after
+    ``s1, _ = simulate(p, a, t_end_s=...)`` when the chunk boundary falls on the tick grid.
+    """
+    samples = list(samples)
+    coeffs = design(params)
+    st = state or initial_state(params)
+    frames: list[CueFrame] = []
+    if not samples and t_start_s is None:
+        return st, frames
+    t0 = samples[0].t_s if t_start_s is None else t_start_s
+    t_end = t_end_s if t_end_s is not None else (samples[-1].t_s if samples else t0)
+    dt = params.dt_s
+    n_ticks = int(math.floor((t_end - t0) / dt + 1e-9)) + 1
+    i, n = 0, len(samples)
+    for k in range(n_ticks):
+        t = t0 + k * dt
+        j = i
+        while j < n and samples[j].t_s <= t + 1e-9:
+            j += 1
+        st, frame = step(params, st, t, samples[i:j], coeffs)
+        frames.append(frame)
+        i = j
+    return st, frames

@@ -1,0 +1,121 @@
+"""Resampling of source samples (about 30 Hz, any timestamps) onto the 10 ms tick grid.
+
+A tick happens at loop time ``t_tick``; samples carry the source's clock. On each arrival the
+offset ``t_tick - t_source`` is observed; the resampler keeps its minimum (the least-delayed
+arrival), allowed to creep up by ``DRIFT_PER_S`` to follow clock drift. The source time a tick
+stands for is ``tau = t_tick - offset - delay``, and the reference is read there:
+
+- ``hold``: the latest sample. Delay: half a source period on average, plus arrival jitter
+  (a staircase: 33 ms steps at 30 Hz).
+- ``linear``: interpolation between the two samples around ``tau`` with ``delay`` = one source
+  period (estimated from the timestamps): smooth, exactly one period late (33 ms at 30 Hz).
+- ``extrapolate``: the line through the last two samples, continued to ``tau`` (no delay), capped
+  at one period ahead: no lag on ramps, overshoot on steps and noise.
+
+``benchmarks/bench_resample.py`` measures the cue error each gives; DESIGN's default is the one
+with the smallest error there (see docs/cueing.md).
+
+Samples whose time does not advance (duplicates, time going backwards) are rejected and counted;
+a jump of more than ``RESYNC_GAP_S`` restarts the buffer (a new epoch, e.g. an autopilot reboot).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: offset creep allowed per second of loop time (clock drift, 500 ppm)
+DRIFT_PER_S = 5e-4
+#: a forward jump in source time beyond this restarts the buffer
+RESYNC_GAP_S = 2.0
+#: period assumed before two samples have been seen
+DEFAULT_PERIOD_S = 1.0 / 30.0
+
+Row = tuple[float, float, float, float, float, float, float]  # t, fx, fy, fz, p, q, r
+
+
+@dataclass(frozen=True, slots=True)
+class ResamplerState:
+    rows: tuple[Row, ...] = ()  # newest last, at most 4
+    offset_s: float | None = None  # t_tick - t_source estimate
+    period_s: float = DEFAULT_PERIOD_S
+    last_tick_s: float | None = None
+    last_arrival_tick_s: float | None = None
+    rejected: int = 0
+    resyncs: int = 0
+
+
+def push(state: ResamplerState, t_tick_s: float, row: Row) -> ResamplerState:
+    """Take one sample that arrived by tick ``t_tick_s``."""
+    rows = state.rows
+    offset = state.offset_s
+    period = state.period_s
+    resyncs = state.resyncs
+    if rows:
+        last_t = rows[-1][0]
+        if row[0] <= last_t:
+            if row[0] < last_t - RESYNC_GAP_S:
+                # source clock restarted (reboot): new epoch
+                rows, offset, resyncs = (), None, resyncs + 1
+            else:
+                return _replace(state, rejected=state.rejected + 1)
+        elif row[0] - last_t > RESYNC_GAP_S:
+            rows, offset, resyncs = (), None, resyncs + 1
+        else:
+            gap = row[0] - last_t
+            period = gap if len(rows) == 1 and state.period_s == DEFAULT_PERIOD_S else period + 0.1 * (gap - period)
+    observed = t_tick_s - row[0]
+    if offset is None or observed < offset:
+        offset = observed
+    rows = (rows + (row,))[-4:]
+    return ResamplerState(rows, offset, period, state.last_tick_s, t_tick_s, state.rejected, resyncs)
+
+
+def _replace(state: ResamplerState, **kw) -> ResamplerState:
+    d = {f: getattr(state, f) for f in ResamplerState.__slots__}
+    d.update(kw)
+    return ResamplerState(**d)
+
+
+def read(state: ResamplerState, t_tick_s: float, mode: str) -> tuple[ResamplerState, Row | None]:
+    """The reference at tick ``t_tick_s`` (``None`` before the first sample)."""
+    rows = state.rows
+    if not rows:
+        return state, None
+    offset = state.offset_s
+    if state.last_tick_s is not None and t_tick_s > state.last_tick_s:
+        offset += DRIFT_PER_S * (t_tick_s - state.last_tick_s)
+    state = ResamplerState(rows, offset, state.period_s, t_tick_s, state.last_arrival_tick_s, state.rejected, state.resyncs)
+    newest = rows[-1]
+    if mode == "hold" or len(rows) == 1:
+        return state, newest
+    tau = t_tick_s - offset
+    if mode == "linear":
+        tau -= state.period_s
+        if tau >= newest[0]:
+            return state, newest
+        if tau <= rows[0][0]:
+            return state, rows[0]
+        for i in range(len(rows) - 1, 0, -1):
+            a = rows[i - 1]
+            if a[0] <= tau:
+                return state, _lerp(a, rows[i], tau)
+        return state, rows[0]
+    if mode == "extrapolate":
+        a = rows[-2]
+        tau = min(tau, newest[0] + state.period_s)
+        return state, _lerp(a, newest, tau)
+    raise ValueError(f"unknown resampler mode {mode!r}")
+
+
+def _lerp(a: Row, b: Row, tau: float) -> Row:
+    span = b[0] - a[0]
+    w = (tau - a[0]) / span
+    return (
+        tau,
+        a[1] + w * (b[1] - a[1]),
+        a[2] + w * (b[2] - a[2]),
+        a[3] + w * (b[3] - a[3]),
+        a[4] + w * (b[4] - a[4]),
+        a[5] + w * (b[5] - a[5]),
+        a[6] + w * (b[6] - a[6]),
+    )

@@ -1,0 +1,99 @@
+"""Value types shared by every stage: source samples in, per-tick frames out.
+
+SI units, body FRD axes (x forward, y right, z down). Angles in radians.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+Vec3 = tuple[float, float, float]
+
+#: Magnitudes beyond these are not aircraft motion but garbage (rejected, counted).
+MAX_ABS_SPECIFIC_FORCE_MPS2 = 30.0 * 9.80665  # 30 g
+MAX_ABS_RATE_RADPS = 50.0  # ~2900 deg/s
+
+
+def _vec3(name: str, v, limit: float | None) -> Vec3:
+    try:
+        x, y, z = (float(c) for c in v)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be three numbers, got {v!r}") from exc
+    for c in (x, y, z):
+        if not math.isfinite(c):
+            raise ValueError(f"{name} must be finite, got {(x, y, z)!r}")
+        if limit is not None and abs(c) > limit:
+            raise ValueError(f"{name} component {c!r} exceeds {limit:g} in magnitude")
+    return (x, y, z)
+
+
+@dataclass(frozen=True, slots=True)
+class MotionSample:
+    """One sample of aircraft motion from a source, stamped with the source's own clock.
+
+    - ``t_s``: source time (sim time, autopilot boot time or log time), seconds; never arrival time.
+    - ``specific_force_body_mps2``: specific force at the pilot, body FRD (level flight ~ (0, 0, -9.81)).
+    - ``omega_body_radps``: body rates (p, q, r), FRD.
+    - ``attitude_rad``: optional aircraft attitude ``(roll phi, pitch theta, yaw psi)`` (for the view).
+    - ``position_ned_m`` / ``velocity_ned_mps``: optional, for the view (trail of the path).
+
+    Construction validates (finite, sane magnitudes) and raises ``ValueError`` naming the field:
+    sources catch it and count the rejection.
+    """
+
+    t_s: float
+    specific_force_body_mps2: Vec3
+    omega_body_radps: Vec3
+    attitude_rad: Vec3 | None = None
+    position_ned_m: Vec3 | None = None
+    velocity_ned_mps: Vec3 | None = None
+
+    def __post_init__(self) -> None:
+        t = float(self.t_s)
+        if not math.isfinite(t):
+            raise ValueError(f"t_s must be finite, got {self.t_s!r}")
+        object.__setattr__(self, "t_s", t)
+        object.__setattr__(
+            self, "specific_force_body_mps2", _vec3("specific_force_body_mps2", self.specific_force_body_mps2, MAX_ABS_SPECIFIC_FORCE_MPS2)
+        )
+        object.__setattr__(self, "omega_body_radps", _vec3("omega_body_radps", self.omega_body_radps, MAX_ABS_RATE_RADPS))
+        for name in ("attitude_rad", "position_ned_m", "velocity_ned_mps"):
+            v = getattr(self, name)
+            if v is not None:
+                object.__setattr__(self, name, _vec3(name, v, None))
+
+
+@dataclass(frozen=True, slots=True)
+class CueFrame:
+    """Everything one 10 ms tick produced. Angles (yaw, pitch, roll) are XYZ fixed angles.
+
+    - ``t_s``: tick time (s) on the loop's grid.
+    - ``ref_specific_force_mps2`` / ``ref_omega_radps``: the aircraft cues after resampling.
+    - ``cab_rad`` / ``cab_rate_radps`` / ``cab_accel_radps2``: commanded cab pose and its derivatives.
+    - ``motors_rad`` / ``motor_speed_radps``: continuous motor angles (what a drive follows).
+    - ``cab_specific_force_mps2`` / ``cab_omega_radps``: what the pilot feels at the head (physics).
+    - ``kkt_case``: active KKT case per axis (yaw, pitch, roll): 1 interior, 2 angle bound, 3 rate bound
+      (classical: the case its clipping would be).
+    - ``limit_active``: per axis, which platform limit shaped the command: "" (none), "angle",
+      "rate", "accel", "brake" (stoppability), "awf".
+    - ``stale``: the source gave no sample for longer than the stale timeout; the cab is fading home.
+    - ``rejected_samples``: running count of samples the pipeline rejected (time going backwards...).
+    - ``aircraft``: the latest source sample (for the view), or None before the first.
+    """
+
+    t_s: float
+    ref_specific_force_mps2: Vec3
+    ref_omega_radps: Vec3
+    cab_rad: Vec3
+    cab_rate_radps: Vec3
+    cab_accel_radps2: Vec3
+    motors_rad: Vec3
+    motor_speed_radps: Vec3
+    cab_specific_force_mps2: Vec3
+    cab_omega_radps: Vec3
+    kkt_case: tuple[int, int, int]
+    limit_active: tuple[str, str, str]
+    stale: bool
+    rejected_samples: int
+    aircraft: MotionSample | None = None
