@@ -166,6 +166,8 @@ def filter_batch(
     zi = np.asarray(zero_state(coeffs) if state is None else state, dtype=float)
     if zi.shape != (coeffs.order,):
         raise ValueError(f"state must have {coeffs.order} entries, got {zi.shape}")
+    if x.size == 0:
+        return x.copy(), tuple(float(v) for v in zi)
     y, zf = signal.lfilter(coeffs.b, coeffs.a, x, zi=zi)
     return y, tuple(float(v) for v in zf)
 

@@ -57,8 +57,9 @@ def test_the_frequency_check_would_catch_the_published_operator_precedence_bug()
 @pytest.mark.parametrize("axis", ["roll", "pitch", "yaw"])
 def test_a_constant_rotation_is_not_felt_at_all(axis):
     num, den = pc.canal_tf(axis)
-    assert num[-1] == 0.0 and den[-1] == 1.0  # DC gain exactly zero
-    assert abs(poly_response(num, den, [1e-4])[0]) < 1e-6
+    assert num[-1] == 0.0 and num[-2] == 0.0 and den[-1] == 1.0  # DC gain exactly zero
+    w = 1e-4  # far below 1/taua: a double zero, gain tauL taua w^2, 40 dB per decade
+    assert abs(poly_response(num, den, [w])[0]) == pytest.approx(TAU_L[axis] * 30.0 * w**2, rel=1e-2)
 
 
 @pytest.mark.parametrize("axis", ["roll", "pitch", "yaw"])
@@ -165,7 +166,7 @@ def test_a_sustained_turn_fades_within_a_few_tauL_and_leaves_a_reversed_after_se
     _, wp = pc.perceive(f, w, 0.01, initial="zero")
     felt = wp[:, 2] / 0.2
     assert felt.max() > 0.9  # onset felt almost one to one
-    assert abs(felt[int(3 * 10.2 / 0.01)]) < 0.1  # gone after 3 tauL
+    assert abs(felt[int(2 * 10.2 / 0.01)]) < 0.1  # gone after 2 tauL
     assert felt.min() < -0.05 and np.argmin(felt) * 0.01 > 20.0  # adaptation: a reversed sensation later
 
 
