@@ -1,0 +1,692 @@
+"""The live runtime: source -> 10 ms loop -> cueing pipeline -> sinks (dashboard, CSV, UDP motors).
+
+::
+
+    source (JSBSim stepped by the loop | MAVLink on its own thread | log replay at --speed)
+        -> LiveRuntime.step(grid index)     # the same code offline and in real time
+            -> Pipeline.step(t_s, samples) -> CueFrame
+                -> FrameBus (latest frame + bounded history; the dashboard reads it, never blocks)
+                -> CSV writer thread (bounded queue)          -> MotorUdpSink (non-blocking)
+
+Time: the runtime's ``t_s`` is *run time*: ``n * dt_s`` over the ticks that ran unpaused, where
+``n`` counts grid slots (a skipped, overrun slot still advances run time: the loop stays on the
+wall-clock grid). A JSBSim source is advanced to ``t_s`` on each tick (sim time = run time); a
+replay releases the samples whose ``(t - t_first) / speed <= t_s``; a MAVLink source is drained.
+
+Everything that changes the run (parameters, pause, reset, a new source, recording) is a command
+posted to the runtime's :class:`~app.loop.Mailbox` from any thread and applied at the start of a
+tick, before the source is polled: a tick always runs on one consistent set of parameters.
+
+Offline and real time share :meth:`LiveRuntime.step`; :func:`run_offline` runs it back to back,
+:func:`run_live` paces it with a :class:`~app.loop.MonotonicClock` (tests use a FakeClock) and gives
+identical frames for the same input.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import queue
+import sys
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Protocol, Sequence
+
+from cueing.params import CueingParams
+from cueing.pipeline import Pipeline
+from cueing.types import CueFrame, MotionSample
+
+from .loop import NS_PER_S, Clock, LoopMonitor, LoopStats, Mailbox, MonotonicClock, run_loop
+from .motor_output import MotorUdpSink, frame_flags, parse_destination
+
+_EPS_S = 1e-9  # same tolerance as cueing.pipeline.simulate: a sample at a tick's time belongs to it
+
+
+# --------------------------------------------------------------------------------------------
+# Sources, as the loop sees them
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class SourceStatus:
+    """What a source has done so far: ``rate_hz`` is the recent sample rate (source clock)."""
+
+    name: str
+    samples: int = 0
+    rejected: int = 0
+    rate_hz: float = 0.0
+    finished: bool = False
+    detail: str = ""
+
+
+class Source(Protocol):
+    """Hands the loop the samples available by run time ``t_s`` (called once per tick, loop thread)."""
+
+    name: str
+
+    def poll(self, t_s: float) -> Sequence[MotionSample]: ...
+
+    def status(self) -> SourceStatus: ...
+
+    def close(self) -> None: ...
+
+
+class _RateMeter:
+    """Recent sample rate from source timestamps (bounded window)."""
+
+    def __init__(self, size: int = 64) -> None:
+        self._t: collections.deque[float] = collections.deque(maxlen=size)
+
+    def add(self, t_s: float) -> None:
+        self._t.append(t_s)
+
+    def rate_hz(self) -> float:
+        if len(self._t) < 2 or self._t[-1] <= self._t[0]:
+            return 0.0
+        return (len(self._t) - 1) / (self._t[-1] - self._t[0])
+
+
+class IteratorSource:
+    """Samples pulled lazily from an iterable in time order: a JSBSim run or a log replay.
+
+    The iterable is advanced only as far as the tick needs (a JSBSim generator is thereby stepped
+    in sim time by the loop itself). ``speed`` != 1 restamps the samples to run time
+    ``(t - t_first) / speed`` so the pipeline sees a consistent clock.
+    Items that are not MotionSamples, or whose construction failed upstream, are counted rejected.
+    """
+
+    def __init__(self, samples: Iterable[MotionSample], name: str = "replay", speed: float = 1.0, on_close: Callable[[], None] | None = None) -> None:
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed must be > 0, got {speed!r}")
+        self.name = name
+        self.speed = float(speed)
+        self._it: Iterator = iter(samples)
+        self._next: MotionSample | None = None
+        self._t_first: float | None = None
+        self._done = False
+        self._count = 0
+        self._rejected = 0
+        self._rate = _RateMeter()
+        self._on_close = on_close
+
+    def _peek(self) -> MotionSample | None:
+        while self._next is None and not self._done:
+            try:
+                item = next(self._it)
+            except StopIteration:
+                self._done = True
+                break
+            if isinstance(item, MotionSample):
+                self._next = item
+            else:
+                self._rejected += 1
+        return self._next
+
+    def poll(self, t_s: float) -> list[MotionSample]:
+        out: list[MotionSample] = []
+        while (s := self._peek()) is not None:
+            if self._t_first is None:
+                self._t_first = s.t_s
+            run_t = (s.t_s - self._t_first) / self.speed
+            if run_t > t_s + _EPS_S:
+                break
+            self._next = None
+            if self.speed != 1.0:
+                s = dataclasses.replace(s, t_s=run_t)
+            out.append(s)
+            self._count += 1
+            self._rate.add(s.t_s)
+        return out
+
+    def status(self) -> SourceStatus:
+        return SourceStatus(self.name, self._count, self._rejected, self._rate.rate_hz(), self._done and self._next is None)
+
+    def close(self) -> None:
+        if self._on_close is not None:
+            self._on_close()
+            self._on_close = None
+        close = getattr(self._it, "close", None)
+        if close is not None:
+            close()
+
+
+class SteppedSource:
+    """A simulation the loop advances to each tick's time: ``advance_to(t_s) -> samples``."""
+
+    def __init__(self, sim: Any, name: str = "jsbsim") -> None:
+        self.name = name
+        self._sim = sim
+        self._count = 0
+        self._rate = _RateMeter()
+
+    def poll(self, t_s: float) -> list[MotionSample]:
+        out = list(self._sim.advance_to(t_s))
+        self._count += len(out)
+        for s in out:
+            self._rate.add(s.t_s)
+        return out
+
+    def status(self) -> SourceStatus:
+        sim = self._sim
+        finished = bool(getattr(sim, "finished", False))
+        rejected = int(getattr(sim, "rejected_samples", getattr(sim, "rejected", 0)) or 0)
+        detail = getattr(sim, "status", "")
+        detail = detail if isinstance(detail, str) else ""
+        return SourceStatus(self.name, self._count, rejected, self._rate.rate_hz(), finished, detail)
+
+    def close(self) -> None:
+        close = getattr(self._sim, "close", None)
+        if close is not None:
+            close()
+
+
+class DrainedSource:
+    """A source receiving on its own thread (MAVLink): ``drain()`` each tick, ``stats()``, ``close()``."""
+
+    def __init__(self, receiver: Any, name: str = "mavlink") -> None:
+        self.name = name
+        self._rx = receiver
+        self._count = 0
+        self._rate = _RateMeter()
+
+    def poll(self, t_s: float) -> list[MotionSample]:
+        out = list(self._rx.drain())
+        self._count += len(out)
+        for s in out:
+            self._rate.add(s.t_s)
+        return out
+
+    def status(self) -> SourceStatus:
+        rejected, detail = 0, ""
+        stats = getattr(self._rx, "stats", None)
+        if stats is not None:
+            try:
+                st = stats()
+            except Exception as exc:  # a receiver's bookkeeping must not stop the loop
+                st, detail = None, f"stats failed: {exc}"
+            if isinstance(st, dict):
+                rejected = int(st.get("rejected", 0) or 0)
+                detail = ", ".join(f"{k}={v}" for k, v in st.items() if isinstance(v, (int, float, str)))
+            elif st is not None:
+                rejected = int(getattr(st, "rejected", 0) or 0)
+                detail = str(st)
+        return SourceStatus(self.name, self._count, rejected, self._rate.rate_hz(), False, detail)
+
+    def close(self) -> None:
+        self._rx.close()
+
+
+def as_source(obj: Any, name: str | None = None) -> Source:
+    """Wrap what a source module returns: a :class:`Source`, an object with ``advance_to``
+    (stepped sim), with ``drain`` (threaded receiver), or an iterable of MotionSamples."""
+    if all(hasattr(obj, a) for a in ("poll", "status", "close")):
+        return obj
+    if hasattr(obj, "advance_to"):
+        return SteppedSource(obj, name or getattr(obj, "name", "jsbsim"))
+    if hasattr(obj, "drain"):
+        return DrainedSource(obj, name or getattr(obj, "name", "mavlink"))
+    if hasattr(obj, "__iter__"):
+        return IteratorSource(obj, name or getattr(obj, "name", "replay"), on_close=getattr(obj, "close", None))
+    raise TypeError(f"not a sample source: {type(obj).__name__} (needs poll/advance_to/drain or iteration)")
+
+
+SourceFactory = Callable[[], Any]
+
+
+# --------------------------------------------------------------------------------------------
+# Commands (posted from any thread, applied at a tick boundary)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SetParams:
+    params: CueingParams
+
+
+@dataclass(frozen=True)
+class SetPaused:
+    paused: bool
+
+
+@dataclass(frozen=True)
+class Reset:
+    """Back to run time 0: a fresh source from the current factory, the pipeline at home."""
+
+
+@dataclass(frozen=True)
+class SwitchSource:
+    """A new source factory; the source is built by the runtime's helper thread, not the loop."""
+
+    factory: SourceFactory
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class StartRecording:
+    path: str
+
+
+@dataclass(frozen=True)
+class StopRecording:
+    pass
+
+
+@dataclass(frozen=True)
+class _SourceReady:
+    source: Source
+    factory: SourceFactory
+    label: str
+
+
+# --------------------------------------------------------------------------------------------
+# Sinks
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class TickInfo:
+    """Loop bookkeeping that travels with a frame: grid slot, run time, overrun before it, pause."""
+
+    seq: int
+    grid_index: int
+    t_ns: int
+    overrun: bool
+    paused: bool
+    generation: int  # bumps on reset / source switch: views clear their trails
+
+
+class FrameBus:
+    """Latest-frame slot + bounded history for readers on other threads (the dashboard).
+
+    ``publish`` (loop thread) holds a lock for an append only; readers copy what is new since the
+    sequence number they last saw. Old frames fall off the end: a slow reader loses history, never
+    slows the loop.
+    """
+
+    def __init__(self, history: int = 4096) -> None:
+        self._lock = threading.Lock()
+        self._buf: collections.deque[tuple[TickInfo, CueFrame]] = collections.deque(maxlen=history)
+        self.latest: tuple[TickInfo, CueFrame] | None = None
+
+    def publish(self, info: TickInfo, frame: CueFrame) -> None:
+        item = (info, frame)
+        with self._lock:
+            self._buf.append(item)
+            self.latest = item
+
+    def since(self, seq: int) -> list[tuple[TickInfo, CueFrame]]:
+        """Frames with ``info.seq > seq``, oldest first (at most the history length)."""
+        with self._lock:
+            if not self._buf or self._buf[-1][0].seq <= seq:
+                return []
+            first = self._buf[0][0].seq
+            start = max(0, seq + 1 - first)
+            return [self._buf[i] for i in range(start, len(self._buf))]
+
+
+class CsvRecorder:
+    """Writes frames with ``app.cuecsv.FrameCsvWriter`` on its own thread (bounded queue, drops counted)."""
+
+    def __init__(self, path: str | Path, capacity: int = 60_000) -> None:
+        from .cuecsv import FrameCsvWriter
+
+        self.path = Path(path)
+        self._writer = FrameCsvWriter(self.path)
+        self._q: queue.Queue = queue.Queue(maxsize=capacity)
+        self.rows = 0
+        self.dropped = 0
+        self.error: str | None = None
+        self._thread = threading.Thread(target=self._run, name="polarstar-csv", daemon=True)
+        self._thread.start()
+
+    def write(self, frame: CueFrame) -> None:
+        try:
+            self._q.put_nowait(frame)
+        except queue.Full:
+            self.dropped += 1
+
+    def _run(self) -> None:
+        while True:
+            frame = self._q.get()
+            if frame is None:
+                break
+            if self.error is None:
+                try:
+                    self._writer.write(frame)
+                    self.rows += 1
+                except Exception as exc:  # disk full...: report, keep the loop alive
+                    self.error = str(exc)
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        self._q.put(None)
+        self._thread.join(timeout=timeout_s)
+        try:
+            self._writer.close()
+        except Exception as exc:
+            self.error = self.error or str(exc)
+
+
+# --------------------------------------------------------------------------------------------
+# The runtime
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class RuntimeStatus:
+    """A snapshot for the dashboard's status panel."""
+
+    t_s: float
+    paused: bool
+    params: CueingParams
+    source: SourceStatus
+    source_label: str
+    stale: bool
+    recording: str | None
+    csv_rows: int
+    motor_sent: int
+    motor_errors: int
+    mailbox_dropped: int
+    last_error: str
+
+
+class LiveRuntime:
+    """Owns the source, the pipeline and the sinks; :meth:`step` runs one tick (loop thread only)."""
+
+    def __init__(
+        self,
+        source_factory: SourceFactory,
+        params: CueingParams,
+        *,
+        source_label: str = "",
+        motor_sink: MotorUdpSink | None = None,
+        record_csv: str | Path | None = None,
+        bus: FrameBus | None = None,
+    ) -> None:
+        self.params = params
+        self.pipeline = Pipeline(params)
+        self.mailbox: Mailbox = Mailbox()
+        self.bus = bus if bus is not None else FrameBus()
+        self.motor_sink = motor_sink
+        self._factory = source_factory
+        self.source_label = source_label
+        self.source: Source = as_source(source_factory())
+        self.recorder: CsvRecorder | None = CsvRecorder(record_csv) if record_csv is not None else None
+        self._closed_recorders: list[CsvRecorder] = []
+        self.paused = False
+        self.run_index = 0  # grid slots run unpaused since the last reset
+        self._fresh = True
+        self._last_grid: int | None = None
+        self._seq = 0
+        self.generation = 0
+        self.frames = 0
+        self.last_frame: CueFrame | None = None
+        self.last_error = ""
+        self._error_lock = threading.Lock()
+
+    # -- from any thread ----------------------------------------------------------------
+    def post(self, command: Any) -> None:
+        """Enqueue a command; a :class:`SwitchSource` is built on a helper thread first."""
+        if isinstance(command, SwitchSource):
+            threading.Thread(target=self._build_source, args=(command,), name="polarstar-source-build", daemon=True).start()
+        else:
+            self.mailbox.post(command)
+
+    def _build_source(self, cmd: SwitchSource) -> None:
+        try:
+            src = as_source(cmd.factory())
+        except Exception as exc:  # bad URL, missing file, failed trim: shown, the run goes on
+            self._set_error(f"source {cmd.label or ''} failed: {exc}")
+            return
+        self.mailbox.post(_SourceReady(src, cmd.factory, cmd.label))
+
+    def _set_error(self, text: str) -> None:
+        with self._error_lock:
+            self.last_error = text
+
+    # -- loop thread --------------------------------------------------------------------
+    @property
+    def t_s(self) -> float:
+        return self.run_index * self.params.dt_s
+
+    def _apply(self, cmd: Any) -> None:
+        if isinstance(cmd, SetParams):
+            self.params = cmd.params
+            self.pipeline.set_params(cmd.params)
+        elif isinstance(cmd, SetPaused):
+            if self.paused and not cmd.paused and isinstance(self.source, DrainedSource):
+                self.pipeline.reset()  # a live feed kept running during the pause: re-engage from home
+            self.paused = cmd.paused
+        elif isinstance(cmd, Reset):
+            self._replace_source(None, self._factory, self.source_label)
+        elif isinstance(cmd, _SourceReady):
+            self._replace_source(cmd.source, cmd.factory, cmd.label)
+        elif isinstance(cmd, StartRecording):
+            self._stop_recording()
+            try:
+                self.recorder = CsvRecorder(cmd.path)
+            except Exception as exc:
+                self._set_error(f"cannot record to {cmd.path}: {exc}")
+        elif isinstance(cmd, StopRecording):
+            self._stop_recording()
+
+    def _stop_recording(self) -> None:
+        if self.recorder is not None:
+            rec, self.recorder = self.recorder, None
+            self._closed_recorders.append(rec)
+            threading.Thread(target=rec.close, name="polarstar-csv-close", daemon=True).start()
+
+    def _replace_source(self, new: Source | None, factory: SourceFactory, label: str) -> None:
+        old = self.source
+        if new is None:
+            try:
+                new = as_source(factory())
+            except Exception as exc:
+                self._set_error(f"reset failed: {exc}")
+                return
+        self.source, self._factory, self.source_label = new, factory, label
+        self.pipeline.reset()
+        self.run_index = 0
+        self._fresh = True
+        self.generation += 1
+        threading.Thread(target=old.close, name="polarstar-source-close", daemon=True).start()
+
+    def step(self, grid_index: int, t_ns: int | None = None) -> CueFrame | None:
+        """One tick at grid slot ``grid_index``: commands, source, pipeline, sinks.
+
+        Returns the frame (None while paused: the cab holds, sinks receive the held frame).
+        """
+        for cmd in self.mailbox.drain():
+            self._apply(cmd)
+        overrun = self._last_grid is not None and grid_index > self._last_grid + 1
+        advance = 0 if self._last_grid is None else grid_index - self._last_grid
+        self._last_grid = grid_index
+        if self.paused:
+            if isinstance(self.source, DrainedSource):
+                self.source.poll(self.t_s)  # keep a live feed's queue short; samples dropped
+            frame = None
+        else:
+            if self._fresh:
+                self._fresh = False  # the first tick after start or reset is run time 0
+            else:
+                self.run_index += advance
+            t_s = self.run_index * self.params.dt_s
+            samples = self.source.poll(t_s)
+            frame = self.pipeline.step(t_s, samples)
+            self.last_frame = frame
+            self.frames += 1
+        held = frame if frame is not None else self.last_frame
+        if held is None:
+            return None
+        self._seq += 1
+        info = TickInfo(self._seq, grid_index, t_ns if t_ns is not None else grid_index * round(self.params.dt_s * NS_PER_S), overrun, self.paused, self.generation)
+        self.bus.publish(info, held)
+        if frame is not None and self.recorder is not None:
+            self.recorder.write(frame)
+        if self.motor_sink is not None:
+            self.motor_sink.send(grid_index, info.t_ns, held, frame_flags(held, overrun=overrun, paused=self.paused))
+        return frame
+
+    def status(self) -> RuntimeStatus:
+        rec = self.recorder
+        last = self.last_frame
+        sink = self.motor_sink
+        return RuntimeStatus(
+            t_s=self.t_s,
+            paused=self.paused,
+            params=self.params,
+            source=self.source.status(),
+            source_label=self.source_label,
+            stale=bool(last.stale) if last is not None else False,
+            recording=str(rec.path) if rec is not None else None,
+            csv_rows=(rec.rows if rec is not None else 0) + sum(r.rows for r in self._closed_recorders),
+            motor_sent=sink.sent if sink else 0,
+            motor_errors=sink.errors if sink else 0,
+            mailbox_dropped=self.mailbox.dropped,
+            last_error=self.last_error,
+        )
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+            self._closed_recorders.append(self.recorder)
+            self.recorder = None
+        for rec in self._closed_recorders:
+            rec._thread.join(timeout=10.0)
+        try:
+            self.source.close()
+        except Exception as exc:
+            self._set_error(f"closing the source: {exc}")
+        if self.motor_sink is not None:
+            self.motor_sink.close()
+
+
+# --------------------------------------------------------------------------------------------
+# Entry points
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class LiveStats:
+    """What a run did: loop figures, frames, the source, the sinks, the dashboard."""
+
+    loop: LoopStats
+    frames: int
+    run_time_s: float
+    source: SourceStatus
+    csv_rows: int
+    motor_sent: int
+    motor_errors: int
+    url: str | None
+    dashboard_refresh_hz: float
+
+    def summary(self) -> str:
+        lp = self.loop
+        return (
+            f"{self.frames} ticks ({self.run_time_s:.2f} s run time), loop: {lp.missed_ticks} missed in {lp.overruns} overruns, "
+            f"jitter p50 {lp.jitter_p50_ns / 1e3:.0f} us p99 {lp.jitter_p99_ns / 1e3:.0f} us max {lp.jitter_max_ns / 1e3:.0f} us; "
+            f"source {self.source.name}: {self.source.samples} samples, {self.source.rejected} rejected"
+            + (f"; CSV {self.csv_rows} rows" if self.csv_rows else "")
+            + (f"; motor UDP {self.motor_sent} sent, {self.motor_errors} errors" if self.motor_sent or self.motor_errors else "")
+        )
+
+
+def run_offline(source_factory: SourceFactory, params: CueingParams, n_ticks: int) -> list[CueFrame]:
+    """``n_ticks`` of :meth:`LiveRuntime.step` back to back, no clock: the offline twin of :func:`run_live`."""
+    rt = LiveRuntime(source_factory, params)
+    try:
+        frames = [rt.step(n) for n in range(n_ticks)]
+    finally:
+        rt.close()
+    return [f for f in frames if f is not None]
+
+
+def run_live(
+    source_factory: SourceFactory,
+    params: CueingParams,
+    *,
+    view: bool = True,
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    duration_s: float | None = None,
+    record_csv: str | Path | None = None,
+    motor_udp: str | int | None = None,
+    source_label: str = "",
+    clock: Clock | None = None,
+    stop_when_finished: bool | None = None,
+    dashboard_options: dict | None = None,
+    on_frame: Callable[[CueFrame], None] | None = None,
+    out=sys.stdout,
+) -> LiveStats:
+    """Run a source through the cueing pipeline in real time (100 Hz at the default ``dt_s``).
+
+    - ``source_factory()``: builds the source (called again on Reset); see :func:`as_source`.
+    - ``view``: serve the dashboard on ``host:port`` (127.0.0.1 by default) and print its URL.
+    - ``duration_s``: stop after this much wall-clock time (None: until Ctrl-C, or until the source
+      finishes when ``stop_when_finished``; default: stop at the end only without a view).
+    - ``record_csv``: write every frame to this cue CSV.
+    - ``motor_udp``: ``PORT`` or ``HOST:PORT`` for the UDP motor output (off when None).
+    - ``clock``: a :class:`~app.loop.Clock` (tests pass a FakeClock).
+
+    Ctrl-C stops the run cleanly (the stats are still returned).
+    """
+    clock = clock or MonotonicClock()
+    sink = MotorUdpSink(*reversed(parse_destination(motor_udp))) if motor_udp is not None else None
+    runtime = LiveRuntime(source_factory, params, source_label=source_label, motor_sink=sink, record_csv=record_csv)
+    monitor = LoopMonitor()
+    period_ns = round(params.dt_s * NS_PER_S)
+    if stop_when_finished is None:
+        stop_when_finished = not view
+    dash = None
+    if view:
+        from .dashboard import run_dashboard
+
+        dash = run_dashboard(runtime, monitor, host=host, port=port, out=out, **(dashboard_options or {}))
+    stop = threading.Event()
+    t0: list[int] = []
+    end_ns = None if duration_s is None else round(duration_s * NS_PER_S)
+
+    def tick(k: int, deadline_ns: int) -> None:
+        if not t0:
+            t0.append(deadline_ns)
+        grid = (deadline_ns - t0[0]) // period_ns
+        frame = runtime.step(grid, deadline_ns - t0[0])
+        if frame is not None and on_frame is not None:
+            on_frame(frame)
+
+    def should_stop(k: int) -> bool:
+        if stop.is_set():
+            return True
+        if end_ns is not None and t0 and clock.now_ns() - t0[0] >= end_ns:
+            return True
+        if stop_when_finished and k > 0 and runtime.source.status().finished:
+            return True
+        return False
+
+    if dash is not None:
+        dash.stop_event = stop
+    stats: LoopStats
+    try:
+        stats = run_loop(clock, period_ns, tick, should_stop, monitor=monitor)
+    except KeyboardInterrupt:
+        stats = monitor.stats()
+    finally:
+        refresh = dash.refresh_hz() if dash is not None else 0.0
+        url = dash.url if dash is not None else None
+        if dash is not None:
+            dash.close()
+        status = runtime.status()
+        runtime.close()
+    status2 = runtime.status()
+    return LiveStats(
+        loop=stats,
+        frames=runtime.frames,
+        run_time_s=runtime.t_s,
+        source=status.source,
+        csv_rows=status2.csv_rows,
+        motor_sent=status2.motor_sent,
+        motor_errors=status2.motor_errors,
+        url=url,
+        dashboard_refresh_hz=refresh,
+    )

@@ -1,0 +1,250 @@
+"""The live runtime on a fake clock: same frames as offline, commands at tick boundaries, sinks."""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+
+import pytest
+
+from app.cuecsv import read_output_csv
+from app.live import (
+    FrameBus,
+    IteratorSource,
+    LiveRuntime,
+    Reset,
+    SetParams,
+    SetPaused,
+    StartRecording,
+    StopRecording,
+    SwitchSource,
+    TickInfo,
+    as_source,
+    run_live,
+    run_offline,
+)
+from app.loop import FakeClock
+from app.motor_output import FLAG_OVERRUN, decode_datagram
+from cueing.params import DEFAULT_PARAMS
+from cueing.pipeline import simulate
+from cueing.types import MotionSample
+
+G = 9.80665
+
+
+def _samples(duration_s=2.0, rate_hz=30.0, t0=0.0, surge=2.0, roll_rate=0.3):
+    """A surge step and a roll-rate pulse at 30 Hz: enough to move every axis of the cab."""
+    out = []
+    for i in range(int(duration_s * rate_hz) + 1):
+        t = t0 + i / rate_hz
+        fx = surge if t - t0 > 0.2 else 0.0
+        p = roll_rate if 0.3 < t - t0 < 0.8 else 0.0
+        out.append(MotionSample(t, (fx, 0.5 * fx, -G), (p, 0.1 * p, -0.2 * p), attitude_rad=(0.0, 0.0, 0.1 * t), position_ned_m=(30.0 * t, 0.0, -100.0)))
+    return out
+
+
+def _live(samples, n_ticks, **kw):
+    clock = FakeClock()
+    frames = []
+    stats = run_live(lambda: IteratorSource(samples), DEFAULT_PARAMS, view=False, clock=clock, duration_s=n_ticks * 0.01 - 0.005,
+                     on_frame=frames.append, **kw)
+    return stats, frames
+
+
+def test_real_time_on_a_fake_clock_gives_exactly_the_offline_frames():
+    samples = _samples()
+    n = 201
+    stats, live = _live(samples, n)
+    offline = run_offline(lambda: IteratorSource(samples), DEFAULT_PARAMS, n)
+    _, reference = simulate(DEFAULT_PARAMS, samples)
+    assert stats.loop.ticks == n and stats.loop.missed_ticks == 0
+    assert len(live) == len(offline) == len(reference) == n
+    assert live == offline == reference  # bit for bit, every field
+    assert max(abs(f.cab_rad[1]) for f in live) > 0.01  # and the cab did move
+
+
+def test_an_overrun_skips_slots_but_the_run_clock_stays_on_the_grid():
+    samples = _samples()
+    clock = FakeClock()
+    seen = []
+
+    def on_frame(f):
+        seen.append(f.t_s)
+        if len(seen) == 3:
+            clock.advance_ns(25_000_000)  # the third tick takes 25 ms
+
+    stats = run_live(lambda: IteratorSource(samples), DEFAULT_PARAMS, view=False, clock=clock, duration_s=0.075, on_frame=on_frame)
+    assert stats.loop.missed_ticks == 2
+    assert seen == pytest.approx([0.0, 0.01, 0.02, 0.05, 0.06, 0.07])
+
+
+def test_parameter_updates_from_another_thread_apply_at_the_next_tick_only():
+    samples = _samples()
+    rt = LiveRuntime(lambda: IteratorSource(samples), DEFAULT_PARAMS)
+    new = DEFAULT_PARAMS.replace(pitch_bound_rad=math.radians(5))
+    params_seen = []
+    for n in range(60):
+        if n == 30:
+            t = threading.Thread(target=rt.post, args=(SetParams(new),))
+            t.start()
+            t.join(timeout=5)
+            assert rt.params is DEFAULT_PARAMS  # posted, not yet applied
+        rt.step(n)
+        params_seen.append(rt.pipeline.params)
+    rt.close()
+    assert params_seen[:30] == [DEFAULT_PARAMS] * 30
+    assert params_seen[30:] == [new] * 30
+
+
+def test_a_tighter_pitch_bound_from_the_gui_holds_the_cab_inside_it():
+    samples = _samples(duration_s=6.0, surge=4.0)
+    rt = LiveRuntime(lambda: IteratorSource(samples), DEFAULT_PARAMS)
+    rt.post(SetParams(DEFAULT_PARAMS.replace(pitch_bound_rad=math.radians(3))))
+    frames = [rt.step(n) for n in range(500)]
+    rt.close()
+    assert max(abs(f.cab_rad[1]) for f in frames) <= math.radians(3) + 1e-9
+    assert max(abs(f.cab_rad[1]) for f in frames) > math.radians(2)
+
+
+def test_pause_freezes_run_time_and_the_cab_and_resume_continues_where_it_stopped():
+    samples = _samples()
+    rt = LiveRuntime(lambda: IteratorSource(samples), DEFAULT_PARAMS)
+    frames = [rt.step(n) for n in range(50)]
+    rt.post(SetPaused(True))
+    paused = [rt.step(n) for n in range(50, 80)]
+    held = rt.bus.latest
+    rt.post(SetPaused(False))
+    resumed = [rt.step(n) for n in range(80, 100)]
+    rt.close()
+    assert paused == [None] * 30
+    assert held[1] is frames[-1] and held[0].paused
+    offline = run_offline(lambda: IteratorSource(samples), DEFAULT_PARAMS, 70)
+    assert frames + resumed == offline  # the pause left no trace in the run
+
+
+def test_reset_starts_the_source_and_the_cab_again_from_time_zero():
+    samples = _samples()
+    rt = LiveRuntime(lambda: IteratorSource(samples), DEFAULT_PARAMS)
+    first = [rt.step(n) for n in range(40)]
+    rt.post(Reset())
+    again = [rt.step(n) for n in range(40, 80)]
+    rt.close()
+    assert again == first
+    assert rt.generation == 1
+
+
+def test_switching_source_builds_it_off_the_loop_and_swaps_at_a_tick_boundary():
+    a, b = _samples(surge=2.0), _samples(surge=-3.0)
+    rt = LiveRuntime(lambda: IteratorSource(a, name="a"), DEFAULT_PARAMS)
+    for n in range(10):
+        rt.step(n)
+    built = threading.Event()
+
+    def factory():
+        built.set()
+        return IteratorSource(b, name="b")
+
+    rt.post(SwitchSource(factory, "b"))
+    assert built.wait(5)
+    for _ in range(500):  # the helper thread posts when built; the loop picks it up at a boundary
+        if rt.mailbox._q:
+            break
+        threading.Event().wait(0.001)
+    frames = [rt.step(n) for n in range(10, 60)]
+    rt.close()
+    assert rt.source.name == "b" and rt.source_label == "b"
+    assert frames == run_offline(lambda: IteratorSource(b), DEFAULT_PARAMS, 50)
+
+
+def test_a_failing_source_factory_is_reported_and_the_run_goes_on():
+    rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS)
+
+    def broken():
+        raise OSError("udp:1.2.3.4:99999 cannot be opened")
+
+    done = threading.Event()
+    orig = rt._set_error
+    rt._set_error = lambda text: (orig(text), done.set())
+    rt.post(SwitchSource(broken, "mavlink"))
+    assert done.wait(5)
+    assert "cannot be opened" in rt.status().last_error
+    assert rt.step(0) is not None
+    rt.close()
+
+
+def test_recording_writes_every_unpaused_tick_to_the_cue_csv(tmp_path):
+    samples = _samples()
+    path = tmp_path / "rec.csv"
+    stats, frames = _live(samples, 120, record_csv=path)
+    cols = read_output_csv(path)
+    assert stats.csv_rows == 120
+    assert list(cols["t"]) == [f.t_s for f in frames]
+    assert list(cols["pitch"]) == [f.cab_rad[1] for f in frames]
+
+
+def test_recording_can_start_and_stop_from_the_dashboard(tmp_path):
+    rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS)
+    for n in range(10):
+        rt.step(n)
+    rt.post(StartRecording(str(tmp_path / "part.csv")))
+    for n in range(10, 35):
+        rt.step(n)
+    rt.post(StopRecording())
+    for n in range(35, 40):
+        rt.step(n)
+    rt.close()
+    cols = read_output_csv(tmp_path / "part.csv")
+    assert list(cols["t"]) == pytest.approx([n * 0.01 for n in range(10, 35)])
+
+
+def test_motor_udp_output_sends_one_datagram_per_tick_and_flags_the_overrun():
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(5)
+    clock = FakeClock()
+    count = [0]
+
+    def on_frame(f):
+        count[0] += 1
+        if count[0] == 2:
+            clock.advance_ns(15_000_000)
+
+    try:
+        stats = run_live(lambda: IteratorSource(_samples()), DEFAULT_PARAMS, view=False, clock=clock, duration_s=0.055,
+                         motor_udp=str(rx.getsockname()[1]), on_frame=on_frame)
+        got = [decode_datagram(rx.recvfrom(256)[0]) for _ in range(stats.motor_sent)]
+    finally:
+        rx.close()
+    assert stats.motor_sent == stats.loop.ticks == 5
+    assert [d.tick for d in got] == [0, 1, 3, 4, 5]
+    assert [bool(d.flags & FLAG_OVERRUN) for d in got] == [False, False, True, False, False]
+
+
+def test_a_replay_at_double_speed_delivers_the_log_in_half_the_run_time():
+    samples = _samples(duration_s=1.0, t0=100.0)
+    src = IteratorSource(samples, speed=2.0)
+    got = src.poll(0.25)
+    assert [s.t_s for s in got] == pytest.approx([(s.t_s - 100.0) / 2 for s in samples if s.t_s - 100.0 <= 0.5 + 1e-9])
+    src.poll(0.5)
+    assert src.status().finished
+
+
+def test_a_run_without_a_view_stops_when_the_source_has_finished():
+    stats, frames = _live(_samples(duration_s=0.5), 10_000)
+    assert stats.source.finished
+    assert 50 <= stats.frames <= 53
+
+
+def test_the_frame_bus_hands_readers_only_new_frames_and_stays_bounded():
+    bus = FrameBus(history=5)
+    for i in range(1, 9):
+        bus.publish(TickInfo(i, i, 0, False, False, 0), i)
+    assert [f for _, f in bus.since(0)] == [4, 5, 6, 7, 8]
+    assert [f for _, f in bus.since(6)] == [7, 8]
+    assert bus.since(8) == []
+
+
+def test_things_that_are_not_sources_are_refused_by_name():
+    with pytest.raises(TypeError, match="int"):
+        as_source(42)
