@@ -62,6 +62,7 @@ class AutopilotGains:
     sideslip_kp: float = 2.0  # rudder per rad
     sideslip_ki: float = 2.0  # rudder per (rad s)
     yaw_rate_damping: float = 0.0  # rudder per (rad/s) (yaw damper, washout not modelled)
+    ground_heading_to_rudder: float = 3.0  # rudder per rad heading error, on the ground (nose-wheel steering)
     # airspeed -> throttle
     airspeed_kp: float = 0.05  # throttle per (m/s)
     airspeed_ki: float = 0.02  # throttle per m
@@ -145,6 +146,7 @@ class AutopilotState:
     rudder_integral: float = 0.0  # rudder units
     throttle_integral: float = 0.0  # throttle units
     held_altitude_m: float | None = None
+    held_heading_rad: float | None = None
     last: ControlCommands = field(default_factory=lambda: ControlCommands(0.0, 0.0, 0.0, 0.0))
 
 
@@ -225,9 +227,15 @@ def step(
         elevator = _clip(elev_i - g.load_factor_kp * e + g.pitch_rate_damping * q, -1.0, 1.0)
 
     # directional
+    held_heading = state.held_heading_rad if state.held_heading_rad is not None else flight.heading_rad
+    if targets.heading_rad is not None:
+        held_heading = targets.heading_rad
     if targets.rudder is not None:
         rudder = targets.rudder
         rud_i = rudder
+    elif flight.on_ground:
+        rud_i = state.rudder_integral
+        rudder = _clip(-g.ground_heading_to_rudder * _wrap_pi(held_heading - flight.heading_rad), -1.0, 1.0)
     else:
         beta = 0.0 if flight.on_ground else flight.sideslip_rad
         rud_i = _clip(state.rudder_integral - g.sideslip_ki * beta * dt_s, -1.0, 1.0)
@@ -252,6 +260,7 @@ def step(
         rudder_integral=rud_i,
         throttle_integral=thr_i,
         held_altitude_m=held,
+        held_heading_rad=held_heading,
         last=cmd,
     )
     return new_state, cmd
