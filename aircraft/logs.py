@@ -1,0 +1,454 @@
+"""Flight logs as :class:`cueing.types.MotionSample` s, each with the log's own clock.
+
+Formats (chosen by the file's first bytes, then by its name):
+
+- MAVLink telemetry ``.tlog`` (a ground station's recording): decoded by the same
+  :class:`aircraft.mavlink_source.MavlinkDecoder` as the live feed; time from ``time_usec`` /
+  ``time_boot_ms``, never the recording time stamps (those only measure rates).
+- ArduPilot dataflash ``.bin`` (binary) and ``.log`` (text): ``IMU`` (first instance) for
+  specific force (m/s^2) and body rates (rad/s), ``ATT`` (degrees) for the attitude; time from
+  ``TimeUS`` (new format) or ``TimeMS`` (old format).
+- PX4 ``.ulg`` (pyulog): ``vehicle_acceleration`` + ``vehicle_angular_velocity`` (PX4's filtered,
+  bias-corrected IMU; the default when both are logged) or ``sensor_combined`` (the raw IMU, the
+  fallback), ``vehicle_attitude`` for the attitude; time from ``timestamp_sample`` / ``timestamp``.
+- cue CSV (``t, p q r, fx fy fz [, phi theta psi]``), read by :func:`app.cuecsv.read_cue_csv`.
+
+Any problem (missing, empty, unknown, corrupt, no motion in it) raises :class:`LogError` with a
+one-line message; readers never hang on garbage (they only move forward through the file).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from cueing.types import MotionSample
+
+FORMATS = ("tlog", "dataflash-bin", "dataflash-text", "ulog", "cue-csv")
+ULOG_IMU_CHOICES = ("auto", "filtered", "raw")
+
+_ULOG_MAGIC = b"ULog\x01\x12\x35"
+_DF_MAGIC = b"\xa3\x95"
+
+
+class LogError(ValueError):
+    """A log that cannot be replayed; the message is one line naming the file and the reason."""
+
+
+@dataclass(frozen=True, slots=True)
+class StreamInfo:
+    """One logged stream: how many records and at what mean rate (from the log's own clock)."""
+
+    name: str
+    count: int
+    rate_hz: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class FlightLog:
+    """The motion in a log: samples in time order (log clock), and what the reader saw.
+
+    ``rejected`` counts records that were dropped (invalid values, time going backwards,
+    duplicates); ``details`` holds reader-specific counts (e.g. the MAVLink decoder's).
+    """
+
+    path: str
+    format: str
+    samples: tuple[MotionSample, ...]
+    streams: tuple[StreamInfo, ...]
+    rejected: int
+    source: str  # which records the samples come from, e.g. "RAW_IMU" or "IMU"
+    details: dict = field(default_factory=dict)
+
+    @property
+    def duration_s(self) -> float:
+        return self.samples[-1].t_s - self.samples[0].t_s if len(self.samples) >= 2 else 0.0
+
+    @property
+    def sample_rate_hz(self) -> float | None:
+        n = len(self.samples)
+        return (n - 1) / self.duration_s if n >= 2 and self.duration_s > 0 else None
+
+
+# ============================================================================================
+def detect_format(path: str | os.PathLike) -> str:
+    """The log format of ``path`` (one of :data:`FORMATS`), or :class:`LogError`."""
+    p = Path(path)
+    if not p.exists():
+        raise LogError(f"{p}: no such file")
+    if p.is_dir():
+        raise LogError(f"{p}: is a directory, not a log file")
+    try:
+        with open(p, "rb") as f:
+            head = f.read(4096)
+    except OSError as exc:
+        raise LogError(f"{p}: cannot read ({exc.strerror or exc})") from exc
+    if not head:
+        raise LogError(f"{p}: empty file")
+    suffix = p.suffix.lower()
+    if head.startswith(_ULOG_MAGIC[:4]):
+        return "ulog"
+    if head.startswith(_DF_MAGIC):
+        return "dataflash-bin"
+    text = head.decode("latin-1")
+    if text.lstrip().startswith("FMT,"):
+        return "dataflash-text"
+    if len(head) > 8 and head[8] in (0xFD, 0xFE):  # 8-byte time stamp, then a MAVLink frame
+        return "tlog"
+    first_line = text.splitlines()[0] if text.splitlines() else ""
+    if suffix == ".csv" or first_line.replace(" ", "").lower().startswith("t,"):
+        return "cue-csv"
+    by_suffix = {".tlog": "tlog", ".bin": "dataflash-bin", ".log": "dataflash-text", ".ulg": "ulog"}
+    if suffix in by_suffix:
+        raise LogError(f"{p}: not a valid {suffix} file (unrecognised contents)")
+    raise LogError(f"{p}: unknown log format (expected .tlog, .bin, .log, .ulg or cue .csv)")
+
+
+def read_log(path: str | os.PathLike, *, ulog_imu: str = "auto") -> FlightLog:
+    """Read any supported log into samples (see the module doc); :class:`LogError` on any problem."""
+    if ulog_imu not in ULOG_IMU_CHOICES:
+        raise LogError(f"ulog_imu must be one of {ULOG_IMU_CHOICES}, got {ulog_imu!r}")
+    fmt = detect_format(path)
+    readers: dict[str, Callable[[], FlightLog]] = {
+        "tlog": lambda: read_tlog(path),
+        "dataflash-bin": lambda: read_dataflash(path),
+        "dataflash-text": lambda: read_dataflash(path),
+        "ulog": lambda: read_ulog(path, imu=ulog_imu),
+        "cue-csv": lambda: read_cue_csv_log(path),
+    }
+    return readers[fmt]()
+
+
+def _guard(path: str | os.PathLike, what: str, fn: Callable[[], FlightLog]) -> FlightLog:
+    try:
+        log = fn()
+    except LogError:
+        raise
+    except MemoryError as exc:
+        raise LogError(f"{path}: corrupt {what} (out of memory while reading)") from exc
+    except Exception as exc:  # the third-party readers raise anything on corrupt input
+        msg = str(exc).splitlines()[0] if str(exc) else ""
+        raise LogError(f"{path}: corrupt or unreadable {what} ({type(exc).__name__}{': ' + msg[:120] if msg else ''})") from exc
+    if not log.samples:
+        raise LogError(f"{path}: no motion (IMU) records in this {what}")
+    return log
+
+
+# ============================================================================================
+# MAVLink .tlog
+# ============================================================================================
+def read_tlog(path: str | os.PathLike) -> FlightLog:
+    """A MAVLink telemetry log through the live decoder (samples on ``time_usec``/``time_boot_ms``)."""
+
+    def run() -> FlightLog:
+        from aircraft.mavlink_source import DIALECT, MavlinkDecoder, mavutil
+
+        conn = mavutil.mavlink_connection(str(path), dialect=DIALECT, notimestamps=False, robust_parsing=True)
+        decoder = MavlinkDecoder()
+        samples: list[MotionSample] = []
+        size = max(os.path.getsize(path), 1)
+        try:
+            for _ in range(size + 10):  # every message consumes bytes: bounded by the file size
+                msg = conn.recv_msg()
+                if msg is None:
+                    break
+                arrival = getattr(msg, "_timestamp", None)
+                if arrival is not None and not math.isfinite(arrival):
+                    arrival = None
+                samples.extend(decoder.feed(msg, arrival))
+        finally:
+            conn.close()
+        c = decoder.counters
+        streams = tuple(StreamInfo(r.name, r.count, r.mean_rate_hz) for r in decoder.message_rates())
+        rejected = c.rejected_samples + c.duplicates + c.reordered
+        return FlightLog(
+            str(path), "tlog", tuple(samples), streams, rejected, decoder.imu_source or "",
+            details={"autopilot": decoder.autopilot_kind, "counters": c},
+        )
+
+    return _guard(path, "MAVLink .tlog", run)
+
+
+# ============================================================================================
+# ArduPilot dataflash (.bin / .log)
+# ============================================================================================
+def _wrap_pi(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def _df_time_s(m: Any) -> float | None:
+    for name, scale in (("TimeUS", 1e-6), ("TimeMS", 1e-3)):
+        v = getattr(m, name, None)
+        if v is not None:
+            return float(v) * scale
+    return None
+
+
+def read_dataflash(path: str | os.PathLike) -> FlightLog:
+    """ArduPilot dataflash: IMU (instance 0) + ATT; TimeUS or old-format TimeMS."""
+
+    def run() -> FlightLog:
+        from pymavlink import DFReader
+
+        fmt = detect_format(path)
+        reader = DFReader.DFReader_binary(str(path)) if fmt == "dataflash-bin" else DFReader.DFReader_text(str(path))
+        samples: list[MotionSample] = []
+        counts = {"IMU": 0, "ATT": 0}
+        first_t: dict[str, float] = {}
+        last_t: dict[str, float] = {}
+        attitude: tuple[float, float, float] | None = None
+        rejected = 0
+        t_prev: float | None = None
+        size = max(os.path.getsize(path), 1)
+        try:
+            for _ in range(size + 10):
+                m = reader.recv_match(type=["IMU", "ATT"])
+                if m is None:
+                    break
+                mtype = m.get_type()
+                t = _df_time_s(m)
+                if t is None:
+                    rejected += 1
+                    continue
+                if mtype == "ATT":
+                    try:
+                        attitude = (
+                            math.radians(float(m.Roll)),
+                            math.radians(float(m.Pitch)),
+                            _wrap_pi(math.radians(float(m.Yaw))),
+                        )
+                        if not all(math.isfinite(a) for a in attitude):
+                            attitude = None
+                    except (AttributeError, TypeError, ValueError):
+                        attitude = None
+                    counts["ATT"] += 1
+                    first_t.setdefault("ATT", t)
+                    last_t["ATT"] = t
+                    continue
+                if int(getattr(m, "I", 0) or 0) != 0:  # other IMU instances
+                    continue
+                counts["IMU"] += 1
+                first_t.setdefault("IMU", t)
+                last_t["IMU"] = t
+                if t_prev is not None and t <= t_prev:
+                    rejected += 1
+                    continue
+                try:
+                    s = MotionSample(
+                        t_s=t,
+                        specific_force_body_mps2=(float(m.AccX), float(m.AccY), float(m.AccZ)),
+                        omega_body_radps=(float(m.GyrX), float(m.GyrY), float(m.GyrZ)),
+                        attitude_rad=attitude,
+                    )
+                except (AttributeError, TypeError, ValueError):
+                    rejected += 1
+                    continue
+                samples.append(s)
+                t_prev = t
+        finally:
+            try:
+                reader.filehandle.close()
+            except Exception:
+                pass
+        streams = tuple(
+            StreamInfo(k, n, (n - 1) / (last_t[k] - first_t[k]) if n >= 2 and last_t[k] > first_t[k] else None)
+            for k, n in counts.items()
+            if n
+        )
+        return FlightLog(str(path), fmt, tuple(samples), streams, rejected, "IMU")
+
+    return _guard(path, "dataflash log", run)
+
+
+# ============================================================================================
+# PX4 ULog
+# ============================================================================================
+_ULOG_TOPICS = ["sensor_combined", "vehicle_acceleration", "vehicle_angular_velocity", "vehicle_attitude"]
+
+
+def _quat_to_euler(q: np.ndarray) -> np.ndarray:
+    """(n,4) Hamilton quaternions w,x,y,z (PX4: body FRD -> NED) -> (n,3) roll, pitch, yaw."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=1)
+
+
+def _interp(t: np.ndarray, ts: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.stack([np.interp(t, ts, v[:, i]) for i in range(v.shape[1])], axis=1)
+
+
+def _increasing(ts: np.ndarray) -> np.ndarray:
+    """Mask keeping records whose time is strictly after every earlier kept one."""
+    keep = np.zeros(len(ts), dtype=bool)
+    newest = -np.inf
+    for i, t in enumerate(ts):
+        if t > newest:
+            keep[i] = True
+            newest = t
+    return keep
+
+
+def read_ulog(path: str | os.PathLike, *, imu: str = "auto") -> FlightLog:
+    """PX4 ULog: ``imu="filtered"`` (vehicle_acceleration + vehicle_angular_velocity, on the
+    angular-velocity time base, acceleration interpolated), ``"raw"`` (sensor_combined) or
+    ``"auto"`` (filtered when both topics exist, else raw). Attitude from vehicle_attitude
+    (the latest at or before each sample)."""
+
+    def run() -> FlightLog:
+        from pyulog import ULog
+
+        ulog = ULog(str(path), message_name_filter_list=list(_ULOG_TOPICS), disable_str_exceptions=True)
+        topics: dict[str, dict[str, np.ndarray]] = {}
+        for d in ulog.data_list:
+            if d.multi_id == 0 and d.name in _ULOG_TOPICS and len(d.data.get("timestamp", ())) > 0:
+                topics[d.name] = d.data
+        streams = []
+        for name in _ULOG_TOPICS:
+            if name in topics:
+                ts = np.asarray(topics[name]["timestamp"], dtype=float) * 1e-6
+                n = len(ts)
+                rate = (n - 1) / (ts.max() - ts.min()) if n >= 2 and ts.max() > ts.min() else None
+                streams.append(StreamInfo(name, n, rate))
+        have_filtered = "vehicle_acceleration" in topics and "vehicle_angular_velocity" in topics
+        choice = imu
+        if choice == "auto":
+            choice = "filtered" if have_filtered else "raw"
+        if choice == "filtered" and not have_filtered:
+            raise LogError(f"{path}: no vehicle_acceleration + vehicle_angular_velocity in this ULog")
+        if choice == "raw" and "sensor_combined" not in topics:
+            raise LogError(f"{path}: no sensor_combined in this ULog")
+
+        def tcol(d: dict) -> np.ndarray:
+            key = "timestamp_sample" if "timestamp_sample" in d else "timestamp"
+            return np.asarray(d[key], dtype=float) * 1e-6
+
+        if choice == "filtered":
+            va, vw = topics["vehicle_acceleration"], topics["vehicle_angular_velocity"]
+            t_w = tcol(vw)
+            w = np.stack([vw[f"xyz[{i}]"] for i in range(3)], axis=1).astype(float)
+            t_a = tcol(va)
+            a = np.stack([va[f"xyz[{i}]"] for i in range(3)], axis=1).astype(float)
+            ka = _increasing(t_a)
+            t_a, a = t_a[ka], a[ka]
+            kw = _increasing(t_w)
+            rejected = int((~kw).sum() + (~ka).sum())
+            t_w, w = t_w[kw], w[kw]
+            inside = (t_w >= t_a[0]) & (t_w <= t_a[-1])  # no extrapolation of the 20 Hz acceleration
+            t, w = t_w[inside], w[inside]
+            f = _interp(t, t_a, a)
+            source = "vehicle_acceleration + vehicle_angular_velocity"
+        else:
+            sc = topics["sensor_combined"]
+            t = np.asarray(sc["timestamp"], dtype=float) * 1e-6
+            w = np.stack([sc[f"gyro_rad[{i}]"] for i in range(3)], axis=1).astype(float)
+            f = np.stack([sc[f"accelerometer_m_s2[{i}]"] for i in range(3)], axis=1).astype(float)
+            k = _increasing(t)
+            rejected = int((~k).sum())
+            t, w, f = t[k], w[k], f[k]
+            source = "sensor_combined"
+
+        att = None
+        if "vehicle_attitude" in topics:
+            vq = topics["vehicle_attitude"]
+            t_q = tcol(vq)
+            q = np.stack([vq[f"q[{i}]"] for i in range(4)], axis=1).astype(float)
+            kq = _increasing(t_q)
+            t_q, q = t_q[kq], q[kq]
+            if len(t_q):
+                eul = _quat_to_euler(q)
+                idx = np.searchsorted(t_q, t, side="right") - 1
+                att = (eul, idx)
+
+        samples: list[MotionSample] = []
+        for i in range(len(t)):
+            attitude = None
+            if att is not None and att[1][i] >= 0:
+                e = att[0][att[1][i]]
+                if np.all(np.isfinite(e)):
+                    attitude = (float(e[0]), float(e[1]), float(e[2]))
+            try:
+                samples.append(
+                    MotionSample(
+                        t_s=float(t[i]),
+                        specific_force_body_mps2=(float(f[i, 0]), float(f[i, 1]), float(f[i, 2])),
+                        omega_body_radps=(float(w[i, 0]), float(w[i, 1]), float(w[i, 2])),
+                        attitude_rad=attitude,
+                    )
+                )
+            except ValueError:
+                rejected += 1
+        return FlightLog(str(path), "ulog", tuple(samples), tuple(streams), rejected, source)
+
+    return _guard(path, "PX4 .ulg", run)
+
+
+# ============================================================================================
+# cue CSV
+# ============================================================================================
+def read_cue_csv_log(path: str | os.PathLike) -> FlightLog:
+    """A cue CSV through :func:`app.cuecsv.read_cue_csv` (its own rejection counts kept)."""
+    try:
+        from app.cuecsv import read_cue_csv
+    except ImportError as exc:
+        raise LogError(f"{path}: reading cue CSV needs app.cuecsv, which is not available ({exc})") from exc
+
+    def run() -> FlightLog:
+        try:
+            data = read_cue_csv(path)
+        except ValueError as exc:
+            raise LogError(f"{path}: {str(exc).splitlines()[0] if str(exc) else 'invalid cue CSV'}") from exc
+        samples = tuple(data.samples) if hasattr(data, "samples") else tuple(data)
+        rejected = 0
+        for name in ("rejected", "rejected_rows", "rejections", "rejected_samples"):
+            v = getattr(data, name, None)
+            if isinstance(v, int):
+                rejected = v
+                break
+            if isinstance(v, dict):
+                rejected = int(sum(v.values()))
+                break
+        n = len(samples)
+        span = samples[-1].t_s - samples[0].t_s if n >= 2 else 0.0
+        streams = (StreamInfo("rows", n, (n - 1) / span if span > 0 else None),)
+        return FlightLog(str(path), "cue-csv", samples, streams, rejected, "rows")
+
+    return _guard(path, "cue CSV", run)
+
+
+def describe(log: FlightLog) -> str:
+    """Lines for the CLI: format, duration, sample rate, logged stream rates, rejections."""
+    rate = log.sample_rate_hz
+    lines = [
+        f"{log.path}: {log.format}, {len(log.samples)} samples from {log.source} over {log.duration_s:.1f} s"
+        + (f" ({rate:.1f} Hz)" if rate else "")
+        + f", {log.rejected} rejected"
+    ]
+    for s in log.streams:
+        if s.name in ("HEARTBEAT",) or s.count < 2 and s.rate_hz is None:
+            continue
+        if log.format == "tlog" and s.name not in ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU", "ATTITUDE"):
+            continue
+        lines.append(f"  logged {s.name:<28s} {('-' if s.rate_hz is None else f'{s.rate_hz:.1f} Hz'):>9s}  ({s.count} records)")
+    return "\n".join(lines)
+
+
+__all__ = [
+    "FORMATS",
+    "FlightLog",
+    "LogError",
+    "StreamInfo",
+    "describe",
+    "detect_format",
+    "read_cue_csv_log",
+    "read_dataflash",
+    "read_log",
+    "read_tlog",
+    "read_ulog",
+]

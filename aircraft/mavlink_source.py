@@ -1,0 +1,701 @@
+"""Live aircraft motion from a PX4 or ArduPilot autopilot over MAVLink (pymavlink).
+
+Two layers:
+
+- :class:`MavlinkDecoder` is pure bookkeeping: it takes pymavlink message objects (from a socket,
+  a ``.tlog`` or a test) and returns :class:`cueing.types.MotionSample` s in SI units, body FRD,
+  stamped with the autopilot's own clock (``time_usec`` / ``time_boot_ms``, never arrival time).
+  It picks the best acceleration source available, converts milli-g and millirad/s once, drops
+  duplicates and out-of-order messages, starts a new epoch when the boot clock jumps back (a
+  reboot) and counts everything it did. No sockets, threads or clocks: arrival times are passed in.
+- :class:`MavlinkSource` is the thin live part: one receiving thread around
+  ``mavutil.mavlink_connection``, which waits for the autopilot's HEARTBEAT, asks for the streams it
+  needs (``MAV_CMD_SET_MESSAGE_INTERVAL``, plus ``REQUEST_DATA_STREAM`` for ArduPilot), re-asserts
+  them periodically, and hands samples to the 10 ms loop through :meth:`MavlinkSource.drain`.
+
+MAVLink 2 is the default: ``MAVLINK20`` is set before pymavlink's ``mavutil`` is imported.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from cueing.types import MotionSample
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402  (must follow MAVLINK20)
+
+DIALECT = "ardupilotmega"  # a superset of common.xml: PX4 and ArduPilot messages alike
+mavutil.set_dialect(DIALECT)
+
+#: Unit conversions at the boundary (ArduPilot RAW_IMU / SCALED_IMU*: milli-g, millirad/s).
+G0_MPS2 = 9.80665
+MILLI_G_TO_MPS2 = G0_MPS2 * 1e-3
+MILLIRAD_TO_RAD = 1e-3
+
+# MAVLink constants used here (numbers from common.xml, so this module reads without the dialect)
+MAV_AUTOPILOT_GENERIC = 0
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_INVALID = 8
+MAV_AUTOPILOT_PX4 = 12
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_DATA_STREAM_RAW_SENSORS = 1
+MAV_DATA_STREAM_EXTRA1 = 10
+MAV_TYPE_GCS = 6
+MAV_COMP_ID_MISSIONPLANNER = 190
+MSG_ID = {"HIGHRES_IMU": 105, "ATTITUDE": 30, "RAW_IMU": 27, "SCALED_IMU": 26, "SCALED_IMU2": 116, "SCALED_IMU3": 129}
+MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
+
+#: IMU messages in order of preference (best first). ArduPilot's RAW_IMU is its IMU 0 in
+#: milli-g / millirad/s; PX4's RAW_IMU is raw ADC counts and is never used.
+IMU_PRIORITY: tuple[str, ...] = ("HIGHRES_IMU", "SCALED_IMU", "RAW_IMU", "SCALED_IMU2", "SCALED_IMU3")
+_HIGHRES_ACCEL_BITS = 0b000111
+_HIGHRES_GYRO_BITS = 0b111000
+
+#: Time stamps of one stream going back by more than this start a new epoch (autopilot reboot).
+EPOCH_RESET_S = 1.0
+#: ... once the new time line has gone on for this long (source time) without returning to the old.
+EPOCH_CONFIRM_S = 0.5
+#: An IMU source silent (arrival time) for this long lets a lower-priority one take over.
+IMU_FALLBACK_S = 1.0
+#: ATTITUDE rates are used for an IMU message without gyro only if at most this old (source time).
+ATTITUDE_RATES_MAX_AGE_S = 0.1
+#: Message rates are measured over this window of arrival times.
+RATE_WINDOW_S = 5.0
+
+
+def autopilot_name(autopilot: int | None) -> str:
+    """'px4', 'ardupilot', 'generic' or 'unknown' for a HEARTBEAT ``autopilot`` field."""
+    return {MAV_AUTOPILOT_PX4: "px4", MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", MAV_AUTOPILOT_GENERIC: "generic"}.get(
+        autopilot, "unknown"
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class MessageRate:
+    """How often one message type arrived: ``count`` in all, ``rate_hz`` recently (arrival clock),
+    ``mean_rate_hz`` over the whole run from the message's own time stamps (None if it has none)."""
+
+    name: str
+    count: int
+    rate_hz: float
+    mean_rate_hz: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class DecoderCounters:
+    """What the decoder saw and did, as running counts."""
+
+    messages: int = 0
+    samples: int = 0
+    rejected_samples: int = 0  # MotionSample refused the values (NaN, absurd magnitude)
+    bad_data: int = 0  # BAD_DATA / unparseable bytes
+    duplicates: int = 0  # same stream, same time stamp
+    reordered: int = 0  # older than the newest of its stream: dropped
+    lost_packets: int = 0  # gaps in the MAVLink sequence numbers
+    epochs: int = 0  # boot-clock epochs seen (1 after the first message, +1 per reset)
+    clock_resets: int = 0  # time jumped back by more than EPOCH_RESET_S
+    unused_imu: int = 0  # IMU messages of a lower-priority source while a better one is live
+    other_system: int = 0  # messages from systems other than the autopilot we locked on
+    no_accel: int = 0  # IMU messages without usable acceleration
+
+
+@dataclass(frozen=True, slots=True)
+class StreamRequest:
+    """One thing we asked the autopilot for, how often we (re)asked, and its last COMMAND_ACK."""
+
+    what: str  # e.g. "HIGHRES_IMU (105)" or "REQUEST_DATA_STREAM RAW_SENSORS"
+    rate_hz: float
+    times_sent: int
+    last_result: str | None  # "ACCEPTED", "UNSUPPORTED"... or None (no ack, or none expected)
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkStats:
+    """A snapshot of a live source (or a decoded log): what was asked, what arrives, what was dropped."""
+
+    url: str
+    autopilot: str  # 'px4', 'ardupilot', ... or 'none' before a HEARTBEAT
+    system_id: int | None
+    component_id: int | None
+    imu_source: str | None  # the message the samples come from now
+    requests: tuple[StreamRequest, ...]
+    messages: tuple[MessageRate, ...]
+    counters: DecoderCounters
+    receive_errors: int = 0
+    last_error: str | None = None
+
+    @property
+    def rejected(self) -> int:
+        """Samples refused for their values (what the runtime's status shows as rejected)."""
+        return self.counters.rejected_samples
+
+
+class _Rate:
+    """Counts and a windowed rate of one message type."""
+
+    __slots__ = ("count", "arrivals", "first_t", "last_t")
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.arrivals: deque[float] = deque()
+        self.first_t: float | None = None
+        self.last_t: float | None = None
+
+    def add(self, arrival_s: float | None, t_src_s: float | None) -> None:
+        self.count += 1
+        if arrival_s is not None:
+            self.arrivals.append(arrival_s)
+            while self.arrivals and self.arrivals[0] < arrival_s - RATE_WINDOW_S:
+                self.arrivals.popleft()
+        if t_src_s is not None:
+            if self.first_t is None or t_src_s < self.first_t:
+                self.first_t = t_src_s
+            if self.last_t is None or t_src_s > self.last_t:
+                self.last_t = t_src_s
+
+    def snapshot(self, name: str, now_s: float | None) -> MessageRate:
+        rate = 0.0
+        arr = list(self.arrivals)
+        if now_s is not None:
+            arr = [a for a in arr if a >= now_s - RATE_WINDOW_S]
+        if len(arr) >= 2 and arr[-1] > arr[0]:
+            span = arr[-1] - arr[0]
+            if now_s is not None:
+                span = max(span, now_s - arr[0])
+            rate = (len(arr) - 1) / span
+        mean = None
+        if self.first_t is not None and self.last_t is not None and self.last_t > self.first_t and self.count >= 2:
+            mean = (self.count - 1) / (self.last_t - self.first_t)
+        return MessageRate(name, self.count, rate, mean)
+
+
+def _msg_time_s(msg: Any) -> float | None:
+    """The message's own time stamp in seconds (time_usec or time_boot_ms), or None."""
+    d = msg.__dict__
+    if "time_usec" in d:
+        return float(d["time_usec"]) * 1e-6
+    if "time_boot_ms" in d:
+        return float(d["time_boot_ms"]) * 1e-3
+    return None
+
+
+class MavlinkDecoder:
+    """pymavlink messages in, :class:`MotionSample` s out; pure bookkeeping (see the module doc).
+
+    ``feed(msg, arrival_s)`` returns the samples that message completes (zero or one). ``arrival_s``
+    is only used to measure rates, to notice a silent IMU source and to bridge a reboot; samples
+    are always stamped with the autopilot's clock, shifted by a constant per epoch so that the
+    output time keeps increasing across reboots.
+    """
+
+    def __init__(
+        self,
+        *,
+        epoch_reset_s: float = EPOCH_RESET_S,
+        epoch_confirm_s: float = EPOCH_CONFIRM_S,
+        imu_fallback_s: float = IMU_FALLBACK_S,
+    ) -> None:
+        if not epoch_reset_s > 0:
+            raise ValueError(f"epoch_reset_s must be > 0, got {epoch_reset_s!r}")
+        if not epoch_confirm_s >= 0:
+            raise ValueError(f"epoch_confirm_s must be >= 0, got {epoch_confirm_s!r}")
+        self._epoch_confirm_s = float(epoch_confirm_s)
+        if not imu_fallback_s > 0:
+            raise ValueError(f"imu_fallback_s must be > 0, got {imu_fallback_s!r}")
+        self._epoch_reset_s = float(epoch_reset_s)
+        self._imu_fallback_s = float(imu_fallback_s)
+        self._c: dict[str, int] = {f: 0 for f in DecoderCounters.__dataclass_fields__}
+        self.system_id: int | None = None
+        self.component_id: int | None = None
+        self.autopilot: int | None = None
+        self._rates: dict[str, _Rate] = {}
+        self._last_seq: dict[tuple[int, int], int] = {}
+        self._last_t: dict[str, float] = {}  # newest raw time per stream, current epoch
+        self._reset_candidate: dict[str, float] = {}  # a time stamp far behind, awaiting confirmation
+        self._imu_seen_arrival: dict[str, float | None] = {}
+        self.imu_source: str | None = None
+        self._offset_s = 0.0  # output time = raw time + offset (per epoch)
+        self._last_out_t: float | None = None
+        self._last_out_arrival: float | None = None
+        self._attitude: tuple[float, float, float] | None = None
+        self._attitude_rates: tuple[float, float, float] | None = None
+        self._attitude_t: float | None = None  # raw time of the latest ATTITUDE
+        self.last_arrival_s: float | None = None
+
+    # ----------------------------------------------------------------------------------------
+    @property
+    def counters(self) -> DecoderCounters:
+        return DecoderCounters(**self._c)
+
+    def message_rates(self, now_s: float | None = None) -> tuple[MessageRate, ...]:
+        return tuple(r.snapshot(name, now_s) for name, r in sorted(self._rates.items()))
+
+    @property
+    def autopilot_kind(self) -> str:
+        return "none" if self.autopilot is None else autopilot_name(self.autopilot)
+
+    # ----------------------------------------------------------------------------------------
+    def feed(self, msg: Any, arrival_s: float | None = None) -> list[MotionSample]:
+        """Take one pymavlink message; return the samples it completes (possibly none)."""
+        try:
+            mtype = msg.get_type()
+        except Exception:  # not a message at all
+            self._c["bad_data"] += 1
+            return []
+        self._c["messages"] += 1
+        if arrival_s is not None:
+            self.last_arrival_s = arrival_s
+        if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
+            self._c["bad_data"] += 1
+            return []
+        try:
+            src = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+        except Exception:
+            src = (0, 0)
+        self._rates.setdefault(mtype, _Rate()).add(arrival_s, _msg_time_s(msg))
+        if mtype == "HEARTBEAT":
+            self._heartbeat(msg, src)
+        if self.system_id is not None and src[0] != self.system_id:
+            self._c["other_system"] += 1
+            return []
+        self._sequence(msg, src)
+        if mtype == "ATTITUDE":
+            self._attitude_msg(msg, arrival_s)
+            return []
+        if mtype in IMU_PRIORITY:
+            if mtype == "RAW_IMU" and self.autopilot == MAV_AUTOPILOT_PX4:
+                return []  # PX4's RAW_IMU is raw sensor counts
+            return self._imu_msg(mtype, msg, arrival_s)
+        return []
+
+    # ----------------------------------------------------------------------------------------
+    def _heartbeat(self, msg: Any, src: tuple[int, int]) -> None:
+        ap = getattr(msg, "autopilot", MAV_AUTOPILOT_INVALID)
+        if ap == MAV_AUTOPILOT_INVALID:  # a GCS, a companion, a gimbal...
+            return
+        if self.system_id is None:
+            self.system_id, self.component_id = src
+        if src[0] == self.system_id and (self.autopilot is None or src[1] == self.component_id):
+            self.autopilot = ap
+            self.component_id = src[1]
+
+    def _sequence(self, msg: Any, src: tuple[int, int]) -> None:
+        try:
+            seq = int(msg.get_seq())
+        except Exception:
+            return
+        last = self._last_seq.get(src)
+        if last is None:
+            self._last_seq[src] = seq
+            return
+        d = (seq - last) % 256
+        if d == 0:
+            return  # a repeated packet: the stream check counts it
+        if d < 128:
+            self._c["lost_packets"] += d - 1
+            self._last_seq[src] = seq
+        # else: an older packet arriving late; the stream check drops it
+
+    def _stream_time(self, mtype: str, t_raw: float, arrival_s: float | None) -> bool:
+        """Order check for one stream; False if the message must be dropped. May start an epoch.
+
+        A time stamp more than ``epoch_reset_s`` behind the stream's newest is a reboot only once the
+        stream has moved on along the new time line by ``epoch_confirm_s`` without coming back to the
+        old one; until then those messages are dropped as reordered (real SITL logs hold blocks of
+        late, old messages).
+        """
+        last = self._last_t.get(mtype)
+        if last is None:
+            if self._c["epochs"] == 0:
+                self._c["epochs"] = 1
+            self._last_t[mtype] = t_raw
+            return True
+        if t_raw == last:
+            self._c["duplicates"] += 1
+            return False
+        if t_raw > last:
+            self._reset_candidate.pop(mtype, None)
+            self._last_t[mtype] = t_raw
+            return True
+        if last - t_raw <= self._epoch_reset_s:
+            self._c["reordered"] += 1
+            return False
+        cand = self._reset_candidate.get(mtype)
+        if cand is None or t_raw < cand:
+            self._reset_candidate[mtype] = cand = t_raw
+        if t_raw - cand >= self._epoch_confirm_s:
+            self._new_epoch(t_raw, arrival_s)
+            self._last_t[mtype] = t_raw
+            return True
+        self._c["reordered"] += 1
+        return False
+
+    def _new_epoch(self, t_raw: float, arrival_s: float | None) -> None:
+        """The autopilot's clock went back: keep output time increasing across the reboot."""
+        self._c["clock_resets"] += 1
+        self._c["epochs"] += 1
+        self._last_t.clear()
+        self._reset_candidate.clear()
+        self._attitude = self._attitude_rates = self._attitude_t = None
+        if self._last_out_t is not None:
+            gap = 0.01
+            if arrival_s is not None and self._last_out_arrival is not None:
+                gap = max(arrival_s - self._last_out_arrival, 1e-3)
+            self._offset_s = self._last_out_t + gap - t_raw
+
+    def _attitude_msg(self, msg: Any, arrival_s: float | None) -> None:
+        t_raw = _msg_time_s(msg)
+        if t_raw is None or not self._stream_time("ATTITUDE", t_raw, arrival_s):
+            return
+        self._attitude = (float(msg.roll), float(msg.pitch), float(msg.yaw))
+        self._attitude_rates = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
+        self._attitude_t = t_raw
+
+    def _active_imu(self, mtype: str, arrival_s: float | None) -> bool:
+        self._imu_seen_arrival[mtype] = arrival_s
+        rank = IMU_PRIORITY.index(mtype)
+        for better in IMU_PRIORITY[:rank]:
+            if better not in self._imu_seen_arrival:
+                continue
+            seen = self._imu_seen_arrival[better]
+            if arrival_s is None or seen is None or arrival_s - seen <= self._imu_fallback_s:
+                return False
+        self.imu_source = mtype
+        return True
+
+    def _imu_msg(self, mtype: str, msg: Any, arrival_s: float | None) -> list[MotionSample]:
+        if not self._active_imu(mtype, arrival_s):
+            self._c["unused_imu"] += 1
+            return []
+        t_raw = _msg_time_s(msg)
+        if t_raw is None or not self._stream_time(mtype, t_raw, arrival_s):
+            return []
+        try:
+            if mtype == "HIGHRES_IMU":
+                bits = int(getattr(msg, "fields_updated", 0))
+                if bits and (bits & _HIGHRES_ACCEL_BITS) != _HIGHRES_ACCEL_BITS:
+                    self._c["no_accel"] += 1
+                    return []
+                f = (float(msg.xacc), float(msg.yacc), float(msg.zacc))
+                w: tuple[float, float, float] | None = (float(msg.xgyro), float(msg.ygyro), float(msg.zgyro))
+                if bits and (bits & _HIGHRES_GYRO_BITS) != _HIGHRES_GYRO_BITS:
+                    w = None
+            else:  # milli-g and millirad/s
+                f = (msg.xacc * MILLI_G_TO_MPS2, msg.yacc * MILLI_G_TO_MPS2, msg.zacc * MILLI_G_TO_MPS2)
+                w = (msg.xgyro * MILLIRAD_TO_RAD, msg.ygyro * MILLIRAD_TO_RAD, msg.zgyro * MILLIRAD_TO_RAD)
+        except (AttributeError, TypeError, ValueError):
+            self._c["no_accel"] += 1
+            return []
+        if w is None:
+            if self._attitude_rates is None or self._attitude_t is None or abs(t_raw - self._attitude_t) > ATTITUDE_RATES_MAX_AGE_S:
+                self._c["no_accel"] += 1
+                return []
+            w = self._attitude_rates
+        t_out = t_raw + self._offset_s
+        if self._last_out_t is not None and t_out <= self._last_out_t:
+            self._c["reordered"] += 1  # a source switch that would go back in time
+            return []
+        try:
+            sample = MotionSample(t_s=t_out, specific_force_body_mps2=f, omega_body_radps=w, attitude_rad=self._attitude)
+        except ValueError:
+            self._c["rejected_samples"] += 1
+            return []
+        self._last_out_t = t_out
+        self._last_out_arrival = arrival_s
+        self._c["samples"] += 1
+        return [sample]
+
+
+# ============================================================================================
+# The live part: one thread around a pymavlink connection.
+# ============================================================================================
+
+
+def _default_clock() -> float:
+    return time.monotonic()
+
+
+class MavlinkSource:
+    """Receive an autopilot's MAVLink stream on a thread of its own; drain samples from the loop.
+
+    ``url`` is any pymavlink connection string: ``udpin:127.0.0.1:14550`` (listen: PX4 SITL and
+    ``sim_vehicle.py --out udp:127.0.0.1:14550`` send here), ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
+    a serial device... Port 0 picks a free port (see :attr:`local_address`).
+
+    Once the autopilot's HEARTBEAT is seen, the source asks for HIGHRES_IMU and ATTITUDE (and, for
+    ArduPilot, RAW_IMU) at ``rate_hz`` with ``MAV_CMD_SET_MESSAGE_INTERVAL``; for ArduPilot also
+    ``REQUEST_DATA_STREAM`` RAW_SENSORS and EXTRA1. It re-asserts every ``reassert_s`` (a MAVProxy in
+    between resets stream rates) and sends its own GCS HEARTBEAT once a second.
+
+    A feed that stops simply stops delivering: the pipeline fades the cab home after its stale
+    timeout. Garbage on the port is counted (BAD_DATA) and never stops the stream.
+    """
+
+    def __init__(
+        self,
+        url: str = "udpin:127.0.0.1:14550",
+        *,
+        rate_hz: float = 50.0,
+        reassert_s: float = 5.0,
+        source_system: int = 255,
+        source_component: int = MAV_COMP_ID_MISSIONPLANNER,
+        send_heartbeat: bool = True,
+        max_queue: int = 10_000,
+        clock: Callable[[], float] = _default_clock,
+    ) -> None:
+        if not (0 < rate_hz <= 1000):
+            raise ValueError(f"rate_hz must be in (0, 1000], got {rate_hz!r}")
+        if not reassert_s > 0:
+            raise ValueError(f"reassert_s must be > 0, got {reassert_s!r}")
+        self.url = url
+        self.rate_hz = float(rate_hz)
+        self.reassert_s = float(reassert_s)
+        self._send_heartbeat = send_heartbeat
+        self._clock = clock
+        self._decoder = MavlinkDecoder()
+        self._lock = threading.Lock()
+        self._queue: deque[MotionSample] = deque(maxlen=max_queue)
+        self._stop = threading.Event()
+        self._heartbeat_seen = threading.Event()
+        self._requests: dict[str, list] = {}  # what -> [rate_hz, times_sent, last_result]
+        self._awaiting_ack: deque[str] = deque()  # SET_MESSAGE_INTERVAL requests, in the order sent
+        self._last_request_s: float | None = None
+        self._last_heartbeat_sent_s: float | None = None
+        self._receive_errors = 0
+        self._last_error: str | None = None
+        try:
+            self._conn = mavutil.mavlink_connection(
+                url, source_system=source_system, source_component=source_component, dialect=DIALECT, autoreconnect=False
+            )
+        except Exception as exc:  # bad URL, port in use, no such device
+            raise ValueError(f"cannot open MAVLink connection {url!r}: {exc}") from exc
+        self._thread = threading.Thread(target=self._run, name=f"mavlink-{url}", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ the loop's side
+    def drain(self) -> list[MotionSample]:
+        """All samples received since the last call, oldest first (thread-safe)."""
+        with self._lock:
+            out = list(self._queue)
+            self._queue.clear()
+        return out
+
+    def wait_heartbeat(self, timeout_s: float) -> bool:
+        """Block up to ``timeout_s`` for the autopilot's HEARTBEAT; True if it came."""
+        return self._heartbeat_seen.wait(timeout_s)
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        """(host, port) the connection's socket is bound to, for UDP/TCP connections."""
+        sock = getattr(self._conn, "port", None)
+        try:
+            return sock.getsockname()  # type: ignore[union-attr]
+        except Exception:
+            return None
+
+    def stats(self) -> MavlinkStats:
+        """A consistent snapshot of what was asked and what arrives, at what rate."""
+        with self._lock:
+            d = self._decoder
+            return MavlinkStats(
+                url=self.url,
+                autopilot=d.autopilot_kind,
+                system_id=d.system_id,
+                component_id=d.component_id,
+                imu_source=d.imu_source,
+                requests=tuple(StreamRequest(k, v[0], v[1], v[2]) for k, v in self._requests.items()),
+                messages=d.message_rates(self._clock()),
+                counters=d.counters,
+                receive_errors=self._receive_errors,
+                last_error=self._last_error,
+            )
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Stop the thread and close the connection (idempotent)."""
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout_s)
+        try:
+            self._conn.close()
+        except Exception:
+            pass
+
+    def __enter__(self) -> "MavlinkSource":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ the thread
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                got = self._receive_some()
+                self._periodic()
+                if not got:
+                    self._conn.select(0.005)
+            except Exception as exc:  # never let one bad datagram or a socket hiccup end the stream
+                with self._lock:
+                    self._receive_errors += 1
+                    self._last_error = f"{type(exc).__name__}: {exc}"
+                if self._stop.wait(0.01):
+                    break
+
+    def _receive_some(self) -> bool:
+        got = False
+        for _ in range(200):
+            try:
+                msgs = self._next_messages()
+            except Exception as exc:
+                with self._lock:
+                    self._decoder._c["bad_data"] += 1
+                    self._last_error = f"{type(exc).__name__}: {exc}"
+                got = True
+                continue
+            if msgs is None:
+                break
+            got = True
+            now = self._clock()
+            with self._lock:
+                for msg in msgs:
+                    self._queue.extend(self._decoder.feed(msg, now))
+                    if msg.get_type() == "COMMAND_ACK":
+                        self._on_ack(msg)
+            if self._decoder.autopilot is not None and not self._heartbeat_seen.is_set():
+                self._heartbeat_seen.set()
+                self._request_streams(now)
+        return got
+
+    def _next_messages(self) -> list | None:
+        """The messages of the next datagram (UDP) or the next message (streams); None if idle.
+
+        On UDP a MAVLink frame never spans datagrams, so the parser is reset after each one: a
+        garbage datagram that looks like the start of a frame cannot swallow the next real one.
+        """
+        conn = self._conn
+        if not isinstance(conn, mavutil.mavudp):
+            msg = conn.recv_msg()
+            return None if msg is None else [msg]
+        conn.pre_message()
+        data = conn.recv()
+        if not data:
+            return None
+        if conn.first_byte:
+            conn.auto_mavlink_version(data)
+        mav = conn.mav
+        msgs = []
+        m = mav.parse_char(data)
+        while m is not None:
+            msgs.append(m)
+            m = mav.parse_char(b"")
+        if mav.buf_len() > 0:  # an incomplete frame: garbage
+            with self._lock:
+                self._decoder._c["bad_data"] += 1
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavutil.mavlink.HEADER_LEN_V1 + 2
+        for m in msgs:
+            conn.post_message(m)
+        return msgs
+
+    def _periodic(self) -> None:
+        if self._decoder.autopilot is None:
+            return
+        now = self._clock()
+        if self._last_request_s is None or now - self._last_request_s >= self.reassert_s:
+            self._request_streams(now)
+        if self._send_heartbeat and (self._last_heartbeat_sent_s is None or now - self._last_heartbeat_sent_s >= 1.0):
+            self._last_heartbeat_sent_s = now
+            self._conn.mav.heartbeat_send(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def _wanted(self) -> list[str]:
+        names = ["HIGHRES_IMU", "ATTITUDE"]
+        if self._decoder.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+            names.append("RAW_IMU")
+        return names
+
+    def _request_streams(self, now: float) -> None:
+        self._last_request_s = now
+        sysid = self._decoder.system_id or 1
+        compid = self._decoder.component_id or 1
+        interval_us = int(round(1e6 / self.rate_hz))
+        mav = self._conn.mav
+        with self._lock:
+            self._awaiting_ack.clear()  # acks lost since the last round stay as they were
+        for name in self._wanted():
+            key = f"{name} ({MSG_ID[name]})"
+            with self._lock:
+                self._awaiting_ack.append(key)
+            mav.command_long_send(sysid, compid, MAV_CMD_SET_MESSAGE_INTERVAL, 0, MSG_ID[name], interval_us, 0, 0, 0, 0, 0)
+            self._count_request(key, None)
+        if self._decoder.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+            rate = max(1, int(round(self.rate_hz)))
+            for stream, label in ((MAV_DATA_STREAM_RAW_SENSORS, "RAW_SENSORS"), (MAV_DATA_STREAM_EXTRA1, "EXTRA1")):
+                mav.request_data_stream_send(sysid, compid, stream, rate, 1)
+                self._count_request(f"REQUEST_DATA_STREAM {label}", "n/a (the protocol has no ack)")
+
+    def _count_request(self, key: str, result: str | None) -> None:
+        with self._lock:
+            entry = self._requests.setdefault(key, [self.rate_hz, 0, result])
+            entry[1] += 1
+
+    def _on_ack(self, msg: Any) -> None:
+        """A COMMAND_ACK for SET_MESSAGE_INTERVAL answers the oldest request awaiting one (lock held).
+
+        The ack does not name the message; autopilots answer commands in order, and every round
+        of requests starts a fresh queue, so a lost ack cannot shift later answers for long.
+        """
+        if getattr(msg, "command", None) != MAV_CMD_SET_MESSAGE_INTERVAL or not self._awaiting_ack:
+            return
+        result = MAV_RESULT_NAMES.get(getattr(msg, "result", -1), str(getattr(msg, "result", "?")))
+        key = self._awaiting_ack.popleft()
+        if key in self._requests:
+            self._requests[key][2] = result
+
+
+def format_stats(stats: MavlinkStats, *, mean_rates: bool = False) -> str:
+    """Human-readable lines: what was asked, what arrives at what rate, what was dropped."""
+    lines = []
+    who = stats.autopilot if stats.system_id is None else f"{stats.autopilot} (system {stats.system_id}, component {stats.component_id})"
+    lines.append(f"MAVLink {stats.url}: autopilot {who}; samples from {stats.imu_source or 'nothing yet'}")
+    for r in stats.requests:
+        ack = f", ack {r.last_result}" if r.last_result and not r.last_result.startswith("n/a") else (", no ack yet" if not r.last_result else "")
+        lines.append(f"  asked  {r.what} at {r.rate_hz:g} Hz (sent {r.times_sent}x{ack})")
+    for m in stats.messages:
+        rate = m.mean_rate_hz if mean_rates else m.rate_hz
+        rate_txt = "-" if rate is None else f"{rate:.1f} Hz"
+        lines.append(f"  arrive {m.name:<28s} {rate_txt:>9s}  ({m.count} msgs)")
+    c = stats.counters
+    lines.append(
+        "  samples {s}, rejected {r}, bad data {b}, duplicates {d}, reordered {o}, lost packets {l}, "
+        "epochs {e} ({cr} clock resets), unused IMU msgs {u}, other systems {os}".format(
+            s=c.samples, r=c.rejected_samples, b=c.bad_data, d=c.duplicates, o=c.reordered, l=c.lost_packets,
+            e=c.epochs, cr=c.clock_resets, u=c.unused_imu, os=c.other_system,
+        )
+    )
+    if stats.receive_errors:
+        lines.append(f"  receive errors {stats.receive_errors} (last: {stats.last_error})")
+    return "\n".join(lines)
+
+
+__all__ = [
+    "DIALECT",
+    "IMU_PRIORITY",
+    "MILLI_G_TO_MPS2",
+    "MILLIRAD_TO_RAD",
+    "DecoderCounters",
+    "MavlinkDecoder",
+    "MavlinkSource",
+    "MavlinkStats",
+    "MessageRate",
+    "StreamRequest",
+    "autopilot_name",
+    "format_stats",
+]
