@@ -54,6 +54,7 @@ class AutopilotGains:
     pitch_to_load_factor: float = 3.0  # g per rad
     min_load_factor: float = -0.5
     max_load_factor: float = 3.5
+    load_factor_rate_gps: float = 4.0  # slew limit of the load-factor command, g/s
     # load factor -> elevator
     load_factor_kp: float = 0.08  # elevator per g
     load_factor_ki: float = 0.5  # elevator per (g s)
@@ -147,6 +148,7 @@ class AutopilotState:
     throttle_integral: float = 0.0  # throttle units
     held_altitude_m: float | None = None
     held_heading_rad: float | None = None
+    load_factor_cmd_g: float | None = None  # last (slew-limited) load-factor command
     last: ControlCommands = field(default_factory=lambda: ControlCommands(0.0, 0.0, 0.0, 0.0))
 
 
@@ -198,6 +200,7 @@ def step(
 
     # longitudinal
     held = state.held_altitude_m if state.held_altitude_m is not None else flight.altitude_m
+    n_cmd = None
     if targets.elevator is not None:
         elevator = targets.elevator
         elev_i = elevator
@@ -221,6 +224,9 @@ def step(
                 vs_cmd = _clip(g.altitude_to_climb_rate * (held - flight.altitude_m), -g.max_climb_rate_mps, g.max_climb_rate_mps)
             n_cmd = level_n + g.climb_rate_to_load_factor * (vs_cmd - flight.climb_rate_mps)
         n_cmd = _clip(n_cmd, g.min_load_factor, g.max_load_factor)
+        if state.load_factor_cmd_g is not None:
+            dn = g.load_factor_rate_gps * dt_s
+            n_cmd = _clip(n_cmd, state.load_factor_cmd_g - dn, state.load_factor_cmd_g + dn)
         e = n_cmd - flight.load_factor_g
         # pull = negative elevator
         elev_i = _clip(state.elevator_integral - g.load_factor_ki * e * dt_s, -1.0, 1.0)
@@ -261,6 +267,7 @@ def step(
         throttle_integral=thr_i,
         held_altitude_m=held,
         held_heading_rad=held_heading,
+        load_factor_cmd_g=n_cmd,
         last=cmd,
     )
     return new_state, cmd

@@ -143,6 +143,7 @@ class Manoeuvre:
     aircraft: str
     segments: tuple[Segment, ...]
     start: str = "cruise"  # "cruise" (trimmed level flight) or "runway" (at rest, ground trim)
+    duration_s: float | None = None  # default flight duration; None: the sum of the segments'
 
     def __post_init__(self) -> None:
         if self.start not in ("cruise", "runway"):
@@ -151,9 +152,9 @@ class Manoeuvre:
             raise ValueError(f"Manoeuvre {self.name!r} has no segments")
 
     @property
-    def duration_s(self) -> float:
-        """Default duration: the sum of the segments' durations."""
-        return sum(s.duration_s for s in self.segments)
+    def default_duration_s(self) -> float:
+        """How long ``fly NAME`` flies without ``--duration``."""
+        return self.duration_s if self.duration_s is not None else sum(s.duration_s for s in self.segments)
 
 
 MANOEUVRES: dict[str, Manoeuvre] = {
@@ -164,6 +165,7 @@ MANOEUVRES: dict[str, Manoeuvre] = {
             "from rest on the runway: full throttle, rotate at rotation speed, climb out wings level",
             "c172x",
             start="runway",
+            duration_s=35.0,
             segments=(
                 Segment(40.0, "ground roll", throttle=1.0, elevator=0.0, until_rotate_speed=True),
                 Segment(3.0, "rotate", throttle=1.0, pitch_rad=deg(8.0)),
@@ -187,9 +189,9 @@ MANOEUVRES: dict[str, Manoeuvre] = {
             "c172x",
             segments=(
                 Segment(3.0, "level"),
-                Segment(2.5, "pull", load_factor_g=2.5),
-                Segment(3.0, "push over", pitch_rad=0.0),
-                Segment(6.5, "level off", climb_rate_mps=0.0),
+                Segment(2.0, "pull", load_factor_g=2.5),
+                Segment(2.5, "push over", load_factor_g=0.5),
+                Segment(7.5, "level off", climb_rate_mps=0.0),
             ),
         ),
         Manoeuvre(
@@ -226,14 +228,15 @@ MANOEUVRES: dict[str, Manoeuvre] = {
         ),
         Manoeuvre(
             "loop",
-            "full throttle, 4 g pull through a 360-degree inside loop, then level off",
+            "full throttle, 5 g pull through a 360-degree inside loop, then level off",
             "f16",
             segments=(
                 Segment(2.0, "level", throttle=1.0),
-                Segment(20.0, "pull", throttle=1.0, load_factor_g=4.0, freeze_aileron=True, until_pitched_rad=deg(330.0)),
+                Segment(30.0, "pull", throttle=1.0, load_factor_g=5.0, freeze_aileron=True, until_pitched_rad=deg(350.0)),
                 Segment(3.0, "recover", throttle=1.0, pitch_rad=0.0),
                 Segment(5.0, "level off", throttle=1.0, climb_rate_mps=0.0),
             ),
+            duration_s=38.0,
         ),
         Manoeuvre(
             "approach",
@@ -349,7 +352,7 @@ def make_manoeuvre_source(
         return p(flight, dt_s)
 
     src = JSBSimSource.aircraft(
-        ac, conditions, pilot=pilot, duration_s=duration_s or m.duration_s, sample_rate_hz=rate_hz, root_dir=root_dir
+        ac, conditions, pilot=pilot, duration_s=duration_s or m.default_duration_s, sample_rate_hz=rate_hz, root_dir=root_dir
     )
     src.description = f"{name} ({m.description}); {src.description}"
     src.manoeuvre = m

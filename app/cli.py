@@ -14,6 +14,7 @@ import sys
 #: sub-command name -> module implementing it
 COMMANDS: dict[str, str] = {
     "cue": "app.commands.cue",
+    "fly": "app.commands.fly",
 }
 
 

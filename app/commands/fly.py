@@ -1,0 +1,222 @@
+"""``polarstar fly [NAME|script.xml]``: fly a JSBSim manoeuvre (or a JSBSim script) through the cueing.
+
+Headless (``--no-view``) flies as fast as possible and writes the per-tick cue CSV (``-o``);
+otherwise it flies in real time with the dashboard. ``--list`` lists the manoeuvres.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from typing import Callable
+
+from app.commands.common import add_cueing_arguments, params_from_args
+
+HELP = "fly a JSBSim manoeuvre or script through the cueing (headless to a cue CSV, or live)"
+
+#: headless runs longer than this (sim seconds) print progress
+PROGRESS_MIN_S = 20.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "manoeuvre", nargs="?", default=None, metavar="NAME|script.xml", help="manoeuvre name (see --list; default steady-turn) or a JSBSim script XML"
+    )
+    parser.add_argument("--list", action="store_true", help="list the manoeuvres and exit")
+    parser.add_argument("--no-view", action="store_true", help="headless: fly as fast as possible, no dashboard")
+    parser.add_argument("-o", "--output", metavar="OUT.csv", default=None, help="write the per-tick cue CSV here")
+    parser.add_argument("--aircraft", default=None, help="JSBSim aircraft (default: the manoeuvre's, e.g. c172x, f16, 737)")
+    parser.add_argument("--duration", type=float, default=None, metavar="S", help="flight duration in sim seconds (default: the manoeuvre's)")
+    parser.add_argument("--rate-hz", type=float, default=30.0, help="source sample rate in Hz (JSBSim itself runs at 120 Hz; default 30)")
+    add_cueing_arguments(parser)
+
+
+def list_manoeuvres() -> str:
+    from aircraft.manoeuvres import MANOEUVRES
+
+    width = max(len(n) for n in MANOEUVRES)
+    lines = [
+        f"{m.name:<{width}}  {m.aircraft:<6} {m.default_duration_s:5.0f} s  {m.description}" for m in MANOEUVRES.values()
+    ]
+    lines.append("A JSBSim script XML runs too: polarstar fly path/to/script.xml")
+    return "\n".join(lines)
+
+
+def make_source_factory(name: str | None, aircraft: str | None = None, duration_s: float | None = None, rate_hz: float = 30.0) -> Callable:
+    """A function building a fresh :class:`~aircraft.jsbsim_source.JSBSimSource` for ``name`` (a
+    manoeuvre or a script path); called once to check it, again for each (re)start of a live run.
+    Raises :class:`~app.cli.UsageError` with one line for anything the user can fix."""
+    from aircraft.jsbsim_source import JSBSimError, JSBSimSource
+    from aircraft.manoeuvres import DEFAULT_MANOEUVRE, MANOEUVRES, make_manoeuvre_source
+    from app.cli import UsageError
+
+    name = name or DEFAULT_MANOEUVRE
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
+        raise UsageError(f"--duration must be a positive number of seconds, got {duration_s!r}")
+    if not (math.isfinite(rate_hz) and 0 < rate_hz <= 120):
+        raise UsageError(f"--rate-hz must be in (0, 120] (JSBSim runs at 120 Hz), got {rate_hz!r}")
+    is_script = name.lower().endswith(".xml")
+    if not is_script and name not in MANOEUVRES:
+        raise UsageError(f"unknown manoeuvre {name!r}; known: {', '.join(MANOEUVRES)} (or a JSBSim script .xml)")
+    if is_script and aircraft:
+        raise UsageError("--aircraft does not apply to a JSBSim script (the script names its aircraft)")
+
+    def factory():
+        try:
+            if is_script:
+                return JSBSimSource.script(name, duration_s=duration_s, sample_rate_hz=rate_hz)
+            return make_manoeuvre_source(name, aircraft, rate_hz=rate_hz, duration_s=duration_s)
+        except (JSBSimError, ValueError) as exc:
+            raise UsageError(str(exc)) from None
+
+    return factory
+
+
+class _Summary:
+    """Peaks over a run: cab angles and rates against their bounds, motor speeds, reference cues."""
+
+    def __init__(self, params) -> None:
+        self.params = params
+        self.cab = [0.0] * 3
+        self.rate = [0.0] * 3
+        self.accel = [0.0] * 3
+        self.motor_speed = [0.0] * 3
+        self.ref_f = [0.0] * 3
+        self.ref_w = [0.0] * 3
+        self.limited = 0
+        self.stale = 0
+        self.ticks = 0
+
+    def add(self, f) -> None:
+        self.ticks += 1
+        for a in range(3):
+            self.cab[a] = max(self.cab[a], abs(f.cab_rad[a]))
+            self.rate[a] = max(self.rate[a], abs(f.cab_rate_radps[a]))
+            self.accel[a] = max(self.accel[a], abs(f.cab_accel_radps2[a]))
+            self.motor_speed[a] = max(self.motor_speed[a], abs(f.motor_speed_radps[a]))
+            self.ref_f[a] = max(self.ref_f[a], abs(f.ref_specific_force_mps2[a]))
+            self.ref_w[a] = max(self.ref_w[a], abs(f.ref_omega_radps[a]))
+        if any(f.limit_active):
+            self.limited += 1
+        if f.stale:
+            self.stale += 1
+
+    def lines(self) -> list[str]:
+        p, d = self.params, math.degrees
+        axes = ("yaw", "pitch", "roll")
+        use = ", ".join(
+            f"{ax} {d(self.cab[a]):.1f} deg ({100 * self.cab[a] / p.angle_bounds_rad[a]:.0f} %), "
+            f"{d(self.rate[a]):.0f} deg/s ({100 * self.rate[a] / p.rate_bounds_radps[a]:.0f} %)"
+            for a, ax in enumerate(axes)
+        )
+        return [
+            "aircraft peaks: |f| x {:.2f} y {:.2f} z {:.2f} m/s^2, |p q r| {:.0f} {:.0f} {:.0f} deg/s".format(
+                *self.ref_f, *(d(w) for w in self.ref_w)
+            ),
+            f"cab peaks (share of the platform bound): {use}",
+            "motor speed peaks: m1 {:.0f}, m2 {:.0f}, m3 {:.0f} deg/s; a platform limit shaped {:.0f} % of the ticks; {} stale ticks".format(
+                *(d(w) for w in self.motor_speed), 100 * self.limited / max(self.ticks, 1), self.stale
+            ),
+        ]
+
+
+def fly_headless(source, params, *, on_frame: Callable | None = None, progress: Callable[[float, float | None], None] | None = None):
+    """Fly ``source`` through the cueing pipeline tick by tick, as fast as possible.
+
+    Ticks every ``params.dt_s`` from sim time 0; each sample is delivered at the first tick at or
+    after its timestamp (as :func:`cueing.pipeline.simulate`). Runs to the source's duration (after a
+    divergence the cab fades home on the stale feed) or, for an open-ended script, until it ends.
+    Returns ``(state, n_ticks)``.
+    """
+    from cueing.pipeline import design, initial_state, step
+
+    coeffs = design(params)
+    state = initial_state(params)
+    dt = params.dt_s
+    t_end = source.duration_s
+    pending: list = []
+    k = 0
+    while True:
+        t = k * dt
+        if t_end is not None and t > t_end + 1e-9:
+            break
+        if not source.finished:
+            pending.extend(source.advance_to(t))
+        elif t_end is None and not pending:
+            break
+        j = 0
+        while j < len(pending) and pending[j].t_s <= t + 1e-9:
+            j += 1
+        due, pending = pending[:j], pending[j:]
+        state, frame = step(params, state, t, due, coeffs)
+        if on_frame is not None:
+            on_frame(frame)
+        if progress is not None and k % 100 == 0:
+            progress(t, t_end)
+        k += 1
+    return state, k
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.cli import UsageError
+
+    if args.list:
+        print(list_manoeuvres())
+        return 0
+    params = params_from_args(args)
+    factory = make_source_factory(args.manoeuvre, args.aircraft, args.duration, args.rate_hz)
+    if not args.no_view:
+        raise UsageError("the live dashboard is not available yet; fly headless with --no-view (and -o OUT.csv)")
+
+    source = factory()
+    summary = _Summary(params)
+    writer = None
+    if args.output:
+        from app.cuecsv import CueCsvError, FrameCsvWriter
+
+        try:
+            writer = FrameCsvWriter(args.output)
+        except (CueCsvError, OSError) as exc:
+            source.close()
+            raise UsageError(f"cannot write {args.output}: {exc}") from None
+
+    def on_frame(f) -> None:
+        summary.add(f)
+        if writer is not None:
+            writer.write(f)
+
+    started = time.perf_counter()
+    last_print = [started]
+    long_run = source.duration_s is None or source.duration_s >= PROGRESS_MIN_S
+
+    def progress(t_s: float, t_end: float | None) -> None:
+        now = time.perf_counter()
+        if long_run and t_s > 0 and now - last_print[0] >= 1.0:
+            last_print[0] = now
+            total = f"/{t_end:.0f}" if t_end is not None else ""
+            print(f"  t = {t_s:.0f}{total} s sim ({t_s / (now - started):.0f}x real time)", file=sys.stderr)
+
+    print(f"flying {source.description}", file=sys.stderr)
+    try:
+        state, n_ticks = fly_headless(source, params, on_frame=on_frame, progress=progress)
+    finally:
+        if writer is not None:
+            writer.close()
+        source.close()
+    elapsed = time.perf_counter() - started
+    span = (n_ticks - 1) * params.dt_s
+    rate = span / elapsed if elapsed > 0 else float("inf")
+    out = f" -> {args.output}" if args.output else ""
+    print(
+        f"{params.algorithm}: {n_ticks} ticks ({span:.1f} s sim) in {elapsed:.2f} s ({rate:.0f}x real time){out}; "
+        f"{source.samples_emitted} samples at {source.sample_rate_hz:g} Hz, {source.rejected_samples} rejected",
+        file=sys.stderr,
+    )
+    for line in summary.lines():
+        print(line, file=sys.stderr)
+    if source.diverged:
+        print(f"polarstar fly: the flight model {source.status}; the cab faded home on the stale feed", file=sys.stderr)
+        return 1
+    return 0
