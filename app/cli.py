@@ -15,11 +15,12 @@ import sys
 COMMANDS: dict[str, str] = {
     "cue": "app.commands.cue",
     "fly": "app.commands.fly",
+    "connect": "app.commands.connect",
+    "replay": "app.commands.replay",
 }
 
 
-class UsageError(Exception):
-    """A problem with the user's input: printed as one line, exit status 2."""
+from app.errors import UsageError  # noqa: E402  (re-exported: ``from app.cli import UsageError``)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,4 +51,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from app.cli import main as _main  # the module's own identity, not __main__'s
+
+    sys.exit(_main())

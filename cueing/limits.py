@@ -2,13 +2,11 @@
 
 One axis, one tick. The commanded motion is a discrete double integrator on the XYZ angle:
 ``v1 = (x1 - x) / T`` and ``a = (v1 - v) / T``. Besides ``|x1| <= B``, ``|v1| <= V`` and
-``|a| <= A``, the new state must be *stoppable*: braking at ``A`` from ``v1`` must end inside the
-bound. The discrete braking distance from ``v1`` is at most ``v1^2 / (2A) - v1 T / 2 + A T^2 / 8``
-beyond ``x1 = x + v1 T``, so the allowed velocity toward ``+B`` is
-
-    v1 <= A ( -T/2 + sqrt(T^2/4 + 2 (B - x - A T^2 / 8) / A) )
-
-(and symmetrically toward ``-B``). From a stoppable state this interval always meets the
+``|a| <= A``, the new state must be *stoppable*: braking at ``A`` from ``v1`` (speeds
+``v1 - A T, v1 - 2 A T, ...``) must end inside the bound, i.e. ``v1 T + T sum_j (v1 - j A T)^+ <= B - x``;
+:func:`stoppable_speed` solves that exactly (about ``sqrt(2 A (B - |x|))`` far from the bound,
+and exactly the step onto the bound next to it). Braking at ``A`` keeps it true on the next tick,
+so it is recursively feasible. From a stoppable state this interval always meets the
 acceleration interval, so the bounds stay feasible; if it does not (a bound was lowered under
 the cab, or the state came from outside), the axis brakes toward the bound at ``A`` and the
 status says ``"recover"``.
@@ -27,13 +25,14 @@ LIMIT_RECOVER = "recover"
 
 
 def stoppable_speed(distance_rad: float, accel_bound: float, dt_s: float) -> float:
-    """Largest speed toward a bound ``distance_rad`` away that can still stop in time (may be < 0)."""
-    margin = distance_rad - accel_bound * dt_s * dt_s / 8.0
-    half = 0.5 * dt_s
-    rad = half * half + 2.0 * margin / accel_bound
-    if rad < 0.0:
-        return -math.sqrt(-rad) * accel_bound - accel_bound * half
-    return accel_bound * (math.sqrt(rad) - half)
+    """Largest speed ``v1`` toward a bound ``distance_rad`` away after which braking at
+    ``accel_bound`` (``v1 - A T, v1 - 2 A T, ...``) stops inside it: the exact discrete solution
+    of ``v1 T + T sum_j (v1 - j A T)^+ = distance`` (negative when already beyond the bound)."""
+    if distance_rad <= 0.0:
+        return distance_rad / dt_s
+    aT2 = accel_bound * dt_s * dt_s
+    n = math.floor((math.sqrt(1.0 + 8.0 * distance_rad / aT2) - 1.0) / 2.0)
+    return distance_rad / (dt_s * (n + 1)) + 0.5 * accel_bound * dt_s * n
 
 
 def limit_axis(target: float, x: float, v: float, angle_bound: float, rate_bound: float, accel_bound: float, dt_s: float) -> tuple[float, float, float, str]:
@@ -53,7 +52,9 @@ def limit_axis(target: float, x: float, v: float, angle_bound: float, rate_bound
         lo, why_lo = acc_lo, LIMIT_ACCEL
     if brake_lo > lo:
         lo, why_lo = brake_lo, LIMIT_BRAKE
-    if lo <= hi:
+    if lo <= hi + 1e-12:  # (equal up to rounding when braking exactly at A)
+        if hi < lo:
+            hi = lo
         if want > hi:
             v1, why = hi, why_hi
         elif want < lo:

@@ -39,6 +39,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "roll_accel_bound_radps2": (_D(10), _D(3600)),
     "software_bound_fraction": (0.5, 1.0),
     "tilt_rate_limit_radps": (_D(0.1), _D(30)),
+    "tilt_accel_limit_radps2": (0.01, 20.0),
     "yaw_indifference_radps": (_D(0.1), _D(20)),
     "sf_highpass_radps": (0.05, 50.0),
     "sf_highpass_damping": (0.2, 3.0),
@@ -51,6 +52,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "onset_decay_ke": (0.0, 100.0),
     "onset_washout_radps": (0.1, 50.0),
     "onset_washout_damping": (0.2, 3.0),
+    "onset_envelope_s": (0.0, 10.0),
     "stale_timeout_s": (0.02, 10.0),
     "awf_epsilon_rad": (0.0, _D(1)),
 }
@@ -86,6 +88,8 @@ class CueingParams:
     roll_accel_bound_radps2: float = _D(300)
     software_bound_fraction: float = 0.9
     tilt_rate_limit_radps: float = _D(3)
+    # the tilt's own tangential cue l * alpha stays under the 0.17 m/s^2 specific-force threshold
+    tilt_accel_limit_radps2: float = 0.17 / 0.55
     yaw_indifference_radps: float = _D(2.6)
     sf_highpass_radps: float = 2.5
     sf_highpass_damping: float = 1.0
@@ -94,10 +98,12 @@ class CueingParams:
     rot_highpass_pitch_roll_radps: float = 1.0
     rot_highpass_yaw_radps: float = 0.5
     tilt_scale: float = 0.6
-    onset_gain_kp: float = 2.0
+    onset_gain_kp: float = 30.0
     onset_decay_ke: float = 4.0
-    onset_washout_radps: float = 6.0
+    onset_washout_radps: float = 3.0
     onset_washout_damping: float = 1.0
+    # the onset weight follows |f_hp| held with this decay (damped mode; 0 = the paper's raw |f_hp|)
+    onset_envelope_s: float = 1.0
     stale_timeout_s: float = 0.5
     awf_epsilon_rad: float = _D(0.05)
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Iterable, Sequence
+from typing import Iterable, Iterator, Sequence
 
 from kinematics.head import G_MPS2, head_cues
 from kinematics.polarstar import MotorState, continuous_inverse_step
@@ -67,8 +67,10 @@ class PipelineState:
     filters: tuple = (Z0,) * 7
     filters_primed: bool = False
     tilt_rad: tuple[float, float] = (0.0, 0.0)  # pitch, roll
+    tilt_rate_radps: tuple[float, float] = (0.0, 0.0)
     rot_rad: tuple[float, float] = (0.0, 0.0)  # pitch, roll rotational channel
     onset: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # e_pitch, de_pitch, e_roll, de_roll
+    onset_envelope: tuple[float, float] = (0.0, 0.0)  # held |f_x,hp|, |f_y,hp| (damped onset)
     angles: tuple[float, float, float] = (0.0, 0.0, 0.0)  # yaw, pitch, roll
     rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
     prev_angles: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -119,21 +121,28 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
     filters = state.filters
     primed = state.filters_primed
     tilt_p, tilt_r = state.tilt_rad
+    vtilt_p, vtilt_r = state.tilt_rate_radps
+    tilt_bound = params.software_bound_fraction * min(params.pitch_bound_rad, params.roll_bound_rad)
     rot_p, rot_r = state.rot_rad
     e_p, de_p, e_r, de_r = state.onset
+    env_x, env_y = state.onset_envelope
     cases = (1, 1, 1)
 
     if stale:
-        # fade home at the indifference rates; forget the filters (restart clean on return)
+        # fade home at the indifference rates: the tilt through its own (rate- and
+        # acceleration-limited) channel, the rotational channel at the tilt-rate limit; forget
+        # the filters (they restart in steady state on the first sample back)
         if ref is None:
             ref = (t_s, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
-        tr = params.tilt_rate_limit_radps
+        tr, ta = params.tilt_rate_limit_radps, params.tilt_accel_limit_radps2
+        tilt_p, vtilt_p, _, _ = limit_axis(0.0, tilt_p, vtilt_p, tilt_bound, tr, ta, dt)
+        tilt_r, vtilt_r, _, _ = limit_axis(0.0, tilt_r, vtilt_r, tilt_bound, tr, ta, dt)
+        rot_p = _fade(rot_p, tr, dt)
+        rot_r = _fade(rot_r, tr, dt)
         tgt_yaw = _fade(yaw_k, params.yaw_indifference_radps, dt)
-        tgt_pitch = _fade(pitch_k, tr, dt)
-        tgt_roll = _fade(roll_k, tr, dt)
-        # keep the channel states consistent with the cab, so re-engaging starts from here
-        tilt_p, tilt_r, rot_p, rot_r = tgt_pitch, tgt_roll, 0.0, 0.0
-        e_p = de_p = e_r = de_r = 0.0
+        tgt_pitch = rot_p + tilt_p
+        tgt_roll = rot_r + tilt_r
+        e_p = de_p = e_r = de_r = env_x = env_y = 0.0
         primed = False
     else:
         _, fx, fy, fz, p, q, r = ref
@@ -170,18 +179,17 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
         z_hr = (yb.b1 * r - yb.a1 * hp_r + z[6][1], 0.0)
         filters = (z_hfx, z_hfy, z_lfx, z_lfy, z_hp, z_hq, z_hr)
 
-        # --- tilt coordination, rate-limited to the tilt-rate threshold ---
+        # --- tilt coordination, limited to the tilt-rate threshold (and an acceleration that
+        # keeps the tilt's own tangential cue below the specific-force threshold) ---
         ks = params.tilt_scale
-        smax = math.sin(params.software_bound_fraction * min(params.pitch_bound_rad, params.roll_bound_rad))
+        smax = math.sin(tilt_bound)
         sp = ks * lp_fx / G_MPS2
         sr = ks * lp_fy / G_MPS2
         want_tp = math.asin(smax if sp > smax else (-smax if sp < -smax else sp))
         want_tr = -math.asin(smax if sr > smax else (-smax if sr < -smax else sr))
-        tstep = params.tilt_rate_limit_radps * dt
-        d = want_tp - tilt_p
-        tilt_p += tstep if d > tstep else (-tstep if d < -tstep else d)
-        d = want_tr - tilt_r
-        tilt_r += tstep if d > tstep else (-tstep if d < -tstep else d)
+        tr, ta = params.tilt_rate_limit_radps, params.tilt_accel_limit_radps2
+        tilt_p, vtilt_p, _, _ = limit_axis(want_tp, tilt_p, vtilt_p, tilt_bound, tr, ta, dt)
+        tilt_r, vtilt_r, _, _ = limit_axis(want_tr, tilt_r, vtilt_r, tilt_bound, tr, ta, dt)
 
         # --- rotational channel ---
         rot_p += hp_q * dt
@@ -199,14 +207,22 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
         # --- ROMA (classical: W = 0) ---
         if params.algorithm == "roma":
             kp, ke = params.onset_gain_kp, params.onset_decay_ke
-            w_pitch = adaptive_weight(kp, ke, hp_fx, pitch_k)
-            w_roll = adaptive_weight(kp, ke, hp_fy, roll_k)
             if params.onset_mode == "paper":
+                w_pitch = adaptive_weight(kp, ke, hp_fx, pitch_k)
+                w_roll = adaptive_weight(kp, ke, hp_fy, roll_k)
                 _, pitch_km1, roll_km1 = state.prev_angles
                 c_pitch = paper_onset_pitch(pitch_k, pitch_km1, hp_fx, dt, l)
                 c_roll = paper_onset_roll(roll_k, roll_km1, hp_fy, dt, l)
             else:
-                # damped onset: e'' = -+f_hp / l - 2 zeta w e' - w^2 e (semi-implicit Euler)
+                # damped onset: e'' = -+f_hp / l - 2 zeta w e' - w^2 e (semi-implicit Euler); the
+                # weight follows the held envelope of |f_hp|, so the excursion e returns through
+                # its own damped dynamics instead of being dropped when f_hp crosses zero
+                tau = params.onset_envelope_s
+                decay = math.exp(-dt / tau) if tau > 0 else 0.0
+                env_x = max(abs(hp_fx), env_x * decay)
+                env_y = max(abs(hp_fy), env_y * decay)
+                w_pitch = adaptive_weight(kp, ke, env_x, pitch_k)
+                w_roll = adaptive_weight(kp, ke, env_y, roll_k)
                 wn = params.onset_washout_radps
                 zt = params.onset_washout_damping
                 de_p += dt * (-hp_fx / l - 2.0 * zt * wn * de_p - wn * wn * e_p)
@@ -257,8 +273,10 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
         filters=filters,
         filters_primed=primed,
         tilt_rad=(tilt_p, tilt_r),
+        tilt_rate_radps=(vtilt_p, vtilt_r),
         rot_rad=(rot_p, rot_r),
         onset=(e_p, de_p, e_r, de_r),
+        onset_envelope=(env_x, env_y),
         angles=(y1, p1, r1),
         rates=(vy1, vp1, vr1),
         prev_angles=state.angles,
@@ -316,6 +334,41 @@ class Pipeline:
         return frame
 
 
+def tick_times(t_start_s: float, t_end_s: float, dt_s: float) -> Iterator[float]:
+    """Tick times from ``t_start_s`` to ``t_end_s`` inclusive, on an integer-nanosecond grid
+    (so chunked runs tick at exactly the same floats as one run)."""
+    n_ticks = int(math.floor((t_end_s - t_start_s) / dt_s + 1e-9)) + 1
+    t0_ns, dt_ns = round(t_start_s * 1e9), round(dt_s * 1e9)
+    for k in range(n_ticks):
+        yield (t0_ns + k * dt_ns) / 1e9
+
+
+def iter_ticks(
+    params: CueingParams,
+    samples: Sequence[MotionSample],
+    state: PipelineState | None = None,
+    t_start_s: float | None = None,
+    t_end_s: float | None = None,
+) -> Iterator[tuple[PipelineState, CueFrame]]:
+    """The offline run as a stream of ``(state, frame)``: ticks every ``dt_s`` from ``t_start_s``
+    (default: the first sample's time) to ``t_end_s`` (default: the last sample's time); each
+    sample is delivered at the first tick at or after its timestamp."""
+    coeffs = design(params)
+    st = state or initial_state(params)
+    if not samples and t_start_s is None:
+        return
+    t0 = samples[0].t_s if t_start_s is None else t_start_s
+    t_end = t_end_s if t_end_s is not None else (samples[-1].t_s if samples else t0)
+    i, n = 0, len(samples)
+    for t in tick_times(t0, t_end, params.dt_s):
+        j = i
+        while j < n and samples[j].t_s <= t + 1e-9:
+            j += 1
+        st, frame = step(params, st, t, samples[i:j], coeffs)
+        i = j
+        yield st, frame
+
+
 def simulate(
     params: CueingParams,
     samples: Iterable[MotionSample],
@@ -324,30 +377,14 @@ def simulate(
     t_start_s: float | None = None,
     t_end_s: float | None = None,
 ) -> tuple[PipelineState, list[CueFrame]]:
-    """Offline run: ticks every ``dt_s`` from ``t_start_s`` (default: the first sample's time) to
-    ``t_end_s`` (default: the last sample's time); each sample is delivered at the first tick at or
-    after its timestamp. Samples must be in time order (out-of-order ones are rejected, counted).
+    """Offline run (see :func:`iter_ticks`), collected. Samples must be in time order
+    (out-of-order ones are rejected and counted).
 
-    Chunking: ``simulate(p, a + b)`` equals ``simulate(p, b, state=s1, t_start_s=<next tick>)`` after
-    ``s1, _ = simulate(p, a, t_end_s=...)`` when the chunk boundary falls on the tick grid.
+    Chunking: ``simulate(p, a + b)`` equals ``simulate(p, b, state=s1, t_start_s=<next tick>)``
+    after ``s1, _ = simulate(p, a, t_end_s=<last tick of a>)``, bit for bit.
     """
-    samples = list(samples)
-    coeffs = design(params)
     st = state or initial_state(params)
     frames: list[CueFrame] = []
-    if not samples and t_start_s is None:
-        return st, frames
-    t0 = samples[0].t_s if t_start_s is None else t_start_s
-    t_end = t_end_s if t_end_s is not None else (samples[-1].t_s if samples else t0)
-    dt = params.dt_s
-    n_ticks = int(math.floor((t_end - t0) / dt + 1e-9)) + 1
-    i, n = 0, len(samples)
-    for k in range(n_ticks):
-        t = t0 + k * dt
-        j = i
-        while j < n and samples[j].t_s <= t + 1e-9:
-            j += 1
-        st, frame = step(params, st, t, samples[i:j], coeffs)
+    for st, frame in iter_ticks(params, list(samples), st, t_start_s, t_end_s):
         frames.append(frame)
-        i = j
     return st, frames

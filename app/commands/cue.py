@@ -20,7 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from app.cli import UsageError
-    from cueing.pipeline import design, initial_state, step
+    from cueing.pipeline import initial_state, iter_ticks
 
     params = params_from_args(args)
     try:
@@ -29,30 +29,20 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     samples = data.samples
     started = time.perf_counter()
-    coeffs = design(params)
-    state = initial_state(params)
-    dt = params.dt_s
     t0, t_end = samples[0].t_s, samples[-1].t_s
-    n_ticks = int((t_end - t0) / dt + 1e-9) + 1
-    i, n = 0, len(samples)
+    state = initial_state(params)
+    n_ticks = 0
     peak = [0.0, 0.0, 0.0]
     try:
         writer = FrameCsvWriter(args.output)
     except CueCsvError as exc:
         raise UsageError(str(exc)) from None
     with writer:
-        for k in range(n_ticks):
-            t = t0 + k * dt
-            j = i
-            while j < n and samples[j].t_s <= t + 1e-9:
-                j += 1
-            state, frame = step(params, state, t, samples[i:j], coeffs)
-            i = j
+        for state, frame in iter_ticks(params, samples, state):
             writer.write(frame)
-            for a in range(3):
-                v = abs(frame.cab_rad[a])
-                if v > peak[a]:
-                    peak[a] = v
+            n_ticks += 1
+            y, p, r = frame.cab_rad
+            peak = [max(peak[0], abs(y)), max(peak[1], abs(p)), max(peak[2], abs(r))]
     elapsed = time.perf_counter() - started
     span = t_end - t0
     print(f"{args.input}: {data.summary()}; {state.resampler.rejected} rejected by the resampler", file=sys.stderr)

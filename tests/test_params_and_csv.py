@@ -1,0 +1,136 @@
+"""Parameters (validation, TOML) and the cue CSV / ``polarstar cue`` command, bad input included."""
+
+import math
+import subprocess
+import sys
+
+import pytest
+
+from app.cli import main
+from app.cuecsv import OUTPUT_COLUMNS, read_cue_csv, read_output_csv
+from cueing.params import DEFAULT_PARAMS, CueingParams, ParamsError, load_params
+
+
+def test_defaults_are_the_design_defaults():
+    p = DEFAULT_PARAMS
+    assert p.dt_s == 0.01 and p.head_offset_m == 0.55
+    assert p.pitch_bound_rad == pytest.approx(math.radians(30)) and p.yaw_bound_rad == pytest.approx(math.radians(120))
+    assert p.tilt_rate_limit_radps == pytest.approx(math.radians(3))
+    assert p.yaw_indifference_radps == pytest.approx(math.radians(2.6))
+
+
+def test_out_of_range_values_name_the_field():
+    with pytest.raises(ParamsError, match="pitch_bound_rad"):
+        CueingParams(pitch_bound_rad=3.0)
+    with pytest.raises(ParamsError, match="algorithm"):
+        CueingParams(algorithm="magic")
+    with pytest.raises(ParamsError, match="head_offset_m"):
+        DEFAULT_PARAMS.replace(head_offset_m=float("nan"))
+    with pytest.raises(ParamsError, match="bogus"):
+        DEFAULT_PARAMS.replace(bogus=1)
+
+
+def test_toml_accepts_si_names_and_degree_aliases(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text('algorithm = "classical"\npitch_bound_deg = 20\nhead_offset_m = 0.6\n')
+    p = load_params(f)
+    assert p.algorithm == "classical" and p.pitch_bound_rad == pytest.approx(math.radians(20)) and p.head_offset_m == 0.6
+
+
+@pytest.mark.parametrize(
+    "text, key",
+    [("nonsense_key = 1\n", "nonsense_key"), ("roll_bound_deg = 90\n", "roll_bound_rad"), ("tilt_scale = 'x'\n", "tilt_scale"), ("[x]\na=1\n", "x")],
+)
+def test_toml_rejects_unknown_keys_and_bad_values_naming_the_key(tmp_path, text, key):
+    f = tmp_path / "c.toml"
+    f.write_text(text)
+    with pytest.raises(ParamsError, match=key):
+        load_params(f)
+
+
+def write(path, text):
+    path.write_text(text)
+    return path
+
+
+def test_cue_command_writes_the_design_columns_on_the_10ms_grid(tmp_path):
+    rows = ["t,p,q,r,fx,fy,fz"] + [f"{k / 30},0,0,0,{2.0 if k > 30 else 0.0},0,-9.80665" for k in range(300)]
+    src = write(tmp_path / "in.csv", "\n".join(rows) + "\n")
+    out = tmp_path / "out.csv"
+    assert main(["cue", str(src), "-o", str(out), "--algorithm", "classical"]) == 0
+    cols = read_output_csv(out)
+    assert tuple(cols)[: len(OUTPUT_COLUMNS)] == OUTPUT_COLUMNS
+    t = cols["t"]
+    assert t[1] - t[0] == pytest.approx(0.01)
+    assert cols["pitch"][-1] > 0  # sustained surge tilts nose up
+
+
+def test_cue_output_floats_read_back_exactly(tmp_path):
+    rows = ["t,p,q,r,fx,fy,fz"] + [f"{k / 30},{0.1 * math.sin(k / 9)},0,0,{math.sin(k / 7)},0,-9.80665" for k in range(90)]
+    src = write(tmp_path / "in.csv", "\n".join(rows) + "\n")
+    out = tmp_path / "out.csv"
+    assert main(["cue", str(src), "-o", str(out)]) == 0
+    from cueing.pipeline import simulate
+
+    _, frames = simulate(DEFAULT_PARAMS, read_cue_csv(src).samples)
+    cols = read_output_csv(out)
+    assert list(cols["roll"]) == [f.cab_rad[2] for f in frames]
+    assert list(cols["cab_fx"]) == [f.cab_specific_force_mps2[0] for f in frames]
+
+
+def test_bad_rows_are_rejected_counted_and_the_run_goes_on(tmp_path):
+    rows = ["t,p,q,r,fx,fy,fz", "0,0,0,0,0,0,-9.8", "0.1,nan,0,0,0,0,-9.8", "0.2,0,0,0,1e9,0,-9.8", "0.25,0,0,0,0,0,-9.8", "0.15,0,0,0,0,0,-9.8", "0.3,0,0,0,x,0,-9.8", "0.4,0,0,0,inf,0,-9.8", "0.5,0,0,0,0,0,-9.8"]
+    src = write(tmp_path / "in.csv", "\n".join(rows) + "\n")
+    data = read_cue_csv(src)
+    assert len(data.samples) == 3 and data.rejected == 5
+    assert data.reasons == {"NaN/Inf": 2, "absurd magnitude": 1, "time not advancing": 1, "not numbers": 1}
+
+
+@pytest.mark.parametrize(
+    "content, needle",
+    [(None, "no such file"), ("", "empty"), ("t,p,q\n1,2,3\n", "missing column"), (b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe", "not a CSV")],
+)
+def test_bad_files_exit_2_with_one_line_and_no_traceback(tmp_path, content, needle):
+    src = tmp_path / "in.csv"
+    if isinstance(content, bytes):
+        src.write_bytes(content)
+    elif content is not None:
+        src.write_text(content)
+    r = subprocess.run([sys.executable, "-m", "app", "cue", str(src), "-o", str(tmp_path / "o.csv")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert needle in r.stderr
+    assert "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_bad_config_file_exits_2_naming_the_key(tmp_path):
+    src = write(tmp_path / "in.csv", "t,p,q,r,fx,fy,fz\n0,0,0,0,0,0,-9.8\n1,0,0,0,0,0,-9.8\n")
+    cfg = write(tmp_path / "c.toml", "pitch_bound_deg = 500\n")
+    r = subprocess.run([sys.executable, "-m", "app", "cue", str(src), "-o", str(tmp_path / "o.csv"), "--config", str(cfg)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "pitch_bound_rad" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_importing_the_core_loads_no_io_framework():
+    # numpy/scipy bring their own imports (scipy pulls in socket); ours must add none of these
+    code = (
+        "import sys, numpy, scipy.signal; pre = set(sys.modules); "
+        "import cueing, cueing.pipeline, cueing.roma, cueing.params, kinematics; "
+        "print([m for m in ('jsbsim', 'pymavlink', 'viser', 'socket', 'threading', 'asyncio') if m in sys.modules and m not in pre])"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
+
+
+def test_the_core_sources_never_read_a_clock():
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    for pkg in ("cueing", "kinematics"):
+        for f in (root / pkg).glob("*.py"):
+            tree = ast.parse(f.read_text())
+            for node in ast.walk(tree):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else ([node.module] if isinstance(node, ast.ImportFrom) else [])
+                for n in names:
+                    assert (n or "").split(".")[0] not in {"time", "datetime", "socket", "threading", "jsbsim", "pymavlink", "viser"}, f"{f.name} imports {n}"
