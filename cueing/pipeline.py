@@ -71,6 +71,7 @@ class PipelineState:
     rot_rad: tuple[float, float] = (0.0, 0.0)  # pitch, roll rotational channel
     onset: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # e_pitch, de_pitch, e_roll, de_roll
     onset_envelope: tuple[float, float] = (0.0, 0.0)  # held |f_x,hp|, |f_y,hp| (damped onset)
+    mpc: object = None  # the MPC's own state (cueing/mpc.py), None until first used
     angles: tuple[float, float, float] = (0.0, 0.0, 0.0)  # yaw, pitch, roll
     rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
     prev_angles: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -126,6 +127,7 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
     rot_p, rot_r = state.rot_rad
     e_p, de_p, e_r, de_r = state.onset
     env_x, env_y = state.onset_envelope
+    mpc = state.mpc
     cases = (1, 1, 1)
 
     if stale:
@@ -143,6 +145,7 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
         tgt_pitch = rot_p + tilt_p
         tgt_roll = rot_r + tilt_r
         e_p = de_p = e_r = de_r = env_x = env_y = 0.0
+        mpc = None
         primed = False
     else:
         _, fx, fy, fz, p, q, r = ref
@@ -235,8 +238,15 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
             w_pitch = w_roll = 0.0
             c_pitch, c_roll = b_pitch, b_roll
         tgt_yaw, case_y, _ = solve_axis_scalar(b_yaw, b_yaw, 0.0, yaw_k, params.yaw_bound_rad, params.yaw_rate_bound_radps, dt)
-        tgt_pitch, case_p, _ = solve_axis_scalar(b_pitch, c_pitch, w_pitch, pitch_k, params.pitch_bound_rad, params.pitch_rate_bound_radps, dt)
-        tgt_roll, case_r, _ = solve_axis_scalar(b_roll, c_roll, w_roll, roll_k, params.roll_bound_rad, params.roll_rate_bound_radps, dt)
+        if params.algorithm == "mpc":
+            # receding-horizon optimum on the head specific-force model (cueing/mpc.py; loaded
+            # only when selected). Its state is opaque and immutable, like every other here.
+            from .mpc import mpc_step
+
+            mpc, (tgt_pitch, tgt_roll), (case_p, case_r) = mpc_step(params, mpc, ref, state.angles, state.rates, (b_pitch, b_roll), (hp_fx, hp_fy), (lp_fx, lp_fy))
+        else:
+            tgt_pitch, case_p, _ = solve_axis_scalar(b_pitch, c_pitch, w_pitch, pitch_k, params.pitch_bound_rad, params.pitch_rate_bound_radps, dt)
+            tgt_roll, case_r, _ = solve_axis_scalar(b_roll, c_roll, w_roll, roll_k, params.roll_bound_rad, params.roll_rate_bound_radps, dt)
         cases = (case_y, case_p, case_r)
 
     # --- AWF (eqs. 55-58) against the software bounds ---
@@ -277,6 +287,7 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
         rot_rad=(rot_p, rot_r),
         onset=(e_p, de_p, e_r, de_r),
         onset_envelope=(env_x, env_y),
+        mpc=mpc,
         angles=(y1, p1, r1),
         rates=(vy1, vp1, vr1),
         prev_angles=state.angles,
