@@ -136,21 +136,25 @@ def fly_headless(source, params, *, on_frame: Callable | None = None, progress: 
     state = initial_state(params)
     dt = params.dt_s
     t_end = source.duration_s
+    lookahead_s = 0.5  # fly ahead in chunks: same samples, same delivery ticks, fewer calls
     pending: list = []
+    i = 0  # next undelivered sample in pending
     k = 0
     while True:
         t = k * dt
         if t_end is not None and t > t_end + 1e-9:
             break
-        if not source.finished:
-            pending.extend(source.advance_to(t))
-        elif t_end is None and not pending:
+        if not source.finished and (i == len(pending) or pending[-1].t_s <= t + 1e-9):
+            pending = pending[i:]
+            i = 0
+            pending.extend(source.advance_to(t + lookahead_s))
+        if source.finished and t_end is None and i == len(pending):
             break
-        j = 0
+        j = i
         while j < len(pending) and pending[j].t_s <= t + 1e-9:
             j += 1
-        due, pending = pending[:j], pending[j:]
-        state, frame = step(params, state, t, due, coeffs)
+        state, frame = step(params, state, t, pending[i:j], coeffs)
+        i = j
         if on_frame is not None:
             on_frame(frame)
         if progress is not None and k % 100 == 0:

@@ -1,0 +1,98 @@
+"""``polarstar fly``: the manoeuvre list, headless flights to the cue CSV, one-line errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.cuecsv import OUTPUT_COLUMNS, read_output_csv
+from cueing.params import DEFAULT_PARAMS
+
+
+def test_fly_list_names_every_manoeuvre_with_its_aircraft_and_a_description(capsys):
+    from aircraft.manoeuvres import MANOEUVRES
+
+    assert main(["fly", "--list"]) == 0
+    out = capsys.readouterr().out
+    for m in MANOEUVRES.values():
+        line = next(l for l in out.splitlines() if l.startswith(m.name + " "))
+        assert m.aircraft in line and m.description in line
+
+
+@pytest.mark.jsbsim
+@pytest.mark.parametrize("name, algorithm", [("pull-up", "roma"), ("aileron-roll", "classical")])
+def test_a_headless_flight_writes_the_cue_csv_within_every_platform_bound(tmp_path, monkeypatch, capsys, name, algorithm):
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "out.csv"
+    assert main(["fly", name, "--no-view", "-o", str(out), "--duration", "8", "--algorithm", algorithm]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv"]  # JSBSim left nothing behind
+    with out.open() as fh:
+        header = fh.readline().strip().split(",")
+    assert tuple(header[: len(OUTPUT_COLUMNS)]) == OUTPUT_COLUMNS
+    cols = read_output_csv(out)
+    assert len(cols["t"]) == 801 and cols["t"][-1] == pytest.approx(8.0)
+    p = DEFAULT_PARAMS
+    tol = 1e-9
+    for axis, bound, rate in (("yaw", p.yaw_bound_rad, p.yaw_rate_bound_radps), ("pitch", p.pitch_bound_rad, p.pitch_rate_bound_radps), ("roll", p.roll_bound_rad, p.roll_rate_bound_radps)):
+        assert np.all(np.abs(cols[axis]) <= bound + tol), axis
+        assert np.all(np.abs(cols[axis + "_rate"]) <= rate + tol), axis
+    assert np.all(cols["stale"] == 0)
+    # the reference is the aircraft's: the pull-up pulls 2 g or more, the roll rolls fast
+    if name == "pull-up":
+        assert -cols["ref_fz"].min() / 9.80665 >= 2.0
+    else:
+        assert math.degrees(cols["ref_p"].max()) > 100.0
+    err = capsys.readouterr().err
+    assert "real time" in err and "motor speed peaks" in err
+
+
+@pytest.mark.jsbsim
+def test_without_no_view_fly_says_in_one_line_that_the_dashboard_is_missing(capsys):
+    assert main(["fly", "steady-turn"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--no-view" in err
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["fly", "barrel", "--no-view"], "unknown manoeuvre 'barrel'"),
+        (["fly", "steady-turn", "--no-view", "--aircraft", "nosuch"], "unknown aircraft 'nosuch'"),
+        (["fly", "steady-turn", "--no-view", "--duration", "-3"], "--duration"),
+        (["fly", "missing.xml", "--no-view"], "no such script"),
+    ],
+)
+def test_user_errors_are_one_line_and_exit_2(capsys, argv, words):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err
+
+
+@pytest.mark.jsbsim
+def test_an_aircraft_that_cannot_trim_for_the_manoeuvre_is_one_line_naming_it(capsys, monkeypatch):
+    import aircraft.manoeuvres as mv
+    from aircraft.jsbsim_source import FlightConditions
+
+    slow = mv.AircraftProfile(cruise=FlightConditions(airspeed_mps=15.0))
+    monkeypatch.setitem(mv.PROFILES, "c172x", slow)
+    assert main(["fly", "steady-turn", "--no-view"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "c172x does not trim" in err and "15.0 m/s" in err
+
+
+@pytest.mark.jsbsim
+def test_the_headless_fly_delivers_samples_exactly_as_the_offline_simulate_does():
+    from aircraft.manoeuvres import make_manoeuvre_source
+    from app.commands.fly import fly_headless
+    from cueing.pipeline import simulate
+
+    with make_manoeuvre_source("pull-up", duration_s=3.0) as src:
+        samples = list(src)
+    _, expected = simulate(DEFAULT_PARAMS, samples)
+    frames = []
+    with make_manoeuvre_source("pull-up", duration_s=3.0) as src:
+        fly_headless(src, DEFAULT_PARAMS, on_frame=frames.append)
+    assert frames == expected  # bit for bit: same samples, delivered at the same ticks
