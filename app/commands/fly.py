@@ -125,8 +125,8 @@ class _Summary:
 def fly_headless(source, params, *, on_frame: Callable | None = None, progress: Callable[[float, float | None], None] | None = None):
     """Fly ``source`` through the cueing pipeline tick by tick, as fast as possible.
 
-    Ticks every ``params.dt_s`` from sim time 0; each sample is delivered at the first tick at or
-    after its timestamp (as :func:`cueing.pipeline.simulate`). Runs to the source's duration (after a
+    Ticks every ``params.dt_s`` from sim time 0 on the pipeline's nanosecond grid; each sample is
+    delivered at the first tick at or after its timestamp (exactly as :func:`cueing.pipeline.simulate`). Runs to the source's duration (after a
     divergence the cab fades home on the stale feed) or, for an open-ended script, until it ends.
     Returns ``(state, n_ticks)``.
     """
@@ -134,14 +134,14 @@ def fly_headless(source, params, *, on_frame: Callable | None = None, progress: 
 
     coeffs = design(params)
     state = initial_state(params)
-    dt = params.dt_s
+    dt_ns = round(params.dt_s * 1e9)  # the pipeline's integer-nanosecond tick grid (cueing.pipeline.tick_times)
     t_end = source.duration_s
     lookahead_s = 0.5  # fly ahead in chunks: same samples, same delivery ticks, fewer calls
     pending: list = []
     i = 0  # next undelivered sample in pending
     k = 0
     while True:
-        t = k * dt
+        t = k * dt_ns / 1e9
         if t_end is not None and t > t_end + 1e-9:
             break
         if not source.finished and (i == len(pending) or pending[-1].t_s <= t + 1e-9):
