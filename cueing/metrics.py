@@ -536,3 +536,82 @@ def perceived_error_step(
     cab_state, (cf, cw) = perception.vestibular_step(coeffs, state.cab, frame.cab_specific_force_mps2, frame.cab_omega_radps)
     err = {"fx": cf[0] - rf[0], "fy": cf[1] - rf[1], "p": cw[0] - rw[0], "q": cw[1] - rw[1], "r": cw[2] - rw[2]}
     return PerceivedErrorState(ref=ref_state, cab=cab_state), err
+
+
+# --- several algorithms side by side (comparison report) ---------------------------------------
+
+
+def comparison_markdown(results: Mapping[str, CueMetrics]) -> str:
+    """One table comparing algorithms on the same record: per cue axis, threshold-normalised RMS
+    error (raw / perceived), correlation, lag and time above threshold; then workspace and the
+    geometric-mean summaries. ``results``: algorithm name -> :class:`CueMetrics`."""
+    if not results:
+        raise ValueError("need at least one result")
+    names = list(results)
+    lines = [
+        "| axis | metric | " + " | ".join(names) + " |",
+        "| --- | --- | " + " | ".join("---" for _ in names) + " |",
+    ]
+
+    def row(axis, label, fmt, get):
+        lines.append(f"| {axis} | {label} | " + " | ".join(fmt(get(results[n])) for n in names) + " |")
+
+    for ax in CUE_AXES:
+        row(ax, "RMS / thr unit (raw)", lambda v: f"{v:.3f}", lambda m: m.raw[ax].normalised_rms_error)
+        row(ax, "RMS / thr unit (perceived)", lambda v: f"{v:.3f}", lambda m: m.perceived[ax].normalised_rms_error)
+        row(ax, "correlation (raw)", lambda v: f"{v:.3f}", lambda m: m.raw[ax].correlation)
+        row(ax, "lag s (raw)", lambda v: f"{v:.3f}", lambda m: m.raw[ax].lag_s)
+        row(ax, "peak false cue (raw)", lambda v: f"{v:.3g}", lambda m: m.raw[ax].peak_false_cue)
+        row(ax, "time above thr s (perceived)", lambda v: f"{v:.2f}", lambda m: m.perceived[ax].time_above_threshold_s)
+    for ax in CAB_AXES:
+        row(ax, "workspace used", lambda v: f"{100 * v:.0f} %", lambda m: m.workspace_usage[ax])
+    for ax in ("pitch", "roll"):
+        row(ax, "false tilt-rate time s", lambda v: f"{v:.2f}", lambda m: m.false_tilt_rate_time_s[ax])
+    row("all", "geomean RMS / thr unit (raw)", lambda v: f"{v:.3f}", lambda m: m.normalised_rms_geomean)
+    row("all", "geomean RMS / thr unit (perceived)", lambda v: f"{v:.3f}", lambda m: m.perceived_normalised_rms_geomean)
+    return "\n".join(lines)
+
+
+def plot_error_traces(traces: Mapping[str, Mapping[str, object]], png_path, *, title: str | None = None):
+    """Write a PNG of raw and perceived error traces, one row per cue axis, one curve per algorithm.
+
+    ``traces``: algorithm name -> the dict of :func:`perceived_error_traces` (needs ``t``). The
+    perception threshold of each axis is drawn as a dashed band. Returns the path written.
+    matplotlib is imported here only.
+    """
+    from pathlib import Path
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    if not traces:
+        raise ValueError("need at least one algorithm's traces")
+    fig = Figure(figsize=(12, 2.0 * len(CUE_AXES)), constrained_layout=True)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(len(CUE_AXES), 2, squeeze=False, sharex=True)
+    for i, ax_name in enumerate(CUE_AXES):
+        scale = 1.0 if ax_name in ("fx", "fy") else math.degrees(1.0)
+        unit = "m/s^2" if ax_name in ("fx", "fy") else "deg/s"
+        thr = PERCEPTION_THRESHOLDS[ax_name] * scale
+        for j, kind in enumerate(("err", "perceived_err")):
+            a = axes[i][j]
+            for alg, tr in traces.items():
+                if "t" not in tr:
+                    raise ValueError(f"traces of {alg!r} have no 't'")
+                a.plot(np.asarray(tr["t"]), np.asarray(tr[f"{kind}_{ax_name}"]) * scale, lw=0.8, label=alg)
+            a.axhline(thr, ls="--", lw=0.6, color="grey")
+            a.axhline(-thr, ls="--", lw=0.6, color="grey")
+            a.set_ylabel(f"{ax_name} ({unit})", fontsize=8)
+            a.grid(True, alpha=0.3)
+            a.tick_params(labelsize=7)
+            if i == 0:
+                a.set_title("error cab - aircraft" if kind == "err" else "perceived error (vestibular models)", fontsize=9)
+                a.legend(fontsize=7)
+    for j in range(2):
+        axes[-1][j].set_xlabel("t (s)", fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    out = Path(png_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    return out

@@ -270,3 +270,18 @@ def test_metrics_of_a_pipeline_run_are_finite_and_the_cab_stays_in_its_workspace
         assert math.isfinite(r["rmse"]) and math.isfinite(r["normalised_rms_error"])
     assert all(0.0 <= u <= 1.0 for u in m.workspace_usage.values())
     assert math.isfinite(m.normalised_rms_geomean) and m.normalised_rms_geomean > 0
+
+
+def test_the_comparison_table_has_a_column_per_algorithm_and_the_plot_is_a_png(tmp_path):
+    f, w = record(800, seed=6)
+    good = mx.cue_metrics(f, w, 0.9 * f, 0.9 * w, np.zeros((800, 3)), DT)
+    bad = mx.cue_metrics(f, w, 0.2 * f, -0.5 * w, np.zeros((800, 3)), DT)
+    md = mx.comparison_markdown({"good": good, "bad": bad})
+    assert md.splitlines()[0] == "| axis | metric | good | bad |"
+    assert good.normalised_rms_geomean < bad.normalised_rms_geomean
+    cols_good = columns(f, w, 0.9 * f, 0.9 * w, np.zeros((800, 3)))
+    cols_bad = columns(f, w, 0.2 * f, -0.5 * w, np.zeros((800, 3)))
+    out = mx.plot_error_traces(
+        {"good": mx.perceived_error_traces(cols_good), "bad": mx.perceived_error_traces(cols_bad)}, tmp_path / "err.png"
+    )
+    assert out.read_bytes()[:4] == b"\x89PNG"
