@@ -209,9 +209,15 @@ class DrainedSource:
             if isinstance(st, dict):
                 rejected = int(st.get("rejected", 0) or 0)
                 detail = ", ".join(f"{k}={v}" for k, v in st.items() if isinstance(v, (int, float, str)))
-            elif st is not None:
-                rejected = int(getattr(st, "rejected", 0) or 0)
-                detail = str(st)
+            elif st is not None:  # aircraft.mavlink_source.MavlinkStats
+                counters = getattr(st, "counters", None)
+                rejected = int(getattr(counters, "rejected_samples", getattr(st, "rejected", 0)) or 0)
+                parts = [f"autopilot {getattr(st, 'autopilot', '?')}"]
+                if getattr(st, "imu_source", None):
+                    parts.append(f"IMU {st.imu_source}")
+                if getattr(st, "last_error", None):
+                    parts.append(f"error: {st.last_error}")
+                detail = ", ".join(parts)
         return SourceStatus(self.name, self._count, rejected, self._rate.rate_hz(), False, detail)
 
     def close(self) -> None:
@@ -243,6 +249,14 @@ SourceFactory = Callable[[], Any]
 @dataclass(frozen=True)
 class SetParams:
     params: CueingParams
+
+
+@dataclass(frozen=True)
+class UpdateParams:
+    """Changes to the parameters *as they are when applied* (two quick GUI edits never undo each
+    other); an invalid change is refused, reported in the status, and leaves the parameters as they were."""
+
+    changes: dict
 
 
 @dataclass(frozen=True)
@@ -454,6 +468,14 @@ class LiveRuntime:
         if isinstance(cmd, SetParams):
             self.params = cmd.params
             self.pipeline.set_params(cmd.params)
+        elif isinstance(cmd, UpdateParams):
+            try:
+                new = self.params.replace(**cmd.changes)
+            except ValueError as exc:
+                self._set_error(f"parameters not changed: {exc}")
+                return
+            self.params = new
+            self.pipeline.set_params(new)
         elif isinstance(cmd, SetPaused):
             if self.paused and not cmd.paused and isinstance(self.source, DrainedSource):
                 self.pipeline.reset()  # a live feed kept running during the pause: re-engage from home
@@ -592,6 +614,28 @@ class LiveStats:
         )
 
 
+def _enter_realtime(priority: int, out) -> tuple | None:
+    """SCHED_FIFO for the calling thread; returns what to restore (None when refused)."""
+    import os
+
+    try:
+        old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        return old
+    except (AttributeError, OSError, ValueError) as exc:
+        print(f"polarstar: real-time priority {priority} refused ({exc}); running at normal priority", file=out)
+        return None
+
+
+def _leave_realtime(old: tuple) -> None:
+    import os
+
+    try:
+        os.sched_setscheduler(0, old[0], old[1])
+    except OSError:
+        pass
+
+
 def run_offline(source_factory: SourceFactory, params: CueingParams, n_ticks: int) -> list[CueFrame]:
     """``n_ticks`` of :meth:`LiveRuntime.step` back to back, no clock: the offline twin of :func:`run_live`."""
     rt = LiveRuntime(source_factory, params)
@@ -617,6 +661,9 @@ def run_live(
     stop_when_finished: bool | None = None,
     dashboard_options: dict | None = None,
     on_frame: Callable[[CueFrame], None] | None = None,
+    stop_event: threading.Event | None = None,
+    rt_priority: int | None = None,
+    switch_interval_s: float | None = 0.0005,
     out=sys.stdout,
 ) -> LiveStats:
     """Run a source through the cueing pipeline in real time (100 Hz at the default ``dt_s``).
@@ -628,6 +675,11 @@ def run_live(
     - ``record_csv``: write every frame to this cue CSV.
     - ``motor_udp``: ``PORT`` or ``HOST:PORT`` for the UDP motor output (off when None).
     - ``clock``: a :class:`~app.loop.Clock` (tests pass a FakeClock).
+    - ``stop_event``: set it (from any thread) to end the run at the next tick.
+    - ``rt_priority``: run the loop thread under ``SCHED_FIFO`` at this priority (1-99; needs
+      CAP_SYS_NICE; refused with a message otherwise, the run goes on at normal priority).
+    - ``switch_interval_s``: Python's GIL switch interval during the run (default 0.5 ms instead of
+      5 ms): how long the loop may wait for the GIL held by the dashboard or a source thread.
 
     Ctrl-C stops the run cleanly (the stats are still returned).
     """
@@ -643,7 +695,7 @@ def run_live(
         from .dashboard import run_dashboard
 
         dash = run_dashboard(runtime, monitor, host=host, port=port, out=out, **(dashboard_options or {}))
-    stop = threading.Event()
+    stop = stop_event if stop_event is not None else threading.Event()
     t0: list[int] = []
     end_ns = None if duration_s is None else round(duration_s * NS_PER_S)
 
@@ -664,14 +716,19 @@ def run_live(
             return True
         return False
 
-    if dash is not None:
-        dash.stop_event = stop
+    old_switch = sys.getswitchinterval()
+    if switch_interval_s is not None:
+        sys.setswitchinterval(switch_interval_s)
+    old_sched = _enter_realtime(rt_priority, out) if rt_priority is not None else None
     stats: LoopStats
     try:
         stats = run_loop(clock, period_ns, tick, should_stop, monitor=monitor)
     except KeyboardInterrupt:
         stats = monitor.stats()
     finally:
+        if old_sched is not None:
+            _leave_realtime(old_sched)
+        sys.setswitchinterval(old_switch)
         refresh = dash.refresh_hz() if dash is not None else 0.0
         url = dash.url if dash is not None else None
         if dash is not None:

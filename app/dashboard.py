@@ -1,0 +1,345 @@
+"""The viser dashboard: 3D rig and aircraft, live plots, controls and status, in the browser.
+
+``run_dashboard(runtime, monitor, host="127.0.0.1", port=8080)`` serves it and returns a
+:class:`Dashboard`. It binds 127.0.0.1 unless told otherwise (viser's own default is 0.0.0.0);
+when the port asked for is busy viser silently takes the next free one: that is detected and said.
+
+Threads. The dashboard never touches the pipeline: it *reads* finished frames from the runtime's
+:class:`~app.live.FrameBus` on its own refresh thread (30 Hz by default, decoupled from the 100 Hz
+loop) and *posts* commands (parameters, pause, reset, source, recording) to the runtime's mailbox
+from viser's callback threads; the loop applies them at a tick boundary.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .dashboard_plots import DEG, PlotHistory, PlotPanel
+from .dashboard_scene import SceneView
+from .live import (
+    IteratorSource,
+    LiveRuntime,
+    Reset,
+    SetPaused,
+    SourceFactory,
+    StartRecording,
+    StopRecording,
+    SwitchSource,
+    UpdateParams,
+)
+from .loop import LoopMonitor, RecentWindow
+
+R = math.radians
+
+#: live-tunable parameters: (field, label, min, max, step, shown-unit -> SI factor)
+TUNABLES: tuple[tuple[str, str, float, float, float, float], ...] = (
+    ("pitch_bound_rad", "pitch bound (deg)", 1, 60, 0.5, R(1)),
+    ("roll_bound_rad", "roll bound (deg)", 1, 60, 0.5, R(1)),
+    ("yaw_bound_rad", "yaw bound (deg)", 1, 180, 1, R(1)),
+    ("pitch_rate_bound_radps", "pitch rate bound (deg/s)", 1, 360, 1, R(1)),
+    ("roll_rate_bound_radps", "roll rate bound (deg/s)", 1, 360, 1, R(1)),
+    ("yaw_rate_bound_radps", "yaw rate bound (deg/s)", 1, 360, 1, R(1)),
+    ("pitch_accel_bound_radps2", "pitch accel bound (deg/s²)", 10, 3600, 10, R(1)),
+    ("roll_accel_bound_radps2", "roll accel bound (deg/s²)", 10, 3600, 10, R(1)),
+    ("yaw_accel_bound_radps2", "yaw accel bound (deg/s²)", 10, 3600, 10, R(1)),
+    ("tilt_scale", "tilt scale ks", 0.0, 1.0, 0.01, 1.0),
+    ("onset_gain_kp", "onset gain Kp", 0.0, 50.0, 0.1, 1.0),
+    ("onset_decay_ke", "onset decay Ke", 0.0, 50.0, 0.1, 1.0),
+    ("tilt_rate_limit_radps", "tilt rate limit (deg/s)", 0.1, 30, 0.1, R(1)),
+    ("sf_highpass_radps", "f high-pass (rad/s)", 0.05, 20.0, 0.05, 1.0),
+    ("tilt_lowpass_radps", "tilt low-pass (rad/s)", 0.05, 20.0, 0.05, 1.0),
+    ("yaw_indifference_radps", "yaw indifference (deg/s)", 0.1, 20, 0.1, R(1)),
+)
+
+
+@dataclass
+class SourceChoices:
+    """What the Source controls can build. Each builder returns a source factory (no I/O yet)."""
+
+    manoeuvres: list[str] = field(default_factory=list)
+    default_manoeuvre: str | None = None
+    manoeuvre: Callable[[str], SourceFactory] | None = None
+    mavlink: Callable[[str], SourceFactory] | None = None
+    log: Callable[[str, float], SourceFactory] | None = None
+    default_mavlink_url: str = "udpin:127.0.0.1:14550"
+
+
+def default_source_choices() -> SourceChoices:
+    """Manoeuvres (aircraft.manoeuvres), MAVLink (aircraft.mavlink_source), logs (aircraft.logs), when present."""
+    choices = SourceChoices()
+    try:
+        from aircraft import manoeuvres as mv
+
+        choices.manoeuvres = list(mv.MANOEUVRES)
+        choices.default_manoeuvre = getattr(mv, "DEFAULT_MANOEUVRE", None)
+
+        def manoeuvre(name: str) -> SourceFactory:
+            return lambda: mv.make_manoeuvre_source(name)
+
+        choices.manoeuvre = manoeuvre
+    except Exception:  # noqa: BLE001 - a missing module only hides a control
+        pass
+    try:
+        from aircraft.mavlink_source import MavlinkSource
+
+        choices.mavlink = lambda url: (lambda: MavlinkSource(url))
+    except Exception:  # noqa: BLE001
+        pass
+    try:
+        from aircraft.logs import read_log
+
+        def log(path: str, speed: float) -> SourceFactory:
+            return lambda: IteratorSource(read_log(path).samples, name=f"log {os.path.basename(path)}", speed=speed)
+
+        choices.log = log
+    except Exception:  # noqa: BLE001
+        pass
+    return choices
+
+
+def _check_host(host: str, port: int) -> None:
+    """Refuse a host that cannot be bound, before viser retries it on 1000 ports."""
+    try:
+        infos = socket.getaddrinfo(host, None, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        raise ValueError(f"dashboard host {host!r} cannot be resolved: {exc}") from None
+    family, _, _, _, addr = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((addr[0], 0))
+        except OSError as exc:
+            raise ValueError(f"dashboard host {host!r} is not an address of this machine: {exc}") from None
+    if not 0 <= port <= 65535:
+        raise ValueError(f"dashboard port must be in 0..65535, got {port}")
+
+
+class Dashboard:
+    """A running dashboard. ``url``; ``refresh_hz()`` measured; ``close()`` stops it."""
+
+    def __init__(
+        self,
+        runtime: LiveRuntime,
+        monitor: LoopMonitor,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        refresh_hz: float = 30.0,
+        window_s: float = 10.0,
+        plot_rate_hz: float = 25.0,
+        choices: SourceChoices | None = None,
+        out=sys.stdout,
+    ) -> None:
+        import viser
+
+        _check_host(host, port)
+        self.runtime = runtime
+        self.monitor = monitor
+        self.refresh_period_s = 1.0 / refresh_hz
+        self.out = out
+        self.server = viser.ViserServer(host=host, port=port, label="polarstar", verbose=False)
+        self.host = host
+        self.port = self.server.get_port()
+        self.port_asked = port
+        shown = "127.0.0.1" if host in ("0.0.0.0", "") else ("[" + host + "]" if ":" in host else host)
+        self.url = f"http://{shown}:{self.port}"
+        if port not in (0, self.port):
+            print(f"polarstar: port {port} is busy; the dashboard moved to port {self.port}", file=out)
+        if host in ("0.0.0.0", "::"):
+            print(f"polarstar: the dashboard listens on ALL interfaces ({host}): anyone on the network can drive it", file=out)
+        print(f"polarstar: dashboard at {self.url}", file=out, flush=True)
+        self.choices = choices if choices is not None else default_source_choices()
+        self.history = PlotHistory(window_s, plot_rate_hz)
+        self.trail: deque = deque(maxlen=int(window_s * 3 * 5))  # 30 s of path at 5 Hz
+        self._trail_last_t: float | None = None
+        self._seq = 0
+        self._generation = runtime.generation
+        self._refreshes = RecentWindow(64)
+        self.refresh_count = 0
+        self.refresh_errors = 0
+        self.last_refresh_error = ""
+        gui = self.server.gui
+        gui.configure_theme(control_width="large", show_logo=False, show_share_button=False)
+        gui.main_panel.dock_right()
+        self.scene = SceneView(self.server, runtime.params.head_offset_m)
+        self.status_md = gui.add_markdown("starting...")
+        self.plots = PlotPanel(gui)
+        self._build_controls(gui)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="polarstar-dashboard", daemon=True)
+        self._thread.start()
+
+    # -- controls (callbacks run on viser's thread pool: they only post) -------------------
+    def _build_controls(self, gui) -> None:
+        rt = self.runtime
+        ch = self.choices
+        with gui.add_folder("Source"):
+            self.source_text = gui.add_markdown(f"now: **{rt.source_label or rt.source.name}**")
+            if ch.manoeuvre is not None and ch.manoeuvres:
+                dd = gui.add_dropdown("manoeuvre", ch.manoeuvres, initial_value=ch.default_manoeuvre if ch.default_manoeuvre in ch.manoeuvres else ch.manoeuvres[0])
+                fly = gui.add_button("Fly manoeuvre (JSBSim)")
+
+                @fly.on_click
+                def _(_ev) -> None:
+                    rt.post(SwitchSource(ch.manoeuvre(dd.value), f"manoeuvre {dd.value}"))
+
+            if ch.mavlink is not None:
+                url = gui.add_text("MAVLink URL", ch.default_mavlink_url)
+                connect = gui.add_button("Connect MAVLink")
+
+                @connect.on_click
+                def _(_ev) -> None:
+                    rt.post(SwitchSource(ch.mavlink(url.value.strip()), f"MAVLink {url.value.strip()}"))
+
+            if ch.log is not None:
+                path = gui.add_text("log file", "")
+                speed = gui.add_number("replay speed", 1.0, min=0.1, max=10.0, step=0.1)
+                replay = gui.add_button("Replay log")
+
+                @replay.on_click
+                def _(_ev) -> None:
+                    p = path.value.strip()
+                    if p:
+                        rt.post(SwitchSource(ch.log(p, float(speed.value)), f"log {os.path.basename(p)} x{float(speed.value):g}"))
+
+        with gui.add_folder("Run"):
+            pause = gui.add_checkbox("pause", rt.paused)
+
+            @pause.on_update
+            def _(_ev) -> None:
+                rt.post(SetPaused(bool(pause.value)))
+
+            reset = gui.add_button("Reset")
+
+            @reset.on_click
+            def _(_ev) -> None:
+                rt.post(Reset())
+
+            rec_path = gui.add_text("record to CSV", "polarstar-record.csv")
+            rec = gui.add_button("Start recording")
+            stop = gui.add_button("Stop recording")
+
+            @rec.on_click
+            def _(_ev) -> None:
+                rt.post(StartRecording(rec_path.value.strip() or "polarstar-record.csv"))
+
+            @stop.on_click
+            def _(_ev) -> None:
+                rt.post(StopRecording())
+
+        with gui.add_folder("Cueing", expand_by_default=False):
+            algo = gui.add_dropdown("algorithm", ("roma", "classical"), initial_value=rt.params.algorithm)
+
+            @algo.on_update
+            def _(_ev) -> None:
+                rt.post(UpdateParams({"algorithm": algo.value}))
+
+            for name, label, lo, hi, step, k in TUNABLES:
+                value = getattr(rt.params, name) / k
+                slider = gui.add_slider(label, min=lo, max=hi, step=step, initial_value=float(min(max(value, lo), hi)))
+
+                def _cb(_ev, name=name, k=k, slider=slider) -> None:
+                    rt.post(UpdateParams({name: float(slider.value) * k}))
+
+                slider.on_update(_cb)
+
+    # -- refresh thread ---------------------------------------------------------------------
+    def _run(self) -> None:
+        period = self.refresh_period_s
+        next_t = time.monotonic()
+        n = 0
+        while not self._stop.is_set():
+            try:
+                self.refresh(full_status=(n % 6 == 0))
+            except Exception as exc:  # a browser vanishing mid-update must not end the view
+                self.refresh_errors += 1
+                self.last_refresh_error = f"{type(exc).__name__}: {exc}"
+            n += 1
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay < 0:  # behind: drop the missed refreshes (the next one shows the latest frame)
+                next_t = time.monotonic()
+                delay = 0.0
+            self._stop.wait(delay)
+
+    def refresh(self, full_status: bool = True) -> None:
+        """Take the new frames, move the scene, redraw the plots (and the status text)."""
+        rt = self.runtime
+        new = rt.bus.since(self._seq)
+        if new:
+            self._seq = new[-1][0].seq
+        for info, frame in new:
+            if info.generation != self._generation:
+                self._generation = info.generation
+                self.history.clear()
+                self.trail.clear()
+                self._trail_last_t = None
+            if info.paused:
+                continue
+            self.history.append(frame)
+            ac = frame.aircraft
+            if ac is not None and ac.position_ned_m is not None and (self._trail_last_t is None or frame.t_s >= self._trail_last_t + 0.2 or frame.t_s < self._trail_last_t):
+                self.trail.append(ac.position_ned_m)
+                self._trail_last_t = frame.t_s
+        latest = rt.bus.latest
+        if latest is not None:
+            frame = latest[1]
+            att = frame.aircraft.attitude_rad if frame.aircraft is not None else None
+            self.scene.update(frame.motors_rad, att, np.array(self.trail) if len(self.trail) >= 2 else None)
+            self.plots.update(self.history, rt.params.angle_bounds_rad)
+            self.plots.limits.content = "limits now (yaw, pitch, roll): " + ", ".join(f"`{x or '-'}`" for x in frame.limit_active)
+        if full_status:
+            self.status_md.content = self.status_text()
+        self.refresh_count += 1
+        self._refreshes.add(time.monotonic_ns())
+
+    def refresh_hz(self) -> float:
+        v = self._refreshes.values()
+        if v.size < 2 or v[-1] <= v[0]:
+            return 0.0
+        return (v.size - 1) * 1e9 / float(v[-1] - v[0])
+
+    def status_text(self) -> str:
+        rt = self.runtime
+        st = rt.status()
+        lp = self.monitor.stats()
+        recent = self.monitor.recent()
+        src = st.source
+        stale = " · **STALE FEED: cab fading home**" if st.stale else ""
+        finished = " · finished" if src.finished else ""
+        lines = [
+            f"**Loop** {recent['rate_hz']:.1f} Hz · jitter p99 {recent['jitter_p99_ms']:.2f} ms (max {recent['jitter_max_ms']:.2f}; "
+            f"whole run p99 {lp.jitter_p99_ns / 1e6:.2f}, max {lp.jitter_max_ns / 1e6:.2f}) · overruns {lp.overruns} ({lp.missed_ticks} ticks missed)",
+            f"**Source** {st.source_label or src.name} · {src.rate_hz:.1f} Hz · {src.samples} samples · {src.rejected} rejected{finished}{stale}"
+            + (f" · {src.detail}" if src.detail else ""),
+            f"**Run** t = {st.t_s:.2f} s · {st.params.algorithm}" + (" · **PAUSED**" if st.paused else "")
+            + (f" · recording {st.recording} ({st.csv_rows} rows)" if st.recording else "")
+            + (f" · motor UDP {st.motor_sent} sent, {st.motor_errors} errors" if rt.motor_sink is not None else ""),
+            f"**View** {self.refresh_hz():.1f} Hz refresh" + (f" · {self.refresh_errors} refresh errors ({self.last_refresh_error})" if self.refresh_errors else ""),
+        ]
+        if st.last_error:
+            lines.append(f"**Error** {st.last_error}")
+        self.source_text.content = f"now: **{st.source_label or src.name}**"
+        return "  \n".join(lines)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        try:
+            self.server.stop()
+        except Exception:  # noqa: BLE001 - already stopped
+            pass
+
+
+def run_dashboard(runtime: LiveRuntime, monitor: LoopMonitor, *, host: str = "127.0.0.1", port: int = 8080, out=sys.stdout, **options) -> Dashboard:
+    """Serve the dashboard for a runtime (see :class:`Dashboard` for the options) and print its URL."""
+    return Dashboard(runtime, monitor, host=host, port=port, out=out, **options)

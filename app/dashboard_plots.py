@@ -1,0 +1,182 @@
+"""The dashboard's live plots: a bounded history of finished frames and the uPlot charts over it.
+
+:class:`PlotHistory` keeps the last ``window_s`` of frames, decimated to ``rate_hz`` (a ring of
+numpy columns: fixed memory). :class:`PlotPanel` draws it with viser's uPlot:
+
+- reference vs cab cues at the pilot's head: f_x, f_y (m/s^2), p, q, r (deg/s);
+- the error vector of the paper's eqs. (1)-(5), per cue, ``cab - reference`` (and its RMS over the window);
+- cab angles against their bounds (deg); motor angles (deg) and speeds (deg/s);
+- the active KKT case per axis (1 interior, 2 angle bound, 3 rate bound).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cueing.types import CueFrame
+
+DEG = 180.0 / math.pi
+
+#: history columns
+COLUMNS = (
+    "t",
+    "ref_fx", "ref_fy", "ref_p", "ref_q", "ref_r",
+    "cab_fx", "cab_fy", "cab_p", "cab_q", "cab_r",
+    "yaw", "pitch", "roll",
+    "m1", "m2", "m3", "s1", "s2", "s3",
+    "case_yaw", "case_pitch", "case_roll",
+    "north", "east", "down",
+)  # fmt: skip
+_IDX = {c: i for i, c in enumerate(COLUMNS)}
+
+#: the five cues of eq. (2), with how they are shown
+CUES = (("fx", "f_x (m/s^2)", 1.0), ("fy", "f_y (m/s^2)", 1.0), ("p", "p (deg/s)", DEG), ("q", "q (deg/s)", DEG), ("r", "r (deg/s)", DEG))
+
+
+def frame_row(frame: CueFrame) -> list[float]:
+    f = frame
+    pos = f.aircraft.position_ned_m if f.aircraft is not None and f.aircraft.position_ned_m is not None else (math.nan,) * 3
+    return [
+        f.t_s,
+        f.ref_specific_force_mps2[0], f.ref_specific_force_mps2[1], *f.ref_omega_radps,
+        f.cab_specific_force_mps2[0], f.cab_specific_force_mps2[1], *f.cab_omega_radps,
+        *f.cab_rad, *f.motors_rad, *f.motor_speed_radps, *f.kkt_case, *pos,
+    ]  # fmt: skip
+
+
+class PlotHistory:
+    """The last ``window_s`` of frames at ``rate_hz`` (decimated by frame time), fixed memory."""
+
+    def __init__(self, window_s: float = 10.0, rate_hz: float = 25.0) -> None:
+        if not (window_s > 0 and rate_hz > 0):
+            raise ValueError(f"window_s and rate_hz must be > 0, got {window_s!r}, {rate_hz!r}")
+        self.capacity = max(2, int(round(window_s * rate_hz)))
+        self.dt_s = 1.0 / rate_hz
+        self._data = np.full((self.capacity, len(COLUMNS)), np.nan)
+        self._n = 0
+        self._last_t: float | None = None
+
+    def clear(self) -> None:
+        self._n = 0
+        self._last_t = None
+
+    def append(self, frame: CueFrame) -> bool:
+        """Add a frame if at least one plot period after the last one kept; a frame earlier than the
+        last one (a reset) restarts the history. True when kept."""
+        t = frame.t_s
+        if self._last_t is not None:
+            if t < self._last_t:
+                self.clear()
+            elif t < self._last_t + self.dt_s - 1e-9:
+                return False
+        self._data[self._n % self.capacity] = frame_row(frame)
+        self._n += 1
+        self._last_t = t
+        return True
+
+    def __len__(self) -> int:
+        return min(self._n, self.capacity)
+
+    def column(self, name: str) -> np.ndarray:
+        """One column, oldest first (a copy)."""
+        j = _IDX[name]
+        if self._n <= self.capacity:
+            return self._data[: self._n, j].copy()
+        i = self._n % self.capacity
+        return np.concatenate([self._data[i:, j], self._data[:i, j]])
+
+    def error_rms(self) -> dict[str, float]:
+        """RMS over the window of ``cab - reference`` per cue (SI: m/s^2, rad/s)."""
+        out = {}
+        for cue, _, _ in CUES:
+            e = self.column(f"cab_{cue}") - self.column(f"ref_{cue}")
+            out[cue] = float(np.sqrt(np.mean(e * e))) if e.size else 0.0
+        return out
+
+
+_BLUE, _ORANGE, _GREEN, _RED, _PURPLE, _GREY = "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#999999"
+_AXIS_COLOURS = (_BLUE, _ORANGE, _GREEN, _RED, _PURPLE)
+
+
+def _series(label: str, colour: str, width: float = 1.5, dash: bool = False) -> dict:
+    s = {"label": label, "stroke": colour, "width": width}
+    if dash:
+        s["dash"] = [6, 4]
+    return s
+
+
+class PlotPanel:
+    """The uPlot charts, created once inside the current GUI container; :meth:`update` redraws them."""
+
+    def __init__(self, gui, height_px: int = 150) -> None:
+        self.gui = gui
+        empty = np.zeros(0)
+        x = {"label": "t (s)"}
+        scales = {"x": {"time": False}}
+        self.plots: dict[str, object] = {}
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Cues"):
+            for cue, title, _ in CUES:
+                self.plots[cue] = gui.add_uplot(
+                    (empty, empty, empty), (x, _series("reference", _BLUE), _series("cab", _ORANGE)),
+                    title=f"{title} at the head", scales=scales, height=height_px,
+                )
+        with tabs.add_tab("Error"):
+            self.plots["error_f"] = gui.add_uplot(
+                (empty, empty, empty), (x, _series("e f_x", _BLUE), _series("e f_y", _ORANGE)),
+                title="error cab - reference, f (m/s^2)", scales=scales, height=height_px,
+            )
+            self.plots["error_w"] = gui.add_uplot(
+                (empty, empty, empty, empty), (x, _series("e p", _GREEN), _series("e q", _RED), _series("e r", _PURPLE)),
+                title="error cab - reference, rates (deg/s)", scales=scales, height=height_px,
+            )
+            self.rms = gui.add_markdown("")
+        with tabs.add_tab("Cab"):
+            for axis in ("yaw", "pitch", "roll"):
+                self.plots[axis] = gui.add_uplot(
+                    (empty, empty, empty, empty),
+                    (x, _series(f"{axis} (deg)", _BLUE), _series("+bound", _GREY, 1.0, True), _series("-bound", _GREY, 1.0, True)),
+                    title=f"cab {axis} vs bound (deg)", scales=scales, height=height_px,
+                )
+        with tabs.add_tab("Motors"):
+            self.plots["motors"] = gui.add_uplot(
+                (empty,) * 4, (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
+                title="motor angles (deg, continuous)", scales=scales, height=height_px,
+            )
+            self.plots["speeds"] = gui.add_uplot(
+                (empty,) * 4, (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
+                title="motor speeds (deg/s)", scales=scales, height=height_px,
+            )
+        with tabs.add_tab("KKT"):
+            self.plots["kkt"] = gui.add_uplot(
+                (empty,) * 4, (x, _series("yaw", _BLUE), _series("pitch", _ORANGE), _series("roll", _GREEN)),
+                title="active KKT case (1 interior, 2 angle bound, 3 rate bound)",
+                scales={"x": {"time": False}, "y": {"auto": False, "range": [0.5, 3.5]}}, height=height_px,
+            )
+            self.limits = gui.add_markdown("")
+
+    def update(self, h: PlotHistory, bounds_rad: tuple[float, float, float]) -> None:
+        if len(h) < 2:
+            return
+        t = h.column("t")
+        f32 = np.float32
+        col = lambda name, k=1.0: (h.column(name) * k).astype(f32)  # noqa: E731
+        for cue, _, k in CUES:
+            self.plots[cue].data = (t, col(f"ref_{cue}", k), col(f"cab_{cue}", k))
+        err = {cue: (h.column(f"cab_{cue}") - h.column(f"ref_{cue}")) * k for cue, _, k in CUES}
+        self.plots["error_f"].data = (t, err["fx"].astype(f32), err["fy"].astype(f32))
+        self.plots["error_w"].data = (t, err["p"].astype(f32), err["q"].astype(f32), err["r"].astype(f32))
+        rms = h.error_rms()
+        self.rms.content = (
+            "RMS over the window (eq. 2): "
+            f"f_x {rms['fx']:.3f}, f_y {rms['fy']:.3f} m/s²; "
+            f"p {rms['p'] * DEG:.2f}, q {rms['q'] * DEG:.2f}, r {rms['r'] * DEG:.2f} deg/s"
+        )
+        ones = np.ones_like(t, dtype=f32)
+        for axis, b in zip(("yaw", "pitch", "roll"), bounds_rad):
+            self.plots[axis].data = (t, col(axis, DEG), ones * f32(b * DEG), ones * f32(-b * DEG))
+        self.plots["motors"].data = (t, col("m1", DEG), col("m2", DEG), col("m3", DEG))
+        self.plots["speeds"].data = (t, col("s1", DEG), col("s2", DEG), col("s3", DEG))
+        self.plots["kkt"].data = (t, col("case_yaw"), col("case_pitch"), col("case_roll"))

@@ -1,0 +1,167 @@
+"""The dashboard in a real browser: headless Debian chromium takes a screenshot of a live run.
+
+Skipped when chromium is absent, except under CI (environment variable ``CI`` set): then it fails.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import socket
+import subprocess
+import threading
+
+import numpy as np
+import pytest
+
+from app.live import IteratorSource, run_live
+from cueing.params import DEFAULT_PARAMS
+from cueing.types import MotionSample
+
+CHROMIUM = "/usr/bin/chromium"
+
+pytestmark = pytest.mark.browser
+
+
+def _need_chromium() -> str:
+    path = CHROMIUM if os.path.exists(CHROMIUM) else shutil.which("chromium")
+    if path is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is required under CI (apt-get install chromium)")
+        pytest.skip("chromium is not installed")
+    return path
+
+
+def _manoeuvring_aircraft():
+    """An endless 30 Hz feed: a banked circle with surge and sway, enough to move every cab axis."""
+    i = 0
+    while True:
+        t = i / 30.0
+        i += 1
+        yield MotionSample(
+            t,
+            (2.5 * math.sin(0.8 * t), 2.0 * math.sin(0.5 * t), -9.80665),
+            (0.4 * math.sin(1.1 * t), 0.15 * math.sin(0.7 * t), 0.12),
+            attitude_rad=(0.5 * math.sin(0.4 * t), 0.1, 0.12 * t),
+            position_ned_m=(400.0 * math.sin(0.12 * t), 400.0 * (1.0 - math.cos(0.12 * t)), -300.0),
+        )
+
+
+class _UrlCatcher:
+    def __init__(self) -> None:
+        self.url: str | None = None
+        self.seen = threading.Event()
+        self.text: list[str] = []
+
+    def write(self, s: str) -> int:
+        self.text.append(s)
+        if "dashboard at " in s:
+            self.url = s.split("dashboard at ", 1)[1].split()[0]
+            self.seen.set()
+        return len(s)
+
+    def flush(self) -> None:
+        pass
+
+
+def _listening_addresses(port: int) -> list[str]:
+    """Local addresses in LISTEN state on ``port`` (from /proc/net/tcp and tcp6)."""
+    found = []
+    for name in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            with open(name) as f:
+                lines = f.readlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            parts = line.split()
+            local, state = parts[1], parts[3]
+            addr_hex, port_hex = local.rsplit(":", 1)
+            if state == "0A" and int(port_hex, 16) == port:
+                if len(addr_hex) == 8:
+                    found.append(socket.inet_ntop(socket.AF_INET, bytes.fromhex(addr_hex)[::-1]))
+                else:
+                    raw = bytes.fromhex(addr_hex)
+                    found.append(socket.inet_ntop(socket.AF_INET6, b"".join(raw[i : i + 4][::-1] for i in range(0, 16, 4))))
+    return found
+
+
+def _near(img: np.ndarray, rgb: tuple[int, int, int], tol: int = 40) -> int:
+    return int(np.count_nonzero(np.all(np.abs(img.astype(int) - np.array(rgb)) <= tol, axis=-1)))
+
+
+def test_the_dashboard_renders_the_rig_and_the_plots_and_listens_on_loopback_only(tmp_path):
+    chromium = _need_chromium()
+    catcher = _UrlCatcher()
+    stop = threading.Event()
+    result: dict = {}
+
+    def run() -> None:
+        try:
+            result["stats"] = run_live(lambda: IteratorSource(_manoeuvring_aircraft(), name="synthetic"), DEFAULT_PARAMS,
+                                       view=True, port=0, duration_s=120.0, stop_event=stop, out=catcher)
+        except BaseException as exc:  # reported below
+            result["error"] = exc
+            catcher.seen.set()
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    try:
+        assert catcher.seen.wait(30), "the dashboard did not start"
+        assert "error" not in result, result.get("error")
+        url = catcher.url
+        assert url.startswith("http://127.0.0.1:")
+        port = int(url.rsplit(":", 1)[1])
+
+        # listening on 127.0.0.1 only
+        addrs = _listening_addresses(port)
+        assert addrs == ["127.0.0.1"], addrs
+        others = set()
+        try:
+            others = {ai[4][0] for ai in socket.getaddrinfo(socket.gethostname(), None, socket.AF_INET)} - {"127.0.0.1"}
+        except socket.gaierror:
+            pass
+        for addr in others:
+            with socket.socket() as s:
+                s.settimeout(2)
+                assert s.connect_ex((addr, port)) != 0, f"reachable on {addr}"
+
+        shot = tmp_path / "dashboard.png"
+        profile = tmp_path / "profile"
+        cmd = [
+            chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            f"--user-data-dir={profile}", "--virtual-time-budget=8000", f"--screenshot={shot}",
+            "--window-size=1280,800", url,
+        ]  # fmt: skip
+        proc = subprocess.run(cmd, capture_output=True, timeout=90)
+        assert shot.exists(), proc.stderr.decode(errors="replace")[-2000:]
+        keep = os.environ.get("POLARSTAR_KEEP_SCREENSHOT")
+        if keep:
+            shutil.copy(shot, keep)
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+    assert not thread.is_alive()
+    assert "error" not in result, result.get("error")
+
+    import matplotlib.image
+
+    img = matplotlib.image.imread(str(shot))[..., :3]
+    img = (img * 255).round().astype(np.uint8) if img.dtype != np.uint8 else img
+    h, w, _ = img.shape
+    assert (h, w) == (800, 1280)
+    split = int(0.65 * w)
+    canvas, panel = img[:, :split], img[:, split:]
+    # not a blank page: both halves have structure
+    assert canvas.std() > 10 and panel.std() > 10
+    # the 3D scene rendered: the gimbal ring (orange), the turntable (blue) and the pilot's head (red)
+    assert _near(canvas, (200, 120, 40)) > 300, "no gimbal ring in the 3D view"
+    assert _near(canvas, (60, 110, 170)) > 300, "no turntable in the 3D view"
+    assert _near(canvas, (220, 40, 40), tol=50) > 50, "no pilot's head in the 3D view"
+    # the plots rendered: reference (blue) and cab (orange) strokes in the panel
+    assert _near(panel, (31, 119, 180), tol=30) > 200, "no reference curves in the plots"
+    assert _near(panel, (255, 127, 14), tol=30) > 200, "no cab curves in the plots"
+    stats = result["stats"]
+    assert stats.frames > 0 and stats.url == url
