@@ -12,7 +12,7 @@ Per axis (:class:`AxisMetrics`):
 - ``correlation``: Pearson correlation of reference and cab (NaN when either is constant).
 - ``lag_s``: the lag at the peak of the cross-correlation of the de-meaned signals, searched within
   ``+-max_lag_s`` and refined by a parabola through the peak; positive = the cab lags the aircraft
-  (NaN when either signal is constant).
+  (NaN when either signal is constant or there is no positive peak inside the window).
 - ``peak_false_cue``: the largest ``|cab|`` over the samples where the reference exceeds its
   perception threshold (``|ref| > threshold``) and the cab has the opposite sign (``cab * ref < 0``):
   a cue felt the wrong way while the aircraft's is felt. 0 when there is none.
@@ -209,7 +209,8 @@ def lag_s(ref, cab, dt_s: float, max_lag_s: float = DEFAULT_MAX_LAG_S) -> float:
     correlation of the overlapping parts of ``ref[n]`` and ``cab[n + k]`` is computed (FFT for the
     products, prefix sums for the means and variances), so a delayed copy peaks at exactly 1 at its
     delay and the shrinking overlap does not bias the peak. The peak is refined by a parabola
-    through the three lags around it. NaN when either signal is constant.
+    through the three lags around it. NaN when either signal is constant, when the best
+    correlation is not positive, or when it lies on the edge of the window (no peak inside it).
     """
     ref, cab = _pair(ref, cab)
     if not dt_s > 0:
@@ -243,10 +244,10 @@ def lag_s(ref, cab, dt_s: float, max_lag_s: float = DEFAULT_MAX_LAG_S) -> float:
     with np.errstate(invalid="ignore", divide="ignore"):
         c = np.where(var > 0, cov / np.sqrt(np.maximum(var, 0.0)), -np.inf)
     i = int(np.argmax(c))
-    if not np.isfinite(c[i]):
-        return float("nan")
+    if not np.isfinite(c[i]) or c[i] <= 0.0 or i == 0 or i == c.size - 1:
+        return float("nan")  # no positive peak inside the window: no lag can be named
     shift = 0.0
-    if 0 < i < c.size - 1 and np.isfinite(c[i - 1]) and np.isfinite(c[i + 1]):
+    if np.isfinite(c[i - 1]) and np.isfinite(c[i + 1]):
         y0, y1, y2 = c[i - 1], c[i], c[i + 1]
         den = y0 - 2.0 * y1 + y2
         if den < 0.0:

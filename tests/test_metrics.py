@@ -53,8 +53,12 @@ def test_lag_is_the_delay_of_the_cab_behind_the_aircraft(delay_s):
     assert lag == pytest.approx(delay_s, abs=0.2 * DT)
 
 
-def test_lag_of_a_constant_signal_is_undefined():
+def test_lag_of_a_constant_signal_or_of_a_delay_beyond_the_window_is_undefined():
     assert math.isnan(mx.lag_s(np.ones(100), np.arange(100.0), DT))
+    t = np.arange(4000) * DT
+    sig = lambda tt: np.sin(1.3 * tt) * np.exp(-((tt - 15.0) ** 2))  # one burst
+    assert math.isnan(mx.lag_s(sig(t), sig(t - 3.0), DT, max_lag_s=2.0))
+    assert mx.lag_s(sig(t), sig(t - 3.0), DT, max_lag_s=4.0) == pytest.approx(3.0, abs=DT)
     assert math.isnan(mx.pearson(np.ones(100), np.arange(100.0)))
 
 
