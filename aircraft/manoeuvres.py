@@ -30,12 +30,13 @@ class Segment:
 
     Lateral: ``aileron`` (direct) | ``freeze_aileron`` | ``bank_rad`` | ``heading_delta_rad``.
     Longitudinal: ``elevator`` (direct) | ``freeze_elevator`` | ``load_factor_g`` | ``pitch_rad`` |
-    ``hold_pitch`` (the pitch at the segment's start) | ``climb_rate_mps`` | ``altitude_delta_m``.
+    ``hold_pitch`` (the pitch at the segment's start) | ``climb_rate_mps`` | ``flight_path_rad``
+    (a climb rate of airspeed x sin(path)) | ``altitude_delta_m``.
     Directional: ``rudder`` (direct). Throttle: ``throttle`` | ``airspeed_mps`` | ``hold_airspeed``
-    (the airspeed at the manoeuvre's start).
+    (the airspeed at the manoeuvre's start) | ``approach_speed`` (the aircraft's).
     Ends after ``duration_s`` or earlier when ``until_rolled_rad`` / ``until_pitched_rad`` (the
-    integral of |p| / |q|) or ``until_airspeed_mps`` (crossed from either side) or
-    ``until_rotate_speed`` (the aircraft's rotation speed) is reached.
+    integral of |p| / |q|), ``until_airspeed_mps`` / ``until_approach_speed`` (crossed from either
+    side) or ``until_rotate_speed`` (the aircraft's rotation speed) is reached.
     """
 
     duration_s: float
@@ -50,15 +51,18 @@ class Segment:
     pitch_rad: float | None = None
     hold_pitch: bool = False
     climb_rate_mps: float | None = None
+    flight_path_rad: float | None = None
     altitude_delta_m: float | None = None
     rudder: float | None = None
     throttle: float | None = None
     airspeed_mps: float | None = None
     hold_airspeed: bool = False
+    approach_speed: bool = False
     until_rolled_rad: float | None = None
     until_pitched_rad: float | None = None
     until_airspeed_mps: float | None = None
     until_rotate_speed: bool = False
+    until_approach_speed: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):
@@ -73,11 +77,12 @@ class Segment:
 
 @dataclass(frozen=True, slots=True)
 class AircraftProfile:
-    """How the autopilot flies one aircraft: its cruise condition, gains, rotation speed."""
+    """How the autopilot flies one aircraft: its cruise condition, gains, rotation and approach speeds."""
 
     cruise: FlightConditions
     gains: AutopilotGains = field(default_factory=AutopilotGains)
     rotate_speed_mps: float = 55.0 * KT_TO_MPS
+    approach_speed_mps: float | None = None  # None: 70 % of the cruise airspeed
 
 
 PROFILES: dict[str, AircraftProfile] = {
@@ -87,6 +92,7 @@ PROFILES: dict[str, AircraftProfile] = {
         # limit-cycles by about 0.1 g around the mean load factor; slower loops do not shrink it
         gains=AutopilotGains(load_factor_kp=0.2, load_factor_ki=2.0, pitch_rate_damping=0.5),
         rotate_speed_mps=55.0 * KT_TO_MPS,
+        approach_speed_mps=70.0 * KT_TO_MPS,
     ),
     "f16": AircraftProfile(
         cruise=FlightConditions(altitude_m=10000.0 * FT_TO_M, airspeed_mps=350.0 * KT_TO_MPS),
@@ -106,6 +112,7 @@ PROFILES: dict[str, AircraftProfile] = {
             airspeed_ki=0.01,
         ),
         rotate_speed_mps=150.0 * KT_TO_MPS,
+        approach_speed_mps=170.0 * KT_TO_MPS,
     ),
     "737": AircraftProfile(
         cruise=FlightConditions(altitude_m=15000.0 * FT_TO_M, airspeed_mps=280.0 * KT_TO_MPS),
@@ -123,6 +130,7 @@ PROFILES: dict[str, AircraftProfile] = {
             airspeed_ki=0.01,
         ),
         rotate_speed_mps=145.0 * KT_TO_MPS,
+        approach_speed_mps=150.0 * KT_TO_MPS,
     ),
 }
 
@@ -240,12 +248,12 @@ MANOEUVRES: dict[str, Manoeuvre] = {
         ),
         Manoeuvre(
             "approach",
-            "slow to 70 kt, then a 3-degree descent at 70 kt, then level off",
+            "slow to approach speed, a 3-degree descent at approach speed, then level off",
             "c172x",
             segments=(
-                Segment(20.0, "slow down", throttle=0.1, until_airspeed_mps=72.0 * KT_TO_MPS),
-                Segment(25.0, "descent", climb_rate_mps=-3.6, airspeed_mps=70.0 * KT_TO_MPS),
-                Segment(10.0, "level off", climb_rate_mps=0.0, airspeed_mps=70.0 * KT_TO_MPS),
+                Segment(20.0, "slow down", throttle=0.1, until_approach_speed=True),
+                Segment(25.0, "descent", flight_path_rad=deg(-3.0), approach_speed=True),
+                Segment(10.0, "level off", climb_rate_mps=0.0, approach_speed=True),
             ),
         ),
     )
@@ -277,10 +285,24 @@ class ManoeuvrePilot:
         self._seg_t0_s = flight.t_s
         self._rolled_rad = 0.0
         self._pitched_rad = 0.0
-        self._airspeed_sign = 0.0 if seg.until_airspeed_mps is None else math.copysign(1.0, seg.until_airspeed_mps - flight.airspeed_mps)
+        approach = self.profile.approach_speed_mps or 0.7 * self.airspeed0_mps
+        self._until_airspeed_mps = approach if seg.until_approach_speed else seg.until_airspeed_mps
+        self._airspeed_sign = (
+            0.0 if self._until_airspeed_mps is None else math.copysign(1.0, self._until_airspeed_mps - flight.airspeed_mps)
+        )
         heading = None if seg.heading_delta_rad is None else self.heading0_rad + seg.heading_delta_rad
         altitude = None if seg.altitude_delta_m is None else self.altitude0_m + seg.altitude_delta_m
-        airspeed = seg.airspeed_mps if seg.airspeed_mps is not None else (self.airspeed0_mps if seg.hold_airspeed else None)
+        if seg.airspeed_mps is not None:
+            airspeed = seg.airspeed_mps
+        elif seg.approach_speed:
+            airspeed = approach
+        elif seg.hold_airspeed:
+            airspeed = self.airspeed0_mps
+        else:
+            airspeed = None
+        climb_rate = seg.climb_rate_mps
+        if climb_rate is None and seg.flight_path_rad is not None:
+            climb_rate = (airspeed or flight.airspeed_mps) * math.sin(seg.flight_path_rad)
         self.targets = Targets(
             aileron=seg.aileron if seg.aileron is not None else (last.aileron if seg.freeze_aileron else None),
             bank_rad=seg.bank_rad,
@@ -288,7 +310,7 @@ class ManoeuvrePilot:
             elevator=seg.elevator if seg.elevator is not None else (last.elevator if seg.freeze_elevator else None),
             load_factor_g=seg.load_factor_g,
             pitch_rad=seg.pitch_rad if seg.pitch_rad is not None else (flight.pitch_rad if seg.hold_pitch else None),
-            climb_rate_mps=seg.climb_rate_mps,
+            climb_rate_mps=climb_rate,
             altitude_m=altitude,
             rudder=seg.rudder,
             throttle=seg.throttle,
@@ -303,7 +325,7 @@ class ManoeuvrePilot:
             return True
         if seg.until_pitched_rad is not None and self._pitched_rad >= seg.until_pitched_rad:
             return True
-        if seg.until_airspeed_mps is not None and self._airspeed_sign * (flight.airspeed_mps - seg.until_airspeed_mps) >= 0:
+        if self._until_airspeed_mps is not None and self._airspeed_sign * (flight.airspeed_mps - self._until_airspeed_mps) >= 0:
             return True
         if seg.until_rotate_speed and flight.airspeed_mps >= self.profile.rotate_speed_mps:
             return True
