@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cueing import metrics as mx
 from cueing import perception
@@ -248,7 +250,7 @@ def test_the_live_perceived_error_matches_the_record_traces():
         )
         for k in range(600)
     ]
-    traces = mx.perceived_error_traces(mx.columns_from_frames(frames))
+    traces = mx.perceived_error_traces(mx.columns_from_frames(frames), dt_s=DT)
     np.testing.assert_allclose(traces["err_fx"], cf[:, 0] - f[:, 0])
     coeffs = perception.design_vestibular(DT)
     state = mx.perceived_error_initial_state(coeffs, frames[0])
@@ -258,7 +260,7 @@ def test_the_live_perceived_error_matches_the_record_traces():
         for ax in mx.CUE_AXES:
             live[ax].append(e[ax])
     for ax in mx.CUE_AXES:
-        np.testing.assert_allclose(live[ax], traces[f"perceived_err_{ax}"], rtol=1e-9, atol=1e-9)
+        assert np.array_equal(live[ax], traces[f"perceived_err_{ax}"])  # the dashboard shows what the report shows
 
 
 def test_metrics_of_a_pipeline_run_are_finite_and_the_cab_stays_in_its_workspace():
@@ -289,3 +291,26 @@ def test_the_comparison_table_has_a_column_per_algorithm_and_the_plot_is_a_png(t
         {"good": mx.perceived_error_traces(cols_good), "bad": mx.perceived_error_traces(cols_bad)}, tmp_path / "err.png"
     )
     assert out.read_bytes()[:4] == b"\x89PNG"
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    gain=st.floats(0.1, 3.0),
+    shift=st.integers(-40, 40),
+)
+def test_mirroring_both_signals_changes_no_metric_and_swapping_them_negates_the_lag(seed, gain, shift):
+    rng = np.random.default_rng(seed)
+    t = np.arange(1500) * DT
+    ref = sum(rng.uniform(0.1, 1.0) * np.sin(rng.uniform(0.5, 5.0) * t + rng.uniform(0, 6.3)) for _ in range(3))
+    cab = gain * (np.roll(ref, shift) + 0.02 * rng.standard_normal(t.size))
+    a = mx.axis_metrics("fx", ref, cab, DT)
+    m = mx.axis_metrics("fx", -ref, -cab, DT)
+    assert m.rmse == pytest.approx(a.rmse)
+    assert m.correlation == pytest.approx(a.correlation)
+    assert m.peak_false_cue == pytest.approx(a.peak_false_cue)
+    assert m.time_above_threshold_s == a.time_above_threshold_s
+    assert m.lag_s == pytest.approx(a.lag_s, abs=1e-9)
+    assert mx.lag_s(cab, ref, DT) == pytest.approx(-a.lag_s, abs=1e-6)
+    assert a.lag_s == pytest.approx(shift * DT, abs=1.0 * DT)
+    assert 0.0 <= a.time_above_threshold_s <= t.size * DT

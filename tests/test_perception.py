@@ -129,8 +129,9 @@ def test_stepping_one_sample_at_a_time_agrees_with_the_batch_filter(which):
     for v in x:
         z, y = pc.step(c, z, float(v))
         ys.append(y)
-    np.testing.assert_allclose(ys, y_batch, rtol=1e-13, atol=1e-15)
-    np.testing.assert_allclose(z, z_batch, rtol=1e-13, atol=1e-15)
+    # same operations in the same order as lfilter: live and offline agree bit for bit
+    assert np.array_equal(ys, y_batch)
+    assert z == z_batch
 
 
 @settings(max_examples=25, deadline=None)
@@ -192,8 +193,8 @@ def test_the_loop_stepping_bank_agrees_with_the_record_form():
         state, (fo, wo) = pc.vestibular_step(coeffs, state, f[k], w[k])
         fs.append(fo)
         ws.append(wo)
-    np.testing.assert_allclose(fs, fp, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(ws, wp, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(fs, fp)
+    assert np.array_equal(ws, wp)
 
 
 def test_perceive_rejects_mismatched_shapes():
