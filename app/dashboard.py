@@ -137,6 +137,7 @@ class Dashboard:
         window_s: float = 10.0,
         plot_rate_hz: float = 25.0,
         choices: SourceChoices | None = None,
+        start_refresh: bool = True,
         out=sys.stdout,
     ) -> None:
         import viser
@@ -176,7 +177,8 @@ class Dashboard:
         self._build_controls(gui)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="polarstar-dashboard", daemon=True)
-        self._thread.start()
+        if start_refresh:  # tests call refresh() themselves
+            self._thread.start()
 
     # -- controls (callbacks run on viser's thread pool: they only post) -------------------
     def _build_controls(self, gui) -> None:
@@ -333,7 +335,8 @@ class Dashboard:
 
     def close(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=5.0)
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
         try:
             self.server.stop()
         except Exception:  # noqa: BLE001 - already stopped

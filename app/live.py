@@ -158,11 +158,17 @@ class SteppedSource:
     def __init__(self, sim: Any, name: str = "jsbsim") -> None:
         self.name = name
         self._sim = sim
+        self._pending: collections.deque[MotionSample] = collections.deque()
         self._count = 0
         self._rate = _RateMeter()
 
     def poll(self, t_s: float) -> list[MotionSample]:
-        out = list(self._sim.advance_to(t_s))
+        # A model steps in its own increments and may overshoot t_s by a step: a sample stamped
+        # after the tick waits for the first tick at or after its time (as cueing.pipeline.simulate).
+        self._pending.extend(self._sim.advance_to(t_s))
+        out = []
+        while self._pending and self._pending[0].t_s <= t_s + _EPS_S:
+            out.append(self._pending.popleft())
         self._count += len(out)
         for s in out:
             self._rate.add(s.t_s)
@@ -170,7 +176,7 @@ class SteppedSource:
 
     def status(self) -> SourceStatus:
         sim = self._sim
-        finished = bool(getattr(sim, "finished", False))
+        finished = bool(getattr(sim, "finished", False)) and not self._pending
         rejected = int(getattr(sim, "rejected_samples", getattr(sim, "rejected", 0)) or 0)
         detail = getattr(sim, "status", "")
         detail = detail if isinstance(detail, str) else ""
@@ -462,7 +468,9 @@ class LiveRuntime:
     # -- loop thread --------------------------------------------------------------------
     @property
     def t_s(self) -> float:
-        return self.run_index * self.params.dt_s
+        """Run time of the current tick, on the pipeline's integer-nanosecond grid
+        (``cueing.pipeline.tick_times``): the same floats as an offline run."""
+        return self.run_index * round(self.params.dt_s * NS_PER_S) / NS_PER_S
 
     def _apply(self, cmd: Any) -> None:
         if isinstance(cmd, SetParams):
@@ -533,7 +541,7 @@ class LiveRuntime:
                 self._fresh = False  # the first tick after start or reset is run time 0
             else:
                 self.run_index += advance
-            t_s = self.run_index * self.params.dt_s
+            t_s = self.t_s
             samples = self.source.poll(t_s)
             frame = self.pipeline.step(t_s, samples)
             self.last_frame = frame

@@ -248,3 +248,37 @@ def test_the_frame_bus_hands_readers_only_new_frames_and_stays_bounded():
 def test_things_that_are_not_sources_are_refused_by_name():
     with pytest.raises(TypeError, match="int"):
         as_source(42)
+
+
+@pytest.mark.jsbsim
+def test_jsbsim_stepped_by_the_real_time_loop_gives_the_offline_frames():
+    """JSBSim advanced tick by tick in sim time by the loop == the whole flight flown first, then simulated."""
+    manoeuvres = pytest.importorskip("aircraft.manoeuvres")
+    params = DEFAULT_PARAMS
+    offline_samples = list(manoeuvres.make_manoeuvre_source("steady-turn", duration_s=3.0))
+    _, reference = simulate(params, offline_samples)
+    frames = []
+    stats = run_live(lambda: manoeuvres.make_manoeuvre_source("steady-turn", duration_s=3.0), params, view=False,
+                     clock=FakeClock(), duration_s=len(reference) * 0.01 - 0.005, on_frame=frames.append)
+    assert stats.loop.missed_ticks == 0
+    assert frames == reference
+    assert max(abs(f.cab_rad[2]) for f in frames) > 0.001  # the turn moved the cab
+
+
+def test_a_sample_a_stepped_model_produced_past_the_tick_waits_for_its_own_tick():
+    class Sim:
+        """Steps in 1/120 s and overshoots the asked time by up to one step, like JSBSim."""
+
+        def __init__(self):
+            self.t, self.finished = 0.0, False
+
+        def advance_to(self, t_s):
+            out = []
+            while self.t < t_s:
+                self.t += 1 / 120
+                if round(self.t * 120) % 4 == 0:
+                    out.append(MotionSample(self.t, (0.0, 0.0, -G), (0.0, 0.0, 0.0)))
+            return out
+
+    src = as_source(Sim())
+    assert [len(src.poll(n / 100)) for n in range(8)] == [0, 0, 0, 0, 1, 0, 0, 1]  # 1/30 s at 0.04, 2/30 s at 0.07

@@ -1,0 +1,182 @@
+"""The dashboard without a browser: view frames, rig poses from motors, plot history, server binding."""
+
+from __future__ import annotations
+
+import io
+import math
+import socket
+from dataclasses import fields
+
+import numpy as np
+import pytest
+
+from app.dashboard import TUNABLES, Dashboard, SourceChoices, _check_host
+from app.dashboard_plots import PlotHistory
+from app.dashboard_scene import (
+    AIRCRAFT_VISER_M,
+    PIVOT_VISER_M,
+    aircraft_rotation_viser,
+    ned_to_viser,
+    rig_pose,
+    rotation_to_viser,
+    trail_points,
+    wxyz_of,
+)
+from app.live import IteratorSource, LiveRuntime
+from app.loop import LoopMonitor
+from cueing.params import DEFAULT_PARAMS, CueingParams
+from cueing.types import CueFrame, MotionSample
+from kinematics import continuous_inverse, inverse, rotation_xyz
+
+L = 0.55
+
+
+def test_ned_maps_to_north_west_up_in_the_view():
+    assert np.allclose(ned_to_viser([1.0, 0.0, 0.0]), [1.0, 0.0, 0.0])  # north stays +x
+    assert np.allclose(ned_to_viser([0.0, 1.0, 0.0]), [0.0, -1.0, 0.0])  # east is -y (y is west)
+    assert np.allclose(ned_to_viser([0.0, 0.0, 1.0]), [0.0, 0.0, -1.0])  # down is -z (z is up)
+    R = rotation_to_viser(rotation_xyz(0.3, -0.2, 0.5))
+    assert np.isclose(np.linalg.det(R), 1.0) and np.allclose(R @ R.T, np.eye(3))
+
+
+def test_quaternions_agree_with_viser_transforms():
+    import viser.transforms as vtf
+
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        R = rotation_xyz(*rng.uniform(-3, 3, size=3))
+        q = wxyz_of(R)
+        assert np.allclose(vtf.SO3(q).as_matrix(), R, atol=1e-12)
+
+
+def test_at_home_the_rig_is_level_and_the_head_is_straight_above_the_pivot():
+    pose = rig_pose((0.0, 0.0, 0.0), L)
+    assert np.allclose(pose.cab_viser, np.eye(3))
+    assert np.allclose(pose.head_viser_m, PIVOT_VISER_M + [0.0, 0.0, L])
+
+
+def test_nose_up_pitch_tips_the_head_aft_and_keeps_it_at_head_offset_from_the_pivot():
+    m = inverse(0.0, math.radians(20), 0.0)
+    pose = rig_pose(m, L)
+    rel = pose.head_viser_m - PIVOT_VISER_M
+    assert np.isclose(np.linalg.norm(rel), L)
+    assert rel[0] == pytest.approx(-L * math.sin(math.radians(20)))  # aft: towards -x (south) in the view
+    assert pose.cab_rad == pytest.approx((0.0, math.radians(20), 0.0), abs=1e-12)
+
+
+def test_roll_right_lowers_the_right_side_of_the_cab():
+    pose = rig_pose(inverse(0.0, 0.0, math.radians(15)), L)
+    right_wing_flu = np.array([0.0, -1.0, 0.0])  # FRD +y (right) is FLU -y
+    assert (pose.cab_viser @ right_wing_flu)[2] < 0  # the right side goes down
+
+
+def test_the_rig_follows_the_motor_angles_not_the_command():
+    """A drive that is a full turn off on motor 1 shows the same cab; the turntable shows motor 2."""
+    yaw, pitch, roll = 0.4, math.radians(10), math.radians(-8)
+    motors, _ = continuous_inverse(np.array([yaw]), np.array([pitch]), np.array([roll]), 0.01)
+    m = motors[0]
+    pose = rig_pose(m, L)
+    assert np.allclose(pose.cab_viser, rotation_to_viser(rotation_xyz(yaw, pitch, roll)), atol=1e-12)
+    pose_turned = rig_pose((m[0] + 2 * math.pi, m[1], m[2]), L)
+    assert np.allclose(pose_turned.cab_viser, pose.cab_viser, atol=1e-12)
+    alpha = m[1]
+    assert np.allclose(pose.turntable_viser[:2, 0], [math.cos(alpha), -math.sin(alpha)], atol=1e-12)
+
+
+def test_an_aircraft_heading_east_points_its_nose_west_negative_y_in_the_view():
+    R = aircraft_rotation_viser((0.0, 0.0, math.pi / 2))  # roll, pitch, yaw
+    nose = R @ np.array([1.0, 0.0, 0.0])
+    assert np.allclose(nose, [0.0, -1.0, 0.0], atol=1e-12)
+
+
+def test_the_trail_ends_at_the_aircraft_and_fits_the_view():
+    path = np.array([[0.0, 0.0, -100.0], [1000.0, 0.0, -100.0], [2000.0, 500.0, -150.0]])
+    pts, scale = trail_points(path)
+    assert np.allclose(pts[-1], AIRCRAFT_VISER_M)
+    assert np.max(np.linalg.norm(pts - AIRCRAFT_VISER_M, axis=1)) == pytest.approx(2.5)
+    assert pts[0][0] < pts[-1][0]  # flown northwards: the trail lies to the south
+    _, small = trail_points(np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]))
+    assert small == 0.05  # a hover's wobble is not blown up
+
+
+def _frame(t, pitch=0.0, ref_fx=0.0, cab_fx=0.0):
+    z = (0.0, 0.0, 0.0)
+    return CueFrame(
+        t_s=t, ref_specific_force_mps2=(ref_fx, 0.0, -9.8), ref_omega_radps=z, cab_rad=(0.0, pitch, 0.0), cab_rate_radps=z,
+        cab_accel_radps2=z, motors_rad=z, motor_speed_radps=z, cab_specific_force_mps2=(cab_fx, 0.0, -9.8), cab_omega_radps=z,
+        kkt_case=(1, 2, 3), limit_active=("", "", ""), stale=False, rejected_samples=0,
+    )
+
+
+def test_plot_history_decimates_by_frame_time_and_keeps_a_fixed_window():
+    h = PlotHistory(window_s=1.0, rate_hz=25.0)
+    kept = [h.append(_frame(k / 100)) for k in range(300)]
+    assert sum(kept) == 75  # every 4th 10 ms frame
+    assert len(h) == h.capacity == 25
+    t = h.column("t")
+    assert t[0] == pytest.approx(2.0) and t[-1] == pytest.approx(2.96)
+    assert np.all(np.diff(t) > 0)
+
+
+def test_plot_history_restarts_when_time_goes_back_after_a_reset():
+    h = PlotHistory(window_s=1.0, rate_hz=25.0)
+    for k in range(40):
+        h.append(_frame(k / 100))
+    h.append(_frame(0.0))
+    assert list(h.column("t")) == [0.0]
+
+
+def test_the_error_vector_is_cab_minus_reference_per_cue():
+    h = PlotHistory(window_s=1.0, rate_hz=100.0)
+    for k in range(10):
+        h.append(_frame(k / 100, ref_fx=1.0, cab_fx=0.5 if k % 2 else 1.5))
+    assert h.error_rms()["fx"] == pytest.approx(0.5)
+    assert h.error_rms()["p"] == 0.0
+
+
+def test_every_tunable_is_a_parameter_whose_default_fits_its_slider():
+    names = {f.name for f in fields(CueingParams)}
+    for name, _label, lo, hi, _step, k in TUNABLES:
+        assert name in names
+        assert lo - 1e-9 <= getattr(DEFAULT_PARAMS, name) / k <= hi + 1e-9, name
+
+
+def test_an_address_that_is_not_this_machines_is_refused_before_viser_tries_1000_ports():
+    with pytest.raises(ValueError, match="not an address of this machine"):
+        _check_host("203.0.113.7", 8080)
+    with pytest.raises(ValueError, match="cannot be resolved"):
+        _check_host("no-such-host.invalid", 8080)
+
+
+def _samples():
+    return [MotionSample(k / 30, (1.0, 0.0, -9.80665), (0.1, 0.0, 0.0), attitude_rad=(0.1, 0.0, 0.0), position_ned_m=(k, 0.0, -100.0)) for k in range(90)]
+
+
+def test_a_busy_port_is_detected_and_said_and_the_dashboard_shows_the_run():
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen(1)
+    port = busy.getsockname()[1]
+    rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
+    out = io.StringIO()
+    dash = Dashboard(rt, LoopMonitor(), port=port, out=out, choices=SourceChoices(), start_refresh=False)
+    try:
+        assert dash.port != port
+        text = out.getvalue()
+        assert f"port {port} is busy" in text and f"moved to port {dash.port}" in text
+        assert f"dashboard at http://127.0.0.1:{dash.port}" in text
+        for n in range(100):
+            rt.step(n)
+        dash.refresh()
+        assert len(dash.history) >= 10
+        assert len(dash.plots.plots["fx"].data[0]) == len(dash.history)
+        status = dash.status_text()
+        assert "**Loop**" in status and "synthetic" in status and "30 samples" in status
+        for n in range(100, 400):  # the feed ends at 3 s: 0.5 s later the cab fades home
+            rt.step(n)
+        dash.refresh()
+        assert "STALE" in dash.status_text() and "finished" in dash.status_text()
+    finally:
+        dash.close()
+        rt.close()
+        busy.close()
