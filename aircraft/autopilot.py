@@ -59,6 +59,7 @@ class AutopilotGains:
     load_factor_kp: float = 0.08  # elevator per g
     load_factor_ki: float = 0.5  # elevator per (g s)
     pitch_rate_damping: float = 0.3  # elevator per (rad/s)
+    elevator_free_play: float = 0.0  # width of the elevator actuator's hysteresis, in command units (inverted)
     # sideslip -> rudder
     sideslip_kp: float = 2.0  # rudder per rad
     sideslip_ki: float = 2.0  # rudder per (rad s)
@@ -149,6 +150,8 @@ class AutopilotState:
     held_altitude_m: float | None = None
     held_heading_rad: float | None = None
     load_factor_cmd_g: float | None = None  # last (slew-limited) load-factor command
+    elevator_direction: float = 0.0  # +1 / -1: the side of the free play the elevator was last pushed to
+    elevator_raw: float = 0.0  # the loop's elevator command before the free-play inverse
     last: ControlCommands = field(default_factory=lambda: ControlCommands(0.0, 0.0, 0.0, 0.0))
 
 
@@ -232,6 +235,17 @@ def step(
         elev_i = _clip(state.elevator_integral - g.load_factor_ki * e * dt_s, -1.0, 1.0)
         elevator = _clip(elev_i - g.load_factor_kp * e + g.pitch_rate_damping * q, -1.0, 1.0)
 
+    # free-play (hysteresis) inverse: jump across the band when the command reverses
+    raw_elevator = elevator
+    direction = state.elevator_direction
+    if g.elevator_free_play > 0.0:
+        delta = raw_elevator - state.elevator_raw
+        if delta > 1e-6:
+            direction = 1.0
+        elif delta < -1e-6:
+            direction = -1.0
+        elevator = _clip(raw_elevator + 0.5 * g.elevator_free_play * direction, -1.0, 1.0)
+
     # directional
     held_heading = state.held_heading_rad if state.held_heading_rad is not None else flight.heading_rad
     if targets.heading_rad is not None:
@@ -268,6 +282,8 @@ def step(
         held_altitude_m=held,
         held_heading_rad=held_heading,
         load_factor_cmd_g=n_cmd,
+        elevator_direction=direction,
+        elevator_raw=raw_elevator,
         last=cmd,
     )
     return new_state, cmd

@@ -140,3 +140,16 @@ def test_the_autopilot_object_and_the_pure_step_agree_tick_for_tick():
         st, cmd = ap.step(gains, st, targets, flight, 1 / 120)
         assert obj.update(targets, flight, 1 / 120) == cmd
     assert obj.state == st
+
+
+def test_a_reversing_elevator_command_jumps_across_the_modelled_free_play():
+    gains = ap.AutopilotGains(elevator_free_play=0.1, load_factor_kp=0.0, pitch_rate_damping=0.0)
+    st = ap.initial_state(TRIM, LEVEL.altitude_m)
+    pulled = ap.FlightState(**{**{f: getattr(LEVEL, f) for f in LEVEL.__slots__}, "load_factor_g": 0.9})
+    pushed = ap.FlightState(**{**{f: getattr(LEVEL, f) for f in LEVEL.__slots__}, "load_factor_g": 1.1})
+    st, up = ap.step(gains, st, ap.Targets(load_factor_g=1.0), pulled, 0.01)  # wants more g: stick back
+    raw_up = st.elevator_raw
+    assert up.elevator == pytest.approx(raw_up - 0.05)
+    st, down = ap.step(gains, st, ap.Targets(load_factor_g=1.0), pushed, 0.01)  # reverses: stick forward
+    assert down.elevator == pytest.approx(st.elevator_raw + 0.05)
+    assert down.elevator - up.elevator > 0.1  # the whole band crossed at once
