@@ -14,6 +14,7 @@ import sys
 #: sub-command name -> module implementing it
 COMMANDS: dict[str, str] = {
     "cue": "app.commands.cue",
+    "compare": "app.commands.compare",
     "fly": "app.commands.fly",
     "connect": "app.commands.connect",
     "replay": "app.commands.replay",

@@ -118,7 +118,11 @@ def read_cue_csv(path: str | Path) -> CueCsvInput:
 
 def frame_row(f: CueFrame) -> list:
     """The output row of one frame, in :data:`OUTPUT_COLUMNS` order."""
-    return [
+    return [*_numeric(f), *f.limit_active, int(f.stale), f.rejected_samples]
+
+
+def _numeric(f: CueFrame) -> tuple:
+    return (
         f.t_s,
         *f.cab_rad,
         *f.motors_rad,
@@ -130,10 +134,13 @@ def frame_row(f: CueFrame) -> list:
         *f.cab_rate_radps,
         *f.cab_accel_radps2,
         *f.motor_speed_radps,
-        *f.limit_active,
-        int(f.stale),
-        f.rejected_samples,
-    ]
+    )
+
+
+def format_row(f: CueFrame) -> str:
+    """One CSV line (floats by ``repr``: they read back exactly)."""
+    a, b, c = f.limit_active
+    return f"{','.join(map(repr, _numeric(f)))},{a},{b},{c},{int(f.stale)},{f.rejected_samples}\n"
 
 
 class FrameCsvWriter:
@@ -149,14 +156,14 @@ class FrameCsvWriter:
         self.rows = 0
 
     def write(self, f: CueFrame) -> None:
-        self._fh.write(",".join(map(_fmt, frame_row(f))) + "\n")
+        self._fh.write(format_row(f))
         self.rows += 1
 
     def write_many(self, frames: Iterable[CueFrame]) -> None:
         fh = self._fh
         n = 0
         for f in frames:
-            fh.write(",".join(map(_fmt, frame_row(f))) + "\n")
+            fh.write(format_row(f))
             n += 1
         self.rows += n
 
@@ -169,10 +176,6 @@ class FrameCsvWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def _fmt(v) -> str:
-    return v if isinstance(v, str) else repr(v)
 
 
 def write_frames_csv(path: str | Path, frames: Iterable[CueFrame]) -> int:

@@ -40,8 +40,12 @@ def limit_axis(target: float, x: float, v: float, angle_bound: float, rate_bound
     want = (target - x) / dt_s
     acc_lo = v - accel_bound * dt_s
     acc_hi = v + accel_bound * dt_s
-    brake_hi = stoppable_speed(angle_bound - x, accel_bound, dt_s)
-    brake_lo = -stoppable_speed(angle_bound + x, accel_bound, dt_s)
+    # braking can only bind within the stopping distance of the fastest allowed speed (cheap test
+    # first: the square root is needed near a bound only)
+    vmax = rate_bound + accel_bound * dt_s
+    reach = vmax * vmax / (2.0 * accel_bound) + 2.0 * vmax * dt_s
+    brake_hi = stoppable_speed(angle_bound - x, accel_bound, dt_s) if angle_bound - x < reach else math.inf
+    brake_lo = -stoppable_speed(angle_bound + x, accel_bound, dt_s) if angle_bound + x < reach else -math.inf
     hi, why_hi = rate_bound, LIMIT_RATE
     if acc_hi < hi:
         hi, why_hi = acc_hi, LIMIT_ACCEL

@@ -1,0 +1,157 @@
+"""Cueing core figures: per-tick cost of each stage and of the whole chain, `polarstar cue`
+throughput on one hour of 30 Hz input, the resampler comparison, peak memory.
+
+    python benchmarks/bench_core.py [--hours 1.0] [--skip-cue]
+
+Targets (issues 3 and 7): whole chain <= 50 us per tick (median), cue >= 300x real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cueing import resample as rs  # noqa: E402
+from cueing.limits import limit_axis  # noqa: E402
+from cueing.params import DEFAULT_PARAMS  # noqa: E402
+from cueing.pipeline import design, initial_state, simulate, step  # noqa: E402
+from cueing.roma import solve_axis_scalar  # noqa: E402
+from cueing.scenarios import aerobatic  # noqa: E402
+from cueing.types import MotionSample  # noqa: E402
+from kinematics import MotorState, continuous_inverse_step, head_cues  # noqa: E402
+
+G = 9.80665
+
+
+def timed(fn, n=20000):
+    ts = []
+    pc = time.perf_counter_ns
+    for _ in range(n):
+        t0 = pc()
+        fn()
+        ts.append(pc() - t0)
+    ts = np.array(ts) / 1000.0
+    return float(np.median(ts)), float(np.percentile(ts, 99))
+
+
+def chain_cost(params, samples):
+    """Median and p99 (us) of one full step over a real flight (samples delivered as they come)."""
+    coeffs = design(params)
+    st = initial_state(params)
+    t0 = samples[0].t_s
+    i, n = 0, len(samples)
+    costs = []
+    pc = time.perf_counter_ns
+    for k in range(int((samples[-1].t_s - t0) / params.dt_s)):
+        t = t0 + k * params.dt_s
+        j = i
+        while j < n and samples[j].t_s <= t:
+            j += 1
+        batch = samples[i:j]
+        i = j
+        a = pc()
+        st, _ = step(params, st, t, batch, coeffs)
+        costs.append(pc() - a)
+    c = np.array(costs) / 1000.0
+    return float(np.median(c)), float(np.percentile(c, 99))
+
+
+def stage_costs():
+    p = DEFAULT_PARAMS
+    rstate = rs.ResamplerState()
+    for k in range(4):
+        rstate = rs.push(rstate, k / 30, (k / 30, 0.1, 0.2, -G, 0.01, 0.02, 0.03))
+    rows = {}
+    rows["resample (read, linear)"] = timed(lambda: rs.read(rstate, 0.09, "linear"))
+    rows["ROMA solve_axis x3"] = timed(lambda: (solve_axis_scalar(0.1, 0.12, 3.0, 0.09, 0.5, 1.0, 0.01), solve_axis_scalar(0.1, 0.12, 3.0, 0.09, 0.5, 1.0, 0.01), solve_axis_scalar(0.1, 0.12, 3.0, 0.09, 0.5, 1.0, 0.01)))
+    rows["platform limits x3"] = timed(lambda: (limit_axis(0.2, 0.1, 0.3, 0.5, 1.0, 5.0, 0.01), limit_axis(0.2, 0.1, 0.3, 0.5, 1.0, 5.0, 0.01), limit_axis(0.2, 0.1, 0.3, 0.5, 1.0, 5.0, 0.01)))
+    ms = MotorState((0.1, 0.2, 0.3))
+    rows["continuous inverse kinematics"] = timed(lambda: continuous_inverse_step(ms, 0.1, 0.12, -0.05, 0.01))
+    rows["cue evaluation at the head"] = timed(lambda: head_cues((0.1, 0.12, -0.05), (0.1, 0.2, 0.3), (1.0, 2.0, 3.0), 0.55))
+    return rows
+
+
+def resampler_comparison():
+    """Error of each resampler against the true signal, and the end-to-end cue difference."""
+    hz_true, hz_src = 1000.0, 30.0
+    t = np.arange(0, 60, 1 / hz_true)
+    rng = np.random.default_rng(2)
+    sig = sum(a * np.sin(w * t + ph) for a, w, ph in zip(rng.uniform(0.2, 1.0, 6), rng.uniform(0.5, 12, 6), rng.uniform(0, 6, 6)))
+    sig = sig + 1.5 * (np.sin(0.4 * t) > 0)  # onsets
+    src_t = np.arange(0, 60, 1 / hz_src) + rng.uniform(0, 0.004, int(60 * hz_src))  # timestamp jitter 0-4 ms
+    src_t.sort()
+    src = np.interp(src_t, t, sig)
+    samples = [MotionSample(float(tt), (float(v), 0.0, -G), (0.0, 0.0, 0.0)) for tt, v in zip(src_t, src)]
+    truth = [MotionSample(float(tt), (float(v), 0.0, -G), (0.0, 0.0, 0.0)) for tt, v in zip(t[::10], sig[::10])]
+    _, ideal = simulate(DEFAULT_PARAMS.replace(resampler="hold"), truth, t_start_s=1.0, t_end_s=59.0)
+    ideal_fx = np.array([f.cab_specific_force_mps2[0] for f in ideal])
+    out = {}
+    for mode, delay in (("hold", "~T_src/2 + jitter (staircase)"), ("linear", "T_src (33 ms)"), ("extrapolate", "~0 (overshoots)")):
+        _, fr = simulate(DEFAULT_PARAMS.replace(resampler=mode), samples, t_start_s=1.0, t_end_s=59.0)
+        tt = np.array([f.t_s for f in fr])
+        ref = np.array([f.ref_specific_force_mps2[0] for f in fr])
+        err_ref = float(np.sqrt(np.mean((ref - np.interp(tt, t, sig)) ** 2)))
+        cab = np.array([f.cab_specific_force_mps2[0] for f in fr])
+        n = min(cab.size, ideal_fx.size)
+        err_cue = float(np.sqrt(np.mean((cab[:n] - ideal_fx[:n]) ** 2)))
+        # roughness of the reference (what the high-pass onset channel amplifies)
+        rough = float(np.sqrt(np.mean(np.diff(ref, 2) ** 2)))
+        out[mode] = (delay, err_ref, err_cue, rough)
+    return out
+
+
+def cue_throughput(hours: float):
+    n = int(hours * 3600 * 30)
+    with tempfile.TemporaryDirectory() as d:
+        src = Path(d) / "in.csv"
+        t = np.arange(n) / 30.0
+        rng = np.random.default_rng(0)
+        with src.open("w") as fh:
+            fh.write("t,p,q,r,fx,fy,fz\n")
+            cols = [t, 0.2 * np.sin(0.3 * t), 0.1 * np.sin(0.17 * t), 0.05 * np.sin(0.05 * t), 2 * np.sin(0.11 * t) + 0.3 * rng.normal(size=n), np.sin(0.07 * t), -G + 0.2 * rng.normal(size=n)]
+            for row in zip(*cols):
+                fh.write(",".join(repr(float(v)) for v in row) + "\n")
+        from app.cli import main
+
+        a = time.perf_counter()
+        rc = main(["cue", str(src), "-o", str(Path(d) / "out.csv")])
+        el = time.perf_counter() - a
+        assert rc == 0
+    return hours * 3600 / el, el
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--hours", type=float, default=1.0)
+    ap.add_argument("--skip-cue", action="store_true")
+    args = ap.parse_args()
+    print(f"machine: {os.cpu_count()} cores, python {sys.version.split()[0]}")
+    print("\nper-tick cost of each stage (us): median, p99")
+    for name, (med, p99) in stage_costs().items():
+        print(f"  {name:32s} {med:7.2f} {p99:7.2f}")
+    flight = aerobatic()
+    for alg in ("classical", "roma"):
+        med, p99 = chain_cost(DEFAULT_PARAMS.replace(algorithm=alg), flight)
+        print(f"  whole chain, {alg:9s} (aerobatic)  {med:7.2f} {p99:7.2f}   target <= 50 us median")
+    print("\nresampler (30 Hz source, 0-4 ms timestamp jitter, onset-rich signal):")
+    print("  mode         delay                          ref RMSE   cue RMSE vs 100 Hz input   roughness")
+    for mode, (delay, e_ref, e_cue, rough) in resampler_comparison().items():
+        print(f"  {mode:12s} {delay:30s} {e_ref:8.3f}   {e_cue:8.3f}                   {rough:8.4f}")
+    if not args.skip_cue:
+        x, el = cue_throughput(args.hours)
+        print(f"\npolarstar cue on {args.hours:g} h of 30 Hz input (CSV in and out): {el:.1f} s = {x:.0f}x real time (target >= 300x)")
+    print(f"\npeak memory (max RSS): {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
