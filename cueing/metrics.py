@@ -562,7 +562,7 @@ def comparison_markdown(results: Mapping[str, CueMetrics]) -> str:
         row(ax, "RMS / thr unit (perceived)", lambda v: f"{v:.3f}", lambda m: m.perceived[ax].normalised_rms_error)
         row(ax, "correlation (raw)", lambda v: f"{v:.3f}", lambda m: m.raw[ax].correlation)
         row(ax, "lag s (raw)", lambda v: f"{v:.3f}", lambda m: m.raw[ax].lag_s)
-        row(ax, "peak false cue (raw)", lambda v: f"{v:.3g}", lambda m: m.raw[ax].peak_false_cue)
+        row(ax, f"peak false cue {AXIS_UNITS[ax]} (raw)", lambda v: f"{v:.3g}", lambda m: m.raw[ax].peak_false_cue)
         row(ax, "time above thr s (perceived)", lambda v: f"{v:.2f}", lambda m: m.perceived[ax].time_above_threshold_s)
     for ax in CAB_AXES:
         row(ax, "workspace used", lambda v: f"{100 * v:.0f} %", lambda m: m.workspace_usage[ax])
