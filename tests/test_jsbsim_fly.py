@@ -49,11 +49,38 @@ def test_a_headless_flight_writes_the_cue_csv_within_every_platform_bound(tmp_pa
     assert "real time" in err and "motor speed peaks" in err
 
 
-@pytest.mark.jsbsim
-def test_without_no_view_fly_says_in_one_line_that_the_dashboard_is_missing(capsys):
+def test_without_no_view_and_without_a_dashboard_fly_says_so_in_one_line(capsys, monkeypatch):
+    import app.commands.connect as connect
+
+    monkeypatch.setattr(connect, "dashboard_available", lambda: False)
     assert main(["fly", "steady-turn"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--no-view" in err
+
+
+@pytest.mark.jsbsim
+def test_without_no_view_fly_hands_a_source_factory_to_the_live_runtime(capsys, monkeypatch):
+    import app.live as live
+
+    seen = {}
+
+    class Stats:
+        def summary(self):
+            return "live stats"
+
+    def fake_run_live(factory, params, **kw):
+        seen.update(kw, params=params)
+        src = factory()  # what the loop would step: samples up to each tick's sim time
+        seen["samples"] = src.advance_to(0.5)
+        src.close()
+        return Stats()
+
+    monkeypatch.setattr(live, "run_live", fake_run_live)
+    assert main(["fly", "pull-up", "--algorithm", "classical"]) == 0
+    assert seen["view"] is True and seen["params"].algorithm == "classical"
+    assert "pull-up" in seen["source_label"] and "c172x" in seen["source_label"]
+    assert len(seen["samples"]) == 16 and seen["samples"][-1].t_s == pytest.approx(0.5)
+    assert "live stats" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(

@@ -163,6 +163,26 @@ def fly_headless(source, params, *, on_frame: Callable | None = None, progress: 
     return state, k
 
 
+def fly_live(factory: Callable, params, args: argparse.Namespace) -> int:
+    """Real time with the dashboard (``app.live.run_live``), JSBSim stepped by the 10 ms loop."""
+    from app.cli import UsageError
+    from app.commands.connect import dashboard_available
+
+    if not dashboard_available():
+        raise UsageError("the live dashboard is not available yet; fly headless with --no-view (and -o OUT.csv)")
+    from app.live import run_live
+
+    first = factory()  # fail early, with one line, on a model that does not trim
+    label = first.description
+    first.close()
+    summary = _Summary(params)
+    stats = run_live(factory, params, view=True, record_csv=args.output, source_label=label, on_frame=summary.add)
+    print(stats.summary())
+    for line in summary.lines():
+        print(line, file=sys.stderr)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from app.cli import UsageError
 
@@ -172,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     factory = make_source_factory(args.manoeuvre, args.aircraft, args.duration, args.rate_hz)
     if not args.no_view:
-        raise UsageError("the live dashboard is not available yet; fly headless with --no-view (and -o OUT.csv)")
+        return fly_live(factory, params, args)
 
     source = factory()
     summary = _Summary(params)
@@ -220,6 +240,8 @@ def run(args: argparse.Namespace) -> int:
     )
     for line in summary.lines():
         print(line, file=sys.stderr)
+    if not source.diverged and source.duration_s is not None and source.t_s < source.duration_s - 0.5 / source.model_rate_hz:
+        print(f"the flight ended at t = {source.t_s:.2f} s (end of the script); the cab faded home on the stale feed", file=sys.stderr)
     if source.diverged:
         print(f"polarstar fly: the flight model {source.status}; the cab faded home on the stale feed", file=sys.stderr)
         return 1
