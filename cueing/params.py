@@ -97,10 +97,10 @@ class CueingParams:
     tilt_lowpass_damping: float = 1.0
     rot_highpass_pitch_roll_radps: float = 1.0
     rot_highpass_yaw_radps: float = 0.5
-    tilt_scale: float = 0.6
-    onset_gain_kp: float = 30.0
+    tilt_scale: float = 0.8
+    onset_gain_kp: float = 100.0
     onset_decay_ke: float = 4.0
-    onset_washout_radps: float = 3.0
+    onset_washout_radps: float = 2.0
     onset_washout_damping: float = 1.0
     # the onset weight follows |f_hp| held with this decay (damped mode; 0 = the paper's raw |f_hp|)
     onset_envelope_s: float = 1.0

@@ -92,7 +92,7 @@ def test_sustained_surge_becomes_nose_up_tilt_within_the_tilt_rate_limit(params)
     assert np.all(fx[late] > 0) and fx[-1] == pytest.approx(params.tilt_scale * 2.0, rel=1e-3)
     # the tilt builds no faster than the tilt-rate threshold once the onset has washed out
     rate = arr(frames, "cab_rate_radps", 1)
-    assert np.max(np.abs(rate[t > 4])) <= params.tilt_rate_limit_radps + 1e-9
+    assert np.max(np.abs(rate[t > 8])) <= params.tilt_rate_limit_radps + 1e-9
 
 
 @pytest.mark.parametrize("params", ALL, ids=["classical", "roma", "roma-paper"])
