@@ -7,7 +7,6 @@ algorithm, and the OMCT's headline numbers for the default parameters.
 
 from __future__ import annotations
 
-import math
 import statistics
 import time
 
