@@ -13,7 +13,7 @@ import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-ALGORITHMS = ("roma", "classical")
+ALGORITHMS = ("roma", "classical", "mpc")
 RESAMPLERS = ("hold", "linear", "extrapolate")
 ONSET_MODES = ("damped", "paper")
 
@@ -55,6 +55,19 @@ _RANGES: dict[str, tuple[float, float]] = {
     "onset_envelope_s": (0.0, 10.0),
     "stale_timeout_s": (0.02, 10.0),
     "awf_epsilon_rad": (0.0, _D(1)),
+    "motor2_speed_limit_radps": (0.0, 1000.0),
+    # receding-horizon cueing (cueing/mpc.py, docs/mpc.md)
+    "mpc_horizon_s": (0.05, 3.0),
+    "mpc_moves": (1, 100),
+    "mpc_weight_force": (0.0, 1e3),
+    "mpc_weight_rate": (0.0, 1e3),
+    "mpc_weight_angle": (0.0, 1e3),
+    "mpc_weight_accel": (0.0, 1e3),
+    "mpc_weight_jerk": (0.0, 1e3),
+    "mpc_prediction_decay_s": (0.01, 1e6),
+    "mpc_rate_prediction_decay_s": (0.01, 1e6),
+    "mpc_bound_margin": (0.5, 1.0),
+    "mpc_max_iterations": (1, 10000),
 }
 
 
@@ -106,6 +119,21 @@ class CueingParams:
     onset_envelope_s: float = 1.0
     stale_timeout_s: float = 0.5
     awf_epsilon_rad: float = _D(0.05)
+    # a drive's speed limit for motor 2 (the tilt azimuth) near the level singularity; 0 = none
+    motor2_speed_limit_radps: float = 0.0
+    # --- mpc (docs/mpc.md): horizon, move blocks, cost weights (per tick, in perception-threshold
+    # units: 0.17 m/s^2, 3 deg/s), reference prediction, bound margin, solver iteration budget ---
+    mpc_horizon_s: float = 1.0
+    mpc_moves: float = 20
+    mpc_weight_force: float = 1.0
+    mpc_weight_rate: float = 1.0
+    mpc_weight_angle: float = 0.0
+    mpc_weight_accel: float = 0.0
+    mpc_weight_jerk: float = 0.01
+    mpc_prediction_decay_s: float = 1e6
+    mpc_rate_prediction_decay_s: float = 1e6
+    mpc_bound_margin: float = 0.97
+    mpc_max_iterations: float = 200
 
     def __post_init__(self) -> None:
         for name, allowed in (("algorithm", ALGORITHMS), ("resampler", RESAMPLERS), ("onset_mode", ONSET_MODES)):

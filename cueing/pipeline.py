@@ -275,7 +275,8 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
     )
 
     # --- kinematics and what the pilot feels ---
-    motors = continuous_inverse_step(state.motors, y1, p1, r1, dt).state
+    m2_limit = params.motor2_speed_limit_radps
+    motors = continuous_inverse_step(state.motors, y1, p1, r1, dt, m2_limit if m2_limit > 0.0 else None).state
     f_cab, w_cab = head_cues((y1, p1, r1), (vy1, vp1, vr1), (ay, ap, ar), l)
 
     new_state = PipelineState(
