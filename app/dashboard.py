@@ -12,6 +12,7 @@ from viser's callback threads; the loop applies them at a tick boundary.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import socket
@@ -53,13 +54,18 @@ TUNABLES: tuple[tuple[str, str, float, float, float, float], ...] = (
     ("roll_accel_bound_radps2", "roll accel bound (deg/s²)", 10, 3600, 10, R(1)),
     ("yaw_accel_bound_radps2", "yaw accel bound (deg/s²)", 10, 3600, 10, R(1)),
     ("tilt_scale", "tilt scale ks", 0.0, 1.0, 0.01, 1.0),
-    ("onset_gain_kp", "onset gain Kp", 0.0, 50.0, 0.1, 1.0),
+    ("onset_gain_kp", "onset gain Kp", 0.0, 500.0, 1.0, 1.0),
     ("onset_decay_ke", "onset decay Ke", 0.0, 50.0, 0.1, 1.0),
     ("tilt_rate_limit_radps", "tilt rate limit (deg/s)", 0.1, 30, 0.1, R(1)),
     ("sf_highpass_radps", "f high-pass (rad/s)", 0.05, 20.0, 0.05, 1.0),
     ("tilt_lowpass_radps", "tilt low-pass (rad/s)", 0.05, 20.0, 0.05, 1.0),
     ("yaw_indifference_radps", "yaw indifference (deg/s)", 0.1, 20, 0.1, R(1)),
 )
+
+
+def slider_range(lo: float, hi: float, value: float) -> tuple[float, float]:
+    """A slider's range, widened to hold the current value (a TOML file may set any valid value)."""
+    return (min(lo, value), max(hi, value))
 
 
 @dataclass
@@ -107,6 +113,13 @@ def default_source_choices() -> SourceChoices:
     return choices
 
 
+class _DropHandshakeNoise(logging.Filter):
+    """A browser (or a port probe) closing a connection before its HTTP request is not an error."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "opening handshake failed" not in record.getMessage()
+
+
 def _check_host(host: str, port: int) -> None:
     """Refuse a host that cannot be bound, before viser retries it on 1000 ports."""
     try:
@@ -143,6 +156,10 @@ class Dashboard:
         import viser
 
         _check_host(host, port)
+        for name in ("websockets.server", "websockets"):
+            lg = logging.getLogger(name)
+            if not any(isinstance(f, _DropHandshakeNoise) for f in lg.filters):
+                lg.addFilter(_DropHandshakeNoise())
         self.runtime = runtime
         self.monitor = monitor
         self.refresh_period_s = 1.0 / refresh_hz
@@ -166,6 +183,8 @@ class Dashboard:
         self._generation = runtime.generation
         self._refreshes = RecentWindow(64)
         self.refresh_count = 0
+        self.refreshes_skipped = 0
+        self._started_ns: int | None = None
         self.refresh_errors = 0
         self.last_refresh_error = ""
         gui = self.server.gui
@@ -183,6 +202,7 @@ class Dashboard:
     # -- controls (callbacks run on viser's thread pool: they only post) -------------------
     def _build_controls(self, gui) -> None:
         rt = self.runtime
+        self.controls: dict[str, object] = {}
         ch = self.choices
         with gui.add_folder("Source"):
             self.source_text = gui.add_markdown(f"now: **{rt.source_label or rt.source.name}**")
@@ -214,7 +234,7 @@ class Dashboard:
                         rt.post(SwitchSource(ch.log(p, float(speed.value)), f"log {os.path.basename(p)} x{float(speed.value):g}"))
 
         with gui.add_folder("Run"):
-            pause = gui.add_checkbox("pause", rt.paused)
+            pause = self.controls["pause"] = gui.add_checkbox("pause", rt.paused)
 
             @pause.on_update
             def _(_ev) -> None:
@@ -239,7 +259,7 @@ class Dashboard:
                 rt.post(StopRecording())
 
         with gui.add_folder("Cueing", expand_by_default=False):
-            algo = gui.add_dropdown("algorithm", ("roma", "classical"), initial_value=rt.params.algorithm)
+            algo = self.controls["algorithm"] = gui.add_dropdown("algorithm", ("roma", "classical"), initial_value=rt.params.algorithm)
 
             @algo.on_update
             def _(_ev) -> None:
@@ -247,7 +267,8 @@ class Dashboard:
 
             for name, label, lo, hi, step, k in TUNABLES:
                 value = getattr(rt.params, name) / k
-                slider = gui.add_slider(label, min=lo, max=hi, step=step, initial_value=float(min(max(value, lo), hi)))
+                lo, hi = slider_range(lo, hi, value)
+                slider = self.controls[name] = gui.add_slider(label, min=lo, max=hi, step=step, initial_value=float(value))
 
                 def _cb(_ev, name=name, k=k, slider=slider) -> None:
                     rt.post(UpdateParams({name: float(slider.value) * k}))
@@ -256,8 +277,10 @@ class Dashboard:
 
     # -- refresh thread ---------------------------------------------------------------------
     def _run(self) -> None:
-        period = self.refresh_period_s
-        next_t = time.monotonic()
+        """Refresh on absolute deadlines (like the loop): a late refresh skips whole periods."""
+        period_ns = round(self.refresh_period_s * 1e9)
+        next_ns = time.monotonic_ns()
+        self._started_ns = next_ns
         n = 0
         while not self._stop.is_set():
             try:
@@ -266,12 +289,13 @@ class Dashboard:
                 self.refresh_errors += 1
                 self.last_refresh_error = f"{type(exc).__name__}: {exc}"
             n += 1
-            next_t += period
-            delay = next_t - time.monotonic()
-            if delay < 0:  # behind: drop the missed refreshes (the next one shows the latest frame)
-                next_t = time.monotonic()
-                delay = 0.0
-            self._stop.wait(delay)
+            next_ns += period_ns
+            late_ns = time.monotonic_ns() - next_ns
+            if late_ns > 0:
+                skipped = -(-late_ns // period_ns)
+                next_ns += skipped * period_ns
+                self.refreshes_skipped += skipped
+            self._stop.wait(max(0.0, (next_ns - time.monotonic_ns()) / 1e9))
 
     def refresh(self, full_status: bool = True) -> None:
         """Take the new frames, move the scene, redraw the plots (and the status text)."""
@@ -304,7 +328,15 @@ class Dashboard:
         self.refresh_count += 1
         self._refreshes.add(time.monotonic_ns())
 
+    def mean_refresh_hz(self) -> float:
+        """Refreshes per second since the refresh thread started."""
+        if self._started_ns is None:
+            return 0.0
+        dt = (time.monotonic_ns() - self._started_ns) / 1e9
+        return self.refresh_count / dt if dt > 0 else 0.0
+
     def refresh_hz(self) -> float:
+        """Recent refresh rate (the last 64 refreshes)."""
         v = self._refreshes.values()
         if v.size < 2 or v[-1] <= v[0]:
             return 0.0

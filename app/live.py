@@ -609,7 +609,7 @@ class LiveStats:
     motor_sent: int
     motor_errors: int
     url: str | None
-    dashboard_refresh_hz: float
+    dashboard_refresh_hz: float  # mean over the run
 
     def summary(self) -> str:
         lp = self.loop
@@ -632,6 +632,20 @@ def _enter_realtime(priority: int, out) -> tuple | None:
         return old
     except (AttributeError, OSError, ValueError) as exc:
         print(f"polarstar: real-time priority {priority} refused ({exc}); running at normal priority", file=out)
+        return None
+
+
+def _raise_nice(nice: int) -> int | None:
+    """Nice value ``nice`` for the calling thread (threads started later inherit it: the dashboard's,
+    viser's, the CSV writer's), so that a thread holding the GIL is not starved by other programs
+    while the loop thread waits for it. Returns the old value (None when refused)."""
+    import os
+
+    try:
+        old = os.getpriority(os.PRIO_PROCESS, 0)
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+        return old
+    except (AttributeError, OSError):
         return None
 
 
@@ -684,14 +698,16 @@ def run_live(
     - ``motor_udp``: ``PORT`` or ``HOST:PORT`` for the UDP motor output (off when None).
     - ``clock``: a :class:`~app.loop.Clock` (tests pass a FakeClock).
     - ``stop_event``: set it (from any thread) to end the run at the next tick.
-    - ``rt_priority``: run the loop thread under ``SCHED_FIFO`` at this priority (1-99; needs
-      CAP_SYS_NICE; refused with a message otherwise, the run goes on at normal priority).
+    - ``rt_priority``: run the loop thread under ``SCHED_FIFO`` at this priority (1-99), and the
+      run's other threads at nice -10 (needs CAP_SYS_NICE; refused with a message otherwise, the
+      run goes on at normal priority). Off by default.
     - ``switch_interval_s``: Python's GIL switch interval during the run (default 0.5 ms instead of
       5 ms): how long the loop may wait for the GIL held by the dashboard or a source thread.
 
     Ctrl-C stops the run cleanly (the stats are still returned).
     """
     clock = clock or MonotonicClock()
+    old_nice = _raise_nice(-10) if rt_priority is not None else None
     sink = MotorUdpSink(*reversed(parse_destination(motor_udp))) if motor_udp is not None else None
     runtime = LiveRuntime(source_factory, params, source_label=source_label, motor_sink=sink, record_csv=record_csv)
     monitor = LoopMonitor()
@@ -715,13 +731,22 @@ def run_live(
         if frame is not None and on_frame is not None:
             on_frame(frame)
 
+    told_finished = [False]
+
     def should_stop(k: int) -> bool:
         if stop.is_set():
             return True
         if end_ns is not None and t0 and clock.now_ns() - t0[0] >= end_ns:
             return True
-        if stop_when_finished and k > 0 and runtime.source.status().finished:
-            return True
+        if k > 0 and k % 10 == 0 or stop_when_finished:
+            finished = runtime.source.status().finished
+            if finished and stop_when_finished and k > 0:
+                return True
+            if finished and not told_finished[0]:
+                told_finished[0] = True
+                print("polarstar: the source has finished (the cab fades home); Reset in the dashboard runs it again, Ctrl-C quits", file=out, flush=True)
+            elif not finished:
+                told_finished[0] = False
         return False
 
     old_switch = sys.getswitchinterval()
@@ -736,8 +761,10 @@ def run_live(
     finally:
         if old_sched is not None:
             _leave_realtime(old_sched)
+        if old_nice is not None:
+            _raise_nice(old_nice)
         sys.setswitchinterval(old_switch)
-        refresh = dash.refresh_hz() if dash is not None else 0.0
+        refresh = dash.mean_refresh_hz() if dash is not None else 0.0
         url = dash.url if dash is not None else None
         if dash is not None:
             dash.close()

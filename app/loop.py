@@ -95,24 +95,38 @@ class FakeClock:
 
 
 class LatencyHistogram:
-    """Non-negative durations (ns) in fixed bins: count, exact max, percentiles to ``bin_ns``.
+    """Non-negative durations (ns) in fixed bins: count, exact max, percentiles to the bin width.
 
-    Values beyond ``bin_ns * n_bins`` land in an overflow bin (their percentile reads as the
-    exact max). Percentiles are the upper edge of the bin holding them (conservative).
+    Two tiers: ``fine_ns`` bins up to ``fine_limit_ns`` (5 us up to 20 ms by default: the range a
+    healthy loop lives in), then ``coarse_ns`` bins up to ``coarse_limit_ns`` (0.5 ms up to 2 s);
+    beyond, an overflow bin (its percentile reads as the exact max). Percentiles are the upper edge
+    of the bin holding them (conservative). Memory is fixed (~8000 counters).
     """
 
-    def __init__(self, bin_ns: int = 5_000, n_bins: int = 4_000) -> None:
-        if bin_ns <= 0 or n_bins <= 0:
-            raise ValueError(f"bin_ns and n_bins must be > 0, got {bin_ns!r}, {n_bins!r}")
-        self.bin_ns = int(bin_ns)
-        self.counts = [0] * (int(n_bins) + 1)  # last bin: overflow
+    def __init__(self, fine_ns: int = 5_000, fine_limit_ns: int = 20_000_000, coarse_ns: int = 500_000, coarse_limit_ns: int = 2_000_000_000) -> None:
+        if not (0 < fine_ns <= fine_limit_ns and 0 < coarse_ns and fine_limit_ns <= coarse_limit_ns):
+            raise ValueError("histogram bins must be positive and limits increasing")
+        self.fine_ns, self.fine_limit_ns = int(fine_ns), int(fine_limit_ns)
+        self.coarse_ns, self.coarse_limit_ns = int(coarse_ns), int(coarse_limit_ns)
+        self._n_fine = -(-self.fine_limit_ns // self.fine_ns)
+        n_coarse = -(-(self.coarse_limit_ns - self.fine_limit_ns) // self.coarse_ns)
+        self.counts = [0] * (self._n_fine + n_coarse + 1)  # last bin: overflow
         self.count = 0
         self.max_ns = 0
 
+    def _bin(self, v: int) -> int:
+        if v < self.fine_limit_ns:
+            return v // self.fine_ns
+        return min(self._n_fine + (v - self.fine_limit_ns) // self.coarse_ns, len(self.counts) - 1)
+
+    def _upper_edge(self, i: int) -> int:
+        if i < self._n_fine:
+            return (i + 1) * self.fine_ns
+        return self.fine_limit_ns + (i - self._n_fine + 1) * self.coarse_ns
+
     def add(self, value_ns: int) -> None:
         v = max(0, int(value_ns))
-        i = min(v // self.bin_ns, len(self.counts) - 1)
-        self.counts[i] += 1
+        self.counts[self._bin(v)] += 1
         self.count += 1
         if v > self.max_ns:
             self.max_ns = v
@@ -130,7 +144,7 @@ class LatencyHistogram:
             if seen >= rank and c:
                 if i == len(self.counts) - 1:
                     return self.max_ns
-                return min((i + 1) * self.bin_ns, self.max_ns)
+                return min(self._upper_edge(i), self.max_ns)
         return self.max_ns
 
 

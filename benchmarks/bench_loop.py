@@ -49,6 +49,7 @@ def main() -> int:
     ap.add_argument("--window-size", default="1280,800", help="browser window (default 1280,800)")
     ap.add_argument("--rt-priority", type=int, default=None, help="SCHED_FIFO priority for the loop thread (needs CAP_SYS_NICE)")
     ap.add_argument("--port", type=int, default=0)
+    ap.add_argument("--baseline-seconds", type=float, default=10.0, help="first time an empty loop: the machine's own jitter (0: skip)")
     args = ap.parse_args()
 
     from aircraft.manoeuvres import make_manoeuvre_source
@@ -83,6 +84,13 @@ def main() -> int:
         def flush(self) -> None:
             sys.stdout.flush()
 
+    if args.baseline_seconds > 0:
+        from app.loop import LoopMonitor, MonotonicClock, run_loop
+
+        n = int(args.baseline_seconds * 100)
+        base = run_loop(MonotonicClock(), 10_000_000, lambda k, t: None, lambda k: k >= n, monitor=LoopMonitor())
+        print(f"machine floor (an empty 10 ms loop, {args.baseline_seconds:g} s, no view): jitter p50 {base.jitter_p50_ns / 1e3:.0f} us, "
+              f"p99 {base.jitter_p99_ns / 1e3:.0f} us, max {base.jitter_max_ns / 1e3:.0f} us, {base.missed_ticks} missed ticks")
     print(f"bench_loop: {args.seconds:g} s, JSBSim {args.manoeuvre}, view={'no' if args.no_view else 'yes'}, "
           f"browser={'no' if args.no_view or args.no_browser else 'chromium ' + args.window_size}, rt_priority={args.rt_priority}")
     t0 = time.monotonic()

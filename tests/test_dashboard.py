@@ -10,7 +10,7 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
-from app.dashboard import TUNABLES, Dashboard, SourceChoices, _check_host
+from app.dashboard import TUNABLES, Dashboard, SourceChoices, _check_host, slider_range
 from app.dashboard_plots import PlotHistory
 from app.dashboard_scene import (
     AIRCRAFT_VISER_M,
@@ -134,11 +134,14 @@ def test_the_error_vector_is_cab_minus_reference_per_cue():
     assert h.error_rms()["p"] == 0.0
 
 
-def test_every_tunable_is_a_parameter_whose_default_fits_its_slider():
+def test_every_tunable_is_a_parameter_and_its_slider_holds_the_current_value():
     names = {f.name for f in fields(CueingParams)}
     for name, _label, lo, hi, _step, k in TUNABLES:
         assert name in names
-        assert lo - 1e-9 <= getattr(DEFAULT_PARAMS, name) / k <= hi + 1e-9, name
+        value = getattr(DEFAULT_PARAMS, name) / k
+        a, b = slider_range(lo, hi, value)
+        assert a <= value <= b, name
+    assert slider_range(0.0, 50.0, 100.0) == (0.0, 100.0)
 
 
 def test_an_address_that_is_not_this_machines_is_refused_before_viser_tries_1000_ports():
@@ -180,3 +183,22 @@ def test_a_busy_port_is_detected_and_said_and_the_dashboard_shows_the_run():
         dash.close()
         rt.close()
         busy.close()
+
+
+def test_gui_edits_only_post_commands_and_the_loop_applies_them_at_the_next_tick():
+    rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
+    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False)
+    try:
+        rt.step(0)
+        dash.controls["pitch_bound_rad"].value = 12.0  # what a browser's slider drag does (callback runs here)
+        dash.controls["algorithm"].value = "classical"
+        dash.controls["pause"].value = True
+        assert rt.params is DEFAULT_PARAMS and not rt.paused  # nothing applied between ticks
+        rt.step(1)
+        assert rt.params.pitch_bound_rad == pytest.approx(math.radians(12.0))
+        assert rt.params.algorithm == "classical"
+        assert rt.pipeline.params is rt.params
+        assert rt.paused
+    finally:
+        dash.close()
+        rt.close()

@@ -105,14 +105,26 @@ def test_the_monitor_reports_the_running_counts_while_the_loop_runs():
 
 
 def test_the_histogram_stays_bounded_and_keeps_the_exact_max():
-    h = LatencyHistogram(bin_ns=1_000, n_bins=10)
+    h = LatencyHistogram(fine_ns=1_000, fine_limit_ns=10_000, coarse_ns=100_000, coarse_limit_ns=1_010_000)
     for v in range(0, 1_000_000, 1_000):
         h.add(v)
-    assert len(h.counts) == 11
-    assert h.count == 1_000
-    assert h.max_ns == 999_000
-    assert h.percentile_ns(1.0) == 999_000
-    assert h.percentile_ns(0.005) == 5_000
+    h.add(5_000_000_000)  # beyond every bin: overflow
+    assert len(h.counts) == 10 + 10 + 1
+    assert h.count == 1_001
+    assert h.max_ns == 5_000_000_000
+    assert h.percentile_ns(1.0) == 5_000_000_000
+    assert h.percentile_ns(0.005) == 6_000  # fine tier: the 6th value (5 us) read as its bin's upper edge
+    assert h.percentile_ns(0.5) == 510_000  # coarse tier: to the 100 us bin
+
+
+def test_a_percentile_beyond_the_fine_range_is_not_reported_as_the_max():
+    h = LatencyHistogram()
+    for _ in range(90):
+        h.add(50_000)
+    for v in range(10):
+        h.add(30_000_000 + v * 10_000_000)  # 10 % of ticks 30-120 ms late
+    assert 30_000_000 <= h.percentile_ns(0.95) <= 80_500_000
+    assert h.percentile_ns(0.95) < h.max_ns == 120_000_000
 
 
 def test_the_recent_window_keeps_only_the_last_values_in_order():

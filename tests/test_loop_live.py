@@ -282,3 +282,26 @@ def test_a_sample_a_stepped_model_produced_past_the_tick_waits_for_its_own_tick(
 
     src = as_source(Sim())
     assert [len(src.poll(n / 100)) for n in range(8)] == [0, 0, 0, 0, 1, 0, 0, 1]  # 1/30 s at 0.04, 2/30 s at 0.07
+
+
+def test_an_invalid_parameter_change_is_refused_reported_and_changes_nothing():
+    from app.live import UpdateParams
+
+    rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS)
+    rt.post(UpdateParams({"pitch_bound_rad": 5.0}))  # 286 degrees: out of range
+    rt.post(UpdateParams({"no_such_field": 1.0}))
+    rt.step(0)
+    rt.close()
+    assert rt.params is DEFAULT_PARAMS
+    assert "no_such_field" in rt.status().last_error
+
+
+def test_two_quick_gui_edits_both_survive():
+    from app.live import UpdateParams
+
+    rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS)
+    rt.post(UpdateParams({"pitch_bound_rad": math.radians(10)}))
+    rt.post(UpdateParams({"roll_bound_rad": math.radians(11)}))
+    rt.step(0)
+    rt.close()
+    assert rt.params.pitch_bound_rad == math.radians(10) and rt.params.roll_bound_rad == math.radians(11)
