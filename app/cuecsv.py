@@ -30,7 +30,7 @@ OUTPUT_COLUMNS = (
     "yaw_accel", "pitch_accel", "roll_accel",
     "m1_speed", "m2_speed", "m3_speed",
     "limit_yaw", "limit_pitch", "limit_roll",
-    "stale", "rejected",
+    "stale", "rejected", "motor_error",
 )  # fmt: skip
 
 
@@ -118,7 +118,7 @@ def read_cue_csv(path: str | Path) -> CueCsvInput:
 
 def frame_row(f: CueFrame) -> list:
     """The output row of one frame, in :data:`OUTPUT_COLUMNS` order."""
-    return [*_numeric(f), *f.limit_active, int(f.stale), f.rejected_samples]
+    return [*_numeric(f), *f.limit_active, int(f.stale), f.rejected_samples, f.motor_attitude_error_rad]
 
 
 def _numeric(f: CueFrame) -> tuple:
@@ -140,7 +140,7 @@ def _numeric(f: CueFrame) -> tuple:
 def format_row(f: CueFrame) -> str:
     """One CSV line (floats by ``repr``: they read back exactly)."""
     a, b, c = f.limit_active
-    return f"{','.join(map(repr, _numeric(f)))},{a},{b},{c},{int(f.stale)},{f.rejected_samples}\n"
+    return f"{','.join(map(repr, _numeric(f)))},{a},{b},{c},{int(f.stale)},{f.rejected_samples},{f.motor_attitude_error_rad!r}\n"
 
 
 class FrameCsvWriter:

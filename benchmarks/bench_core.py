@@ -81,8 +81,9 @@ def stage_costs():
     return rows
 
 
-def resampler_comparison():
-    """Error of each resampler against the true signal, and the end-to-end cue difference."""
+def resampler_comparison(noise_mps2: float = 0.0):
+    """Error of each resampler against the true signal, and the end-to-end cue difference
+    (``noise_mps2``: white measurement noise on the source samples, as a real IMU has)."""
     hz_true, hz_src = 1000.0, 30.0
     t = np.arange(0, 60, 1 / hz_true)
     rng = np.random.default_rng(2)
@@ -90,7 +91,7 @@ def resampler_comparison():
     sig = sig + 1.5 * (np.sin(0.4 * t) > 0)  # onsets
     src_t = np.arange(0, 60, 1 / hz_src) + rng.uniform(0, 0.004, int(60 * hz_src))  # timestamp jitter 0-4 ms
     src_t.sort()
-    src = np.interp(src_t, t, sig)
+    src = np.interp(src_t, t, sig) + noise_mps2 * rng.normal(size=src_t.size)
     samples = [MotionSample(float(tt), (float(v), 0.0, -G), (0.0, 0.0, 0.0)) for tt, v in zip(src_t, src)]
     truth = [MotionSample(float(tt), (float(v), 0.0, -G), (0.0, 0.0, 0.0)) for tt, v in zip(t[::10], sig[::10])]
     _, ideal = simulate(DEFAULT_PARAMS.replace(resampler="hold"), truth, t_start_s=1.0, t_end_s=59.0)
@@ -143,10 +144,11 @@ def main() -> None:
     for alg in ("classical", "roma"):
         med, p99 = chain_cost(DEFAULT_PARAMS.replace(algorithm=alg), flight)
         print(f"  whole chain, {alg:9s} (aerobatic)  {med:7.2f} {p99:7.2f}   target <= 50 us median")
-    print("\nresampler (30 Hz source, 0-4 ms timestamp jitter, onset-rich signal):")
-    print("  mode         delay                          ref RMSE   cue RMSE vs 100 Hz input   roughness")
-    for mode, (delay, e_ref, e_cue, rough) in resampler_comparison().items():
-        print(f"  {mode:12s} {delay:30s} {e_ref:8.3f}   {e_cue:8.3f}                   {rough:8.4f}")
+    for noise in (0.0, 0.1, 0.3):
+        print(f"\nresampler (30 Hz source, 0-4 ms timestamp jitter, onset-rich signal, noise {noise} m/s^2 RMS):")
+        print("  mode         delay                          ref RMSE   cue RMSE vs 100 Hz input   roughness")
+        for mode, (delay, e_ref, e_cue, rough) in resampler_comparison(noise).items():
+            print(f"  {mode:12s} {delay:30s} {e_ref:8.3f}   {e_cue:8.3f}                   {rough:8.4f}")
     if not args.skip_cue:
         x, el = cue_throughput(args.hours)
         print(f"\npolarstar cue on {args.hours:g} h of 30 Hz input (CSV in and out): {el:.1f} s = {x:.0f}x real time (target >= 300x)")

@@ -276,7 +276,8 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
 
     # --- kinematics and what the pilot feels ---
     m2_limit = params.motor2_speed_limit_radps
-    motors = continuous_inverse_step(state.motors, y1, p1, r1, dt, m2_limit if m2_limit > 0.0 else None).state
+    ik = continuous_inverse_step(state.motors, y1, p1, r1, dt, m2_limit if m2_limit > 0.0 else None)
+    motors = ik.state
     f_cab, w_cab = head_cues((y1, p1, r1), (vy1, vp1, vr1), (ay, ap, ar), l)
 
     new_state = PipelineState(
@@ -313,6 +314,7 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
         stale=stale,
         rejected_samples=rstate.rejected,
         aircraft=latest,
+        motor_attitude_error_rad=ik.attitude_error_rad,
     )
     return new_state, frame
 

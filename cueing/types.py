@@ -80,6 +80,7 @@ class CueFrame:
     - ``stale``: the source gave no sample for longer than the stale timeout; the cab is fading home.
     - ``rejected_samples``: running count of samples the pipeline rejected (time going backwards...).
     - ``aircraft``: the latest source sample (for the view), or None before the first.
+    - ``motor_attitude_error_rad``: how far the motors' pose is from ``cab_rad`` (motor-2 limit).
     """
 
     t_s: float
@@ -97,3 +98,6 @@ class CueFrame:
     stale: bool
     rejected_samples: int
     aircraft: MotionSample | None = None
+    #: angle (rad) between the pose the motors give and ``cab_rad`` (non-zero only while motor 2
+    #: is held to its speed limit near the level singularity)
+    motor_attitude_error_rad: float = 0.0

@@ -234,9 +234,13 @@ def _azimuth_limited(prev: MotorState, yaw: float, pitch: float, roll: float, dt
     """Motor 2 held to its speed limit; beta' and gamma' fitted so the pose is nearest the target."""
     p1, p2, p3 = prev.m_rad
     R = rotation_xyz(yaw, pitch, roll)
-    alpha_goal = continuous_inverse_step(prev, yaw, pitch, roll, dt_s).state.m_rad[1]
+    # the tilt direction only matters modulo pi (beta' may change sign): head for the nearer one,
+    # so a fast pass near level is ridden through with the azimuth held, not chased round
+    alpha = math.atan2(R[1, 2], R[0, 2])
+    alpha_goal = alpha + math.pi * round((p2 - alpha) / math.pi)
     step = limit * dt_s
-    a = p2 + (step if alpha_goal > p2 else -step)
+    d = alpha_goal - p2
+    a = p2 + (step if d > step else (-step if d < -step else d))
     ca, sa = math.cos(a), math.sin(a)
     # M = Rz(-a) R ~ Ry(beta) Rz(gamma): third column (s_beta, *, c_beta), second row (s_gamma, c_gamma, *)
     m13 = ca * R[0, 2] + sa * R[1, 2]
