@@ -707,9 +707,16 @@ def run_live(
     Ctrl-C stops the run cleanly (the stats are still returned).
     """
     clock = clock or MonotonicClock()
-    old_nice = _raise_nice(-10) if rt_priority is not None else None
     sink = MotorUdpSink(*reversed(parse_destination(motor_udp))) if motor_udp is not None else None
-    runtime = LiveRuntime(source_factory, params, source_label=source_label, motor_sink=sink, record_csv=record_csv)
+    old_nice = _raise_nice(-10) if rt_priority is not None else None
+    try:
+        runtime = LiveRuntime(source_factory, params, source_label=source_label, motor_sink=sink, record_csv=record_csv)
+    except BaseException:
+        if sink is not None:
+            sink.close()
+        if old_nice is not None:
+            _raise_nice(old_nice)
+        raise
     monitor = LoopMonitor()
     period_ns = round(params.dt_s * NS_PER_S)
     if stop_when_finished is None:
@@ -718,7 +725,13 @@ def run_live(
     if view:
         from .dashboard import run_dashboard
 
-        dash = run_dashboard(runtime, monitor, host=host, port=port, out=out, **(dashboard_options or {}))
+        try:
+            dash = run_dashboard(runtime, monitor, host=host, port=port, out=out, **(dashboard_options or {}))
+        except BaseException:  # a bad host, Ctrl-C while starting: leave nothing open
+            runtime.close()
+            if old_nice is not None:
+                _raise_nice(old_nice)
+            raise
     stop = stop_event if stop_event is not None else threading.Event()
     t0: list[int] = []
     end_ns = None if duration_s is None else round(duration_s * NS_PER_S)

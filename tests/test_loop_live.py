@@ -305,3 +305,16 @@ def test_two_quick_gui_edits_both_survive():
     rt.step(0)
     rt.close()
     assert rt.params.pitch_bound_rad == math.radians(10) and rt.params.roll_bound_rad == math.radians(11)
+
+
+def test_a_bad_dashboard_host_is_a_clear_error_and_leaves_the_source_closed():
+    closed = []
+
+    class Src(IteratorSource):
+        def close(self):
+            closed.append(True)
+            super().close()
+
+    with pytest.raises(ValueError, match="not an address of this machine"):
+        run_live(lambda: Src(_samples()), DEFAULT_PARAMS, view=True, host="203.0.113.9", port=0, clock=FakeClock(), duration_s=0.1)
+    assert closed == [True]
