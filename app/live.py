@@ -795,3 +795,29 @@ def run_live(
         url=url,
         dashboard_refresh_hz=refresh,
     )
+
+
+# --------------------------------------------------------------------------------------------
+# Command-line options shared by the live commands (fly, connect, replay)
+# --------------------------------------------------------------------------------------------
+
+
+def add_live_arguments(parser) -> None:
+    """``--host``, ``--port``, ``--motor-udp``, ``--rt-priority`` for a command that calls :func:`run_live`."""
+    parser.add_argument("--host", default="127.0.0.1", help="dashboard address to bind (default 127.0.0.1: this machine only)")
+    parser.add_argument("--port", type=int, default=8080, help="dashboard port (default 8080; the next free one if busy)")
+    parser.add_argument("--motor-udp", metavar="[HOST:]PORT", default=None,
+                        help="send motor angles each tick as UDP datagrams (docs/dashboard.md); off by default, host 127.0.0.1")
+    parser.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                        help="run the 10 ms loop thread SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE)")
+
+
+def live_kwargs(args) -> dict:
+    """The :func:`run_live` keywords from :func:`add_live_arguments`' options (ValueError on bad ones)."""
+    if args.motor_udp is not None:
+        parse_destination(args.motor_udp)  # fail before anything opens
+    if not 0 <= args.port <= 65535:
+        raise ValueError(f"--port must be in 0..65535, got {args.port}")
+    if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
+        raise ValueError(f"--rt-priority must be in 1..99, got {args.rt_priority}")
+    return {"host": args.host, "port": args.port, "motor_udp": args.motor_udp, "rt_priority": args.rt_priority}

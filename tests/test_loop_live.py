@@ -318,3 +318,16 @@ def test_a_bad_dashboard_host_is_a_clear_error_and_leaves_the_source_closed():
     with pytest.raises(ValueError, match="not an address of this machine"):
         run_live(lambda: Src(_samples()), DEFAULT_PARAMS, view=True, host="203.0.113.9", port=0, clock=FakeClock(), duration_s=0.1)
     assert closed == [True]
+
+
+def test_live_command_options_default_to_loopback_and_no_motor_output():
+    import argparse
+
+    from app.live import add_live_arguments, live_kwargs
+
+    p = argparse.ArgumentParser()
+    add_live_arguments(p)
+    assert live_kwargs(p.parse_args([])) == {"host": "127.0.0.1", "port": 8080, "motor_udp": None, "rt_priority": None}
+    assert live_kwargs(p.parse_args(["--motor-udp", "9000", "--port", "0"]))["motor_udp"] == "9000"
+    with pytest.raises(ValueError, match="HOST:PORT"):
+        live_kwargs(p.parse_args(["--motor-udp", "rig:x"]))
