@@ -171,6 +171,7 @@ class AutopilotPeer:
                     next_hb = now + self.heartbeat_period_s
                     ap = MAV.MAV_AUTOPILOT_PX4 if self.kind == "px4" else MAV.MAV_AUTOPILOT_ARDUPILOTMEGA
                     self.conn.mav.heartbeat_send(MAV.MAV_TYPE_FIXED_WING, ap, 0, 0, MAV.MAV_STATE_ACTIVE)
+                    self.sent["HEARTBEAT"] = self.sent.get("HEARTBEAT", 0) + 1
                 with self._lock:
                     intervals = dict(self.intervals_s)
                 for name, period in intervals.items():

@@ -1,0 +1,131 @@
+"""``polarstar replay LOG``: a flight log (.tlog, dataflash .bin/.log, PX4 .ulg, cue CSV) through the cueing.
+
+``--speed 0`` (the default with ``--no-view``) runs as fast as possible; ``--speed 1`` paces the
+ticks in real time, ``--speed X`` plays the log X times faster (the samples are restamped, so the
+pilot would feel the motion X times faster). ``--speed 1`` and ``--speed 0`` give the same frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+from app.commands.common import add_cueing_arguments, params_from_args
+
+HELP = "replay a flight log (.tlog, dataflash .bin/.log, PX4 .ulg, cue CSV) through the cueing"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", metavar="LOG", help="MAVLink .tlog, ArduPilot .bin/.log, PX4 .ulg or cue .csv")
+    parser.add_argument("--speed", type=float, default=None, metavar="X", help="1 = real time, 0 = as fast as possible (default: 0 with --no-view, else 1)")
+    parser.add_argument("-o", "--output", metavar="OUT.csv", default=None, help="write the per-tick cue CSV here")
+    parser.add_argument("--no-view", action="store_true", help="run headless (no dashboard)")
+    parser.add_argument(
+        "--ulog-imu", choices=("auto", "filtered", "raw"), default="auto",
+        help="PX4 .ulg: filtered = vehicle_acceleration + vehicle_angular_velocity, raw = sensor_combined (default auto: filtered if logged)",
+    )
+    add_cueing_arguments(parser)
+
+
+def replay_offline(samples, params, on_frame: Callable) -> int:
+    """Every tick back to back through the live runtime (the same code as a paced run); returns ticks."""
+    from app.live import IteratorSource, LiveRuntime
+
+    rt = LiveRuntime(lambda: IteratorSource(samples, name="replay"), params)
+    n = 0
+    try:
+        while True:
+            frame = rt.step(n)
+            n += 1
+            if frame is not None:
+                on_frame(frame)
+            if rt.source.status().finished:
+                break
+    finally:
+        rt.close()
+    return n
+
+
+class _Peaks:
+    def __init__(self) -> None:
+        self.peak = [0.0, 0.0, 0.0]
+        self.stale = 0
+        self.ticks = 0
+
+    def __call__(self, frame) -> None:
+        self.ticks += 1
+        self.stale += bool(frame.stale)
+        for a in range(3):
+            v = abs(frame.cab_rad[a])
+            if v > self.peak[a]:
+                self.peak[a] = v
+
+
+def run(args: argparse.Namespace, *, clock=None) -> int:
+    from app.cli import UsageError
+    from aircraft.logs import LogError, describe, read_log
+    from app.commands.connect import dashboard_available
+
+    view = not args.no_view
+    speed = args.speed if args.speed is not None else (1.0 if view else 0.0)
+    if not (math.isfinite(speed) and speed >= 0):
+        raise UsageError(f"--speed must be >= 0 (0 = as fast as possible), got {args.speed!r}")
+    if view and not dashboard_available():
+        raise UsageError("the dashboard is not available yet; run headless with --no-view (e.g. --no-view -o cues.csv)")
+    params = params_from_args(args)
+    try:
+        log = read_log(args.log, ulog_imu=args.ulog_imu)
+    except LogError as exc:
+        raise UsageError(str(exc)) from None
+    print(describe(log))
+    peaks = _Peaks()
+    started = time.perf_counter()
+    if speed == 0:
+        writer = None
+        if args.output:
+            from app.cuecsv import CueCsvError, FrameCsvWriter
+
+            try:
+                writer = FrameCsvWriter(args.output)
+            except CueCsvError as exc:
+                raise UsageError(str(exc)) from None
+
+        def on_frame(frame) -> None:
+            peaks(frame)
+            if writer is not None:
+                writer.write(frame)
+
+        try:
+            replay_offline(log.samples, params, on_frame)
+        finally:
+            if writer is not None:
+                writer.close()
+    else:
+        from app.live import IteratorSource, run_live
+
+        if args.output:
+            try:
+                Path(args.output).open("a").close()
+            except OSError as exc:
+                raise UsageError(f"{args.output}: cannot write ({exc.strerror})") from None
+        stats = run_live(
+            lambda: IteratorSource(log.samples, name=Path(args.log).name, speed=speed), params,
+            view=view, record_csv=args.output, source_label=str(args.log), stop_when_finished=not view,
+            on_frame=peaks, clock=clock,
+        )
+        print(stats.summary())
+    elapsed = time.perf_counter() - started
+    span = peaks.ticks * params.dt_s
+    d = 57.29577951308232
+    print(
+        f"{params.algorithm}: {peaks.ticks} ticks ({span:.1f} s) in {elapsed:.2f} s"
+        + (f" ({span / elapsed:.0f}x real time)" if elapsed > 0 and speed == 0 else "")
+        + f"; peak |yaw| {peaks.peak[0] * d:.1f} deg, |pitch| {peaks.peak[1] * d:.1f} deg, |roll| {peaks.peak[2] * d:.1f} deg"
+        + f"; {peaks.stale} stale ticks"
+        + (f" -> {args.output}" if args.output else "")
+    )
+    return 0
