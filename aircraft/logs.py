@@ -19,6 +19,8 @@ one-line message; readers never hang on garbage (they only move forward through 
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import os
 from dataclasses import dataclass, field
@@ -125,8 +127,10 @@ def read_log(path: str | os.PathLike, *, ulog_imu: str = "auto") -> FlightLog:
 
 
 def _guard(path: str | os.PathLike, what: str, fn: Callable[[], FlightLog]) -> FlightLog:
+    chatter = io.StringIO()  # pymavlink's DFReader and pyulog print their complaints: keep them out
     try:
-        log = fn()
+        with contextlib.redirect_stdout(chatter):
+            log = fn()
     except LogError:
         raise
     except MemoryError as exc:

@@ -179,7 +179,7 @@ class AutopilotPeer:
                     if now >= due:
                         next_msg[name] = max(due + period, now - period)
                         self._send(name)
-            time.sleep(0.001)
+            time.sleep(0.002)
 
     def _receive(self) -> None:
         for _ in range(50):

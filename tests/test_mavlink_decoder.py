@@ -1,0 +1,192 @@
+"""MavlinkDecoder: pymavlink messages in, MotionSamples out; no sockets, no clocks."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from aircraft.mavlink_source import MILLI_G_TO_MPS2, MavlinkDecoder, mavutil
+
+MAV = mavutil.mavlink
+G0 = 9.80665
+
+
+class Wire:
+    """One MAVLink system/component: encodes messages to bytes and decodes them back (with seq)."""
+
+    def __init__(self, system_id: int = 1, component_id: int = 1) -> None:
+        self.mav = MAV.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+
+    def __call__(self, name: str, *fields, skip_seq: int = 0):
+        self.mav.seq = (self.mav.seq + skip_seq) % 256
+        msg = getattr(self.mav, f"{name.lower()}_encode")(*fields)
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return self.mav.decode(bytearray(buf))
+
+    def heartbeat(self, autopilot: int = MAV.MAV_AUTOPILOT_PX4):
+        return self("HEARTBEAT", MAV.MAV_TYPE_FIXED_WING, autopilot, 0, 0, MAV.MAV_STATE_ACTIVE)
+
+    def highres(self, t_s: float, f=(0.0, 0.0, -G0), w=(0.0, 0.0, 0.0), fields=0x3F, **kw):
+        return self("HIGHRES_IMU", int(round(t_s * 1e6)), *f, *w, 0, 0, 0, 1013.0, 0, 0, 20.0, fields, **kw)
+
+    def raw_imu(self, t_s: float, acc_mg=(0, 0, -1000), gyro_mrad=(0, 0, 0), **kw):
+        return self("RAW_IMU", int(round(t_s * 1e6)), *acc_mg, *gyro_mrad, 0, 0, 0, **kw)
+
+    def scaled_imu2(self, t_s: float, acc_mg=(0, 0, -1000), gyro_mrad=(0, 0, 0)):
+        return self("SCALED_IMU2", int(round(t_s * 1e3)), *acc_mg, *gyro_mrad, 0, 0, 0)
+
+    def attitude(self, t_s: float, rpy=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0)):
+        return self("ATTITUDE", int(round(t_s * 1e3)), *rpy, *rates)
+
+
+def feed_all(decoder: MavlinkDecoder, msgs, arrivals=None):
+    out = []
+    for i, m in enumerate(msgs):
+        out += decoder.feed(m, None if arrivals is None else arrivals[i])
+    return out
+
+
+def test_highres_imu_is_taken_in_si_units_on_the_autopilot_clock():
+    wire, dec = Wire(), MavlinkDecoder()
+    dec.feed(wire.heartbeat())
+    (s,) = dec.feed(wire.highres(12.5, f=(1.5, -0.5, -9.0), w=(0.1, -0.2, 0.3)), arrival_s=999.0)
+    assert s.t_s == pytest.approx(12.5)
+    assert s.specific_force_body_mps2 == pytest.approx((1.5, -0.5, -9.0))
+    assert s.omega_body_radps == pytest.approx((0.1, -0.2, 0.3))
+    assert dec.autopilot_kind == "px4" and dec.imu_source == "HIGHRES_IMU"
+
+
+def test_ardupilot_raw_imu_milli_g_and_millirad_become_si_once():
+    wire, dec = Wire(), MavlinkDecoder()
+    dec.feed(wire.heartbeat(MAV.MAV_AUTOPILOT_ARDUPILOTMEGA))
+    (s,) = dec.feed(wire.raw_imu(3.0, acc_mg=(500, -250, -1000), gyro_mrad=(100, -2000, 31)))
+    assert s.specific_force_body_mps2 == pytest.approx((0.5 * G0, -0.25 * G0, -G0))
+    assert s.omega_body_radps == pytest.approx((0.1, -2.0, 0.031))
+    assert MILLI_G_TO_MPS2 == pytest.approx(9.80665e-3)
+
+
+def test_px4_raw_imu_counts_are_never_used_as_motion():
+    wire, dec = Wire(), MavlinkDecoder()
+    dec.feed(wire.heartbeat(MAV.MAV_AUTOPILOT_PX4))
+    assert dec.feed(wire.raw_imu(1.0, acc_mg=(2000, 0, 0))) == []
+
+
+def test_highres_imu_wins_over_raw_imu_while_both_arrive_and_raw_takes_over_when_it_stops():
+    wire, dec = Wire(), MavlinkDecoder()
+    dec.feed(wire.heartbeat(MAV.MAV_AUTOPILOT_ARDUPILOTMEGA), 0.0)
+    out = []
+    for k in range(10):  # both at 10 Hz for 1 s
+        t = 0.1 * k
+        out += dec.feed(wire.highres(t, f=(1.0, 0.0, -G0)), t)
+        out += dec.feed(wire.raw_imu(t + 0.05, acc_mg=(0, 0, -1000)), t + 0.05)
+    assert len(out) == 10 and all(s.specific_force_body_mps2[0] == 1.0 for s in out)
+    assert dec.counters.unused_imu == 10
+    later = []
+    for k in range(30):  # HIGHRES_IMU has stopped: RAW_IMU takes over after the fallback delay
+        t = 1.0 + 0.1 * k
+        later += dec.feed(wire.raw_imu(t, acc_mg=(0, 0, -1000)), t)
+    assert later and dec.imu_source == "RAW_IMU"
+    assert all(s.t_s > out[-1].t_s for s in later)
+
+
+def test_a_repeated_packet_is_dropped_and_counted_as_a_duplicate():
+    wire, dec = Wire(), MavlinkDecoder()
+    m = wire.highres(1.0)
+    assert len(dec.feed(m)) == 1
+    assert dec.feed(m) == []
+    assert dec.counters.duplicates == 1 and dec.counters.samples == 1
+
+
+def test_a_late_older_message_is_dropped_so_sample_time_only_moves_forward():
+    wire, dec = Wire(), MavlinkDecoder()
+    a, b, c = wire.highres(1.00), wire.highres(1.02), wire.highres(1.04)
+    out = feed_all(dec, [a, c, b])
+    assert [s.t_s for s in out] == pytest.approx([1.00, 1.04])
+    assert dec.counters.reordered == 1
+
+
+def test_gaps_in_sequence_numbers_count_lost_packets():
+    wire, dec = Wire(), MavlinkDecoder()
+    feed_all(dec, [wire.highres(1.0), wire.highres(1.1, skip_seq=3), wire.highres(1.2)])
+    assert dec.counters.lost_packets == 3
+
+
+def test_a_reboot_starts_a_new_epoch_and_output_time_keeps_increasing():
+    wire, dec = Wire(), MavlinkDecoder()
+    times = [100.0 + 0.02 * k for k in range(50)] + [0.5 + 0.02 * k for k in range(60)]
+    arrivals = [0.02 * k for k in range(len(times))]
+    out = feed_all(dec, [wire.highres(t) for t in times], arrivals)
+    ts = [s.t_s for s in out]
+    assert all(b > a for a, b in zip(ts, ts[1:]))
+    assert dec.counters.clock_resets == 1 and dec.counters.epochs == 2
+    # the new epoch is confirmed after EPOCH_CONFIRM_S of new time line (0.5 s = 25 messages here)
+    assert 60 - 30 <= len(out) - 50 <= 60
+    # the bridge across the reboot is about the arrival gap, not the boot-clock jump
+    jump = [b - a for a, b in zip(ts, ts[1:])]
+    assert max(jump) < 1.0
+
+
+def test_a_lone_block_of_stale_messages_far_in_the_past_is_not_a_reboot():
+    # Seen in the shared ArduPilot SITL tlog: 611.94 s, then 610.54 s, 610.78 s (late), then 612.04 s.
+    wire, dec = Wire(), MavlinkDecoder()
+    times = [611.5, 611.74, 611.94, 610.54, 610.78, 612.04, 612.24]
+    out = feed_all(dec, [wire.highres(t) for t in times])
+    assert [s.t_s for s in out] == pytest.approx([611.5, 611.74, 611.94, 612.04, 612.24])
+    assert dec.counters.clock_resets == 0 and dec.counters.reordered == 2
+
+
+def test_bad_data_is_counted_and_gives_no_sample():
+    dec = MavlinkDecoder()
+    bad = MAV.MAVLink_bad_data(bytearray(b"\xfd\x01garbage"), "junk")
+    assert dec.feed(bad) == []
+    assert dec.feed(object()) == []  # not even a message
+    assert dec.counters.bad_data == 2
+
+
+def test_absurd_values_are_rejected_and_counted_not_raised():
+    wire, dec = Wire(), MavlinkDecoder()
+    assert dec.feed(wire.highres(1.0, f=(float("nan"), 0.0, -G0))) == []
+    assert dec.feed(wire.highres(1.1, f=(1e6, 0.0, -G0))) == []
+    assert dec.counters.rejected_samples == 2
+    assert len(dec.feed(wire.highres(1.2))) == 1
+
+
+def test_a_ground_station_heartbeat_does_not_lock_and_other_systems_are_ignored():
+    gcs, ap, other = Wire(255, 190), Wire(1, 1), Wire(2, 1)
+    dec = MavlinkDecoder()
+    dec.feed(gcs.heartbeat(MAV.MAV_AUTOPILOT_INVALID))
+    assert dec.system_id is None
+    dec.feed(ap.heartbeat(MAV.MAV_AUTOPILOT_PX4))
+    assert dec.system_id == 1
+    assert dec.feed(other.highres(1.0, f=(5.0, 0.0, -G0))) == []
+    assert dec.counters.other_system == 1
+    (s,) = dec.feed(ap.highres(1.0))
+    assert s.specific_force_body_mps2[0] == 0.0
+
+
+def test_highres_imu_without_gyro_takes_body_rates_from_attitude():
+    wire, dec = Wire(), MavlinkDecoder()
+    dec.feed(wire.attitude(2.0, rpy=(0.1, 0.2, 0.3), rates=(0.4, -0.5, 0.6)))
+    (s,) = dec.feed(wire.highres(2.01, w=(9.0, 9.0, 9.0), fields=0b000111))
+    assert s.omega_body_radps == pytest.approx((0.4, -0.5, 0.6), abs=1e-6)
+    assert s.attitude_rad == pytest.approx((0.1, 0.2, 0.3), abs=1e-6)
+
+
+def test_message_rates_are_measured_on_arrival_and_on_the_message_clock():
+    wire, dec = Wire(), MavlinkDecoder()
+    for k in range(41):  # 4 Hz on the autopilot clock, bursty arrival
+        dec.feed(wire.scaled_imu2(10.0 + 0.25 * k), 100.0 + 0.25 * k + (0.2 if k % 2 else 0.0))
+    (r,) = dec.message_rates(now_s=110.2)
+    assert r.name == "SCALED_IMU2" and r.count == 41
+    assert r.mean_rate_hz == pytest.approx(4.0, rel=1e-6)
+    assert r.rate_hz == pytest.approx(4.0, rel=0.1)
+
+
+def test_decoder_parameters_are_validated():
+    with pytest.raises(ValueError, match="epoch_reset_s"):
+        MavlinkDecoder(epoch_reset_s=0.0)
+    with pytest.raises(ValueError, match="imu_fallback_s"):
+        MavlinkDecoder(imu_fallback_s=-1.0)
+    assert math.isfinite(MILLI_G_TO_MPS2)

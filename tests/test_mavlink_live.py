@@ -1,0 +1,169 @@
+"""MavlinkSource against PX4-like and ArduPilot-like pymavlink peers on loopback (ephemeral ports).
+
+Every wait is bounded (``wait_for`` with a timeout); every test ends well within 15 s.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from aircraft.mavlink_source import MavlinkSource
+from mavlink_peers import MAV, AutopilotPeer, free_port, send_garbage, sustained_surge, wait_for
+
+G0 = 9.80665
+TIMEOUT_S = 8.0
+
+
+@pytest.fixture
+def source():
+    src = MavlinkSource("udpin:127.0.0.1:0", reassert_s=0.5)
+    yield src
+    src.close()
+
+
+class Collector:
+    """Drains a source into a list, as the loop would."""
+
+    def __init__(self, src: MavlinkSource) -> None:
+        self.src = src
+        self.samples: list = []
+
+    def at_least(self, n: int, timeout_s: float = TIMEOUT_S) -> bool:
+        def enough() -> bool:
+            self.samples += self.src.drain()
+            return len(self.samples) >= n
+
+        return wait_for(enough, timeout_s)
+
+
+def test_a_px4_peer_streams_highres_imu_once_asked_at_50_hz_and_the_samples_are_what_it_sent(source):
+    port = source.local_address[1]
+    with AutopilotPeer(port, kind="px4", motion=sustained_surge(2.0)) as peer:
+        got = Collector(source)
+        assert got.at_least(10), f"no samples: {source.stats()}"
+        asked = peer.interval_requests()
+    assert (105, 20000.0) in asked and (30, 20000.0) in asked  # HIGHRES_IMU and ATTITUDE at 50 Hz
+    st = source.stats()
+    assert st.autopilot == "px4" and st.imu_source == "HIGHRES_IMU"
+    results = {r.what: r.last_result for r in st.requests}
+    assert results["HIGHRES_IMU (105)"] == "ACCEPTED" and results["ATTITUDE (30)"] == "ACCEPTED"
+    f = np.array([s.specific_force_body_mps2 for s in got.samples])
+    assert np.allclose(f, [2.0, 0.0, -G0], atol=1e-5)
+    ts = [s.t_s for s in got.samples]
+    assert all(b > a for a, b in zip(ts, ts[1:]))
+    assert 100.0 <= ts[0] < 100.0 + TIMEOUT_S + 2  # the peer's boot clock, not arrival time
+
+
+def test_an_ardupilot_peer_at_4_hz_in_milli_g_gets_data_stream_requests_and_gives_si_samples(source):
+    port = source.local_address[1]
+    with AutopilotPeer(port, kind="ardupilot", motion=sustained_surge(2.0)) as peer:
+        got = Collector(source)
+        assert got.at_least(6), f"too few samples: {source.stats()}"
+        requests = list(peer.data_stream_requests)
+    assert (MAV.MAV_DATA_STREAM_RAW_SENSORS, 50, 1) in requests
+    assert (MAV.MAV_DATA_STREAM_EXTRA1, 50, 1) in requests
+    st = source.stats()
+    assert st.autopilot == "ardupilot" and st.imu_source == "RAW_IMU"
+    assert {r.what: r.last_result for r in st.requests}["HIGHRES_IMU (105)"] == "UNSUPPORTED"
+    fx = [s.specific_force_body_mps2[0] for s in got.samples]
+    assert fx == pytest.approx([round(2.0 / G0 * 1000) * G0 / 1000] * len(fx))  # milli-g quantised, then SI
+    raw = {m.name: m for m in st.messages}["RAW_IMU"]
+    assert 2.5 <= raw.mean_rate_hz <= 5.0  # the logged 4 Hz, from the autopilot's clock
+
+
+def test_garbage_datagrams_on_the_port_never_stop_the_stream(source):
+    port = source.local_address[1]
+    with AutopilotPeer(port, kind="px4"):
+        got = Collector(source)
+        assert got.at_least(5)
+        send_garbage(port, 300, seed=1)
+        before = len(got.samples)
+        assert got.at_least(before + 20), f"stream stopped after garbage: {source.stats()}"
+    st = source.stats()
+    assert st.counters.bad_data >= 100
+    assert st.counters.lost_packets == 0  # garbage never swallows a real datagram
+    assert st.receive_errors == 0
+
+
+def test_the_source_reasserts_its_stream_requests_periodically():
+    src = MavlinkSource("udpin:127.0.0.1:0", reassert_s=0.2)
+    try:
+        with AutopilotPeer(src.local_address[1], kind="px4") as peer:
+            assert wait_for(lambda: sum(1 for m, _ in peer.interval_requests() if m == 105) >= 3, TIMEOUT_S)
+    finally:
+        src.close()
+    assert {r.what: r.times_sent for r in src.stats().requests}["HIGHRES_IMU (105)"] >= 3
+
+
+def test_a_sustained_forward_specific_force_sent_over_mavlink_comes_out_as_nose_up_pitch(source):
+    from cueing.params import DEFAULT_PARAMS
+    from cueing.pipeline import simulate
+
+    with AutopilotPeer(source.local_address[1], kind="px4", motion=sustained_surge(3.0)):
+        got = Collector(source)
+        assert wait_for(lambda: got.at_least(1, 0.0) and got.samples[-1].t_s - got.samples[0].t_s >= 1.5, TIMEOUT_S)
+    _, frames = simulate(DEFAULT_PARAMS, got.samples)
+    pitch = np.array([f.cab_rad[1] for f in frames])
+    assert pitch[-1] > np.radians(0.5)  # tilt coordination: the cab pitches up
+    assert pitch.min() >= -1e-9  # never nose-down for a forward push
+
+
+def test_a_source_that_cannot_open_its_port_says_so_in_one_line():
+    with pytest.raises(ValueError, match="cannot open MAVLink connection"):
+        MavlinkSource("udpin:127.0.0.1:99999")
+
+
+def test_close_stops_the_receiving_thread_promptly(source):
+    t0 = time.monotonic()
+    source.close()
+    assert not source._thread.is_alive()
+    assert time.monotonic() - t0 < 2.5
+    source.close()  # idempotent
+
+
+def test_connect_headless_writes_a_cue_csv_that_goes_stale_when_the_feed_stops_and_reengages(tmp_path, capsys):
+    from app.cli import main
+    from app.cuecsv import read_output_csv
+    from cueing.params import DEFAULT_PARAMS
+
+    port = free_port()
+    out = tmp_path / "live.csv"
+    peer = AutopilotPeer(port, kind="px4", motion=sustained_surge(3.0))
+
+    def script() -> None:
+        time.sleep(1.5)
+        peer.silence()
+        time.sleep(1.2)
+        peer.resume()
+
+    threading.Thread(target=script, daemon=True).start()
+    try:
+        rc = main(["connect", f"udpin:127.0.0.1:{port}", "--no-view", "--duration", "4", "-o", str(out)])
+    finally:
+        peer.close()
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "HIGHRES_IMU (105) at 50 Hz" in printed and "arrive HIGHRES_IMU" in printed
+    c = read_output_csv(out)
+    stale = c["stale"].astype(bool)
+    assert len(stale) > 100
+    live_then_stale = np.flatnonzero(~stale[:-1] & stale[1:])  # a live tick followed by a stale one
+    assert live_then_stale.size >= 1, "the feed stopped but the cues never went stale"
+    first_stale = live_then_stale[0] + 1
+    assert (~stale[first_stale:]).any(), "the feed came back but the cueing never re-engaged"
+    bound = DEFAULT_PARAMS.pitch_accel_bound_radps2
+    assert np.abs(c["pitch_accel"]).max() <= bound * (1 + 1e-6)  # fade and re-engagement without a jolt
+
+
+def test_connect_with_a_bad_url_or_duration_is_a_one_line_error_with_status_2(capsys):
+    from app.cli import main
+
+    assert main(["connect", "udpin:127.0.0.1:99999", "--no-view", "--duration", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot open MAVLink connection" in err
+    assert main(["connect", "--no-view", "--duration", "-1"]) == 2
+    assert "--duration" in capsys.readouterr().err

@@ -1,0 +1,265 @@
+"""Flight-log readers: the shared real logs, synthetic dataflash logs (old and new formats), fuzzing."""
+
+from __future__ import annotations
+
+import math
+import random
+import struct
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from aircraft.logs import LogError, detect_format, read_dataflash, read_log, read_tlog, read_ulog
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+TLOG = DATA / "ardupilot_quadplane_sitl_vtol.tlog"
+ULOG = DATA / "px4_quad_real_battery_brownout.ulg"
+G0 = 9.80665
+
+needs_tlog = pytest.mark.skipif(not TLOG.exists(), reason=f"shared log not found: {TLOG} (shared/ must sit beside the repo)")
+needs_ulog = pytest.mark.skipif(not ULOG.exists(), reason=f"shared log not found: {ULOG} (shared/ must sit beside the repo)")
+
+
+@pytest.fixture(scope="module")
+def tlog():
+    if not TLOG.exists():
+        pytest.skip(f"shared log not found: {TLOG}")
+    return read_log(TLOG)
+
+
+@pytest.fixture(scope="module")
+def ulog():
+    if not ULOG.exists():
+        pytest.skip(f"shared log not found: {ULOG}")
+    return read_log(ULOG)
+
+
+# ---------------------------------------------------------------------------------------------
+# The shared real logs
+# ---------------------------------------------------------------------------------------------
+
+
+def test_the_ardupilot_tlog_gives_raw_imu_samples_on_a_4_hz_boot_clock_grid(tlog):
+    assert tlog.format == "tlog" and tlog.source == "RAW_IMU"
+    assert tlog.details["autopilot"] == "ardupilot"
+    rates = {s.name: s.rate_hz for s in tlog.streams}
+    assert 3.0 <= rates["RAW_IMU"] <= 5.0 and 3.0 <= rates["ATTITUDE"] <= 5.0
+    t = np.array([s.t_s for s in tlog.samples])
+    assert np.all(np.diff(t) > 0)
+    assert 200.0 <= tlog.duration_s <= 215.0  # README: 208 s
+    assert np.median(np.diff(t)) == pytest.approx(0.24, abs=0.03)  # time_boot_ms grid, not bursty arrival
+    assert tlog.details["counters"].clock_resets == 0  # its block of late, old messages is no reboot
+
+
+def test_the_ardupilot_tlog_motion_matches_the_flight_described_in_its_readme(tlog):
+    f = np.array([s.specific_force_body_mps2 for s in tlog.samples])
+    w = np.array([s.omega_body_radps for s in tlog.samples])
+    att = np.array([s.attitude_rad for s in tlog.samples if s.attitude_rad is not None])
+    assert np.median(f[:20, 2]) == pytest.approx(-G0, abs=0.3)  # on the ground: 1 g up in FRD
+    assert f[:, 2].min() < -18.0  # "z specific force down to -22 m/s^2"
+    assert np.degrees(att[:, 0]).max() > 40 and np.degrees(att[:, 0]).min() < -40  # +-48 deg banks
+    assert np.abs(w[:, 0]).max() > 1.5  # roll rate up to 2.9 rad/s
+
+
+def test_the_px4_ulog_gives_filtered_imu_samples_at_the_logged_50_hz(ulog):
+    assert ulog.format == "ulog" and ulog.source == "vehicle_acceleration + vehicle_angular_velocity"
+    rates = {s.name: s.rate_hz for s in ulog.streams}
+    assert rates["sensor_combined"] == pytest.approx(221, rel=0.05)
+    assert rates["vehicle_angular_velocity"] == pytest.approx(50, rel=0.05)
+    assert ulog.sample_rate_hz == pytest.approx(50, rel=0.05)
+    assert 74.0 <= ulog.duration_s <= 77.0
+    f = np.array([s.specific_force_body_mps2 for s in ulog.samples])
+    assert np.median(np.linalg.norm(f, axis=1)) == pytest.approx(G0, rel=0.05)  # hover: about 1 g
+    assert all(s.attitude_rad is not None for s in ulog.samples[10:])
+
+
+def test_the_px4_ulog_raw_choice_reads_sensor_combined_at_221_hz():
+    if not ULOG.exists():
+        pytest.skip(f"shared log not found: {ULOG}")
+    raw = read_ulog(ULOG, imu="raw")
+    assert raw.source == "sensor_combined"
+    assert raw.sample_rate_hz == pytest.approx(221, rel=0.05)
+
+
+@pytest.mark.parametrize("which", ["tlog", "ulog"])
+def test_each_shared_log_replays_within_the_platform_bounds(which, request):
+    from cueing.params import DEFAULT_PARAMS
+    from cueing.pipeline import simulate
+
+    log = request.getfixturevalue(which)
+    p = DEFAULT_PARAMS
+    _, frames = simulate(p, log.samples)
+    assert len(frames) == pytest.approx(log.duration_s / p.dt_s, abs=2)
+    cab = np.array([f.cab_rad for f in frames])
+    rate = np.array([f.cab_rate_radps for f in frames])
+    eps = 1e-9
+    assert np.all(np.abs(cab) <= np.array(p.angle_bounds_rad) + eps)
+    assert np.all(np.abs(rate) <= np.array(p.rate_bounds_radps) + eps)
+    assert np.all(np.isfinite(np.array([f.motors_rad for f in frames])))
+
+
+# ---------------------------------------------------------------------------------------------
+# ArduPilot dataflash, written here in both formats
+# ---------------------------------------------------------------------------------------------
+
+
+def _df_fmt(type_id: int, name: str, fmt: str, columns: str, length: int) -> bytes:
+    return b"\xa3\x95\x80" + struct.pack("<BB4s16s64s", type_id, length, name.encode(), fmt.encode(), columns.encode())
+
+
+def write_dataflash_bin(path: Path, *, old_format: bool, n: int = 50, dt_s: float = 0.02, fx: float = 1.5) -> None:
+    """IMU + ATT records, new (TimeUS, IMU instance I) or old (TimeMS) layout."""
+    out = bytearray()
+    if old_format:
+        out += _df_fmt(129, "IMU", "Iffffff", "TimeMS,GyrX,GyrY,GyrZ,AccX,AccY,AccZ", 3 + 4 + 24)
+        out += _df_fmt(130, "ATT", "IccC", "TimeMS,Roll,Pitch,Yaw", 3 + 4 + 6)
+    else:
+        out += _df_fmt(129, "IMU", "QBffffff", "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ", 3 + 8 + 1 + 24)
+        out += _df_fmt(130, "ATT", "QccC", "TimeUS,Roll,Pitch,Yaw", 3 + 8 + 6)
+    for k in range(n):
+        t = 10.0 + k * dt_s
+        imu = (0.01, 0.2, -0.03, fx, 0.0, -G0)
+        att = (int(5.0 * 100), int(-2.5 * 100), int(270.0 * 100))  # degrees * 100
+        if old_format:
+            out += b"\xa3\x95\x81" + struct.pack("<Iffffff", int(round(t * 1e3)), *imu)
+            out += b"\xa3\x95\x82" + struct.pack("<IhhH", int(round(t * 1e3)), *att)
+        else:
+            out += b"\xa3\x95\x81" + struct.pack("<QBffffff", int(round(t * 1e6)), 0, *imu)
+            out += b"\xa3\x95\x81" + struct.pack("<QBffffff", int(round(t * 1e6)), 1, 0, 0, 0, 99.0, 0, 0)  # IMU 2
+            out += b"\xa3\x95\x82" + struct.pack("<QhhH", int(round(t * 1e6)), *att)
+    path.write_bytes(bytes(out))
+
+
+def write_dataflash_text(path: Path, *, n: int = 50, dt_s: float = 0.02) -> None:
+    lines = [
+        "FMT, 128, 89, FMT, BBnNZ, Type,Length,Name,Format,Columns",
+        "FMT, 129, 36, IMU, QBffffff, TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ",
+        "FMT, 130, 23, ATT, Qfff, TimeUS,Roll,Pitch,Yaw",
+    ]
+    for k in range(n):
+        t_us = int(round((5.0 + k * dt_s) * 1e6))
+        lines.append(f"IMU, {t_us}, 0, 0.01, 0.2, -0.03, 1.5, 0.0, -9.80665")
+        lines.append(f"ATT, {t_us}, 5.0, -2.5, 270.0")
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize("old_format", [False, True], ids=["TimeUS", "TimeMS"])
+def test_a_dataflash_bin_log_gives_imu_samples_on_its_own_clock_in_both_formats(tmp_path, old_format):
+    p = tmp_path / "flight.bin"
+    write_dataflash_bin(p, old_format=old_format)
+    log = read_log(p)
+    assert log.format == "dataflash-bin" and len(log.samples) == 50
+    s = log.samples[1]
+    assert s.t_s == pytest.approx(10.02, abs=1e-6)
+    assert s.specific_force_body_mps2 == pytest.approx((1.5, 0.0, -G0), abs=1e-5)
+    assert s.omega_body_radps == pytest.approx((0.01, 0.2, -0.03), abs=1e-6)
+    assert s.attitude_rad == pytest.approx((math.radians(5.0), math.radians(-2.5), math.radians(-90.0)), abs=1e-6)
+    assert {st.name: st.rate_hz for st in log.streams}["IMU"] == pytest.approx(50.0, rel=1e-3)
+
+
+def test_a_dataflash_text_log_reads_like_the_binary_one(tmp_path):
+    p = tmp_path / "flight.log"
+    write_dataflash_text(p)
+    log = read_log(p)
+    assert log.format == "dataflash-text" and len(log.samples) == 50
+    assert log.samples[0].t_s == pytest.approx(5.0)
+    assert log.samples[3].specific_force_body_mps2 == pytest.approx((1.5, 0.0, -G0), abs=1e-6)
+    assert log.samples[3].attitude_rad[2] == pytest.approx(math.radians(-90.0))
+
+
+def test_a_cue_csv_is_replayable_input(tmp_path):
+    p = tmp_path / "in.csv"
+    rows = ["t,p,q,r,fx,fy,fz"] + [f"{0.05 * k!r},0,0,0,1.0,0,-9.80665" for k in range(40)] + ["2.5,0,0,0,nan,0,0"]
+    p.write_text("\n".join(rows) + "\n")
+    log = read_log(p)
+    assert log.format == "cue-csv" and len(log.samples) == 40 and log.rejected == 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Missing, empty, unknown, corrupt: one-line errors, no hang
+# ---------------------------------------------------------------------------------------------
+
+
+def test_missing_empty_and_unknown_files_are_one_line_errors(tmp_path):
+    with pytest.raises(LogError, match="no such file"):
+        read_log(tmp_path / "nope.tlog")
+    (tmp_path / "empty.ulg").write_bytes(b"")
+    with pytest.raises(LogError, match="empty file"):
+        read_log(tmp_path / "empty.ulg")
+    (tmp_path / "notes.txt").write_text("hello, world\n")
+    with pytest.raises(LogError, match="unknown log format"):
+        read_log(tmp_path / "notes.txt")
+    (tmp_path / "fake.ulg").write_bytes(b"this is not a ulog at all")
+    with pytest.raises(LogError, match="not a valid .ulg"):
+        read_log(tmp_path / "fake.ulg")
+    with pytest.raises(LogError, match="is a directory"):
+        read_log(tmp_path)
+
+
+def _bounded(fn, timeout_s: float = 10.0):
+    """Run ``fn`` on a thread; fail (not hang) if it does not return in time. Returns (result, exc)."""
+    box: dict = {}
+
+    def run() -> None:
+        try:
+            box["result"] = fn()
+        except BaseException as exc:  # noqa: BLE001 - reported to the test
+            box["exc"] = exc
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    th.join(timeout_s)
+    assert not th.is_alive(), f"reader did not finish within {timeout_s} s"
+    return box.get("result"), box.get("exc")
+
+
+def _assert_clean(result, exc) -> None:
+    """Either samples or a one-line LogError: no other exception escapes a reader."""
+    if exc is not None:
+        assert isinstance(exc, LogError), f"{type(exc).__name__}: {exc}"
+        assert "\n" not in str(exc) and len(str(exc)) < 400
+    else:
+        assert len(result.samples) > 0
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_bytes_never_crash_or_hang_a_reader(tmp_path, seed):
+    rng = random.Random(seed)
+    size = rng.choice([1, 7, 64, 3000, 40_000])
+    body = bytes(rng.getrandbits(8) for _ in range(size))
+    heads = {"tlog": b"", "bin": b"\xa3\x95", "ulg": b"ULog\x01\x12\x35\x01" + bytes(8), "log": b"FMT, 128, 89, FMT, BBnNZ, Type\n"}
+    readers = {"tlog": read_tlog, "bin": read_dataflash, "ulg": read_ulog, "log": read_dataflash}
+    for ext, head in heads.items():
+        p = tmp_path / f"fuzz{seed}.{ext}"
+        p.write_bytes(head + body)
+        _assert_clean(*_bounded(lambda: read_log(p)))
+        _assert_clean(*_bounded(lambda: readers[ext](p)))
+
+
+@pytest.mark.parametrize("fraction", [0.0005, 0.01, 0.37, 0.9])
+def test_truncated_real_logs_read_what_is_there_or_fail_cleanly(tmp_path, fraction):
+    for src in (TLOG, ULOG):
+        if not src.exists():
+            pytest.skip(f"shared log not found: {src}")
+        data = src.read_bytes()
+        p = tmp_path / src.name
+        p.write_bytes(data[: max(1, int(len(data) * fraction))])
+        _assert_clean(*_bounded(lambda: read_log(p)))
+
+
+def test_a_synthetic_dataflash_log_cut_anywhere_fails_cleanly_or_reads(tmp_path):
+    full = tmp_path / "full.bin"
+    write_dataflash_bin(full, old_format=False, n=20)
+    data = full.read_bytes()
+    for cut in (3, 50, 95, 200, len(data) - 5):
+        p = tmp_path / f"cut{cut}.bin"
+        p.write_bytes(data[:cut])
+        _assert_clean(*_bounded(lambda: read_log(p)))
+
+
+def test_format_detection_looks_at_the_contents_first(tmp_path):
+    p = tmp_path / "renamed.dat"
+    write_dataflash_bin(p, old_format=False, n=3)
+    assert detect_format(p) == "dataflash-bin"
