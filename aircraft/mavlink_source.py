@@ -131,6 +131,17 @@ class MavlinkStats:
     receive_errors: int = 0
     last_error: str | None = None
 
+    def __str__(self) -> str:
+        """One line for a status panel: who, from what, at what rate, what was dropped."""
+        rates = {m.name: m.rate_hz for m in self.messages}
+        src = self.imu_source
+        rate = f" {rates[src]:.1f} Hz" if src in rates else ""
+        c = self.counters
+        return (
+            f"{self.autopilot} {src or 'no IMU yet'}{rate}; {c.samples} samples, {c.rejected_samples} rejected, "
+            f"{c.bad_data} bad data, {c.lost_packets} lost, {c.reordered} reordered, {c.clock_resets} clock resets"
+        )
+
     @property
     def rejected(self) -> int:
         """Samples refused for their values (what the runtime's status shows as rejected)."""
@@ -467,6 +478,7 @@ class MavlinkSource:
         self._requests: dict[str, list] = {}  # what -> [rate_hz, times_sent, last_result]
         self._awaiting_ack: deque[str] = deque()  # SET_MESSAGE_INTERVAL requests, in the order sent
         self._last_request_s: float | None = None
+        self._resets_seen = 0
         self._last_heartbeat_sent_s: float | None = None
         self._receive_errors = 0
         self._last_error: str | None = None
@@ -570,6 +582,10 @@ class MavlinkSource:
                         self._on_ack(msg)
             if self._decoder.autopilot is not None and not self._heartbeat_seen.is_set():
                 self._heartbeat_seen.set()
+                self._request_streams(now)
+            resets = self._decoder._c["clock_resets"]
+            if resets != self._resets_seen:  # the autopilot rebooted: it forgot our stream requests
+                self._resets_seen = resets
                 self._request_streams(now)
         return got
 

@@ -1,8 +1,9 @@
 """MAVLink autopilot peers for the tests and the benchmark: pymavlink on loopback, bounded lifetimes.
 
-- :class:`AutopilotPeer` ``kind="px4"``: HEARTBEAT with MAV_AUTOPILOT_PX4; sends HIGHRES_IMU and
-  ATTITUDE **only** for the messages asked with MAV_CMD_SET_MESSAGE_INTERVAL (PX4 sends no IMU
-  message on its GCS link by default), at the asked interval; acks every command.
+- :class:`AutopilotPeer` ``kind="px4"``: HEARTBEAT with MAV_AUTOPILOT_PX4; ATTITUDE at 20 Hz by
+  default; HIGHRES_IMU **only** once asked with MAV_CMD_SET_MESSAGE_INTERVAL (PX4 sends no IMU
+  message on its GCS link by default), at the asked interval; acks every command. A reboot forgets
+  what was asked.
 - ``kind="ardupilot"``: HEARTBEAT with MAV_AUTOPILOT_ARDUPILOTMEGA; streams RAW_IMU, SCALED_IMU2
   (milli-g, millirad/s, int16) and ATTITUDE at 4 Hz from the start, as a MAVProxy in between would
   leave them; it records REQUEST_DATA_STREAM and, with ``honour_requests=True``, obeys them.
@@ -109,7 +110,7 @@ class AutopilotPeer:
             f"udpout:{host}:{port}", source_system=system_id, source_component=component_id, dialect=DIALECT
         )
         self._lock = threading.Lock()
-        self.intervals_s: dict[str, float] = {}
+        self.intervals_s: dict[str, float] = {"ATTITUDE": 0.05}  # PX4's GCS link streams ATTITUDE by default
         if kind == "ardupilot":
             period = 1.0 / ardupilot_stream_hz
             self.intervals_s = {"RAW_IMU": period, "SCALED_IMU2": period, "ATTITUDE": period}
@@ -134,7 +135,7 @@ class AutopilotPeer:
         with self._lock:
             self._boot_origin = time.monotonic() - boot_s
             if self.kind == "px4":
-                self.intervals_s = {}
+                self.intervals_s = {"ATTITUDE": 0.05}  # the asked-for streams are forgotten
 
     def silence(self) -> None:
         """Stop sending anything (the feed goes stale); the thread keeps listening."""

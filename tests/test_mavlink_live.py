@@ -99,6 +99,25 @@ def test_the_source_reasserts_its_stream_requests_periodically():
     assert {r.what: r.times_sent for r in src.stats().requests}["HIGHRES_IMU (105)"] >= 3
 
 
+def test_after_an_autopilot_reboot_the_source_asks_again_and_samples_go_on_in_a_new_epoch():
+    src = MavlinkSource("udpin:127.0.0.1:0", reassert_s=60.0)  # no periodic re-assertion in this test
+    try:
+        with AutopilotPeer(src.local_address[1], kind="px4") as peer:
+            got = Collector(src)
+            assert got.at_least(10)
+            before = len(got.samples)
+            peer.reboot(boot_s=0.5)
+            assert wait_for(lambda: src.stats().counters.clock_resets == 1, TIMEOUT_S), src.stats()
+            assert got.at_least(before + 10), f"no samples after the reboot: {src.stats()}"
+            rounds = sum(1 for m, _ in peer.interval_requests() if m == 105)
+    finally:
+        src.close()
+    assert rounds >= 2  # asked at the first HEARTBEAT and again after the reboot
+    ts = [s.t_s for s in got.samples]
+    assert all(b > a for a, b in zip(ts, ts[1:]))  # output time goes on across the reboot
+    assert src.stats().counters.epochs == 2
+
+
 def test_a_sustained_forward_specific_force_sent_over_mavlink_comes_out_as_nose_up_pitch(source):
     from cueing.params import DEFAULT_PARAMS
     from cueing.pipeline import simulate
