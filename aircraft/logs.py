@@ -272,7 +272,7 @@ def read_dataflash(path: str | os.PathLike) -> FlightLog:
 # ============================================================================================
 # PX4 ULog
 # ============================================================================================
-_ULOG_TOPICS = ["sensor_combined", "vehicle_acceleration", "vehicle_angular_velocity", "vehicle_attitude"]
+_ULOG_TOPICS = ["sensor_combined", "vehicle_acceleration", "vehicle_angular_velocity", "vehicle_attitude", "vehicle_local_position"]
 
 
 def _quat_to_euler(q: np.ndarray) -> np.ndarray:
@@ -370,6 +370,17 @@ def read_ulog(path: str | os.PathLike, *, imu: str = "auto") -> FlightLog:
                 idx = np.searchsorted(t_q, t, side="right") - 1
                 att = (eul, idx)
 
+        pos = None  # vehicle_local_position, for the view's trail (latest at or before each sample)
+        if "vehicle_local_position" in topics:
+            vp = topics["vehicle_local_position"]
+            if all(k in vp for k in ("x", "y", "z", "vx", "vy", "vz")):
+                t_p = np.asarray(vp["timestamp"], dtype=float) * 1e-6
+                pv = np.stack([vp[k] for k in ("x", "y", "z", "vx", "vy", "vz")], axis=1).astype(float)
+                kp = _increasing(t_p)
+                t_p, pv = t_p[kp], pv[kp]
+                if len(t_p):
+                    pos = (pv, np.searchsorted(t_p, t, side="right") - 1)
+
         samples: list[MotionSample] = []
         for i in range(len(t)):
             attitude = None
@@ -377,6 +388,12 @@ def read_ulog(path: str | os.PathLike, *, imu: str = "auto") -> FlightLog:
                 e = att[0][att[1][i]]
                 if np.all(np.isfinite(e)):
                     attitude = (float(e[0]), float(e[1]), float(e[2]))
+            position = velocity = None
+            if pos is not None and pos[1][i] >= 0:
+                r = pos[0][pos[1][i]]
+                if np.all(np.isfinite(r)):
+                    position = (float(r[0]), float(r[1]), float(r[2]))
+                    velocity = (float(r[3]), float(r[4]), float(r[5]))
             try:
                 samples.append(
                     MotionSample(
@@ -384,6 +401,8 @@ def read_ulog(path: str | os.PathLike, *, imu: str = "auto") -> FlightLog:
                         specific_force_body_mps2=(float(f[i, 0]), float(f[i, 1]), float(f[i, 2])),
                         omega_body_radps=(float(w[i, 0]), float(w[i, 1]), float(w[i, 2])),
                         attitude_rad=attitude,
+                        position_ned_m=position,
+                        velocity_ned_mps=velocity,
                     )
                 )
             except ValueError:

@@ -238,6 +238,8 @@ class MavlinkDecoder:
         self._attitude: tuple[float, float, float] | None = None
         self._attitude_rates: tuple[float, float, float] | None = None
         self._attitude_t: float | None = None  # raw time of the latest ATTITUDE
+        self._position: tuple[float, float, float] | None = None  # LOCAL_POSITION_NED, for the view
+        self._velocity: tuple[float, float, float] | None = None
         self.last_arrival_s: float | None = None
 
     # ----------------------------------------------------------------------------------------
@@ -279,6 +281,9 @@ class MavlinkDecoder:
         self._sequence(msg, src)
         if mtype == "ATTITUDE":
             self._attitude_msg(msg, arrival_s)
+            return []
+        if mtype == "LOCAL_POSITION_NED":
+            self._position_msg(msg, arrival_s)
             return []
         if mtype in IMU_PRIORITY:
             if mtype == "RAW_IMU" and self.autopilot == MAV_AUTOPILOT_PX4:
@@ -355,6 +360,7 @@ class MavlinkDecoder:
         self._last_t.clear()
         self._reset_candidate.clear()
         self._attitude = self._attitude_rates = self._attitude_t = None
+        self._position = self._velocity = None
         if self._last_out_t is not None:
             gap = 0.01
             if arrival_s is not None and self._last_out_arrival is not None:
@@ -368,6 +374,19 @@ class MavlinkDecoder:
         self._attitude = (float(msg.roll), float(msg.pitch), float(msg.yaw))
         self._attitude_rates = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
         self._attitude_t = t_raw
+
+    def _position_msg(self, msg: Any, arrival_s: float | None) -> None:
+        """LOCAL_POSITION_NED, for the view's trail only (attached to the samples that follow)."""
+        t_raw = _msg_time_s(msg)
+        if t_raw is None or not self._stream_time("LOCAL_POSITION_NED", t_raw, arrival_s):
+            return
+        try:
+            pos = (float(msg.x), float(msg.y), float(msg.z))
+            vel = (float(msg.vx), float(msg.vy), float(msg.vz))
+        except (AttributeError, TypeError, ValueError):
+            return
+        ok = all(math.isfinite(v) for v in pos + vel)
+        self._position, self._velocity = (pos, vel) if ok else (None, None)
 
     def _active_imu(self, mtype: str, arrival_s: float | None) -> bool:
         self._imu_seen_arrival[mtype] = arrival_s
@@ -414,7 +433,14 @@ class MavlinkDecoder:
             self._c["reordered"] += 1  # a source switch that would go back in time
             return []
         try:
-            sample = MotionSample(t_s=t_out, specific_force_body_mps2=f, omega_body_radps=w, attitude_rad=self._attitude)
+            sample = MotionSample(
+                t_s=t_out,
+                specific_force_body_mps2=f,
+                omega_body_radps=w,
+                attitude_rad=self._attitude,
+                position_ned_m=self._position,
+                velocity_ned_mps=self._velocity,
+            )
         except ValueError:
             self._c["rejected_samples"] += 1
             return []

@@ -190,3 +190,11 @@ def test_decoder_parameters_are_validated():
     with pytest.raises(ValueError, match="imu_fallback_s"):
         MavlinkDecoder(imu_fallback_s=-1.0)
     assert math.isfinite(MILLI_G_TO_MPS2)
+
+
+def test_local_position_rides_along_with_the_samples_for_the_view():
+    wire, dec = Wire(), MavlinkDecoder()
+    dec.feed(wire("LOCAL_POSITION_NED", 1000, 10.0, -5.0, -30.0, 20.0, 0.5, -1.0))
+    (s,) = dec.feed(wire.highres(1.01))
+    assert s.position_ned_m == pytest.approx((10.0, -5.0, -30.0))
+    assert s.velocity_ned_mps == pytest.approx((20.0, 0.5, -1.0))

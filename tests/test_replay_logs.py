@@ -61,6 +61,9 @@ def test_the_ardupilot_tlog_motion_matches_the_flight_described_in_its_readme(tl
     assert f[:, 2].min() < -18.0  # "z specific force down to -22 m/s^2"
     assert np.degrees(att[:, 0]).max() > 40 and np.degrees(att[:, 0]).min() < -40  # +-48 deg banks
     assert np.abs(w[:, 0]).max() > 1.5  # roll rate up to 2.9 rad/s
+    trail = np.array([s.position_ned_m for s in tlog.samples if s.position_ned_m is not None])
+    assert len(trail) > 0.9 * len(tlog.samples)
+    assert np.ptp(trail[:, 0]) > 100.0  # fixed-wing circles: hundreds of metres of trail
 
 
 def test_the_px4_ulog_gives_filtered_imu_samples_at_the_logged_50_hz(ulog):
