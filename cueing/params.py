@@ -66,6 +66,9 @@ _RANGES: dict[str, tuple[float, float]] = {
     "mpc_weight_jerk": (0.0, 1e3),
     "mpc_prediction_decay_s": (0.01, 1e6),
     "mpc_rate_prediction_decay_s": (0.01, 1e6),
+    "mpc_terminal_s": (0.0, 100.0),
+    "mpc_trend_s": (0.0, 10.0),
+    "mpc_trend_filter_s": (0.0, 10.0),
     "mpc_bound_margin": (0.5, 1.0),
     "mpc_max_iterations": (1, 10000),
 }
@@ -132,6 +135,9 @@ class CueingParams:
     mpc_weight_jerk: float = 0.01
     mpc_prediction_decay_s: float = 1e6
     mpc_rate_prediction_decay_s: float = 1e6
+    mpc_terminal_s: float = 0.0
+    mpc_trend_s: float = 0.0
+    mpc_trend_filter_s: float = 0.1
     mpc_bound_margin: float = 0.97
     mpc_max_iterations: float = 200
 

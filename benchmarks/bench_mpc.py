@@ -1,0 +1,238 @@
+"""MPC cueing: per-tick solve time, QP solver comparison, and every algorithm against the physical limit.
+
+    python benchmarks/bench_mpc.py                 # timing + solvers + limit table (synthetic suite)
+    python benchmarks/bench_mpc.py --fly-dir DIR   # also the JSBSim cue CSVs in DIR (polarstar fly NAME --no-view -o DIR/NAME.csv)
+    python benchmarks/bench_mpc.py --sweep         # also the rate-weight trade-off (geomean vs combined RMS)
+
+Prints figures only (no assertions). Timing is wall-clock on this machine (2 shared cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cueing import mpc as mpc_mod  # noqa: E402
+from cueing.optimum import SCORED_AXES, compare_to_limit, geomean, limit_table_markdown, manoeuvre_suite  # noqa: E402
+from cueing.params import CueingParams  # noqa: E402
+from cueing.pipeline import simulate  # noqa: E402
+from cueing.types import MotionSample  # noqa: E402
+
+
+def _pct(a, q):
+    return float(np.percentile(np.asarray(a), q))
+
+
+def bench_tick_time(params: CueingParams, samples) -> list:
+    """Time every mpc_step call (both axes) of a pipeline run; returns the captured QP instances."""
+    times_ns: list[int] = []
+    captured: list = []
+    real_step, real_solve = mpc_mod.mpc_step, mpc_mod.solve_axis
+
+    def timed_step(*a, **kw):
+        t0 = time.perf_counter_ns()
+        out = real_step(*a, **kw)
+        times_ns.append(time.perf_counter_ns() - t0)
+        return out
+
+    def capturing_solve(d, s, sense, prev_plan, iters):
+        sol = real_solve(d, s, sense, prev_plan, iters)
+        captured.append((d, s.copy(), sense, sol))
+        return sol
+
+    mpc_mod.mpc_step = timed_step
+    try:
+        simulate(params, samples)  # warm-up (designs, caches, imports)
+        times_ns.clear()
+        mpc_mod.solve_axis = capturing_solve
+        st, _ = simulate(params, samples)
+    finally:
+        mpc_mod.mpc_step, mpc_mod.solve_axis = real_step, real_solve
+    us = np.array(times_ns) / 1e3
+    print(f"mpc_step, both axes, {us.size} ticks: median {np.median(us):.0f} us, p99 {_pct(us, 99):.0f} us, max {us.max():.0f} us "
+          f"(budget: median 1000 us, p99 2000 us); fallbacks {st.mpc.fallbacks}, max DAQP iterations {st.mpc.max_iterations}")
+    return captured
+
+
+def bench_solvers(captured, limit: int = 3000) -> None:
+    """The same QP instances through DAQP (warm, cold), OSQP (warm-started) and Clarabel."""
+    import clarabel
+    import daqp
+    import osqp
+    from scipy import sparse
+
+    inst = [c for c in captured if c[3].ok][:limit]
+    d0 = inst[0][0]
+    inst = [c for c in inst if c[0] is d0]
+    n = d0.H.shape[0]
+    be = mpc_mod._backend(d0)
+
+    def data(s):
+        f = d0.F @ s
+        sh = d0.C @ s[:2]
+        bu = be.bu0.copy()
+        bl = -be.bu0
+        bu[n:] -= sh
+        bl[n:] -= sh
+        return f, bu, bl
+
+    ref = []
+    rows = []
+    # DAQP warm (as in the pipeline) and cold
+    for label, warm in (("daqp warm-started (used)", True), ("daqp cold", False)):
+        ts, its = [], []
+        sense = None
+        for _d, s, _sn, _sol in inst:
+            f, bu, bl = data(s)
+            sn = np.zeros(be.m, dtype=np.int32) if (sense is None or not warm) else sense
+            t0 = time.perf_counter_ns()
+            x, flag, it, lam = be.solve(f, bu, bl, sn, 1000)
+            ts.append(time.perf_counter_ns() - t0)
+            its.append(it)
+            sense = np.where(lam > 0, 1, np.where(lam < 0, 3, 0)).astype(np.int32)
+            if warm:
+                ref.append(x.copy())
+        rows.append((label, ts, its, 0.0))
+    # OSQP, warm-started from the previous solution, fixed rho (deterministic), polished off
+    P = sparse.csc_matrix(np.triu(d0.H))
+    A = sparse.csc_matrix(np.vstack([np.eye(n), d0.G]))
+    prob = osqp.OSQP()
+    f, bu, bl = data(inst[0][1])
+    prob.setup(P, f, A, bl, bu, verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=False, adaptive_rho=False, max_iter=4000)
+    ts, its, err = [], [], 0.0
+    for k, (_d, s, _sn, _sol) in enumerate(inst):
+        f, bu, bl = data(s)
+        t0 = time.perf_counter_ns()
+        prob.update(q=f, l=bl, u=bu)
+        res = prob.solve()
+        ts.append(time.perf_counter_ns() - t0)
+        its.append(res.info.iter)
+        err = max(err, float(np.max(np.abs(res.x - ref[k]))))
+    rows.append(("osqp warm-started (eps 1e-6)", ts, its, err))
+    # Clarabel (interior point: no warm start), set up per solve
+    Pc = sparse.csc_matrix(np.triu(d0.H))
+    Ac = sparse.csc_matrix(np.vstack([np.eye(n), d0.G, -np.eye(n), -d0.G]))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    ts, its, err = [], [], 0.0
+    for k, (_d, s, _sn, _sol) in enumerate(inst[:500]):
+        f, bu, bl = data(s)
+        t0 = time.perf_counter_ns()
+        solver = clarabel.DefaultSolver(Pc, f, Ac, np.concatenate([bu, -bl]), [clarabel.NonnegativeConeT(2 * (n + d0.n_rows))], settings)
+        sol = solver.solve()
+        ts.append(time.perf_counter_ns() - t0)
+        its.append(sol.iterations)
+        err = max(err, float(np.max(np.abs(np.asarray(sol.x) - ref[k]))))
+    rows.append(("clarabel (set up per solve)", ts, its, err))
+    print(f"\nQP solvers on {len(inst)} captured pitch instances ({n} variables, {d0.n_rows} two-sided rows + {n} bounds), one axis:")
+    print("| solver | median us | p99 us | median iterations | max |x - x_daqp| (rad/s^2) |")
+    print("| --- | --- | --- | --- | --- |")
+    for label, ts, its, e in rows:
+        us = np.array(ts) / 1e3
+        print(f"| {label} | {np.median(us):.1f} | {_pct(us, 99):.1f} | {np.median(its):.0f} | {e:.2e} |")
+    _ = daqp
+
+
+def fly_suite(fly_dir: Path) -> dict:
+    """JSBSim cue CSVs as sample lists (the reference columns at the tick rate)."""
+    out = {}
+    for path in sorted(fly_dir.glob("*.csv")):
+        import csv
+
+        with path.open() as fh:
+            rd = csv.DictReader(fh)
+            samples = []
+            for row in rd:
+                try:
+                    samples.append(
+                        MotionSample(
+                            float(row["t"]),
+                            (float(row["ref_fx"]), float(row["ref_fy"]), float(row["ref_fz"])),
+                            (float(row["ref_p"]), float(row["ref_q"]), float(row["ref_r"])),
+                        )
+                    )
+                except (KeyError, ValueError):
+                    continue
+        if len(samples) > 100:
+            out[f"jsbsim:{path.stem}"] = samples
+    return out
+
+
+def combined_rms(row) -> float:
+    return math.sqrt(sum(row[a] ** 2 for a in SCORED_AXES) / len(SCORED_AXES))
+
+
+def print_limit_table(suite: dict, params_by_name: dict, title: str) -> None:
+    t0 = time.perf_counter()
+    rows = compare_to_limit(suite, params_by_name)
+    print(f"\n{title} ({time.perf_counter() - t0:.0f} s)\n")
+    print(limit_table_markdown(rows))
+    # the combined RMS over the four axes (the optimum's own objective), geomean over manoeuvres
+    per = {}
+    for r in rows:
+        if r["manoeuvre"] != "all":
+            per.setdefault(r["algorithm"], []).append(combined_rms(r))
+    g_all = {r["algorithm"]: r["geomean"] for r in rows if r["manoeuvre"] == "all"}
+    print("\n| algorithm | geomean over axes and manoeuvres | x classical | combined RMS (geomean over manoeuvres) | x classical | x optimum |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    c_ss = geomean(per["classical"]) if "classical" in per else float("nan")
+    o_ss = geomean(per["optimum"])
+    for name, vals in per.items():
+        ss = geomean(vals)
+        print(f"| {name} | {g_all[name]:.3f} | {g_all[name] / g_all.get('classical', float('nan')):.2f} | {ss:.3f} | {ss / c_ss:.2f} | {ss / o_ss:.2f} |")
+
+
+def sweep(suite: dict, base: CueingParams) -> None:
+    print("\nrate-weight trade-off (mpc_weight_rate; others default):")
+    print("| mpc_weight_rate | geomean | x classical | combined RMS | x classical |")
+    print("| --- | --- | --- | --- | --- |")
+    from cueing.optimum import _errors_of_frames
+
+    def score(p):
+        vals, ss = [], []
+        for s in suite.values():
+            _, fr = simulate(p, s)
+            e = _errors_of_frames(fr)
+            vals += [e[a] for a in SCORED_AXES]
+            ss.append(math.sqrt(sum(e[a] ** 2 for a in SCORED_AXES) / 4))
+        return geomean(vals), geomean(ss)
+
+    gc, sc = score(base.replace(algorithm="classical"))
+    for w in (0.3, 1.0, 3.0, 10.0, 30.0, 100.0):
+        g, s = score(base.replace(algorithm="mpc", mpc_weight_rate=w))
+        print(f"| {w:g} | {g:.3f} | {g / gc:.2f} | {s:.3f} | {s / sc:.2f} |")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fly-dir", type=Path, default=None)
+    ap.add_argument("--sweep", action="store_true")
+    ap.add_argument("--no-limit", action="store_true", help="skip the limit table")
+    args = ap.parse_args()
+    base = CueingParams()
+    p_mpc = base.replace(algorithm="mpc")
+    suite = manoeuvre_suite()
+    print(f"MPC: horizon {p_mpc.mpc_horizon_s:g} s, {int(p_mpc.mpc_moves)} moves {mpc_mod.axis_design(p_mpc, 'pitch').block_lengths}")
+    captured = bench_tick_time(p_mpc, suite["random"])
+    bench_solvers(captured)
+    if not args.no_limit:
+        algs = {"classical": base.replace(algorithm="classical"), "roma": base.replace(algorithm="roma"), "mpc": p_mpc}
+        print_limit_table(suite, algs, "Synthetic suite: threshold-normalised RMS error per axis (0.17 m/s^2, 3 deg/s), x limit = geomean / optimum's")
+        if args.fly_dir is not None:
+            fs = fly_suite(args.fly_dir)
+            if fs:
+                print_limit_table(fs, algs, f"JSBSim manoeuvres from {args.fly_dir}")
+    if args.sweep:
+        sweep(suite, base)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,475 @@
+"""Receding-horizon optimal cueing (``--algorithm mpc``): per tick, one small QP per tilt axis.
+
+Model (DESIGN.md, FRD), per axis, on the XYZ angle ``x`` (pitch or roll) as the limiter's discrete
+double integrator with the angular acceleration ``a`` as input (:mod:`cueing.limits`)::
+
+    v[k+1] = v[k] + T a[k]          x[k+1] = x[k] + T v[k+1]
+
+The cues this produces at the head on the tick after ``a[k]`` (:func:`kinematics.head.head_cues`)::
+
+    pitch:  f_x = g sin(x) - l a   (+ centripetal terms)        q = v (+ yaw coupling)
+    roll:   f_y = -(g sin(x) - l a) (+ centripetal terms)       p = v (+ yaw coupling)
+
+so both axes are the same problem, roll with ``f_y`` negated. The model is linearised about the
+current pose: ``g sin(x)`` becomes ``g x`` plus an offset that makes it exact at the current angle,
+and the centripetal and yaw-coupling terms are held at their current values (the offsets come from
+``head_cues`` at the current pose and rates with zero acceleration, so the model is exact at
+``a = 0`` on the first tick).
+
+Cost over the horizon of ``N = mpc_horizon_s / dt_s`` ticks, per tick, in perception-threshold units
+(0.17 m/s^2 of specific force, 3 deg/s of rate), averaged over the horizon::
+
+    w_f ((f - f_ref) / 0.17)^2 + w_r ((v - rate_ref) / 3 deg/s)^2      the cue errors
+    + w_x (x / x_max)^2                                                 washout toward home
+    + w_a (l a / 0.17)^2 + w_j (l (a[k] - a[k-1]) / 0.17)^2             tangential effort and jolt
+
+Reference prediction over the horizon (stated, not learned): the specific force decays from its
+current value toward its low-passed (sustained) value with time constant ``mpc_prediction_decay_s``,
+the rate toward zero with ``mpc_rate_prediction_decay_s`` (a large constant is "hold").
+
+Constraints (hard): ``|a| <= A``; at the end of every move block ``|v| <= V`` and
+``|x| <= x_max = mpc_bound_margin * software_bound_fraction * B`` (inside the AWF's software bound,
+so the AWF never holds an MPC command); stoppability at the end of the horizon in the linear
+(conservative) form ``|x_N + (V / 2A + T) v_N| <= x_max``, which implies that braking at ``A`` from
+the last state stops inside ``x_max``.
+
+Move blocking: the accelerations are constant over ``mpc_moves`` blocks whose lengths grow from one
+tick (the first move is exactly the tick's command) to the horizon's end. Condensed, the QP has
+``mpc_moves`` variables and a Hessian that depends on the parameters only: it is built once per
+parameter set (cached) and every tick only the linear term and the constraint bounds change, as
+affine functions of ``(x0, v0, offsets, references, previous acceleration)``.
+
+Solver: DAQP (a dual active-set method for small dense QPs), warm-started from the previous tick's
+active set, which the state carries explicitly (so a run depends on its inputs only: chunked and
+unchunked runs agree bit for bit, and interleaved pipelines do not disturb each other). Measured
+against OSQP and Clarabel on this problem in ``benchmarks/bench_mpc.py``; see ``docs/mpc.md``.
+
+If a solve fails (infeasible start, e.g. the cab was left outside ``x_max`` by another algorithm,
+or the iteration budget ``mpc_max_iterations`` runs out), the tick follows the tail of the last good
+plan, or brakes to a stop when there is none, and counts the fallback in :class:`MpcState`. The
+pipeline's AWF and platform limiter apply after this in any case, so the cab never leaves its
+bounds whatever the solver does.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from kinematics.head import G_MPS2, head_cues
+
+from .params import CueingParams
+
+#: perception-threshold units of the cost (DESIGN.md): specific force and rate
+FORCE_UNIT_MPS2 = 0.17
+RATE_UNIT_RADPS = math.radians(3.0)
+
+#: daqp sense flags: active inequality, at its lower bound
+_ACTIVE = 1
+_LOWER = 2
+
+#: number of entries of the affine parameter vector (see :func:`_param_vector`)
+_NP = 10
+
+AXES = ("pitch", "roll")
+
+
+@dataclass(frozen=True, eq=False)
+class AxisDesign:
+    """One axis's condensed QP, built once per parameter set (arrays are never written after).
+
+    Variables ``u`` (``n`` block accelerations, rad/s^2). Cost ``1/2 u'Hu + (F s)'u``; constraints
+    ``-A <= u <= A`` and ``lo0 - C s[:2] <= G u <= hi0 - C s[:2]``, with the parameter vector
+    ``s = (x0, v0, d_f, d_r, f_now, f_sustained, rate_now, a_prev, f_trend, rate_trend)``.
+    """
+
+    dt_s: float
+    n_ticks: int
+    block_lengths: tuple[int, ...]
+    expand: np.ndarray  # (N, n): tick accelerations from block accelerations
+    H: np.ndarray  # (n, n)
+    F: np.ndarray  # (n, _NP)
+    G: np.ndarray  # (m, n)
+    C: np.ndarray  # (m, 2)
+    lo0: np.ndarray  # (m,)
+    hi0: np.ndarray
+    accel_bound: float
+    angle_bound: float
+    rate_bound: float
+    row_angle_first: int  # constraint row of x_1 (the first tick's angle)
+    row_rate_first: int
+    n_rows: int
+    # residual map r = M u + P s of the cost (kept for tests and the optimum's cross-checks)
+    M: np.ndarray
+    P: np.ndarray
+
+
+def block_lengths(n_ticks: int, n_moves: int) -> tuple[int, ...]:
+    """Move-block lengths in ticks: the first is one tick, lengths grow roughly linearly, sum ``n_ticks``."""
+    n = max(1, min(n_moves, n_ticks))
+    # boundaries k_j = round(N (j/n)^2) kept strictly increasing, first boundary at tick 1
+    bounds = [0]
+    for j in range(1, n + 1):
+        k = int(round(n_ticks * (j / n) ** 2))
+        k = max(k, bounds[-1] + 1)
+        k = min(k, n_ticks - (n - j))
+        bounds.append(k)
+    bounds[-1] = n_ticks
+    lengths = tuple(b - a for a, b in zip(bounds[:-1], bounds[1:]))
+    assert lengths[0] == 1 and sum(lengths) == n_ticks and min(lengths) >= 1
+    return lengths
+
+
+def _prediction_shapes(n_ticks: int, dt_s: float, decay_s: float, rate_decay_s: float, trend_s: float):
+    """Per-tick shapes of the reference prediction: the decay of the current value and the
+    saturating extrapolation of the trend, ``trend_s (1 - exp(-t / trend_s))`` (0 when no trend)."""
+    # row k (k = 0..N-1) is the cue of the tick the k-th move ends on; row 0 is this tick, whose
+    # reference is known: the prediction starts there
+    t = np.arange(0, n_ticks, dtype=float) * dt_s
+    ramp = trend_s * (1.0 - np.exp(-t / trend_s)) if trend_s > 0 else np.zeros_like(t)
+    return np.exp(-t / decay_s), np.exp(-t / rate_decay_s), ramp
+
+
+@functools.lru_cache(maxsize=32)
+def _design_axis(
+    dt_s: float,
+    head_offset_m: float,
+    angle_bound: float,
+    rate_bound: float,
+    accel_bound: float,
+    horizon_s: float,
+    n_moves: int,
+    w_force: float,
+    w_rate: float,
+    w_angle: float,
+    w_accel: float,
+    w_jerk: float,
+    decay_s: float,
+    rate_decay_s: float,
+    terminal_s: float,
+    trend_s: float,
+) -> AxisDesign:
+    T, l, g = dt_s, head_offset_m, G_MPS2
+    N = max(2, int(round(horizon_s / dt_s)))
+    lengths = block_lengths(N, n_moves)
+    n = len(lengths)
+    E = np.zeros((N, n))
+    k0 = 0
+    for j, L in enumerate(lengths):
+        E[k0 : k0 + L, j] = 1.0
+        k0 += L
+    Lo = np.tril(np.ones((N, N)))
+    Sv = T * Lo @ E  # v_k - v0, k = 1..N
+    Sx = T * Lo @ Sv  # x_k - x0 - k T v0
+    kk = np.arange(1, N + 1, dtype=float)
+    pf, pr, ramp = _prediction_shapes(N, dt_s, decay_s, rate_decay_s, trend_s)
+    # residual blocks r = M u + P s, s = (x0, v0, d_f, d_r, f_now, f_sus, rate_now, a_prev)
+    sf, sr = math.sqrt(w_force) / FORCE_UNIT_MPS2, math.sqrt(w_rate) / RATE_UNIT_RADPS
+    sx, sa = math.sqrt(w_angle) / angle_bound, math.sqrt(w_accel) * l / FORCE_UNIT_MPS2
+    sj = math.sqrt(w_jerk) * l / FORCE_UNIT_MPS2
+    Mf = sf * (g * Sx - l * E)
+    Pf = np.zeros((N, _NP))
+    Pf[:, 0] = sf * g
+    Pf[:, 1] = sf * g * T * kk
+    Pf[:, 2] = sf
+    Pf[:, 4] = -sf * pf
+    Pf[:, 5] = -sf * (1.0 - pf)
+    Pf[:, 8] = -sf * ramp
+    Mr = sr * Sv
+    Pr = np.zeros((N, _NP))
+    Pr[:, 1] = sr
+    Pr[:, 3] = sr
+    Pr[:, 6] = -sr * pr
+    Pr[:, 9] = -sr * ramp
+    Mx = sx * Sx
+    Px = np.zeros((N, _NP))
+    Px[:, 0] = sx
+    Px[:, 1] = sx * T * kk
+    Ma = sa * E
+    Pa = np.zeros((N, _NP))
+    D = np.eye(N) - np.eye(N, k=-1)  # a_k - a_{k-1}, a_{-1} = a_prev
+    Mj = sj * D @ E
+    Pj = np.zeros((N, _NP))
+    Pj[0, 7] = -sj
+    # terminal cost: the last tick's steady errors (no tangential term) as if they lasted
+    # ``terminal_s`` beyond the horizon (a cheap cost-to-go against a myopic short horizon)
+    st = math.sqrt(terminal_s / T)
+    Mt = st * np.vstack([sf * g * Sx[-1:], Mr[-1:]])
+    Pt = st * np.vstack([Pf[-1:], Pr[-1:]])
+    M = np.vstack([Mf, Mr, Mx, Ma, Mj, Mt]) / math.sqrt(N)
+    P = np.vstack([Pf, Pr, Px, Pa, Pj, Pt]) / math.sqrt(N)
+    H = M.T @ M
+    H = 0.5 * (H + H.T)
+    F = M.T @ P
+    # constraints at block ends (rate monotone within a block) and the terminal stoppability row
+    ends = np.cumsum(lengths) - 1
+    c_stop = rate_bound / (2.0 * accel_bound) + T
+    G = np.vstack([Sv[ends], Sx[ends], Sx[-1:] + c_stop * Sv[-1:]])
+    C = np.vstack(
+        [
+            np.column_stack([np.zeros(n), np.ones(n)]),
+            np.column_stack([np.ones(n), T * (ends + 1.0)]),
+            np.array([[1.0, T * N + c_stop]]),
+        ]
+    )
+    hi0 = np.concatenate([np.full(n, rate_bound), np.full(n, angle_bound), [angle_bound]])
+    return AxisDesign(
+        dt_s=T,
+        n_ticks=N,
+        block_lengths=lengths,
+        expand=E,
+        H=H,
+        F=F,
+        G=G,
+        C=C,
+        lo0=-hi0,
+        hi0=hi0,
+        accel_bound=accel_bound,
+        angle_bound=angle_bound,
+        rate_bound=rate_bound,
+        row_angle_first=n,
+        row_rate_first=0,
+        n_rows=G.shape[0],
+        M=M,
+        P=P,
+    )
+
+
+def axis_design(params: CueingParams, axis: str) -> AxisDesign:
+    """The (cached) QP design of ``axis`` ("pitch" or "roll") for ``params``."""
+    if axis == "pitch":
+        B, V, A = params.pitch_bound_rad, params.pitch_rate_bound_radps, params.pitch_accel_bound_radps2
+    elif axis == "roll":
+        B, V, A = params.roll_bound_rad, params.roll_rate_bound_radps, params.roll_accel_bound_radps2
+    else:
+        raise ValueError(f"axis must be 'pitch' or 'roll', got {axis!r}")
+    x_max = params.mpc_bound_margin * params.software_bound_fraction * B
+    # a hair inside the rate and acceleration bounds so the limiter never clips a plan by rounding
+    return _design_axis(
+        params.dt_s,
+        params.head_offset_m,
+        x_max,
+        V * (1.0 - 1e-9),
+        A * (1.0 - 1e-9),
+        params.mpc_horizon_s,
+        int(params.mpc_moves),
+        params.mpc_weight_force,
+        params.mpc_weight_rate,
+        params.mpc_weight_angle,
+        params.mpc_weight_accel,
+        params.mpc_weight_jerk,
+        params.mpc_prediction_decay_s,
+        params.mpc_rate_prediction_decay_s,
+        params.mpc_terminal_s,
+        params.mpc_trend_s,
+    )
+
+
+# --- the solver back-end ------------------------------------------------------------------------
+
+
+class _DaqpAxis:
+    """A DAQP workspace for one design. Every solve passes the full data and the warm-start active
+    set explicitly, so the workspace's leftovers from earlier solves never change a result."""
+
+    def __init__(self, d: AxisDesign):
+        import daqp
+
+        self.n = d.H.shape[0]
+        self.m = self.n + d.n_rows
+        self.model = daqp.Model()
+        A = np.ascontiguousarray(d.G)
+        bu = np.concatenate([np.full(self.n, d.accel_bound), d.hi0])
+        bl = -bu
+        self.bu0 = bu
+        self.model.setup(np.ascontiguousarray(d.H), np.zeros(self.n), A, bu, bl, np.zeros(self.m, dtype=np.int32))
+
+    def solve(self, f, bu, bl, sense, iter_limit: int):
+        self.model.settings = {"iter_limit": int(iter_limit)}
+        self.model.update(f=f, bupper=bu, blower=bl, sense=sense)
+        x, _fval, exitflag, info = self.model.solve()
+        return x, exitflag, info["iterations"], info["lam"]
+
+
+@functools.lru_cache(maxsize=32)
+def _backend(d: AxisDesign) -> _DaqpAxis:
+    return _DaqpAxis(d)
+
+
+@dataclass(frozen=True, slots=True)
+class AxisSolution:
+    """One axis's solve: the first move and the plan, with the solver's account of itself.
+
+    - ``ok``: the QP was solved (else ``accel_radps2`` is the fallback's).
+    - ``status``: "solved", "fallback-plan" (tail of the last plan) or "fallback-brake".
+    - ``case``: 1 interior, 2 the angle bound is active on the first tick, 3 the rate (or
+      acceleration) bound is active on the first tick.
+    - ``plan_radps2``: planned acceleration per tick over the horizon (the warm start of the next
+      tick and the fallback's source).
+    - ``sense``: the active set at the solution (DAQP flags), the next tick's warm start.
+    """
+
+    ok: bool
+    status: str
+    accel_radps2: float
+    case: int
+    iterations: int
+    plan_radps2: tuple[float, ...]
+    sense: tuple[int, ...]
+
+
+def _param_vector(x0, v0, d_f, d_r, f_now, f_sus, rate_now, a_prev, f_trend, rate_trend) -> np.ndarray:
+    return np.array((x0, v0, d_f, d_r, f_now, f_sus, rate_now, a_prev, f_trend, rate_trend))
+
+
+def solve_axis(
+    d: AxisDesign,
+    s: np.ndarray,
+    sense: tuple[int, ...] | None,
+    prev_plan: tuple[float, ...] | None,
+    iter_limit: int,
+) -> AxisSolution:
+    """Solve one axis's QP for the parameter vector ``s`` (see :class:`AxisDesign`)."""
+    be = _backend(d)
+    f = d.F @ s
+    shift = d.C @ s[:2]
+    bu = be.bu0.copy()
+    bl = -be.bu0
+    bu[be.n :] -= shift
+    bl[be.n :] -= shift
+    sn = np.zeros(be.m, dtype=np.int32) if sense is None else np.array(sense, dtype=np.int32)
+    ok = False
+    try:
+        x, exitflag, iters, lam = be.solve(f, bu, bl, sn, iter_limit)
+        ok = exitflag >= 1 and bool(np.all(np.isfinite(x)))
+    except Exception:  # a solver error is a failed tick, never a crashed loop
+        ok, iters = False, iter_limit
+    if ok:
+        plan = d.expand @ x
+        lam = np.asarray(lam)
+        new_sense = np.where(lam > 0.0, _ACTIVE, np.where(lam < 0.0, _ACTIVE | _LOWER, 0)).astype(np.int32)
+        if lam[be.n + d.row_angle_first] != 0.0:
+            case = 2
+        elif lam[be.n + d.row_rate_first] != 0.0 or lam[0] != 0.0:
+            case = 3
+        else:
+            case = 1
+        return AxisSolution(True, "solved", float(plan[0]), case, int(iters), tuple(plan.tolist()), tuple(new_sense.tolist()))
+    # fallback: the tail of the last good plan (re-checked against the rate bound), else brake
+    x0, v0 = float(s[0]), float(s[1])
+    A, T = d.accel_bound, d.dt_s
+    if prev_plan is not None and len(prev_plan) > 1:
+        a = prev_plan[1]
+        if abs(v0 + T * a) <= d.rate_bound:
+            tail = tuple(prev_plan[1:]) + (-math.copysign(min(A, abs(v0) / T), v0) if v0 else 0.0,)
+            return AxisSolution(False, "fallback-plan", float(a), 1, int(iters), tail, tuple([0] * be.m))
+    a = -math.copysign(min(A, abs(v0) / T), v0) if v0 else 0.0
+    return AxisSolution(False, "fallback-brake", float(a), 1, int(iters), None, tuple([0] * be.m))
+
+
+# --- the pipeline stage -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class MpcState:
+    """The MPC's memory between ticks (immutable; a new one each tick).
+
+    - ``plan_*``: last plan of accelerations per tick (None until a solve succeeds).
+    - ``sense_*``: warm-start active sets.
+    - ``rates_radps``: the cab's (pitch, roll) rates at the last tick (for the applied acceleration).
+    - ``ref_prev``, ``trends``: the last reference (f_x, f_y, p, q) and its filtered rates of change.
+    - ``solves``: ticks solved; ``fallbacks``: axis-solves that failed and fell back (counted);
+      ``fallbacks_by_axis``: the same per axis (pitch, roll); ``max_iterations``: the largest
+      iteration count seen; ``last_status``: per axis, the last tick's status.
+    """
+
+    plan_pitch: tuple[float, ...] | None = None
+    plan_roll: tuple[float, ...] | None = None
+    sense_pitch: tuple[int, ...] | None = None
+    sense_roll: tuple[int, ...] | None = None
+    rates_radps: tuple[float, float] | None = None
+    ref_prev: tuple[float, float, float, float] | None = None
+    trends: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    solves: int = 0
+    fallbacks: int = 0
+    fallbacks_by_axis: tuple[int, int] = (0, 0)
+    max_iterations: int = 0
+    last_status: tuple[str, str] = ("", "")
+
+
+def initial_mpc_state() -> MpcState:
+    return MpcState()
+
+
+def axis_parameter_vectors(params: CueingParams, ref, angles, rates, accel_prev, lp_f, trends=(0.0, 0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """The per-axis parameter vectors ``s`` of the QPs for one tick (pitch, roll).
+
+    ``trends``: the filtered rates of change of (f_x, f_y, p, q) of the reference."""
+    _, fx, fy, _fz, p_ref, q_ref, _r = ref
+    yaw, pitch, roll = angles
+    dyaw, dpitch, droll = rates
+    (fx0, fy0, _), (p0, q0, _) = head_cues(angles, rates, (0.0, 0.0, 0.0), params.head_offset_m)
+    g = G_MPS2
+    dfx, dfy, dp, dq = trends
+    s_pitch = _param_vector(pitch, dpitch, fx0 - g * pitch, q0 - dpitch, fx, lp_f[0], q_ref, accel_prev[0], dfx, dq)
+    # roll in the negated frame: -f_y = g sin(roll) cos(pitch) - l roll'' (+ ...)
+    s_roll = _param_vector(roll, droll, -fy0 - g * roll, p0 - droll, -fy, -lp_f[1], p_ref, accel_prev[1], -dfy, dp)
+    return s_pitch, s_roll
+
+
+def _update_trends(params: CueingParams, st: "MpcState", ref) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Filtered rates of change of the reference (f_x, f_y, p, q): a first-order low-pass of
+    ``mpc_trend_filter_s`` on the tick-to-tick differences (zero on the first tick)."""
+    now = (ref[1], ref[2], ref[4], ref[5])
+    if st.ref_prev is None or params.mpc_trend_s <= 0.0:
+        return now, (0.0, 0.0, 0.0, 0.0)
+    T = params.dt_s
+    tau = params.mpc_trend_filter_s
+    k = T / (tau + T)
+    trends = tuple(d + k * ((x - xp) / T - d) for x, xp, d in zip(now, st.ref_prev, st.trends))
+    return now, trends
+
+
+def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, hp_f, lp_f):
+    """One tick: next pitch and roll target angles (rad) and their cases (1..3).
+
+    ``ref = (t, fx, fy, fz, p, q, r)`` the resampled aircraft reference; ``angles``, ``rates`` the
+    cab's (yaw, pitch, roll) and their rates; ``b`` the classical targets (unused by the optimiser:
+    kept for the interface); ``hp_f``, ``lp_f`` the high- and low-passed specific force (x, y); the
+    low-passed part is where the prediction decays to.
+    Returns ``(state, (target_pitch, target_roll), (case_pitch, case_roll))``.
+    """
+    st = mpc if mpc is not None else MpcState()
+    T = params.dt_s
+    _, vp, vr = rates
+    if st.rates_radps is None:
+        a_prev = (0.0, 0.0)
+    else:
+        a_prev = ((vp - st.rates_radps[0]) / T, (vr - st.rates_radps[1]) / T)
+    ref_now, trends = _update_trends(params, st, ref)
+    s_pitch, s_roll = axis_parameter_vectors(params, ref, angles, rates, a_prev, lp_f, trends)
+    iters = int(params.mpc_max_iterations)
+    sol_p = solve_axis(axis_design(params, "pitch"), s_pitch, st.sense_pitch, st.plan_pitch, iters)
+    sol_r = solve_axis(axis_design(params, "roll"), s_roll, st.sense_roll, st.plan_roll, iters)
+    _, pitch, roll = angles
+    tgt_p = pitch + T * (vp + T * sol_p.accel_radps2)
+    tgt_r = roll + T * (vr + T * sol_r.accel_radps2)
+    fb = (st.fallbacks_by_axis[0] + (not sol_p.ok), st.fallbacks_by_axis[1] + (not sol_r.ok))
+    new = MpcState(
+        plan_pitch=sol_p.plan_radps2,
+        plan_roll=sol_r.plan_radps2,
+        sense_pitch=sol_p.sense,
+        sense_roll=sol_r.sense,
+        rates_radps=(vp, vr),
+        ref_prev=ref_now,
+        trends=trends,
+        solves=st.solves + 1,
+        fallbacks=fb[0] + fb[1],
+        fallbacks_by_axis=fb,
+        max_iterations=max(st.max_iterations, sol_p.iterations, sol_r.iterations),
+        last_status=(sol_p.status, sol_r.status),
+    )
+    return new, (tgt_p, tgt_r), (sol_p.case, sol_r.case)

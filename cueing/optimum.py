@@ -1,0 +1,403 @@
+"""The non-causal, full-preview optimum of a rotation-only rig: "distance to the physical limit".
+
+Offline only. Given a whole flight, find the pitch and roll histories that minimise the
+threshold-normalised squared cue error at the head over the whole record, knowing the entire
+future, within the platform's angle, rate and acceleration bounds. No causal algorithm can do
+better on the same model, so every algorithm's error next to this one says how much fidelity is
+still on the table.
+
+Model: the same discrete double integrator as the platform limiter (:mod:`cueing.limits`),
+``v[k] = v[k-1] + T a[k]``, ``x[k] = x[k-1] + T v[k]``, from home at rest; the cues are the exact
+:func:`kinematics.head.head_cues` of the resulting pose, rates and accelerations (yaw taken from the
+classical washout's run, the same for every algorithm). The problem is solved per axis as a sparse
+QP (Clarabel, an interior-point solver: exact to its tolerances, no tuning) on the cues linearised
+about the current iterate, in Gauss-Newton passes that alternate pitch and roll, each pass
+relinearising ``g sin(x)``, the cross-axis factors and the centripetal terms; three passes converge
+to well under 1 % of the score (tested).
+
+Cost (per tick, summed): ``((f - f_ref)/0.17)^2 + ((rate - rate_ref)/3 deg/s)^2`` for (f_x, q) on
+pitch and (f_y, p) on roll, plus ``regularisation * (l a / 0.17)^2`` (default 1e-6, only to make
+the Hessian definite). That is the sum of squares of the scored axes, not their geometric mean:
+the optimum of the metric's natural quadratic form.
+
+Bounds: ``|x| <= angle_bound_fraction * B`` (default 1.0: the hardware bound: the true physical
+limit), ``|v| <= V``, ``|a| <= A``.
+
+:func:`compare_to_limit` runs the given algorithms and the optimum on the same samples and returns
+table rows; :func:`manoeuvre_suite` is a synthetic suite (steps, pulses, turns, random flight).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from kinematics.head import G_MPS2, head_cues
+
+from . import metrics
+from .params import CueingParams
+from .pipeline import simulate
+from .types import MotionSample
+
+FORCE_UNIT_MPS2 = 0.17
+RATE_UNIT_RADPS = math.radians(3.0)
+SCORED_AXES = ("fx", "fy", "p", "q")
+
+
+@dataclass(frozen=True)
+class OptimumSolution:
+    """The optimum's cab history (one row per tick) and its solver's account.
+
+    ``angles_rad``, ``rates_radps``, ``accels_radps2``: (n, 3) arrays of (yaw, pitch, roll);
+    ``cab_f_mps2``, ``cab_omega_radps``: the exact cues at the head; ``status``: the last
+    Clarabel status per axis; ``passes``: Gauss-Newton passes done; ``cost_history``: the score
+    (geometric-mean normalised RMS over fx, fy, p, q) after each pass.
+    """
+
+    t_s: np.ndarray
+    angles_rad: np.ndarray
+    rates_radps: np.ndarray
+    accels_radps2: np.ndarray
+    cab_f_mps2: np.ndarray
+    cab_omega_radps: np.ndarray
+    ref_f_mps2: np.ndarray
+    ref_omega_radps: np.ndarray
+    status: tuple[str, str]
+    passes: int
+    cost_history: tuple[float, ...]
+
+
+def _cues(angles, rates, accels, l):
+    n = angles.shape[0]
+    f = np.empty((n, 3))
+    w = np.empty((n, 3))
+    for k in range(n):
+        fk, wk = head_cues(tuple(angles[k]), tuple(rates[k]), tuple(accels[k]), l)
+        f[k] = fk
+        w[k] = wk
+    return f, w
+
+
+def solve_axis_qp(
+    alpha: np.ndarray,
+    beta: np.ndarray,
+    gamma: np.ndarray,
+    f_ref: np.ndarray,
+    kappa: np.ndarray,
+    delta: np.ndarray,
+    rate_ref: np.ndarray,
+    dt_s: float,
+    angle_bound: float,
+    rate_bound: float,
+    accel_bound: float,
+    accel_weight: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """One axis over the whole record, per tick ``k``:
+
+    minimise ``sum ((alpha x + beta a + gamma - f_ref)/0.17)^2 + ((kappa v + delta - rate_ref)/3 deg/s)^2
+    + accel_weight a^2`` over the double integrator from rest at 0, within the bounds.
+    Returns ``(x, v, a, status)``.
+    """
+    import clarabel
+    from scipy import sparse
+
+    N = f_ref.size
+    T = dt_s
+    sf, sr = 1.0 / FORCE_UNIT_MPS2**2, 1.0 / RATE_UNIT_RADPS**2
+    ix, iv, ia = 0, N, 2 * N
+    # P (upper triangle) and q of 1/2 z'Pz + q'z, z = [x, v, a]
+    e_f = gamma - f_ref
+    e_r = delta - rate_ref
+    d_xx = 2 * sf * alpha**2
+    d_aa = 2 * sf * beta**2 + 2 * accel_weight
+    d_vv = 2 * sr * kappa**2
+    o_xa = 2 * sf * alpha * beta
+    rows = np.concatenate([np.arange(N) + ix, np.arange(N) + iv, np.arange(N) + ia, np.arange(N) + ix])
+    cols = np.concatenate([np.arange(N) + ix, np.arange(N) + iv, np.arange(N) + ia, np.arange(N) + ia])
+    vals = np.concatenate([d_xx, d_vv, d_aa, o_xa])
+    P = sparse.csc_matrix((vals, (rows, cols)), shape=(3 * N, 3 * N))
+    q = np.concatenate([2 * sf * alpha * e_f, 2 * sr * kappa * e_r, 2 * sf * beta * e_f])
+    # equalities: v_k - v_{k-1} - T a_k = 0 ; x_k - x_{k-1} - T v_k = 0
+    I = sparse.identity(N, format="csc")
+    Sh = sparse.eye(N, k=-1, format="csc")
+    Z = sparse.csc_matrix((N, N))
+    Aeq = sparse.vstack([sparse.hstack([Z, I - Sh, -T * I]), sparse.hstack([I - Sh, -T * I, Z])])
+    beq = np.zeros(2 * N)
+    I3 = sparse.identity(3 * N, format="csc")
+    ub = np.concatenate([np.full(N, angle_bound), np.full(N, rate_bound), np.full(N, accel_bound)])
+    A = sparse.vstack([Aeq, I3, -I3]).tocsc()
+    b = np.concatenate([beq, ub, ub])
+    cones = [clarabel.ZeroConeT(2 * N), clarabel.NonnegativeConeT(6 * N)]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.max_threads = 1
+    solver = clarabel.DefaultSolver(P, q, A, b, cones, settings)
+    sol = solver.solve()
+    z = np.asarray(sol.x)
+    return z[ix : ix + N], z[iv : iv + N], z[ia : ia + N], str(sol.status)
+
+
+def _geomean_score(ref_f, ref_w, cab_f, cab_w) -> float:
+    e = metrics.normalised_rms_error(ref_f, ref_w, cab_f, cab_w)
+    return float(math.exp(np.mean([math.log(max(e[a], metrics.GEOMEAN_FLOOR)) for a in SCORED_AXES])))
+
+
+def optimum_from_reference(
+    params: CueingParams,
+    t_s: np.ndarray,
+    ref_f_mps2: np.ndarray,
+    ref_omega_radps: np.ndarray,
+    yaw_rad: np.ndarray,
+    *,
+    angle_bound_fraction: float = 1.0,
+    passes: int = 3,
+    regularisation: float = 1e-6,
+) -> OptimumSolution:
+    """The optimum for references given per tick (arrays (n, 3)) and a yaw history (n,)."""
+    T, l, g = params.dt_s, params.head_offset_m, G_MPS2
+    n = t_s.size
+    yaw = np.asarray(yaw_rad, dtype=float)
+    dyaw = np.diff(np.concatenate([[0.0], yaw])) / T
+    ddyaw = np.diff(np.concatenate([[0.0], dyaw])) / T
+    x = {"pitch": np.zeros(n), "roll": np.zeros(n)}
+    v = {"pitch": np.zeros(n), "roll": np.zeros(n)}
+    a = {"pitch": np.zeros(n), "roll": np.zeros(n)}
+    status = ["", ""]
+    history = []
+    aw = regularisation * (l / FORCE_UNIT_MPS2) ** 2
+
+    def assemble():
+        ang = np.column_stack([yaw, x["pitch"], x["roll"]])
+        rat = np.column_stack([dyaw, v["pitch"], v["roll"]])
+        acc = np.column_stack([ddyaw, a["pitch"], a["roll"]])
+        return ang, rat, acc
+
+    for _ in range(passes):
+        for i, axis in ((1, "pitch"), (2, "roll")):
+            ang, rat, acc = assemble()
+            f, w = _cues(ang, rat, acc, l)
+            xh, vh, ah = x[axis], v[axis], a[axis]
+            if axis == "pitch":
+                other = x["roll"]
+                c_other = np.cos(other)
+                alpha = g * np.cos(xh)  # d f_x / d pitch (gravity term)
+                beta = -l * c_other  # d f_x / d pitch''
+                kappa = c_other  # d q / d pitch'
+                f_now, w_now = f[:, 0], w[:, 1]
+                f_ref, rate_ref = ref_f_mps2[:, 0], ref_omega_radps[:, 1]
+            else:
+                other = x["pitch"]
+                alpha = -g * np.cos(other) * np.cos(xh)  # d f_y / d roll
+                beta = np.full(n, l)  # d f_y / d roll''
+                kappa = np.ones(n)  # d p / d roll'
+                f_now, w_now = f[:, 1], w[:, 0]
+                f_ref, rate_ref = ref_f_mps2[:, 1], ref_omega_radps[:, 0]
+            gamma = f_now - alpha * xh - beta * ah
+            delta = w_now - kappa * vh
+            xs, vs, as_, st = solve_axis_qp(
+                alpha, beta, gamma, f_ref, kappa, delta, rate_ref, T,
+                angle_bound_fraction * params.angle_bounds_rad[i], params.rate_bounds_radps[i],
+                params.accel_bounds_radps2[i], aw,
+            )
+            x[axis], v[axis], a[axis] = xs, vs, as_
+            status[i - 1] = st
+        ang, rat, acc = assemble()
+        f, w = _cues(ang, rat, acc, l)
+        history.append(_geomean_score(ref_f_mps2, ref_omega_radps, f, w))
+    ang, rat, acc = assemble()
+    f, w = _cues(ang, rat, acc, l)
+    return OptimumSolution(
+        t_s=t_s, angles_rad=ang, rates_radps=rat, accels_radps2=acc, cab_f_mps2=f, cab_omega_radps=w,
+        ref_f_mps2=ref_f_mps2, ref_omega_radps=ref_omega_radps, status=(status[0], status[1]),
+        passes=passes, cost_history=tuple(history),
+    )
+
+
+def optimum(params: CueingParams, samples: Sequence[MotionSample], **kw) -> OptimumSolution:
+    """The optimum for a flight: the reference at the ticks (as the pipeline resamples it) and
+    the yaw from the classical washout's run of the same samples."""
+    _, frames = simulate(params.replace(algorithm="classical"), samples)
+    cols = metrics.columns_from_frames(frames)
+    rf = np.column_stack([cols[c] for c in metrics.REF_F_COLUMNS])
+    rw = np.column_stack([cols[c] for c in metrics.REF_OMEGA_COLUMNS])
+    return optimum_from_reference(params, cols["t"], rf, rw, cols["yaw"], **kw)
+
+
+# --- comparison: every algorithm next to the limit ------------------------------------------------
+
+
+def _errors_of_frames(frames) -> dict[str, float]:
+    cols = metrics.columns_from_frames(frames)
+    st = lambda names: np.column_stack([cols[c] for c in names])  # noqa: E731
+    return metrics.normalised_rms_error(st(metrics.REF_F_COLUMNS), st(metrics.REF_OMEGA_COLUMNS), st(metrics.CAB_F_COLUMNS), st(metrics.CAB_OMEGA_COLUMNS))
+
+
+def _bounds_held(params: CueingParams, frames) -> bool:
+    ang = np.array([fr.cab_rad for fr in frames])
+    rat = np.array([fr.cab_rate_radps for fr in frames])
+    acc = np.array([fr.cab_accel_radps2 for fr in frames])
+    tol = 1e-9
+    return bool(
+        np.all(np.abs(ang) <= np.array(params.angle_bounds_rad) + tol)
+        and np.all(np.abs(rat) <= np.array(params.rate_bounds_radps) + tol)
+        and np.all(np.abs(acc) <= np.array(params.accel_bounds_radps2) + 1e-6)
+    )
+
+
+def geomean(values) -> float:
+    vals = [max(float(v), metrics.GEOMEAN_FLOOR) for v in values]
+    return float(math.exp(sum(math.log(v) for v in vals) / len(vals)))
+
+
+def compare_to_limit(
+    samples_by_manoeuvre: Mapping[str, Sequence[MotionSample]],
+    params_by_name: Mapping[str, CueingParams],
+    *,
+    optimum_params: CueingParams | None = None,
+    axes: Sequence[str] = SCORED_AXES,
+    angle_bound_fraction: float = 1.0,
+) -> list[dict]:
+    """Each algorithm and the optimum on each manoeuvre: threshold-normalised RMS error per axis,
+    their geometric mean, and the ratio to the optimum's ("distance to the physical limit").
+
+    ``params_by_name``: algorithm label -> parameters (e.g. ``{"classical": p.replace(algorithm=
+    "classical"), "mpc": p.replace(algorithm="mpc")}``); the optimum uses ``optimum_params`` (default:
+    the first entry's platform). Returns one row per (manoeuvre, algorithm) and, last, one
+    ``manoeuvre="all"`` row per algorithm with the geometric mean over axes and manoeuvres. Keys:
+    ``manoeuvre, algorithm, <axis> for axis in axes, geomean, x_limit, bounds_held``.
+    """
+    if not params_by_name:
+        raise ValueError("need at least one algorithm")
+    opt_params = optimum_params or next(iter(params_by_name.values()))
+    rows: list[dict] = []
+    per_alg: dict[str, list[float]] = {name: [] for name in [*params_by_name, "optimum"]}
+    for man, samples in samples_by_manoeuvre.items():
+        results: dict[str, tuple[dict, bool]] = {}
+        for name, p in params_by_name.items():
+            _, frames = simulate(p, samples)
+            results[name] = (_errors_of_frames(frames), _bounds_held(p, frames))
+        opt = optimum(opt_params, samples, angle_bound_fraction=angle_bound_fraction)
+        e_opt = metrics.normalised_rms_error(opt.ref_f_mps2, opt.ref_omega_radps, opt.cab_f_mps2, opt.cab_omega_radps)
+        results["optimum"] = (e_opt, True)
+        g_opt = geomean(e_opt[a] for a in axes)
+        for name, (e, held) in results.items():
+            g = geomean(e[a] for a in axes)
+            per_alg[name].extend(e[a] for a in axes)
+            rows.append({"manoeuvre": man, "algorithm": name, **{a: e[a] for a in axes}, "geomean": g, "x_limit": g / g_opt, "bounds_held": held})
+    g_opt_all = geomean(per_alg["optimum"])
+    for name, vals in per_alg.items():
+        g = geomean(vals)
+        held = all(r["bounds_held"] for r in rows if r["algorithm"] == name)
+        rows.append({"manoeuvre": "all", "algorithm": name, **{a: float("nan") for a in axes}, "geomean": g, "x_limit": g / g_opt_all, "bounds_held": held})
+    return rows
+
+
+def limit_table_markdown(rows: Sequence[dict], axes: Sequence[str] = SCORED_AXES) -> str:
+    """The rows of :func:`compare_to_limit` as a markdown table."""
+    head = "| manoeuvre | algorithm | " + " | ".join(axes) + " | geomean | x limit | bounds held |"
+    lines = [head, "| --- | --- | " + " | ".join("---" for _ in axes) + " | --- | --- | --- |"]
+    for r in rows:
+        vals = " | ".join("" if math.isnan(r[a]) else f"{r[a]:.2f}" for a in axes)
+        lines.append(f"| {r['manoeuvre']} | {r['algorithm']} | {vals} | {r['geomean']:.3f} | {r['x_limit']:.2f} | {'yes' if r['bounds_held'] else 'NO'} |")
+    return "\n".join(lines)
+
+
+# --- a manoeuvre suite ---------------------------------------------------------------------------
+
+
+def _edge(t: np.ndarray, t0: float, t1: float, edge_s: float) -> np.ndarray:
+    """1 between t0 and t1 with raised-cosine edges of ``edge_s``, 0 outside."""
+    up = np.clip((t - t0) / edge_s, 0.0, 1.0)
+    down = np.clip((t1 - t) / edge_s, 0.0, 1.0)
+    return 0.25 * (1 - np.cos(np.pi * up)) * (1 - np.cos(np.pi * down))
+
+
+def _lowpassed_noise(rng, n: int, dt_s: float, tau_s: float) -> np.ndarray:
+    """Unit-variance first-order Gauss-Markov noise with correlation time ``tau_s``."""
+    a = math.exp(-dt_s / tau_s)
+    w = rng.normal(size=n) * math.sqrt(1 - a * a)
+    out = np.empty(n)
+    x = rng.normal()
+    for k in range(n):
+        x = a * x + w[k]
+        out[k] = x
+    return out
+
+
+def _to_samples(t, fx, fy, fz, p, q, r) -> list[MotionSample]:
+    return [MotionSample(float(t[k]), (float(fx[k]), float(fy[k]), float(fz[k])), (float(p[k]), float(q[k]), float(r[k]))) for k in range(t.size)]
+
+
+def manoeuvre_suite(rate_hz: float = 30.0, seed: int = 3, duration_scale: float = 1.0) -> dict[str, list[MotionSample]]:
+    """Synthetic manoeuvres (FRD, specific force at the pilot, level flight reads ``(0, 0, -g)``),
+    smooth onsets (raised-cosine edges), each exercising the longitudinal pair (f_x, q) and the
+    lateral pair (f_y, p):
+
+    - ``steps``: a take-off-like surge of +2.5 m/s^2 held 10 s, later a braking step of -3 m/s^2
+      held 6 s; a sway step of 1.5 m/s^2 held 8 s in between (a ground turn).
+    - ``pulses``: throttle and sway pulses of 0.5 s, 1 s and 2 s, both signs, 1.5-3 m/s^2.
+    - ``turns``: roll into a bank at 0.35 rad/s for 1 s, a sustained skidding turn (f_y 1.2 m/s^2,
+      yaw rate 0.15 rad/s) for 10 s with a slight climb (q 0.03 rad/s), roll out; then the other way.
+    - ``random``: random flight: Gauss-Markov surge and sway (1 m/s^2, 1.5 s correlation), body
+      rates (0.05 rad/s, 0.8 s) and light turbulence (0.2 m/s^2, 0.1 s).
+    ``duration_scale`` shortens every record (for tests).
+    """
+    dt = 1.0 / rate_hz
+    rng = np.random.default_rng(seed)
+    out: dict[str, list[MotionSample]] = {}
+    sc = duration_scale
+
+    def base(T):
+        t = np.arange(0.0, T * sc, dt)
+        z = np.zeros_like(t)
+        return t, z.copy(), z.copy(), np.full_like(t, -G_MPS2), z.copy(), z.copy(), z.copy()
+
+    t, fx, fy, fz, p, q, r = base(40.0)
+    fx += 2.5 * _edge(t, 1.0 * sc, 11.0 * sc, 0.3)
+    fy += 1.5 * _edge(t, 14.0 * sc, 22.0 * sc, 0.4)
+    p += 0.1 * (_edge(t, 14.0 * sc, 14.6 * sc, 0.2) - _edge(t, 21.6 * sc, 22.2 * sc, 0.2))
+    r += 0.2 * _edge(t, 14.0 * sc, 22.0 * sc, 0.4)
+    fx -= 3.0 * _edge(t, 26.0 * sc, 32.0 * sc, 0.3)
+    q -= 0.05 * (_edge(t, 26.0 * sc, 26.5 * sc, 0.15) - _edge(t, 32.0 * sc, 32.5 * sc, 0.15))
+    out["steps"] = _to_samples(t, fx, fy, fz, p, q, r)
+
+    t, fx, fy, fz, p, q, r = base(30.0)
+    for t0, dur, amp in ((1.0, 0.5, 3.0), (4.0, 1.0, -2.0), (8.0, 2.0, 1.5), (14.0, 1.0, 2.5)):
+        fx += amp * _edge(t, t0 * sc, (t0 + dur) * sc, 0.15)
+        q += 0.02 * np.sign(amp) * _edge(t, t0 * sc, (t0 + dur) * sc, 0.15)
+    for t0, dur, amp in ((18.0, 0.5, -2.0), (21.0, 1.0, 1.8), (25.0, 2.0, -1.5)):
+        fy += amp * _edge(t, t0 * sc, (t0 + dur) * sc, 0.15)
+        p += 0.05 * np.sign(amp) * _edge(t, t0 * sc, (t0 + 0.4) * sc, 0.1)
+    out["pulses"] = _to_samples(t, fx, fy, fz, p, q, r)
+
+    t, fx, fy, fz, p, q, r = base(34.0)
+    for t0, sgn in ((1.0, 1.0), (18.0, -1.0)):
+        p += sgn * 0.35 * (_edge(t, t0 * sc, (t0 + 1.0) * sc, 0.25) - _edge(t, (t0 + 11.0) * sc, (t0 + 12.0) * sc, 0.25))
+        turn = _edge(t, (t0 + 0.5) * sc, (t0 + 11.5) * sc, 0.8)
+        fy += sgn * 1.2 * turn
+        r += sgn * 0.15 * turn
+        q += 0.03 * turn
+        fx -= 0.4 * turn
+        fz -= 1.2 * turn
+    out["turns"] = _to_samples(t, fx, fy, fz, p, q, r)
+
+    t, fx, fy, fz, p, q, r = base(60.0)
+    n = t.size
+    fx += 1.0 * _lowpassed_noise(rng, n, dt, 1.5) + 0.2 * _lowpassed_noise(rng, n, dt, 0.1)
+    fy += 1.0 * _lowpassed_noise(rng, n, dt, 1.5) + 0.2 * _lowpassed_noise(rng, n, dt, 0.1)
+    fz += 0.3 * _lowpassed_noise(rng, n, dt, 0.3)
+    p += 0.05 * _lowpassed_noise(rng, n, dt, 0.8)
+    q += 0.05 * _lowpassed_noise(rng, n, dt, 0.8)
+    r += 0.03 * _lowpassed_noise(rng, n, dt, 1.5)
+    # start from level flight at rest (the first second fades the noise in)
+    ramp = np.clip(t / 1.0, 0.0, 1.0)
+    fx *= ramp
+    fy *= ramp
+    p *= ramp
+    q *= ramp
+    r *= ramp
+    out["random"] = _to_samples(t, fx, fy, fz, p, q, r)
+    return out
