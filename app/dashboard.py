@@ -146,7 +146,7 @@ class Dashboard:
         *,
         host: str = "127.0.0.1",
         port: int = 8080,
-        refresh_hz: float = 30.0,
+        refresh_hz: float = 40.0,
         window_s: float = 10.0,
         plot_rate_hz: float = 25.0,
         choices: SourceChoices | None = None,
