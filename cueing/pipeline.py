@@ -37,6 +37,8 @@ from .roma import adaptive_weight, paper_onset_pitch, paper_onset_roll, solve_ax
 from .types import CueFrame, MotionSample
 
 Z0 = (0.0, 0.0)
+#: bandwidth of the smoothing of ROMA's onset weight (damped onset), rad/s
+ONSET_WEIGHT_RADPS = 8.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,6 +73,7 @@ class PipelineState:
     rot_rad: tuple[float, float] = (0.0, 0.0)  # pitch, roll rotational channel
     onset: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # e_pitch, de_pitch, e_roll, de_roll
     onset_envelope: tuple[float, float] = (0.0, 0.0)  # held |f_x,hp|, |f_y,hp| (damped onset)
+    onset_weight_filter: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # smoothed envelopes and their rates
     mpc: object = None  # the MPC's own state (cueing/mpc.py), None until first used
     angles: tuple[float, float, float] = (0.0, 0.0, 0.0)  # yaw, pitch, roll
     rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -127,6 +130,7 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
     rot_p, rot_r = state.rot_rad
     e_p, de_p, e_r, de_r = state.onset
     env_x, env_y = state.onset_envelope
+    sx, dsx, sy, dsy = state.onset_weight_filter
     mpc = state.mpc
     cases = (1, 1, 1)
 
@@ -144,7 +148,7 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
         tgt_yaw = _fade(yaw_k, params.yaw_indifference_radps, dt)
         tgt_pitch = rot_p + tilt_p
         tgt_roll = rot_r + tilt_r
-        e_p = de_p = e_r = de_r = env_x = env_y = 0.0
+        e_p = de_p = e_r = de_r = env_x = env_y = sx = dsx = sy = dsy = 0.0
         mpc = None
         primed = False
     else:
@@ -224,8 +228,15 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
                 decay = math.exp(-dt / tau) if tau > 0 else 0.0
                 env_x = max(abs(hp_fx), env_x * decay)
                 env_y = max(abs(hp_fy), env_y * decay)
-                w_pitch = adaptive_weight(kp, ke, env_x, pitch_k)
-                w_roll = adaptive_weight(kp, ke, env_y, roll_k)
+                # ...and rises smoothly (critically damped at ONSET_WEIGHT_RADPS): a weight that
+                # jumps while an excursion is out would step the blend b + W/(1+W) e, a jolt
+                ws = ONSET_WEIGHT_RADPS
+                dsx += dt * (ws * ws * (env_x - sx) - 2.0 * ws * dsx)
+                sx += dt * dsx
+                dsy += dt * (ws * ws * (env_y - sy) - 2.0 * ws * dsy)
+                sy += dt * dsy
+                w_pitch = adaptive_weight(kp, ke, max(sx, 0.0), pitch_k)
+                w_roll = adaptive_weight(kp, ke, max(sy, 0.0), roll_k)
                 wn = params.onset_washout_radps
                 zt = params.onset_washout_damping
                 de_p += dt * (-hp_fx / l - 2.0 * zt * wn * de_p - wn * wn * e_p)
@@ -289,6 +300,7 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
         rot_rad=(rot_p, rot_r),
         onset=(e_p, de_p, e_r, de_r),
         onset_envelope=(env_x, env_y),
+        onset_weight_filter=(sx, dsx, sy, dsy),
         mpc=mpc,
         angles=(y1, p1, r1),
         rates=(vy1, vp1, vr1),

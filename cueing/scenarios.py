@@ -60,10 +60,10 @@ def aerobatic(rate_hz: float = 30.0, seed: int = 10) -> list[MotionSample]:
     # yaw doublet (rudder)
     r += 0.3 * (_edge(t, 100.0, 101.5, 0.3) - _edge(t, 101.5, 103.0, 0.3))
     fy += 0.8 * (_edge(t, 100.0, 101.5, 0.3) - _edge(t, 101.5, 103.0, 0.3))
-    # light turbulence throughout (smoothed noise)
+    # light turbulence throughout (noise smoothed over half a second)
     rng = np.random.default_rng(seed)
-    k = int(rate_hz / 3)
-    for arr, amp in ((fx, 0.3), (fy, 0.3), (fz, 0.5), (p, 0.03), (q, 0.03), (r, 0.01)):
+    k = int(rate_hz / 2)
+    for arr, amp in ((fx, 0.1), (fy, 0.1), (fz, 0.2), (p, 0.005), (q, 0.005), (r, 0.002)):
         arr += amp * np.convolve(rng.normal(size=t.size), np.ones(k) / math.sqrt(k), "same")
     return _samples(t, fx, fy, fz, p, q, r)
 

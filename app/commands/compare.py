@@ -57,10 +57,12 @@ def run(args: argparse.Namespace) -> int:
         "",
     ]
     try:
-        from cueing.metrics import comparison_markdown, cue_metrics_from_frames
+        from cueing.metrics import columns_from_frames, comparison_markdown, cue_metrics_from_frames, perceived_error_traces, plot_error_traces
 
         perceived = {r.name: cue_metrics_from_frames(r.frames, r.params.dt_s, bounds_rad=r.params.angle_bounds_rad) for r in runs}
         lines += ["## Perception-based metrics", "", comparison_markdown(perceived), ""]
+        traces = {r.name: perceived_error_traces(columns_from_frames(r.frames), dt_s=r.params.dt_s) for r in runs}
+        figures.append(plot_error_traces(traces, outdir / "perceived_error.png", title="Cue error at the head, raw and perceived (vestibular models)"))
     except ImportError:  # pragma: no cover - the perception module ships with polarstar
         pass
     if not args.no_omct:
