@@ -401,6 +401,9 @@ class MavlinkDecoder:
         return True
 
     def _imu_msg(self, mtype: str, msg: Any, arrival_s: float | None) -> list[MotionSample]:
+        if int(getattr(msg, "id", 0) or 0) != 0:  # HIGHRES_IMU / RAW_IMU of a second IMU: one IMU only
+            self._c["unused_imu"] += 1
+            return []
         if not self._active_imu(mtype, arrival_s):
             self._c["unused_imu"] += 1
             return []
@@ -525,6 +528,11 @@ class MavlinkSource:
             self._queue.clear()
         return out
 
+    @property
+    def heartbeat_seen(self) -> bool:
+        """True once the autopilot's HEARTBEAT has arrived."""
+        return self._heartbeat_seen.is_set()
+
     def wait_heartbeat(self, timeout_s: float) -> bool:
         """Block up to ``timeout_s`` for the autopilot's HEARTBEAT; True if it came."""
         return self._heartbeat_seen.wait(timeout_s)
@@ -578,7 +586,7 @@ class MavlinkSource:
                 got = self._receive_some()
                 self._periodic()
                 if not got:
-                    self._conn.select(0.005)
+                    self._conn.select(0.02)  # returns as soon as a datagram is there
             except Exception as exc:  # never let one bad datagram or a socket hiccup end the stream
                 with self._lock:
                     self._receive_errors += 1

@@ -18,9 +18,9 @@ class Wire:
     def __init__(self, system_id: int = 1, component_id: int = 1) -> None:
         self.mav = MAV.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
 
-    def __call__(self, name: str, *fields, skip_seq: int = 0):
+    def __call__(self, name: str, *fields, skip_seq: int = 0, **extensions):
         self.mav.seq = (self.mav.seq + skip_seq) % 256
-        msg = getattr(self.mav, f"{name.lower()}_encode")(*fields)
+        msg = getattr(self.mav, f"{name.lower()}_encode")(*fields, **extensions)
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         return self.mav.decode(bytearray(buf))
@@ -198,3 +198,10 @@ def test_local_position_rides_along_with_the_samples_for_the_view():
     (s,) = dec.feed(wire.highres(1.01))
     assert s.position_ned_m == pytest.approx((10.0, -5.0, -30.0))
     assert s.velocity_ned_mps == pytest.approx((20.0, 0.5, -1.0))
+
+
+def test_only_the_first_imu_of_several_is_used():
+    wire, dec = Wire(), MavlinkDecoder()
+    assert len(dec.feed(wire.highres(1.0, f=(1.0, 0.0, -G0)))) == 1
+    assert dec.feed(wire.highres(1.005, f=(7.0, 0.0, -G0), id=1)) == []  # IMU 2
+    assert dec.counters.unused_imu == 1

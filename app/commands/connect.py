@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     def on_frame(frame) -> None:
         frames[0] += 1
         src = current[0]
-        if not announced[0] and src._heartbeat_seen.is_set():
+        if not announced[0] and src.heartbeat_seen:
             announced[0] = True
             st = src.stats()
             print(f"  HEARTBEAT from {st.autopilot} (system {st.system_id}, component {st.component_id})", flush=True)
