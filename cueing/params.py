@@ -114,7 +114,7 @@ class CueingParams:
     rot_highpass_pitch_roll_radps: float = 1.0
     rot_highpass_yaw_radps: float = 0.5
     tilt_scale: float = 0.8
-    onset_gain_kp: float = 100.0
+    onset_gain_kp: float = 10.0
     onset_decay_ke: float = 4.0
     onset_washout_radps: float = 2.0
     onset_washout_damping: float = 1.0

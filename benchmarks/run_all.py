@@ -1,0 +1,125 @@
+"""The performance record: run every benchmark, one after another, and print one table.
+
+    python benchmarks/run_all.py            # the full record (about 8 minutes)
+    python benchmarks/run_all.py --quick    # shorter runs, same table (about 2 minutes)
+
+Each benchmark runs in its own process (so their peak memory is measured apart, and no two
+compete for the 2 cores); their whole output goes to ``benchmarks/last_run.log``. The table gives
+each figure with its target (issues 3, 4, 6, 7, 9) and whether it was met in this run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import re
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def run(script: str, *args: str, timeout_s: float = 900.0) -> tuple[str, float]:
+    """Output and peak RSS (MB) of one benchmark process (its own, not its children's)."""
+    proc = subprocess.Popen([sys.executable, str(HERE / script), *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=HERE.parent)
+    timer = threading.Timer(timeout_s, proc.kill)
+    timer.start()
+    try:
+        out = proc.stdout.read()
+        _, status, usage = os.wait4(proc.pid, 0)  # reap it ourselves: its own rusage
+    finally:
+        timer.cancel()
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        out += f"\n[run_all: {script} exited with status {proc.returncode}]\n"
+    return out, usage.ru_maxrss / 1024
+
+
+def find(pattern: str, text: str, group: int = 1) -> float | None:
+    m = re.search(pattern, text, re.MULTILINE)
+    return float(m.group(group)) if m else None
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    q = args.quick
+    log = []
+    rows: list[tuple[str, float | None, str, str]] = []  # label, value, unit, target-text, met?
+
+    def add(label, value, unit, target=None, ok=None):
+        met = "" if ok is None or value is None else ("yes" if ok(value) else "NO")
+        rows.append((label, value, unit, target or "", met))
+
+    steps = [
+        ("bench_core.py", ["--hours", "0.25" if q else "1"]),
+        ("bench_jsbsim.py", ["--repeat", "1" if q else "3"]),
+        ("bench_mavlink.py", ["--seconds", "5" if q else "10"]),
+        ("bench_loop.py", ["--seconds", "20" if q else "120", "--baseline-seconds", "5" if q else "10"]),
+        ("bench_loop.py", ["--seconds", "10" if q else "30", "--no-view", "--baseline-seconds", "0"]),
+        ("bench_mpc.py", []),
+    ]
+    outputs: dict[str, str] = {}
+    rss: dict[str, float] = {}
+    for script, a in steps:
+        if not (HERE / script).exists():
+            continue
+        key = script + (" --no-view" if "--no-view" in a else "")
+        print(f"running {script} {' '.join(a)} ...", file=sys.stderr, flush=True)
+        out, mb = run(script, *a)
+        outputs[key], rss[key] = out, mb
+        log.append(f"===== {script} {' '.join(a)}  (peak RSS {mb:.0f} MB)\n{out}")
+    (HERE / "last_run.log").write_text("\n".join(log))
+
+    core = outputs.get("bench_core.py", "")
+    for stage in ("resample \\(read, linear\\)", "ROMA solve_axis x3", "platform limits x3", "continuous inverse kinematics", "cue evaluation at the head"):
+        v = find(rf"^\s+{stage}\s+([\d.]+)\s+([\d.]+)", core)
+        add(f"stage: {stage.replace(chr(92), '')} (median)", v, "us")
+    for alg in ("classical", "roma"):
+        med = find(rf"whole chain, {alg}\s+\(aerobatic\)\s+([\d.]+)", core)
+        p99 = find(rf"whole chain, {alg}\s+\(aerobatic\)\s+[\d.]+\s+([\d.]+)", core)
+        add(f"whole chain per tick, {alg} (median)", med, "us", "<= 50 us", lambda v: v <= 50)
+        add(f"whole chain per tick, {alg} (p99)", p99, "us")
+    add("polarstar cue, one hour of 30 Hz input", find(r"= (\d+)x real time \(target", core), "x real time", ">= 300x", lambda v: v >= 300)
+    js = outputs.get("bench_jsbsim.py", "")
+    add("JSBSim alone (c172x)", find(r"JSBSim alone.*?(\d+)x real time", js), "x real time")
+    add("headless fly with CSV (JSBSim + cueing)", find(r"headless fly \+ cue CSV.*?(\d+)x real time", js), "x real time", ">= 100x", lambda v: v >= 100)
+    mav = outputs.get("bench_mavlink.py", "")
+    add("MAVLink datagram -> motor command (p50)", find(r"p50 ([\d.]+) ms\s+p99", mav), "ms")
+    add("MAVLink datagram -> motor command (p99)", find(r"p99 ([\d.]+) ms\s+max", mav), "ms", "<= 15 ms", lambda v: v <= 15)
+    for key, label in (("bench_loop.py", "with JSBSim + dashboard + browser"), ("bench_loop.py --no-view", "with JSBSim, no dashboard")):
+        lo = outputs.get(key, "")
+        if not lo:
+            continue
+        # the run's own figures follow the machine-floor line; read after "wall time"
+        body = lo[lo.find("wall time"):] if "wall time" in lo else lo
+        add(f"loop jitter p50, {label}", find(r"tick jitter p50\s+([\d.]+) us", body), "us")
+        add(f"loop jitter p99, {label}", find(r"tick jitter p99\s+([\d.]+) us", body), "us", "<= 1000 us", lambda v: v <= 1000)
+        add(f"loop jitter max, {label}", find(r"tick jitter max\s+([\d.]+) us", body), "us")
+        add(f"loop overruns, {label}", find(r"overruns / missed ticks\s+(\d+)", body), "", "0", lambda v: v == 0)
+        if "dashboard refresh" in body:
+            add("dashboard refresh", find(r"dashboard refresh\s+([\d.]+) Hz", body), "Hz", ">= 30 Hz", lambda v: v >= 30)
+    mpc = outputs.get("bench_mpc.py", "")
+    if mpc:
+        add("mpc per tick, both axes (median)", find(r"median\s*[=:]?\s*([\d.]+)\s*(?:us|µs)", mpc), "us", "<= 1000 us", lambda v: v <= 1000)
+        add("mpc per tick, both axes (p99)", find(r"p99\s*[=:]?\s*([\d.]+)\s*(?:us|µs)", mpc), "us", "<= 2000 us", lambda v: v <= 2000)
+    peak = max((v for v in rss.values() if v == v), default=float("nan"))
+    add("peak memory (largest benchmark process)", peak, "MB", "<= 250 MB", lambda v: v <= 250)
+
+    load = os.getloadavg()[0]
+    print(f"\npolarstar performance record: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, load average {load:.2f} at the end")
+    print("| figure | value | target | met |")
+    print("| --- | --- | --- | --- |")
+    for label, value, unit, target, met in rows:
+        shown = "n/a" if value is None else (f"{value:.0f} {unit}" if value >= 100 else f"{value:.3g} {unit}")
+        print(f"| {label} | {shown.strip()} | {target} | {met} |")
+    print(f"\nfull output: {HERE / 'last_run.log'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
