@@ -13,6 +13,7 @@ from cueing.limits import limit_axis
 from cueing.params import CueingParams
 from cueing.pipeline import Pipeline, simulate, tick_times
 from cueing.types import MotionSample
+from bounds import assert_within_bounds
 from kinematics import G_MPS2
 
 D = math.radians
@@ -190,18 +191,7 @@ def test_any_finite_input_keeps_every_angle_rate_and_acceleration_bound(sx, sy, 
     w = [np.clip(make(s, n, hz) * 0.2, -40, 40) for s in (sp, sq, sr)]
     samples = [MotionSample(k / hz, (fx[k], fy[k], -G_MPS2), (w[0][k], w[1][k], w[2][k])) for k in range(n)]
     _, frames = simulate(params, samples)
-    B = np.array(params.angle_bounds_rad)
-    V = np.array(params.rate_bounds_radps)
-    A = np.array(params.accel_bounds_radps2)
-    ang = np.array([f.cab_rad for f in frames])
-    rate = np.array([f.cab_rate_radps for f in frames])
-    acc = np.array([f.cab_accel_radps2 for f in frames])
-    assert np.all(np.abs(ang) <= B + 1e-12)
-    assert np.all(np.abs(rate) <= V + 1e-9)
-    assert np.all(np.abs(acc) <= A * (1 + 1e-9))
-    # the recorded rate is what the angle history does
-    np.testing.assert_allclose(np.diff(ang, axis=0) / params.dt_s, rate[1:], atol=1e-9)
-    assert np.all(np.isfinite(np.array([f.motors_rad for f in frames])))
+    assert_within_bounds(params, frames)
 
 
 def test_the_limiter_brakes_in_time_instead_of_hitting_the_bound():

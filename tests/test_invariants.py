@@ -16,6 +16,7 @@ from cueing.params import DEFAULT_PARAMS
 from cueing.pipeline import Pipeline, simulate, tick_times
 from cueing.types import MotionSample
 from kinematics import G_MPS2
+from bounds import assert_within_bounds
 
 ALGORITHMS = ["classical", "roma"]
 
@@ -74,18 +75,8 @@ def build_samples(sigs, garbage_list, hz=30.0, n=180):
 
 
 def check_frames(params, frames):
-    B = np.array(params.angle_bounds_rad)
-    V = np.array(params.rate_bounds_radps)
-    A = np.array(params.accel_bounds_radps2)
-    ang = np.array([f.cab_rad for f in frames])
-    rate = np.array([f.cab_rate_radps for f in frames])
-    acc = np.array([f.cab_accel_radps2 for f in frames])
+    assert_within_bounds(params, frames, rate_from_angles=False)
     motors = np.array([f.motors_rad for f in frames])
-    cues = np.array([f.cab_specific_force_mps2 + f.cab_omega_radps for f in frames])
-    assert np.all(np.abs(ang) <= B + 1e-12)
-    assert np.all(np.abs(rate) <= V + 1e-9)
-    assert np.all(np.abs(acc) <= A * (1 + 1e-9))
-    assert np.all(np.isfinite(motors)) and np.all(np.isfinite(cues))
     # motors continuous: no 2*pi or branch jumps beyond what a near-home azimuth swing needs
     dm = np.abs(np.diff(motors, axis=0))
     assert np.all(dm[:, 0] < math.radians(10))  # motor 1 (yaw + spin) never jumps
