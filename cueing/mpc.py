@@ -61,6 +61,7 @@ import numpy as np
 
 from kinematics.head import G_MPS2, head_cues
 
+from .limits import limit_axis
 from .params import CueingParams
 
 #: perception-threshold units of the cost (DESIGN.md): specific force and rate
@@ -358,16 +359,26 @@ def solve_axis(
         else:
             case = 1
         return AxisSolution(True, "solved", float(plan[0]), case, int(iters), tuple(plan.tolist()), tuple(new_sense.tolist()))
-    # fallback: the tail of the last good plan (re-checked against the rate bound), else brake
+    # fallback: the tail of the last good plan (re-checked against the rate bound), else the
+    # limiter's own safe command toward rest inside x_max (it brakes at A, and recovers a state
+    # that starts outside x_max, e.g. left there by another algorithm)
     x0, v0 = float(s[0]), float(s[1])
     A, T = d.accel_bound, d.dt_s
-    if prev_plan is not None and len(prev_plan) > 1:
+    blank = tuple([0] * be.m)
+    inside = abs(x0) <= d.angle_bound
+    if inside and prev_plan is not None and len(prev_plan) > 1:
         a = prev_plan[1]
-        if abs(v0 + T * a) <= d.rate_bound:
-            tail = tuple(prev_plan[1:]) + (-math.copysign(min(A, abs(v0) / T), v0) if v0 else 0.0,)
-            return AxisSolution(False, "fallback-plan", float(a), 1, int(iters), tail, tuple([0] * be.m))
-    a = -math.copysign(min(A, abs(v0) / T), v0) if v0 else 0.0
-    return AxisSolution(False, "fallback-brake", float(a), 1, int(iters), None, tuple([0] * be.m))
+        if abs(v0 + T * a) <= d.rate_bound and abs(x0 + T * (v0 + T * a)) <= d.angle_bound:
+            tail = tuple(prev_plan[1:]) + (_brake_accel(v0, A, T),)
+            return AxisSolution(False, "fallback-plan", float(a), 1, int(iters), tail, blank)
+    target = min(max(x0, -d.angle_bound), d.angle_bound)
+    x1, v1, _a, _why = limit_axis(target, x0, v0, d.angle_bound, d.rate_bound, A, T)
+    a = (v1 - v0) / T
+    return AxisSolution(False, "fallback-brake", float(a), 1, int(iters), None, blank)
+
+
+def _brake_accel(v0: float, A: float, T: float) -> float:
+    return -math.copysign(min(A, abs(v0) / T), v0) if v0 else 0.0
 
 
 # --- the pipeline stage -------------------------------------------------------------------------

@@ -1,0 +1,266 @@
+"""Receding-horizon cueing (cueing/mpc.py) and the full-preview optimum (cueing/optimum.py):
+bounds for any input, physics of the cues it chooses, determinism, counted fallbacks, and its
+error against the classical washout and the physical limit."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from cueing import mpc
+from cueing.optimum import SCORED_AXES, compare_to_limit, geomean, manoeuvre_suite, optimum
+from cueing.params import CueingParams, ParamsError
+from cueing.pipeline import initial_state, simulate
+from cueing.types import MotionSample
+from kinematics import G_MPS2
+
+D = math.radians
+P_MPC = CueingParams(algorithm="mpc")
+P_CLASSICAL = CueingParams(algorithm="classical")
+
+
+def samples_of(fx=lambda t: 0.0, fy=lambda t: 0.0, p=lambda t: 0.0, q=lambda t: 0.0, r=lambda t: 0.0, seconds=6.0, hz=30.0):
+    n = int(seconds * hz)
+    return [MotionSample(k / hz, (fx(k / hz), fy(k / hz), -G_MPS2), (p(k / hz), q(k / hz), r(k / hz))) for k in range(n)]
+
+
+def arr(frames, attr, i):
+    return np.array([getattr(f, attr)[i] for f in frames])
+
+
+def assert_bounds_hold(params, frames):
+    ang = np.array([f.cab_rad for f in frames])
+    rate = np.array([f.cab_rate_radps for f in frames])
+    acc = np.array([f.cab_accel_radps2 for f in frames])
+    assert np.all(np.abs(ang) <= np.array(params.angle_bounds_rad) + 1e-12)
+    assert np.all(np.abs(rate) <= np.array(params.rate_bounds_radps) + 1e-9)
+    assert np.all(np.abs(acc) <= np.array(params.accel_bounds_radps2) * (1 + 1e-9))
+    np.testing.assert_allclose(np.diff(ang, axis=0) / params.dt_s, rate[1:], atol=1e-9)
+
+
+# ------------------------------------------------------------------------------ design ----
+
+
+def test_move_blocks_start_with_one_tick_and_cover_the_horizon():
+    for n_ticks, moves in ((100, 20), (100, 100), (50, 7), (5, 20)):
+        lengths = mpc.block_lengths(n_ticks, moves)
+        assert lengths[0] == 1 and sum(lengths) == n_ticks and min(lengths) >= 1
+        assert len(lengths) == min(moves, n_ticks)
+
+
+def test_the_qp_is_built_once_per_parameter_set():
+    assert mpc.axis_design(P_MPC, "pitch") is mpc.axis_design(CueingParams(algorithm="mpc"), "pitch")
+    other = mpc.axis_design(P_MPC.replace(mpc_weight_rate=2.0), "pitch")
+    assert other is not mpc.axis_design(P_MPC, "pitch")
+    assert np.all(np.linalg.eigvalsh(other.H) > 0)
+
+
+def test_mpc_parameters_are_validated_by_name():
+    with pytest.raises(ParamsError, match="mpc_horizon_s"):
+        CueingParams(mpc_horizon_s=10.0)
+    with pytest.raises(ParamsError, match="mpc_weight_rate"):
+        CueingParams(mpc_weight_rate=-1.0)
+
+
+def test_the_condensed_model_predicts_what_the_limiter_and_head_cues_produce():
+    # the QP's residual map (with the force weight alone) is the error of the head specific
+    # force the double integrator of cueing/limits.py produces, linearised at the current pose
+    p = P_MPC.replace(mpc_weight_rate=0.0, mpc_weight_jerk=0.0, mpc_weight_angle=0.0, mpc_weight_accel=0.0)
+    d = mpc.axis_design(p, "pitch")
+    n = d.H.shape[0]
+    u = np.random.default_rng(1).normal(size=n)
+    x0, v0 = 0.01, 0.02
+    s = mpc._param_vector(x0, v0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    r = (d.M @ u + d.P @ s)[: d.n_ticks] * math.sqrt(d.n_ticks) * 0.17  # force rows, m/s^2
+    a = d.expand @ u
+    x, v, f = x0, v0, []
+    for k in range(d.n_ticks):
+        v = v + p.dt_s * a[k]
+        x = x + p.dt_s * v
+        f.append(G_MPS2 * x - p.head_offset_m * a[k])
+    np.testing.assert_allclose(r, f, atol=1e-9)
+
+
+# ------------------------------------------------------------------------------ physics ----
+
+
+def test_zero_input_keeps_the_cab_at_home():
+    _, frames = simulate(P_MPC, samples_of(seconds=3))
+    assert np.max(np.abs(np.array([f.cab_rad for f in frames]))) == 0.0
+    assert all(f.kkt_case == (1, 1, 1) for f in frames)
+
+
+def test_sustained_surge_becomes_nose_up_tilt_and_sway_becomes_roll_left():
+    _, frames = simulate(P_MPC, samples_of(fx=lambda t: 1.5 if t > 0.5 else 0.0, fy=lambda t: 1.0 if t > 0.5 else 0.0, seconds=8))
+    end = frames[-1]
+    assert end.cab_rad[1] == pytest.approx(math.asin(1.5 / G_MPS2), rel=0.02)  # pitch up
+    assert end.cab_rad[2] == pytest.approx(-math.asin(1.0 / (G_MPS2 * math.cos(end.cab_rad[1]))), rel=0.02)  # roll left
+    assert end.cab_specific_force_mps2[0] == pytest.approx(1.5, abs=0.02)
+    assert end.cab_specific_force_mps2[1] == pytest.approx(1.0, abs=0.02)
+
+
+def test_a_surge_onset_reaches_the_full_sustained_force_faster_than_the_classical_tilt():
+    # the classical tilt creeps at the tilt-rate threshold to tilt_scale of the force; the MPC
+    # tilts as fast as the rate error it costs is worth, to the whole force
+    samples = samples_of(fx=lambda t: 2.0 if t >= 1.0 else 0.0, seconds=6)
+    _, m = simulate(P_MPC, samples)
+    _, c = simulate(P_CLASSICAL, samples)
+    t_half = lambda frames: next(f.t_s for f in frames if f.cab_specific_force_mps2[0] > 1.0)  # noqa: E731
+    assert t_half(m) < t_half(c) - 0.5
+    assert m[-1].cab_specific_force_mps2[0] == pytest.approx(2.0, abs=0.05)
+    assert c[-1].cab_specific_force_mps2[0] < 1.9
+
+
+def test_a_force_beyond_the_workspace_reports_the_angle_bound_case():
+    _, frames = simulate(P_MPC, samples_of(fx=lambda t: 8.0 if t > 0.3 else 0.0, seconds=8))
+    assert frames[-1].kkt_case[1] == 2
+    x_max = P_MPC.mpc_bound_margin * P_MPC.software_bound_fraction * P_MPC.pitch_bound_rad
+    assert frames[-1].cab_rad[1] == pytest.approx(x_max, rel=1e-6)
+    assert max(abs(f.cab_rad[1]) for f in frames) <= x_max + 1e-6  # never into the AWF band
+
+
+signals = st.one_of(
+    st.builds(lambda a, t0: ("step", a, t0), st.floats(-60, 60), st.floats(0, 2)),
+    st.builds(lambda a, w: ("sine", a, w), st.floats(-30, 30), st.floats(0.05, 40)),
+    st.builds(lambda a, seed: ("noise", a, seed), st.floats(0, 60), st.integers(0, 2**16)),
+)
+
+
+def make(sig, n, hz):
+    t = np.arange(n) / hz
+    kind, a, x = sig
+    if kind == "step":
+        return np.where(t >= x, a, 0.0)
+    if kind == "sine":
+        return a * np.sin(x * t)
+    return a * np.random.default_rng(x).normal(size=n)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(sx=signals, sy=signals, sp=signals, sq=signals, sr=signals)
+def test_any_finite_input_keeps_every_angle_rate_and_acceleration_bound(sx, sy, sp, sq, sr):
+    n, hz = 90, 30.0
+    fx, fy = np.clip(make(sx, n, hz), -250, 250), np.clip(make(sy, n, hz), -250, 250)
+    w = [np.clip(make(s, n, hz) * 0.2, -40, 40) for s in (sp, sq, sr)]
+    samples = [MotionSample(k / hz, (fx[k], fy[k], -G_MPS2), (w[0][k], w[1][k], w[2][k])) for k in range(n)]
+    st_, frames = simulate(P_MPC, samples)
+    assert_bounds_hold(P_MPC, frames)
+    assert all(c in (1, 2, 3) for f in frames for c in f.kkt_case)
+    assert np.all(np.isfinite(np.array([f.motors_rad for f in frames])))
+    assert st_.mpc.solves == sum(not f.stale for f in frames)
+
+
+# ------------------------------------------------------------------------- determinism ----
+
+
+def test_a_chunked_run_equals_one_run_bit_for_bit():
+    samples = samples_of(fx=lambda t: 2 * math.sin(0.9 * t), fy=lambda t: math.cos(1.3 * t), p=lambda t: 0.2 * math.sin(2 * t), r=lambda t: 0.1, seconds=8)
+    _, whole = simulate(P_MPC, samples)
+    cut = 3.0
+    st1, first = simulate(P_MPC, [s for s in samples if s.t_s <= cut], t_end_s=cut)
+    _, second = simulate(P_MPC, [s for s in samples if s.t_s > cut], state=st1, t_start_s=cut + P_MPC.dt_s, t_end_s=whole[-1].t_s)
+    assert first + second == whole
+
+
+def test_interleaved_runs_sharing_the_cached_solver_do_not_disturb_each_other():
+    a = samples_of(fx=lambda t: 3.0 if t > 0.5 else 0.0, seconds=3)
+    b = samples_of(fy=lambda t: -4.0 * math.sin(3 * t), q=lambda t: 0.3, seconds=3)
+    _, alone = simulate(P_MPC, a)
+    # run b tick by tick between a's ticks: same cached designs and DAQP workspaces
+    from cueing.pipeline import iter_ticks
+
+    got = []
+    for (_, fa), _ in zip(iter_ticks(P_MPC, a), iter_ticks(P_MPC, b)):
+        got.append(fa)
+    assert got == alone
+
+
+def test_stale_source_resets_the_mpc_and_fades_home():
+    samples = samples_of(fx=lambda t: 2.0, seconds=3)
+    st_, frames = simulate(P_MPC, samples, t_end_s=samples[-1].t_s + 20.0)
+    assert frames[-1].stale and st_.mpc is None
+    assert abs(frames[-1].cab_rad[1]) < D(0.1)
+    assert_bounds_hold(P_MPC, frames)
+
+
+# ---------------------------------------------------------------------------- fallbacks ----
+
+
+def test_a_failing_solver_falls_back_safely_and_is_counted(monkeypatch):
+    samples = samples_of(fx=lambda t: 3.0 if t > 0.5 else 0.0, fy=lambda t: -2.0 * math.sin(2 * t), seconds=4)
+    st_ok, _ = simulate(P_MPC, samples[:45])  # a good plan first, then the solver breaks
+    n_ticks_ok = st_ok.ticks
+
+    def broken(self, f, bu, bl, sense, iter_limit):
+        return np.full(self.n, np.nan), -1, iter_limit, np.zeros(self.m)
+
+    monkeypatch.setattr(mpc._DaqpAxis, "solve", broken)
+    st_, frames = simulate(P_MPC, samples[45:], state=st_ok, t_start_s=(n_ticks_ok * P_MPC.dt_s))
+    assert st_.mpc.fallbacks == 2 * len(frames) == sum(st_.mpc.fallbacks_by_axis)
+    assert st_.mpc.last_status[0].startswith("fallback")
+    assert_bounds_hold(P_MPC, frames)
+    # with no plan left the fallback brakes: the cab comes to rest, it does not run away
+    assert abs(frames[-1].cab_rate_radps[1]) < 1e-9 and abs(frames[-1].cab_rate_radps[2]) < 1e-9
+
+
+def test_an_iteration_budget_of_one_is_counted_not_crashed():
+    p = P_MPC.replace(mpc_max_iterations=1)
+    st_, frames = simulate(p, samples_of(fx=lambda t: 9.0 if t > 0.3 else -9.0, fy=lambda t: 6.0 * math.sin(4 * t), seconds=4))
+    assert st_.mpc.fallbacks > 0
+    assert_bounds_hold(p, frames)
+
+
+def test_a_cab_left_outside_the_mpc_bound_is_brought_back_inside():
+    # another algorithm (or a bound change) left the cab at 95 % of the pitch bound: the QP is
+    # infeasible for a few ticks (counted), the limiter keeps the bounds, the cab returns inside
+    x = 0.95 * P_MPC.pitch_bound_rad
+    s0 = replace(initial_state(P_MPC), angles=(0.0, x, 0.0), prev_angles=(0.0, x, 0.0))
+    st_, frames = simulate(P_MPC, samples_of(fx=lambda t: G_MPS2 * math.sin(x), seconds=4), state=s0)
+    assert_bounds_hold(P_MPC, frames)
+    x_max = P_MPC.mpc_bound_margin * P_MPC.software_bound_fraction * P_MPC.pitch_bound_rad
+    assert frames[-1].cab_rad[1] <= x_max + 1e-6  # (DAQP primal tolerance)
+    assert st_.mpc.fallbacks >= 1
+
+
+# ------------------------------------------------------------ against the classical and the limit ----
+
+
+@pytest.fixture(scope="module")
+def small_suite_rows():
+    return compare_to_limit(manoeuvre_suite(duration_scale=0.5), {"classical": P_CLASSICAL, "mpc": P_MPC})
+
+
+def _combined(rows, alg):
+    return geomean(math.sqrt(sum(r[a] ** 2 for a in SCORED_AXES) / len(SCORED_AXES)) for r in rows if r["algorithm"] == alg and r["manoeuvre"] != "all")
+
+
+def test_mpc_halves_the_gap_to_the_limit_in_combined_threshold_normalised_error(small_suite_rows):
+    rows = small_suite_rows
+    c, m, o = (_combined(rows, a) for a in ("classical", "mpc", "optimum"))
+    assert m <= 0.85 * c
+    assert o <= m  # nothing causal beats the full-preview optimum on its own objective
+    assert all(r["bounds_held"] for r in rows)
+
+
+def test_the_optimum_is_at_least_as_good_as_every_algorithm_on_every_manoeuvre(small_suite_rows):
+    by = {}
+    for r in small_suite_rows:
+        by.setdefault(r["manoeuvre"], {})[r["algorithm"]] = sum(r[a] ** 2 for a in SCORED_AXES) if r["manoeuvre"] != "all" else None
+    for man, algs in by.items():
+        if man == "all":
+            continue
+        assert algs["optimum"] <= min(algs["classical"], algs["mpc"]) * 1.001
+
+
+def test_the_optimum_keeps_the_platform_bounds_and_converges_in_three_passes():
+    samples = samples_of(fx=lambda t: 4.0 if 1.0 < t < 4.0 else 0.0, fy=lambda t: -3.0 * math.sin(1.5 * t), p=lambda t: 0.3 * math.sin(t), seconds=6)
+    sol = optimum(P_MPC, samples)
+    assert sol.status == ("Solved", "Solved")
+    assert np.all(np.abs(sol.angles_rad[:, 1:]) <= np.array(P_MPC.angle_bounds_rad[1:]) + 1e-6)
+    assert np.all(np.abs(sol.rates_radps[:, 1:]) <= np.array(P_MPC.rate_bounds_radps[1:]) + 1e-6)
+    assert np.all(np.abs(sol.accels_radps2[:, 1:]) <= np.array(P_MPC.accel_bounds_radps2[1:]) + 1e-6)
+    h = sol.cost_history
+    assert abs(h[-1] - h[-2]) <= 0.01 * h[-1]
