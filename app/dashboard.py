@@ -12,6 +12,7 @@ from viser's callback threads; the loop applies them at a tick boundary.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import os
@@ -80,34 +81,37 @@ class SourceChoices:
     default_mavlink_url: str = "udpin:127.0.0.1:14550"
 
 
+def _log_source(path: str, speed: float):
+    from aircraft.logs import read_log
+
+    return IteratorSource(read_log(path).samples, name=f"log {os.path.basename(path)}", speed=speed)
+
+
 def default_source_choices() -> SourceChoices:
-    """Manoeuvres (aircraft.manoeuvres), MAVLink (aircraft.mavlink_source), logs (aircraft.logs), when present."""
+    """Manoeuvres (aircraft.manoeuvres), MAVLink (aircraft.mavlink_source), logs (aircraft.logs), when present.
+
+    The factories are ``functools.partial`` of module-level functions: picklable, so a dashboard
+    in its own process can hand them to the loop's process.
+    """
     choices = SourceChoices()
     try:
         from aircraft import manoeuvres as mv
 
         choices.manoeuvres = list(mv.MANOEUVRES)
         choices.default_manoeuvre = getattr(mv, "DEFAULT_MANOEUVRE", None)
-
-        def manoeuvre(name: str) -> SourceFactory:
-            return lambda: mv.make_manoeuvre_source(name)
-
-        choices.manoeuvre = manoeuvre
+        choices.manoeuvre = lambda name: functools.partial(mv.make_manoeuvre_source, name)
     except Exception:  # noqa: BLE001 - a missing module only hides a control
         pass
     try:
         from aircraft.mavlink_source import MavlinkSource
 
-        choices.mavlink = lambda url: (lambda: MavlinkSource(url))
+        choices.mavlink = lambda url: functools.partial(MavlinkSource, url)
     except Exception:  # noqa: BLE001
         pass
     try:
-        from aircraft.logs import read_log
+        import aircraft.logs  # noqa: F401
 
-        def log(path: str, speed: float) -> SourceFactory:
-            return lambda: IteratorSource(read_log(path).samples, name=f"log {os.path.basename(path)}", speed=speed)
-
-        choices.log = log
+        choices.log = lambda path, speed: functools.partial(_log_source, path, speed)
     except Exception:  # noqa: BLE001
         pass
     return choices

@@ -684,6 +684,7 @@ def run_live(
     dashboard_options: dict | None = None,
     on_frame: Callable[[CueFrame], None] | None = None,
     stop_event: threading.Event | None = None,
+    view_process: bool = True,
     rt_priority: int | None = None,
     switch_interval_s: float | None = 0.0005,
     out=sys.stdout,
@@ -697,6 +698,8 @@ def run_live(
     - ``record_csv``: write every frame to this cue CSV.
     - ``motor_udp``: ``PORT`` or ``HOST:PORT`` for the UDP motor output (off when None).
     - ``clock``: a :class:`~app.loop.Clock` (tests pass a FakeClock).
+    - ``view_process``: run the dashboard in a process of its own (default), so its Python work
+      never holds the loop's GIL; False keeps it in this process (a thread).
     - ``stop_event``: set it (from any thread) to end the run at the next tick.
     - ``rt_priority``: run the loop thread under ``SCHED_FIFO`` at this priority (1-99), and the
       run's other threads at nice -10 (needs CAP_SYS_NICE; refused with a message otherwise, the
@@ -723,10 +726,15 @@ def run_live(
         stop_when_finished = not view
     dash = None
     if view:
-        from .dashboard import run_dashboard
-
         try:
-            dash = run_dashboard(runtime, monitor, host=host, port=port, out=out, **(dashboard_options or {}))
+            if view_process:
+                from .dashboard_process import DashboardProcess
+
+                dash = DashboardProcess(runtime, monitor, host=host, port=port, out=out, **(dashboard_options or {}))
+            else:
+                from .dashboard import run_dashboard
+
+                dash = run_dashboard(runtime, monitor, host=host, port=port, out=out, **(dashboard_options or {}))
         except BaseException:  # a bad host, Ctrl-C while starting: leave nothing open
             runtime.close()
             if old_nice is not None:

@@ -202,3 +202,38 @@ def test_gui_edits_only_post_commands_and_the_loop_applies_them_at_the_next_tick
     finally:
         dash.close()
         rt.close()
+
+
+def test_the_remote_runtime_relays_frames_status_and_commands_like_the_real_one():
+    from multiprocessing import Pipe
+    import threading
+
+    from app.dashboard_process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
+    from app.live import SetPaused
+
+    rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
+    mon = LoopMonitor()
+    for n in range(20):
+        rt.step(n)
+    child_end, parent_end = Pipe()
+    remote = RemoteRuntime(child_end, _Hello(DEFAULT_PARAMS, "x", "synthetic", False, 0, False), threading.Lock())
+    rmon = RemoteMonitor()
+    remote.apply(("frames", rt.bus.since(0)), rmon)
+    remote.apply(_snapshot(rt, mon), rmon)
+    assert remote.bus.latest[1] is not None and remote.bus.latest[1].t_s == rt.bus.latest[1].t_s
+    assert remote.status().source.samples == rt.status().source.samples
+    remote.post(SetPaused(True))  # what a GUI callback in the dashboard process does
+    kind, cmd = parent_end.recv()
+    assert kind == "cmd" and cmd == SetPaused(True)
+    rt.close()
+
+
+def test_the_default_source_choices_can_cross_to_the_loops_process():
+    import pickle
+
+    from app.dashboard import default_source_choices
+
+    ch = default_source_choices()
+    assert "steady-turn" in ch.manoeuvres
+    for factory in (ch.manoeuvre("steady-turn"), ch.mavlink("udpin:127.0.0.1:0"), ch.log("/tmp/x.tlog", 2.0)):
+        assert pickle.loads(pickle.dumps(factory)).args == factory.args
