@@ -23,7 +23,7 @@ import os
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable
 
 from cueing.types import MotionSample
@@ -513,7 +513,8 @@ class MavlinkSource:
         self._last_error: str | None = None
         try:
             self._conn = mavutil.mavlink_connection(
-                url, source_system=source_system, source_component=source_component, dialect=DIALECT, autoreconnect=False
+                url, source_system=source_system, source_component=source_component, dialect=DIALECT,
+                autoreconnect=False, udp_timeout=10.0,  # udpin: forget senders not heard from for 10 s
             )
         except Exception as exc:  # bad URL, port in use, no such device
             raise ValueError(f"cannot open MAVLink connection {url!r}: {exc}") from exc

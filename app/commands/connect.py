@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import math
-import sys
 import threading
 
 from app.commands.common import add_cueing_arguments, params_from_args
