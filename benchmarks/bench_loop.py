@@ -88,8 +88,14 @@ def main() -> int:
         from app.loop import LoopMonitor, MonotonicClock, run_loop
 
         n = int(args.baseline_seconds * 100)
+        old = None
+        if args.rt_priority is not None:
+            old = (os.sched_getscheduler(0), os.sched_getparam(0))
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
         base = run_loop(MonotonicClock(), 10_000_000, lambda k, t: None, lambda k: k >= n, monitor=LoopMonitor())
-        print(f"machine floor (an empty 10 ms loop, {args.baseline_seconds:g} s, no view): jitter p50 {base.jitter_p50_ns / 1e3:.0f} us, "
+        if old is not None:
+            os.sched_setscheduler(0, *old)
+        print(f"machine floor (an empty 10 ms loop, {args.baseline_seconds:g} s, same priority, nothing else of polarstar): jitter p50 {base.jitter_p50_ns / 1e3:.0f} us, "
               f"p99 {base.jitter_p99_ns / 1e3:.0f} us, max {base.jitter_max_ns / 1e3:.0f} us, {base.missed_ticks} missed ticks")
     print(f"bench_loop: {args.seconds:g} s, JSBSim {args.manoeuvre}, view={'no' if args.no_view else 'yes'}, "
           f"browser={'no' if args.no_view or args.no_browser else 'chromium ' + args.window_size}, rt_priority={args.rt_priority}")
@@ -118,7 +124,7 @@ def main() -> int:
     print(f"tick duration p99 / max {lp.tick_p99_ns / 1e3:8.0f} / {lp.tick_max_ns / 1e3:.0f} us")
     print(f"source                  {stats.source.samples} samples ({stats.source.rate_hz:.1f} Hz), {stats.source.rejected} rejected")
     if not args.no_view:
-        print(f"dashboard refresh       {stats.dashboard_refresh_hz:8.1f} Hz (last 64 refreshes)")
+        print(f"dashboard refresh       {stats.dashboard_refresh_hz:8.1f} Hz (mean over the run; in its own process)")
     ok = lp.jitter_p99_ns <= 1_000_000 and lp.missed_ticks == 0 and (args.no_view or stats.dashboard_refresh_hz >= 30.0)
     print(f"target (p99 <= 1 ms, no overruns, refresh >= 30 Hz): {'MET' if ok else 'NOT MET'}")
     return 0
