@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import gc
 import math
 import queue
 import sys
@@ -774,6 +775,7 @@ def run_live(
     if switch_interval_s is not None:
         sys.setswitchinterval(switch_interval_s)
     old_sched = _enter_realtime(rt_priority, out) if rt_priority is not None else None
+    gc.freeze()  # everything built so far (modules, JSBSim, the dashboard bridge) leaves the GC's scans: shorter pauses
     stats: LoopStats
     try:
         stats = run_loop(clock, period_ns, tick, should_stop, monitor=monitor)
