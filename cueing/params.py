@@ -47,6 +47,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "tilt_lowpass_damping": (0.2, 3.0),
     "rot_highpass_pitch_roll_radps": (0.01, 20.0),
     "rot_highpass_yaw_radps": (0.01, 20.0),
+    "rot_angle_washout_radps": (0.0, 5.0),
     "tilt_scale": (0.0, 1.0),
     "onset_gain_kp": (0.0, 1000.0),
     "onset_decay_ke": (0.0, 100.0),
@@ -113,6 +114,9 @@ class CueingParams:
     tilt_lowpass_damping: float = 1.0
     rot_highpass_pitch_roll_radps: float = 1.0
     rot_highpass_yaw_radps: float = 0.5
+    # the integrated rotational angle leaks home at this rate, so a sustained body rate (a turn's q)
+    # leaves no sustained angle, i.e. no false tilt cue (0 = DESIGN.md's plain integral)
+    rot_angle_washout_radps: float = 1.0
     tilt_scale: float = 0.8
     onset_gain_kp: float = 10.0
     onset_decay_ke: float = 4.0

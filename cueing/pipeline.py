@@ -199,8 +199,9 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
         tilt_r, vtilt_r, _, _ = limit_axis(want_tr, tilt_r, vtilt_r, tilt_bound, tr, ta, dt)
 
         # --- rotational channel ---
-        rot_p += hp_q * dt
-        rot_r += hp_p * dt
+        leak = 1.0 - params.rot_angle_washout_radps * dt
+        rot_p = rot_p * leak + hp_q * dt
+        rot_r = rot_r * leak + hp_p * dt
         b_pitch = rot_p + tilt_p
         b_roll = rot_r + tilt_r
 

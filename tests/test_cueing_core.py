@@ -281,3 +281,17 @@ def test_samples_with_time_going_backwards_are_rejected_and_counted():
     for k, smp in enumerate(s):
         f = pipe.step(k / 30.0 + 0.001, [smp])
     assert f.rejected_samples == 1
+
+
+def test_a_sustained_pitch_rate_as_in_a_turn_leaves_no_sustained_tilt():
+    # a coordinated turn's constant q must not hold the cab nose-up (a false surge cue)
+    _, frames = simulate(P_CLASSICAL, samples_of(q=lambda t: 0.05 if t >= 1.0 else 0.0, seconds=30))
+    pitch = arr(frames, "cab_rad", 1)
+    fx = arr(frames, "cab_specific_force_mps2", 0)
+    t = np.array([f.t_s for f in frames])
+    assert np.max(pitch) > D(0.5)  # the onset of the pitch rate is shown...
+    assert abs(pitch[-1]) < D(0.05) and abs(fx[-1]) < 0.01  # ...and washed out
+    literal = P_CLASSICAL.replace(rot_angle_washout_radps=0.0)
+    _, frames0 = simulate(literal, samples_of(q=lambda t: 0.05 if t >= 1.0 else 0.0, seconds=30))
+    assert arr(frames0, "cab_rad", 1)[-1] == pytest.approx(0.05 / literal.rot_highpass_pitch_roll_radps, rel=0.02)
+    assert np.all(np.abs(arr(frames, "cab_rate_radps", 1)[t > 10]) < D(3))  # the washout itself is below threshold
