@@ -453,6 +453,12 @@ def describe(log: FlightLog) -> str:
         + (f" ({rate:.1f} Hz)" if rate else "")
         + f", {log.rejected} rejected"
     ]
+    c = log.details.get("counters")
+    if c is not None:
+        lines.append(
+            f"  MAVLink from {log.details.get('autopilot', '?')}: bad data {c.bad_data}, duplicates {c.duplicates}, "
+            f"reordered {c.reordered}, lost packets {c.lost_packets}, clock resets {c.clock_resets}"
+        )
     for s in log.streams:
         if s.name in ("HEARTBEAT",) or s.count < 2 and s.rate_hz is None:
             continue

@@ -389,6 +389,10 @@ class MavlinkDecoder:
         self._position, self._velocity = (pos, vel) if ok else (None, None)
 
     def _active_imu(self, mtype: str, arrival_s: float | None) -> bool:
+        """Is ``mtype`` the best IMU source now? A better one that is known yields only after it
+        has been silent for ``imu_fallback_s`` while this one kept arriving (after a common gap in
+        the feed, the better one is simply waited for)."""
+        prev = self._imu_seen_arrival.get(mtype)
         self._imu_seen_arrival[mtype] = arrival_s
         rank = IMU_PRIORITY.index(mtype)
         for better in IMU_PRIORITY[:rank]:
@@ -397,11 +401,15 @@ class MavlinkDecoder:
             seen = self._imu_seen_arrival[better]
             if arrival_s is None or seen is None or arrival_s - seen <= self._imu_fallback_s:
                 return False
+            if prev is None or prev <= seen:  # this one was silent too: a gap, not a dead source
+                return False
         self.imu_source = mtype
         return True
 
     def _imu_msg(self, mtype: str, msg: Any, arrival_s: float | None) -> list[MotionSample]:
-        if int(getattr(msg, "id", 0) or 0) != 0:  # HIGHRES_IMU / RAW_IMU of a second IMU: one IMU only
+        # HIGHRES_IMU / RAW_IMU carry an ``id`` field (IMU number; the class attribute ``id`` is the
+        # message id, hence __dict__): use the first IMU only
+        if mtype in ("HIGHRES_IMU", "RAW_IMU") and int(msg.__dict__.get("id", 0) or 0) != 0:
             self._c["unused_imu"] += 1
             return []
         if not self._active_imu(mtype, arrival_s):

@@ -8,7 +8,7 @@ pipeline and takes the motor angles of its frame: that instant is the motor comm
 of a sample is (tick's motor command time) - (send time of its datagram); both clocks are
 CLOCK_MONOTONIC, shared by the processes. Target: p99 <= 15 ms.
 
-    python benchmarks/bench_mavlink.py [--seconds 10] [--rate 50]
+    python benchmarks/bench_mavlink.py [--seconds 10] [--rate 50] [--rt]
 """
 
 from __future__ import annotations
@@ -49,7 +49,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="how long the peer streams (default 10)")
     ap.add_argument("--rate", type=float, default=50.0, help="HIGHRES_IMU rate asked for, Hz (default 50)")
+    ap.add_argument("--rt", action="store_true", help="run this process SCHED_FIFO (as a rig would; needs root): separates our latency from the machine's load")
     args = ap.parse_args()
+    if args.rt:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        except (AttributeError, PermissionError, OSError) as exc:
+            print(f"--rt: cannot switch to SCHED_FIFO ({exc}); measuring without it", file=sys.stderr)
+            args.rt = False
 
     from aircraft.mavlink_source import MavlinkSource
     from app.loop import NS_PER_S, MonotonicClock, run_loop
@@ -99,7 +106,8 @@ def main() -> int:
     lat_ms = [v / 1e6 for v in lat]
     rx_ms = [(arrivals[t] - ns) / 1e6 for t, ns in sent.items() if t in arrivals]
     st = src.stats()
-    print(f"MAVLink loopback -> motor command latency ({len(lat)} of {len(sent)} datagrams used; peer in its own process)")
+    policy = "SCHED_FIFO" if args.rt else "normal scheduling"
+    print(f"MAVLink loopback -> motor command latency ({len(lat)} of {len(sent)} datagrams used; peer in its own process; {policy})")
     print(f"  p50 {percentile(lat_ms, 0.50):.2f} ms   p99 {percentile(lat_ms, 0.99):.2f} ms   max {max(lat_ms) if lat_ms else float('nan'):.2f} ms   (target p99 <= 15 ms)")
     print(f"  of which datagram -> decoded by the receiving thread: p50 {percentile(rx_ms, 0.50):.2f} ms   p99 {percentile(rx_ms, 0.99):.2f} ms")
     print(f"  loop: {loop.ticks} ticks, {loop.missed_ticks} missed in {loop.overruns} overruns, jitter p99 {loop.jitter_p99_ns / 1e3:.0f} us")

@@ -205,3 +205,22 @@ def test_only_the_first_imu_of_several_is_used():
     assert len(dec.feed(wire.highres(1.0, f=(1.0, 0.0, -G0)))) == 1
     assert dec.feed(wire.highres(1.005, f=(7.0, 0.0, -G0), id=1)) == []  # IMU 2
     assert dec.counters.unused_imu == 1
+
+
+def test_after_a_gap_in_the_whole_feed_the_better_imu_is_waited_for_not_replaced():
+    wire, dec = Wire(), MavlinkDecoder()
+    dec.feed(wire.heartbeat(MAV.MAV_AUTOPILOT_ARDUPILOTMEGA), 0.0)
+    out = dec.feed(wire.raw_imu(0.0, acc_mg=(0, 0, -1000)), 0.0)
+    for t in (0.25, 0.5, 3.5, 3.75):  # a 3 s gap in the telemetry after 0.5 s
+        out += dec.feed(wire.scaled_imu2(t, acc_mg=(100, 0, -1000)), t)  # IMU 2 comes first in each burst
+        out += dec.feed(wire.raw_imu(t, acc_mg=(0, 0, -1000)), t + 0.001)
+    assert [s.specific_force_body_mps2[0] for s in out] == [0.0] * 5  # all from RAW_IMU (IMU 1)
+
+
+def test_scaled_imu2_alone_is_used_in_milli_g():
+    wire, dec = Wire(), MavlinkDecoder()
+    dec.feed(wire.heartbeat(MAV.MAV_AUTOPILOT_ARDUPILOTMEGA))
+    (s,) = dec.feed(wire.scaled_imu2(2.0, acc_mg=(-200, 300, -1000), gyro_mrad=(5, 6, 7)))
+    assert s.specific_force_body_mps2 == pytest.approx((-0.2 * G0, 0.3 * G0, -G0))
+    assert s.omega_body_radps == pytest.approx((0.005, 0.006, 0.007))
+    assert dec.imu_source == "SCALED_IMU2"

@@ -82,9 +82,12 @@ def run(args: argparse.Namespace) -> int:
         frames[0] += 1
         src = current[0]
         if not announced[0] and src.heartbeat_seen:
-            announced[0] = True
             st = src.stats()
-            print(f"  HEARTBEAT from {st.autopilot} (system {st.system_id}, component {st.component_id})", flush=True)
+            if st.requests:  # the receiving thread asks right after the HEARTBEAT
+                announced[0] = True
+                print(f"  HEARTBEAT from {st.autopilot} (system {st.system_id}, component {st.component_id})", flush=True)
+                for r in st.requests:
+                    print(f"  asked  {r.what} at {r.rate_hz:g} Hz", flush=True)
         if frames[0] % report_every == 0:
             st = src.stats()
             live = ", ".join(f"{m.name} {m.rate_hz:.1f} Hz" for m in st.messages if m.name in ("HIGHRES_IMU", "ATTITUDE", "RAW_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3"))
