@@ -146,10 +146,12 @@ CLASSICAL = DEFAULT_PARAMS.replace(algorithm="classical")
 
 
 @pytest.mark.parametrize("w", [0.398, 1.0, 2.51])
-def test_classical_pitch_rate_path_is_its_first_order_rotational_high_pass(w):
+def test_classical_pitch_rate_path_is_its_rotational_high_pass_and_angle_washout(w):
+    # first-order high-pass of the rate, then the integrated angle's washout: s/(s+wc) * s/(s+wl)
     wc = CLASSICAL.rot_highpass_pitch_roll_radps
+    wl = CLASSICAL.rot_angle_washout_radps
     (p,) = omct.run_point(omct.pipeline_runner(CLASSICAL), "q", w, [omct.PATHS_BY_NAME["pitch_rate"]], FAST)
-    h = 1j * w / (1j * w + wc)
+    h = 1j * w / (1j * w + wc) * (1j * w / (1j * w + wl))
     assert p.gain == pytest.approx(abs(h), rel=0.02)
     # the rest is pure delay: the resampler and the one-tick discrete chain, a few tens of ms at most
     delay_s = -math.remainder(p.phase_rad - np.angle(h), 2 * math.pi) / w
