@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from aircraft.mavlink_source import MILLI_G_TO_MPS2, MavlinkDecoder, mavutil
 
@@ -224,3 +226,30 @@ def test_scaled_imu2_alone_is_used_in_milli_g():
     assert s.specific_force_body_mps2 == pytest.approx((-0.2 * G0, 0.3 * G0, -G0))
     assert s.omega_body_radps == pytest.approx((0.005, 0.006, 0.007))
     assert dec.imu_source == "SCALED_IMU2"
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(min_value=1, max_value=60),
+    swaps=st.lists(st.integers(min_value=0, max_value=59), max_size=20),
+    dups=st.lists(st.integers(min_value=0, max_value=59), max_size=10),
+    drops=st.lists(st.integers(min_value=0, max_value=59), max_size=10),
+)
+def test_any_mix_of_reordering_duplicates_and_losses_gives_increasing_times_and_true_values(n, swaps, dups, drops):
+    wire, dec = Wire(), MavlinkDecoder()
+    sent = [wire.highres(10.0 + 0.02 * k, f=(0.01 * k, 0.0, -G0)) for k in range(n)]  # fx tags the message
+    stream = [m for k, m in enumerate(sent) if k not in set(drops)]
+    for i in swaps:  # neighbours swapped: late packets
+        if i + 1 < len(stream):
+            stream[i], stream[i + 1] = stream[i + 1], stream[i]
+    for i in dups:
+        if i < len(stream):
+            stream.insert(i, stream[i])
+    out = feed_all(dec, stream)
+    ts = [s.t_s for s in out]
+    assert all(b > a for a, b in zip(ts, ts[1:]))
+    for s in out:  # every sample is one that was sent, with its own values
+        k = round((s.t_s - 10.0) / 0.02)
+        assert s.specific_force_body_mps2[0] == pytest.approx(0.01 * k, abs=1e-6)
+    c = dec.counters
+    assert c.samples + c.duplicates + c.reordered == len(stream)
