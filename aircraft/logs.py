@@ -98,7 +98,7 @@ def detect_format(path: str | os.PathLike) -> str:
     if head.startswith(_DF_MAGIC):
         return "dataflash-bin"
     text = head.decode("latin-1")
-    if text.lstrip().startswith("FMT,"):
+    if text.lstrip().startswith("FMT,") or (suffix == ".log" and "\nFMT," in text):
         return "dataflash-text"
     if len(head) > 8 and head[8] in (0xFD, 0xFE):  # 8-byte time stamp, then a MAVLink frame
         return "tlog"
