@@ -68,9 +68,9 @@ def bench_solvers(captured, limit: int = 3000) -> None:
     import osqp
     from scipy import sparse
 
-    inst = [c for c in captured if c[3].ok][:limit]
+    # the pipeline solves pitch then roll every tick: keep pitch's sequence (its own warm starts)
+    inst = [c for c in captured[0::2] if c[3].ok][:limit]
     d0 = inst[0][0]
-    inst = [c for c in inst if c[0] is d0]
     n = d0.H.shape[0]
     be = mpc_mod._backend(d0)
 
@@ -221,7 +221,12 @@ def main() -> int:
     suite = manoeuvre_suite()
     print(f"MPC: horizon {p_mpc.mpc_horizon_s:g} s, {int(p_mpc.mpc_moves)} moves {mpc_mod.axis_design(p_mpc, 'pitch').block_lengths}")
     captured = bench_tick_time(p_mpc, suite["random"])
-    bench_solvers(captured)
+    # a flight that drives the cab onto its bounds (the steps at 3x): active sets change often
+    harsh = [MotionSample(s.t_s, (3 * s.specific_force_body_mps2[0], 3 * s.specific_force_body_mps2[1], s.specific_force_body_mps2[2]), s.omega_body_radps) for s in suite["steps"]]
+    captured_harsh = bench_tick_time(p_mpc, harsh)
+    active = sum(1 for c in captured_harsh if c[3].ok and any(c[3].sense))
+    print(f"  (3x steps: {active} of {len(captured_harsh)} axis-solves end with active constraints)")
+    bench_solvers(captured_harsh)
     if not args.no_limit:
         algs = {"classical": base.replace(algorithm="classical"), "roma": base.replace(algorithm="roma"), "mpc": p_mpc}
         print_limit_table(suite, algs, "Synthetic suite: threshold-normalised RMS error per axis (0.17 m/s^2, 3 deg/s), x limit = geomean / optimum's")

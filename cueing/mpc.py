@@ -106,6 +106,9 @@ class AxisDesign:
     # residual map r = M u + P s of the cost (kept for tests and the optimum's cross-checks)
     M: np.ndarray
     P: np.ndarray
+    # with a preview: gradient maps of the future reference over the horizon (force, rate)
+    G_force: np.ndarray  # (n, N)
+    G_rate: np.ndarray  # (n, N)
 
 
 def block_lengths(n_ticks: int, n_moves: int) -> tuple[int, ...]:
@@ -202,6 +205,16 @@ def _design_axis(
     Pt = st * np.vstack([Pf[-1:], Pr[-1:]])
     M = np.vstack([Mf, Mr, Mx, Ma, Mj, Mt]) / math.sqrt(N)
     P = np.vstack([Pf, Pr, Px, Pa, Pj, Pt]) / math.sqrt(N)
+    # the future reference (one value per tick of the horizon) enters the residual linearly
+    rows = M.shape[0]
+    Rf = np.zeros((rows, N))
+    Rr = np.zeros((rows, N))
+    Rf[:N] = -sf * np.eye(N)
+    Rr[N : 2 * N] = -sr * np.eye(N)
+    Rf[rows - 2, N - 1] = -st * sf
+    Rr[rows - 1, N - 1] = -st * sr
+    G_force = M.T @ (Rf / math.sqrt(N))
+    G_rate = M.T @ (Rr / math.sqrt(N))
     H = M.T @ M
     H = 0.5 * (H + H.T)
     F = M.T @ P
@@ -236,6 +249,8 @@ def _design_axis(
         n_rows=G.shape[0],
         M=M,
         P=P,
+        G_force=G_force,
+        G_rate=G_rate,
     )
 
 
@@ -332,10 +347,19 @@ def solve_axis(
     sense: tuple[int, ...] | None,
     prev_plan: tuple[float, ...] | None,
     iter_limit: int,
+    preview: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> AxisSolution:
-    """Solve one axis's QP for the parameter vector ``s`` (see :class:`AxisDesign`)."""
+    """Solve one axis's QP for the parameter vector ``s`` (see :class:`AxisDesign`).
+
+    ``preview``: optionally the known future reference, ``(force, rate)`` arrays of one value per
+    tick from this tick on (the axis's frame: roll's force negated), replacing the stated
+    prediction where they reach and held at their last value beyond.
+    """
     be = _backend(d)
-    f = d.F @ s
+    if preview is None:
+        f = d.F @ s
+    else:
+        f = d.F @ _without_reference(s) + d.G_force @ _fill(preview[0], d.n_ticks) + d.G_rate @ _fill(preview[1], d.n_ticks)
     shift = d.C @ s[:2]
     bu = be.bu0.copy()
     bl = -be.bu0
@@ -375,6 +399,19 @@ def solve_axis(
     x1, v1, _a, _why = limit_axis(target, x0, v0, d.angle_bound, d.rate_bound, A, T)
     a = (v1 - v0) / T
     return AxisSolution(False, "fallback-brake", float(a), 1, int(iters), None, blank)
+
+
+def _without_reference(s: np.ndarray) -> np.ndarray:
+    s = s.copy()
+    s[[4, 5, 6, 8, 9]] = 0.0
+    return s
+
+
+def _fill(x, n: int) -> np.ndarray:
+    x = np.asarray(x, dtype=float)[:n]
+    if x.size == 0:
+        raise ValueError("a preview needs at least the current tick's value")
+    return x if x.size == n else np.concatenate([x, np.full(n - x.size, x[-1])])
 
 
 def _brake_accel(v0: float, A: float, T: float) -> float:
@@ -444,13 +481,16 @@ def _update_trends(params: CueingParams, st: "MpcState", ref) -> tuple[tuple[flo
     return now, trends
 
 
-def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, hp_f, lp_f):
+def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, hp_f, lp_f, preview=None):
     """One tick: next pitch and roll target angles (rad) and their cases (1..3).
 
     ``ref = (t, fx, fy, fz, p, q, r)`` the resampled aircraft reference; ``angles``, ``rates`` the
     cab's (yaw, pitch, roll) and their rates; ``b`` the classical targets (unused by the optimiser:
     kept for the interface); ``hp_f``, ``lp_f`` the high- and low-passed specific force (x, y); the
     low-passed part is where the prediction decays to.
+    ``preview``: optionally the known future reference ``(fx, fy, p, q)``, four sequences of one
+    value per tick starting with this tick's (from a log replay or a scripted flight that runs
+    ahead); it replaces the stated prediction as far as it reaches.
     Returns ``(state, (target_pitch, target_roll), (case_pitch, case_roll))``.
     """
     st = mpc if mpc is not None else MpcState()
@@ -463,8 +503,12 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
     ref_now, trends = _update_trends(params, st, ref)
     s_pitch, s_roll = axis_parameter_vectors(params, ref, angles, rates, a_prev, lp_f, trends)
     iters = int(params.mpc_max_iterations)
-    sol_p = solve_axis(axis_design(params, "pitch"), s_pitch, st.sense_pitch, st.plan_pitch, iters)
-    sol_r = solve_axis(axis_design(params, "roll"), s_roll, st.sense_roll, st.plan_roll, iters)
+    pv_p = pv_r = None
+    if preview is not None:
+        pfx, pfy, pp, pq = (np.asarray(v, dtype=float) for v in preview)
+        pv_p, pv_r = (pfx, pq), (-pfy, pp)
+    sol_p = solve_axis(axis_design(params, "pitch"), s_pitch, st.sense_pitch, st.plan_pitch, iters, pv_p)
+    sol_r = solve_axis(axis_design(params, "roll"), s_roll, st.sense_roll, st.plan_roll, iters, pv_r)
     _, pitch, roll = angles
     tgt_p = pitch + T * (vp + T * sol_p.accel_radps2)
     tgt_r = roll + T * (vr + T * sol_r.accel_radps2)

@@ -259,6 +259,7 @@ def compare_to_limit(
     optimum_params: CueingParams | None = None,
     axes: Sequence[str] = SCORED_AXES,
     angle_bound_fraction: float = 1.0,
+    excited_only: bool = True,
 ) -> list[dict]:
     """Each algorithm and the optimum on each manoeuvre: threshold-normalised RMS error per axis,
     their geometric mean, and the ratio to the optimum's ("distance to the physical limit").
@@ -267,7 +268,13 @@ def compare_to_limit(
     "classical"), "mpc": p.replace(algorithm="mpc")}``); the optimum uses ``optimum_params`` (default:
     the first entry's platform). Returns one row per (manoeuvre, algorithm) and, last, one
     ``manoeuvre="all"`` row per algorithm with the geometric mean over axes and manoeuvres. Keys:
-    ``manoeuvre, algorithm, <axis> for axis in axes, geomean, x_limit, bounds_held``.
+    ``manoeuvre, algorithm, <axis> for axis in axes, geomean, x_limit, bounds_held, scored``.
+
+    ``excited_only``: score a cue pair of a manoeuvre (longitudinal ``fx, q``; lateral ``fy, p``)
+    only when the aircraft's reference exceeds a perception threshold on one of its two axes
+    somewhere in the record (a lateral pair of a straight pull-up is left out: every algorithm's
+    error there is ~0 and would only pull all ratios toward 1). Unscored axes show in the rows but
+    not in the geometric means; ``scored`` lists the axes that count.
     """
     if not params_by_name:
         raise ValueError("need at least one algorithm")
@@ -282,25 +289,42 @@ def compare_to_limit(
         opt = optimum(opt_params, samples, angle_bound_fraction=angle_bound_fraction)
         e_opt = metrics.normalised_rms_error(opt.ref_f_mps2, opt.ref_omega_radps, opt.cab_f_mps2, opt.cab_omega_radps)
         results["optimum"] = (e_opt, True)
-        g_opt = geomean(e_opt[a] for a in axes)
+        scored = tuple(a for a in axes if not excited_only or _pair_excited(a, opt.ref_f_mps2, opt.ref_omega_radps))
+        if not scored:
+            continue
+        g_opt = geomean(e_opt[a] for a in scored)
         for name, (e, held) in results.items():
-            g = geomean(e[a] for a in axes)
-            per_alg[name].extend(e[a] for a in axes)
-            rows.append({"manoeuvre": man, "algorithm": name, **{a: e[a] for a in axes}, "geomean": g, "x_limit": g / g_opt, "bounds_held": held})
+            g = geomean(e[a] for a in scored)
+            per_alg[name].extend(e[a] for a in scored)
+            rows.append({"manoeuvre": man, "algorithm": name, **{a: e[a] for a in axes}, "geomean": g, "x_limit": g / g_opt, "bounds_held": held, "scored": scored})
     g_opt_all = geomean(per_alg["optimum"])
     for name, vals in per_alg.items():
         g = geomean(vals)
         held = all(r["bounds_held"] for r in rows if r["algorithm"] == name)
-        rows.append({"manoeuvre": "all", "algorithm": name, **{a: float("nan") for a in axes}, "geomean": g, "x_limit": g / g_opt_all, "bounds_held": held})
+        rows.append({"manoeuvre": "all", "algorithm": name, **{a: float("nan") for a in axes}, "geomean": g, "x_limit": g / g_opt_all, "bounds_held": held, "scored": ()})
     return rows
 
 
+#: cue pairs: an axis counts when its pair is excited
+_PAIRS = {"fx": ("fx", "q"), "q": ("fx", "q"), "fy": ("fy", "p"), "p": ("fy", "p")}
+_COL = {"fx": (0, 0), "fy": (0, 1), "p": (1, 0), "q": (1, 1), "r": (1, 2)}
+
+
+def _pair_excited(axis: str, ref_f, ref_w) -> bool:
+    for a in _PAIRS.get(axis, (axis,)):
+        kind, i = _COL[a]
+        sig = ref_f[:, i] if kind == 0 else ref_w[:, i]
+        if np.max(np.abs(sig)) > metrics.PERCEPTION_THRESHOLDS[a]:
+            return True
+    return False
+
+
 def limit_table_markdown(rows: Sequence[dict], axes: Sequence[str] = SCORED_AXES) -> str:
-    """The rows of :func:`compare_to_limit` as a markdown table."""
+    """The rows of :func:`compare_to_limit` as a markdown table (unscored axes in parentheses)."""
     head = "| manoeuvre | algorithm | " + " | ".join(axes) + " | geomean | x limit | bounds held |"
     lines = [head, "| --- | --- | " + " | ".join("---" for _ in axes) + " | --- | --- | --- |"]
     for r in rows:
-        vals = " | ".join("" if math.isnan(r[a]) else f"{r[a]:.2f}" for a in axes)
+        vals = " | ".join("" if math.isnan(r[a]) else (f"{r[a]:.2f}" if a in r.get("scored", axes) else f"({r[a]:.2f})") for a in axes)
         lines.append(f"| {r['manoeuvre']} | {r['algorithm']} | {vals} | {r['geomean']:.3f} | {r['x_limit']:.2f} | {'yes' if r['bounds_held'] else 'NO'} |")
     return "\n".join(lines)
 
@@ -401,3 +425,54 @@ def manoeuvre_suite(rate_hz: float = 30.0, seed: int = 3, duration_scale: float 
     r *= ramp
     out["random"] = _to_samples(t, fx, fy, fz, p, q, r)
     return out
+
+
+# --- the value of preview (offline) --------------------------------------------------------------
+
+
+def mpc_preview_run(params: CueingParams, samples: Sequence[MotionSample], preview_s: float) -> dict[str, float]:
+    """The MPC with a known future of ``preview_s`` seconds (offline: a log replay or a scripted
+    flight can run ahead), its normalised RMS errors per cue axis.
+
+    The same :func:`cueing.mpc.mpc_step` and platform limiter as the pipeline, on the pipeline's
+    resampled reference, with yaw as the classical washout moves it; the MPC is handed the next
+    ``preview_s`` of the reference each tick (0 = none: the stated prediction alone). The AWF is
+    not needed (the MPC keeps inside the software bound). Used to measure how much of the distance
+    to the full-preview optimum is causality."""
+    from . import mpc as mpc_mod
+    from .limits import limit_axis
+
+    _, frames = simulate(params.replace(algorithm="classical"), samples)
+    cols = metrics.columns_from_frames(frames)
+    rf = np.column_stack([cols[c] for c in metrics.REF_F_COLUMNS])
+    rw = np.column_stack([cols[c] for c in metrics.REF_OMEGA_COLUMNS])
+    yaw = np.array([f.cab_rad[0] for f in frames])
+    dyaw = np.array([f.cab_rate_radps[0] for f in frames])
+    ddyaw = np.array([f.cab_accel_radps2[0] for f in frames])
+    n = rf.shape[0]
+    T, l = params.dt_s, params.head_offset_m
+    L = max(1, int(round(preview_s / T)) + 1)
+    p = params.replace(algorithm="mpc")
+    lp = params.tilt_lowpass_radps
+    st = None
+    x = [0.0, 0.0]
+    v = [0.0, 0.0]
+    lpf = [rf[0, 0], rf[0, 1]]
+    cab_f = np.empty((n, 3))
+    cab_w = np.empty((n, 3))
+    for k in range(n):
+        ref = (cols["t"][k], rf[k, 0], rf[k, 1], rf[k, 2], rw[k, 0], rw[k, 1], rw[k, 2])
+        a_lp = T * lp / (1 + T * lp)
+        lpf = [lpf[0] + a_lp * (rf[k, 0] - lpf[0]), lpf[1] + a_lp * (rf[k, 1] - lpf[1])]
+        pv = None if preview_s <= 0 else (rf[k : k + L, 0], rf[k : k + L, 1], rw[k : k + L, 0], rw[k : k + L, 1])
+        angles = (yaw[k - 1] if k else 0.0, x[0], x[1])
+        rates = (dyaw[k - 1] if k else 0.0, v[0], v[1])
+        st, (tp, tr), _ = mpc_mod.mpc_step(p, st, ref, angles, rates, (0.0, 0.0), (0.0, 0.0), tuple(lpf), preview=pv)
+        acc = [0.0, 0.0]
+        for i, (tgt, B, V, A) in enumerate(
+            ((tp, p.pitch_bound_rad, p.pitch_rate_bound_radps, p.pitch_accel_bound_radps2), (tr, p.roll_bound_rad, p.roll_rate_bound_radps, p.roll_accel_bound_radps2))
+        ):
+            x[i], v[i], acc[i], _ = limit_axis(tgt, x[i], v[i], B, V, A, T)
+        f, w = head_cues((yaw[k], x[0], x[1]), (dyaw[k], v[0], v[1]), (ddyaw[k], acc[0], acc[1]), l)
+        cab_f[k], cab_w[k] = f, w
+    return metrics.normalised_rms_error(rf, rw, cab_f, cab_w)
