@@ -3,6 +3,7 @@
     python benchmarks/bench_mpc.py                 # timing + solvers + limit table (synthetic suite)
     python benchmarks/bench_mpc.py --fly-dir DIR   # also the JSBSim cue CSVs in DIR (polarstar fly NAME --no-view -o DIR/NAME.csv)
     python benchmarks/bench_mpc.py --sweep         # also the rate-weight trade-off (geomean vs combined RMS)
+    python benchmarks/bench_mpc.py --preview       # also the value of a known future (0-1 s) to the same MPC
 
 Prints figures only (no assertions). Timing is wall-clock on this machine (2 shared cores).
 """
@@ -189,6 +190,29 @@ def print_limit_table(suite: dict, params_by_name: dict, title: str) -> None:
         print(f"| {name} | {g_all[name]:.3f} | {g_all[name] / g_all.get('classical', float('nan')):.2f} | {ss:.3f} | {ss / c_ss:.2f} | {ss / o_ss:.2f} |")
 
 
+def preview_table(suites: dict, base: CueingParams) -> None:
+    """Geomean error vs the length of a known future handed to the same MPC (offline)."""
+    from cueing.optimum import _errors_of_frames, mpc_preview_run
+
+    print("\nvalue of preview (the same MPC told the next S seconds of the reference; geomean over axes and manoeuvres, x classical):")
+    print("| suite | preview 0 s | 0.25 s | 0.5 s | 1.0 s |")
+    print("| --- | --- | --- | --- | --- |")
+    for name, suite in suites.items():
+        cl = []
+        for s in suite.values():
+            _, fr = simulate(base.replace(algorithm="classical"), s)
+            e = _errors_of_frames(fr)
+            cl += [e[a] for a in SCORED_AXES]
+        cells = []
+        for L in (0.0, 0.25, 0.5, 1.0):
+            v = []
+            for s in suite.values():
+                e = mpc_preview_run(base, s, L)
+                v += [e[a] for a in SCORED_AXES]
+            cells.append(f"{geomean(v) / geomean(cl):.2f}")
+        print(f"| {name} | " + " | ".join(cells) + " |")
+
+
 def sweep(suite: dict, base: CueingParams) -> None:
     print("\nrate-weight trade-off (mpc_weight_rate; others default):")
     print("| mpc_weight_rate | geomean | x classical | combined RMS | x classical |")
@@ -214,6 +238,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fly-dir", type=Path, default=None)
     ap.add_argument("--sweep", action="store_true")
+    ap.add_argument("--preview", action="store_true", help="also the value of preview (0-1 s)")
     ap.add_argument("--no-limit", action="store_true", help="skip the limit table")
     args = ap.parse_args()
     base = CueingParams()
@@ -234,6 +259,11 @@ def main() -> int:
             fs = fly_suite(args.fly_dir)
             if fs:
                 print_limit_table(fs, algs, f"JSBSim manoeuvres from {args.fly_dir}")
+    if args.preview:
+        suites = {"synthetic": suite}
+        if args.fly_dir is not None:
+            suites["jsbsim"] = fly_suite(args.fly_dir)
+        preview_table(suites, base)
     if args.sweep:
         sweep(suite, base)
     return 0

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cueing import mpc
-from cueing.optimum import SCORED_AXES, compare_to_limit, geomean, manoeuvre_suite, optimum
+from cueing.optimum import SCORED_AXES, _errors_of_frames, compare_to_limit, geomean, manoeuvre_suite, mpc_preview_run, optimum
 from cueing.params import CueingParams, ParamsError
 from cueing.pipeline import initial_state, simulate
 from cueing.types import MotionSample
@@ -264,3 +264,29 @@ def test_the_optimum_keeps_the_platform_bounds_and_converges_in_three_passes():
     assert np.all(np.abs(sol.accels_radps2[:, 1:]) <= np.array(P_MPC.accel_bounds_radps2[1:]) + 1e-6)
     h = sol.cost_history
     assert abs(h[-1] - h[-2]) <= 0.01 * h[-1]
+
+
+def test_half_a_second_of_preview_brings_the_mpc_to_0_6x_the_classical_error():
+    # the distance to the limit is causality (the right-half-plane zero of g x - l x'' at
+    # sqrt(g/l) = 4.2 rad/s): the same MPC, told the next 0.5 s of the reference, scores at most
+    # 0.6x the classical washout's geometric-mean error, and without preview it scores worse than with
+    suite = manoeuvre_suite(duration_scale=0.5)
+    cl, pv, none = [], [], []
+    for s in suite.values():
+        _, fr = simulate(P_CLASSICAL, s)
+        e = _errors_of_frames(fr)
+        cl += [e[a] for a in SCORED_AXES]
+        e = mpc_preview_run(P_MPC, s, 0.5)
+        pv += [e[a] for a in SCORED_AXES]
+        e = mpc_preview_run(P_MPC, s, 0.0)
+        none += [e[a] for a in SCORED_AXES]
+    assert geomean(pv) <= 0.6 * geomean(cl)
+    assert geomean(pv) < 0.8 * geomean(none)
+
+
+def test_a_preview_equal_to_the_hold_prediction_changes_nothing():
+    d = mpc.axis_design(P_MPC, "pitch")
+    s = mpc._param_vector(0.05, 0.1, 0.01, 0.0, 1.3, 1.3, 0.2, 0.5, 0.0, 0.0)
+    a = mpc.solve_axis(d, s, None, None, 200)
+    b = mpc.solve_axis(d, s, None, None, 200, (np.array([1.3]), np.array([0.2])))
+    assert b.accel_radps2 == pytest.approx(a.accel_radps2, abs=1e-6)
