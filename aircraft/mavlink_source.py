@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import socket
 import threading
 import time
 from collections import deque
@@ -66,6 +67,8 @@ EPOCH_CONFIRM_S = 0.5
 IMU_FALLBACK_S = 1.0
 #: ATTITUDE rates are used for an IMU message without gyro only if at most this old (source time).
 ATTITUDE_RATES_MAX_AGE_S = 0.1
+#: UDP receive buffer asked for (the kernel caps it at net.core.rmem_max).
+UDP_RECEIVE_BUFFER_BYTES = 1 << 20
 #: Message rates are measured over this window of arrival times.
 RATE_WINDOW_S = 5.0
 
@@ -526,6 +529,11 @@ class MavlinkSource:
             )
         except Exception as exc:  # bad URL, port in use, no such device
             raise ValueError(f"cannot open MAVLink connection {url!r}: {exc}") from exc
+        if isinstance(self._conn, mavutil.mavudp):  # room for bursts while the thread waits for the CPU
+            try:
+                self._conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_BYTES)
+            except OSError:
+                pass
         self._thread = threading.Thread(target=self._run, name=f"mavlink-{url}", daemon=True)
         self._thread.start()
 

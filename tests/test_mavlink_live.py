@@ -186,3 +186,41 @@ def test_connect_with_a_bad_url_or_duration_is_a_one_line_error_with_status_2(ca
     assert err.count("\n") == 1 and "cannot open MAVLink connection" in err
     assert main(["connect", "--no-view", "--duration", "-1"]) == 2
     assert "--duration" in capsys.readouterr().err
+
+
+def test_the_real_ardupilot_tlog_sent_over_udp_decodes_exactly_as_the_offline_replay():
+    import socket
+    from pathlib import Path
+
+    from aircraft.mavlink_source import DIALECT, MavlinkDecoder, mavutil
+
+    tlog = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ardupilot_quadplane_sitl_vtol.tlog"
+    if not tlog.exists():
+        pytest.skip(f"shared log not found: {tlog}")
+    log = mavutil.mavlink_connection(str(tlog), dialect=DIALECT)
+    msgs = []
+    while len(msgs) < 6000:  # the first ~40 s of the flight (after the parameter download), with its late block
+        m = log.recv_msg()
+        if m is None:
+            break
+        if m.get_type() != "BAD_DATA":
+            msgs.append(m)
+    log.close()
+    offline = MavlinkDecoder()
+    expected = [s for m in msgs for s in offline.feed(m, m._timestamp)]
+
+    src = MavlinkSource("udpin:127.0.0.1:0", reassert_s=60.0)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    got = Collector(src)
+    try:
+        for i, m in enumerate(msgs):  # one message per datagram, as an autopilot sends them
+            tx.sendto(bytes(m.get_msgbuf()), src.local_address)
+            if i % 50 == 49:  # flow control: never more than ~100 datagrams in the socket's buffer
+                assert wait_for(lambda: src.stats().counters.messages >= i - 50, TIMEOUT_S)
+        assert got.at_least(len(expected)), f"{len(got.samples)} of {len(expected)}: {src.stats()}"
+    finally:
+        tx.close()
+        src.close()
+    assert len(expected) > 50
+    assert got.samples == expected  # same times (autopilot clock), same values, same drops
+    assert src.stats().counters.lost_packets == offline.counters.lost_packets
