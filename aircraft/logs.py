@@ -426,7 +426,8 @@ def read_cue_csv_log(path: str | os.PathLike) -> FlightLog:
         try:
             data = read_cue_csv(path)
         except ValueError as exc:
-            raise LogError(f"{path}: {str(exc).splitlines()[0] if str(exc) else 'invalid cue CSV'}") from exc
+            msg = str(exc).splitlines()[0] if str(exc) else "invalid cue CSV"
+            raise LogError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from exc
         samples = tuple(data.samples) if hasattr(data, "samples") else tuple(data)
         rejected = 0
         for name in ("rejected", "rejected_rows", "rejections", "rejected_samples"):

@@ -68,6 +68,7 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
     from app.cli import UsageError
     from aircraft.logs import LogError, describe, read_log
     from app.commands.connect import dashboard_available
+    from app.live import IteratorSource, run_live  # imported before the clock starts (scipy is slow to load)
 
     view = not args.no_view
     speed = args.speed if args.speed is not None else (1.0 if view else 0.0)
@@ -104,8 +105,6 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
             if writer is not None:
                 writer.close()
     else:
-        from app.live import IteratorSource, run_live
-
         if args.output:
             try:
                 Path(args.output).open("a").close()
