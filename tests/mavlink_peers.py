@@ -83,7 +83,11 @@ def send_garbage(port: int, n: int, seed: int = 0, host: str = "127.0.0.1") -> N
 
 
 class AutopilotPeer:
-    """A PX4-like or ArduPilot-like autopilot sending to ``127.0.0.1:port`` (see the module doc)."""
+    """A PX4-like or ArduPilot-like autopilot sending to ``127.0.0.1:port`` (see the module doc).
+
+    ``transport="udpout"`` sends datagrams to the port; ``"tcpin"`` listens there as a TCP server
+    (as ArduPilot SITL's serial ports do) for the source to connect to.
+    """
 
     def __init__(
         self,
@@ -99,6 +103,7 @@ class AutopilotPeer:
         boot_s: float = 100.0,
         max_lifetime_s: float = 20.0,
         host: str = "127.0.0.1",
+        transport: str = "udpout",
     ) -> None:
         if kind not in ("px4", "ardupilot"):
             raise ValueError(f"kind must be 'px4' or 'ardupilot', got {kind!r}")
@@ -107,7 +112,7 @@ class AutopilotPeer:
         self.heartbeat_period_s = 1.0 / heartbeat_hz
         self.honour_requests = honour_requests
         self.conn = mavutil.mavlink_connection(
-            f"udpout:{host}:{port}", source_system=system_id, source_component=component_id, dialect=DIALECT
+            f"{transport}:{host}:{port}", source_system=system_id, source_component=component_id, dialect=DIALECT
         )
         self._lock = threading.Lock()
         self.intervals_s: dict[str, float] = {"ATTITUDE": 0.05}  # PX4's GCS link streams ATTITUDE by default

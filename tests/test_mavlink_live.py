@@ -75,6 +75,22 @@ def test_an_ardupilot_peer_at_4_hz_in_milli_g_gets_data_stream_requests_and_give
     assert 2.5 <= raw.mean_rate_hz <= 5.0  # the logged 4 Hz, from the autopilot's clock
 
 
+def test_over_tcp_an_ardupilot_that_obeys_the_requests_streams_faster_than_its_4_hz_default():
+    port = free_port()
+    with AutopilotPeer(port, kind="ardupilot", transport="tcpin", honour_requests=True) as peer:
+        assert wait_for(lambda: peer.sent.get("HEARTBEAT", 0) >= 1, TIMEOUT_S)
+        src = MavlinkSource(f"tcp:127.0.0.1:{port}")  # as to ArduPilot SITL's tcp:127.0.0.1:5762
+        try:
+            got = Collector(src)
+            assert got.at_least(40), f"too few samples: {src.stats()}"
+        finally:
+            src.close()
+    st = src.stats()
+    assert st.autopilot == "ardupilot" and st.imu_source == "RAW_IMU"
+    raw = {m.name: m for m in st.messages}["RAW_IMU"]
+    assert raw.mean_rate_hz > 8.0  # asked for 50 Hz with REQUEST_DATA_STREAM and SET_MESSAGE_INTERVAL
+
+
 def test_garbage_datagrams_on_the_port_never_stop_the_stream(source):
     port = source.local_address[1]
     with AutopilotPeer(port, kind="px4"):
