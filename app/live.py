@@ -273,7 +273,8 @@ class SetPaused:
 
 @dataclass(frozen=True)
 class Reset:
-    """Back to run time 0: a fresh source from the current factory, the pipeline at home."""
+    """Back to run time 0: a fresh source from the current factory (built on a helper thread, like
+    :class:`SwitchSource`), the pipeline at home."""
 
 
 @dataclass(frozen=True)
@@ -449,6 +450,8 @@ class LiveRuntime:
     # -- from any thread ----------------------------------------------------------------
     def post(self, command: Any) -> None:
         """Enqueue a command; a :class:`SwitchSource` is built on a helper thread first."""
+        if isinstance(command, Reset):  # a fresh source from the current factory, built off the loop too
+            command = SwitchSource(self._factory, self.source_label)
         if isinstance(command, SwitchSource):
             threading.Thread(target=self._build_source, args=(command,), name="polarstar-source-build", daemon=True).start()
         else:
@@ -475,9 +478,15 @@ class LiveRuntime:
 
     def _apply(self, cmd: Any) -> None:
         if isinstance(cmd, SetParams):
+            if cmd.params.dt_s != self.params.dt_s:
+                self._set_error("parameters not changed: dt_s cannot change during a run (the loop's period)")
+                return
             self.params = cmd.params
             self.pipeline.set_params(cmd.params)
         elif isinstance(cmd, UpdateParams):
+            if "dt_s" in cmd.changes and cmd.changes["dt_s"] != self.params.dt_s:
+                self._set_error("parameters not changed: dt_s cannot change during a run (the loop's period)")
+                return
             try:
                 new = self.params.replace(**cmd.changes)
             except ValueError as exc:

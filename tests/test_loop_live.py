@@ -44,6 +44,22 @@ def _samples(duration_s=2.0, rate_hz=30.0, t0=0.0, surge=2.0, roll_rate=0.3):
     return out
 
 
+def _wait_for_mailbox(rt, timeout_s=10.0):
+    """Block (bounded, on an event: no sleeping) until a helper thread has posted to the runtime."""
+    posted = threading.Event()
+    post = rt.mailbox.post
+
+    def spy(update):
+        post(update)
+        posted.set()
+
+    rt.mailbox.post = spy
+    if rt.mailbox._q:
+        posted.set()
+    assert posted.wait(timeout_s), "nothing was posted"
+    rt.mailbox.post = post
+
+
 def _live(samples, n_ticks, **kw):
     clock = FakeClock()
     frames = []
@@ -127,7 +143,8 @@ def test_reset_starts_the_source_and_the_cab_again_from_time_zero():
     samples = _samples()
     rt = LiveRuntime(lambda: IteratorSource(samples), DEFAULT_PARAMS)
     first = [rt.step(n) for n in range(40)]
-    rt.post(Reset())
+    rt.post(Reset())  # the new source is built on a helper thread, then handed over at a tick boundary
+    _wait_for_mailbox(rt)
     again = [rt.step(n) for n in range(40, 80)]
     rt.close()
     assert again == first
@@ -147,10 +164,7 @@ def test_switching_source_builds_it_off_the_loop_and_swaps_at_a_tick_boundary():
 
     rt.post(SwitchSource(factory, "b"))
     assert built.wait(5)
-    for _ in range(500):  # the helper thread posts when built; the loop picks it up at a boundary
-        if rt.mailbox._q:
-            break
-        threading.Event().wait(0.001)
+    _wait_for_mailbox(rt)  # the helper thread posts when built; the loop picks it up at a boundary
     frames = [rt.step(n) for n in range(10, 60)]
     rt.close()
     assert rt.source.name == "b" and rt.source_label == "b"
@@ -331,3 +345,13 @@ def test_live_command_options_default_to_loopback_and_no_motor_output():
     assert live_kwargs(p.parse_args(["--motor-udp", "9000", "--port", "0"]))["motor_udp"] == "9000"
     with pytest.raises(ValueError, match="HOST:PORT"):
         live_kwargs(p.parse_args(["--motor-udp", "rig:x"]))
+
+
+def test_the_loop_period_cannot_be_changed_from_the_gui():
+    from app.live import UpdateParams
+
+    rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS)
+    rt.post(UpdateParams({"dt_s": 0.02}))
+    rt.step(0)
+    rt.close()
+    assert rt.params.dt_s == 0.01 and "dt_s cannot change" in rt.status().last_error
