@@ -2,6 +2,7 @@
 
     python benchmarks/bench_mpc.py                 # timing + solvers + limit table (synthetic suite)
     python benchmarks/bench_mpc.py --fly-dir DIR   # also the JSBSim cue CSVs in DIR (polarstar fly NAME --no-view -o DIR/NAME.csv)
+    python benchmarks/bench_mpc.py --log-dir DIR   # also replayed logs (polarstar replay LOG --no-view -o DIR/NAME.csv)
     python benchmarks/bench_mpc.py --sweep         # also the rate-weight trade-off (geomean vs combined RMS)
     python benchmarks/bench_mpc.py --preview       # also the value of a known future (0-1 s) to the same MPC
 
@@ -43,8 +44,8 @@ def bench_tick_time(params: CueingParams, samples) -> list:
         times_ns.append(time.perf_counter_ns() - t0)
         return out
 
-    def capturing_solve(d, s, sense, prev_plan, iters):
-        sol = real_solve(d, s, sense, prev_plan, iters)
+    def capturing_solve(d, s, sense, prev_plan, iters, preview=None):
+        sol = real_solve(d, s, sense, prev_plan, iters, preview)
         captured.append((d, s.copy(), sense, sol))
         return sol
 
@@ -141,8 +142,8 @@ def bench_solvers(captured, limit: int = 3000) -> None:
     _ = daqp
 
 
-def fly_suite(fly_dir: Path) -> dict:
-    """JSBSim cue CSVs as sample lists (the reference columns at the tick rate)."""
+def fly_suite(fly_dir: Path, prefix: str = "jsbsim") -> dict:
+    """Cue CSVs (of polarstar fly / replay) as sample lists (the reference columns at the tick rate)."""
     out = {}
     for path in sorted(fly_dir.glob("*.csv")):
         import csv
@@ -162,7 +163,7 @@ def fly_suite(fly_dir: Path) -> dict:
                 except (KeyError, ValueError):
                     continue
         if len(samples) > 100:
-            out[f"jsbsim:{path.stem}"] = samples
+            out[f"{prefix}:{path.stem}"] = samples
     return out
 
 
@@ -237,6 +238,7 @@ def sweep(suite: dict, base: CueingParams) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fly-dir", type=Path, default=None)
+    ap.add_argument("--log-dir", type=Path, default=None, help="cue CSVs of polarstar replay LOG --no-view -o DIR/NAME.csv")
     ap.add_argument("--sweep", action="store_true")
     ap.add_argument("--preview", action="store_true", help="also the value of preview (0-1 s)")
     ap.add_argument("--no-limit", action="store_true", help="skip the limit table")
@@ -259,10 +261,16 @@ def main() -> int:
             fs = fly_suite(args.fly_dir)
             if fs:
                 print_limit_table(fs, algs, f"JSBSim manoeuvres from {args.fly_dir}")
+        if args.log_dir is not None:
+            ls = fly_suite(args.log_dir, "log")
+            if ls:
+                print_limit_table(ls, algs, f"shared logs replayed, from {args.log_dir}")
     if args.preview:
         suites = {"synthetic": suite}
         if args.fly_dir is not None:
             suites["jsbsim"] = fly_suite(args.fly_dir)
+        if args.log_dir is not None:
+            suites["logs"] = fly_suite(args.log_dir, "log")
         preview_table(suites, base)
     if args.sweep:
         sweep(suite, base)

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -294,6 +295,7 @@ class _DaqpAxis:
     def __init__(self, d: AxisDesign):
         import daqp
 
+        self.design = d
         self.n = d.H.shape[0]
         self.m = self.n + d.n_rows
         self.model = daqp.Model()
@@ -310,9 +312,22 @@ class _DaqpAxis:
         return x, exitflag, info["iterations"], info["lam"]
 
 
-@functools.lru_cache(maxsize=32)
+_workspaces = threading.local()
+
+
 def _backend(d: AxisDesign) -> _DaqpAxis:
-    return _DaqpAxis(d)
+    """The DAQP workspace of design ``d`` for the calling thread (a workspace is scratch memory:
+    two threads must never solve in the same one; within a thread every solve passes its full
+    data and warm start, so sharing between pipelines is safe)."""
+    cache = getattr(_workspaces, "by_design", None)
+    if cache is None:
+        cache = _workspaces.by_design = {}
+    be = cache.get(id(d))
+    if be is None or be.design is not d:
+        if len(cache) >= 64:
+            cache.clear()
+        be = cache[id(d)] = _DaqpAxis(d)
+    return be
 
 
 @dataclass(frozen=True, slots=True)
@@ -528,3 +543,13 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
         last_status=(sol_p.status, sol_r.status),
     )
     return new, (tgt_p, tgt_r), (sol_p.case, sol_r.case)
+
+
+def prepare(params: CueingParams) -> None:
+    """Build (and cache) both axes' QP designs and solver workspaces for ``params`` now.
+
+    The first tick after a parameter change otherwise pays for it (about 10 ms here, a missed
+    deadline or two in the live loop): call this where new parameters are accepted, off the 10 ms
+    path (e.g. before handing them to the loop). Idempotent and cheap when already cached."""
+    for axis in AXES:
+        _backend(axis_design(params, axis))

@@ -290,3 +290,22 @@ def test_a_preview_equal_to_the_hold_prediction_changes_nothing():
     a = mpc.solve_axis(d, s, None, None, 200)
     b = mpc.solve_axis(d, s, None, None, 200, (np.array([1.3]), np.array([0.2])))
     assert b.accel_radps2 == pytest.approx(a.accel_radps2, abs=1e-6)
+
+
+def test_runs_on_two_threads_give_the_same_frames_as_one_after_the_other():
+    import threading
+
+    a = samples_of(fx=lambda t: 3.0 if t > 0.5 else 0.0, fy=lambda t: math.sin(2 * t), seconds=3)
+    b = samples_of(fy=lambda t: -4.0 * math.sin(3 * t), q=lambda t: 0.3, seconds=3)
+    expected = [simulate(P_MPC, a)[1], simulate(P_MPC, b)[1]]
+    got = [None, None]
+
+    def run(i, s):
+        got[i] = simulate(P_MPC, s)[1]
+
+    threads = [threading.Thread(target=run, args=(i, s)) for i, s in enumerate((a, b))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert got == expected
