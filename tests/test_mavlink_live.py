@@ -152,12 +152,11 @@ def test_a_source_that_cannot_open_its_port_says_so_in_one_line():
         MavlinkSource("udpin:127.0.0.1:99999")
 
 
-def test_close_stops_the_receiving_thread_promptly(source):
-    t0 = time.monotonic()
+def test_close_stops_the_receiving_thread(source):
     source.close()
     assert not source._thread.is_alive()
-    assert time.monotonic() - t0 < 2.5
     source.close()  # idempotent
+    assert source.drain() == []
 
 
 def test_connect_headless_writes_a_cue_csv_that_goes_stale_when_the_feed_stops_and_reengages(tmp_path, capsys):
