@@ -157,7 +157,20 @@ def _child_main(conn, host: str, port: int, hello: _Hello, options: dict) -> Non
 class DashboardProcess:
     """Runs the dashboard in a child process; same face as :class:`~app.dashboard.Dashboard` to ``run_live``."""
 
-    def __init__(self, runtime: LiveRuntime, monitor: LoopMonitor, *, host: str = "127.0.0.1", port: int = 8080, out=sys.stdout, **options) -> None:
+    def __init__(
+        self,
+        runtime: LiveRuntime,
+        monitor: LoopMonitor,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        out=sys.stdout,
+        bridge_rt_priority: int | None = None,
+        **options,
+    ) -> None:
+        """``bridge_rt_priority``: SCHED_FIFO for the bridge thread (set it just below the loop's, so a
+        bridge holding the GIL is never preempted by other programs while the loop waits for it)."""
+        self.bridge_rt_priority = bridge_rt_priority
         self.runtime = runtime
         self.monitor = monitor
         self.out = out
@@ -195,6 +208,11 @@ class DashboardProcess:
         self._thread.start()
 
     def _bridge(self) -> None:
+        if self.bridge_rt_priority is not None:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.bridge_rt_priority))
+            except (AttributeError, OSError, ValueError):
+                pass  # the loop's own request reports a refusal
         rt, conn = self.runtime, self._conn
         seq, n = 0, 0
         try:

@@ -740,7 +740,8 @@ def run_live(
             if view_process:
                 from .dashboard_process import DashboardProcess
 
-                dash = DashboardProcess(runtime, monitor, host=host, port=port, out=out, **(dashboard_options or {}))
+                bridge_prio = max(1, rt_priority - 1) if rt_priority is not None else None
+                dash = DashboardProcess(runtime, monitor, host=host, port=port, out=out, bridge_rt_priority=bridge_prio, **(dashboard_options or {}))
             else:
                 from .dashboard import run_dashboard
 
