@@ -49,13 +49,10 @@ def test_a_headless_flight_writes_the_cue_csv_within_every_platform_bound(tmp_pa
     assert "real time" in err and "motor speed peaks" in err
 
 
-def test_without_no_view_and_without_a_dashboard_fly_says_so_in_one_line(capsys, monkeypatch):
-    import app.commands.connect as connect
-
-    monkeypatch.setattr(connect, "dashboard_available", lambda: False)
-    assert main(["fly", "steady-turn"]) == 2
+def test_a_bad_motor_destination_is_one_line_before_anything_flies(capsys):
+    assert main(["fly", "steady-turn", "--motor-udp", "nowhere:notaport"]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "--no-view" in err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
 
 
 @pytest.mark.jsbsim

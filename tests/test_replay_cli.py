@@ -54,7 +54,10 @@ def test_the_px4_ulog_replays_headless_from_the_cli(tmp_path, capsys):
 
 
 def _args(log: Path, out: Path, speed: float) -> argparse.Namespace:
-    return argparse.Namespace(log=str(log), output=str(out), speed=speed, no_view=True, ulog_imu="auto", algorithm=None, config=None)
+    return argparse.Namespace(
+        log=str(log), output=str(out), speed=speed, no_view=True, ulog_imu="auto", algorithm=None, config=None,
+        host="127.0.0.1", port=8080, motor_udp=None, rt_priority=None,
+    )
 
 
 def test_a_paced_replay_at_speed_1_gives_the_same_frames_as_as_fast_as_possible(tmp_path, capsys):

@@ -24,3 +24,15 @@ def params_from_args(args: argparse.Namespace) -> CueingParams:
     except ParamsError as exc:
         raise UsageError(str(exc)) from None
     return params
+
+
+def live_options(args: argparse.Namespace) -> dict:
+    """``run_live``'s keywords for ``--host``/``--port``/``--motor-udp``/``--rt-priority``, with bad
+    values reported as one line (exit 2)."""
+    from app.cli import UsageError
+    from app.live import live_kwargs
+
+    try:
+        return live_kwargs(args)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None

@@ -7,11 +7,10 @@ the cue CSV (``-o``) and prints what was asked of the autopilot and what arrives
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import math
 import threading
 
-from app.commands.common import add_cueing_arguments, params_from_args
+from app.commands.common import add_cueing_arguments, live_options, params_from_args
 
 HELP = "cue live from a PX4 / ArduPilot autopilot over MAVLink (default udpin:127.0.0.1:14550)"
 
@@ -31,10 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, metavar="HZ", default=50.0, help="IMU/ATTITUDE rate to ask the autopilot for (default 50)")
     parser.add_argument("--reassert", type=float, metavar="S", default=5.0, help="re-send the stream requests every S seconds (default 5)")
     add_cueing_arguments(parser)
+    from app.live import add_live_arguments
 
-
-def dashboard_available() -> bool:
-    return importlib.util.find_spec("app.dashboard") is not None
+    add_live_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -49,8 +47,7 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.reassert) and args.reassert > 0):
         raise UsageError(f"--reassert must be > 0 s, got {args.reassert!r}")
     view = not args.no_view
-    if view and not dashboard_available():
-        raise UsageError("the dashboard is not available yet; run headless with --no-view (e.g. --no-view --duration 60 -o cues.csv)")
+    live = live_options(args)
     params = params_from_args(args)
 
     def open_source() -> MavlinkSource:
@@ -95,10 +92,13 @@ def run(args: argparse.Namespace) -> int:
             print(f"  t={frame.t_s:7.2f} s {state}; {st.counters.samples} samples from {st.imu_source or '-'}; {live or 'no IMU messages'}", flush=True)
 
     try:
-        stats = run_live(
-            factory, params, view=view, duration_s=args.duration, record_csv=args.output,
-            source_label=args.url, stop_when_finished=False, on_frame=on_frame,
-        )
+        try:
+            stats = run_live(
+                factory, params, view=view, duration_s=args.duration, record_csv=args.output,
+                source_label=args.url, stop_when_finished=False, on_frame=on_frame, **live,
+            )
+        except ValueError as exc:  # a bad --host or --motor-udp
+            raise UsageError(str(exc)) from None
     finally:
         current[0].close()
     print(stats.summary())

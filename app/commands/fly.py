@@ -12,7 +12,7 @@ import sys
 import time
 from typing import Callable
 
-from app.commands.common import add_cueing_arguments, params_from_args
+from app.commands.common import add_cueing_arguments, live_options, params_from_args
 
 HELP = "fly a JSBSim manoeuvre or script through the cueing (headless to a cue CSV, or live)"
 
@@ -31,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="flight duration in sim seconds (default: the manoeuvre's)")
     parser.add_argument("--rate-hz", type=float, default=30.0, help="source sample rate in Hz (JSBSim itself runs at 120 Hz; default 30)")
     add_cueing_arguments(parser)
+    from app.live import add_live_arguments
+
+    add_live_arguments(parser)
 
 
 def list_manoeuvres() -> str:
@@ -166,17 +169,17 @@ def fly_headless(source, params, *, on_frame: Callable | None = None, progress: 
 def fly_live(factory: Callable, params, args: argparse.Namespace) -> int:
     """Real time with the dashboard (``app.live.run_live``), JSBSim stepped by the 10 ms loop."""
     from app.cli import UsageError
-    from app.commands.connect import dashboard_available
-
-    if not dashboard_available():
-        raise UsageError("the live dashboard is not available yet; fly headless with --no-view (and -o OUT.csv)")
     from app.live import run_live
 
+    live = live_options(args)
     first = factory()  # fail early, with one line, on a model that does not trim
     label = first.description
     first.close()
     summary = _Summary(params)
-    stats = run_live(factory, params, view=True, record_csv=args.output, source_label=label, on_frame=summary.add)
+    try:
+        stats = run_live(factory, params, view=True, record_csv=args.output, source_label=label, on_frame=summary.add, **live)
+    except ValueError as exc:  # a bad --host or --motor-udp
+        raise UsageError(str(exc)) from None
     print(stats.summary())
     for line in summary.lines():
         print(line, file=sys.stderr)

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from app.commands.common import add_cueing_arguments, params_from_args
+from app.commands.common import add_cueing_arguments, live_options, params_from_args
 
 HELP = "replay a flight log (.tlog, dataflash .bin/.log, PX4 .ulg, cue CSV) through the cueing"
 
@@ -28,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="PX4 .ulg: filtered = vehicle_acceleration + vehicle_angular_velocity, raw = sensor_combined (default auto: filtered if logged)",
     )
     add_cueing_arguments(parser)
+    from app.live import add_live_arguments
+
+    add_live_arguments(parser)
 
 
 def replay_offline(samples, params, on_frame: Callable) -> int:
@@ -67,15 +70,13 @@ class _Peaks:
 def run(args: argparse.Namespace, *, clock=None) -> int:
     from app.cli import UsageError
     from aircraft.logs import LogError, describe, read_log
-    from app.commands.connect import dashboard_available
     from app.live import IteratorSource, run_live  # imported before the clock starts (scipy is slow to load)
 
     view = not args.no_view
     speed = args.speed if args.speed is not None else (1.0 if view else 0.0)
     if not (math.isfinite(speed) and speed >= 0):
         raise UsageError(f"--speed must be >= 0 (0 = as fast as possible), got {args.speed!r}")
-    if view and not dashboard_available():
-        raise UsageError("the dashboard is not available yet; run headless with --no-view (e.g. --no-view -o cues.csv)")
+    live = live_options(args)
     params = params_from_args(args)
     try:
         log = read_log(args.log, ulog_imu=args.ulog_imu)
@@ -110,11 +111,14 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
                 Path(args.output).open("a").close()
             except OSError as exc:
                 raise UsageError(f"{args.output}: cannot write ({exc.strerror})") from None
-        stats = run_live(
-            lambda: IteratorSource(log.samples, name=Path(args.log).name, speed=speed), params,
-            view=view, record_csv=args.output, source_label=str(args.log), stop_when_finished=not view,
-            on_frame=peaks, clock=clock,
-        )
+        try:
+            stats = run_live(
+                lambda: IteratorSource(log.samples, name=Path(args.log).name, speed=speed), params,
+                view=view, record_csv=args.output, source_label=str(args.log), stop_when_finished=not view,
+                on_frame=peaks, clock=clock, **live,
+            )
+        except ValueError as exc:  # a bad --host or --motor-udp
+            raise UsageError(str(exc)) from None
         print(stats.summary())
     elapsed = time.perf_counter() - started
     span = peaks.ticks * params.dt_s
