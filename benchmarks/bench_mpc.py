@@ -5,6 +5,7 @@
     python benchmarks/bench_mpc.py --log-dir DIR   # also replayed logs (polarstar replay LOG --no-view -o DIR/NAME.csv)
     python benchmarks/bench_mpc.py --sweep         # also the rate-weight trade-off (geomean vs combined RMS)
     python benchmarks/bench_mpc.py --preview       # also the value of a known future (0-1 s) to the same MPC
+    python benchmarks/bench_mpc.py --live 30       # also 30 s of the real-time loop with mpc selected
 
 Prints figures only (no assertions). Timing is wall-clock on this machine (2 shared cores).
 """
@@ -142,6 +143,24 @@ def bench_solvers(captured, limit: int = 3000) -> None:
     _ = daqp
 
 
+def bench_live(params: CueingParams, samples, seconds: float) -> None:
+    """The real-time loop (app.live.run_live, no view) replaying ``samples`` with mpc selected."""
+    import io
+
+    from app.live import run_live
+
+    from cueing import mpc as m
+
+    m.prepare(params)
+    t0 = samples[0].t_s
+    shifted = [MotionSample(s.t_s - t0, s.specific_force_body_mps2, s.omega_body_radps) for s in samples]
+    stats = run_live(lambda: iter(shifted), params, view=False, duration_s=seconds, source_label="bench_mpc", out=io.StringIO())
+    lp = stats.loop
+    print(f"\nreal-time loop, {params.algorithm}, {seconds:g} s replay, no view: {lp.ticks} ticks, {lp.overruns} overruns / {lp.missed_ticks} missed ticks, "
+          f"jitter p50 {lp.jitter_p50_ns / 1e3:.0f} us p99 {lp.jitter_p99_ns / 1e3:.0f} us max {lp.jitter_max_ns / 1e3:.0f} us, "
+          f"tick duration p99 {lp.tick_p99_ns / 1e3:.0f} us max {lp.tick_max_ns / 1e3:.0f} us")
+
+
 def fly_suite(fly_dir: Path, prefix: str = "jsbsim") -> dict:
     """Cue CSVs (of polarstar fly / replay) as sample lists (the reference columns at the tick rate)."""
     out = {}
@@ -242,6 +261,7 @@ def main() -> int:
     ap.add_argument("--sweep", action="store_true")
     ap.add_argument("--preview", action="store_true", help="also the value of preview (0-1 s)")
     ap.add_argument("--no-limit", action="store_true", help="skip the limit table")
+    ap.add_argument("--live", type=float, default=0.0, metavar="S", help="also S seconds of the real-time loop with mpc (no view)")
     args = ap.parse_args()
     base = CueingParams()
     p_mpc = base.replace(algorithm="mpc")
@@ -254,6 +274,10 @@ def main() -> int:
     active = sum(1 for c in captured_harsh if c[3].ok and any(c[3].sense))
     print(f"  (3x steps: {active} of {len(captured_harsh)} axis-solves end with active constraints)")
     bench_solvers(captured_harsh)
+    if args.live > 0:
+        # the same replay with the classical washout first: the machine's own share of the misses
+        bench_live(base.replace(algorithm="classical"), suite["random"], args.live)
+        bench_live(p_mpc, suite["random"], args.live)
     if not args.no_limit:
         algs = {"classical": base.replace(algorithm="classical"), "roma": base.replace(algorithm="roma"), "mpc": p_mpc}
         print_limit_table(suite, algs, "Synthetic suite: threshold-normalised RMS error per axis (0.17 m/s^2, 3 deg/s), x limit = geomean / optimum's")
