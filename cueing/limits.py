@@ -81,3 +81,13 @@ def limit_axis(target: float, x: float, v: float, angle_bound: float, rate_bound
         x1 = math.copysign(angle_bound, x1)
         v1 = (x1 - x) / dt_s
     return x1, v1, (v1 - v) / dt_s, why
+
+
+def track_axis(target: float, x: float, v: float, angle_bound: float, rate_bound: float, accel_bound: float, dt_s: float) -> tuple[float, float, float, str]:
+    """Like :func:`limit_axis`, but arriving at ``target`` without overshoot: the speed toward it is
+    at most the one that can still stop there (:func:`stoppable_speed`). For channels that must
+    settle smoothly on a slowly moving target (tilt coordination, fading home)."""
+    d = target - x
+    v_stop = stoppable_speed(abs(d), accel_bound, dt_s)
+    goal = x + math.copysign(min(v_stop, rate_bound), d) * dt_s if d != 0.0 else x
+    return limit_axis(goal, x, v, angle_bound, rate_bound, accel_bound, dt_s)

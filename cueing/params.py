@@ -125,7 +125,7 @@ class CueingParams:
     # the onset weight follows |f_hp| held with this decay (damped mode; 0 = the paper's raw |f_hp|)
     onset_envelope_s: float = 1.0
     stale_timeout_s: float = 0.5
-    awf_epsilon_rad: float = _D(0.05)
+    awf_epsilon_rad: float = _D(0.02)  # (56): snapping home from within it is slower than the indifference rate
     # a drive's speed limit for motor 2 (the tilt azimuth) near the level singularity; 0 = none
     motor2_speed_limit_radps: float = 0.0
     # --- mpc (docs/mpc.md): horizon, move blocks, cost weights (per tick, in perception-threshold

@@ -31,7 +31,7 @@ from kinematics.polarstar import MotorState, continuous_inverse_step
 
 from . import resample as rs
 from .filters import Biquad, biquad_steady_state, design_highpass1, design_highpass2, design_lowpass2
-from .limits import LIMIT_NONE, limit_axis
+from .limits import LIMIT_NONE, limit_axis, track_axis
 from .params import CueingParams
 from .roma import adaptive_weight, paper_onset_pitch, paper_onset_roll, solve_axis_scalar
 from .types import CueFrame, MotionSample
@@ -141,13 +141,17 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
         if ref is None:
             ref = (t_s, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
         tr, ta = params.tilt_rate_limit_radps, params.tilt_accel_limit_radps2
-        tilt_p, vtilt_p, _, _ = limit_axis(0.0, tilt_p, vtilt_p, tilt_bound, tr, ta, dt)
-        tilt_r, vtilt_r, _, _ = limit_axis(0.0, tilt_r, vtilt_r, tilt_bound, tr, ta, dt)
-        rot_p = _fade(rot_p, tr, dt)
-        rot_r = _fade(rot_r, tr, dt)
+        if not state.stale:
+            # the feed just stalled: the tilt channel takes over the cab as it is (angle and rate),
+            # so the fade starts without a jump and then runs at the tilt-rate threshold
+            tilt_p, vtilt_p = pitch_k, state.rates[1]
+            tilt_r, vtilt_r = roll_k, state.rates[2]
+            rot_p = rot_r = 0.0
+        tilt_p, vtilt_p, _, _ = track_axis(0.0, tilt_p, vtilt_p, max(tilt_bound, abs(tilt_p)), tr, ta, dt)
+        tilt_r, vtilt_r, _, _ = track_axis(0.0, tilt_r, vtilt_r, max(tilt_bound, abs(tilt_r)), tr, ta, dt)
         tgt_yaw = _fade(yaw_k, params.yaw_indifference_radps, dt)
-        tgt_pitch = rot_p + tilt_p
-        tgt_roll = rot_r + tilt_r
+        tgt_pitch = tilt_p
+        tgt_roll = tilt_r
         e_p = de_p = e_r = de_r = env_x = env_y = sx = dsx = sy = dsy = 0.0
         mpc = None
         primed = False
@@ -195,8 +199,8 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
         want_tp = math.asin(smax if sp > smax else (-smax if sp < -smax else sp))
         want_tr = -math.asin(smax if sr > smax else (-smax if sr < -smax else sr))
         tr, ta = params.tilt_rate_limit_radps, params.tilt_accel_limit_radps2
-        tilt_p, vtilt_p, _, _ = limit_axis(want_tp, tilt_p, vtilt_p, tilt_bound, tr, ta, dt)
-        tilt_r, vtilt_r, _, _ = limit_axis(want_tr, tilt_r, vtilt_r, tilt_bound, tr, ta, dt)
+        tilt_p, vtilt_p, _, _ = track_axis(want_tp, tilt_p, vtilt_p, tilt_bound, tr, ta, dt)
+        tilt_r, vtilt_r, _, _ = track_axis(want_tr, tilt_r, vtilt_r, tilt_bound, tr, ta, dt)
 
         # --- rotational channel ---
         leak = 1.0 - params.rot_angle_washout_radps * dt
