@@ -303,10 +303,13 @@ class _DaqpAxis:
         bu = np.concatenate([np.full(self.n, d.accel_bound), d.hi0])
         bl = -bu
         self.bu0 = bu
+        self.iter_limit = None
         self.model.setup(np.ascontiguousarray(d.H), np.zeros(self.n), A, bu, bl, np.zeros(self.m, dtype=np.int32))
 
     def solve(self, f, bu, bl, sense, iter_limit: int):
-        self.model.settings = {"iter_limit": int(iter_limit)}
+        if iter_limit != self.iter_limit:
+            self.model.settings = {"iter_limit": int(iter_limit)}
+            self.iter_limit = iter_limit
         self.model.update(f=f, bupper=bu, blower=bl, sense=sense)
         x, _fval, exitflag, info = self.model.solve()
         return x, exitflag, info["iterations"], info["lam"]
@@ -553,3 +556,27 @@ def prepare(params: CueingParams) -> None:
     path (e.g. before handing them to the loop). Idempotent and cheap when already cached."""
     for axis in AXES:
         _backend(axis_design(params, axis))
+
+
+def preview_from_rows(params: CueingParams, ref, future_rows) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The ``preview`` argument of :func:`mpc_step` from known future reference rows.
+
+    ``ref``: this tick's resampled reference ``(t, fx, fy, fz, p, q, r)``; ``future_rows``: rows of
+    the same form with later times **on the loop's clock** (e.g. samples a scripted flight or a log
+    replay delivered ahead of their time, mapped the way the resampler maps them). Returns
+    ``(fx, fy, p, q)`` at this tick and the following ticks up to the horizon or the last row,
+    linearly interpolated, or None when no row lies ahead."""
+    t0 = ref[0]
+    rows = [r for r in future_rows if r[0] > t0]
+    if not rows:
+        return None
+    rows.sort(key=lambda r: r[0])
+    T = params.dt_s
+    t_last = min(rows[-1][0], t0 + params.mpc_horizon_s)
+    n = int(math.floor((t_last - t0) / T + 1e-9)) + 1
+    t = t0 + T * np.arange(n)
+    tt = np.array([t0] + [r[0] for r in rows])
+    cols = []
+    for i in (1, 2, 4, 5):
+        cols.append(np.interp(t, tt, np.array([ref[i]] + [r[i] for r in rows])))
+    return cols[0], cols[1], cols[2], cols[3]

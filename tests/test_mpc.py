@@ -309,3 +309,13 @@ def test_runs_on_two_threads_give_the_same_frames_as_one_after_the_other():
     for t in threads:
         t.join()
     assert got == expected
+
+
+def test_a_preview_is_interpolated_onto_the_ticks_from_rows_ahead():
+    ref = (1.0, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
+    rows = [(1.1, 1.0, -1.0, -G_MPS2, 0.1, 0.2, 0.0), (0.9, 5.0, 5.0, -G_MPS2, 5.0, 5.0, 0.0)]
+    fx, fy, p, q = mpc.preview_from_rows(P_MPC, ref, rows)
+    assert fx.size == 11  # this tick and ten ticks of 10 ms to the last row
+    assert fx[0] == 0.0 and fx[-1] == pytest.approx(1.0) and fx[5] == pytest.approx(0.5)
+    assert fy[-1] == pytest.approx(-1.0) and p[-1] == pytest.approx(0.1) and q[-1] == pytest.approx(0.2)
+    assert mpc.preview_from_rows(P_MPC, ref, rows[1:]) is None  # nothing ahead
