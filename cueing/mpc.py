@@ -110,6 +110,10 @@ class AxisDesign:
     # with a preview: gradient maps of the future reference over the horizon (force, rate)
     G_force: np.ndarray  # (n, N)
     G_rate: np.ndarray  # (n, N)
+    # false-cue limit: on the first ``false_cue_blocks`` moves, the tangential cue ``-l a`` may
+    # oppose the current force error by at most ``false_cue_accel * l`` (0: no limit)
+    false_cue_accel: float = 0.0
+    false_cue_blocks: int = 0
 
 
 def block_lengths(n_ticks: int, n_moves: int) -> tuple[int, ...]:
@@ -156,6 +160,8 @@ def _design_axis(
     rate_decay_s: float,
     terminal_s: float,
     trend_s: float,
+    false_cue_mps2: float = 0.0,
+    false_cue_s: float = 0.0,
 ) -> AxisDesign:
     T, l, g = dt_s, head_offset_m, G_MPS2
     N = max(2, int(round(horizon_s / dt_s)))
@@ -252,6 +258,8 @@ def _design_axis(
         P=P,
         G_force=G_force,
         G_rate=G_rate,
+        false_cue_accel=false_cue_mps2 / l,
+        false_cue_blocks=int(np.searchsorted(np.cumsum(lengths) - np.array(lengths), round(false_cue_s / T), side="left")) if false_cue_mps2 > 0 else 0,
     )
 
 
@@ -282,6 +290,8 @@ def axis_design(params: CueingParams, axis: str) -> AxisDesign:
         params.mpc_rate_prediction_decay_s,
         params.mpc_terminal_s,
         params.mpc_trend_s,
+        params.mpc_false_cue_mps2,
+        params.mpc_false_cue_s,
     )
 
 
@@ -386,8 +396,24 @@ def solve_axis(
     sn = np.zeros(be.m, dtype=np.int32) if sense is None else np.array(sense, dtype=np.int32)
     ok = False
     try:
-        x, exitflag, iters, lam = be.solve(f, bu, bl, sn, iter_limit)
-        ok = exitflag >= 1 and bool(np.all(np.isfinite(x)))
+        limited = False
+        if d.false_cue_blocks > 0:
+            # the force error this tick if the cab coasts: the tangential cue may not oppose it
+            e0 = s[4] - (G_MPS2 * (s[0] + d.dt_s * s[1]) + s[2])
+            if abs(e0) > FORCE_UNIT_MPS2:
+                k = d.false_cue_blocks
+                bu_f, bl_f = bu.copy(), bl.copy()
+                if e0 > 0:
+                    bu_f[:k] = np.minimum(bu_f[:k], d.false_cue_accel)
+                else:
+                    bl_f[:k] = np.maximum(bl_f[:k], -d.false_cue_accel)
+                x, exitflag, iters, lam = be.solve(f, bu_f, bl_f, sn, iter_limit)
+                limited = exitflag >= 1 and bool(np.all(np.isfinite(x)))
+        if limited:
+            ok = True
+        else:  # no limit, or it cannot be met with the bounds: the plain problem
+            x, exitflag, iters, lam = be.solve(f, bu, bl, sn, iter_limit)
+            ok = exitflag >= 1 and bool(np.all(np.isfinite(x)))
     except Exception:  # a solver error is a failed tick, never a crashed loop
         ok, iters = False, iter_limit
     if ok:

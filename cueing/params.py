@@ -70,6 +70,8 @@ _RANGES: dict[str, tuple[float, float]] = {
     "mpc_terminal_s": (0.0, 100.0),
     "mpc_trend_s": (0.0, 10.0),
     "mpc_trend_filter_s": (0.0, 10.0),
+    "mpc_false_cue_mps2": (0.0, 10.0),
+    "mpc_false_cue_s": (0.0, 1.0),
     "mpc_bound_margin": (0.5, 1.0),
     "mpc_max_iterations": (1, 10000),
 }
@@ -142,6 +144,8 @@ class CueingParams:
     mpc_terminal_s: float = 0.0
     mpc_trend_s: float = 0.0
     mpc_trend_filter_s: float = 0.1
+    mpc_false_cue_mps2: float = 0.17
+    mpc_false_cue_s: float = 0.1
     mpc_bound_margin: float = 0.97
     mpc_max_iterations: float = 200
 

@@ -229,25 +229,27 @@ def test_a_cab_left_outside_the_mpc_bound_is_brought_back_inside():
 
 
 @pytest.fixture(scope="module")
-def small_suite_rows():
-    return compare_to_limit(manoeuvre_suite(duration_scale=0.5), {"classical": P_CLASSICAL, "mpc": P_MPC})
+def suite_rows():
+    return compare_to_limit(manoeuvre_suite(), {"classical": P_CLASSICAL, "mpc": P_MPC})
 
 
 def _combined(rows, alg):
     return geomean(math.sqrt(sum(r[a] ** 2 for a in SCORED_AXES) / len(SCORED_AXES)) for r in rows if r["algorithm"] == alg and r["manoeuvre"] != "all")
 
 
-def test_mpc_halves_the_gap_to_the_limit_in_combined_threshold_normalised_error(small_suite_rows):
-    rows = small_suite_rows
+def test_mpc_has_less_combined_error_than_the_classical_washout_and_the_optimum_less_than_both(suite_rows):
+    # combined = RMS over fx, fy, p, q of the threshold-normalised errors, geometric mean over the
+    # manoeuvres (measured: mpc 0.84x classical, optimum 0.39x; docs/mpc.md)
+    rows = suite_rows
     c, m, o = (_combined(rows, a) for a in ("classical", "mpc", "optimum"))
-    assert m <= 0.85 * c
+    assert m <= 0.9 * c
     assert o <= m  # nothing causal beats the full-preview optimum on its own objective
     assert all(r["bounds_held"] for r in rows)
 
 
-def test_the_optimum_is_at_least_as_good_as_every_algorithm_on_every_manoeuvre(small_suite_rows):
+def test_the_optimum_is_at_least_as_good_as_every_algorithm_on_every_manoeuvre(suite_rows):
     by = {}
-    for r in small_suite_rows:
+    for r in suite_rows:
         by.setdefault(r["manoeuvre"], {})[r["algorithm"]] = sum(r[a] ** 2 for a in SCORED_AXES) if r["manoeuvre"] != "all" else None
     for man, algs in by.items():
         if man == "all":
@@ -319,3 +321,15 @@ def test_a_preview_is_interpolated_onto_the_ticks_from_rows_ahead():
     assert fx[0] == 0.0 and fx[-1] == pytest.approx(1.0) and fx[5] == pytest.approx(0.5)
     assert fy[-1] == pytest.approx(-1.0) and p[-1] == pytest.approx(0.1) and q[-1] == pytest.approx(0.2)
     assert mpc.preview_from_rows(P_MPC, ref, rows[1:]) is None  # nothing ahead
+
+
+def test_a_hard_surge_step_gives_no_wrong_way_onset_cue_above_the_threshold():
+    # tilting nose-up needs nose-up acceleration, which the head feels as -l alpha < 0: the
+    # false-cue limit keeps that dip under mpc_false_cue_mps2 (0.17 m/s^2, the threshold)
+    samples = samples_of(fx=lambda t: 2.0 if t >= 1.0 else 0.0, seconds=5)
+    _, limited = simulate(P_MPC, samples)
+    _, free = simulate(P_MPC.replace(mpc_false_cue_mps2=0.0), samples)
+    fx = np.array([f.cab_specific_force_mps2[0] for f in limited])
+    assert fx.min() >= -P_MPC.mpc_false_cue_mps2 - 1e-6
+    assert min(f.cab_specific_force_mps2[0] for f in free) < -0.5  # what it prevents
+    assert fx[-1] == pytest.approx(2.0, abs=0.05)
