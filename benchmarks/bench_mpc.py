@@ -89,7 +89,7 @@ def bench_solvers(captured, limit: int = 3000) -> None:
     ref = []
     rows = []
     # DAQP warm (as in the pipeline) and cold
-    for label, warm in (("daqp warm-started (used)", True), ("daqp cold", False)):
+    for label, warm in (("daqp.solve warm-started (used)", True), ("daqp.solve cold", False)):
         ts, its = [], []
         sense = None
         for _d, s, _sn, _sol in inst:
@@ -103,6 +103,24 @@ def bench_solvers(captured, limit: int = 3000) -> None:
             if warm:
                 ref.append(x.copy())
         rows.append((label, ts, its, 0.0))
+    # DAQP's kept workspace (daqp.Model): faster, but shared mutable scratch memory between calls
+    model = daqp.Model()
+    f, bu, bl = data(inst[0][1])
+    model.setup(np.ascontiguousarray(d0.H), f, np.ascontiguousarray(d0.G), bu, bl, np.zeros(be.m, dtype=np.int32))
+    model.settings = {"iter_limit": 1000}
+    ts, its, err = [], [], 0.0
+    sense = np.zeros(be.m, dtype=np.int32)
+    for k, (_d, s, _sn, _sol) in enumerate(inst):
+        f, bu, bl = data(s)
+        t0 = time.perf_counter_ns()
+        model.update(f=f, bupper=bu, blower=bl, sense=sense)
+        x, _fv, flag, info = model.solve()
+        ts.append(time.perf_counter_ns() - t0)
+        its.append(info["iterations"])
+        lam = info["lam"]
+        sense = np.where(lam > 0, 1, np.where(lam < 0, 3, 0)).astype(np.int32)
+        err = max(err, float(np.max(np.abs(x - ref[k]))))
+    rows.append(("daqp.Model kept workspace (not used)", ts, its, err))
     # OSQP, warm-started from the previous solution, fixed rho (deterministic), polished off
     P = sparse.csc_matrix(np.triu(d0.H))
     A = sparse.csc_matrix(np.vstack([np.eye(n), d0.G]))
@@ -140,7 +158,6 @@ def bench_solvers(captured, limit: int = 3000) -> None:
     for label, ts, its, e in rows:
         us = np.array(ts) / 1e3
         print(f"| {label} | {np.median(us):.1f} | {_pct(us, 99):.1f} | {np.median(its):.0f} | {e:.2e} |")
-    _ = daqp
 
 
 def bench_live(params: CueingParams, samples, seconds: float) -> None:

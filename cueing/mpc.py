@@ -55,7 +55,6 @@ from __future__ import annotations
 
 import functools
 import math
-import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -299,48 +298,31 @@ def axis_design(params: CueingParams, axis: str) -> AxisDesign:
 
 
 class _DaqpAxis:
-    """A DAQP workspace for one design. Every solve passes the full data and the warm-start active
-    set explicitly, so the workspace's leftovers from earlier solves never change a result."""
+    """DAQP on one design: the constant data once (contiguous arrays), a stateless solve per call.
+
+    ``daqp.solve`` sets up its workspace on every call (about 6 us more than a kept ``daqp.Model``
+    here): nothing is shared between calls, so runs on any number of pipelines or threads cannot
+    disturb each other, and the warm start is exactly the active set passed in."""
 
     def __init__(self, d: AxisDesign):
         import daqp
 
-        self.design = d
+        self._solve = daqp.solve
         self.n = d.H.shape[0]
         self.m = self.n + d.n_rows
-        self.model = daqp.Model()
-        A = np.ascontiguousarray(d.G)
-        bu = np.concatenate([np.full(self.n, d.accel_bound), d.hi0])
-        bl = -bu
-        self.bu0 = bu
-        self.iter_limit = None
-        self.model.setup(np.ascontiguousarray(d.H), np.zeros(self.n), A, bu, bl, np.zeros(self.m, dtype=np.int32))
+        self.H = np.ascontiguousarray(d.H)
+        self.A = np.ascontiguousarray(d.G)
+        self.bu0 = np.concatenate([np.full(self.n, d.accel_bound), d.hi0])
 
     def solve(self, f, bu, bl, sense, iter_limit: int):
-        if iter_limit != self.iter_limit:
-            self.model.settings = {"iter_limit": int(iter_limit)}
-            self.iter_limit = iter_limit
-        self.model.update(f=f, bupper=bu, blower=bl, sense=sense)
-        x, _fval, exitflag, info = self.model.solve()
+        x, _fval, exitflag, info = self._solve(self.H, f, self.A, bu, bl, sense, iter_limit=int(iter_limit))
         return x, exitflag, info["iterations"], info["lam"]
 
 
-_workspaces = threading.local()
-
-
+@functools.lru_cache(maxsize=32)
 def _backend(d: AxisDesign) -> _DaqpAxis:
-    """The DAQP workspace of design ``d`` for the calling thread (a workspace is scratch memory:
-    two threads must never solve in the same one; within a thread every solve passes its full
-    data and warm start, so sharing between pipelines is safe)."""
-    cache = getattr(_workspaces, "by_design", None)
-    if cache is None:
-        cache = _workspaces.by_design = {}
-    be = cache.get(id(d))
-    if be is None or be.design is not d:
-        if len(cache) >= 64:
-            cache.clear()
-        be = cache[id(d)] = _DaqpAxis(d)
-    return be
+    """The solver data of design ``d`` (immutable after construction; cached with the design)."""
+    return _DaqpAxis(d)
 
 
 @dataclass(frozen=True, slots=True)
