@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cueing import mpc
+from cueing import metrics, mpc
 from cueing.optimum import SCORED_AXES, _errors_of_frames, compare_to_limit, geomean, manoeuvre_suite, mpc_preview_run, optimum
 from cueing.params import CueingParams, ParamsError
 from cueing.pipeline import initial_state, simulate
@@ -268,22 +268,27 @@ def test_the_optimum_keeps_the_platform_bounds_and_converges_in_three_passes():
     assert abs(h[-1] - h[-2]) <= 0.01 * h[-1]
 
 
-def test_half_a_second_of_preview_brings_the_mpc_to_0_6x_the_classical_error():
+def test_with_a_preview_of_its_horizon_the_mpc_reaches_0_6x_the_classical_error_and_the_limit():
     # the distance to the limit is causality (the right-half-plane zero of g x - l x'' at
-    # sqrt(g/l) = 4.2 rad/s): the same MPC, told the next 0.5 s of the reference, scores at most
-    # 0.6x the classical washout's geometric-mean error, and without preview it scores worse than with
+    # sqrt(g/l) = 4.2 rad/s): the same MPC, told the next second of the reference, scores at most
+    # 0.6x the classical washout's geometric-mean error and lands near the full-preview optimum;
+    # without preview it scores clearly worse (measured in docs/mpc.md: 0.5 s already gives 0.59x)
     suite = manoeuvre_suite(duration_scale=0.5)
-    cl, pv, none = [], [], []
+    cl, pv, none, opt = [], [], [], []
     for s in suite.values():
         _, fr = simulate(P_CLASSICAL, s)
         e = _errors_of_frames(fr)
         cl += [e[a] for a in SCORED_AXES]
-        e = mpc_preview_run(P_MPC, s, 0.5)
+        e = mpc_preview_run(P_MPC, s, 1.0)
         pv += [e[a] for a in SCORED_AXES]
         e = mpc_preview_run(P_MPC, s, 0.0)
         none += [e[a] for a in SCORED_AXES]
+        o = optimum(P_MPC, s)
+        e = metrics.normalised_rms_error(o.ref_f_mps2, o.ref_omega_radps, o.cab_f_mps2, o.cab_omega_radps)
+        opt += [e[a] for a in SCORED_AXES]
     assert geomean(pv) <= 0.6 * geomean(cl)
-    assert geomean(pv) < 0.8 * geomean(none)
+    assert geomean(pv) <= 1.2 * geomean(opt)
+    assert geomean(pv) < 0.7 * geomean(none)
 
 
 def test_a_preview_equal_to_the_hold_prediction_changes_nothing():
