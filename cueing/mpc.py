@@ -23,9 +23,20 @@ Cost over the horizon of ``N = mpc_horizon_s / dt_s`` ticks, per tick, in percep
     + w_x (x / x_max)^2                                                 washout toward home
     + w_a (l a / 0.17)^2 + w_j (l (a[k] - a[k-1]) / 0.17)^2             tangential effort and jolt
 
+    + (mpc_terminal_s / T) (steady errors at the horizon's end)          optional cost-to-go
+
 Reference prediction over the horizon (stated, not learned): the specific force decays from its
 current value toward its low-passed (sustained) value with time constant ``mpc_prediction_decay_s``,
-the rate toward zero with ``mpc_rate_prediction_decay_s`` (a large constant is "hold").
+the rate toward zero with ``mpc_rate_prediction_decay_s`` (a large constant is "hold", the
+default), plus an optional saturating trend (``mpc_trend_s``). A source that knows the future
+(log replay, a scripted flight running ahead) may pass ``preview=`` instead (see
+:func:`preview_from_rows`).
+
+False-cue limit: tilting nose-up takes nose-up acceleration, felt as an opposite tangential cue
+(``g - l s^2`` has a zero at ``s = +sqrt(g/l)``). While this tick's force error exceeds the
+threshold, the moves of the first ``mpc_false_cue_s`` may oppose it by at most
+``mpc_false_cue_mps2`` of tangential cue (simple bounds on those moves; dropped for the tick if
+they cannot be met together with the platform bounds).
 
 Constraints (hard): ``|a| <= A``; at the end of every move block ``|v| <= V`` and
 ``|x| <= x_max = mpc_bound_margin * software_bound_fraction * B`` (inside the AWF's software bound,
@@ -39,14 +50,16 @@ tick (the first move is exactly the tick's command) to the horizon's end. Conden
 parameter set (cached) and every tick only the linear term and the constraint bounds change, as
 affine functions of ``(x0, v0, offsets, references, previous acceleration)``.
 
-Solver: DAQP (a dual active-set method for small dense QPs), warm-started from the previous tick's
-active set, which the state carries explicitly (so a run depends on its inputs only: chunked and
-unchunked runs agree bit for bit, and interleaved pipelines do not disturb each other). Measured
-against OSQP and Clarabel on this problem in ``benchmarks/bench_mpc.py``; see ``docs/mpc.md``.
+Solver: DAQP (a dual active-set method for small dense QPs, ``daqp.solve``, stateless),
+warm-started from the previous tick's active set, which the state carries explicitly (so a run
+depends on its inputs only: chunked and unchunked runs agree bit for bit, and interleaved or
+concurrent pipelines do not disturb each other). Measured against OSQP and Clarabel on this
+problem in ``benchmarks/bench_mpc.py``; see ``docs/mpc.md``.
 
 If a solve fails (infeasible start, e.g. the cab was left outside ``x_max`` by another algorithm,
 or the iteration budget ``mpc_max_iterations`` runs out), the tick follows the tail of the last good
-plan, or brakes to a stop when there is none, and counts the fallback in :class:`MpcState`. The
+plan, or else the limiter's safe command toward rest inside ``x_max``, and counts the fallback in
+:class:`MpcState`. The
 pipeline's AWF and platform limiter apply after this in any case, so the cab never leaves its
 bounds whatever the solver does.
 """
