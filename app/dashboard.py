@@ -26,6 +26,8 @@ from typing import Callable
 
 import numpy as np
 
+from cueing.params import ALGORITHMS
+
 from .dashboard_plots import DEG, PlotHistory, PlotPanel
 from .dashboard_scene import SceneView
 from .live import (
@@ -263,7 +265,7 @@ class Dashboard:
                 rt.post(StopRecording())
 
         with gui.add_folder("Cueing", expand_by_default=False):
-            algo = self.controls["algorithm"] = gui.add_dropdown("algorithm", ("roma", "classical"), initial_value=rt.params.algorithm)
+            algo = self.controls["algorithm"] = gui.add_dropdown("algorithm", ALGORITHMS, initial_value=rt.params.algorithm)
 
             @algo.on_update
             def _(_ev) -> None:

@@ -413,6 +413,19 @@ class RuntimeStatus:
     last_error: str
 
 
+def _prepare_for(params: CueingParams, changes: dict | None = None) -> None:
+    """Build what new parameters need before the loop uses them (the MPC's QP matrices take ~10 ms,
+    a missed tick or two if built on the 10 ms path). Invalid changes are left to the loop to refuse."""
+    try:
+        candidate = params.replace(**changes) if changes else params
+    except ValueError:
+        return
+    if candidate.algorithm == "mpc":
+        from cueing.mpc import prepare
+
+        prepare(candidate)
+
+
 class LiveRuntime:
     """Owns the source, the pipeline and the sinks; :meth:`step` runs one tick (loop thread only)."""
 
@@ -452,6 +465,8 @@ class LiveRuntime:
         """Enqueue a command; a :class:`SwitchSource` is built on a helper thread first."""
         if isinstance(command, Reset):  # a fresh source from the current factory, built off the loop too
             command = SwitchSource(self._factory, self.source_label)
+        if isinstance(command, UpdateParams):
+            _prepare_for(self.params, command.changes)  # the MPC's QP design, here on the caller's thread
         if isinstance(command, SwitchSource):
             threading.Thread(target=self._build_source, args=(command,), name="polarstar-source-build", daemon=True).start()
         else:
@@ -723,6 +738,7 @@ def run_live(
     sink = MotorUdpSink(*reversed(parse_destination(motor_udp))) if motor_udp is not None else None
     old_nice = _raise_nice(-10) if rt_priority is not None else None
     try:
+        _prepare_for(params)  # before the clock starts
         runtime = LiveRuntime(source_factory, params, source_label=source_label, motor_sink=sink, record_csv=record_csv)
     except BaseException:
         if sink is not None:
