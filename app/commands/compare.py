@@ -21,6 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", metavar="DIR", default="compare-out", help="folder for report.md, metrics.json and the PNGs")
     parser.add_argument("--algorithms", default=",".join(a for a in ALGORITHMS), help=f"comma-separated, first is the baseline (default: {','.join(ALGORITHMS)})")
     parser.add_argument("--no-omct", action="store_true", help="skip the objective motion cueing test (faster)")
+    parser.add_argument("--no-limit", action="store_true", help="skip the full-preview optimum (the physical limit of the rig)")
     parser.add_argument("--config", metavar="FILE", default=None, help="TOML file of cueing parameters (shared by all algorithms)")
 
 
@@ -65,6 +66,20 @@ def run(args: argparse.Namespace) -> int:
         figures.append(plot_error_traces(traces, outdir / "perceived_error.png", title="Cue error at the head, raw and perceived (vestibular models)"))
     except ImportError:  # pragma: no cover - the perception module ships with polarstar
         pass
+    if not args.no_limit:
+        from cueing.optimum import compare_to_limit, limit_table_markdown
+
+        limit_rows = compare_to_limit({Path(source).stem if args.input else args.builtin: samples}, params_by_name)
+        lines += [
+            "## Distance to the physical limit",
+            "",
+            "Threshold-normalised RMS error at the head (f in units of 0.17 m/s^2, rates in 3 deg/s) of each",
+            "algorithm and of the non-causal full-preview optimum of the same rig model (cueing/optimum.py);",
+            "'x limit' is the ratio to the optimum's geometric mean.",
+            "",
+            limit_table_markdown(limit_rows),
+            "",
+        ]
     if not args.no_omct:
         from cueing.omct import omct_table, plot_omct
 
