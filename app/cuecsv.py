@@ -137,10 +137,23 @@ def _numeric(f: CueFrame) -> tuple:
     )
 
 
+def row_values(f: CueFrame) -> tuple:
+    """The values of one output row (numbers, then the limit names, flags and counters)."""
+    return (*_numeric(f), *f.limit_active, int(f.stale), f.rejected_samples, f.motor_attitude_error_rad)
+
+
+def format_values(v: tuple) -> str:
+    """One CSV line of :func:`row_values` (floats by ``repr``: they read back exactly)."""
+    n = _N_NUMERIC
+    return f"{','.join(map(repr, v[:n]))},{v[n]},{v[n + 1]},{v[n + 2]},{v[n + 3]},{v[n + 4]},{v[n + 5]!r}\n"
+
+
 def format_row(f: CueFrame) -> str:
-    """One CSV line (floats by ``repr``: they read back exactly)."""
-    a, b, c = f.limit_active
-    return f"{','.join(map(repr, _numeric(f)))},{a},{b},{c},{int(f.stale)},{f.rejected_samples},{f.motor_attitude_error_rad!r}\n"
+    """One CSV line of a frame."""
+    return format_values(row_values(f))
+
+
+_N_NUMERIC = OUTPUT_COLUMNS.index("limit_yaw")  # the numbers before the limit names
 
 
 class FrameCsvWriter:
@@ -202,3 +215,90 @@ def read_output_csv(path: str | Path) -> dict[str, "list"]:
         else:
             out[h] = np.array([float(x) for x in v])
     return out
+
+
+class ParallelFrameCsvWriter:
+    """A :class:`FrameCsvWriter` whose text formatting (``repr`` of ~30 floats a row, half the cost
+    of an offline run) happens in a second process, on the second core. Rows go over a pipe in
+    batches, as plain tuples; the file is byte for byte what :class:`FrameCsvWriter` writes.
+    Falls back to writing in-process where ``fork`` is not available."""
+
+    BATCH = 2048
+
+    def __init__(self, path: str | Path):
+        import multiprocessing as mp
+
+        self.path = Path(path)
+        self.rows = 0
+        self._batch: list[tuple] = []
+        try:
+            ctx = mp.get_context("fork")
+        except ValueError:
+            ctx = None
+        if ctx is None:
+            self._inline: FrameCsvWriter | None = FrameCsvWriter(path)
+            return
+        self._inline = None
+        try:
+            self.path.open("w").close()  # fail here, in the caller, on an unwritable path
+        except OSError as exc:
+            raise CueCsvError(f"{self.path}: cannot write ({exc.strerror})") from None
+        self._conn, child = ctx.Pipe(duplex=True)
+        self._proc = ctx.Process(target=_writer_main, args=(str(self.path), child), daemon=True)
+        self._proc.start()
+        child.close()
+
+    def write(self, f: CueFrame) -> None:
+        if self._inline is not None:
+            self._inline.write(f)
+            self.rows += 1
+            return
+        self._batch.append(row_values(f))
+        self.rows += 1
+        if len(self._batch) >= self.BATCH:
+            self._conn.send(self._batch)
+            self._batch = []
+
+    def close(self) -> None:
+        if self._inline is not None:
+            self._inline.close()
+            return
+        if self._conn.closed:
+            return
+        if self._batch:
+            self._conn.send(self._batch)
+            self._batch = []
+        self._conn.send(None)
+        error = self._conn.recv()  # the writer says when the file is complete
+        self._conn.close()
+        self._proc.join(timeout=30)
+        if error:
+            raise CueCsvError(f"{self.path}: cannot write ({error})")
+
+    def __enter__(self) -> "ParallelFrameCsvWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _writer_main(path: str, conn) -> None:
+    error = ""
+    try:
+        with open(path, "w", newline="", encoding="utf-8") as fh:
+            fh.write(",".join(OUTPUT_COLUMNS) + "\n")
+            while True:
+                batch = conn.recv()
+                if batch is None:
+                    break
+                fh.write("".join(map(format_values, batch)))
+    except OSError as exc:
+        error = exc.strerror or str(exc)
+        while True:  # drain, so the sender never blocks on a full pipe
+            try:
+                if conn.recv() is None:
+                    break
+            except EOFError:
+                break
+    conn.send(error)
+    conn.close()

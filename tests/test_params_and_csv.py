@@ -78,6 +78,34 @@ def test_cue_output_floats_read_back_exactly(tmp_path):
     assert list(cols["cab_fx"]) == [f.cab_specific_force_mps2[0] for f in frames]
 
 
+def test_every_output_column_reads_back_exactly_in_parallel_and_in_process_writers(tmp_path):
+    from app.cuecsv import FrameCsvWriter, ParallelFrameCsvWriter, row_values
+    from cueing.pipeline import simulate
+    from cueing.types import MotionSample
+
+    samples = [MotionSample(k / 30, (math.sin(k / 7), 0.3, -9.8), (0.1 * math.sin(k / 9), 0.02, 0.3 * (k > 40))) for k in range(5000)]
+    _, frames = simulate(DEFAULT_PARAMS, samples)
+    with FrameCsvWriter(tmp_path / "a.csv") as w:
+        w.write_many(frames)
+    with ParallelFrameCsvWriter(tmp_path / "b.csv") as w:
+        for f in frames:
+            w.write(f)
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    cols = read_output_csv(tmp_path / "b.csv")
+    assert list(cols) == list(OUTPUT_COLUMNS)
+    for k in (0, 1234, len(frames) - 1):
+        want = row_values(frames[k])
+        got = tuple(cols[c][k] for c in OUTPUT_COLUMNS)
+        for c, a, b in zip(OUTPUT_COLUMNS, want, got):
+            assert (a == b) if isinstance(a, str) else (float(a) == float(b)), c
+
+
+def test_a_bad_output_path_is_one_line(tmp_path):
+    src = write(tmp_path / "in.csv", "t,p,q,r,fx,fy,fz\n0,0,0,0,0,0,-9.8\n1,0,0,0,0,0,-9.8\n")
+    r = subprocess.run([sys.executable, "-m", "app", "cue", str(src), "-o", str(tmp_path / "no" / "such" / "dir.csv")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "cannot write" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_bad_rows_are_rejected_counted_and_the_run_goes_on(tmp_path):
     rows = ["t,p,q,r,fx,fy,fz", "0,0,0,0,0,0,-9.8", "0.1,nan,0,0,0,0,-9.8", "0.2,0,0,0,1e9,0,-9.8", "0.25,0,0,0,0,0,-9.8", "0.15,0,0,0,0,0,-9.8", "0.3,0,0,0,x,0,-9.8", "0.4,0,0,0,inf,0,-9.8", "0.5,0,0,0,0,0,-9.8"]
     src = write(tmp_path / "in.csv", "\n".join(rows) + "\n")

@@ -7,7 +7,7 @@ import sys
 import time
 
 from app.commands.common import add_cueing_arguments, params_from_args
-from app.cuecsv import CueCsvError, FrameCsvWriter, read_cue_csv
+from app.cuecsv import CueCsvError, ParallelFrameCsvWriter, read_cue_csv
 
 HELP = "run the cueing offline on a cue CSV (t p q r fx fy fz) and write the per-tick cue CSV"
 
@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     n_ticks = 0
     peak = [0.0, 0.0, 0.0]
     try:
-        writer = FrameCsvWriter(args.output)
+        writer = ParallelFrameCsvWriter(args.output)
     except CueCsvError as exc:
         raise UsageError(str(exc)) from None
     with writer:
@@ -42,7 +42,12 @@ def run(args: argparse.Namespace) -> int:
             writer.write(frame)
             n_ticks += 1
             y, p, r = frame.cab_rad
-            peak = [max(peak[0], abs(y)), max(peak[1], abs(p)), max(peak[2], abs(r))]
+            if y > peak[0] or -y > peak[0]:
+                peak[0] = abs(y)
+            if p > peak[1] or -p > peak[1]:
+                peak[1] = abs(p)
+            if r > peak[2] or -r > peak[2]:
+                peak[2] = abs(r)
     elapsed = time.perf_counter() - started
     span = t_end - t0
     print(f"{args.input}: {data.summary()}; {state.resampler.rejected} rejected by the resampler", file=sys.stderr)
