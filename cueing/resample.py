@@ -36,9 +36,8 @@ Row = tuple[float, float, float, float, float, float, float]  # t, fx, fy, fz, p
 @dataclass(frozen=True, slots=True)
 class ResamplerState:
     rows: tuple[Row, ...] = ()  # newest last, at most 4
-    offset_s: float | None = None  # t_tick - t_source estimate
+    offset_s: float | None = None  # t_tick - t_source estimate, as of the last arrival
     period_s: float = DEFAULT_PERIOD_S
-    last_tick_s: float | None = None
     last_arrival_tick_s: float | None = None
     rejected: int = 0
     resyncs: int = 0
@@ -64,10 +63,12 @@ def push(state: ResamplerState, t_tick_s: float, row: Row) -> ResamplerState:
             gap = row[0] - last_t
             period = gap if len(rows) == 1 and state.period_s == DEFAULT_PERIOD_S else period + 0.1 * (gap - period)
     observed = t_tick_s - row[0]
+    if offset is not None and state.last_arrival_tick_s is not None:
+        offset += DRIFT_PER_S * (t_tick_s - state.last_arrival_tick_s)  # the creep since the last arrival
     if offset is None or observed < offset:
         offset = observed
     rows = (rows + (row,))[-4:]
-    return ResamplerState(rows, offset, period, state.last_tick_s, t_tick_s, state.rejected, resyncs)
+    return ResamplerState(rows, offset, period, t_tick_s, state.rejected, resyncs)
 
 
 def _replace(state: ResamplerState, **kw) -> ResamplerState:
@@ -77,14 +78,13 @@ def _replace(state: ResamplerState, **kw) -> ResamplerState:
 
 
 def read(state: ResamplerState, t_tick_s: float, mode: str) -> tuple[ResamplerState, Row | None]:
-    """The reference at tick ``t_tick_s`` (``None`` before the first sample)."""
+    """The reference at tick ``t_tick_s`` (``None`` before the first sample); the state comes back
+    unchanged (reading is pure; it is returned for the ``state -> state`` shape of every stage)."""
     rows = state.rows
     if not rows:
         return state, None
-    offset = state.offset_s
-    if state.last_tick_s is not None and t_tick_s > state.last_tick_s:
-        offset += DRIFT_PER_S * (t_tick_s - state.last_tick_s)
-    state = ResamplerState(rows, offset, state.period_s, t_tick_s, state.last_arrival_tick_s, state.rejected, state.resyncs)
+    # the offset estimate creeps up since the last arrival (clock drift); reading changes no state
+    offset = state.offset_s + DRIFT_PER_S * max(0.0, t_tick_s - state.last_arrival_tick_s)
     newest = rows[-1]
     if mode == "hold" or len(rows) == 1:
         return state, newest
