@@ -183,6 +183,8 @@ class Dashboard:
         print(f"polarstar: dashboard at {self.url}", file=out, flush=True)
         self.choices = choices if choices is not None else default_source_choices()
         self.history = PlotHistory(window_s, plot_rate_hz)
+        self._vestibular = None  # designed on first use, for the run's dt
+        self._perceived = None
         self.trail: deque = deque(maxlen=int(window_s * 3 * 5))  # 30 s of path at 5 Hz
         self._trail_last_t: float | None = None
         self._seq = 0
@@ -303,6 +305,21 @@ class Dashboard:
                 self.refreshes_skipped += skipped
             self._stop.wait(max(0.0, (next_ns - time.monotonic_ns()) / 1e9))
 
+    def _perceived_error(self, frame) -> dict:
+        """Perceived cab-minus-aircraft error of this frame: both through the vestibular models,
+        stepped on every frame (the models' dynamics need the 10 ms grid, not the plot rate)."""
+        from cueing.metrics import perceived_error_initial_state, perceived_error_step
+        from cueing.perception import design_vestibular
+
+        dt = self.runtime.params.dt_s
+        if self._vestibular is None or self._vestibular.dt_s != dt:
+            self._vestibular = design_vestibular(dt)
+            self._perceived = None
+        if self._perceived is None:
+            self._perceived = perceived_error_initial_state(self._vestibular, frame)
+        self._perceived, err = perceived_error_step(self._vestibular, self._perceived, frame)
+        return err
+
     def refresh(self, full_status: bool = True) -> None:
         """Take the new frames, move the scene, redraw the plots (and the status text)."""
         rt = self.runtime
@@ -313,11 +330,12 @@ class Dashboard:
             if info.generation != self._generation:
                 self._generation = info.generation
                 self.history.clear()
+                self._perceived = None
                 self.trail.clear()
                 self._trail_last_t = None
             if info.paused:
                 continue
-            self.history.append(frame)
+            self.history.append(frame, self._perceived_error(frame))
             ac = frame.aircraft
             if ac is not None and ac.position_ned_m is not None and (self._trail_last_t is None or frame.t_s >= self._trail_last_t + 0.2 or frame.t_s < self._trail_last_t):
                 self.trail.append(ac.position_ned_m)

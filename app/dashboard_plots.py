@@ -28,6 +28,7 @@ COLUMNS = (
     "m1", "m2", "m3", "s1", "s2", "s3",
     "case_yaw", "case_pitch", "case_roll",
     "north", "east", "down",
+    "perr_fx", "perr_fy", "perr_p", "perr_q", "perr_r",
 )  # fmt: skip
 _IDX = {c: i for i, c in enumerate(COLUMNS)}
 
@@ -35,14 +36,19 @@ _IDX = {c: i for i, c in enumerate(COLUMNS)}
 CUES = (("fx", "f_x (m/s^2)", 1.0), ("fy", "f_y (m/s^2)", 1.0), ("p", "p (deg/s)", DEG), ("q", "q (deg/s)", DEG), ("r", "r (deg/s)", DEG))
 
 
-def frame_row(frame: CueFrame) -> list[float]:
+_NO_PERCEIVED = {cue: math.nan for cue in ("fx", "fy", "p", "q", "r")}
+
+
+def frame_row(frame: CueFrame, perceived_error: dict | None = None) -> list[float]:
     f = frame
     pos = f.aircraft.position_ned_m if f.aircraft is not None and f.aircraft.position_ned_m is not None else (math.nan,) * 3
+    pe = perceived_error or _NO_PERCEIVED
     return [
         f.t_s,
         f.ref_specific_force_mps2[0], f.ref_specific_force_mps2[1], *f.ref_omega_radps,
         f.cab_specific_force_mps2[0], f.cab_specific_force_mps2[1], *f.cab_omega_radps,
         *f.cab_rad, *f.motors_rad, *f.motor_speed_radps, *f.kkt_case, *pos,
+        pe["fx"], pe["fy"], pe["p"], pe["q"], pe["r"],
     ]  # fmt: skip
 
 
@@ -62,16 +68,17 @@ class PlotHistory:
         self._n = 0
         self._last_t = None
 
-    def append(self, frame: CueFrame) -> bool:
+    def append(self, frame: CueFrame, perceived_error: dict | None = None) -> bool:
         """Add a frame if at least one plot period after the last one kept; a frame earlier than the
-        last one (a reset) restarts the history. True when kept."""
+        last one (a reset) restarts the history. True when kept. ``perceived_error``: the
+        perceived cab-minus-aircraft error of this frame (``cueing.metrics.perceived_error_step``)."""
         t = frame.t_s
         if self._last_t is not None:
             if t < self._last_t:
                 self.clear()
             elif t < self._last_t + self.dt_s - 1e-9:
                 return False
-        self._data[self._n % self.capacity] = frame_row(frame)
+        self._data[self._n % self.capacity] = frame_row(frame, perceived_error)
         self._n += 1
         self._last_t = t
         return True
@@ -87,11 +94,19 @@ class PlotHistory:
         i = self._n % self.capacity
         return np.concatenate([self._data[i:, j], self._data[:i, j]])
 
-    def error_rms(self) -> dict[str, float]:
-        """RMS over the window of ``cab - reference`` per cue (SI: m/s^2, rad/s)."""
+    def error(self, cue: str, perceived: bool = False) -> np.ndarray:
+        """``cab - reference`` for one cue over the window, raw or as the pilot perceives it
+        (vestibular models; NaN where not computed)."""
+        if perceived:
+            return self.column(f"perr_{cue}")
+        return self.column(f"cab_{cue}") - self.column(f"ref_{cue}")
+
+    def error_rms(self, perceived: bool = False) -> dict[str, float]:
+        """RMS over the window of the error per cue (SI: m/s^2, rad/s)."""
         out = {}
         for cue, _, _ in CUES:
-            e = self.column(f"cab_{cue}") - self.column(f"ref_{cue}")
+            e = self.error(cue, perceived)
+            e = e[np.isfinite(e)]
             out[cue] = float(np.sqrt(np.mean(e * e))) if e.size else 0.0
         return out
 
@@ -124,6 +139,7 @@ class PlotPanel:
                     title=f"{title} at the head", scales=scales, height=height_px,
                 )
         with tabs.add_tab("Error"):
+            self.error_kind = gui.add_dropdown("error shown", ("raw", "perceived"), initial_value="raw", hint="perceived: through the vestibular models (canals, otoliths; docs/perception.md)")
             self.plots["error_f"] = gui.add_uplot(
                 (empty, empty, empty), (x, _series("e f_x", _BLUE), _series("e f_y", _ORANGE)),
                 title="error cab - reference, f (m/s^2)", scales=scales, height=height_px,
@@ -165,14 +181,15 @@ class PlotPanel:
         col = lambda name, k=1.0: (h.column(name) * k).astype(f32)  # noqa: E731
         for cue, _, k in CUES:
             self.plots[cue].data = (t, col(f"ref_{cue}", k), col(f"cab_{cue}", k))
-        err = {cue: (h.column(f"cab_{cue}") - h.column(f"ref_{cue}")) * k for cue, _, k in CUES}
+        perceived = self.error_kind.value == "perceived"
+        err = {cue: h.error(cue, perceived) * k for cue, _, k in CUES}
         self.plots["error_f"].data = (t, err["fx"].astype(f32), err["fy"].astype(f32))
         self.plots["error_w"].data = (t, err["p"].astype(f32), err["q"].astype(f32), err["r"].astype(f32))
-        rms = h.error_rms()
+        rms = h.error_rms(perceived)
         self.rms.content = (
-            "RMS over the window (eq. 2): "
-            f"f_x {rms['fx']:.3f}, f_y {rms['fy']:.3f} m/s²; "
-            f"p {rms['p'] * DEG:.2f}, q {rms['q'] * DEG:.2f}, r {rms['r'] * DEG:.2f} deg/s"
+            ("Perceived error, RMS over the window: " if perceived else "RMS over the window (eq. 2): ")
+            + f"f_x {rms['fx']:.3f}, f_y {rms['fy']:.3f} m/s²; "
+            + f"p {rms['p'] * DEG:.2f}, q {rms['q'] * DEG:.2f}, r {rms['r'] * DEG:.2f} deg/s"
         )
         ones = np.ones_like(t, dtype=f32)
         for axis, b in zip(("yaw", "pitch", "roll"), bounds_rad):

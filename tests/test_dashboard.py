@@ -237,3 +237,32 @@ def test_the_default_source_choices_can_cross_to_the_loops_process():
     assert "steady-turn" in ch.manoeuvres
     for factory in (ch.manoeuvre("steady-turn"), ch.mavlink("udpin:127.0.0.1:0"), ch.log("/tmp/x.tlog", 2.0)):
         assert pickle.loads(pickle.dumps(factory)).args == factory.args
+
+
+def test_the_error_tab_shows_the_perceived_error_the_offline_report_computes():
+    from cueing.metrics import columns_from_frames, perceived_error_traces
+
+    hz = 30.0
+    samples = [MotionSample(k / hz, (2.0 if k > 30 else 0.0, 0.0, -9.80665), (0.0, 0.2 if 30 < k < 45 else 0.0, 0.0)) for k in range(int(6 * hz))]
+    rt = LiveRuntime(lambda: IteratorSource(samples, name="synthetic"), DEFAULT_PARAMS)
+    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False)
+    try:
+        frames = []
+        for n in range(500):
+            frames.append(rt.step(n))
+            dash.refresh()  # every frame, as the refresh thread would at 100 Hz
+        frames = [f for f in frames if f is not None]
+        dash.plots.error_kind.value = "perceived"
+        dash.plots.update(dash.history, rt.params.angle_bounds_rad)
+        want = perceived_error_traces(columns_from_frames(frames), dt_s=rt.params.dt_s)
+        t = dash.history.column("t")
+        got = dash.history.error("q", perceived=True)
+        idx = np.searchsorted(want["t"], t)
+        np.testing.assert_allclose(got, want["perceived_err_q"][idx], atol=1e-9)
+        assert np.any(np.abs(got) > 1e-3)  # there is something to see
+        assert "Perceived error" in dash.plots.rms.content
+        raw = dash.history.error("q")
+        assert not np.allclose(raw, got)  # the two views differ
+    finally:
+        dash.close()
+        rt.close()
