@@ -59,6 +59,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "motor2_speed_limit_radps": (0.0, 1000.0),
     # receding-horizon cueing (cueing/mpc.py, docs/mpc.md)
     "mpc_horizon_s": (0.05, 3.0),
+    "mpc_preview_s": (0.0, 3.0),
     "mpc_moves": (1, 100),
     "mpc_weight_force": (0.0, 1e3),
     "mpc_weight_rate": (0.0, 1e3),
@@ -133,6 +134,9 @@ class CueingParams:
     # --- mpc (docs/mpc.md): horizon, move blocks, cost weights (per tick, in perception-threshold
     # units: 0.17 m/s^2, 3 deg/s), reference prediction, bound margin, solver iteration budget ---
     mpc_horizon_s: float = 1.0
+    # offline runs only (cue, compare, replay --no-view): hand the MPC the next mpc_preview_s of the
+    # real reference instead of its stated prediction (0 = causal, as in every live run)
+    mpc_preview_s: float = 0.0
     mpc_moves: float = 20
     mpc_weight_force: float = 1.0
     mpc_weight_rate: float = 1.0

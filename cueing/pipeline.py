@@ -105,8 +105,18 @@ def _fade(x: float, rate: float, dt: float) -> float:
     return x - step if x > step else (x + step if x < -step else 0.0)
 
 
-def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequence[MotionSample], coefficients: Coefficients | None = None) -> tuple[PipelineState, CueFrame]:
-    """One tick at loop time ``t_s`` with the samples that arrived since the last tick."""
+def step(
+    params: CueingParams,
+    state: PipelineState,
+    t_s: float,
+    samples: Sequence[MotionSample],
+    coefficients: Coefficients | None = None,
+    preview: Sequence[MotionSample] = (),
+) -> tuple[PipelineState, CueFrame]:
+    """One tick at loop time ``t_s`` with the samples that arrived since the last tick.
+
+    ``preview``: samples that have *not* arrived yet (an offline run knows them), used only by
+    ``algorithm = "mpc"`` with ``mpc_preview_s > 0`` as the future of its reference."""
     c = coefficients or design(params)
     dt = params.dt_s
     l = params.head_offset_m
@@ -259,7 +269,16 @@ def step(params: CueingParams, state: PipelineState, t_s: float, samples: Sequen
             # only when selected). Its state is opaque and immutable, like every other here.
             from .mpc import mpc_step
 
-            mpc, (tgt_pitch, tgt_roll), (case_p, case_r) = mpc_step(params, mpc, ref, state.angles, state.rates, (b_pitch, b_roll), (hp_fx, hp_fy), (lp_fx, lp_fy))
+            known = None
+            if preview and params.mpc_preview_s > 0.0:
+                from .mpc import preview_from_rows
+
+                # future samples on the loop clock, as the resampler will present them
+                shift = rstate.offset_s + (rstate.period_s if params.resampler == "linear" else 0.0)
+                known = preview_from_rows(params, ref, [(s.t_s + shift, *s.specific_force_body_mps2, *s.omega_body_radps) for s in preview])
+            mpc, (tgt_pitch, tgt_roll), (case_p, case_r) = mpc_step(
+                params, mpc, ref, state.angles, state.rates, (b_pitch, b_roll), (hp_fx, hp_fy), (lp_fx, lp_fy), preview=known
+            )
         else:
             tgt_pitch, case_p, _ = solve_axis_scalar(b_pitch, c_pitch, w_pitch, pitch_k, params.pitch_bound_rad, params.pitch_rate_bound_radps, dt)
             tgt_roll, case_r, _ = solve_axis_scalar(b_roll, c_roll, w_roll, roll_k, params.roll_bound_rad, params.roll_rate_bound_radps, dt)
@@ -391,11 +410,19 @@ def iter_ticks(
     t0 = samples[0].t_s if t_start_s is None else t_start_s
     t_end = t_end_s if t_end_s is not None else (samples[-1].t_s if samples else t0)
     i, n = 0, len(samples)
+    look = params.mpc_preview_s + 2.0 / 30.0 if params.algorithm == "mpc" and params.mpc_preview_s > 0.0 else 0.0
+    k_end = 0
     for t in tick_times(t0, t_end, params.dt_s):
         j = i
         while j < n and samples[j].t_s <= t + 1e-9:
             j += 1
-        st, frame = step(params, st, t, samples[i:j], coeffs)
+        preview: Sequence[MotionSample] = ()
+        if look:
+            k_end = max(k_end, j)
+            while k_end < n and samples[k_end].t_s <= t + look:
+                k_end += 1
+            preview = samples[j:k_end]
+        st, frame = step(params, st, t, samples[i:j], coeffs, preview)
         i = j
         yield st, frame
 
