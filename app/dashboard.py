@@ -28,7 +28,7 @@ import numpy as np
 
 from cueing.params import ALGORITHMS
 
-from .dashboard_plots import DEG, PlotHistory, PlotPanel
+from .dashboard_plots import PlotHistory, PlotPanel
 from .dashboard_scene import SceneView
 from .live import (
     IteratorSource,

@@ -9,7 +9,6 @@ Targets (issues 3 and 7): whole chain <= 50 us per tick (median), cue >= 300x re
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import resource
 import sys
@@ -67,7 +66,6 @@ def chain_cost(params, samples):
 
 
 def stage_costs():
-    p = DEFAULT_PARAMS
     rstate = rs.ResamplerState()
     for k in range(4):
         rstate = rs.push(rstate, k / 30, (k / 30, 0.1, 0.2, -G, 0.01, 0.02, 0.03))

@@ -23,7 +23,7 @@ a jolt (the tilt and the limiter bring the cab back smoothly).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Iterable, Iterator, Sequence
 
 from kinematics.head import G_MPS2, head_cues

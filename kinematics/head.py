@@ -59,10 +59,10 @@ def head_cues(
     p = droll - dyaw * sp
     q = dpitch * cr + dyaw * sr * cp
     r = -dpitch * sr + dyaw * cr * cp
-    # time derivatives of the body rates
+    # time derivatives of the body rates (r' is not needed: the head lies on the z axis, so
+    # alpha x r_head has no alpha_z term)
     dp = ddroll - ddyaw * sp - dyaw * dpitch * cp
     dq = ddpitch * cr - dpitch * droll * sr + ddyaw * sr * cp + dyaw * droll * cr * cp - dyaw * dpitch * sr * sp
-    dr = -ddpitch * sr - dpitch * droll * cr + ddyaw * cr * cp - dyaw * droll * sr * cp - dyaw * dpitch * cr * sp
     l = head_offset_m
     # r_head = (0, 0, -l): alpha x r = (-l dq, l dp, 0); omega x (omega x r) = omega (omega.r) - r |omega|^2
     w_dot_r = -l * r

@@ -14,6 +14,7 @@ from cueing.params import CueingParams
 from cueing.pipeline import Pipeline, simulate, tick_times
 from cueing.types import MotionSample
 from bounds import assert_within_bounds
+from signals import render, signal_strategy
 from kinematics import G_MPS2
 
 D = math.radians
@@ -158,21 +159,8 @@ def test_the_literal_paper_onset_is_an_undamped_spring_that_does_worse_than_clas
 # ------------------------------------------------------------------------------- limits ----
 
 
-signals = st.one_of(
-    st.builds(lambda a, t0: ("step", a, t0), st.floats(-80, 80), st.floats(0, 3)),
-    st.builds(lambda a, w: ("sine", a, w), st.floats(-50, 50), st.floats(0.05, 40)),
-    st.builds(lambda a, seed: ("noise", a, seed), st.floats(0, 100), st.integers(0, 2**16)),
-)
-
-
-def make(sig, n, hz):
-    t = np.arange(n) / hz
-    kind, a, x = sig
-    if kind == "step":
-        return np.where(t >= x, a, 0.0)
-    if kind == "sine":
-        return a * np.sin(x * t)
-    return a * np.random.default_rng(x).normal(size=n)
+signals = signal_strategy()
+make = render
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -207,7 +195,7 @@ def test_the_limiter_brakes_in_time_instead_of_hitting_the_bound():
 
 
 def test_a_lowered_bound_under_the_cab_brings_it_back_without_exceeding_the_rate_and_acceleration_bounds():
-    B, V, A, T = D(30), D(60), D(300), 0.01
+    V, A, T = D(60), D(300), 0.01
     x, v = D(29), 0.0
     lowered = D(10)
     for _ in range(300):

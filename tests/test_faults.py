@@ -39,7 +39,6 @@ def test_a_jsbsim_model_diverging_to_nan_brings_the_cab_home_and_says_why():
     rate = np.array([f.cab_rate_radps for f in frames])
     assert np.max(np.abs(ang[t < 3.5])) > math.radians(2)  # it was cueing
     assert all(f.stale for f in frames if f.t_s > 4.0)
-    fading = t > 4.0
     settled = t > 5.0  # after braking the cab's own motion (at the tilt channel's acceleration limit)
     assert np.max(np.abs(rate[settled, 1:])) <= params.tilt_rate_limit_radps + 1e-9
     assert np.max(np.abs(rate[settled, 0])) <= params.yaw_indifference_radps + 1e-9

@@ -8,7 +8,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 from cueing import metrics, mpc
 from cueing.optimum import SCORED_AXES, _errors_of_frames, compare_to_limit, geomean, manoeuvre_suite, mpc_preview_run, optimum
@@ -16,6 +15,7 @@ from cueing.params import CueingParams, ParamsError
 from cueing.pipeline import initial_state, simulate
 from cueing.types import MotionSample
 from kinematics import G_MPS2
+from signals import render, signal_strategy
 
 D = math.radians
 P_MPC = CueingParams(algorithm="mpc")
@@ -122,21 +122,8 @@ def test_a_force_beyond_the_workspace_reports_the_angle_bound_case():
     assert max(abs(f.cab_rad[1]) for f in frames) <= x_max + 1e-6  # never into the AWF band
 
 
-signals = st.one_of(
-    st.builds(lambda a, t0: ("step", a, t0), st.floats(-60, 60), st.floats(0, 2)),
-    st.builds(lambda a, w: ("sine", a, w), st.floats(-30, 30), st.floats(0.05, 40)),
-    st.builds(lambda a, seed: ("noise", a, seed), st.floats(0, 60), st.integers(0, 2**16)),
-)
-
-
-def make(sig, n, hz):
-    t = np.arange(n) / hz
-    kind, a, x = sig
-    if kind == "step":
-        return np.where(t >= x, a, 0.0)
-    if kind == "sine":
-        return a * np.sin(x * t)
-    return a * np.random.default_rng(x).normal(size=n)
+signals = signal_strategy(step_amp=60.0, step_t_max=2.0, sine_amp=30.0, noise_amp=60.0)
+make = render
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
