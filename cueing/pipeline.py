@@ -159,7 +159,7 @@ def step(
             rot_p = rot_r = 0.0
         tilt_p, vtilt_p, _, _ = track_axis(0.0, tilt_p, vtilt_p, max(tilt_bound, abs(tilt_p)), tr, ta, dt)
         tilt_r, vtilt_r, _, _ = track_axis(0.0, tilt_r, vtilt_r, max(tilt_bound, abs(tilt_r)), tr, ta, dt)
-        tgt_yaw = _fade(yaw_k, params.yaw_indifference_radps, dt)
+        tgt_yaw, _, _, _ = track_axis(0.0, yaw_k, state.rates[0], max(params.yaw_bound_rad, abs(yaw_k)), params.yaw_indifference_radps, ta, dt)
         tgt_pitch = tilt_p
         tgt_roll = tilt_r
         e_p = de_p = e_r = de_r = env_x = env_y = sx = dsx = sy = dsy = 0.0
@@ -222,7 +222,9 @@ def step(
         # --- YWF (eq. 54) ---
         ind = params.yaw_indifference_radps
         if abs(hp_r) <= ind:
-            b_yaw = _fade(yaw_k, ind, dt)
+            # home at the indifference rate, entered and left at the washout acceleration (the
+            # paper's switch from following to washing out is otherwise a one-tick rate reversal)
+            b_yaw, _, _, _ = track_axis(0.0, yaw_k, state.rates[0], params.yaw_bound_rad, ind, params.tilt_accel_limit_radps2, dt)
         else:
             b_yaw = yaw_k + hp_r * dt
 
@@ -291,8 +293,10 @@ def step(
     if abs(yaw_k) > soft_y:
         tgt_yaw = yaw_k - _sign(yaw_k) * params.yaw_indifference_radps * dt  # (55)
         awf[0] = True
-    if yaw_k * tgt_yaw < 0.0 or abs(tgt_yaw) <= params.awf_epsilon_rad and abs(yaw_k) <= params.awf_epsilon_rad:
-        tgt_yaw = 0.0  # (56) no hunting about home
+        if yaw_k * tgt_yaw < 0.0 or abs(tgt_yaw) <= params.awf_epsilon_rad:
+            tgt_yaw = 0.0  # (56) no hunting about home
+    # (the YWF and the stale fade track home with braking, so they neither overshoot nor hunt;
+    # a cab following the aircraft's yaw through zero is not held there)
     if abs(pitch_k) > frac * params.pitch_bound_rad and abs(tgt_pitch) > abs(pitch_k):
         tgt_pitch, awf[1] = pitch_k, True  # (58): no further outward motion
     if abs(roll_k) > frac * params.roll_bound_rad and abs(tgt_roll) > abs(roll_k):

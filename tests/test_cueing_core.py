@@ -283,3 +283,16 @@ def test_a_sustained_pitch_rate_as_in_a_turn_leaves_no_sustained_tilt():
     _, frames0 = simulate(literal, samples_of(q=lambda t: 0.05 if t >= 1.0 else 0.0, seconds=30))
     assert arr(frames0, "cab_rad", 1)[-1] == pytest.approx(0.05 / literal.rot_highpass_pitch_roll_radps, rel=0.02)
     assert np.all(np.abs(arr(frames, "cab_rate_radps", 1)[t > 10]) < D(3))  # the washout itself is below threshold
+
+
+def test_a_cab_yawing_with_the_aircraft_passes_through_home_without_a_stop():
+    # a yaw-rate doublet swings the cab through zero yaw: the anti-hunting rule (56) is for the
+    # washout only and must not hold the cab at zero for a tick (a rate jolt)
+    _, frames = simulate(P_CLASSICAL, samples_of(r=lambda t: 0.4 * math.sin(2.0 * (t - 1)) if t > 1 else 0.0, seconds=8))
+    yaw = arr(frames, "cab_rad", 0)
+    rate = arr(frames, "cab_rate_radps", 0)
+    crossings = np.where(np.sign(yaw[1:]) * np.sign(yaw[:-1]) < 0)[0]
+    assert len(crossings) >= 3
+    for k in crossings:
+        assert abs(rate[k + 1]) > 0.05  # still moving right through zero, no stop
+        assert np.sign(rate[k + 1]) == np.sign(rate[k])
