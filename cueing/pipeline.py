@@ -99,12 +99,6 @@ def _sign(x: float) -> float:
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
-def _fade(x: float, rate: float, dt: float) -> float:
-    """One step of ``x`` toward 0 at ``rate`` (no overshoot: the AWF's anti-hunting, eq. 56)."""
-    step = rate * dt
-    return x - step if x > step else (x + step if x < -step else 0.0)
-
-
 def step(
     params: CueingParams,
     state: PipelineState,
