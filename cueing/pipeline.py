@@ -15,9 +15,10 @@ Per 10 ms tick (DESIGN.md pipeline):
 7. continuous inverse kinematics to motor angles, and the cues at the pilot's head (physics).
 
 A source that delivers nothing for ``stale_timeout_s`` makes the cab fade home at the
-indifference rates (tilt-rate limit for pitch/roll, yaw indifference rate for yaw); when samples
-return, the filters restart in steady state on the new input, so the cueing re-engages without
-a jolt (the tilt and the limiter bring the cab back smoothly).
+indifference rates (tilt-rate limit for pitch/roll, yaw indifference rate for yaw), braking onto
+home without overshoot; when samples return, the filters restart in steady state on the new
+input, so the cueing re-engages without a jolt (the tilt channel brings the cab back at its rate
+and acceleration limits).
 """
 
 from __future__ import annotations
@@ -139,9 +140,9 @@ def step(
     cases = (1, 1, 1)
 
     if stale:
-        # fade home at the indifference rates: the tilt through its own (rate- and
-        # acceleration-limited) channel, the rotational channel at the tilt-rate limit; forget
-        # the filters (they restart in steady state on the first sample back)
+        # fade home at the indifference rates: pitch and roll through the tilt channel (rate- and
+        # acceleration-limited, braking onto home), yaw likewise at the yaw indifference rate;
+        # forget the filters (they restart in steady state on the first sample back)
         if ref is None:
             ref = (t_s, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
         tr, ta = params.tilt_rate_limit_radps, params.tilt_accel_limit_radps2
