@@ -167,6 +167,9 @@ class MotorSolution:
     attitude_error_rad: float = 0.0
 
 
+_SURE_COST = (math.pi / 4) ** 2  # below this summed squared move, a branch is surely the nearest
+
+
 def _nearest(angle: float, ref: float) -> float:
     """``angle + 2 pi n`` nearest to ``ref``."""
     return angle + TWO_PI * round((ref - angle) / TWO_PI)
@@ -213,15 +216,23 @@ def continuous_inverse_step(
         beta = math.atan2(s, r33)
         alpha = math.atan2(r23, r13)
         gamma = math.atan2(r32, -r31)
+        branches = ((1, alpha, gamma), (-1, alpha + math.pi, gamma + math.pi))
+        if p3 - p2 < 0.0:  # the previous pose was on the mirrored branch: try it first
+            branches = branches[::-1]
         best = None
-        for sign, a0, g0 in ((1, alpha, gamma), (-1, alpha + math.pi, gamma + math.pi)):
+        for sign, a0, g0 in branches:
             b = sign * beta
             a = _nearest(a0, p2)
             g = _nearest(g0, p1 - a)
             cand = (a + g, a, a + b)
-            cost = (cand[0] - p1) ** 2 + (cand[1] - p2) ** 2 + (cand[2] - p3) ** 2
+            d1, d2, d3 = cand[0] - p1, cand[1] - p2, cand[2] - p3
+            cost = d1 * d1 + d2 * d2 + d3 * d3
             if best is None or cost < best[0]:
                 best = (cost, cand, sign)
+            if cost < _SURE_COST:
+                # every motor moved less than pi/4: the other branch moves motor 2 by more than
+                # 3 pi/4 (its azimuth is pi away), so it cannot be nearer
+                break
         _, m, branch = best
         singular = False
         if motor2_speed_limit_radps is not None and abs(m[1] - p2) > motor2_speed_limit_radps * dt_s:
