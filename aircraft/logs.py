@@ -417,10 +417,7 @@ def read_ulog(path: str | os.PathLike, *, imu: str = "auto") -> FlightLog:
 # ============================================================================================
 def read_cue_csv_log(path: str | os.PathLike) -> FlightLog:
     """A cue CSV through :func:`app.cuecsv.read_cue_csv` (its own rejection counts kept)."""
-    try:
-        from app.cuecsv import read_cue_csv
-    except ImportError as exc:
-        raise LogError(f"{path}: reading cue CSV needs app.cuecsv, which is not available ({exc})") from exc
+    from app.cuecsv import read_cue_csv
 
     def run() -> FlightLog:
         try:
