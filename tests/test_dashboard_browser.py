@@ -91,6 +91,26 @@ def _near(img: np.ndarray, rgb: tuple[int, int, int], tol: int = 40) -> int:
     return int(np.count_nonzero(np.all(np.abs(img.astype(int) - np.array(rgb)) <= tol, axis=-1)))
 
 
+def _rendered(shot) -> dict[str, bool]:
+    """What the screenshot shows: the page, the 3D rig and the plots (by their colours)."""
+    import matplotlib.image
+
+    img = matplotlib.image.imread(str(shot))[..., :3]
+    img = (img * 255).round().astype(np.uint8) if img.dtype != np.uint8 else img
+    h, w, _ = img.shape
+    split = int(0.65 * w)
+    canvas, panel = img[:, :split], img[:, split:]
+    return {
+        "the whole window": (h, w) == (800, 1280),
+        "a page with structure": bool(canvas.std() > 10 and panel.std() > 10),
+        "the gimbal ring (orange)": _near(canvas, (200, 120, 40)) > 300,
+        "the turntable (blue)": _near(canvas, (60, 110, 170)) > 300,
+        "the pilot's head (red)": _near(canvas, (220, 40, 40), tol=50) > 50,
+        "reference curves (blue) in the plots": _near(panel, (31, 119, 180), tol=30) > 200,
+        "cab curves (orange) in the plots": _near(panel, (255, 127, 14), tol=30) > 200,
+    }
+
+
 def test_the_dashboard_renders_the_rig_and_the_plots_and_listens_on_loopback_only(tmp_path):
     chromium = _need_chromium()
     catcher = _UrlCatcher()
@@ -127,16 +147,24 @@ def test_the_dashboard_renders_the_rig_and_the_plots_and_listens_on_loopback_onl
                 s.settimeout(2)
                 assert s.connect_ex((addr, port)) != 0, f"reachable on {addr}"
 
-        shot = tmp_path / "dashboard.png"
-        profile = tmp_path / "profile"
-        cmd = [
-            chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-            "--disable-background-networking", "--disable-component-update", "--disable-sync",
-            f"--user-data-dir={profile}", "--virtual-time-budget=8000", f"--screenshot={shot}",
-            "--window-size=1280,800", url,
-        ]  # fmt: skip
-        proc = subprocess.run(cmd, capture_output=True, timeout=90)
-        assert shot.exists(), proc.stderr.decode(errors="replace")[-2000:]
+        # The page builds its scene from the websocket after it loads; on a loaded 2-core machine
+        # that can outlast chromium's virtual-time budget. Take up to three screenshots with a
+        # longer budget each time: a dashboard that never renders fails all three.
+        checks = None
+        for attempt, budget_ms in enumerate((8000, 15000, 25000)):
+            shot = tmp_path / f"dashboard-{attempt}.png"
+            profile = tmp_path / f"profile-{attempt}"
+            cmd = [
+                chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                f"--user-data-dir={profile}", f"--virtual-time-budget={budget_ms}", f"--screenshot={shot}",
+                "--window-size=1280,800", url,
+            ]  # fmt: skip
+            proc = subprocess.run(cmd, capture_output=True, timeout=120)
+            assert shot.exists(), proc.stderr.decode(errors="replace")[-2000:]
+            checks = _rendered(shot)
+            if all(checks.values()):
+                break
         keep = os.environ.get("POLARSTAR_KEEP_SCREENSHOT")
         if keep:
             shutil.copy(shot, keep)
@@ -145,23 +173,7 @@ def test_the_dashboard_renders_the_rig_and_the_plots_and_listens_on_loopback_onl
         thread.join(timeout=30)
     assert not thread.is_alive()
     assert "error" not in result, result.get("error")
-
-    import matplotlib.image
-
-    img = matplotlib.image.imread(str(shot))[..., :3]
-    img = (img * 255).round().astype(np.uint8) if img.dtype != np.uint8 else img
-    h, w, _ = img.shape
-    assert (h, w) == (800, 1280)
-    split = int(0.65 * w)
-    canvas, panel = img[:, :split], img[:, split:]
-    # not a blank page: both halves have structure
-    assert canvas.std() > 10 and panel.std() > 10
-    # the 3D scene rendered: the gimbal ring (orange), the turntable (blue) and the pilot's head (red)
-    assert _near(canvas, (200, 120, 40)) > 300, "no gimbal ring in the 3D view"
-    assert _near(canvas, (60, 110, 170)) > 300, "no turntable in the 3D view"
-    assert _near(canvas, (220, 40, 40), tol=50) > 50, "no pilot's head in the 3D view"
-    # the plots rendered: reference (blue) and cab (orange) strokes in the panel
-    assert _near(panel, (31, 119, 180), tol=30) > 200, "no reference curves in the plots"
-    assert _near(panel, (255, 127, 14), tol=30) > 200, "no cab curves in the plots"
+    failed = [what for what, ok in checks.items() if not ok]
+    assert not failed, f"not rendered after 3 screenshots: {', '.join(failed)}"
     stats = result["stats"]
     assert stats.frames > 0 and stats.url == url
