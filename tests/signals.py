@@ -4,6 +4,9 @@ the property tests."""
 import numpy as np
 from hypothesis import strategies as st
 
+from cueing.types import MotionSample
+from kinematics import G_MPS2
+
 
 def signal_strategy(step_amp: float = 80.0, step_t_max: float = 3.0, sine_amp: float = 50.0, noise_amp: float = 100.0):
     """``("step", a, t0)``, ``("sine", a, w)`` or ``("noise", a, seed)``."""
@@ -23,3 +26,11 @@ def render(sig, n: int, hz: float) -> np.ndarray:
     if kind == "sine":
         return a * np.sin(x * t)
     return a * np.random.default_rng(x).normal(size=n)
+
+
+def samples_from_signals(sx, sy, sp, sq, sr, n: int, hz: float) -> list[MotionSample]:
+    """Samples whose surge, sway and body rates are the five signals (specific force clipped to
+    +-250 m/s^2, rates scaled by 0.2 and clipped to +-40 rad/s: inside the sample validation)."""
+    fx, fy = np.clip(render(sx, n, hz), -250, 250), np.clip(render(sy, n, hz), -250, 250)
+    w = [np.clip(render(s, n, hz) * 0.2, -40, 40) for s in (sp, sq, sr)]
+    return [MotionSample(k / hz, (fx[k], fy[k], -G_MPS2), (w[0][k], w[1][k], w[2][k])) for k in range(n)]

@@ -14,7 +14,7 @@ from cueing.params import CueingParams
 from cueing.pipeline import Pipeline, simulate, tick_times
 from cueing.types import MotionSample
 from bounds import assert_within_bounds
-from signals import render, signal_strategy
+from signals import samples_from_signals, signal_strategy
 from kinematics import G_MPS2
 
 D = math.radians
@@ -160,7 +160,6 @@ def test_the_literal_paper_onset_is_an_undamped_spring_that_does_worse_than_clas
 
 
 signals = signal_strategy()
-make = render
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -174,11 +173,7 @@ make = render
 )
 def test_any_finite_input_keeps_every_angle_rate_and_acceleration_bound(sx, sy, sp, sq, sr, algo):
     params = {"classical": P_CLASSICAL, "roma": P_ROMA, "roma-paper": ALL[2]}[algo]
-    n, hz = 240, 30.0
-    fx, fy = np.clip(make(sx, n, hz), -250, 250), np.clip(make(sy, n, hz), -250, 250)
-    w = [np.clip(make(s, n, hz) * 0.2, -40, 40) for s in (sp, sq, sr)]
-    samples = [MotionSample(k / hz, (fx[k], fy[k], -G_MPS2), (w[0][k], w[1][k], w[2][k])) for k in range(n)]
-    _, frames = simulate(params, samples)
+    _, frames = simulate(params, samples_from_signals(sx, sy, sp, sq, sr, 240, 30.0))
     assert_within_bounds(params, frames)
 
 

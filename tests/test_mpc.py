@@ -15,7 +15,8 @@ from cueing.params import CueingParams, ParamsError
 from cueing.pipeline import initial_state, simulate
 from cueing.types import MotionSample
 from kinematics import G_MPS2
-from signals import render, signal_strategy
+from bounds import assert_within_bounds as assert_bounds_hold
+from signals import samples_from_signals, signal_strategy
 
 D = math.radians
 P_MPC = CueingParams(algorithm="mpc")
@@ -29,16 +30,6 @@ def samples_of(fx=lambda t: 0.0, fy=lambda t: 0.0, p=lambda t: 0.0, q=lambda t: 
 
 def arr(frames, attr, i):
     return np.array([getattr(f, attr)[i] for f in frames])
-
-
-def assert_bounds_hold(params, frames):
-    ang = np.array([f.cab_rad for f in frames])
-    rate = np.array([f.cab_rate_radps for f in frames])
-    acc = np.array([f.cab_accel_radps2 for f in frames])
-    assert np.all(np.abs(ang) <= np.array(params.angle_bounds_rad) + 1e-12)
-    assert np.all(np.abs(rate) <= np.array(params.rate_bounds_radps) + 1e-9)
-    assert np.all(np.abs(acc) <= np.array(params.accel_bounds_radps2) * (1 + 1e-9))
-    np.testing.assert_allclose(np.diff(ang, axis=0) / params.dt_s, rate[1:], atol=1e-9)
 
 
 # ------------------------------------------------------------------------------ design ----
@@ -123,17 +114,12 @@ def test_a_force_beyond_the_workspace_reports_the_angle_bound_case():
 
 
 signals = signal_strategy(step_amp=60.0, step_t_max=2.0, sine_amp=30.0, noise_amp=60.0)
-make = render
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(sx=signals, sy=signals, sp=signals, sq=signals, sr=signals)
 def test_any_finite_input_keeps_every_angle_rate_and_acceleration_bound(sx, sy, sp, sq, sr):
-    n, hz = 90, 30.0
-    fx, fy = np.clip(make(sx, n, hz), -250, 250), np.clip(make(sy, n, hz), -250, 250)
-    w = [np.clip(make(s, n, hz) * 0.2, -40, 40) for s in (sp, sq, sr)]
-    samples = [MotionSample(k / hz, (fx[k], fy[k], -G_MPS2), (w[0][k], w[1][k], w[2][k])) for k in range(n)]
-    st_, frames = simulate(P_MPC, samples)
+    st_, frames = simulate(P_MPC, samples_from_signals(sx, sy, sp, sq, sr, 90, 30.0))
     assert_bounds_hold(P_MPC, frames)
     assert all(c in (1, 2, 3) for f in frames for c in f.kkt_case)
     assert np.all(np.isfinite(np.array([f.motors_rad for f in frames])))
