@@ -116,11 +116,6 @@ def read_cue_csv(path: str | Path) -> CueCsvInput:
     return out
 
 
-def frame_row(f: CueFrame) -> list:
-    """The output row of one frame, in :data:`OUTPUT_COLUMNS` order."""
-    return [*_numeric(f), *f.limit_active, int(f.stale), f.rejected_samples, f.motor_attitude_error_rad]
-
-
 def _numeric(f: CueFrame) -> tuple:
     return (
         f.t_s,
@@ -189,12 +184,6 @@ class FrameCsvWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def write_frames_csv(path: str | Path, frames: Iterable[CueFrame]) -> int:
-    with FrameCsvWriter(path) as w:
-        w.write_many(frames)
-        return w.rows
 
 
 def read_output_csv(path: str | Path) -> dict[str, "list"]:
