@@ -167,8 +167,9 @@ class DeviceOutput(Protocol):
 
     ``open()`` before the first tick (may raise a clear error: the run does not start);
     ``send(tick, t_ns, frame, flags)`` once per tick on the loop thread, never blocking, never
-    raising, False when nothing went out; ``sent``/``errors`` counters; ``fault``: None, or one
-    line saying why the output stopped; ``close()`` at the end (never raises).
+    raising, False when it failed (counted in ``errors``; an output with a slower stream rate
+    returns True for a tick it skips on purpose); ``sent``/``errors`` counters; ``fault``: None, or
+    one line saying why the output stopped for good; ``close()`` at the end (never raises).
     """
 
     sent: int

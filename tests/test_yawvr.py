@@ -312,6 +312,18 @@ def test_an_error_from_the_device_mid_run_stops_the_output():
     assert "reported ERROR (0xA5) mid-run" in sink.fault
 
 
+def test_a_device_that_stops_answering_cannot_hold_up_close():
+    with StandInYawDevice(silent_after_start=True) as dev:
+        sink = _sink(dev).open()
+        assert sink.send(0, 0, _frame())
+        t0 = time.monotonic()
+        sink.close()  # STOP is never echoed: one timeout, then the sockets close; EXIT not tried
+        assert time.monotonic() - t0 < FAST + 1.0
+        assert dev.wait_for(lambda: CMD_STOP in dev.commands)
+    assert "no answer to STOP within 0.5 s" in sink.fault
+    assert CMD_EXIT not in dev.commands
+
+
 # -- targets, broadcast guard, entry point --------------------------------------------------------
 
 

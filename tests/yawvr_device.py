@@ -5,7 +5,8 @@ Variants (constructor options): ``status="RESERVED"`` (discovery says so), ``che
 (e.g. a reservation reason instead of ``AVAILABLE``), ``answer_discovery=False`` (never answers
 on UDP), ``answer_tcp=False`` (accepts the TCP link and never answers on it),
 ``close_after_motion=N`` (closes the TCP link once N motion datagrams arrived), ``error_after_motion=N``
-(sends ERROR 0xA5 instead). It only ever binds and sends on loopback.
+(sends ERROR 0xA5 instead), ``silent_after_start=True`` (echoes START, then never answers
+again). It only ever binds and sends on loopback.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ class StandInYawDevice:
         answer_tcp: bool = True,
         close_after_motion: int | None = None,
         error_after_motion: int | None = None,
+        silent_after_start: bool = False,
         device_id: str = "YAW-0042",
         name: str = "Stand-in Yaw",
         telemetry: bool = True,
@@ -50,6 +52,7 @@ class StandInYawDevice:
         self.answer_tcp = answer_tcp
         self.close_after_motion = close_after_motion
         self.error_after_motion = error_after_motion
+        self.silent_after_start = silent_after_start
         self.device_id, self.name = device_id, name
         self.telemetry = telemetry
         self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -162,6 +165,8 @@ class StandInYawDevice:
                 self._record(lambda: self.commands.append(code))
                 if code in (CMD_START, CMD_STOP, CMD_EXIT) and self.answer_tcp:
                     conn.sendall(bytes([code]))
+                if code == CMD_START and self.silent_after_start:
+                    self.answer_tcp = False
                 if code == CMD_START and self.telemetry and self._client_udp is not None:
                     self.udp.sendto(b"\x01telemetry", self._client_udp)  # the client must not care
                 if code == CMD_EXIT:
