@@ -150,9 +150,11 @@ def read_tlog(path: str | os.PathLike) -> FlightLog:
     """A MAVLink telemetry log through the live decoder (samples on ``time_usec``/``time_boot_ms``)."""
 
     def run() -> FlightLog:
-        from aircraft.mavlink_source import DIALECT, MavlinkDecoder, mavutil
+        from aircraft.mavlink_source import MavlinkDecoder, mavutil  # sets the dialect
 
-        conn = mavutil.mavlink_connection(str(path), dialect=DIALECT, notimestamps=False, robust_parsing=True)
+        # the log class itself: mavlink_connection() would *execute* a path ending in .elf or
+        # holding /bin/, and guesses from the name what else it might be
+        conn = mavutil.mavlogfile(str(path), notimestamps=False, robust_parsing=True)
         decoder = MavlinkDecoder()
         samples: list[MotionSample] = []
         size = max(os.path.getsize(path), 1)

@@ -8,18 +8,22 @@ Two layers:
   It picks the best acceleration source available, converts milli-g and millirad/s once, drops
   duplicates and out-of-order messages, starts a new epoch when the boot clock jumps back (a
   reboot) and counts everything it did. No sockets, threads or clocks: arrival times are passed in.
-- :class:`MavlinkSource` is the thin live part: one receiving thread around
-  ``mavutil.mavlink_connection``, which waits for the autopilot's HEARTBEAT, asks for the streams it
+- :class:`MavlinkSource` is the thin live part: one receiving thread around a link opened by
+  :func:`aircraft.mavlink_link.open_link` (never ``mavutil.mavlink_connection``, which executes
+  some paths), which sends our GCS HEARTBEAT, waits for the autopilot's, asks for the streams it
   needs (``MAV_CMD_SET_MESSAGE_INTERVAL``, plus ``REQUEST_DATA_STREAM`` for ArduPilot), re-asserts
-  them periodically, and hands samples to the 10 ms loop through :meth:`MavlinkSource.drain`.
+  them periodically, reopens a TCP or serial link that drops, and hands samples to the 10 ms loop
+  through :meth:`MavlinkSource.drain`.
 
 MAVLink 2 is the default: ``MAVLINK20`` is set before pymavlink's ``mavutil`` is imported.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import os
+import select
 import socket
 import threading
 import time
@@ -27,6 +31,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from aircraft.mavlink_link import LinkDropped, LinkError, LinkPolicy, LinkSpec, open_link, parse_link
 from cueing.types import MotionSample
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -34,6 +39,8 @@ from pymavlink import mavutil  # noqa: E402  (must follow MAVLINK20)
 
 DIALECT = "ardupilotmega"  # a superset of common.xml: PX4 and ArduPilot messages alike
 mavutil.set_dialect(DIALECT)
+
+log = logging.getLogger(__name__)
 
 #: Unit conversions at the boundary (ArduPilot RAW_IMU / SCALED_IMU*: milli-g, millirad/s).
 G0_MPS2 = 9.80665
@@ -71,6 +78,10 @@ ATTITUDE_RATES_MAX_AGE_S = 0.1
 UDP_RECEIVE_BUFFER_BYTES = 1 << 20
 #: Message rates are measured over this window of arrival times.
 RATE_WINDOW_S = 5.0
+#: Our GCS HEARTBEAT goes out this often, from the start (an autopilot on udpout: waits for it).
+GCS_HEARTBEAT_PERIOD_S = 1.0
+#: A dropped TCP or serial link is reopened this often until it comes back.
+REOPEN_PERIOD_S = 1.0
 
 
 def autopilot_name(autopilot: int | None) -> str:
@@ -133,6 +144,9 @@ class MavlinkStats:
     counters: DecoderCounters
     receive_errors: int = 0
     last_error: str | None = None
+    link_state: str = "up"  # "up", "waiting for a TCP client", "down: reopening every 1 s"
+    link_drops: int = 0  # times a TCP or serial link dropped
+    link_reopens: int = 0  # times it was reopened
 
     def __str__(self) -> str:
         """One line for a status panel: who, from what, at what rate, what was dropped."""
@@ -476,38 +490,52 @@ def _default_clock() -> float:
 class MavlinkSource:
     """Receive an autopilot's MAVLink stream on a thread of its own; drain samples from the loop.
 
-    ``url`` is any pymavlink connection string: ``udpin:127.0.0.1:14550`` (listen: PX4 SITL and
-    ``sim_vehicle.py --out udp:127.0.0.1:14550`` send here), ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
-    a serial device... Port 0 picks a free port (see :attr:`local_address`).
+    ``link`` is a connection string parsed by :func:`aircraft.mavlink_link.parse_link` (or a
+    :class:`~aircraft.mavlink_link.LinkSpec`): ``udpin:127.0.0.1:14550`` (listen: PX4 SITL and
+    ``sim_vehicle.py --out udp:127.0.0.1:14550`` send here), ``udpout:HOST:PORT`` (send to a
+    listening autopilot), ``tcp:HOST:PORT`` (ArduPilot SITL's ``tcp:127.0.0.1:5760``),
+    ``tcpin:HOST:PORT``, a serial device ``/dev/ttyACM0`` (``baud``). Port 0 on a listening link
+    picks a free port (see :attr:`local_address`). A bad string or a link that cannot be opened
+    raises :class:`~aircraft.mavlink_link.LinkError` (a ValueError) with one line.
 
-    Once the autopilot's HEARTBEAT is seen, the source asks for HIGHRES_IMU and ATTITUDE (and, for
-    ArduPilot, RAW_IMU) at ``rate_hz`` with ``MAV_CMD_SET_MESSAGE_INTERVAL``; for ArduPilot also
-    ``REQUEST_DATA_STREAM`` RAW_SENSORS and EXTRA1. It re-asserts every ``reassert_s`` (a MAVProxy in
-    between resets stream rates) and sends its own GCS HEARTBEAT once a second.
+    From the start the source sends its GCS HEARTBEAT once a second (an autopilot on ``udpout:``
+    learns where we are from it). Once the autopilot's HEARTBEAT is seen, it asks for HIGHRES_IMU
+    and ATTITUDE (and, for ArduPilot, RAW_IMU) at ``rate_hz`` with ``MAV_CMD_SET_MESSAGE_INTERVAL``;
+    for ArduPilot also ``REQUEST_DATA_STREAM`` RAW_SENSORS and EXTRA1. It re-asserts every
+    ``reassert_s`` (a MAVProxy in between resets stream rates).
 
     A feed that stops simply stops delivering: the pipeline fades the cab home after its stale
-    timeout. Garbage on the port is counted (BAD_DATA) and never stops the stream.
+    timeout. A TCP or serial link that drops is reopened every ``reopen_s`` (counted in
+    :meth:`stats`, the streams asked for again). Garbage on the link is counted (BAD_DATA) and
+    never stops the stream.
     """
 
     def __init__(
         self,
-        url: str = "udpin:127.0.0.1:14550",
+        link: str | LinkSpec = "udpin:127.0.0.1:14550",
         *,
+        baud: int | None = None,
         rate_hz: float = 50.0,
         reassert_s: float = 5.0,
         source_system: int = 255,
         source_component: int = MAV_COMP_ID_MISSIONPLANNER,
         send_heartbeat: bool = True,
         max_queue: int = 10_000,
+        reopen_s: float = REOPEN_PERIOD_S,
         clock: Callable[[], float] = _default_clock,
     ) -> None:
         if not (0 < rate_hz <= 1000):
             raise ValueError(f"rate_hz must be in (0, 1000], got {rate_hz!r}")
         if not reassert_s > 0:
             raise ValueError(f"reassert_s must be > 0, got {reassert_s!r}")
-        self.url = url
+        if not reopen_s > 0:
+            raise ValueError(f"reopen_s must be > 0, got {reopen_s!r}")
+        self.spec = link if isinstance(link, LinkSpec) else parse_link(link, baud=baud)
+        self.url = str(self.spec)
         self.rate_hz = float(rate_hz)
         self.reassert_s = float(reassert_s)
+        self.reopen_s = float(reopen_s)
+        self._ids = {"source_system": source_system, "source_component": source_component}
         self._send_heartbeat = send_heartbeat
         self._clock = clock
         self._decoder = MavlinkDecoder()
@@ -520,22 +548,25 @@ class MavlinkSource:
         self._last_request_s: float | None = None
         self._resets_seen = 0
         self._last_heartbeat_sent_s: float | None = None
+        self.heartbeats_sent = 0
         self._receive_errors = 0
         self._last_error: str | None = None
-        try:
-            self._conn = mavutil.mavlink_connection(
-                url, source_system=source_system, source_component=source_component, dialect=DIALECT,
-                autoreconnect=False, udp_timeout=10.0,  # udpin: forget senders not heard from for 10 s
-            )
-        except Exception as exc:  # bad URL, port in use, no such device
-            raise ValueError(f"cannot open MAVLink connection {url!r}: {exc}") from exc
-        if isinstance(self._conn, mavutil.mavudp):  # room for bursts while the thread waits for the CPU
+        self._link_up = True
+        self._link_drops = 0
+        self._link_reopens = 0
+        self._next_reopen_s: float | None = None
+        self._conn = self._open()  # LinkError (one line) when it cannot be opened
+        self._thread = threading.Thread(target=self._run, name=f"mavlink-{self.url}", daemon=True)
+        self._thread.start()
+
+    def _open(self):
+        conn = open_link(self.spec, udp_timeout_s=10.0, **self._ids)  # udpin: forget senders silent for 10 s
+        if self.spec.scheme in ("udpin", "udpout"):  # room for bursts while the thread waits for the CPU
             try:
-                self._conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_BYTES)
+                conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_BYTES)
             except OSError:
                 pass
-        self._thread = threading.Thread(target=self._run, name=f"mavlink-{url}", daemon=True)
-        self._thread.start()
+        return conn
 
     # ------------------------------------------------------------------ the loop's side
     def drain(self) -> list[MotionSample]:
@@ -556,12 +587,20 @@ class MavlinkSource:
 
     @property
     def local_address(self) -> tuple[str, int] | None:
-        """(host, port) the connection's socket is bound to, for UDP/TCP connections."""
-        sock = getattr(self._conn, "port", None)
+        """(host, port) the link's socket is bound to (UDP, TCP), None for serial."""
+        conn = self._conn
+        sock = getattr(conn, "listen", None) or getattr(conn, "port", None)
         try:
             return sock.getsockname()  # type: ignore[union-attr]
         except Exception:
             return None
+
+    def _link_state(self) -> str:
+        if not self._link_up:
+            return f"down: reopening every {self.reopen_s:g} s"
+        if self.spec.scheme == "tcpin" and getattr(self._conn, "port", None) is None:
+            return "waiting for a TCP client"
+        return "up"
 
     def stats(self) -> MavlinkStats:
         """A consistent snapshot of what was asked and what arrives, at what rate."""
@@ -578,6 +617,9 @@ class MavlinkSource:
                 counters=d.counters,
                 receive_errors=self._receive_errors,
                 last_error=self._last_error,
+                link_state=self._link_state(),
+                link_drops=self._link_drops,
+                link_reopens=self._link_reopens,
             )
 
     def close(self, timeout_s: float = 2.0) -> None:
@@ -585,6 +627,9 @@ class MavlinkSource:
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout_s)
+        self._close_conn()
+
+    def _close_conn(self) -> None:
         try:
             self._conn.close()
         except Exception:
@@ -600,10 +645,15 @@ class MavlinkSource:
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
+                if not self._link_up:
+                    self._try_reopen()
+                    continue
                 got = self._receive_some()
                 self._periodic()
                 if not got:
-                    self._conn.select(0.02)  # returns as soon as a datagram is there
+                    self._wait_readable(0.02)
+            except LinkDropped as exc:
+                self._dropped(exc)
             except Exception as exc:  # never let one bad datagram or a socket hiccup end the stream
                 with self._lock:
                     self._receive_errors += 1
@@ -611,11 +661,57 @@ class MavlinkSource:
                 if self._stop.wait(0.01):
                     break
 
+    def _wait_readable(self, timeout_s: float) -> None:
+        """Until the link has bytes, or ``timeout_s`` (returns as soon as a datagram is there)."""
+        conn = self._conn
+        fd = getattr(conn, "fd", None)
+        if fd is None:  # pyserial without a file descriptor
+            self._stop.wait(timeout_s)
+            return
+        try:
+            select.select([fd], [], [], timeout_s)
+        except (OSError, ValueError):
+            self._stop.wait(timeout_s)
+
+    def _dropped(self, exc: LinkDropped) -> None:
+        with self._lock:
+            self._link_drops += 1
+            self._last_error = str(exc)
+        log.warning("MAVLink %s: %s; %s", self.url, exc, "waiting for it to connect again" if exc.listening else f"reopening every {self.reopen_s:g} s")
+        if exc.listening:  # a tcpin server: the listening socket is still there
+            self._last_request_s = None  # ask for the streams again as soon as the client is back
+            return
+        self._link_up = False
+        self._close_conn()
+        self._next_reopen_s = self._clock()
+
+    def _try_reopen(self) -> None:
+        now = self._clock()
+        if self._next_reopen_s is not None and now < self._next_reopen_s:
+            self._stop.wait(min(0.05, self._next_reopen_s - now))
+            return
+        self._next_reopen_s = now + self.reopen_s
+        try:
+            conn = self._open()
+        except LinkError as exc:
+            with self._lock:
+                self._last_error = str(exc)
+            return
+        self._conn = conn
+        with self._lock:
+            self._link_reopens += 1
+        self._link_up = True
+        self._last_request_s = None  # the autopilot may have forgotten our requests
+        self._last_heartbeat_sent_s = None
+        log.info("MAVLink %s: reopened", self.url)
+
     def _receive_some(self) -> bool:
         got = False
         for _ in range(200):
             try:
                 msgs = self._next_messages()
+            except LinkDropped:
+                raise
             except Exception as exc:
                 with self._lock:
                     self._decoder._c["bad_data"] += 1
@@ -641,22 +737,29 @@ class MavlinkSource:
         return got
 
     def _next_messages(self) -> list | None:
-        """The messages of the next datagram (UDP) or the next message (streams); None if idle.
+        """The messages of the next datagram (UDP) or of the bytes waiting (streams); None if idle.
 
         On UDP a MAVLink frame never spans datagrams, so the parser is reset after each one: a
         garbage datagram that looks like the start of a frame cannot swallow the next real one.
+        On a stream link frames span reads; the parser keeps its partial frame.
         """
         conn = self._conn
-        if not isinstance(conn, mavutil.mavudp):
-            msg = conn.recv_msg()
-            return None if msg is None else [msg]
-        conn.pre_message()
-        data = conn.recv()
+        mav = conn.mav
+        if self.spec.is_stream:
+            data = conn.read_some()  # LinkDropped when the link went away
+            if not data:
+                return None
+            if conn.first_byte:
+                conn.auto_mavlink_version(data)
+            msgs = mav.parse_buffer(data) or []
+            for m in msgs:
+                conn.post_message(m)
+            return msgs
+        data = conn.read_datagram()
         if not data:
             return None
         if conn.first_byte:
             conn.auto_mavlink_version(data)
-        mav = conn.mav
         msgs = []
         m = mav.parse_char(data)
         while m is not None:
@@ -673,14 +776,15 @@ class MavlinkSource:
         return msgs
 
     def _periodic(self) -> None:
-        if self._decoder.autopilot is None:
-            return
         now = self._clock()
-        if self._last_request_s is None or now - self._last_request_s >= self.reassert_s:
-            self._request_streams(now)
-        if self._send_heartbeat and (self._last_heartbeat_sent_s is None or now - self._last_heartbeat_sent_s >= 1.0):
+        if self._send_heartbeat and (self._last_heartbeat_sent_s is None or now - self._last_heartbeat_sent_s >= GCS_HEARTBEAT_PERIOD_S):
             self._last_heartbeat_sent_s = now
             self._conn.mav.heartbeat_send(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            self.heartbeats_sent += 1
+        if self._decoder.autopilot is None:
+            return
+        if self._last_request_s is None or now - self._last_request_s >= self.reassert_s:
+            self._request_streams(now)
 
     def _wanted(self) -> list[str]:
         names = ["HIGHRES_IMU", "ATTITUDE"]
@@ -727,6 +831,25 @@ class MavlinkSource:
             self._requests[key][2] = result
 
 
+@dataclass(frozen=True, slots=True)
+class MavlinkFactory:
+    """A picklable source factory for a connection string typed into the dashboard.
+
+    :meth:`link_spec` parses it (LinkError for anything polarstar does not open), so that whoever
+    applies the switch (``app.live.LiveRuntime``) can check the link against its
+    :class:`~aircraft.mavlink_link.LinkPolicy` *before* anything is opened.
+    """
+
+    text: str
+    rate_hz: float = 50.0
+
+    def link_spec(self) -> LinkSpec:
+        return parse_link(self.text)
+
+    def __call__(self) -> MavlinkSource:
+        return MavlinkSource(self.link_spec(), rate_hz=self.rate_hz)
+
+
 def format_stats(stats: MavlinkStats, *, mean_rates: bool = False) -> str:
     """Human-readable lines: what was asked, what arrives at what rate, what was dropped."""
     lines = []
@@ -747,6 +870,8 @@ def format_stats(stats: MavlinkStats, *, mean_rates: bool = False) -> str:
             e=c.epochs, cr=c.clock_resets, u=c.unused_imu, os=c.other_system,
         )
     )
+    if stats.link_drops or stats.link_state != "up":
+        lines.append(f"  link {stats.link_state}; dropped {stats.link_drops}x, reopened {stats.link_reopens}x")
     if stats.receive_errors:
         lines.append(f"  receive errors {stats.receive_errors} (last: {stats.last_error})")
     return "\n".join(lines)
@@ -758,6 +883,10 @@ __all__ = [
     "MILLI_G_TO_MPS2",
     "MILLIRAD_TO_RAD",
     "DecoderCounters",
+    "LinkError",
+    "LinkPolicy",
+    "LinkSpec",
+    "MavlinkFactory",
     "MavlinkDecoder",
     "MavlinkSource",
     "MavlinkStats",

@@ -24,7 +24,7 @@ import time
 from typing import Callable
 
 os.environ.setdefault("MAVLINK20", "1")
-from aircraft.mavlink_source import DIALECT, mavutil  # noqa: E402
+from aircraft.mavlink_source import mavutil  # noqa: E402  (sets the dialect)
 
 MAV = mavutil.mavlink
 G0 = 9.80665
@@ -82,11 +82,60 @@ def send_garbage(port: int, n: int, seed: int = 0, host: str = "127.0.0.1") -> N
         s.close()
 
 
-class AutopilotPeer:
-    """A PX4-like or ArduPilot-like autopilot sending to ``127.0.0.1:port`` (see the module doc).
+class _PtyLink(mavutil.mavfile):
+    """The autopilot's end of a pseudo-terminal (the master), as a pymavlink connection; the
+    source opens the other end, :attr:`device` (``/dev/pts/N``), as a serial port."""
 
-    ``transport="udpout"`` sends datagrams to the port; ``"tcpin"`` listens there as a TCP server
-    (as ArduPilot SITL's serial ports do) for the source to connect to.
+    def __init__(self, **ids) -> None:
+        import tty
+
+        self.master_fd, self.slave_fd = os.openpty()
+        tty.setraw(self.slave_fd)  # no echo, no line editing: bytes pass unchanged
+        self.device = os.ttyname(self.slave_fd)
+        os.set_blocking(self.master_fd, False)
+        super().__init__(self.master_fd, self.device, **ids)
+
+    def recv(self, n=None) -> bytes:
+        try:
+            return os.read(self.master_fd, n or 4096)
+        except OSError:  # nothing yet (EAGAIN) or the other end not open (EIO)
+            return b""
+
+    def write(self, buf) -> None:
+        try:
+            os.write(self.master_fd, bytes(buf))
+        except OSError:
+            pass
+
+    def close(self) -> None:
+        for fd in (self.master_fd, self.slave_fd):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+def _peer_link(transport: str, host: str, port: int | None, ids: dict):
+    """pymavlink's own classes for the peer's end (the tests check polarstar's link code against them)."""
+    if transport == "udpout":
+        return mavutil.mavudp(f"{host}:{port}", input=False, **ids)
+    if transport == "udpin":  # listens; answers whoever sent last (the source's GCS HEARTBEAT comes first)
+        return mavutil.mavudp(f"{host}:{port}", input=True, **ids)
+    if transport == "tcpin":
+        return mavutil.mavtcpin(f"{host}:{port}", **ids)
+    if transport == "pty":
+        return _PtyLink(**ids)
+    raise ValueError(f"transport must be udpout, udpin, tcpin or pty, got {transport!r}")
+
+
+class AutopilotPeer:
+    """A PX4-like or ArduPilot-like autopilot on loopback (see the module doc).
+
+    ``transport="udpout"`` sends datagrams to ``127.0.0.1:port``; ``"udpin"`` listens there and
+    answers once it hears from the source (an autopilot that waits for a GCS, as PX4 and ArduPilot
+    do on a UDP server port); ``"tcpin"`` listens there as a TCP server (as ArduPilot SITL's serial
+    ports do) for the source to connect to; ``"pty"`` talks over a pseudo-terminal whose other end
+    (:attr:`device`) the source opens as a serial device (``port`` is ignored).
     """
 
     def __init__(
@@ -111,9 +160,8 @@ class AutopilotPeer:
         self.motion = motion
         self.heartbeat_period_s = 1.0 / heartbeat_hz
         self.honour_requests = honour_requests
-        self.conn = mavutil.mavlink_connection(
-            f"{transport}:{host}:{port}", source_system=system_id, source_component=component_id, dialect=DIALECT
-        )
+        self.conn = _peer_link(transport, host, port, {"source_system": system_id, "source_component": component_id})
+        self.device: str | None = getattr(self.conn, "device", None) if transport == "pty" else None
         self._lock = threading.Lock()
         self.intervals_s: dict[str, float] = {"ATTITUDE": 0.05}  # PX4's GCS link streams ATTITUDE by default
         if kind == "ardupilot":

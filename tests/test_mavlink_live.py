@@ -148,8 +148,18 @@ def test_a_sustained_forward_specific_force_sent_over_mavlink_comes_out_as_nose_
 
 
 def test_a_source_that_cannot_open_its_port_says_so_in_one_line():
-    with pytest.raises(ValueError, match="cannot open MAVLink connection"):
+    import socket
+
+    with pytest.raises(ValueError, match="port must be in 0..65535"):
         MavlinkSource("udpin:127.0.0.1:99999")
+    holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # no SO_REUSEADDR: the port is taken
+    holder.bind(("127.0.0.1", 0))
+    try:
+        with pytest.raises(ValueError, match="cannot open MAVLink udpin:127.0.0.1:[0-9]+: .*in use") as info:
+            MavlinkSource(f"udpin:127.0.0.1:{holder.getsockname()[1]}")
+        assert "\n" not in str(info.value)
+    finally:
+        holder.close()
 
 
 def test_close_stops_the_receiving_thread(source):
@@ -207,12 +217,12 @@ def test_the_real_ardupilot_tlog_sent_over_udp_decodes_exactly_as_the_offline_re
     import socket
     from pathlib import Path
 
-    from aircraft.mavlink_source import DIALECT, MavlinkDecoder, mavutil
+    from aircraft.mavlink_source import MavlinkDecoder, mavutil
 
     tlog = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ardupilot_quadplane_sitl_vtol.tlog"
     if not tlog.exists():
         pytest.skip(f"shared log not found: {tlog}")
-    log = mavutil.mavlink_connection(str(tlog), dialect=DIALECT)
+    log = mavutil.mavmmaplog(str(tlog))
     msgs = []
     while len(msgs) < 6000:  # the first ~40 s of the flight (after the parameter download), with its late block
         m = log.recv_msg()
