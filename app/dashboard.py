@@ -105,9 +105,11 @@ def default_source_choices() -> SourceChoices:
     except Exception:  # noqa: BLE001 - a missing module only hides a control
         pass
     try:
-        from aircraft.mavlink_source import MavlinkSource
+        from aircraft.mavlink_source import MavlinkFactory
 
-        choices.mavlink = lambda url: functools.partial(MavlinkSource, url)
+        # the typed text is only parsed (never handed to pymavlink's guessing); the runtime checks
+        # the link against its policy (loopback listening only, unless the command line allowed more)
+        choices.mavlink = MavlinkFactory
     except Exception:  # noqa: BLE001
         pass
     try:
@@ -378,7 +380,8 @@ class Dashboard:
             f"**Loop** {recent['rate_hz']:.1f} Hz · jitter p99 {recent['jitter_p99_ms']:.2f} ms (max {recent['jitter_max_ms']:.2f}; "
             f"whole run p99 {lp.jitter_p99_ns / 1e6:.2f}, max {lp.jitter_max_ns / 1e6:.2f}) · overruns {lp.overruns} ({lp.missed_ticks} ticks missed)",
             f"**Source** {st.source_label or src.name} · {src.rate_hz:.1f} Hz · {src.samples} samples · {src.rejected} rejected{finished}{stale}"
-            + (f" · {src.detail}" if src.detail else ""),
+            + (f" · {src.detail}" if src.detail else "")
+            + (f" · {st.sources_refused} source switches refused" if getattr(st, "sources_refused", 0) else ""),
             f"**Run** t = {st.t_s:.2f} s · {st.params.algorithm}" + (" · **PAUSED**" if st.paused else "")
             + (f" · recording {st.recording} ({st.csv_rows} rows)" if st.recording else "")
             + (f" · motor UDP {st.motor_sent} sent, {st.motor_errors} errors" if rt.motor_sink is not None else ""),

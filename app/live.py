@@ -27,6 +27,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import gc
+import logging
 import math
 import queue
 import sys
@@ -41,6 +42,8 @@ from cueing.types import CueFrame, MotionSample
 
 from .loop import NS_PER_S, Clock, LoopMonitor, LoopStats, Mailbox, MonotonicClock, run_loop
 from .motor_output import MotorUdpSink, frame_flags, parse_destination
+
+log = logging.getLogger(__name__)
 
 _EPS_S = 1e-9  # same tolerance as cueing.pipeline.simulate: a sample at a tick's time belongs to it
 
@@ -222,6 +225,8 @@ class DrainedSource:
                 parts = [f"autopilot {getattr(st, 'autopilot', '?')}"]
                 if getattr(st, "imu_source", None):
                     parts.append(f"IMU {st.imu_source}")
+                if getattr(st, "link_state", "up") != "up":
+                    parts.append(f"link {st.link_state} ({st.link_drops} drops)")
                 if getattr(st, "last_error", None):
                     parts.append(f"error: {st.last_error}")
                 detail = ", ".join(parts)
@@ -279,7 +284,11 @@ class Reset:
 
 @dataclass(frozen=True)
 class SwitchSource:
-    """A new source factory; the source is built by the runtime's helper thread, not the loop."""
+    """A new source factory; the source is built by the runtime's helper thread, not the loop.
+
+    A factory with a ``link_spec()`` method (a MAVLink link, ``aircraft.mavlink_source.MavlinkFactory``)
+    is checked against the runtime's ``link_policy`` first: refused, nothing is opened.
+    """
 
     factory: SourceFactory
     label: str = ""
@@ -411,6 +420,7 @@ class RuntimeStatus:
     motor_errors: int
     mailbox_dropped: int
     last_error: str
+    sources_refused: int = 0  # source switches the link policy refused
 
 
 def _prepare_for(params: CueingParams, changes: dict | None = None) -> None:
@@ -438,7 +448,14 @@ class LiveRuntime:
         motor_sink: MotorUdpSink | None = None,
         record_csv: str | Path | None = None,
         bus: FrameBus | None = None,
+        link_policy: Any = None,
     ) -> None:
+        if link_policy is None:
+            from aircraft.mavlink_link import LinkPolicy
+
+            link_policy = LinkPolicy()  # switches to a MAVLink link: listen on loopback only
+        self.link_policy = link_policy
+        self.sources_refused = 0
         self.params = params
         self.pipeline = Pipeline(params)
         self.mailbox: Mailbox = Mailbox()
@@ -463,6 +480,14 @@ class LiveRuntime:
     # -- from any thread ----------------------------------------------------------------
     def post(self, command: Any) -> None:
         """Enqueue a command; a :class:`SwitchSource` is built on a helper thread first."""
+        if isinstance(command, SwitchSource):  # from outside (a Reset rebuilds what was allowed)
+            refusal = self._refusal(command)
+            if refusal is not None:
+                with self._error_lock:
+                    self.sources_refused += 1
+                    self.last_error = refusal
+                log.warning("%s", refusal)
+                return
         if isinstance(command, Reset):  # a fresh source from the current factory, built off the loop too
             command = SwitchSource(self._factory, self.source_label)
         if isinstance(command, UpdateParams):
@@ -471,6 +496,17 @@ class LiveRuntime:
             threading.Thread(target=self._build_source, args=(command,), name="polarstar-source-build", daemon=True).start()
         else:
             self.mailbox.post(command)
+
+    def _refusal(self, cmd: SwitchSource) -> str | None:
+        """Why the link policy refuses ``cmd`` (one line), or None. Nothing is opened here."""
+        link_spec = getattr(cmd.factory, "link_spec", None)
+        if link_spec is None:
+            return None
+        try:
+            self.link_policy.check(link_spec())
+        except ValueError as exc:  # LinkError: a bad string, a path, a link not allowed
+            return f"source {cmd.label or 'MAVLink'} refused: {exc}"
+        return None
 
     def _build_source(self, cmd: SwitchSource) -> None:
         try:
@@ -600,6 +636,7 @@ class LiveRuntime:
             motor_errors=sink.errors if sink else 0,
             mailbox_dropped=self.mailbox.dropped,
             last_error=self.last_error,
+            sources_refused=self.sources_refused,
         )
 
     def close(self) -> None:
@@ -647,7 +684,7 @@ class LiveStats:
         )
 
 
-def _enter_realtime(priority: int, out) -> tuple | None:
+def _enter_realtime(priority: int) -> tuple | None:
     """SCHED_FIFO for the calling thread; returns what to restore (None when refused)."""
     import os
 
@@ -656,7 +693,7 @@ def _enter_realtime(priority: int, out) -> tuple | None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
         return old
     except (AttributeError, OSError, ValueError) as exc:
-        print(f"polarstar: real-time priority {priority} refused ({exc}); running at normal priority", file=out)
+        log.warning("real-time priority %s refused (%s); running at normal priority", priority, exc)
         return None
 
 
@@ -712,6 +749,7 @@ def run_live(
     view_process: bool = True,
     rt_priority: int | None = None,
     switch_interval_s: float | None = 0.0005,
+    link_policy: Any = None,
     out=sys.stdout,
 ) -> LiveStats:
     """Run a source through the cueing pipeline in real time (100 Hz at the default ``dt_s``).
@@ -731,6 +769,9 @@ def run_live(
       run goes on at normal priority). Off by default.
     - ``switch_interval_s``: Python's GIL switch interval during the run (default 0.5 ms instead of
       5 ms): how long the loop may wait for the GIL held by the dashboard or a source thread.
+    - ``link_policy``: which MAVLink links a source switch (the dashboard's) may open
+      (:class:`aircraft.mavlink_link.LinkPolicy`; default: listen on loopback only).
+    - ``out``: where the dashboard's URL line goes (diagnostics go to the ``logging`` module).
 
     Ctrl-C stops the run cleanly (the stats are still returned).
     """
@@ -739,7 +780,7 @@ def run_live(
     old_nice = _raise_nice(-10) if rt_priority is not None else None
     try:
         _prepare_for(params)  # before the clock starts
-        runtime = LiveRuntime(source_factory, params, source_label=source_label, motor_sink=sink, record_csv=record_csv)
+        runtime = LiveRuntime(source_factory, params, source_label=source_label, motor_sink=sink, record_csv=record_csv, link_policy=link_policy)
     except BaseException:
         if sink is not None:
             sink.close()
@@ -792,7 +833,7 @@ def run_live(
                 return True
             if finished and not told_finished[0]:
                 told_finished[0] = True
-                print("polarstar: the source has finished (the cab fades home); Reset in the dashboard runs it again, Ctrl-C quits", file=out, flush=True)
+                log.info("the source has finished (the cab fades home); Reset in the dashboard runs it again, Ctrl-C quits")
             elif not finished:
                 told_finished[0] = False
         return False
@@ -800,7 +841,7 @@ def run_live(
     old_switch = sys.getswitchinterval()
     if switch_interval_s is not None:
         sys.setswitchinterval(switch_interval_s)
-    old_sched = _enter_realtime(rt_priority, out) if rt_priority is not None else None
+    old_sched = _enter_realtime(rt_priority) if rt_priority is not None else None
     gc.freeze()  # everything built so far (modules, JSBSim, the dashboard bridge) leaves the GC's scans: shorter pauses
     stats: LoopStats
     try:
@@ -846,6 +887,9 @@ def add_live_arguments(parser) -> None:
                         help="send motor angles each tick as UDP datagrams (docs/dashboard.md); off by default, host 127.0.0.1")
     parser.add_argument("--rt-priority", type=int, default=None, metavar="N",
                         help="run the 10 ms loop thread SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE)")
+    parser.add_argument("--dashboard-mavlink", choices=("loopback", "any"), default="loopback",
+                        help="MAVLink links the dashboard may switch to: loopback (default: udpin:/tcpin: on 127.0.0.1 only) "
+                        "or any (other hosts, all interfaces, outbound tcp:/udpout:, serial devices)")
 
 
 def live_kwargs(args) -> dict:

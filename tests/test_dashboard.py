@@ -236,7 +236,8 @@ def test_the_default_source_choices_can_cross_to_the_loops_process():
     ch = default_source_choices()
     assert "steady-turn" in ch.manoeuvres
     for factory in (ch.manoeuvre("steady-turn"), ch.mavlink("udpin:127.0.0.1:0"), ch.log("/tmp/x.tlog", 2.0)):
-        assert pickle.loads(pickle.dumps(factory)).args == factory.args
+        again = pickle.loads(pickle.dumps(factory))  # partials compare by args, the MAVLink factory by its text
+        assert getattr(again, "args", again) == getattr(factory, "args", factory)
 
 
 def test_the_error_tab_shows_the_perceived_error_the_offline_report_computes():

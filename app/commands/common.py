@@ -27,12 +27,17 @@ def params_from_args(args: argparse.Namespace) -> CueingParams:
 
 
 def live_options(args: argparse.Namespace) -> dict:
-    """``run_live``'s keywords for ``--host``/``--port``/``--motor-udp``/``--rt-priority``, with bad
-    values reported as one line (exit 2)."""
+    """``run_live``'s keywords for ``--host``/``--port``/``--motor-udp``/``--rt-priority`` and
+    ``--dashboard-mavlink`` (the dashboard's MAVLink link policy), with bad values reported as one
+    line (exit 2)."""
     from app.cli import UsageError
     from app.live import live_kwargs
 
+    from aircraft.mavlink_link import LinkPolicy
+
     try:
-        return live_kwargs(args)
+        kwargs = live_kwargs(args)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    kwargs["link_policy"] = LinkPolicy(anywhere=getattr(args, "dashboard_mavlink", "loopback") == "any")
+    return kwargs
