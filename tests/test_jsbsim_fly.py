@@ -77,7 +77,7 @@ def test_without_no_view_fly_hands_a_source_factory_to_the_live_runtime(capsys, 
     assert seen["view"] is True and seen["params"].algorithm == "classical"
     assert "pull-up" in seen["source_label"] and "c172x" in seen["source_label"]
     assert len(seen["samples"]) == 16 and seen["samples"][-1].t_s == pytest.approx(0.5)
-    assert "live stats" in capsys.readouterr().out
+    assert "live stats" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

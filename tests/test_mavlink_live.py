@@ -190,7 +190,7 @@ def test_connect_headless_writes_a_cue_csv_that_goes_stale_when_the_feed_stops_a
     finally:
         peer.close()
     assert rc == 0
-    printed = capsys.readouterr().out
+    printed = capsys.readouterr().err  # diagnostics, on stderr
     assert "HIGHRES_IMU (105) at 50 Hz" in printed and "arrive HIGHRES_IMU" in printed
     c = read_output_csv(out)
     stale = c["stale"].astype(bool)
@@ -208,7 +208,7 @@ def test_connect_with_a_bad_url_or_duration_is_a_one_line_error_with_status_2(ca
 
     assert main(["connect", "udpin:127.0.0.1:99999", "--no-view", "--duration", "1"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "cannot open MAVLink connection" in err
+    assert err.count("\n") == 1 and "port must be in 0..65535" in err
     assert main(["connect", "--no-view", "--duration", "-1"]) == 2
     assert "--duration" in capsys.readouterr().err
 

@@ -35,7 +35,7 @@ def test_replaying_a_log_headless_writes_one_row_per_tick_and_reports_the_logged
     p, out = tmp_path / "f.bin", tmp_path / "out.csv"
     write_dataflash_bin(p, old_format=False, n=101, dt_s=0.02, fx=2.0)  # 2 s at 50 Hz, sustained surge
     assert main(["replay", str(p), "--no-view", "-o", str(out)]) == 0
-    printed = capsys.readouterr().out
+    printed = capsys.readouterr().err  # diagnostics, on stderr
     assert "dataflash-bin, 101 samples" in printed and "IMU" in printed and "50.0 Hz" in printed
     c = read_output_csv(out)
     assert len(c["t"]) == 201  # 2.00 s of 10 ms ticks, both ends included
@@ -48,7 +48,7 @@ def test_the_px4_ulog_replays_headless_from_the_cli(tmp_path, capsys):
         pytest.skip(f"shared log not found: {ULOG}")
     out = tmp_path / "ulog.csv"
     assert main(["replay", str(ULOG), "--no-view", "-o", str(out), "--algorithm", "classical"]) == 0
-    printed = capsys.readouterr().out
+    printed = capsys.readouterr().err
     assert "vehicle_angular_velocity" in printed and "50.0 Hz" in printed
     assert out.stat().st_size > 100_000
 

@@ -41,3 +41,49 @@ def live_options(args: argparse.Namespace) -> dict:
         raise UsageError(str(exc)) from None
     kwargs["link_policy"] = LinkPolicy(anywhere=getattr(args, "dashboard_mavlink", "loopback") == "any")
     return kwargs
+
+
+class Progress:
+    """A progress bar with an ETA on stderr (tqdm) for a long headless run, or nothing.
+
+    ``to(done)`` moves it to ``done`` (of ``total``; sim seconds, algorithms...), ``close()`` ends
+    it. Shown when ``--progress always``, or with ``auto`` (the default) when stderr is a terminal
+    and ``-q`` was not given; ``--progress never`` hides it.
+    """
+
+    def __init__(self, args: argparse.Namespace | None, *, total: float | None, desc: str, unit: str = "s") -> None:
+        import sys
+
+        mode = getattr(args, "progress", "auto")
+        quiet = getattr(args, "verbosity", 0) < 0
+        on = mode == "always" or (mode == "auto" and not quiet and sys.stderr.isatty())
+        self._bar = None
+        self._done = 0.0
+        if not on:
+            return
+        from tqdm import tqdm
+
+        fmt = None
+        if total is not None:
+            fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} " + unit + " [{elapsed}<{remaining}, {rate_fmt}]"
+        self._bar = tqdm(total=total, desc=desc, unit=f" {unit}", file=sys.stderr, dynamic_ncols=True, bar_format=fmt, leave=False, mininterval=0.25)
+
+    @property
+    def shown(self) -> bool:
+        return self._bar is not None
+
+    def to(self, done: float) -> None:
+        if self._bar is not None and done > self._done:
+            self._bar.update(done - self._done)
+            self._done = done
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+    def __enter__(self) -> "Progress":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

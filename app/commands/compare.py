@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+import logging
 from pathlib import Path
 
-from app.commands.common import params_from_args
+from app.commands.common import Progress, params_from_args
 from app.cuecsv import CueCsvError, read_cue_csv
 from cueing.params import ALGORITHMS
 from cueing.scenarios import BUILTIN
+
+log = logging.getLogger(__name__)
 
 HELP = "compare cueing algorithms on a cue CSV or a built-in flight: paper Figs. 11-18 (PNG), metrics, OMCT"
 
@@ -46,9 +48,22 @@ def run(args: argparse.Namespace) -> int:
         source = f"built-in '{args.builtin}' flight"
     outdir = Path(args.output)
     params_by_name = {n: base.replace(algorithm=n) for n in names}
-    print(f"compare: {', '.join(names)} on {source} ({samples[-1].t_s - samples[0].t_s:.0f} s)", file=sys.stderr)
-    runs = run_algorithms(samples, params_by_name)
+    log.info("compare: %s on %s (%.0f s)", ", ".join(names), source, samples[-1].t_s - samples[0].t_s)
+    steps = len(names) + 2 + (not args.no_limit) + (not args.no_omct)  # runs, figures, perception, limit, OMCT
+    bar = Progress(args, total=steps, desc="compare", unit="steps")
+    done = 0
+
+    def step_done() -> None:
+        nonlocal done
+        done += 1
+        bar.to(done)
+
+    runs = []
+    for name, p in params_by_name.items():  # one at a time: the same runs, a bar that moves
+        runs += run_algorithms(samples, {name: p})
+        step_done()
     figures = write_figures(runs, outdir)
+    step_done()
     rows = metrics_table(runs)
     lines = [f"# polarstar comparison: {source}", "", "## The paper's measures and limits", "", table_markdown(rows), ""]
     lines += [
@@ -66,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         figures.append(plot_error_traces(traces, outdir / "perceived_error.png", title="Cue error at the head, raw and perceived (vestibular models)"))
     except ImportError:  # pragma: no cover - the perception module ships with polarstar
         pass
+    step_done()
     if not args.no_limit:
         from cueing.optimum import compare_to_limit, limit_table_markdown
 
@@ -80,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
             limit_table_markdown(limit_rows),
             "",
         ]
+        step_done()
     if not args.no_omct:
         from cueing.omct import omct_table, plot_omct
 
@@ -88,9 +105,11 @@ def run(args: argparse.Namespace) -> int:
         lines += ["## Objective motion cueing test", ""]
         for n, tb in tables.items():
             lines += [f"### {n}", "", tb.to_markdown(), ""]
+        step_done()
+    bar.close()
     lines += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figures]
     (outdir / "report.md").write_text("\n".join(lines) + "\n")
     (outdir / "metrics.json").write_text(json.dumps(rows, indent=1))
-    print(table_markdown(rows))
-    print(f"compare: wrote {outdir / 'report.md'} and {len(figures)} figures", file=sys.stderr)
+    print(table_markdown(rows))  # the product on stdout: the table the user asked for
+    log.info("compare: wrote %s and %d figures", outdir / "report.md", len(figures))
     return 0

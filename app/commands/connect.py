@@ -1,29 +1,43 @@
-"""``polarstar connect [URL]``: cue live from a PX4 or ArduPilot autopilot (SITL or real) over MAVLink.
+"""``polarstar connect [LINK]``: cue live from a PX4 or ArduPilot autopilot (SITL or real) over MAVLink.
+
+``LINK`` is parsed by polarstar (:mod:`aircraft.mavlink_link`): ``udpin:HOST:PORT`` (default
+``udpin:127.0.0.1:14550``), ``udpout:HOST:PORT``, ``tcp:HOST:PORT`` (ArduPilot SITL: ``tcp:127.0.0.1:5760``),
+``tcpin:HOST:PORT`` or a serial device (``/dev/ttyACM0``, ``serial:/dev/ttyACM0:57600``, ``--baud``).
+Anything else is one line and exit status 2.
 
 Headless (``--no-view``): the 10 ms loop runs for ``--duration`` seconds (or until Ctrl-C), writes
-the cue CSV (``-o``) and prints what was asked of the autopilot and what arrives, at what rate.
+the cue CSV (``-o``) and logs (stderr) what was asked of the autopilot and what arrives, at what
+rate. Exit status 1, with one line saying for how long it listened, if no autopilot was ever heard.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import threading
+import time
 
 from app.commands.common import add_cueing_arguments, live_options, params_from_args
+
+log = logging.getLogger(__name__)
+
 
 HELP = "cue live from a PX4 / ArduPilot autopilot over MAVLink (default udpin:127.0.0.1:14550)"
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
-#: how often the headless run prints what arrives (s of run time)
+#: how often the headless run logs what arrives (s of run time)
 REPORT_EVERY_S = 5.0
+IMU_NAMES = ("HIGHRES_IMU", "ATTITUDE", "RAW_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "url", nargs="?", default=DEFAULT_URL, metavar="URL",
-        help=f"pymavlink connection string (default {DEFAULT_URL}: where PX4 SITL and sim_vehicle.py --out send)",
+        "url", nargs="?", default=DEFAULT_URL, metavar="LINK",
+        help=f"udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or a serial device /dev/... "
+        f"(default {DEFAULT_URL}: where PX4 SITL and sim_vehicle.py --out send)",
     )
+    parser.add_argument("--baud", type=int, metavar="N", default=None, help="serial baud rate (default 115200; telemetry radios: 57600)")
     parser.add_argument("--no-view", action="store_true", help="run headless (no dashboard)")
     parser.add_argument("--duration", type=float, metavar="S", default=None, help="stop after S seconds (default: until Ctrl-C)")
     parser.add_argument("-o", "--output", metavar="OUT.csv", default=None, help="write the per-tick cue CSV here")
@@ -36,8 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.cli import UsageError
+    from aircraft.mavlink_link import LinkError, parse_link
     from aircraft.mavlink_source import MavlinkSource, format_stats
+    from app.cli import UsageError
     from app.live import run_live
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
@@ -46,17 +61,25 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--rate must be in (0, 1000] Hz, got {args.rate!r}")
     if not (math.isfinite(args.reassert) and args.reassert > 0):
         raise UsageError(f"--reassert must be > 0 s, got {args.reassert!r}")
+    try:
+        spec = parse_link(args.url, baud=args.baud)
+    except LinkError as exc:
+        raise UsageError(str(exc)) from None
     view = not args.no_view
     live = live_options(args)
     params = params_from_args(args)
 
+    opened: list[MavlinkSource] = []
+
     def open_source() -> MavlinkSource:
         try:
-            return MavlinkSource(args.url, rate_hz=args.rate, reassert_s=args.reassert)
-        except ValueError as exc:
-            raise UsageError(str(exc).splitlines()[0]) from None
+            src = MavlinkSource(spec, rate_hz=args.rate, reassert_s=args.reassert)
+        except LinkError as exc:
+            raise UsageError(str(exc)) from None
+        opened.append(src)
+        return src
 
-    current = [open_source()]  # opened here so a bad URL or busy port is a one-line error
+    current = [open_source()]  # opened here so a busy port or a refused connection is a one-line error
     used_first = [False]
     lock = threading.Lock()
 
@@ -69,8 +92,8 @@ def run(args: argparse.Namespace) -> int:
             return current[0]
 
     addr = current[0].local_address
-    where = f" (bound to {addr[0]}:{addr[1]})" if addr else ""
-    print(f"polarstar connect: {args.url}{where}: waiting for an autopilot HEARTBEAT ...", flush=True)
+    where = f" (bound to {addr[0]}:{addr[1]})" if addr and spec.listens else ""
+    log.info("polarstar connect: %s%s: waiting for an autopilot HEARTBEAT ...", spec, where)
     announced = [False]
     frames = [0]
     report_every = max(1, int(round(REPORT_EVERY_S / params.dt_s)))
@@ -82,29 +105,37 @@ def run(args: argparse.Namespace) -> int:
             st = src.stats()
             if st.requests:  # the receiving thread asks right after the HEARTBEAT
                 announced[0] = True
-                print(f"  HEARTBEAT from {st.autopilot} (system {st.system_id}, component {st.component_id})", flush=True)
+                log.info("  HEARTBEAT from %s (system %s, component %s)", st.autopilot, st.system_id, st.component_id)
                 for r in st.requests:
-                    print(f"  asked  {r.what} at {r.rate_hz:g} Hz", flush=True)
+                    log.info("  asked  %s at %g Hz", r.what, r.rate_hz)
         if frames[0] % report_every == 0:
             st = src.stats()
-            live = ", ".join(f"{m.name} {m.rate_hz:.1f} Hz" for m in st.messages if m.name in ("HIGHRES_IMU", "ATTITUDE", "RAW_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3"))
+            rates = ", ".join(f"{m.name} {m.rate_hz:.1f} Hz" for m in st.messages if m.name in IMU_NAMES)
             state = "STALE (cab fading home)" if frame.stale else "live"
-            print(f"  t={frame.t_s:7.2f} s {state}; {st.counters.samples} samples from {st.imu_source or '-'}; {live or 'no IMU messages'}", flush=True)
+            link = "" if st.link_state == "up" else f"; link {st.link_state} ({st.link_drops} drops)"
+            log.info("  t=%7.2f s %s; %d samples from %s; %s%s", frame.t_s, state, st.counters.samples, st.imu_source or "-", rates or "no IMU messages", link)
 
+    started = time.monotonic()
     try:
         try:
             stats = run_live(
                 factory, params, view=view, duration_s=args.duration, record_csv=args.output,
-                source_label=args.url, stop_when_finished=False, on_frame=on_frame, **live,
+                source_label=str(spec), stop_when_finished=False, on_frame=on_frame, **live,
             )
         except ValueError as exc:  # a bad --host or --motor-udp
             raise UsageError(str(exc)) from None
     finally:
-        current[0].close()
-    print(stats.summary())
-    print(format_stats(current[0].stats()))
-    if not announced[0] and current[0].stats().autopilot == "none":
-        print(f"  no autopilot HEARTBEAT arrived on {args.url}: is the simulator sending there? (see docs/mavlink.md)")
+        for src in opened:
+            src.close()
+    listened_s = time.monotonic() - started
+    log.info("%s", stats.summary())
+    log.info("%s", format_stats(current[0].stats()))
     if args.output:
-        print(f"cue CSV -> {args.output}")
+        log.info("cue CSV -> %s", args.output)
+    if not any(src.heartbeat_seen for src in opened):
+        log.error(
+            "no autopilot HEARTBEAT on %s in %.1f s: is the autopilot sending there (or listening, for udpout:/tcp:)? See docs/mavlink.md",
+            spec, listened_s,
+        )
+        return 1
     return 0

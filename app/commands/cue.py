@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import sys
+import logging
 import time
 
-from app.commands.common import add_cueing_arguments, params_from_args
+from app.commands.common import Progress, add_cueing_arguments, params_from_args
 from app.cuecsv import CueCsvError, ParallelFrameCsvWriter, read_cue_csv
+
+log = logging.getLogger(__name__)
 
 HELP = "run the cueing offline on a cue CSV (t p q r fx fy fz) and write the per-tick cue CSV"
 
@@ -37,10 +39,12 @@ def run(args: argparse.Namespace) -> int:
         writer = ParallelFrameCsvWriter(args.output)
     except CueCsvError as exc:
         raise UsageError(str(exc)) from None
-    with writer:
+    with writer, Progress(args, total=t_end - t0, desc="cue", unit="s sim") as bar:
         for state, frame in iter_ticks(params, samples, state):
             writer.write(frame)
             n_ticks += 1
+            if n_ticks % 100 == 0:
+                bar.to(frame.t_s - t0)
             y, p, r = frame.cab_rad
             if y > peak[0] or -y > peak[0]:
                 peak[0] = abs(y)
@@ -50,10 +54,9 @@ def run(args: argparse.Namespace) -> int:
                 peak[2] = abs(r)
     elapsed = time.perf_counter() - started
     span = t_end - t0
-    print(f"{args.input}: {data.summary()}; {state.resampler.rejected} rejected by the resampler", file=sys.stderr)
-    print(
+    log.info("%s: %s; %d rejected by the resampler", args.input, data.summary(), state.resampler.rejected)
+    log.info(
         f"{params.algorithm}: {n_ticks} ticks ({span:.1f} s) in {elapsed:.2f} s ({span / elapsed if elapsed > 0 else float('inf'):.0f}x real time) -> {args.output}; "
-        f"peak |yaw| {peak[0] * 57.29578:.1f} deg, |pitch| {peak[1] * 57.29578:.1f} deg, |roll| {peak[2] * 57.29578:.1f} deg",
-        file=sys.stderr,
+        f"peak |yaw| {peak[0] * 57.29578:.1f} deg, |pitch| {peak[1] * 57.29578:.1f} deg, |roll| {peak[2] * 57.29578:.1f} deg"
     )
     return 0

@@ -7,16 +7,18 @@ otherwise it flies in real time with the dashboard. ``--list`` lists the manoeuv
 from __future__ import annotations
 
 import argparse
+import logging
 import math
-import sys
 import time
 from typing import Callable
 
-from app.commands.common import add_cueing_arguments, live_options, params_from_args
+from app.commands.common import Progress, add_cueing_arguments, live_options, params_from_args
+
+log = logging.getLogger(__name__)
 
 HELP = "fly a JSBSim manoeuvre or script through the cueing (headless to a cue CSV, or live)"
 
-#: headless runs longer than this (sim seconds) print progress
+#: headless runs longer than this (sim seconds) show a progress bar
 PROGRESS_MIN_S = 20.0
 
 
@@ -180,9 +182,9 @@ def fly_live(factory: Callable, params, args: argparse.Namespace) -> int:
         stats = run_live(factory, params, view=True, record_csv=args.output, source_label=label, on_frame=summary.add, **live)
     except ValueError as exc:  # a bad --host or --motor-udp
         raise UsageError(str(exc)) from None
-    print(stats.summary())
+    log.info("%s", stats.summary())
     for line in summary.lines():
-        print(line, file=sys.stderr)
+        log.info("%s", line)
     return 0
 
 
@@ -215,20 +217,17 @@ def run(args: argparse.Namespace) -> int:
             writer.write(f)
 
     started = time.perf_counter()
-    last_print = [started]
     long_run = source.duration_s is None or source.duration_s >= PROGRESS_MIN_S
+    bar = Progress(args if long_run else argparse.Namespace(progress="never"), total=source.duration_s, desc="fly", unit="s sim")
 
     def progress(t_s: float, t_end: float | None) -> None:
-        now = time.perf_counter()
-        if long_run and t_s > 0 and now - last_print[0] >= 1.0:
-            last_print[0] = now
-            total = f"/{t_end:.0f}" if t_end is not None else ""
-            print(f"  t = {t_s:.0f}{total} s sim ({t_s / (now - started):.0f}x real time)", file=sys.stderr)
+        bar.to(t_s)
 
-    print(f"flying {source.description}", file=sys.stderr)
+    log.info("flying %s", source.description)
     try:
         state, n_ticks = fly_headless(source, params, on_frame=on_frame, progress=progress)
     finally:
+        bar.close()
         if writer is not None:
             writer.close()
         source.close()
@@ -236,16 +235,15 @@ def run(args: argparse.Namespace) -> int:
     span = (n_ticks - 1) * params.dt_s
     rate = span / elapsed if elapsed > 0 else float("inf")
     out = f" -> {args.output}" if args.output else ""
-    print(
+    log.info(
         f"{params.algorithm}: {n_ticks} ticks ({span:.1f} s sim) in {elapsed:.2f} s ({rate:.0f}x real time){out}; "
-        f"{source.samples_emitted} samples at {source.sample_rate_hz:g} Hz, {source.rejected_samples} rejected",
-        file=sys.stderr,
+        f"{source.samples_emitted} samples at {source.sample_rate_hz:g} Hz, {source.rejected_samples} rejected"
     )
     for line in summary.lines():
-        print(line, file=sys.stderr)
+        log.info("%s", line)
     if not source.diverged and source.duration_s is not None and source.t_s < source.duration_s - 0.5 / source.model_rate_hz:
-        print(f"the flight ended at t = {source.t_s:.2f} s (end of the script); the cab faded home on the stale feed", file=sys.stderr)
+        log.info("the flight ended at t = %.2f s (end of the script); the cab faded home on the stale feed", source.t_s)
     if source.diverged:
-        print(f"polarstar fly: the flight model {source.status}; the cab faded home on the stale feed", file=sys.stderr)
+        log.error("the flight model %s; the cab faded home on the stale feed", source.status)
         return 1
     return 0

@@ -8,12 +8,15 @@ pilot would feel the motion X times faster). ``--speed 1`` and ``--speed 0`` giv
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import time
 from pathlib import Path
 from typing import Callable
 
-from app.commands.common import add_cueing_arguments, live_options, params_from_args
+from app.commands.common import Progress, add_cueing_arguments, live_options, params_from_args
+
+log = logging.getLogger(__name__)
 
 HELP = "replay a flight log (.tlog, dataflash .bin/.log, PX4 .ulg, cue CSV) through the cueing"
 
@@ -33,8 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_live_arguments(parser)
 
 
-def replay_offline(samples, params, on_frame: Callable) -> int:
-    """Every tick back to back through the live runtime (the same code as a paced run); returns ticks."""
+def replay_offline(samples, params, on_frame: Callable, progress: Callable[[float], None] | None = None) -> int:
+    """Every tick back to back through the live runtime (the same code as a paced run); returns
+    ticks. ``progress(run_time_s)`` is called every 100 ticks."""
     from app.live import IteratorSource, LiveRuntime
 
     rt = LiveRuntime(lambda: IteratorSource(samples, name="replay"), params)
@@ -45,6 +49,8 @@ def replay_offline(samples, params, on_frame: Callable) -> int:
             n += 1
             if frame is not None:
                 on_frame(frame)
+            if progress is not None and n % 100 == 0:
+                progress(rt.t_s)
             if rt.source.status().finished:
                 break
     finally:
@@ -79,10 +85,10 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
     live = live_options(args)
     params = params_from_args(args)
     try:
-        log = read_log(args.log, ulog_imu=args.ulog_imu)
+        flight = read_log(args.log, ulog_imu=args.ulog_imu)
     except LogError as exc:
         raise UsageError(str(exc)) from None
-    print(describe(log))
+    log.info("%s", describe(flight))
     peaks = _Peaks()
     started = time.perf_counter()
     if speed == 0:
@@ -100,8 +106,10 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
             if writer is not None:
                 writer.write(frame)
 
+        span_s = flight.samples[-1].t_s - flight.samples[0].t_s if flight.samples else 0.0
         try:
-            replay_offline(log.samples, params, on_frame)
+            with Progress(args, total=span_s, desc="replay", unit="s log") as bar:
+                replay_offline(flight.samples, params, on_frame, progress=bar.to)
         finally:
             if writer is not None:
                 writer.close()
@@ -113,17 +121,17 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
                 raise UsageError(f"{args.output}: cannot write ({exc.strerror})") from None
         try:
             stats = run_live(
-                lambda: IteratorSource(log.samples, name=Path(args.log).name, speed=speed), params,
+                lambda: IteratorSource(flight.samples, name=Path(args.log).name, speed=speed), params,
                 view=view, record_csv=args.output, source_label=str(args.log), stop_when_finished=not view,
                 on_frame=peaks, clock=clock, **live,
             )
         except ValueError as exc:  # a bad --host or --motor-udp
             raise UsageError(str(exc)) from None
-        print(stats.summary())
+        log.info("%s", stats.summary())
     elapsed = time.perf_counter() - started
     span = peaks.ticks * params.dt_s
     d = 57.29577951308232
-    print(
+    log.info(
         f"{params.algorithm}: {peaks.ticks} ticks ({span:.1f} s) in {elapsed:.2f} s"
         + (f" ({span / elapsed:.0f}x real time)" if elapsed > 0 and speed == 0 else "")
         + f"; peak |yaw| {peaks.peak[0] * d:.1f} deg, |pitch| {peaks.peak[1] * d:.1f} deg, |roll| {peaks.peak[2] * d:.1f} deg"
