@@ -561,6 +561,7 @@ class MavlinkSource:
 
     def _open(self):
         conn = open_link(self.spec, udp_timeout_s=10.0, **self._ids)  # udpin: forget senders silent for 10 s
+        log.debug("opened MAVLink %s with pymavlink's %s", self.spec, type(conn).__mro__[1].__name__)
         if self.spec.scheme in ("udpin", "udpout"):  # room for bursts while the thread waits for the CPU
             try:
                 conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_BYTES)

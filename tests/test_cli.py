@@ -60,7 +60,7 @@ def test_python_m_app_is_the_same_command_with_the_same_exit_statuses():
     v = _python_m_app("--version")
     assert v.returncode == 0 and v.stdout.strip() == f"polarstar {version()}"
     h = _python_m_app("--help")
-    assert h.returncode == 0 and h.stdout == build_parser().format_help().replace(os.path.basename(sys.argv[0]), "polarstar")
+    assert h.returncode == 0 and h.stdout == build_parser().format_help()  # the same parser
     bad = _python_m_app("no-such-command")
     assert bad.returncode == 2 and "invalid choice" in bad.stderr and "Traceback" not in bad.stderr
     none = _python_m_app()
@@ -157,6 +157,14 @@ def test_the_headless_replay_and_fly_show_a_bar_too(tmp_path, capsys):
     src, out = _cue_input(tmp_path, 30.0), tmp_path / "out.csv"
     assert main(["replay", str(src), "--no-view", "-o", str(out), "--progress", "always"]) == 0
     assert "replay:" in capsys.readouterr().err
+
+
+@pytest.mark.jsbsim
+def test_a_long_headless_flight_shows_a_bar_and_a_short_one_does_not(tmp_path, capsys):
+    assert main(["fly", "steady-turn", "--no-view", "--duration", "20", "--progress", "always"]) == 0
+    assert "fly:" in capsys.readouterr().err
+    assert main(["fly", "steady-turn", "--no-view", "--duration", "2", "--progress", "always"]) == 0
+    assert "fly:" not in capsys.readouterr().err
 
 
 def test_compare_shows_its_steps_and_keeps_its_table_on_stdout(tmp_path, capsys):

@@ -95,9 +95,9 @@ def test_listening_on_all_interfaces_from_the_dashboard_is_refused_and_nothing_i
         _run_ticks(rt, 10)
         st = rt.status()
         assert st.sources_refused == 1 and "udpin:0.0.0.0" in st.last_error and "--dashboard-mavlink any" in st.last_error
-        check = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # no SO_REUSEADDR: fails if anyone holds the port
+        check = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # no SO_REUSEADDR: fails if 0.0.0.0:port is held
         try:
-            check.bind(("0.0.0.0", port))
+            check.bind(("127.0.0.1", port))
         finally:
             check.close()
     finally:
