@@ -44,6 +44,9 @@ MAX_BAUD = 20_000_000
 #: a TCP connect gives up after this long (a host that drops SYNs would block ~2 min)
 CONNECT_TIMEOUT_S = 5.0
 
+#: every character a connection string needs; anything else is refused without being echoed
+#: (error messages end up in the dashboard's status panel, which renders markdown)
+_TEXT_RE = re.compile(r"^[A-Za-z0-9._:/,\[\]-]+$")
 _HOST_RE = re.compile(r"^[A-Za-z0-9]([A-Za-z0-9.-]{0,252})$")
 #: serial device names under /dev (after resolving links): ttyACM0, ttyUSB0, ttyS0, ttyAMA0, pts/3, rfcomm0
 _SERIAL_NAME_RE = re.compile(r"^(tty[A-Za-z]+[A-Za-z0-9._-]*|pts/[0-9]+|rfcomm[0-9]+)$")
@@ -153,8 +156,8 @@ def parse_link(text: str, *, baud: int | None = None) -> LinkSpec:
     original = text.strip()
     if not original:
         raise LinkError("MAVLink connection string is empty (e.g. udpin:127.0.0.1:14550)")
-    if any(ord(c) < 32 or ord(c) == 127 for c in original) or len(original) > 300:
-        raise LinkError("MAVLink connection string holds control characters or is too long")
+    if len(original) > 300 or not _TEXT_RE.match(original):
+        raise LinkError("MAVLink connection string holds characters no link uses (only letters, digits and . _ - : / , [ ]) or is too long")
     if baud is not None:
         baud = _parse_baud(baud, original)
     if original.startswith("/"):  # a bare device path (MAVProxy: DEVICE or DEVICE,BAUD)

@@ -505,7 +505,9 @@ class LiveRuntime:
         try:
             self.link_policy.check(link_spec())
         except ValueError as exc:  # LinkError: a bad string, a path, a link not allowed
-            return f"source {cmd.label or 'MAVLink'} refused: {exc}"
+            return f"source switch refused: {exc}"
+        except Exception as exc:  # noqa: BLE001 - whatever it is, it is not opened
+            return f"source switch refused: {type(exc).__name__}"
         return None
 
     def _build_source(self, cmd: SwitchSource) -> None:

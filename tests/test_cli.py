@@ -216,3 +216,26 @@ def test_connect_over_udpout_to_a_listening_autopilot_hears_it_and_exits_0(capsy
     assert peer.heartbeats_from_gcs >= 1
     err = capsys.readouterr().err
     assert "HEARTBEAT from px4" in err
+
+
+def test_connect_to_a_tcp_port_nobody_listens_on_is_one_line_and_status_2(capsys):
+    import socket
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()  # bound then closed: nobody listens there
+    assert main(["connect", f"tcp:127.0.0.1:{port}", "--no-view", "--duration", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"cannot open MAVLink tcp:127.0.0.1:{port}: Connection refused" in err
+
+
+def test_connect_to_a_serial_autopilot_with_a_baud_rate_hears_it(capsys):
+    peer = AutopilotPeer(0, kind="ardupilot", transport="pty", honour_requests=True)
+    try:
+        rc = main(["connect", peer.device, "--baud", "57600", "--no-view", "--duration", "1.5"])
+    finally:
+        peer.close()
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert f"serial:{peer.device}:57600" in err and "HEARTBEAT from ardupilot" in err

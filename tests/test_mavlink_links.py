@@ -58,10 +58,13 @@ def test_the_connection_strings_mavproxy_users_know_parse_to_a_link_spec(text, s
         ("udpin:127.0.0.1:70000", "0..65535"),
         ("tcp:127.0.0.1:0", "1..65535"),  # port 0 only for listening
         ("udpin:[::1]:14550", "IPv6"),
-        ("tcp:evil host:1", "not a host name"),
+        ("tcp:evil host:1", "characters no link uses"),
+        ("tcp:-evil:1", "not a host name"),
         ("", "empty"),
         ("udpin:127.0.0.1:1\n", None),  # stripped: fine
-        ("udpin:127.0.0.1:1\x00", "control characters"),
+        ("udpin:127.0.0.1:1\x00", "characters no link uses"),
+        ("udpin:![x](http://127.0.0.1/)", "characters no link uses"),
+        ("udpin:" + "1" * 300, "too long"),
         ("/usr/bin/../../tmp/x/script.sh", "under /dev"),
         ("/tmp/x.elf", "under /dev"),
         ("x.tlog", "expected SCHEME:HOST:PORT"),

@@ -230,3 +230,15 @@ def test_no_code_calls_pymavlinks_guessing_mavlink_connection():
                         if isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", None)) == "mavlink_connection":
                             calls.append(f"{path}:{node.lineno}")
     assert calls == []
+
+
+def test_a_refusal_never_echoes_markup_into_the_status_panel():
+    rt = _runtime()
+    try:
+        _press_connect(rt, "udpin:![x](http://example.invalid/x.png)")
+        _press_connect(rt, "<img src=x onerror=alert(1)>")
+        st = rt.status()
+        assert st.sources_refused == 2
+        assert "](" not in st.last_error and "<" not in st.last_error and "characters no link uses" in st.last_error
+    finally:
+        rt.close()
