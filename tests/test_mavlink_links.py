@@ -234,6 +234,9 @@ def test_a_tcp_link_that_drops_is_counted_and_reopened_when_the_autopilot_is_bac
         assert wait_for(lambda: src.stats().link_state.startswith("down"), TIMEOUT_S)
         st = src.stats()
         assert st.link_drops == 1 and st.link_reopens == 0
+        from app.live import as_source
+
+        assert "link down: reopening every 0.1 s (1 drops)" in as_source(src).status().detail  # the status panel's line
         got.samples.clear()
         src.drain()
         peer = AutopilotPeer(port, kind="px4", transport="tcpin", motion=sustained_surge(2.0))  # and comes back
