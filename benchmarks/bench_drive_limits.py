@@ -1,0 +1,199 @@
+"""Drive limits (kinematics/drive_limits.py): what the motors are asked for, and what holding them to
+a real drive's limits costs in attitude and in cue error at the head.
+
+    python benchmarks/bench_drive_limits.py                  # every input, every algorithm
+    python benchmarks/bench_drive_limits.py --quick          # a few inputs, classical and roma
+    python benchmarks/bench_drive_limits.py --fly-dir DIR    # also the JSBSim cue CSVs in DIR
+                                                             # (polarstar fly NAME --no-view -o DIR/NAME.csv --duration 30)
+    python benchmarks/bench_drive_limits.py --strategy naive # the stage's other strategy
+
+For each input and algorithm the cueing chain runs offline; its commanded cab attitudes go
+through the drive stage. Per row: the largest motor speed (deg/s) and acceleration (deg/s^2)
+over the three motors, exact continuous inverse ("before") and drive-limited ("after"); the
+worst and RMS angle between the realised and the commanded attitude (deg); and the
+threshold-normalised RMS cue error at the head (geometric mean over fx, fy, p, q, r, as
+``polarstar compare`` scores it), computed by finite differences from the commanded attitude
+(limits off) and from the realised one (limits on). Prints figures only (no assertions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import csv
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cueing.metrics import geometric_mean, normalised_rms_error  # noqa: E402
+from cueing.optimum import manoeuvre_suite  # noqa: E402
+from cueing.params import CueingParams  # noqa: E402
+from cueing.pipeline import simulate  # noqa: E402
+from cueing.scenarios import BUILTIN, onset_suite  # noqa: E402
+from cueing.types import MotionSample  # noqa: E402
+from kinematics.drive_limits import DriveParams, run  # noqa: E402
+from kinematics.head import G_MPS2, head_cues_from_history  # noqa: E402
+
+D = math.degrees
+
+
+def _samples(t, fx, fy, fz, p, q, r):
+    return [MotionSample(float(t[k]), (float(fx[k]), float(fy[k]), float(fz[k])), (float(p[k]), float(q[k]), float(r[k]))) for k in range(t.size)]
+
+
+def synthetic_suite(rate_hz: float = 30.0) -> dict[str, list[MotionSample]]:
+    """Inputs the other suites do not have: a sway sine and a saturating input."""
+    t = np.arange(0.0, 20.0, 1.0 / rate_hz)
+    z = np.zeros_like(t)
+    g = np.full_like(t, -G_MPS2)
+    out = {"sway-sine": _samples(t, z, 2.0 * np.sin(2 * math.pi * 0.4 * t), g, z, z, z)}
+    # saturating: large random steps in surge and sway, held 0.3-1.5 s, with body-rate bursts
+    rng = np.random.default_rng(7)
+    fx, fy, p, q, r = (np.zeros_like(t) for _ in range(5))
+    k = 0
+    while k < t.size:
+        n = int(rng.uniform(0.3, 1.5) * rate_hz)
+        fx[k : k + n] = rng.uniform(-15.0, 15.0)
+        fy[k : k + n] = rng.uniform(-15.0, 15.0)
+        p[k : k + n], q[k : k + n], r[k : k + n] = rng.uniform(-1.5, 1.5, size=3)
+        k += n
+    out["saturating"] = _samples(t, fx, fy, g, p, q, r)
+    return out
+
+
+def fly_suite(fly_dir: Path) -> dict[str, list[MotionSample]]:
+    """The reference columns of cue CSVs (polarstar fly ... -o DIR/NAME.csv) as samples."""
+    out = {}
+    for path in sorted(fly_dir.glob("*.csv")):
+        with path.open() as fh:
+            rows = list(csv.DictReader(fh))
+        samples = []
+        for row in rows:
+            try:
+                samples.append(
+                    MotionSample(
+                        float(row["t"]),
+                        (float(row["ref_fx"]), float(row["ref_fy"]), float(row["ref_fz"])),
+                        (float(row["ref_p"]), float(row["ref_q"]), float(row["ref_r"])),
+                    )
+                )
+            except (KeyError, ValueError):
+                continue
+        if len(samples) > 100:
+            out[f"jsbsim:{path.stem}"] = samples
+    return out
+
+
+def suites(quick: bool, fly_dir: Path | None) -> dict[str, list[MotionSample]]:
+    out: dict[str, list[MotionSample]] = {}
+    man = manoeuvre_suite()
+    if quick:
+        ons = onset_suite()
+        out["sway-step"] = ons["sway-step"]
+        out["surge-pulse-0.3s"] = ons["surge-pulse-0.3s"]
+        out["turns"] = man["turns"]
+        out["random"] = man["random"][: 30 * 30]
+        out["saturating"] = synthetic_suite()["saturating"]
+    else:
+        for name, fn in BUILTIN.items():
+            out[name] = fn()
+        out.update(onset_suite())
+        out.update({f"man:{k}": v for k, v in man.items()})
+        out.update(synthetic_suite())
+    if fly_dir is not None:
+        out.update(fly_suite(fly_dir))
+    return out
+
+
+def evaluate(frames, drive: DriveParams) -> dict:
+    """Before/after figures of one run (see the module docstring)."""
+    dt = drive.dt_s
+    cmd = np.array([fr.cab_rad for fr in frames])
+    ref_f = np.array([fr.ref_specific_force_mps2 for fr in frames])
+    ref_w = np.array([fr.ref_omega_radps for fr in frames])
+    m_before = np.array([fr.motors_rad for fr in frames])
+    v_before = np.diff(np.vstack([np.zeros(3), m_before]), axis=0) / dt
+    a_before = np.diff(np.vstack([np.zeros(3), v_before]), axis=0) / dt
+    t0 = time.perf_counter()
+    motors, speeds, accels, att, err = run(drive, cmd[:, 0], cmd[:, 1], cmd[:, 2])
+    per_tick_us = (time.perf_counter() - t0) / len(frames) * 1e6
+    v_after = np.diff(np.vstack([np.zeros(3), motors]), axis=0) / dt
+    a_after = np.diff(np.vstack([np.zeros(3), v_after]), axis=0) / dt
+    lim_v = np.array(drive.speed_limit_radps)
+    lim_a = np.array(drive.accel_limit_radps2)
+    over = bool(np.any(np.abs(v_after) > lim_v * (1 + 1e-9)) or np.any(np.abs(a_after) > lim_a * (1 + 1e-9)))
+    l = CueingParams().head_offset_m
+    f0, w0 = head_cues_from_history(cmd[:, 0], cmd[:, 1], cmd[:, 2], dt, l)
+    f1, w1 = head_cues_from_history(att[:, 0], att[:, 1], att[:, 2], dt, l)
+    g_off = geometric_mean(normalised_rms_error(ref_f, ref_w, f0, w0).values())
+    g_on = geometric_mean(normalised_rms_error(ref_f, ref_w, f1, w1).values())
+    return {
+        "v_before": D(np.max(np.abs(v_before))),
+        "a_before": D(np.max(np.abs(a_before))),
+        "v_after": D(np.max(np.abs(v_after))),
+        "a_after": D(np.max(np.abs(a_after))),
+        "over": over,
+        "err_max": D(float(np.max(err))),
+        "err_rms": D(float(np.sqrt(np.mean(err**2)))),
+        "cue_off": g_off,
+        "cue_on": g_on,
+        "us_per_tick": per_tick_us,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="a few inputs, classical and roma only")
+    ap.add_argument("--only", default=None, help="comma-separated input names to run (after the suites are built)")
+    ap.add_argument("--fly-dir", type=Path, default=None, help="folder of JSBSim cue CSVs")
+    ap.add_argument("--algorithms", default=None, help="comma-separated (default: classical,roma,mpc; --quick: classical,roma)")
+    ap.add_argument("--strategy", default="lead", help="drive-stage strategy: lead (default) or naive")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="another DriveParams field (a Python literal), repeatable")
+    args = ap.parse_args(argv)
+    algs = (args.algorithms or ("classical,roma" if args.quick else "classical,roma,mpc")).split(",")
+    kw = {"strategy": args.strategy}
+    for item in args.set:
+        name, _, value = item.partition("=")
+        kw[name] = ast.literal_eval(value)
+    drive = DriveParams(**kw)
+    inputs = suites(args.quick, args.fly_dir)
+    if args.only:
+        keep = args.only.split(",")
+        inputs = {k: v for k, v in inputs.items() if k in keep}
+    print(
+        f"drive limits {D(drive.speed_limit_radps[0]):.0f} deg/s, {D(drive.accel_limit_radps2[0]):.0f} deg/s^2; strategy {drive.strategy}, "
+        f"azimuth share {drive.azimuth_share:g}, leads {drive.lead_candidates_s}, park below {D(drive.park_below_rad):g} deg, "
+        ""
+    )
+    print("| input | alg | max speed deg/s before -> after | max accel deg/s^2 before -> after | att err max / rms deg | cue geomean off -> on | rise |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    ratios, worst, any_over, ticks_us = [], 0.0, False, []
+    for name, samples in inputs.items():
+        for alg in algs:
+            _, frames = simulate(CueingParams(algorithm=alg), samples)
+            r = evaluate(frames, drive)
+            ratios.append(r["cue_on"] / r["cue_off"])
+            worst = max(worst, r["err_max"])
+            any_over |= r["over"]
+            ticks_us.append(r["us_per_tick"])
+            print(
+                f"| {name} | {alg} | {r['v_before']:.0f} -> {r['v_after']:.0f} | {r['a_before']:.0f} -> {r['a_after']:.0f} | "
+                f"{r['err_max']:.2f} / {r['err_rms']:.3f} | {r['cue_off']:.3f} -> {r['cue_on']:.3f} | {100 * (ratios[-1] - 1):+.1f} % |",
+                flush=True,
+            )
+    gm = float(np.exp(np.mean(np.log(ratios))))
+    print(
+        f"\n{len(ratios)} runs: any motor above its limit: {'YES' if any_over else 'no'}; worst attitude error {worst:.2f} deg; "
+        f"cue geomean ratio on/off: geometric mean {100 * (gm - 1):+.2f} %, worst {100 * (max(ratios) - 1):+.1f} %; "
+        f"stage {np.mean(ticks_us):.0f} us/tick (machine under load)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,367 @@
+"""Motor commands a real drive can follow: per-motor speed and acceleration limits, near level too.
+
+The polar-star motors realise ``R_world_cab = Rz(alpha') Ry(beta') Rz(gamma')`` with
+``m1 = alpha' + gamma'``, ``m2 = alpha'`` (the tilt azimuth), ``m3 = alpha' + beta'``
+(:mod:`kinematics.polarstar`). Near level the azimuth of a smoothly moving tilt turns as
+``1 / tilt``: leaving or passing home, an exact inverse asks motor 2 (and motor 3 with it) for a
+quarter turn in one tick. This stage takes the commanded cab attitude each tick and returns motor
+angles that keep every motor within its speed AND acceleration limit, and the attitude they
+realise (which is what the pilot feels).
+
+One tick, in order:
+
+1. **Azimuth (motor 2).** The tilt vector ``t = (r13, r23)`` (the cab z axis seen from above,
+   ``sin beta'`` long) must lie on the line the azimuth points along; only the line matters
+   (``beta'`` may change sign: the mirrored branch), so the azimuth heads for the commanded
+   direction modulo pi, whichever is nearer. Strategy ``"lead"`` (default) looks ahead: for each
+   lead time in ``lead_candidates_s`` it rolls the azimuth tracker forward over ``horizon_s``,
+   aiming at the direction the tilt will have that much later (the tilt extrapolated with its
+   present velocity, fading over ``prediction_decay_s``), and keeps the lead whose rollout leaves
+   the least squared tilt error ``sum |t x u_azimuth|^2``; lead 0 wins ties, so a command the
+   azimuth can follow is followed exactly. Strategy ``"naive"`` always aims at the present
+   direction (lead 0 only). The azimuth may use ``azimuth_share`` of motor 2's speed and
+   acceleration, leaving the rest to motor 3, which must turn with it *plus* the tilt's change.
+2. **Tilt and spin (motors 3, 1)** are fitted to the azimuth reached: with ``M = Rz(-m2) R``,
+   ``beta' = atan2(M13, M33)`` (the commanded tilt projected on the reached line: it only grows
+   along the azimuth the drive has reached) and ``gamma' = atan2(M21, M22)``.
+3. Every motor **tracks** its goal with :func:`track_moving`: the goal's own speed plus, toward
+   it, at most the speed from which braking at the limit still stops on it (the exact discrete
+   :func:`cueing.limits.stoppable_speed` rule, here relative to the moving goal), then clipped to
+   the acceleration interval ``v +- A T`` and the speed bound. From any state within the limits
+   the next one is too, for any input; a goal that moves within the limits is followed exactly.
+
+The realised attitude is the forward kinematics of the motors; :class:`DriveOutput` gives it as
+XYZ angles with their backward-difference rates and accelerations (the form
+:func:`kinematics.head.head_cues` takes) and the angle between it and the command.
+
+Pure numerics (floats, one tick at a time); no clocks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+TWO_PI = 2.0 * math.pi
+Vec3 = tuple[float, float, float]
+
+STRATEGIES = ("lead", "naive")
+
+#: Below this tilt (``|t| = sin beta'``) the azimuth is not steered (it has nothing to point at).
+AZIMUTH_HOLD_TILT = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class DriveParams:
+    """Limits of the three drives and how the stage meets them (SI: rad/s, rad/s^2, s).
+
+    Defaults: every motor at most 360 deg/s and 3600 deg/s^2; the tick is the pipeline's 10 ms.
+    Invalid values raise ``ValueError`` naming the field.
+    """
+
+    dt_s: float = 0.01
+    speed_limit_radps: Vec3 = (TWO_PI, TWO_PI, TWO_PI)
+    accel_limit_radps2: Vec3 = (math.radians(3600.0),) * 3
+    strategy: str = "lead"
+    #: share of motor 2's speed and acceleration the azimuth may use (motor 3 turns with it)
+    azimuth_share: float = 0.75
+    #: lead times the azimuth may aim ahead by (the first is used on ties; keep 0 first)
+    lead_candidates_s: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.4)
+    #: how far each lead is rolled out to be scored
+    horizon_s: float = 0.25
+    #: the tilt is extrapolated with its present velocity, fading with this time constant
+    prediction_decay_s: float = 0.2
+    #: while the tilt (now and as predicted) stays below this (rad), the azimuth parks on the
+    #: nearest diagonal (45 deg off pitch and roll: half the swing to either); 0 = never park
+    #: (the default: measured, parking helps sway onsets and hurts surge ones more)
+    park_below_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.dt_s, (int, float)) and math.isfinite(self.dt_s) and 0.0 < self.dt_s <= 1.0):
+            raise ValueError(f"dt_s: must be in (0, 1] s, got {self.dt_s!r}")
+        for name in ("speed_limit_radps", "accel_limit_radps2"):
+            v = getattr(self, name)
+            try:
+                v = tuple(float(x) for x in v)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name}: must be three positive numbers, got {v!r}") from None
+            if len(v) != 3 or not all(math.isfinite(x) and x > 0.0 for x in v):
+                raise ValueError(f"{name}: must be three positive numbers, got {v!r}")
+            object.__setattr__(self, name, v)
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}")
+        if not (0.0 < self.azimuth_share <= 1.0):
+            raise ValueError(f"azimuth_share: must be in (0, 1], got {self.azimuth_share!r}")
+        leads = tuple(float(x) for x in self.lead_candidates_s)
+        if not leads or not all(math.isfinite(x) and x >= 0.0 for x in leads):
+            raise ValueError(f"lead_candidates_s: must be non-negative times, got {self.lead_candidates_s!r}")
+        object.__setattr__(self, "lead_candidates_s", leads)
+        for name in ("park_below_rad",):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name}: must be >= 0, got {v!r}")
+        for name in ("horizon_s", "prediction_decay_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"{name}: must be > 0 s, got {v!r}")
+
+
+DEFAULT_DRIVE_PARAMS = DriveParams()
+
+
+@dataclass(frozen=True, slots=True)
+class DriveState:
+    """The stage's memory: motor angles and speeds (continuous, rad and rad/s), the last motor
+    goals (their speeds are what the trackers follow), the last commanded tilt vector, and the
+    realised XYZ attitude with its rate (for backward differences)."""
+
+    m_rad: Vec3 = (0.0, 0.0, 0.0)
+    speed_radps: Vec3 = (0.0, 0.0, 0.0)
+    goal_rad: Vec3 | None = None
+    tilt_cmd: tuple[float, float] | None = None
+    attitude_rad: Vec3 = (0.0, 0.0, 0.0)
+    attitude_rate_radps: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class DriveOutput:
+    """What one tick realised: motors (rad, rad/s, rad/s^2), the cab attitude they give as XYZ
+    angles (yaw, pitch, roll) with backward-difference rates and accelerations, and
+    ``attitude_error_rad``, the rotation angle between it and the commanded attitude."""
+
+    motors_rad: Vec3
+    motor_speed_radps: Vec3
+    motor_accel_radps2: Vec3
+    attitude_rad: Vec3
+    attitude_rate_radps: Vec3
+    attitude_accel_radps2: Vec3
+    attitude_error_rad: float
+
+
+def initial_state(yaw: float = 0.0, pitch: float = 0.0, roll: float = 0.0) -> DriveState:
+    """Motors at rest on the paper's branch of a pose (home by default)."""
+    from .polarstar import inverse
+
+    m = tuple(float(x) for x in inverse(yaw, pitch, roll))
+    return DriveState(m_rad=m, attitude_rad=(float(yaw), float(pitch), float(roll)))
+
+
+# --- one motor ---------------------------------------------------------------------------------
+
+
+def stoppable_speed(distance: float, accel: float, dt_s: float) -> float:
+    """Largest speed toward a point ``distance`` away from which braking at ``accel`` stops on it
+    (the exact discrete rule of :func:`cueing.limits.stoppable_speed`, restated here so that
+    ``kinematics`` imports nothing from ``cueing``)."""
+    if distance <= 0.0:
+        return distance / dt_s
+    aT2 = accel * dt_s * dt_s
+    n = math.floor((math.sqrt(1.0 + 8.0 * distance / aT2) - 1.0) / 2.0)
+    return distance / (dt_s * (n + 1)) + 0.5 * accel * dt_s * n
+
+
+def track_moving(x: float, v: float, goal_prev: float, goal: float, speed_limit: float, accel_limit: float, dt_s: float) -> float:
+    """Next speed of a motor at ``x`` moving at ``v`` that follows a goal which was at
+    ``goal_prev`` and is now at ``goal``: the goal's speed plus the braking-limited closing speed
+    (relative to the goal), clipped to ``[v - A T, v + A T]`` and ``[-V, V]``. On the goal with
+    the goal's speed, a goal moving within the limits is followed exactly."""
+    w = (goal - goal_prev) / dt_s
+    r = goal_prev - x
+    closing = stoppable_speed(abs(r), accel_limit, dt_s)
+    want = w + (closing if r > 0.0 else -closing)
+    lo = max(v - accel_limit * dt_s, -speed_limit)
+    hi = min(v + accel_limit * dt_s, speed_limit)
+    if lo > hi:  # only from a state already beyond the speed limit: brake at the limit
+        return v - accel_limit * dt_s if v > 0.0 else v + accel_limit * dt_s
+    return lo if want < lo else (hi if want > hi else want)
+
+
+# --- geometry (scalars) ------------------------------------------------------------------------
+
+
+def _xyz_matrix(yaw: float, pitch: float, roll: float):
+    ca, sa = math.cos(yaw), math.sin(yaw)
+    cb, sb = math.cos(pitch), math.sin(pitch)
+    cg, sg = math.cos(roll), math.sin(roll)
+    return (
+        (ca * cb, ca * sb * sg - sa * cg, ca * sb * cg + sa * sg),
+        (sa * cb, sa * sb * sg + ca * cg, sa * sb * cg - ca * sg),
+        (-sb, cb * sg, cb * cg),
+    )
+
+
+def _zyz_matrix(a: float, b: float, g: float):
+    ca, sa = math.cos(a), math.sin(a)
+    cb, sb = math.cos(b), math.sin(b)
+    cg, sg = math.cos(g), math.sin(g)
+    return (
+        (ca * cb * cg - sa * sg, -ca * cb * sg - sa * cg, ca * sb),
+        (sa * cb * cg + ca * sg, -sa * cb * sg + ca * cg, sa * sb),
+        (-sb * cg, sb * sg, cb),
+    )
+
+
+def _angle_between(A, B) -> float:
+    """Rotation angle of ``A^T B`` (rad), accurate for small angles: ``2 asin(|A - B|_F / sqrt 8)``."""
+    s = 0.0
+    for i in range(3):
+        for j in range(3):
+            d = A[i][j] - B[i][j]
+            s += d * d
+    return 2.0 * math.asin(min(1.0, math.sqrt(s / 8.0)))
+
+
+def _nearest(angle: float, ref: float, period: float = TWO_PI) -> float:
+    return angle + period * round((ref - angle) / period)
+
+
+def _wrap(a: float) -> float:
+    return a - TWO_PI * round(a / TWO_PI)
+
+
+# --- the azimuth -------------------------------------------------------------------------------
+
+
+def _predict(t, tdot, s: float, decay_s: float):
+    k = decay_s * (1.0 - math.exp(-s / decay_s)) if s > 0.0 else s
+    return (t[0] + tdot[0] * k, t[1] + tdot[1] * k)
+
+
+def _rollout(params: DriveParams, x: float, v: float, t, tdot, lead_s: float, steps: int, V: float, A: float):
+    """Azimuth tracker aiming ``lead_s`` ahead, over ``steps`` ticks: ``(first speed, cost)``,
+    the cost being the summed squared tilt left off the reached line, ``(t x u)^2``."""
+    T = params.dt_s
+    decay = params.prediction_decay_s
+    ref = x
+    goals = []
+    for i in range(-1, steps):
+        p = _predict(t, tdot, i * T + lead_s, decay)
+        if p[0] * p[0] + p[1] * p[1] <= AZIMUTH_HOLD_TILT * AZIMUTH_HOLD_TILT:
+            g = ref
+        else:
+            g = _nearest(math.atan2(p[1], p[0]), ref, math.pi)
+        goals.append(g)
+        ref = g
+    cost = 0.0
+    first = None
+    for i in range(steps):
+        v = track_moving(x, v, goals[i], goals[i + 1], V, A, T)
+        x = x + v * T
+        if first is None:
+            first = v
+        tx, ty = _predict(t, tdot, i * T, decay)
+        e = tx * math.sin(x) - ty * math.cos(x)
+        cost += e * e
+    return first, cost
+
+
+def _azimuth_speed(params: DriveParams, state: DriveState, t, tdot) -> float:
+    x, v = state.m_rad[1], state.speed_radps[1]
+    V = params.azimuth_share * params.speed_limit_radps[1]
+    A = params.azimuth_share * params.accel_limit_radps2[1]
+    naive = params.strategy == "naive"
+    leads = (0.0,) if naive else params.lead_candidates_s
+    steps = max(1, round(params.horizon_s / params.dt_s))
+    if params.park_below_rad > 0.0 and not naive:
+        far = _predict(t, tdot, steps * params.dt_s + max(leads), params.prediction_decay_s)
+        lim2 = params.park_below_rad * params.park_below_rad
+        if t[0] * t[0] + t[1] * t[1] < lim2 and far[0] * far[0] + far[1] * far[1] < lim2:
+            park = _nearest(math.pi / 4.0, x, math.pi / 2.0)
+            return track_moving(x, v, park, park, V, A, params.dt_s)
+    if naive:
+        return _rollout(params, x, v, t, tdot, 0.0, 1, V, A)[0]
+    best_v, best_cost = None, math.inf
+    for lead in leads:
+        v1, cost = _rollout(params, x, v, t, tdot, lead, steps, V, A)
+        # a later lead must do clearly better (ties and rounding keep the earlier one)
+        if best_v is None or cost < best_cost * (1.0 - 1e-9) - 1e-18:
+            best_v, best_cost = v1, cost
+    return best_v
+
+
+# --- the stage ---------------------------------------------------------------------------------
+
+
+def step(params: DriveParams, state: DriveState, yaw: float, pitch: float, roll: float) -> tuple[DriveState, DriveOutput]:
+    """One tick: motor angles for the commanded attitude ``(yaw, pitch, roll)`` (XYZ angles, rad)
+    within every motor's speed and acceleration limit, and the attitude they realise."""
+    if not (math.isfinite(yaw) and math.isfinite(pitch) and math.isfinite(roll)):
+        raise ValueError(f"attitude must be finite, got {(yaw, pitch, roll)!r}")
+    T = params.dt_s
+    Vs, As = params.speed_limit_radps, params.accel_limit_radps2
+    R = _xyz_matrix(yaw, pitch, roll)
+    t = (R[0][2], R[1][2])
+    tp = state.tilt_cmd if state.tilt_cmd is not None else t
+    tdot = ((t[0] - tp[0]) / T, (t[1] - tp[1]) / T)
+    p1, p2, p3 = state.m_rad
+    v1o, v2o, v3o = state.speed_radps
+
+    # 1. the azimuth
+    v2 = _azimuth_speed(params, state, t, tdot)
+    a = p2 + v2 * T
+
+    # 2. tilt and spin fitted to it: M = Rz(-a) R ~ Ry(beta) Rz(gamma)
+    ca, sa = math.cos(a), math.sin(a)
+    m13 = ca * R[0][2] + sa * R[1][2]
+    m33 = R[2][2]
+    m21 = -sa * R[0][0] + ca * R[1][0]
+    m22 = -sa * R[0][1] + ca * R[1][1]
+    beta = math.atan2(m13, m33)
+    gamma = math.atan2(m21, m22)
+    g3 = _nearest(a + beta, p3)
+    g1 = _nearest(a + gamma, p1)
+    if state.goal_rad is None:
+        q1, q3 = g1, g3
+    else:
+        q1, q3 = _nearest(state.goal_rad[0], g1), _nearest(state.goal_rad[2], g3)
+
+    # 3. motors 1 and 3 follow their goals within their limits
+    v1 = track_moving(p1, v1o, q1, g1, Vs[0], As[0], T)
+    v3 = track_moving(p3, v3o, q3, g3, Vs[2], As[2], T)
+    m = (p1 + v1 * T, a, p3 + v3 * T)
+    speed = (v1, v2, v3)
+    accel = ((v1 - v1o) / T, (v2 - v2o) / T, (v3 - v3o) / T)
+
+    # what the motors realise
+    Rr = _zyz_matrix(m[1], m[2] - m[1], m[0] - m[1])
+    err = _angle_between(Rr, R)
+    ry = math.atan2(Rr[1][0], Rr[0][0])
+    rp = math.atan2(-Rr[2][0], math.hypot(Rr[0][0], Rr[1][0]))
+    rr = math.atan2(Rr[2][1], Rr[2][2])
+    y0, pp0, r0 = state.attitude_rad
+    ry = _nearest(ry, y0)  # yaw continuous with the last tick
+    rate = ((ry - y0) / T, (rp - pp0) / T, (_wrap(rr - r0)) / T)
+    w0 = state.attitude_rate_radps
+    att_accel = ((rate[0] - w0[0]) / T, (rate[1] - w0[1]) / T, (rate[2] - w0[2]) / T)
+
+    new_state = DriveState(
+        m_rad=m,
+        speed_radps=speed,
+        goal_rad=(g1, a, g3),
+        tilt_cmd=t,
+        attitude_rad=(ry, rp, r0 + _wrap(rr - r0)),
+        attitude_rate_radps=rate,
+    )
+    return new_state, DriveOutput(m, speed, accel, (ry, rp, r0 + _wrap(rr - r0)), rate, att_accel, err)
+
+
+def run(params: DriveParams, yaw, pitch, roll, state: DriveState | None = None):
+    """The stage over a whole commanded history (sequences of floats): returns
+    ``(motors (n, 3), speeds (n, 3), accels (n, 3), attitude (n, 3), error (n,))`` as numpy arrays."""
+    import numpy as np
+
+    st = state or DriveState()
+    n = len(yaw)
+    motors = np.empty((n, 3))
+    speeds = np.empty((n, 3))
+    accels = np.empty((n, 3))
+    att = np.empty((n, 3))
+    err = np.empty(n)
+    for i in range(n):
+        st, out = step(params, st, float(yaw[i]), float(pitch[i]), float(roll[i]))
+        motors[i] = out.motors_rad
+        speeds[i] = out.motor_speed_radps
+        accels[i] = out.motor_accel_radps2
+        att[i] = out.attitude_rad
+        err[i] = out.attitude_error_rad
+    return motors, speeds, accels, att, err
