@@ -13,7 +13,9 @@ over the three motors, exact continuous inverse ("before") and drive-limited ("a
 worst and RMS angle between the realised and the commanded attitude (deg); and the
 threshold-normalised RMS cue error at the head (geometric mean over fx, fy, p, q, r, as
 ``polarstar compare`` scores it), computed by finite differences from the commanded attitude
-(limits off) and from the realised one (limits on). Prints figures only (no assertions).
+(limits off) and from the realised one (limits on), and the same five normalised errors combined
+in quadrature ("combined"; the geometric mean is hypersensitive to an axis whose error is near
+zero with the limits off, e.g. surge on a pure sway input). Prints figures only (no assertions).
 """
 
 from __future__ import annotations
@@ -130,8 +132,13 @@ def evaluate(frames, drive: DriveParams) -> dict:
     l = CueingParams().head_offset_m
     f0, w0 = head_cues_from_history(cmd[:, 0], cmd[:, 1], cmd[:, 2], dt, l)
     f1, w1 = head_cues_from_history(att[:, 0], att[:, 1], att[:, 2], dt, l)
-    g_off = geometric_mean(normalised_rms_error(ref_f, ref_w, f0, w0).values())
-    g_on = geometric_mean(normalised_rms_error(ref_f, ref_w, f1, w1).values())
+    n_off = normalised_rms_error(ref_f, ref_w, f0, w0)
+    n_on = normalised_rms_error(ref_f, ref_w, f1, w1)
+    g_off, g_on = geometric_mean(n_off.values()), geometric_mean(n_on.values())
+    # the five axes' normalised errors combined in quadrature (not hypersensitive to an axis whose
+    # error is near zero with the limits off, as the geometric mean is)
+    c_off = math.sqrt(sum(v * v for v in n_off.values()))
+    c_on = math.sqrt(sum(v * v for v in n_on.values()))
     return {
         "v_before": D(np.max(np.abs(v_before))),
         "a_before": D(np.max(np.abs(a_before))),
@@ -142,6 +149,8 @@ def evaluate(frames, drive: DriveParams) -> dict:
         "err_rms": D(float(np.sqrt(np.mean(err**2)))),
         "cue_off": g_off,
         "cue_on": g_on,
+        "comb_off": c_off,
+        "comb_on": c_on,
         "us_per_tick": per_tick_us,
     }
 
@@ -170,26 +179,30 @@ def main(argv=None) -> int:
         f"azimuth share {drive.azimuth_share:g}, leads {drive.lead_candidates_s}, park below {D(drive.park_below_rad):g} deg, "
         ""
     )
-    print("| input | alg | max speed deg/s before -> after | max accel deg/s^2 before -> after | att err max / rms deg | cue geomean off -> on | rise |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
-    ratios, worst, any_over, ticks_us = [], 0.0, False, []
+    print("| input | alg | max speed deg/s before -> after | max accel deg/s^2 before -> after | att err max / rms deg | cue geomean off -> on | rise | combined off -> on | rise |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    ratios, cratios, worst, any_over, ticks_us = [], [], 0.0, False, []
     for name, samples in inputs.items():
         for alg in algs:
             _, frames = simulate(CueingParams(algorithm=alg), samples)
             r = evaluate(frames, drive)
             ratios.append(r["cue_on"] / r["cue_off"])
+            cratios.append(r["comb_on"] / r["comb_off"])
             worst = max(worst, r["err_max"])
             any_over |= r["over"]
             ticks_us.append(r["us_per_tick"])
             print(
                 f"| {name} | {alg} | {r['v_before']:.0f} -> {r['v_after']:.0f} | {r['a_before']:.0f} -> {r['a_after']:.0f} | "
-                f"{r['err_max']:.2f} / {r['err_rms']:.3f} | {r['cue_off']:.3f} -> {r['cue_on']:.3f} | {100 * (ratios[-1] - 1):+.1f} % |",
+                f"{r['err_max']:.2f} / {r['err_rms']:.3f} | {r['cue_off']:.3f} -> {r['cue_on']:.3f} | {100 * (ratios[-1] - 1):+.1f} % | "
+                f"{r['comb_off']:.3f} -> {r['comb_on']:.3f} | {100 * (cratios[-1] - 1):+.1f} % |",
                 flush=True,
             )
     gm = float(np.exp(np.mean(np.log(ratios))))
+    cm = float(np.exp(np.mean(np.log(cratios))))
     print(
         f"\n{len(ratios)} runs: any motor above its limit: {'YES' if any_over else 'no'}; worst attitude error {worst:.2f} deg; "
         f"cue geomean ratio on/off: geometric mean {100 * (gm - 1):+.2f} %, worst {100 * (max(ratios) - 1):+.1f} %; "
+        f"combined ratio: geometric mean {100 * (cm - 1):+.2f} %, worst {100 * (max(cratios) - 1):+.1f} %; "
         f"stage {np.mean(ticks_us):.0f} us/tick (machine under load)"
     )
     return 0

@@ -1,0 +1,223 @@
+"""The drive stage (kinematics/drive_limits.py): every motor within its speed and acceleration
+limit for any commanded attitude history, and the commanded pose whenever the drives can give it."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from kinematics.drive_limits import DriveParams, DriveState, initial_state, run, step, track_moving
+from kinematics.polarstar import MotorState, continuous_inverse, forward
+
+P = DriveParams()
+T = P.dt_s
+V = np.array(P.speed_limit_radps)
+A = np.array(P.accel_limit_radps2)
+D = math.radians
+
+
+def _diffs(motors, m0=(0.0, 0.0, 0.0), v0=(0.0, 0.0, 0.0)):
+    v = np.diff(np.vstack([m0, motors]), axis=0) / T
+    a = np.diff(np.vstack([v0, v]), axis=0) / T
+    return v, a
+
+
+def _assert_within_limits(motors, m0=(0.0, 0.0, 0.0), v0=(0.0, 0.0, 0.0)):
+    v, a = _diffs(motors, m0, v0)
+    assert np.all(np.isfinite(motors))
+    assert np.all(np.abs(v) <= V * (1 + 1e-9)), f"speed {np.degrees(np.max(np.abs(v), axis=0))} deg/s"
+    assert np.all(np.abs(a) <= A * (1 + 1e-9)), f"accel {np.degrees(np.max(np.abs(a), axis=0))} deg/s^2"
+
+
+# --- attitude histories: steps, sines, noise and level passes inside the cab's workspace ---------
+
+_axis = st.one_of(
+    st.builds(lambda a, k0: ("step", a, k0), st.floats(-1.0, 1.0), st.integers(0, 100)),
+    st.builds(lambda a, w, ph: ("sine", a, w, ph), st.floats(-1.0, 1.0), st.floats(0.1, 30.0), st.floats(0, 2 * math.pi)),
+    st.builds(lambda a, seed: ("walk", a, seed), st.floats(0.0, 0.05), st.integers(0, 2**16)),
+)
+
+
+def _render(sig, n):
+    k = np.arange(n)
+    if sig[0] == "step":
+        return np.where(k >= sig[2], sig[1], 0.0)
+    if sig[0] == "sine":
+        return sig[1] * np.sin(sig[2] * k * T + sig[3])
+    return np.cumsum(np.random.default_rng(sig[2]).normal(scale=sig[1], size=n))
+
+
+def _attitudes(sy, sp, sr, n):
+    yaw = D(120) * np.clip(_render(sy, n), -1, 1)
+    pitch = D(30) * np.clip(_render(sp, n), -1, 1)
+    roll = D(30) * np.clip(_render(sr, n), -1, 1)
+    return yaw, pitch, roll
+
+
+@settings(max_examples=40, deadline=None)
+@given(_axis, _axis, _axis)
+def test_no_motor_ever_exceeds_its_speed_or_acceleration_limit(sy, sp, sr):
+    yaw, pitch, roll = _attitudes(sy, sp, sr, 150)
+    motors, speeds, accels, att, err = run(P, yaw, pitch, roll)
+    _assert_within_limits(motors)
+    # the speeds and accelerations reported are the motors' own differences
+    v, a = _diffs(motors)
+    assert np.allclose(speeds, v, atol=1e-6) and np.allclose(accels, a, atol=1e-3)
+    # and the realised attitude is the forward kinematics of the motors
+    fy, fp, fr = forward(motors[:, 0], motors[:, 1], motors[:, 2])
+    assert np.allclose(np.angle(np.exp(1j * (att[:, 0] - fy))), 0.0, atol=1e-9)
+    assert np.allclose(att[:, 1], fp, atol=1e-9) and np.allclose(att[:, 2], fr, atol=1e-9)
+    assert np.all(err >= 0.0) and np.all(err <= math.pi)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.floats(D(5), D(25)),  # starting tilt
+    st.tuples(*(st.floats(-1.0, 1.0) for _ in range(3))),  # amplitudes (of the limit-safe size)
+    st.tuples(*(st.floats(0.2, 3.0) for _ in range(3))),  # angular frequencies, rad/s
+    st.floats(-math.pi, math.pi),  # starting azimuth
+)
+def test_a_command_the_drives_can_follow_is_followed_exactly(beta0, amps, omegas, alpha0):
+    # motor trajectories at a third of the limits, tilt kept between 5 and 25 deg (off the singularity)
+    n = 300
+    k = np.arange(n + 1) * T
+    m = np.empty((n + 1, 3))
+    m[:, 1] = alpha0
+    m[:, 2] = alpha0 + beta0
+    m[:, 0] = alpha0
+    for i, (a, w) in enumerate(zip(amps, omegas)):
+        amp = a * min(0.3 * V[i] / w, 0.3 * A[i] / w**2)
+        if i == 2:  # keep beta' = m3 - m2 inside [5, 25] deg whatever motor 2 does
+            amp = a * min(abs(amp), D(2.5))
+        if i == 1:
+            amp = a * min(abs(amp), D(60))
+        m[:, i] += amp * (1.0 - np.cos(w * k))
+        if i == 1:
+            m[:, 2] += amp * (1.0 - np.cos(w * k))  # the tilt turns with the azimuth
+    yaw, pitch, roll = forward(m[:, 0], m[:, 1], m[:, 2])
+    start = DriveState(
+        m_rad=tuple(m[0]), goal_rad=tuple(m[0]), tilt_cmd=None, attitude_rad=(float(yaw[0]), float(pitch[0]), float(roll[0]))
+    )
+    motors, _, _, att, err = run(P, yaw[1:], pitch[1:], roll[1:], state=start)
+    assert np.max(err) < 1e-9
+    assert np.allclose(motors, m[1:], atol=1e-9)
+    _assert_within_limits(motors, m[0])
+
+
+def test_home_stays_home():
+    z = np.zeros(200)
+    motors, speeds, _, att, err = run(P, z, z, z)
+    assert np.all(motors == 0.0) and np.all(speeds == 0.0) and np.all(att == 0.0) and np.all(err == 0.0)
+
+
+def test_a_tilt_in_one_plane_never_turns_the_azimuth_and_its_mirror_gives_the_mirrored_motors():
+    # pitch up from rest, then through level to pitch down (the mirrored branch takes over)
+    k = np.arange(400) * T
+    pitch = D(20) * (1.0 - np.cos(1.5 * k)) * np.cos(0.8 * k)
+    yaw = np.zeros_like(k)
+    roll = np.zeros_like(k)
+    assert pitch.max() > D(10) and pitch.min() < -D(10)
+    m_up, _, _, _, err_up = run(P, yaw, pitch, roll)
+    m_dn, _, _, _, err_dn = run(P, yaw, -pitch, roll)
+    assert np.max(err_up) < 1e-9 and np.max(err_dn) < 1e-9
+    assert np.all(m_up[:, 1] == 0.0) and np.all(m_dn[:, 1] == 0.0)
+    assert np.allclose(m_dn[:, 2], -m_up[:, 2], atol=1e-12)
+    assert np.allclose(m_dn[:, 0], m_up[:, 0], atol=1e-12)
+
+
+def test_turning_the_whole_command_about_the_vertical_turns_every_motor_by_the_same_angle():
+    # a diagonal onset from level, a near-level pass and a turn: the stage has no preferred heading
+    k = np.arange(300) * T
+    pitch = D(8) * np.sin(1.5 * k) + D(0.5)
+    roll = D(6) * np.sin(2.3 * k + 0.4)
+    yaw = D(10) * np.sin(0.9 * k)
+    c = 1.234
+    m0, _, _, _, e0 = run(P, yaw, pitch, roll)
+    m1, _, _, _, e1 = run(P, yaw + c, pitch, roll, state=DriveState(m_rad=(c, c, c), attitude_rad=(c, 0.0, 0.0)))
+    assert np.allclose(m1 - c, m0, atol=1e-7)
+    assert np.allclose(e1, e0, atol=1e-9)
+
+
+def test_passing_near_level_keeps_the_limits_with_an_error_about_the_miss():
+    # pitch +5 -> -5 deg at 10 deg/s, missing level by 1 deg of roll: the exact inverse swings
+    # motor 2 half a turn in a second and runs it far above the drive's speed limit
+    k = np.arange(150) * T
+    pitch = D(5) - D(10) * k
+    roll = np.full_like(k, D(1))
+    yaw = np.zeros_like(k)
+    pitch = np.concatenate([np.full(20, D(5)), pitch])
+    roll = np.concatenate([np.linspace(0.0, D(1), 20), roll])
+    yaw = np.concatenate([np.zeros(20), yaw])
+    start = initial_state(0.0, D(5), 0.0)  # at rest on the first pose
+    exact, exact_speed = continuous_inverse(yaw, pitch, roll, T, initial=MotorState(start.m_rad))
+    assert np.max(np.abs(exact_speed[:, 1])) > V[1]
+    motors, _, _, _, err = run(P, yaw, pitch, roll, state=start)
+    _assert_within_limits(motors, start.m_rad)
+    # holding the azimuth would leave the whole 1 deg miss at closest approach; turning it within
+    # the limits leaves about that at worst and much less on average
+    assert np.max(err) < 1.1 * D(1)
+    assert np.sqrt(np.mean(err**2)) < 0.4 * D(1)
+    assert err[-1] < 1e-9  # back on the commanded pose once past level
+
+
+def test_leaving_level_sideways_costs_little_attitude_and_ends_exact():
+    # a roll onset from level as tilt coordination makes it (18 deg/s^2 up to 3 deg/s): the
+    # azimuth has to turn a quarter turn (from pitch to roll) while the roll grows
+    n = 200
+    rate = np.minimum(np.arange(n) * T * D(18), D(3))
+    roll = np.cumsum(rate) * T
+    z = np.zeros(n)
+    motors, _, _, _, err = run(P, z, z, roll)
+    exact, exact_speed = continuous_inverse(z, z, roll, T)
+    assert np.max(np.abs(exact_speed)) > V[1]
+    _assert_within_limits(motors)
+    assert np.max(err) < D(0.3)
+    assert np.all(err[100:] < 1e-9)
+
+
+def test_the_look_ahead_beats_aiming_at_the_present_azimuth_on_a_level_pass():
+    # a sway reversal through level with a little surge: the tilt direction flips while small
+    k = np.arange(300) * T
+    roll = D(6) * np.sin(3.0 * k)
+    pitch = D(0.4) * np.cos(1.1 * k)
+    yaw = np.zeros_like(k)
+    _, _, _, _, e_lead = run(P, yaw, pitch, roll)
+    _, _, _, _, e_naive = run(DriveParams(strategy="naive"), yaw, pitch, roll)
+    assert np.sqrt(np.mean(e_lead**2)) < np.sqrt(np.mean(e_naive**2))
+
+
+def test_a_motor_brakes_onto_a_still_goal_without_overshoot():
+    x, v, goal = 0.0, 0.0, 1.0
+    xs, vs = [], []
+    for _ in range(200):
+        v1 = track_moving(x, v, goal, goal, V[0], A[0], T)
+        assert abs(v1 - v) <= A[0] * T * (1 + 1e-12) and abs(v1) <= V[0]
+        x, v = x + v1 * T, v1
+        xs.append(x)
+        vs.append(v)
+    assert max(xs) <= goal + 1e-12
+    assert xs[-1] == pytest.approx(goal, abs=1e-12) and vs[-1] == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"speed_limit_radps": (1.0, 0.0, 1.0)}, "speed_limit_radps"),
+        ({"accel_limit_radps2": (1.0, 1.0)}, "accel_limit_radps2"),
+        ({"strategy": "psychic"}, "strategy"),
+        ({"azimuth_share": 1.5}, "azimuth_share"),
+        ({"lead_candidates_s": ()}, "lead_candidates_s"),
+        ({"dt_s": 0.0}, "dt_s"),
+        ({"horizon_s": float("nan")}, "horizon_s"),
+    ],
+)
+def test_bad_drive_parameters_are_refused_by_name(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        DriveParams(**kwargs)
+
+
+def test_a_non_finite_attitude_is_refused():
+    with pytest.raises(ValueError, match="finite"):
+        step(P, DriveState(), 0.0, float("nan"), 0.0)
