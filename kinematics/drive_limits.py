@@ -64,7 +64,7 @@ class DriveParams:
     accel_limit_radps2: Vec3 = (math.radians(3600.0),) * 3
     strategy: str = "lead"
     #: share of motor 2's speed and acceleration the azimuth may use (motor 3 turns with it)
-    azimuth_share: float = 0.75
+    azimuth_share: float = 0.9
     #: lead times the azimuth may aim ahead by (the first is used on ties; keep 0 first)
     lead_candidates_s: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.4)
     #: how far each lead is rolled out to be scored
