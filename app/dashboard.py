@@ -5,7 +5,7 @@
 when the port asked for is busy viser silently takes the next free one: that is detected and said.
 
 Threads. The dashboard never touches the pipeline: it *reads* finished frames from the runtime's
-:class:`~app.live.FrameBus` on its own refresh thread (30 Hz by default, decoupled from the 100 Hz
+:class:`~app.bus.FrameBus` on its own refresh thread (30 Hz by default, decoupled from the 100 Hz
 loop) and *posts* commands (parameters, pause, reset, source, recording) to the runtime's mailbox
 from viser's callback threads; the loop applies them at a tick boundary.
 """
@@ -30,10 +30,10 @@ from cueing.params import ALGORITHMS
 
 from .dashboard_plots import PlotHistory, PlotPanel
 from .dashboard_scene import SceneView
-from .live import (
-    IteratorSource,
-    LiveRuntime,
+from .bus import (
+    MonitorView,
     Reset,
+    RuntimeView,
     SetPaused,
     SourceFactory,
     StartRecording,
@@ -41,7 +41,8 @@ from .live import (
     SwitchSource,
     UpdateParams,
 )
-from .loop import LoopMonitor, RecentWindow
+from .loop import RecentWindow
+from .sources import IteratorSource
 
 R = math.radians
 
@@ -147,8 +148,8 @@ class Dashboard:
 
     def __init__(
         self,
-        runtime: LiveRuntime,
-        monitor: LoopMonitor,
+        runtime: RuntimeView,
+        monitor: MonitorView,
         *,
         host: str = "127.0.0.1",
         port: int = 8080,
@@ -399,6 +400,6 @@ class Dashboard:
             pass
 
 
-def run_dashboard(runtime: LiveRuntime, monitor: LoopMonitor, *, host: str = "127.0.0.1", port: int = 8080, out=sys.stdout, **options) -> Dashboard:
+def run_dashboard(runtime: RuntimeView, monitor: MonitorView, *, host: str = "127.0.0.1", port: int = 8080, out=sys.stdout, **options) -> Dashboard:
     """Serve the dashboard for a runtime (see :class:`Dashboard` for the options) and print its URL."""
     return Dashboard(runtime, monitor, host=host, port=port, out=out, **options)

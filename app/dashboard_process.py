@@ -25,10 +25,10 @@ import threading
 import time
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
-from types import SimpleNamespace
 
-from .live import FrameBus, LiveRuntime, RuntimeStatus
-from .loop import LoopMonitor, LoopStats
+from .bus import FrameBus, MonitorView, RuntimeStatus, RuntimeView, SourceStatus
+from .dashboard import Dashboard
+from .loop import LoopStats
 
 BRIDGE_PERIOD_S = 0.025
 STATUS_EVERY = 4  # bridge periods
@@ -45,7 +45,7 @@ class _Hello:
     paused: bool
 
 
-def _snapshot(runtime: LiveRuntime, monitor: LoopMonitor):
+def _snapshot(runtime: RuntimeView, monitor: MonitorView):
     return ("status", runtime.status(), monitor.stats(), monitor.recent(), runtime.generation, runtime.source.name)
 
 
@@ -64,7 +64,9 @@ class RemoteMonitor:
 
 
 class RemoteRuntime:
-    """What the Dashboard needs of a LiveRuntime, fed from the loop's process over a pipe."""
+    """What the Dashboard needs of a LiveRuntime (:class:`app.bus.RuntimeView`), fed from the loop's
+    process over a pipe. ``source`` is the source's :class:`~app.bus.SourceStatus` (its name, until
+    the first status snapshot arrives)."""
 
     def __init__(self, conn, hello: _Hello, send_lock: threading.Lock) -> None:
         self._conn = conn
@@ -72,7 +74,7 @@ class RemoteRuntime:
         self.bus = FrameBus()
         self.params = hello.params
         self.source_label = hello.source_label
-        self.source = SimpleNamespace(name=hello.source_name)
+        self.source = SourceStatus(hello.source_name)
         self.motor_sink = object() if hello.motor else None
         self.generation = hello.generation
         self.paused = hello.paused
@@ -81,8 +83,6 @@ class RemoteRuntime:
 
     def status(self) -> RuntimeStatus:
         if self._status is None:
-            from .live import SourceStatus
-
             return RuntimeStatus(0.0, self.paused, self.params, SourceStatus(self.source.name), self.source_label, False, None, 0, 0, 0, 0, "")
         return self._status
 
@@ -107,7 +107,7 @@ class RemoteRuntime:
             self.paused = status.paused
             self.source_label = status.source_label
             self.generation = generation
-            self.source = SimpleNamespace(name=source_name)
+            self.source = SourceStatus(source_name)
             if self.local_error and not status.last_error:
                 status = dataclasses.replace(status, last_error=self.local_error)
                 self._status = status
@@ -121,8 +121,6 @@ def _child_main(conn, host: str, port: int, hello: _Hello, options: dict) -> Non
     monitor = RemoteMonitor()
     out = io.StringIO()
     try:
-        from .dashboard import Dashboard
-
         dash = Dashboard(runtime, monitor, host=host, port=port, out=out, **options)
     except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises it
         with send_lock:
@@ -159,8 +157,8 @@ class DashboardProcess:
 
     def __init__(
         self,
-        runtime: LiveRuntime,
-        monitor: LoopMonitor,
+        runtime: RuntimeView,
+        monitor: MonitorView,
         *,
         host: str = "127.0.0.1",
         port: int = 8080,

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 from cueing.types import CueFrame
 
+from .bus import SinkStatus, TickInfo
+
 MAGIC = b"PSMO"
 VERSION = 1
 DATAGRAM_FORMAT = "<4sHHQq3d3d3d"
@@ -104,7 +106,12 @@ def parse_destination(text: str | int, default_host: str = "127.0.0.1") -> tuple
 
 
 class MotorUdpSink:
-    """Sends one :func:`encode_datagram` per tick to ``(host, port)`` without ever blocking."""
+    """Sends one :func:`encode_datagram` per tick to ``(host, port)`` without ever blocking.
+
+    An output of the live runtime (``app.sinks.Sink``): :meth:`write` each tick, the held frame
+    while paused (flagged)."""
+
+    name = "motor UDP"
 
     def __init__(self, port: int, host: str = "127.0.0.1") -> None:
         self.destination = (host, int(port))
@@ -127,6 +134,18 @@ class MotorUdpSink:
             return False
         self.sent += 1
         return True
+
+    def write(self, info: TickInfo, frame: CueFrame) -> None:
+        self.send(info.grid_index, info.t_ns, frame, frame_flags(frame, overrun=info.overrun, paused=info.paused))
+
+    def status(self) -> SinkStatus:
+        return SinkStatus(self.name, self.sent, self.errors, f"to {self.destination[0]}:{self.destination[1]}")
+
+    @classmethod
+    def to(cls, destination: str | int) -> "MotorUdpSink":
+        """A sink for ``PORT`` or ``HOST:PORT`` (:func:`parse_destination`; ValueError on a bad one)."""
+        host, port = parse_destination(destination)
+        return cls(port, host)
 
     def close(self) -> None:
         self._sock.close()

@@ -25,7 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.live import run_live  # noqa: E402
+from app.run import run_live  # noqa: E402
 from cueing.params import DEFAULT_PARAMS  # noqa: E402
 
 CHROMIUM = "/usr/bin/chromium"

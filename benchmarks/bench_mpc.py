@@ -161,10 +161,10 @@ def bench_solvers(captured, limit: int = 3000) -> None:
 
 
 def bench_live(params: CueingParams, samples, seconds: float) -> None:
-    """The real-time loop (app.live.run_live, no view) replaying ``samples`` with mpc selected."""
+    """The real-time loop (app.run.run_live, no view) replaying ``samples`` with mpc selected."""
     import io
 
-    from app.live import run_live
+    from app.run import run_live
 
     from cueing import mpc as m
 

@@ -22,7 +22,8 @@ from app.dashboard_scene import (
     trail_points,
     wxyz_of,
 )
-from app.live import IteratorSource, LiveRuntime
+from app.runtime import LiveRuntime
+from app.sources import IteratorSource
 from app.loop import LoopMonitor
 from cueing.params import DEFAULT_PARAMS, CueingParams
 from cueing.types import CueFrame, MotionSample
@@ -209,7 +210,7 @@ def test_the_remote_runtime_relays_frames_status_and_commands_like_the_real_one(
     import threading
 
     from app.dashboard_process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
-    from app.live import SetPaused
+    from app.bus import SetPaused
 
     rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
     mon = LoopMonitor()

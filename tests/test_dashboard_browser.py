@@ -15,7 +15,8 @@ import threading
 import numpy as np
 import pytest
 
-from app.live import IteratorSource, run_live
+from app.run import run_live
+from app.sources import IteratorSource
 from cueing.params import DEFAULT_PARAMS
 from cueing.types import MotionSample
 

@@ -8,7 +8,8 @@ import pytest
 
 from aircraft.autopilot import ControlCommands
 from aircraft.jsbsim_source import JSBSimSource
-from app.live import IteratorSource, LiveRuntime
+from app.runtime import LiveRuntime
+from app.sources import IteratorSource
 from cueing.params import DEFAULT_PARAMS
 from cueing.types import MotionSample
 from kinematics import G_MPS2

@@ -57,7 +57,7 @@ def test_a_bad_motor_destination_is_one_line_before_anything_flies(capsys):
 
 @pytest.mark.jsbsim
 def test_without_no_view_fly_hands_a_source_factory_to_the_live_runtime(capsys, monkeypatch):
-    import app.live as live
+    import app.run as live
 
     seen = {}
 

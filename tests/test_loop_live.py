@@ -9,21 +9,10 @@ import threading
 import pytest
 
 from app.cuecsv import read_output_csv
-from app.live import (
-    FrameBus,
-    IteratorSource,
-    LiveRuntime,
-    Reset,
-    SetParams,
-    SetPaused,
-    StartRecording,
-    StopRecording,
-    SwitchSource,
-    TickInfo,
-    as_source,
-    run_live,
-    run_offline,
-)
+from app.bus import FrameBus, Reset, SetParams, SetPaused, StartRecording, StopRecording, SwitchSource, TickInfo, UpdateParams
+from app.run import add_live_arguments, live_kwargs, run_live, run_offline
+from app.runtime import LiveRuntime
+from app.sources import IteratorSource, as_source
 from app.loop import FakeClock
 from app.motor_output import FLAG_OVERRUN, decode_datagram
 from cueing.params import DEFAULT_PARAMS
@@ -299,8 +288,6 @@ def test_a_sample_a_stepped_model_produced_past_the_tick_waits_for_its_own_tick(
 
 
 def test_an_invalid_parameter_change_is_refused_reported_and_changes_nothing():
-    from app.live import UpdateParams
-
     rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS)
     rt.post(UpdateParams({"pitch_bound_rad": 5.0}))  # 286 degrees: out of range
     rt.post(UpdateParams({"no_such_field": 1.0}))
@@ -311,8 +298,6 @@ def test_an_invalid_parameter_change_is_refused_reported_and_changes_nothing():
 
 
 def test_two_quick_gui_edits_both_survive():
-    from app.live import UpdateParams
-
     rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS)
     rt.post(UpdateParams({"pitch_bound_rad": math.radians(10)}))
     rt.post(UpdateParams({"roll_bound_rad": math.radians(11)}))
@@ -337,8 +322,6 @@ def test_a_bad_dashboard_host_is_a_clear_error_and_leaves_the_source_closed():
 def test_live_command_options_default_to_loopback_and_no_motor_output():
     import argparse
 
-    from app.live import add_live_arguments, live_kwargs
-
     p = argparse.ArgumentParser()
     add_live_arguments(p)
     assert live_kwargs(p.parse_args([])) == {"host": "127.0.0.1", "port": 8080, "motor_udp": None, "rt_priority": None}
@@ -348,8 +331,6 @@ def test_live_command_options_default_to_loopback_and_no_motor_output():
 
 
 def test_the_loop_period_cannot_be_changed_from_the_gui():
-    from app.live import UpdateParams
-
     rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS)
     rt.post(UpdateParams({"dt_s": 0.02}))
     rt.step(0)

@@ -30,7 +30,7 @@ def live_options(args: argparse.Namespace) -> dict:
     """``run_live``'s keywords for ``--host``/``--port``/``--motor-udp``/``--rt-priority``, with bad
     values reported as one line (exit 2)."""
     from app.cli import UsageError
-    from app.live import live_kwargs
+    from app.run import live_kwargs
 
     try:
         return live_kwargs(args)

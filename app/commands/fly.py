@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="flight duration in sim seconds (default: the manoeuvre's)")
     parser.add_argument("--rate-hz", type=float, default=30.0, help="source sample rate in Hz (JSBSim itself runs at 120 Hz; default 30)")
     add_cueing_arguments(parser)
-    from app.live import add_live_arguments
+    from app.run import add_live_arguments
 
     add_live_arguments(parser)
 
@@ -167,9 +167,9 @@ def fly_headless(source, params, *, on_frame: Callable | None = None, progress: 
 
 
 def fly_live(factory: Callable, params, args: argparse.Namespace) -> int:
-    """Real time with the dashboard (``app.live.run_live``), JSBSim stepped by the 10 ms loop."""
+    """Real time with the dashboard (``app.run.run_live``), JSBSim stepped by the 10 ms loop."""
     from app.cli import UsageError
-    from app.live import run_live
+    from app.run import run_live
 
     live = live_options(args)
     first = factory()  # fail early, with one line, on a model that does not trim

@@ -28,14 +28,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="PX4 .ulg: filtered = vehicle_acceleration + vehicle_angular_velocity, raw = sensor_combined (default auto: filtered if logged)",
     )
     add_cueing_arguments(parser)
-    from app.live import add_live_arguments
+    from app.run import add_live_arguments
 
     add_live_arguments(parser)
 
 
 def replay_offline(samples, params, on_frame: Callable) -> int:
     """Every tick back to back through the live runtime (the same code as a paced run); returns ticks."""
-    from app.live import IteratorSource, LiveRuntime
+    from app.runtime import LiveRuntime
+    from app.sources import IteratorSource
 
     rt = LiveRuntime(lambda: IteratorSource(samples, name="replay"), params)
     n = 0
@@ -70,7 +71,8 @@ class _Peaks:
 def run(args: argparse.Namespace, *, clock=None) -> int:
     from app.cli import UsageError
     from aircraft.logs import LogError, describe, read_log
-    from app.live import IteratorSource, run_live  # imported before the clock starts (scipy is slow to load)
+    from app.run import run_live  # imported before the clock starts (scipy is slow to load)
+    from app.sources import IteratorSource
 
     view = not args.no_view
     speed = args.speed if args.speed is not None else (1.0 if view else 0.0)

@@ -1,0 +1,284 @@
+"""Entry points of a run: :func:`run_live` (paced by the 10 ms loop, with the dashboard and the
+outputs) and :func:`run_offline` (the same :meth:`~app.runtime.LiveRuntime.step` back to back).
+
+This is the composition root: it builds the outputs, the runtime and the dashboard, and owns their
+clean-up (one :class:`contextlib.ExitStack`: whatever was opened is closed, in reverse order,
+however the run ends). Ctrl-C ends a run cleanly (the stats are still returned). For the same
+input both entry points give identical frames; tests pace :func:`run_live` with a FakeClock.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import os
+import sys
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator, Sequence
+
+from cueing.params import CueingParams
+from cueing.types import CueFrame
+
+from .bus import SourceFactory, SourceStatus
+from .dashboard import run_dashboard
+from .dashboard_process import DashboardProcess
+from .loop import NS_PER_S, Clock, LoopMonitor, LoopStats, MonotonicClock, run_loop
+from .motor_output import MotorUdpSink, parse_destination
+from .runtime import LiveRuntime, prepare_for
+from .sinks import Sink
+
+
+@dataclass(frozen=True, slots=True)
+class LiveStats:
+    """What a run did: loop figures, frames, the source, the sinks, the dashboard."""
+
+    loop: LoopStats
+    frames: int
+    run_time_s: float
+    source: SourceStatus
+    csv_rows: int
+    motor_sent: int
+    motor_errors: int
+    url: str | None
+    dashboard_refresh_hz: float  # mean over the run
+
+    def summary(self) -> str:
+        lp = self.loop
+        return (
+            f"{self.frames} ticks ({self.run_time_s:.2f} s run time), loop: {lp.missed_ticks} missed in {lp.overruns} overruns, "
+            f"jitter p50 {lp.jitter_p50_ns / 1e3:.0f} us p99 {lp.jitter_p99_ns / 1e3:.0f} us max {lp.jitter_max_ns / 1e3:.0f} us; "
+            f"source {self.source.name}: {self.source.samples} samples, {self.source.rejected} rejected"
+            + (f"; CSV {self.csv_rows} rows" if self.csv_rows else "")
+            + (f"; motor UDP {self.motor_sent} sent, {self.motor_errors} errors" if self.motor_sent or self.motor_errors else "")
+        )
+
+
+
+# --------------------------------------------------------------------------------------------
+# What a run changes in the process, undone on the way out
+# --------------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def _niceness(nice: int) -> Iterator[None]:
+    """Nice value ``nice`` for the calling thread (threads started later inherit it: the dashboard's,
+    viser's, the CSV writer's), so that a thread holding the GIL is not starved by other programs
+    while the loop thread waits for it. Left as it was when refused."""
+    try:
+        old = os.getpriority(os.PRIO_PROCESS, 0)
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except (AttributeError, OSError):
+        yield
+        return
+    try:
+        yield
+    finally:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, old)
+        except OSError:
+            pass
+
+
+@contextlib.contextmanager
+def _realtime(priority: int, out) -> Iterator[None]:
+    """SCHED_FIFO for the calling thread (a refusal is said, the run goes on at normal priority)."""
+    try:
+        old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (AttributeError, OSError, ValueError) as exc:
+        print(f"polarstar: real-time priority {priority} refused ({exc}); running at normal priority", file=out)
+        yield
+        return
+    try:
+        yield
+    finally:
+        try:
+            os.sched_setscheduler(0, old[0], old[1])
+        except OSError:
+            pass
+
+
+@contextlib.contextmanager
+def _switch_interval(interval_s: float | None) -> Iterator[None]:
+    """Python's GIL switch interval for the run (None: unchanged)."""
+    old = sys.getswitchinterval()
+    if interval_s is not None:
+        sys.setswitchinterval(interval_s)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+
+
+def _open_dashboard(runtime: LiveRuntime, monitor: LoopMonitor, *, in_process: bool, rt_priority: int | None, **options):
+    """The dashboard in its own process (default) or on a thread of this one."""
+    if in_process:
+        return run_dashboard(runtime, monitor, **options)
+    bridge_prio = max(1, rt_priority - 1) if rt_priority is not None else None
+    return DashboardProcess(runtime, monitor, bridge_rt_priority=bridge_prio, **options)
+
+
+class _Pacing:
+    """The loop's ``tick`` and ``should_stop`` for one run: grid slots counted from the first
+    deadline, the run's end (stop event, duration, a finished source)."""
+
+    def __init__(self, runtime: LiveRuntime, clock: Clock, period_ns: int, *, duration_s: float | None, stop: threading.Event,
+                 stop_when_finished: bool, on_frame: Callable[[CueFrame], None] | None, out) -> None:
+        self.runtime, self.clock, self.period_ns = runtime, clock, period_ns
+        self.end_ns = None if duration_s is None else round(duration_s * NS_PER_S)
+        self.stop, self.stop_when_finished, self.on_frame, self.out = stop, stop_when_finished, on_frame, out
+        self.t0_ns: int | None = None  # the first deadline: run time 0
+        self.told_finished = False
+
+    def tick(self, k: int, deadline_ns: int) -> None:
+        if self.t0_ns is None:
+            self.t0_ns = deadline_ns
+        grid = (deadline_ns - self.t0_ns) // self.period_ns
+        frame = self.runtime.step(grid, deadline_ns - self.t0_ns)
+        if frame is not None and self.on_frame is not None:
+            self.on_frame(frame)
+
+    def should_stop(self, k: int) -> bool:
+        if self.stop.is_set():
+            return True
+        if self.end_ns is not None and self.t0_ns is not None and self.clock.now_ns() - self.t0_ns >= self.end_ns:
+            return True
+        if k > 0 and k % 10 == 0 or self.stop_when_finished:
+            finished = self.runtime.source.status().finished
+            if finished and self.stop_when_finished and k > 0:
+                return True
+            if finished and not self.told_finished:
+                self.told_finished = True
+                print("polarstar: the source has finished (the cab fades home); Reset in the dashboard runs it again, Ctrl-C quits", file=self.out, flush=True)
+            elif not finished:
+                self.told_finished = False
+        return False
+
+
+# --------------------------------------------------------------------------------------------
+# Entry points
+# --------------------------------------------------------------------------------------------
+
+
+def run_offline(source_factory: SourceFactory, params: CueingParams, n_ticks: int) -> list[CueFrame]:
+    """``n_ticks`` of :meth:`LiveRuntime.step` back to back, no clock: the offline twin of :func:`run_live`."""
+    rt = LiveRuntime(source_factory, params)
+    try:
+        frames = [rt.step(n) for n in range(n_ticks)]
+    finally:
+        rt.close()
+    return [f for f in frames if f is not None]
+
+
+def run_live(
+    source_factory: SourceFactory,
+    params: CueingParams,
+    *,
+    view: bool = True,
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    duration_s: float | None = None,
+    record_csv: str | Path | None = None,
+    motor_udp: str | int | None = None,
+    outputs: Sequence[Sink] = (),
+    source_label: str = "",
+    clock: Clock | None = None,
+    stop_when_finished: bool | None = None,
+    dashboard_options: dict | None = None,
+    on_frame: Callable[[CueFrame], None] | None = None,
+    stop_event: threading.Event | None = None,
+    view_process: bool = True,
+    rt_priority: int | None = None,
+    switch_interval_s: float | None = 0.0005,
+    out=sys.stdout,
+) -> LiveStats:
+    """Run a source through the cueing pipeline in real time (100 Hz at the default ``dt_s``).
+
+    - ``source_factory()``: builds the source (called again on Reset); see :func:`app.sources.as_source`.
+    - ``view``: serve the dashboard on ``host:port`` (127.0.0.1 by default) and print its URL.
+    - ``duration_s``: stop after this much wall-clock time (None: until Ctrl-C, or until the source
+      finishes when ``stop_when_finished``; default: stop at the end only without a view).
+    - ``record_csv``: write every frame to this cue CSV.
+    - ``motor_udp``: ``PORT`` or ``HOST:PORT`` for the UDP motor output (off when None).
+    - ``outputs``: more :class:`~app.sinks.Sink` s written each tick (after the motor UDP output);
+      run_live closes them when the run ends.
+    - ``clock``: a :class:`~app.loop.Clock` (tests pass a FakeClock).
+    - ``view_process``: run the dashboard in a process of its own (default), so its Python work
+      never holds the loop's GIL; False keeps it in this process (a thread).
+    - ``stop_event``: set it (from any thread) to end the run at the next tick.
+    - ``rt_priority``: run the loop thread under ``SCHED_FIFO`` at this priority (1-99), and the
+      run's other threads at nice -10 (needs CAP_SYS_NICE; refused with a message otherwise, the
+      run goes on at normal priority). Off by default.
+    - ``switch_interval_s``: Python's GIL switch interval during the run (default 0.5 ms instead of
+      5 ms): how long the loop may wait for the GIL held by the dashboard or a source thread.
+
+    Ctrl-C stops the run cleanly (the stats are still returned).
+    """
+    clock = clock or MonotonicClock()
+    monitor = LoopMonitor()
+    with contextlib.ExitStack() as stack:  # closed in reverse: dashboard, runtime, outputs, niceness
+        for sink in outputs:
+            stack.callback(sink.close)
+        motor = [stack.enter_context(contextlib.closing(MotorUdpSink.to(motor_udp)))] if motor_udp is not None else []
+        if rt_priority is not None:
+            stack.enter_context(_niceness(-10))
+        prepare_for(params)  # before the clock starts
+        runtime = stack.enter_context(contextlib.closing(
+            LiveRuntime(source_factory, params, source_label=source_label, outputs=[*motor, *outputs], record_csv=record_csv)
+        ))
+        dash = None
+        if view:  # a bad host, Ctrl-C while starting: the stack leaves nothing open
+            dash = stack.enter_context(contextlib.closing(_open_dashboard(
+                runtime, monitor, in_process=not view_process, rt_priority=rt_priority, host=host, port=port, out=out, **(dashboard_options or {})
+            )))
+        pacing = _Pacing(
+            runtime, clock, round(params.dt_s * NS_PER_S), duration_s=duration_s, stop=stop_event if stop_event is not None else threading.Event(),
+            stop_when_finished=not view if stop_when_finished is None else stop_when_finished, on_frame=on_frame, out=out,
+        )
+        with _switch_interval(switch_interval_s), _realtime(rt_priority, out) if rt_priority is not None else contextlib.nullcontext():
+            gc.freeze()  # everything built so far (modules, JSBSim, the dashboard bridge) leaves the GC's scans: shorter pauses
+            with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C: the run ends here, cleanly
+                run_loop(clock, pacing.period_ns, pacing.tick, pacing.should_stop, monitor=monitor)
+        loop_stats = monitor.stats()
+        refresh = dash.mean_refresh_hz() if dash is not None else 0.0
+        url = dash.url if dash is not None else None
+    status = runtime.status()  # closed: the CSV complete, the source as it was at the end
+    return LiveStats(
+        loop=loop_stats,
+        frames=runtime.frames,
+        run_time_s=runtime.t_s,
+        source=status.source,
+        csv_rows=status.csv_rows,
+        motor_sent=status.motor_sent,
+        motor_errors=status.motor_errors,
+        url=url,
+        dashboard_refresh_hz=refresh,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Command-line options shared by the live commands (fly, connect, replay)
+# --------------------------------------------------------------------------------------------
+
+
+def add_live_arguments(parser) -> None:
+    """``--host``, ``--port``, ``--motor-udp``, ``--rt-priority`` for a command that calls :func:`run_live`."""
+    parser.add_argument("--host", default="127.0.0.1", help="dashboard address to bind (default 127.0.0.1: this machine only)")
+    parser.add_argument("--port", type=int, default=8080, help="dashboard port (default 8080; the next free one if busy)")
+    parser.add_argument("--motor-udp", metavar="[HOST:]PORT", default=None,
+                        help="send motor angles each tick as UDP datagrams (docs/dashboard.md); off by default, host 127.0.0.1")
+    parser.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                        help="run the 10 ms loop thread SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE)")
+
+
+def live_kwargs(args) -> dict:
+    """The :func:`run_live` keywords from :func:`add_live_arguments`' options (ValueError on bad ones)."""
+    if args.motor_udp is not None:
+        parse_destination(args.motor_udp)  # fail before anything opens
+    if not 0 <= args.port <= 65535:
+        raise ValueError(f"--port must be in 0..65535, got {args.port}")
+    if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
+        raise ValueError(f"--rt-priority must be in 1..99, got {args.rt_priority}")
+    return {"host": args.host, "port": args.port, "motor_udp": args.motor_udp, "rt_priority": args.rt_priority}

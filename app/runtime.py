@@ -1,0 +1,274 @@
+"""The live runtime: commands, source, pipeline, outputs; one tick at a time (loop thread).
+
+::
+
+    source (JSBSim stepped by the loop | MAVLink on its own thread | log replay at --speed)
+        -> LiveRuntime.step(grid index)     # the same code offline and in real time
+            -> Pipeline.step(t_s, samples) -> CueFrame
+                -> outputs (motor UDP first: app.sinks.Sink, never blocking)
+                -> FrameBus (latest frame + bounded history; the dashboard reads it, never blocks)
+                -> CSV recorder (writer thread, bounded queue)
+
+Time: the runtime's ``t_s`` is *run time*: ``n * dt_s`` over the ticks that ran unpaused, where
+``n`` counts grid slots (a skipped, overrun slot still advances run time: the loop stays on the
+wall-clock grid). A JSBSim source is advanced to ``t_s`` on each tick (sim time = run time); a
+replay releases the samples whose ``(t - t_first) / speed <= t_s``; a MAVLink source is drained.
+
+Everything that changes the run (parameters, pause, reset, a new source, recording) is a command of
+:mod:`app.bus` posted to the runtime's :class:`~app.loop.Mailbox` from any thread and applied at the
+start of a tick, before the source is polled: a tick always runs on one consistent set of parameters.
+Pacing, signals and clean-up are :mod:`app.run`'s.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+from cueing.params import CueingParams
+from cueing.pipeline import Pipeline
+from cueing.types import CueFrame
+
+from .bus import (
+    FrameBus,
+    Reset,
+    RuntimeStatus,
+    SetParams,
+    SetPaused,
+    SourceFactory,
+    SourceStatus,
+    StartRecording,
+    StopRecording,
+    SwitchSource,
+    TickInfo,
+    UpdateParams,
+)
+from .loop import NS_PER_S, Mailbox
+from .sinks import CsvRecorder, Sink
+from .sources import DrainedSource, Source, as_source
+
+
+@dataclass(frozen=True)
+class _SourceReady:
+    source: Source
+    factory: SourceFactory
+    label: str
+
+
+
+def prepare_for(params: CueingParams, changes: dict | None = None) -> None:
+    """Build what new parameters need before the loop uses them (the MPC's QP matrices take ~10 ms,
+    a missed tick or two if built on the 10 ms path). Invalid changes are left to the loop to refuse."""
+    try:
+        candidate = params.replace(**changes) if changes else params
+    except ValueError:
+        return
+    if candidate.algorithm == "mpc":
+        from cueing.mpc import prepare
+
+        prepare(candidate)
+
+
+class LiveRuntime:
+    """Owns the source, the pipeline and the CSV recorder; :meth:`step` runs one tick (loop thread only).
+
+    ``outputs`` (motor UDP, any other :class:`~app.sinks.Sink`) are written each tick, first; they
+    belong to the caller, who closes them after the runtime. Satisfies :class:`app.bus.RuntimeView`.
+    """
+
+    def __init__(
+        self,
+        source_factory: SourceFactory,
+        params: CueingParams,
+        *,
+        source_label: str = "",
+        outputs: Sequence[Sink] = (),
+        record_csv: str | Path | None = None,
+        bus: FrameBus | None = None,
+    ) -> None:
+        self.params = params
+        self.pipeline = Pipeline(params)
+        self.mailbox: Mailbox = Mailbox()
+        self.bus = bus if bus is not None else FrameBus()
+        self.outputs: tuple[Sink, ...] = tuple(outputs)
+        self._factory = source_factory
+        self.source_label = source_label
+        self.source: Source = as_source(source_factory())
+        self.recorder: CsvRecorder | None = CsvRecorder(record_csv) if record_csv is not None else None
+        self._closed_recorders: list[CsvRecorder] = []
+        self.paused = False
+        self.run_index = 0  # grid slots run unpaused since the last reset
+        self._fresh = True
+        self._last_grid: int | None = None
+        self._seq = 0
+        self.generation = 0
+        self.frames = 0
+        self.last_frame: CueFrame | None = None
+        self.last_error = ""
+        self._error_lock = threading.Lock()
+        self._closed_source: SourceStatus | None = None  # the source's last status, once closed
+
+    @property
+    def motor_sink(self) -> Sink | None:
+        """The first output (the motor output when there is one), for the views."""
+        return self.outputs[0] if self.outputs else None
+
+    # -- from any thread ----------------------------------------------------------------
+    def post(self, command: Any) -> None:
+        """Enqueue a command; a :class:`SwitchSource` is built on a helper thread first."""
+        if isinstance(command, Reset):  # a fresh source from the current factory, built off the loop too
+            command = SwitchSource(self._factory, self.source_label)
+        if isinstance(command, UpdateParams):
+            prepare_for(self.params, command.changes)  # the MPC's QP design, here on the caller's thread
+        if isinstance(command, SwitchSource):
+            threading.Thread(target=self._build_source, args=(command,), name="polarstar-source-build", daemon=True).start()
+        else:
+            self.mailbox.post(command)
+
+    def _build_source(self, cmd: SwitchSource) -> None:
+        try:
+            src = as_source(cmd.factory())
+        except Exception as exc:  # bad URL, missing file, failed trim: shown, the run goes on
+            self._set_error(f"source {cmd.label or ''} failed: {exc}")
+            return
+        self.mailbox.post(_SourceReady(src, cmd.factory, cmd.label))
+
+    def _set_error(self, text: str) -> None:
+        with self._error_lock:
+            self.last_error = text
+
+    # -- loop thread --------------------------------------------------------------------
+    @property
+    def t_s(self) -> float:
+        """Run time of the current tick, on the pipeline's integer-nanosecond grid
+        (``cueing.pipeline.tick_times``): the same floats as an offline run."""
+        return self.run_index * round(self.params.dt_s * NS_PER_S) / NS_PER_S
+
+    def _apply(self, cmd: Any) -> None:
+        if isinstance(cmd, SetParams):
+            if cmd.params.dt_s != self.params.dt_s:
+                self._set_error("parameters not changed: dt_s cannot change during a run (the loop's period)")
+                return
+            self.params = cmd.params
+            self.pipeline.set_params(cmd.params)
+        elif isinstance(cmd, UpdateParams):
+            if "dt_s" in cmd.changes and cmd.changes["dt_s"] != self.params.dt_s:
+                self._set_error("parameters not changed: dt_s cannot change during a run (the loop's period)")
+                return
+            try:
+                new = self.params.replace(**cmd.changes)
+            except ValueError as exc:
+                self._set_error(f"parameters not changed: {exc}")
+                return
+            self.params = new
+            self.pipeline.set_params(new)
+        elif isinstance(cmd, SetPaused):
+            if self.paused and not cmd.paused and isinstance(self.source, DrainedSource):
+                self.pipeline.reset()  # a live feed kept running during the pause: re-engage from home
+            self.paused = cmd.paused
+        elif isinstance(cmd, Reset):
+            self._replace_source(None, self._factory, self.source_label)
+        elif isinstance(cmd, _SourceReady):
+            self._replace_source(cmd.source, cmd.factory, cmd.label)
+        elif isinstance(cmd, StartRecording):
+            self._stop_recording()
+            try:
+                self.recorder = CsvRecorder(cmd.path)
+            except Exception as exc:
+                self._set_error(f"cannot record to {cmd.path}: {exc}")
+        elif isinstance(cmd, StopRecording):
+            self._stop_recording()
+
+    def _stop_recording(self) -> None:
+        if self.recorder is not None:
+            rec, self.recorder = self.recorder, None
+            self._closed_recorders.append(rec)
+            threading.Thread(target=rec.close, name="polarstar-csv-close", daemon=True).start()
+
+    def _replace_source(self, new: Source | None, factory: SourceFactory, label: str) -> None:
+        old = self.source
+        if new is None:
+            try:
+                new = as_source(factory())
+            except Exception as exc:
+                self._set_error(f"reset failed: {exc}")
+                return
+        self.source, self._factory, self.source_label = new, factory, label
+        self.pipeline.reset()
+        self.run_index = 0
+        self._fresh = True
+        self.generation += 1
+        threading.Thread(target=old.close, name="polarstar-source-close", daemon=True).start()
+
+    def step(self, grid_index: int, t_ns: int | None = None) -> CueFrame | None:
+        """One tick at grid slot ``grid_index``: commands, source, pipeline, sinks.
+
+        Returns the frame (None while paused: the cab holds, sinks receive the held frame).
+        """
+        for cmd in self.mailbox.drain():
+            self._apply(cmd)
+        overrun = self._last_grid is not None and grid_index > self._last_grid + 1
+        advance = 0 if self._last_grid is None else grid_index - self._last_grid
+        self._last_grid = grid_index
+        if self.paused:
+            if isinstance(self.source, DrainedSource):
+                self.source.poll(self.t_s)  # keep a live feed's queue short; samples dropped
+            frame = None
+        else:
+            if self._fresh:
+                self._fresh = False  # the first tick after start or reset is run time 0
+            else:
+                self.run_index += advance
+            t_s = self.t_s
+            samples = self.source.poll(t_s)
+            frame = self.pipeline.step(t_s, samples)
+            self.last_frame = frame
+            self.frames += 1
+        held = frame if frame is not None else self.last_frame
+        if held is None:
+            return None
+        self._seq += 1
+        info = TickInfo(self._seq, grid_index, t_ns if t_ns is not None else grid_index * round(self.params.dt_s * NS_PER_S), overrun, self.paused, self.generation)
+        for out in self.outputs:  # the rig first
+            out.write(info, held)
+        self.bus.publish(info, held)
+        if self.recorder is not None:
+            self.recorder.write(info, held)
+        return frame
+
+    def status(self) -> RuntimeStatus:
+        rec = self.recorder
+        last = self.last_frame
+        outputs = tuple(o.status() for o in self.outputs)
+        return RuntimeStatus(
+            t_s=self.t_s,
+            paused=self.paused,
+            params=self.params,
+            source=self._closed_source if self._closed_source is not None else self.source.status(),
+            source_label=self.source_label,
+            stale=bool(last.stale) if last is not None else False,
+            recording=str(rec.path) if rec is not None else None,
+            csv_rows=(rec.rows if rec is not None else 0) + sum(r.rows for r in self._closed_recorders),
+            motor_sent=sum(o.written for o in outputs),
+            motor_errors=sum(o.errors for o in outputs),
+            mailbox_dropped=self.mailbox.dropped,
+            last_error=self.last_error,
+            outputs=outputs,
+        )
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+            self._closed_recorders.append(self.recorder)
+            self.recorder = None
+        for rec in self._closed_recorders:
+            rec.join(timeout_s=10.0)
+        if self._closed_source is None:
+            self._closed_source = self.source.status()
+        try:
+            self.source.close()
+        except Exception as exc:
+            self._set_error(f"closing the source: {exc}")
+

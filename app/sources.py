@@ -1,0 +1,193 @@
+"""Sources as the loop sees them: each tick, the samples available by run time ``t_s``.
+
+A source module returns one of three shapes and :func:`as_source` wraps it:
+
+- an iterable of MotionSamples in time order (a JSBSim run, a log replay): :class:`IteratorSource`,
+  advanced lazily, restamped to run time at ``speed`` != 1;
+- a simulation stepped by the loop (``advance_to(t_s) -> samples``): :class:`SteppedSource`;
+- a receiver on its own thread (MAVLink: ``drain()``, ``stats()``, ``close()``): :class:`DrainedSource`.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+from typing import Any, Callable, Iterable, Iterator, Protocol, Sequence
+
+from aircraft.rates import RateMeter
+from cueing.types import MotionSample
+
+from .bus import SourceStatus
+
+_EPS_S = 1e-9  # same tolerance as cueing.pipeline.simulate: a sample at a tick's time belongs to it
+
+
+class Source(Protocol):
+    """Hands the loop the samples available by run time ``t_s`` (called once per tick, loop thread)."""
+
+    name: str
+
+    def poll(self, t_s: float) -> Sequence[MotionSample]: ...
+
+    def status(self) -> SourceStatus: ...
+
+    def close(self) -> None: ...
+
+
+
+class IteratorSource:
+    """Samples pulled lazily from an iterable in time order: a JSBSim run or a log replay.
+
+    The iterable is advanced only as far as the tick needs (a JSBSim generator is thereby stepped
+    in sim time by the loop itself). ``speed`` != 1 restamps the samples to run time
+    ``(t - t_first) / speed`` so the pipeline sees a consistent clock.
+    Items that are not MotionSamples, or whose construction failed upstream, are counted rejected.
+    """
+
+    def __init__(self, samples: Iterable[MotionSample], name: str = "replay", speed: float = 1.0, on_close: Callable[[], None] | None = None) -> None:
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed must be > 0, got {speed!r}")
+        self.name = name
+        self.speed = float(speed)
+        self._it: Iterator = iter(samples)
+        self._next: MotionSample | None = None
+        self._t_first: float | None = None
+        self._done = False
+        self._count = 0
+        self._rejected = 0
+        self._rate = RateMeter()
+        self._on_close = on_close
+
+    def _peek(self) -> MotionSample | None:
+        while self._next is None and not self._done:
+            try:
+                item = next(self._it)
+            except StopIteration:
+                self._done = True
+                break
+            if isinstance(item, MotionSample):
+                self._next = item
+            else:
+                self._rejected += 1
+        return self._next
+
+    def poll(self, t_s: float) -> list[MotionSample]:
+        out: list[MotionSample] = []
+        while (s := self._peek()) is not None:
+            if self._t_first is None:
+                self._t_first = s.t_s
+            run_t = (s.t_s - self._t_first) / self.speed
+            if run_t > t_s + _EPS_S:
+                break
+            self._next = None
+            if self.speed != 1.0:
+                s = dataclasses.replace(s, t_s=run_t)
+            out.append(s)
+            self._count += 1
+            self._rate.add(s.t_s)
+        return out
+
+    def status(self) -> SourceStatus:
+        return SourceStatus(self.name, self._count, self._rejected, self._rate.rate_hz(), self._done and self._next is None)
+
+    def close(self) -> None:
+        if self._on_close is not None:
+            self._on_close()
+            self._on_close = None
+        close = getattr(self._it, "close", None)
+        if close is not None:
+            close()
+
+
+class SteppedSource:
+    """A simulation the loop advances to each tick's time: ``advance_to(t_s) -> samples``."""
+
+    def __init__(self, sim: Any, name: str = "jsbsim") -> None:
+        self.name = name
+        self._sim = sim
+        self._pending: collections.deque[MotionSample] = collections.deque()
+        self._count = 0
+        self._rate = RateMeter()
+
+    def poll(self, t_s: float) -> list[MotionSample]:
+        # A model steps in its own increments and may overshoot t_s by a step: a sample stamped
+        # after the tick waits for the first tick at or after its time (as cueing.pipeline.simulate).
+        self._pending.extend(self._sim.advance_to(t_s))
+        out = []
+        while self._pending and self._pending[0].t_s <= t_s + _EPS_S:
+            out.append(self._pending.popleft())
+        self._count += len(out)
+        for s in out:
+            self._rate.add(s.t_s)
+        return out
+
+    def status(self) -> SourceStatus:
+        sim = self._sim
+        finished = bool(getattr(sim, "finished", False)) and not self._pending
+        rejected = int(getattr(sim, "rejected_samples", getattr(sim, "rejected", 0)) or 0)
+        detail = getattr(sim, "status", "")
+        detail = detail if isinstance(detail, str) else ""
+        return SourceStatus(self.name, self._count, rejected, self._rate.rate_hz(), finished, detail)
+
+    def close(self) -> None:
+        close = getattr(self._sim, "close", None)
+        if close is not None:
+            close()
+
+
+class DrainedSource:
+    """A source receiving on its own thread (MAVLink): ``drain()`` each tick, ``stats()``, ``close()``."""
+
+    def __init__(self, receiver: Any, name: str = "mavlink") -> None:
+        self.name = name
+        self._rx = receiver
+        self._count = 0
+        self._rate = RateMeter()
+
+    def poll(self, t_s: float) -> list[MotionSample]:
+        out = list(self._rx.drain())
+        self._count += len(out)
+        for s in out:
+            self._rate.add(s.t_s)
+        return out
+
+    def status(self) -> SourceStatus:
+        rejected, detail = 0, ""
+        stats = getattr(self._rx, "stats", None)
+        if stats is not None:
+            try:
+                st = stats()
+            except Exception as exc:  # a receiver's bookkeeping must not stop the loop
+                st, detail = None, f"stats failed: {exc}"
+            if isinstance(st, dict):
+                rejected = int(st.get("rejected", 0) or 0)
+                detail = ", ".join(f"{k}={v}" for k, v in st.items() if isinstance(v, (int, float, str)))
+            elif st is not None:  # aircraft.mavlink_source.MavlinkStats
+                counters = getattr(st, "counters", None)
+                rejected = int(getattr(counters, "rejected_samples", getattr(st, "rejected", 0)) or 0)
+                parts = [f"autopilot {getattr(st, 'autopilot', '?')}"]
+                if getattr(st, "imu_source", None):
+                    parts.append(f"IMU {st.imu_source}")
+                if getattr(st, "last_error", None):
+                    parts.append(f"error: {st.last_error}")
+                detail = ", ".join(parts)
+        return SourceStatus(self.name, self._count, rejected, self._rate.rate_hz(), False, detail)
+
+    def close(self) -> None:
+        self._rx.close()
+
+
+def as_source(obj: Any, name: str | None = None) -> Source:
+    """Wrap what a source module returns: a :class:`Source`, an object with ``advance_to``
+    (stepped sim), with ``drain`` (threaded receiver), or an iterable of MotionSamples."""
+    if all(hasattr(obj, a) for a in ("poll", "status", "close")):
+        return obj
+    if hasattr(obj, "advance_to"):
+        return SteppedSource(obj, name or getattr(obj, "name", "jsbsim"))
+    if hasattr(obj, "drain"):
+        return DrainedSource(obj, name or getattr(obj, "name", "mavlink"))
+    if hasattr(obj, "__iter__"):
+        return IteratorSource(obj, name or getattr(obj, "name", "replay"), on_close=getattr(obj, "close", None))
+    raise TypeError(f"not a sample source: {type(obj).__name__} (needs poll/advance_to/drain or iteration)")
+
