@@ -11,7 +11,7 @@ Formats (chosen by the file's first bytes, then by its name):
 - PX4 ``.ulg`` (pyulog): ``vehicle_acceleration`` + ``vehicle_angular_velocity`` (PX4's filtered,
   bias-corrected IMU; the default when both are logged) or ``sensor_combined`` (the raw IMU, the
   fallback), ``vehicle_attitude`` for the attitude; time from ``timestamp_sample`` / ``timestamp``.
-- cue CSV (``t, p q r, fx fy fz [, phi theta psi]``), read by :func:`app.cuecsv.read_cue_csv`.
+- cue CSV (``t, p q r, fx fy fz [, phi theta psi]``), read by :func:`aircraft.cue_csv.read_cue_csv`.
 
 Any problem (missing, empty, unknown, corrupt, no motion in it) raises :class:`LogError` with a
 one-line message; readers never hang on garbage (they only move forward through the file).
@@ -30,6 +30,8 @@ from typing import Any, Callable
 import numpy as np
 
 from cueing.types import MotionSample
+
+from aircraft.cue_csv import read_cue_csv
 
 FORMATS = ("tlog", "dataflash-bin", "dataflash-text", "ulog", "cue-csv")
 ULOG_IMU_CHOICES = ("auto", "filtered", "raw")
@@ -416,8 +418,7 @@ def read_ulog(path: str | os.PathLike, *, imu: str = "auto") -> FlightLog:
 # cue CSV
 # ============================================================================================
 def read_cue_csv_log(path: str | os.PathLike) -> FlightLog:
-    """A cue CSV through :func:`app.cuecsv.read_cue_csv` (its own rejection counts kept)."""
-    from app.cuecsv import read_cue_csv
+    """A cue CSV through :func:`aircraft.cue_csv.read_cue_csv` (its own rejection counts kept)."""
 
     def run() -> FlightLog:
         try:
@@ -425,16 +426,8 @@ def read_cue_csv_log(path: str | os.PathLike) -> FlightLog:
         except ValueError as exc:
             msg = str(exc).splitlines()[0] if str(exc) else "invalid cue CSV"
             raise LogError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from exc
-        samples = tuple(data.samples) if hasattr(data, "samples") else tuple(data)
-        rejected = 0
-        for name in ("rejected", "rejected_rows", "rejections", "rejected_samples"):
-            v = getattr(data, name, None)
-            if isinstance(v, int):
-                rejected = v
-                break
-            if isinstance(v, dict):
-                rejected = int(sum(v.values()))
-                break
+        samples = tuple(data.samples)
+        rejected = data.rejected
         n = len(samples)
         span = samples[-1].t_s - samples[0].t_s if n >= 2 else 0.0
         streams = (StreamInfo("rows", n, (n - 1) / span if span > 0 else None),)

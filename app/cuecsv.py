@@ -1,140 +1,25 @@
-"""The cue CSV of DESIGN.md: input samples of ``polarstar cue`` and the per-tick output of every run.
+"""The per-tick cue CSV every run writes (columns: ``cueing.columns.OUTPUT_COLUMNS``).
 
-Input columns: ``t p q r fx fy fz`` (s, rad/s, m/s^2; body FRD, specific force at the pilot),
-optional ``phi theta psi`` (rad). Output columns (one row per 10 ms tick) are :data:`OUTPUT_COLUMNS`.
-Floats are written with ``repr``, so they read back exactly.
+Floats are written with ``repr``, so they read back exactly. The input cue CSV is read by
+:mod:`aircraft.cue_csv`; its :class:`~aircraft.cue_csv.CueCsvError` is this module's error too.
 """
 
 from __future__ import annotations
 
 import csv
-import math
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
 
-from cueing.types import CueFrame, MotionSample
+import numpy as np
 
-INPUT_REQUIRED = ("t", "p", "q", "r", "fx", "fy", "fz")
-INPUT_OPTIONAL = ("phi", "theta", "psi")
+from aircraft.cue_csv import CueCsvError
+from cueing.columns import OUTPUT_COLUMNS, TEXT_COLUMNS, frame_values
+from cueing.types import CueFrame
 
-OUTPUT_COLUMNS = (
-    "t",
-    "yaw", "pitch", "roll",
-    "m1", "m2", "m3",
-    "ref_fx", "ref_fy", "ref_fz", "ref_p", "ref_q", "ref_r",
-    "cab_fx", "cab_fy", "cab_fz", "cab_p", "cab_q", "cab_r",
-    "case_yaw", "case_pitch", "case_roll",
-    # more columns may follow (DESIGN.md)
-    "yaw_rate", "pitch_rate", "roll_rate",
-    "yaw_accel", "pitch_accel", "roll_accel",
-    "m1_speed", "m2_speed", "m3_speed",
-    "limit_yaw", "limit_pitch", "limit_roll",
-    "stale", "rejected", "motor_error",
-)  # fmt: skip
+#: the values of one output row (numbers, then the limit names, flags and counters)
+row_values = frame_values
 
-
-class CueCsvError(ValueError):
-    """The file cannot be read as a cue CSV (missing, empty, not CSV, missing a column)."""
-
-
-@dataclass
-class CueCsvInput:
-    samples: list[MotionSample]
-    rows_read: int = 0
-    rejected: int = 0
-    reasons: dict[str, int] = field(default_factory=dict)
-
-    def reject(self, reason: str) -> None:
-        self.rejected += 1
-        self.reasons[reason] = self.reasons.get(reason, 0) + 1
-
-    def summary(self) -> str:
-        if not self.rejected:
-            return f"{self.rows_read} rows read, none rejected"
-        why = ", ".join(f"{n} {r}" for r, n in sorted(self.reasons.items()))
-        return f"{self.rows_read} rows read, {self.rejected} rejected ({why})"
-
-
-def read_cue_csv(path: str | Path) -> CueCsvInput:
-    """Read input samples. Bad rows (non-numbers, NaN/Inf, absurd magnitudes, time not advancing)
-    are rejected and counted; a file that is not a cue CSV raises :class:`CueCsvError`."""
-    path = Path(path)
-    if not path.exists():
-        raise CueCsvError(f"{path}: no such file")
-    if path.is_dir():
-        raise CueCsvError(f"{path}: is a directory, not a CSV file")
-    try:
-        fh = path.open("r", newline="", encoding="utf-8")
-    except OSError as exc:
-        raise CueCsvError(f"{path}: cannot open ({exc.strerror})") from None
-    with fh:
-        try:
-            reader = csv.reader(fh)
-            header = next(reader, None)
-        except (UnicodeDecodeError, csv.Error):
-            raise CueCsvError(f"{path}: not a CSV text file") from None
-        if header is None or not any(h.strip() for h in header):
-            raise CueCsvError(f"{path}: empty file (no header row)")
-        names = [h.strip() for h in header]
-        missing = [c for c in INPUT_REQUIRED if c not in names]
-        if missing:
-            raise CueCsvError(f"{path}: missing column(s) {', '.join(missing)} (need {' '.join(INPUT_REQUIRED)})")
-        idx = [names.index(c) for c in INPUT_REQUIRED]
-        opt = [names.index(c) for c in INPUT_OPTIONAL] if all(c in names for c in INPUT_OPTIONAL) else None
-        out = CueCsvInput(samples=[])
-        last_t = -math.inf
-        try:
-            for row in reader:
-                if not row or all(not c.strip() for c in row):
-                    continue
-                out.rows_read += 1
-                try:
-                    vals = [float(row[i]) for i in idx]
-                    att = tuple(float(row[i]) for i in opt) if opt else None
-                except (ValueError, IndexError):
-                    out.reject("not numbers")
-                    continue
-                t, p, q, r, fx, fy, fz = vals
-                if not math.isfinite(t):
-                    out.reject("bad time")
-                    continue
-                if t <= last_t:
-                    out.reject("time not advancing")
-                    continue
-                try:
-                    s = MotionSample(t, (fx, fy, fz), (p, q, r), attitude_rad=att)
-                except ValueError as exc:
-                    out.reject("NaN/Inf" if ("finite" in str(exc)) else "absurd magnitude")
-                    continue
-                last_t = t
-                out.samples.append(s)
-        except (UnicodeDecodeError, csv.Error) as exc:
-            raise CueCsvError(f"{path}: not a CSV text file ({exc})") from None
-    if not out.samples:
-        raise CueCsvError(f"{path}: no usable rows ({out.summary()})")
-    return out
-
-
-def _numeric(f: CueFrame) -> tuple:
-    return (
-        f.t_s,
-        *f.cab_rad,
-        *f.motors_rad,
-        *f.ref_specific_force_mps2,
-        *f.ref_omega_radps,
-        *f.cab_specific_force_mps2,
-        *f.cab_omega_radps,
-        *f.kkt_case,
-        *f.cab_rate_radps,
-        *f.cab_accel_radps2,
-        *f.motor_speed_radps,
-    )
-
-
-def row_values(f: CueFrame) -> tuple:
-    """The values of one output row (numbers, then the limit names, flags and counters)."""
-    return (*_numeric(f), *f.limit_active, int(f.stale), f.rejected_samples, f.motor_attitude_error_rad)
+_N_NUMERIC = OUTPUT_COLUMNS.index("limit_yaw")  # the numbers before the limit names
 
 
 def format_values(v: tuple) -> str:
@@ -146,9 +31,6 @@ def format_values(v: tuple) -> str:
 def format_row(f: CueFrame) -> str:
     """One CSV line of a frame."""
     return format_values(row_values(f))
-
-
-_N_NUMERIC = OUTPUT_COLUMNS.index("limit_yaw")  # the numbers before the limit names
 
 
 class FrameCsvWriter:
@@ -185,10 +67,8 @@ class FrameCsvWriter:
     def __exit__(self, *exc) -> None:
         self.close()
 
-
 def read_output_csv(path: str | Path) -> dict[str, "list"]:
-    """Read an output cue CSV back as columns (floats; limit_* columns as strings)."""
-    import numpy as np
+    """Read an output cue CSV back as columns (floats; the text columns, limit_*, as strings)."""
 
     with Path(path).open("r", newline="", encoding="utf-8") as fh:
         reader = csv.reader(fh)
@@ -199,7 +79,7 @@ def read_output_csv(path: str | Path) -> dict[str, "list"]:
                 cols[h].append(v)
     out: dict = {}
     for h, v in cols.items():
-        if h.startswith("limit_"):
+        if h in TEXT_COLUMNS:
             out[h] = v
         else:
             out[h] = np.array([float(x) for x in v])

@@ -46,6 +46,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from . import perception
+from .columns import CAB_ANGLE_COLUMNS, CAB_F_COLUMNS, CAB_OMEGA_COLUMNS, REF_F_COLUMNS, REF_OMEGA_COLUMNS, columns_from_frames  # noqa: F401 (columns_from_frames: part of this module's face)
 
 CUE_AXES = ("fx", "fy", "p", "q", "r")
 CAB_AXES = ("yaw", "pitch", "roll")
@@ -76,12 +77,6 @@ DEFAULT_MAX_LAG_S = 2.0
 #: axis (an error of exactly zero) does not zero the whole summary
 GEOMEAN_FLOOR = 1e-3
 
-#: CSV column names of the cue record, in the order of the arrays below
-REF_F_COLUMNS = ("ref_fx", "ref_fy", "ref_fz")
-REF_OMEGA_COLUMNS = ("ref_p", "ref_q", "ref_r")
-CAB_F_COLUMNS = ("cab_fx", "cab_fy", "cab_fz")
-CAB_OMEGA_COLUMNS = ("cab_p", "cab_q", "cab_r")
-CAB_ANGLE_COLUMNS = ("yaw", "pitch", "roll")
 
 
 @dataclass(frozen=True, slots=True)
@@ -460,23 +455,6 @@ def cue_metrics_from_columns(
         bounds_rad=bounds_rad,
         max_lag_s=max_lag_s,
     )
-
-
-def columns_from_frames(frames) -> dict[str, np.ndarray]:
-    """Column dict (cue CSV names) from a sequence of :class:`cueing.types.CueFrame`."""
-    frames = list(frames)
-    out = {"t": np.array([fr.t_s for fr in frames], dtype=float)}
-    for names, attr in (
-        (REF_F_COLUMNS, "ref_specific_force_mps2"),
-        (REF_OMEGA_COLUMNS, "ref_omega_radps"),
-        (CAB_F_COLUMNS, "cab_specific_force_mps2"),
-        (CAB_OMEGA_COLUMNS, "cab_omega_radps"),
-        (CAB_ANGLE_COLUMNS, "cab_rad"),
-    ):
-        arr = np.array([getattr(fr, attr) for fr in frames], dtype=float).reshape(len(frames), 3)
-        for i, name in enumerate(names):
-            out[name] = arr[:, i]
-    return out
 
 
 def cue_metrics_from_frames(frames, dt_s: float, *, bounds_rad: Sequence[float] = DEFAULT_BOUNDS_RAD, max_lag_s: float = DEFAULT_MAX_LAG_S) -> CueMetrics:

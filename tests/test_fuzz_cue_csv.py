@@ -6,7 +6,7 @@ import random
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from app.cuecsv import CueCsvError, read_cue_csv
+from aircraft.cue_csv import CueCsvError, read_cue_csv
 
 GOOD = b"t,p,q,r,fx,fy,fz,phi,theta,psi\n" + b"".join(
     f"{k / 30!r},0.01,0.02,0.03,{0.1 * k!r},-0.5,-9.80665,0.0,0.05,1.0\n".encode() for k in range(60)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from app.cuecsv import OUTPUT_COLUMNS, read_output_csv
+from app.cuecsv import read_output_csv
+from cueing.columns import OUTPUT_COLUMNS
 from cueing.params import DEFAULT_PARAMS
 
 

@@ -7,7 +7,9 @@ import sys
 import pytest
 
 from app.cli import main
-from app.cuecsv import OUTPUT_COLUMNS, read_cue_csv, read_output_csv
+from aircraft.cue_csv import read_cue_csv
+from app.cuecsv import read_output_csv
+from cueing.columns import OUTPUT_COLUMNS
 from cueing.params import DEFAULT_PARAMS, CueingParams, ParamsError, load_params
 
 
@@ -98,6 +100,29 @@ def test_every_output_column_reads_back_exactly_in_parallel_and_in_process_write
         got = tuple(cols[c][k] for c in OUTPUT_COLUMNS)
         for c, a, b in zip(OUTPUT_COLUMNS, want, got):
             assert (a == b) if isinstance(a, str) else (float(a) == float(b)), c
+
+
+def test_each_output_column_holds_the_frame_field_the_column_table_names():
+    from cueing.columns import FRAME_FIELDS, TEXT_COLUMNS, columns_from_frames, frame_values
+    from cueing.types import CueFrame
+
+    def vec(k):  # a different number in every slot: a swapped column cannot pass
+        return (10.0 * k + 1, 10.0 * k + 2, 10.0 * k + 3)
+
+    frames = [
+        CueFrame(0.01 * n, vec(1), vec(2), vec(3 + n), vec(4), vec(5), vec(6), vec(7), vec(8), vec(9), (1, 2, 3), ("angle", "", "rate"), bool(n), 7 + n, 0.25 * n)
+        for n in range(2)
+    ]
+    names = [c for _, cols in FRAME_FIELDS for c in cols]
+    cols = columns_from_frames(frames, names)
+    for n, f in enumerate(frames):
+        values = dict(zip(OUTPUT_COLUMNS, frame_values(f)))
+        for field, columns in FRAME_FIELDS:
+            want = getattr(f, field)
+            want = (int(want) if field == "stale" else want,) if len(columns) == 1 else want
+            for c, w in zip(columns, want):
+                assert values[c] == w, c
+                assert (cols[c][n] == w) if c in TEXT_COLUMNS else (float(cols[c][n]) == float(w)), c
 
 
 def test_a_bad_output_path_is_one_line(tmp_path):

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from app.commands.common import params_from_args
-from app.cuecsv import CueCsvError, read_cue_csv
+from aircraft.cue_csv import CueCsvError, read_cue_csv
 from cueing.params import ALGORITHMS
 from cueing.scenarios import BUILTIN
 

@@ -6,8 +6,9 @@ import argparse
 import sys
 import time
 
+from aircraft.cue_csv import CueCsvError, read_cue_csv
 from app.commands.common import add_cueing_arguments, params_from_args
-from app.cuecsv import CueCsvError, ParallelFrameCsvWriter, read_cue_csv
+from app.cuecsv import ParallelFrameCsvWriter
 
 HELP = "run the cueing offline on a cue CSV (t p q r fx fy fz) and write the per-tick cue CSV"
 
