@@ -27,6 +27,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from aircraft.rates import RateMeter
 from cueing.types import MotionSample
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -152,42 +153,24 @@ class MavlinkStats:
 
 
 class _Rate:
-    """Counts and a windowed rate of one message type."""
+    """Count and rates of one message type: recent arrivals (windowed), mean on its own clock."""
 
-    __slots__ = ("count", "arrivals", "first_t", "last_t")
+    __slots__ = ("count", "arrivals", "own_clock")
 
     def __init__(self) -> None:
         self.count = 0
-        self.arrivals: deque[float] = deque()
-        self.first_t: float | None = None
-        self.last_t: float | None = None
+        self.arrivals = RateMeter(None, window=RATE_WINDOW_S)
+        self.own_clock = RateMeter(2)  # only its earliest and latest stamps matter: the mean rate
 
     def add(self, arrival_s: float | None, t_src_s: float | None) -> None:
         self.count += 1
         if arrival_s is not None:
-            self.arrivals.append(arrival_s)
-            while self.arrivals and self.arrivals[0] < arrival_s - RATE_WINDOW_S:
-                self.arrivals.popleft()
+            self.arrivals.add(arrival_s)
         if t_src_s is not None:
-            if self.first_t is None or t_src_s < self.first_t:
-                self.first_t = t_src_s
-            if self.last_t is None or t_src_s > self.last_t:
-                self.last_t = t_src_s
+            self.own_clock.add(t_src_s)
 
     def snapshot(self, name: str, now_s: float | None) -> MessageRate:
-        rate = 0.0
-        arr = list(self.arrivals)
-        if now_s is not None:
-            arr = [a for a in arr if a >= now_s - RATE_WINDOW_S]
-        if len(arr) >= 2 and arr[-1] > arr[0]:
-            span = arr[-1] - arr[0]
-            if now_s is not None:
-                span = max(span, now_s - arr[0])
-            rate = (len(arr) - 1) / span
-        mean = None
-        if self.first_t is not None and self.last_t is not None and self.last_t > self.first_t and self.count >= 2:
-            mean = (self.count - 1) / (self.last_t - self.first_t)
-        return MessageRate(name, self.count, rate, mean)
+        return MessageRate(name, self.count, self.arrivals.rate_hz(now_s), self.own_clock.mean_rate_hz())
 
 
 def _msg_time_s(msg: Any) -> float | None:

@@ -41,7 +41,9 @@ from .bus import (
     SwitchSource,
     UpdateParams,
 )
-from .loop import RecentWindow
+from aircraft.rates import RateMeter
+
+from .loop import LoopMonitor, WaitClock, run_loop
 from .sources import IteratorSource
 
 R = math.radians
@@ -190,7 +192,7 @@ class Dashboard:
         self._trail_last_t: float | None = None
         self._seq = 0
         self._generation = runtime.generation
-        self._refreshes = RecentWindow(64)
+        self._refreshes = RateMeter(64, per_second=1e9)
         self.refresh_count = 0
         self.refreshes_skipped = 0
         self._started_ns: int | None = None
@@ -286,25 +288,21 @@ class Dashboard:
 
     # -- refresh thread ---------------------------------------------------------------------
     def _run(self) -> None:
-        """Refresh on absolute deadlines (like the loop): a late refresh skips whole periods."""
-        period_ns = round(self.refresh_period_s * 1e9)
-        next_ns = time.monotonic_ns()
-        self._started_ns = next_ns
-        n = 0
-        while not self._stop.is_set():
+        """Refresh on absolute deadlines (``app.loop.run_loop``, like the 10 ms loop): a late refresh
+        skips whole periods."""
+        monitor = LoopMonitor(recent=64)
+
+        def tick(n: int, deadline_ns: int) -> None:
+            if self._started_ns is None:
+                self._started_ns = deadline_ns
+            self.refreshes_skipped = monitor.missed_ticks
             try:
                 self.refresh(full_status=(n % 6 == 0))
             except Exception as exc:  # a browser vanishing mid-update must not end the view
                 self.refresh_errors += 1
                 self.last_refresh_error = f"{type(exc).__name__}: {exc}"
-            n += 1
-            next_ns += period_ns
-            late_ns = time.monotonic_ns() - next_ns
-            if late_ns > 0:
-                skipped = -(-late_ns // period_ns)
-                next_ns += skipped * period_ns
-                self.refreshes_skipped += skipped
-            self._stop.wait(max(0.0, (next_ns - time.monotonic_ns()) / 1e9))
+
+        run_loop(WaitClock(self._stop), round(self.refresh_period_s * 1e9), tick, lambda n: self._stop.is_set(), monitor=monitor)
 
     def _perceived_error(self, frame) -> dict:
         """Perceived cab-minus-aircraft error of this frame: both through the vestibular models,
@@ -362,10 +360,7 @@ class Dashboard:
 
     def refresh_hz(self) -> float:
         """Recent refresh rate (the last 64 refreshes)."""
-        v = self._refreshes.values()
-        if v.size < 2 or v[-1] <= v[0]:
-            return 0.0
-        return (v.size - 1) * 1e9 / float(v[-1] - v[0])
+        return self._refreshes.rate_hz()
 
     def status_text(self) -> str:
         rt = self.runtime

@@ -30,6 +30,8 @@ from typing import Callable, Generic, Protocol, TypeVar
 
 import numpy as np
 
+from aircraft.rates import RateMeter
+
 NS_PER_S = 1_000_000_000
 
 
@@ -64,6 +66,21 @@ class MonotonicClock:
             time.sleep((remaining_ns - self.spin_ns) / NS_PER_S)
         while time.monotonic_ns() < t_ns:
             time.sleep(0)  # yield: other threads (the source, the dashboard) may run
+
+
+class WaitClock:
+    """``time.monotonic_ns``, sleeping on ``event.wait``: a loop on it wakes at once when the event is
+    set (the dashboard's refresh loop, stopped by ``close()``). No spinning: a view's deadlines
+    need not be exact."""
+
+    def __init__(self, event: threading.Event) -> None:
+        self.event = event
+
+    def now_ns(self) -> int:
+        return time.monotonic_ns()
+
+    def sleep_until_ns(self, t_ns: int) -> None:
+        self.event.wait(max(0.0, (t_ns - time.monotonic_ns()) / NS_PER_S))
 
 
 class FakeClock:
@@ -201,7 +218,7 @@ class LoopMonitor:
         self.jitter = LatencyHistogram()
         self.tick_duration = LatencyHistogram()
         self.recent_jitter = RecentWindow(recent)
-        self.recent_start_ns = RecentWindow(recent)
+        self.recent_starts = RateMeter(recent, per_second=NS_PER_S)
 
     def stats(self) -> LoopStats:
         return LoopStats(
@@ -217,11 +234,8 @@ class LoopMonitor:
 
     def recent(self) -> dict[str, float]:
         """Windowed figures: ``rate_hz`` (tick starts per second), ``jitter_p99_ms``, ``jitter_max_ms``."""
-        starts = self.recent_start_ns.values()
         jit = self.recent_jitter.values()
-        rate = 0.0
-        if starts.size >= 2 and starts[-1] > starts[0]:
-            rate = (starts.size - 1) * NS_PER_S / float(starts[-1] - starts[0])
+        rate = self.recent_starts.rate_hz()
         p99 = float(np.percentile(jit, 99)) / 1e6 if jit.size else 0.0
         mx = float(jit.max()) / 1e6 if jit.size else 0.0
         return {"rate_hz": rate, "jitter_p99_ms": p99, "jitter_max_ms": mx}
@@ -250,7 +264,7 @@ def run_loop(
         late_start_ns = start_ns - next_deadline_ns
         mon.jitter.add(late_start_ns)
         mon.recent_jitter.add(max(0, late_start_ns))
-        mon.recent_start_ns.add(start_ns)
+        mon.recent_starts.add(start_ns)
         tick(k, next_deadline_ns)
         end_ns = clock.now_ns()
         mon.tick_duration.add(end_ns - start_ns)
