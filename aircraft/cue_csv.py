@@ -76,7 +76,7 @@ def read_cue_csv(path: str | Path) -> CueCsvInput:
                 out.rows_read += 1
                 try:
                     vals = [float(row[i]) for i in idx]
-                    att = tuple(float(row[i]) for i in opt) if opt else None
+                    att = tuple(float(row[i]) for i in reversed(opt)) if opt else None  # psi, theta, phi: yaw, pitch, roll
                 except (ValueError, IndexError):
                     out.reject("not numbers")
                     continue

@@ -410,7 +410,7 @@ class JSBSimSource:
                 t_s=self.t_s,
                 specific_force_body_mps2=(fx, fy, fz),
                 omega_body_radps=(p, q, r),
-                attitude_rad=(g["phi"](), g["theta"](), g["psi"]()),
+                attitude_rad=(g["psi"](), g["theta"](), g["phi"]()),  # yaw, pitch, roll
                 position_ned_m=(
                     (g["lat"]() - self._lat0) * EARTH_RADIUS_M,
                     dlon * EARTH_RADIUS_M * self._cos_lat0,

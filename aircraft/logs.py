@@ -223,10 +223,10 @@ def read_dataflash(path: str | os.PathLike) -> FlightLog:
                     continue
                 if mtype == "ATT":
                     try:
-                        attitude = (
-                            math.radians(float(m.Roll)),
-                            math.radians(float(m.Pitch)),
+                        attitude = (  # yaw, pitch, roll
                             _wrap_pi(math.radians(float(m.Yaw))),
+                            math.radians(float(m.Pitch)),
+                            math.radians(float(m.Roll)),
                         )
                         if not all(math.isfinite(a) for a in attitude):
                             attitude = None
@@ -278,12 +278,12 @@ _ULOG_TOPICS = ["sensor_combined", "vehicle_acceleration", "vehicle_angular_velo
 
 
 def _quat_to_euler(q: np.ndarray) -> np.ndarray:
-    """(n,4) Hamilton quaternions w,x,y,z (PX4: body FRD -> NED) -> (n,3) roll, pitch, yaw."""
+    """(n,4) Hamilton quaternions w,x,y,z (PX4: body FRD -> NED) -> (n,3) yaw, pitch, roll."""
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.stack([roll, pitch, yaw], axis=1)
+    return np.stack([yaw, pitch, roll], axis=1)
 
 
 def _interp(t: np.ndarray, ts: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -357,7 +357,7 @@ class MavlinkDecoder:
         t_raw = _msg_time_s(msg)
         if t_raw is None or not self._stream_time("ATTITUDE", t_raw, arrival_s):
             return
-        self._attitude = (float(msg.roll), float(msg.pitch), float(msg.yaw))
+        self._attitude = (float(msg.yaw), float(msg.pitch), float(msg.roll))  # MotionSample's order
         self._attitude_rates = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
         self._attitude_t = t_raw
 

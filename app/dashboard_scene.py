@@ -93,9 +93,8 @@ def rig_pose(motors_rad, head_offset_m: float) -> RigPose:
 
 
 def aircraft_rotation_viser(attitude_rad) -> np.ndarray:
-    """View rotation of an aircraft with attitude ``(roll phi, pitch theta, yaw psi)`` (rad)."""
-    phi, theta, psi = (float(a) for a in attitude_rad)
-    return rotation_to_viser(rotation_xyz(psi, theta, phi))
+    """View rotation of an aircraft with attitude ``(yaw psi, pitch theta, roll phi)`` (rad)."""
+    return rotation_to_viser(rotation_xyz(*(float(a) for a in attitude_rad)))
 
 
 def trail_points(positions_ned_m: np.ndarray, fit_radius_m: float = TRAIL_FIT_RADIUS_M) -> tuple[np.ndarray, float]:

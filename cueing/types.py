@@ -35,7 +35,9 @@ class MotionSample:
     - ``t_s``: source time (sim time, autopilot boot time or log time), seconds; never arrival time.
     - ``specific_force_body_mps2``: specific force at the pilot, body FRD (level flight ~ (0, 0, -9.81)).
     - ``omega_body_radps``: body rates (p, q, r), FRD.
-    - ``attitude_rad``: optional aircraft attitude ``(roll phi, pitch theta, yaw psi)`` (for the view).
+    - ``attitude_rad``: optional aircraft attitude ``(yaw psi, pitch theta, roll phi)``, rad (for the
+      view): the same order as the cab's ``(yaw, pitch, roll)``, ``R_ned_body = Rz(psi) Ry(theta) Rx(phi)``.
+      Every source converts to it once (a log's or a message's roll, pitch, yaw fields).
     - ``position_ned_m`` / ``velocity_ned_mps``: optional, for the view (trail of the path).
 
     Construction validates (finite, sane magnitudes) and raises ``ValueError`` naming the field:
@@ -66,7 +68,7 @@ class MotionSample:
 
 @dataclass(frozen=True, slots=True)
 class CueFrame:
-    """Everything one 10 ms tick produced. Angles (yaw, pitch, roll) are XYZ fixed angles.
+    """Everything one 10 ms tick produced. Angles (yaw, pitch, roll) are XYZ fixed angles (as the aircraft's).
 
     - ``t_s``: tick time (s) on the loop's grid.
     - ``ref_specific_force_mps2`` / ``ref_omega_radps``: the aircraft cues after resampling.

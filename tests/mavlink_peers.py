@@ -9,8 +9,9 @@
   leave them; it records REQUEST_DATA_STREAM and, with ``honour_requests=True``, obeys them.
 
 The peer's motion is a function of its boot time ``t`` returning
-``(specific_force_body_mps2, omega_body_radps, attitude_rad)``; its clock is its own boot clock
-(``time_usec`` / ``time_boot_ms``), which :meth:`AutopilotPeer.reboot` sets back to zero.
+``(specific_force_body_mps2, omega_body_radps, (roll, pitch, yaw))`` (the attitude in ATTITUDE's
+field order); its clock is its own boot clock (``time_usec`` / ``time_boot_ms``), which
+:meth:`AutopilotPeer.reboot` sets back to zero.
 Every peer thread stops by itself after ``max_lifetime_s``.
 """
 

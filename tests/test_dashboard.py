@@ -85,7 +85,7 @@ def test_the_rig_follows_the_motor_angles_not_the_command():
 
 
 def test_an_aircraft_heading_east_points_its_nose_west_negative_y_in_the_view():
-    R = aircraft_rotation_viser((0.0, 0.0, math.pi / 2))  # roll, pitch, yaw
+    R = aircraft_rotation_viser((math.pi / 2, 0.0, 0.0))  # yaw, pitch, roll
     nose = R @ np.array([1.0, 0.0, 0.0])
     assert np.allclose(nose, [0.0, -1.0, 0.0], atol=1e-12)
 
@@ -153,7 +153,7 @@ def test_an_address_that_is_not_this_machines_is_refused_before_viser_tries_1000
 
 
 def _samples():
-    return [MotionSample(k / 30, (1.0, 0.0, -9.80665), (0.1, 0.0, 0.0), attitude_rad=(0.1, 0.0, 0.0), position_ned_m=(k, 0.0, -100.0)) for k in range(90)]
+    return [MotionSample(k / 30, (1.0, 0.0, -9.80665), (0.1, 0.0, 0.0), attitude_rad=(0.0, 0.0, 0.1), position_ned_m=(k, 0.0, -100.0)) for k in range(90)]
 
 
 def test_a_busy_port_is_detected_and_said_and_the_dashboard_shows_the_run():

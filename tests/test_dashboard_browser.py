@@ -44,7 +44,7 @@ def _manoeuvring_aircraft():
             t,
             (2.5 * math.sin(0.8 * t), 2.0 * math.sin(0.5 * t), -9.80665),
             (0.4 * math.sin(1.1 * t), 0.15 * math.sin(0.7 * t), 0.12),
-            attitude_rad=(0.5 * math.sin(0.4 * t), 0.1, 0.12 * t),
+            attitude_rad=(0.12 * t, 0.1, 0.5 * math.sin(0.4 * t)),  # yaw, pitch, roll
             position_ned_m=(400.0 * math.sin(0.12 * t), 400.0 * (1.0 - math.cos(0.12 * t)), -300.0),
         )
 

@@ -50,7 +50,7 @@ def test_truncated_and_corrupted_logs_never_crash(tmp_path_factory, cut, flips):
 def test_an_intact_file_reads_every_row(tmp_path):
     out = read_or_error(tmp_path, GOOD)
     assert out is not None and len(out.samples) == 60 and out.rejected == 0
-    assert out.samples[3].attitude_rad == (0.0, 0.05, 1.0)
+    assert out.samples[3].attitude_rad == (1.0, 0.05, 0.0)  # phi theta psi columns -> (yaw, pitch, roll)
 
 
 def test_a_large_garbage_line_is_rejected_not_a_hang(tmp_path):

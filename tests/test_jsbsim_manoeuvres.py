@@ -30,7 +30,7 @@ def fly(name, aircraft=None, duration_s=None):
 def test_the_steady_turn_pulls_one_over_cos_bank_and_yaws_into_the_turn():
     t, f, w, att, v, _ = fly("steady-turn", duration_s=23.0)
     turn = (t >= 9.0) & (t < 23.0)  # the 30-degree segment, after the roll-in has settled
-    bank = att[turn, 0]
+    bank = att[turn, 2]  # roll
     assert np.all(np.abs(np.degrees(bank) - 30.0) < 3.0)
     load_factor = -f[turn, 2].mean() / G
     assert load_factor == pytest.approx(1.0 / math.cos(math.radians(30.0)), rel=0.05)
@@ -57,7 +57,7 @@ def test_the_aileron_roll_reaches_its_roll_rate_and_ends_wings_level():
     assert np.degrees(p.max()) > 100.0  # f16 full stick
     rolled = np.sum(np.abs(p[1:]) * np.diff(t))
     assert rolled > math.radians(345.0)
-    assert abs(math.degrees(att[-1, 0])) < 5.0
+    assert abs(math.degrees(att[-1, 2])) < 5.0
 
 
 @pytest.mark.jsbsim
@@ -66,7 +66,7 @@ def test_the_pull_up_pulls_at_least_two_g_then_recovers():
     n = -f[:, 2] / G
     assert n.max() >= 2.0
     assert abs(n[t > 13.0].mean() - 1.0) < 0.1  # levelled off
-    assert abs(math.degrees(att[-1, 0])) < 10.0
+    assert abs(math.degrees(att[-1, 2])) < 10.0
 
 
 @pytest.mark.jsbsim
@@ -90,7 +90,7 @@ def test_every_manoeuvre_flies_its_whole_duration_on_its_default_aircraft(name):
 @pytest.mark.jsbsim
 def test_the_steady_turn_also_flies_on_the_737():
     t, f, _, att, _, _ = fly("steady-turn", "737", duration_s=20.0)
-    assert np.degrees(att[t > 12.0, 0]).mean() == pytest.approx(30.0, abs=3.0)
+    assert np.degrees(att[t > 12.0, 2]).mean() == pytest.approx(30.0, abs=3.0)
 
 
 def test_an_unknown_manoeuvre_names_the_known_ones():

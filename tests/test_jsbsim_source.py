@@ -30,7 +30,7 @@ def test_trimmed_level_flight_feels_one_g_down_and_no_rotation():
         assert -9.9 < fz < -9.7
         assert abs(fx) < 0.5 and abs(fy) < 0.2
         assert max(abs(w) for w in s.omega_body_radps) < 1e-3
-        assert abs(s.attitude_rad[0]) < math.radians(1.0)
+        assert abs(s.attitude_rad[2]) < math.radians(1.0)  # wings level
 
 
 @pytest.mark.parametrize(

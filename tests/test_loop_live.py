@@ -29,7 +29,7 @@ def _samples(duration_s=2.0, rate_hz=30.0, t0=0.0, surge=2.0, roll_rate=0.3):
         t = t0 + i / rate_hz
         fx = surge if t - t0 > 0.2 else 0.0
         p = roll_rate if 0.3 < t - t0 < 0.8 else 0.0
-        out.append(MotionSample(t, (fx, 0.5 * fx, -G), (p, 0.1 * p, -0.2 * p), attitude_rad=(0.0, 0.0, 0.1 * t), position_ned_m=(30.0 * t, 0.0, -100.0)))
+        out.append(MotionSample(t, (fx, 0.5 * fx, -G), (p, 0.1 * p, -0.2 * p), attitude_rad=(0.1 * t, 0.0, 0.0), position_ned_m=(30.0 * t, 0.0, -100.0)))
     return out
 
 

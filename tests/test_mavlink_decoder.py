@@ -173,7 +173,7 @@ def test_highres_imu_without_gyro_takes_body_rates_from_attitude():
     dec.feed(wire.attitude(2.0, rpy=(0.1, 0.2, 0.3), rates=(0.4, -0.5, 0.6)))
     (s,) = dec.feed(wire.highres(2.01, w=(9.0, 9.0, 9.0), fields=0b000111))
     assert s.omega_body_radps == pytest.approx((0.4, -0.5, 0.6), abs=1e-6)
-    assert s.attitude_rad == pytest.approx((0.1, 0.2, 0.3), abs=1e-6)
+    assert s.attitude_rad == pytest.approx((0.3, 0.2, 0.1), abs=1e-6)  # ATTITUDE's roll, pitch, yaw as yaw, pitch, roll
 
 
 def test_message_rates_are_measured_on_arrival_and_on_the_message_clock():

@@ -59,7 +59,7 @@ def test_the_ardupilot_tlog_motion_matches_the_flight_described_in_its_readme(tl
     att = np.array([s.attitude_rad for s in tlog.samples if s.attitude_rad is not None])
     assert np.median(f[:20, 2]) == pytest.approx(-G0, abs=0.3)  # on the ground: 1 g up in FRD
     assert f[:, 2].min() < -18.0  # "z specific force down to -22 m/s^2"
-    assert np.degrees(att[:, 0]).max() > 40 and np.degrees(att[:, 0]).min() < -40  # +-48 deg banks
+    assert np.degrees(att[:, 2]).max() > 40 and np.degrees(att[:, 2]).min() < -40  # +-48 deg banks (roll)
     assert np.abs(w[:, 0]).max() > 1.5  # roll rate up to 2.9 rad/s
     trail = np.array([s.position_ned_m for s in tlog.samples if s.position_ned_m is not None])
     assert len(trail) > 0.9 * len(tlog.samples)
@@ -158,7 +158,7 @@ def test_a_dataflash_bin_log_gives_imu_samples_on_its_own_clock_in_both_formats(
     assert s.t_s == pytest.approx(10.02, abs=1e-6)
     assert s.specific_force_body_mps2 == pytest.approx((1.5, 0.0, -G0), abs=1e-5)
     assert s.omega_body_radps == pytest.approx((0.01, 0.2, -0.03), abs=1e-6)
-    assert s.attitude_rad == pytest.approx((math.radians(5.0), math.radians(-2.5), math.radians(-90.0)), abs=1e-6)
+    assert s.attitude_rad == pytest.approx((math.radians(-90.0), math.radians(-2.5), math.radians(5.0)), abs=1e-6)  # yaw, pitch, roll
     assert {st.name: st.rate_hz for st in log.streams}["IMU"] == pytest.approx(50.0, rel=1e-3)
 
 
@@ -169,7 +169,7 @@ def test_a_dataflash_text_log_reads_like_the_binary_one(tmp_path):
     assert log.format == "dataflash-text" and len(log.samples) == 50
     assert log.samples[0].t_s == pytest.approx(5.0)
     assert log.samples[3].specific_force_body_mps2 == pytest.approx((1.5, 0.0, -G0), abs=1e-6)
-    assert log.samples[3].attitude_rad[2] == pytest.approx(math.radians(-90.0))
+    assert log.samples[3].attitude_rad[0] == pytest.approx(math.radians(-90.0))  # yaw
 
 
 def test_a_cue_csv_is_replayable_input(tmp_path):
