@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from app.errors import UsageError
 from cueing.params import ALGORITHMS, DEFAULT_PARAMS, CueingParams, ParamsError, load_params
 
 
@@ -15,8 +16,6 @@ def add_cueing_arguments(parser: argparse.ArgumentParser) -> None:
 
 def params_from_args(args: argparse.Namespace) -> CueingParams:
     """The parameters a command runs with: defaults, then ``--config``, then ``--algorithm``."""
-    from app.cli import UsageError
-
     try:
         params = load_params(args.config) if getattr(args, "config", None) else DEFAULT_PARAMS
         if getattr(args, "algorithm", None):
@@ -29,7 +28,6 @@ def params_from_args(args: argparse.Namespace) -> CueingParams:
 def live_options(args: argparse.Namespace) -> dict:
     """``run_live``'s keywords for ``--host``/``--port``/``--motor-udp``/``--rt-priority``, with bad
     values reported as one line (exit 2)."""
-    from app.cli import UsageError
     from app.run import live_kwargs
 
     try:

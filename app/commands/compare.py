@@ -7,8 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from app.commands.common import params_from_args
 from aircraft.cue_csv import CueCsvError, read_cue_csv
+from app.commands.common import params_from_args
+from app.errors import UsageError
 from cueing.params import ALGORITHMS
 from cueing.scenarios import BUILTIN
 
@@ -26,7 +27,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.cli import UsageError
     from app.report import metrics_table, run_algorithms, table_markdown, write_figures
 
     args.algorithm = None

@@ -11,6 +11,7 @@ import math
 import threading
 
 from app.commands.common import add_cueing_arguments, live_options, params_from_args
+from app.errors import UsageError
 
 HELP = "cue live from a PX4 / ArduPilot autopilot over MAVLink (default udpin:127.0.0.1:14550)"
 
@@ -36,7 +37,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.cli import UsageError
     from aircraft.mavlink_source import MavlinkSource, format_stats
     from app.run import run_live
 

@@ -9,6 +9,7 @@ import time
 from aircraft.cue_csv import CueCsvError, read_cue_csv
 from app.commands.common import add_cueing_arguments, params_from_args
 from app.cuecsv import ParallelFrameCsvWriter
+from app.errors import UsageError
 
 HELP = "run the cueing offline on a cue CSV (t p q r fx fy fz) and write the per-tick cue CSV"
 
@@ -20,7 +21,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.cli import UsageError
     from cueing.pipeline import initial_state, iter_ticks
 
     params = params_from_args(args)

@@ -13,6 +13,7 @@ import time
 from typing import Callable
 
 from app.commands.common import add_cueing_arguments, live_options, params_from_args
+from app.errors import UsageError
 
 HELP = "fly a JSBSim manoeuvre or script through the cueing (headless to a cue CSV, or live)"
 
@@ -53,7 +54,6 @@ def make_source_factory(name: str | None, aircraft: str | None = None, duration_
     Raises :class:`~app.cli.UsageError` with one line for anything the user can fix."""
     from aircraft.jsbsim_source import JSBSimError, JSBSimSource
     from aircraft.manoeuvres import DEFAULT_MANOEUVRE, MANOEUVRES, make_manoeuvre_source
-    from app.cli import UsageError
 
     name = name or DEFAULT_MANOEUVRE
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
@@ -168,7 +168,6 @@ def fly_headless(source, params, *, on_frame: Callable | None = None, progress: 
 
 def fly_live(factory: Callable, params, args: argparse.Namespace) -> int:
     """Real time with the dashboard (``app.run.run_live``), JSBSim stepped by the 10 ms loop."""
-    from app.cli import UsageError
     from app.run import run_live
 
     live = live_options(args)
@@ -187,8 +186,6 @@ def fly_live(factory: Callable, params, args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.cli import UsageError
-
     if args.list:
         print(list_manoeuvres())
         return 0

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Callable
 
 from app.commands.common import add_cueing_arguments, live_options, params_from_args
+from app.errors import UsageError
 
 HELP = "replay a flight log (.tlog, dataflash .bin/.log, PX4 .ulg, cue CSV) through the cueing"
 
@@ -69,7 +70,6 @@ class _Peaks:
 
 
 def run(args: argparse.Namespace, *, clock=None) -> int:
-    from app.cli import UsageError
     from aircraft.logs import LogError, describe, read_log
     from app.run import run_live  # imported before the clock starts (scipy is slow to load)
     from app.sources import IteratorSource

@@ -1,0 +1,139 @@
+"""The layering, read from the source: every import of every module (function-local ones included).
+
+Layers, lowest first: kinematics <- cueing <- aircraft <- app. A module imports its own layer or
+lower ones, never a higher one; no two modules import each other, directly or round a circle; the
+pure layers (kinematics, cueing) import no simulator, autopilot link, view or clock.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYERS = ("kinematics", "cueing", "aircraft", "app")
+#: what the pure layers must not import (top-level module names)
+PURE = ("kinematics", "cueing")
+FORBIDDEN_IN_PURE = ("jsbsim", "pymavlink", "viser", "time")
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _modules() -> dict[str, Path]:
+    return {_module_name(p): p for layer in LAYERS for p in sorted((ROOT / layer).rglob("*.py"))}
+
+
+MODULES = _modules()
+
+
+def _imports(name: str, path: Path) -> list[tuple[str, int]]:
+    """``(imported module, line)`` for every import statement in the file, anywhere in it. A
+    ``from package import x`` names ``package.x`` when that is a module of ours."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+        if isinstance(node, ast.Import):
+            out += [(a.name, node.lineno) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            for a in node.names:
+                sub = f"{target}.{a.name}"
+                out.append((sub if sub in MODULES else target, node.lineno))
+    return out
+
+
+def _own(target: str) -> str | None:
+    """The module of ours an import lands in (``app.sources.IteratorSource`` -> ``app.sources``)."""
+    parts = target.split(".")
+    for k in range(len(parts), 0, -1):
+        candidate = ".".join(parts[:k])
+        if candidate in MODULES:
+            return candidate
+    return None
+
+
+GRAPH: dict[str, set[str]] = {
+    name: {own for target, _ in _imports(name, path) if (own := _own(target)) is not None and own != name} for name, path in MODULES.items()
+}
+
+
+def _layer(module: str) -> int:
+    return LAYERS.index(module.split(".")[0])
+
+
+def test_the_tree_is_found():
+    assert {"kinematics.polarstar", "cueing.pipeline", "aircraft.logs", "app.run", "app.bus"} <= set(MODULES)
+    assert "app.bus" in GRAPH["app.dashboard"] and "cueing.types" in GRAPH["app.bus"]  # the parser sees imports
+
+
+def _upward(graph: dict[str, set[str]]) -> list[str]:
+    return sorted(f"{m} imports {t}" for m, targets in graph.items() for t in targets if _layer(t) > _layer(m))
+
+
+def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import circles: Tarjan's strongly connected components of more than one module."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    circles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                circles.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return circles
+
+
+def test_no_module_imports_a_higher_layer():
+    assert _upward(GRAPH) == []
+
+
+def test_no_import_circle_between_modules():
+    assert _circles(GRAPH) == []
+
+
+@pytest.mark.parametrize("name", sorted(m for m in MODULES if m.split(".")[0] in PURE))
+def test_the_pure_layers_import_no_simulator_link_view_or_clock(name):
+    bad = [(t, line) for t, line in _imports(name, MODULES[name]) if t.split(".")[0] in FORBIDDEN_IN_PURE]
+    assert bad == []
+
+
+def test_the_checks_see_a_circle_round_three_modules_and_an_upward_import():
+    graph = {m: set(t) for m, t in GRAPH.items()}
+    graph["app.bus"] = graph["app.bus"] | {"app.run"}  # app.run -> ... -> app.bus -> app.run
+    graph["aircraft.logs"] = graph["aircraft.logs"] | {"app.cuecsv"}
+    assert any({"app.bus", "app.run"} <= set(c) for c in _circles(graph))
+    assert _upward(graph) == ["aircraft.logs imports app.cuecsv"]
