@@ -10,6 +10,7 @@ input both entry points give identical frames; tests pace :func:`run_live` with 
 from __future__ import annotations
 
 import contextlib
+import functools
 import gc
 import os
 import sys
@@ -25,9 +26,9 @@ from .bus import SourceFactory, SourceStatus
 from .dashboard import run_dashboard
 from .dashboard_process import DashboardProcess
 from .loop import NS_PER_S, Clock, LoopMonitor, LoopStats, MonotonicClock, run_loop
-from .motor_output import MotorUdpSink, parse_destination
+from .motor_output import MotorUdpSink
 from .runtime import LiveRuntime, prepare_for
-from .sinks import Sink
+from .sinks import OUTPUT_OPTIONS, Sink
 
 
 @dataclass(frozen=True, slots=True)
@@ -182,7 +183,7 @@ def run_live(
     duration_s: float | None = None,
     record_csv: str | Path | None = None,
     motor_udp: str | int | None = None,
-    outputs: Sequence[Sink] = (),
+    outputs: Sequence[Callable[[], Sink]] = (),
     source_label: str = "",
     clock: Clock | None = None,
     stop_when_finished: bool | None = None,
@@ -202,8 +203,8 @@ def run_live(
       finishes when ``stop_when_finished``; default: stop at the end only without a view).
     - ``record_csv``: write every frame to this cue CSV.
     - ``motor_udp``: ``PORT`` or ``HOST:PORT`` for the UDP motor output (off when None).
-    - ``outputs``: more :class:`~app.sinks.Sink` s written each tick (after the motor UDP output);
-      run_live closes them when the run ends.
+    - ``outputs``: factories of more :class:`~app.sinks.Sink` s, written each tick after the motor
+      UDP output; run_live opens them before the runtime and closes them when the run ends.
     - ``clock``: a :class:`~app.loop.Clock` (tests pass a FakeClock).
     - ``view_process``: run the dashboard in a process of its own (default), so its Python work
       never holds the loop's GIL; False keeps it in this process (a thread).
@@ -219,14 +220,13 @@ def run_live(
     clock = clock or MonotonicClock()
     monitor = LoopMonitor()
     with contextlib.ExitStack() as stack:  # closed in reverse: dashboard, runtime, outputs, niceness
-        for sink in outputs:
-            stack.callback(sink.close)
-        motor = [stack.enter_context(contextlib.closing(MotorUdpSink.to(motor_udp)))] if motor_udp is not None else []
+        factories = ([functools.partial(MotorUdpSink.to, motor_udp)] if motor_udp is not None else []) + list(outputs)
+        sinks = [stack.enter_context(contextlib.closing(open_sink())) for open_sink in factories]
         if rt_priority is not None:
             stack.enter_context(_niceness(-10))
         prepare_for(params)  # before the clock starts
         runtime = stack.enter_context(contextlib.closing(
-            LiveRuntime(source_factory, params, source_label=source_label, outputs=[*motor, *outputs], record_csv=record_csv)
+            LiveRuntime(source_factory, params, source_label=source_label, outputs=sinks, record_csv=record_csv)
         ))
         dash = None
         if view:  # a bad host, Ctrl-C while starting: the stack leaves nothing open
@@ -264,21 +264,29 @@ def run_live(
 
 
 def add_live_arguments(parser) -> None:
-    """``--host``, ``--port``, ``--motor-udp``, ``--rt-priority`` for a command that calls :func:`run_live`."""
+    """``--host``, ``--port``, the outputs' flags (``--motor-udp``, :data:`app.sinks.OUTPUT_OPTIONS`),
+    ``--rt-priority`` for a command that calls :func:`run_live`."""
     parser.add_argument("--host", default="127.0.0.1", help="dashboard address to bind (default 127.0.0.1: this machine only)")
     parser.add_argument("--port", type=int, default=8080, help="dashboard port (default 8080; the next free one if busy)")
-    parser.add_argument("--motor-udp", metavar="[HOST:]PORT", default=None,
-                        help="send motor angles each tick as UDP datagrams (docs/dashboard.md); off by default, host 127.0.0.1")
+    for opt in OUTPUT_OPTIONS:
+        parser.add_argument(opt.flag, metavar=opt.metavar, default=None, help=opt.help)
     parser.add_argument("--rt-priority", type=int, default=None, metavar="N",
                         help="run the 10 ms loop thread SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE)")
 
 
 def live_kwargs(args) -> dict:
-    """The :func:`run_live` keywords from :func:`add_live_arguments`' options (ValueError on bad ones)."""
-    if args.motor_udp is not None:
-        parse_destination(args.motor_udp)  # fail before anything opens
+    """The :func:`run_live` keywords from :func:`add_live_arguments`' options (ValueError on bad ones).
+
+    ``motor_udp`` is passed as it is; any other output flag given becomes a factory in ``outputs``."""
+    chosen = [(opt, getattr(args, opt.dest)) for opt in OUTPUT_OPTIONS if getattr(args, opt.dest) is not None]
+    for opt, value in chosen:
+        opt.check(value)  # fail before anything opens
     if not 0 <= args.port <= 65535:
         raise ValueError(f"--port must be in 0..65535, got {args.port}")
     if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
         raise ValueError(f"--rt-priority must be in 1..99, got {args.rt_priority}")
-    return {"host": args.host, "port": args.port, "motor_udp": args.motor_udp, "rt_priority": args.rt_priority}
+    kw = {"host": args.host, "port": args.port, "motor_udp": args.motor_udp, "rt_priority": args.rt_priority}
+    others = tuple(functools.partial(opt.open, value) for opt, value in chosen if opt.dest != "motor_udp")
+    if others:
+        kw["outputs"] = others
+    return kw

@@ -1,11 +1,14 @@
 """The live runtime's outputs behind one small interface: ``write(info, frame)`` each tick, ``close()``.
 
 The runtime writes its outputs (the motor UDP datagrams, any other rig output) first, then
-publishes the frame to the :class:`~app.bus.FrameBus`, then the CSV recorder. A new output is one
-class with the three methods of :class:`Sink`, handed to ``run_live(..., outputs=[...])``.
+publishes the frame to the :class:`~app.bus.FrameBus`, then the CSV recorder.
 
 - ``app.motor_output.MotorUdpSink``: one datagram of motor angles per tick;
 - :class:`CsvRecorder`: every tick that ran, to a cue CSV, on a writer thread.
+
+A new rig output is one module with a class that has the three methods of :class:`Sink`: hand a
+factory of it to ``run_live(..., outputs=[...])``, and give the live commands a flag for it with
+one :class:`OutputOption` row in :data:`OUTPUT_OPTIONS`.
 
 ``write`` is called on the loop thread: it must never block (queue, send non-blocking, count the
 failures) and never raise into the loop.
@@ -15,13 +18,15 @@ from __future__ import annotations
 
 import queue
 import threading
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Callable, Protocol
 
 from cueing.types import CueFrame
 
 from .bus import SinkStatus, TickInfo
 from .cuecsv import FrameCsvWriter
+from .motor_output import MotorUdpSink, parse_destination
 
 
 class Sink(Protocol):
@@ -52,6 +57,7 @@ class CsvRecorder:
         self.rows = 0
         self.dropped = 0
         self.error: str | None = None
+        self._closed = threading.Event()  # set once the file is complete and closed
         self._thread = threading.Thread(target=self._run, name="polarstar-csv", daemon=True)
         self._thread.start()
 
@@ -82,10 +88,45 @@ class CsvRecorder:
             self._writer.close()
         except Exception as exc:
             self.error = self.error or str(exc)
+        finally:
+            self._closed.set()
 
     def join(self, timeout_s: float = 10.0) -> None:
-        """Wait for the writer thread (after :meth:`close`, e.g. one started on another thread)."""
-        self._thread.join(timeout=timeout_s)
+        """Wait until the file is complete and closed (a :meth:`close` running on another thread)."""
+        self._closed.wait(timeout_s)
 
     def status(self) -> SinkStatus:
         return SinkStatus(self.name, self.rows, self.dropped, self.error or "")
+
+
+# --------------------------------------------------------------------------------------------
+# Outputs the live commands can switch on
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class OutputOption:
+    """A flag of the live commands (fly, connect, replay) that adds an output: ``flag VALUE``.
+
+    ``check(value)`` raises ValueError on a bad value before anything opens; ``open(value)``
+    builds the output when the run starts (``run_live`` closes it at the end)."""
+
+    flag: str
+    metavar: str
+    help: str
+    check: Callable[[str], object]
+    open: Callable[[str], Sink]
+
+    @property
+    def dest(self) -> str:
+        """The option's name in the parsed arguments (``--motor-udp`` -> ``motor_udp``)."""
+        return self.flag.lstrip("-").replace("-", "_")
+
+
+OUTPUT_OPTIONS: tuple[OutputOption, ...] = (
+    OutputOption(
+        "--motor-udp", "[HOST:]PORT",
+        "send motor angles each tick as UDP datagrams (docs/dashboard.md); off by default, host 127.0.0.1",
+        parse_destination, MotorUdpSink.to,
+    ),
+)  # fmt: skip

@@ -9,7 +9,7 @@ import threading
 import pytest
 
 from app.cuecsv import read_output_csv
-from app.bus import FrameBus, Reset, SetParams, SetPaused, StartRecording, StopRecording, SwitchSource, TickInfo, UpdateParams
+from app.bus import FrameBus, Reset, SetParams, SetPaused, SinkStatus, StartRecording, StopRecording, SwitchSource, TickInfo, UpdateParams
 from app.run import add_live_arguments, live_kwargs, run_live, run_offline
 from app.runtime import LiveRuntime
 from app.sources import IteratorSource, as_source
@@ -317,6 +317,60 @@ def test_a_bad_dashboard_host_is_a_clear_error_and_leaves_the_source_closed():
     with pytest.raises(ValueError, match="not an address of this machine"):
         run_live(lambda: Src(_samples()), DEFAULT_PARAMS, view=True, host="203.0.113.9", port=0, clock=FakeClock(), duration_s=0.1)
     assert closed == [True]
+
+
+class _RigOutput:
+    """An output of one's own (as a new rig's driver would be): what it was given, and when."""
+
+    name = "test rig"
+
+    def __init__(self, runtime_of=None) -> None:
+        self.runtime_of = runtime_of  # to look at the bus while writing
+        self.ticks: list[tuple[int, bool, float]] = []
+        self.bus_seq_at_write: list[int] = []
+        self.closed = False
+
+    def write(self, info, frame) -> None:
+        self.ticks.append((info.seq, info.paused, frame.t_s))
+        if self.runtime_of is not None:
+            latest = self.runtime_of().bus.latest
+            self.bus_seq_at_write.append(latest[0].seq if latest is not None else 0)
+
+    def status(self):
+        return SinkStatus(self.name, len(self.ticks))
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_an_output_of_ones_own_gets_every_tick_before_the_views_and_the_held_frame_while_paused():
+    holder = []
+    out = _RigOutput(lambda: holder[0])
+    rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS, outputs=[out])
+    holder.append(rt)
+    for n in range(5):
+        rt.step(n)
+    rt.post(SetPaused(True))
+    rt.step(5)
+    rt.close()
+    assert [seq for seq, _, _ in out.ticks] == [1, 2, 3, 4, 5, 6]
+    assert out.bus_seq_at_write == [0, 1, 2, 3, 4, 5]  # written before the frame reaches the bus
+    assert out.ticks[-1][1] is True and out.ticks[-1][2] == out.ticks[-2][2]  # paused: the held frame
+    assert rt.status().outputs == (SinkStatus("test rig", 6),) and rt.status().motor_sent == 6
+
+
+def test_run_live_opens_the_outputs_it_is_given_and_closes_them_however_the_run_ends():
+    outs = []
+
+    def factory():
+        outs.append(_RigOutput())
+        return outs[-1]
+
+    stats = run_live(lambda: IteratorSource(_samples()), DEFAULT_PARAMS, view=False, clock=FakeClock(), duration_s=0.045, outputs=[factory])
+    assert len(outs) == 1 and outs[0].closed and len(outs[0].ticks) == stats.frames == 5
+    with pytest.raises(ValueError, match="not an address of this machine"):
+        run_live(lambda: IteratorSource(_samples()), DEFAULT_PARAMS, view=True, host="203.0.113.9", port=0, clock=FakeClock(), duration_s=0.1, outputs=[factory])
+    assert len(outs) == 2 and outs[1].closed and outs[1].ticks == []
 
 
 def test_live_command_options_default_to_loopback_and_no_motor_output():
