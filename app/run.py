@@ -22,7 +22,7 @@ from typing import Callable, Iterator, Sequence
 from cueing.params import CueingParams
 from cueing.types import CueFrame
 
-from .bus import SourceFactory, SourceStatus
+from .bus import SinkStatus, SourceFactory, SourceStatus
 from .dashboard import run_dashboard
 from .dashboard_process import DashboardProcess
 from .loop import NS_PER_S, Clock, LoopMonitor, LoopStats, MonotonicClock, run_loop
@@ -40,10 +40,11 @@ class LiveStats:
     run_time_s: float
     source: SourceStatus
     csv_rows: int
-    motor_sent: int
+    motor_sent: int  # over every output (``outputs``: one status each, motor UDP first)
     motor_errors: int
     url: str | None
     dashboard_refresh_hz: float  # mean over the run
+    outputs: tuple[SinkStatus, ...] = ()
 
     def summary(self) -> str:
         lp = self.loop
@@ -52,7 +53,7 @@ class LiveStats:
             f"jitter p50 {lp.jitter_p50_ns / 1e3:.0f} us p99 {lp.jitter_p99_ns / 1e3:.0f} us max {lp.jitter_max_ns / 1e3:.0f} us; "
             f"source {self.source.name}: {self.source.samples} samples, {self.source.rejected} rejected"
             + (f"; CSV {self.csv_rows} rows" if self.csv_rows else "")
-            + (f"; motor UDP {self.motor_sent} sent, {self.motor_errors} errors" if self.motor_sent or self.motor_errors else "")
+            + "".join(f"; {o.name} {o.written} sent, {o.errors} errors" for o in self.outputs if o.written or o.errors)
         )
 
 
@@ -255,6 +256,7 @@ def run_live(
         motor_errors=status.motor_errors,
         url=url,
         dashboard_refresh_hz=refresh,
+        outputs=status.outputs,
     )
 
 
