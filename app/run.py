@@ -13,6 +13,7 @@ import contextlib
 import functools
 import gc
 import os
+import signal
 import sys
 import threading
 from dataclasses import dataclass
@@ -112,6 +113,20 @@ def _switch_interval(interval_s: float | None) -> Iterator[None]:
         yield
     finally:
         sys.setswitchinterval(old)
+
+
+@contextlib.contextmanager
+def _terminate_ends_run(stop: threading.Event) -> Iterator[None]:
+    """SIGTERM sets ``stop``: the run ends at the next tick and closes what it opened, as on Ctrl-C
+    (a recording is complete). Only the main thread may handle signals: elsewhere, nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, lambda _signum, _frame: stop.set())
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old if old is not None else signal.SIG_DFL)
 
 
 def _open_dashboard(runtime: LiveRuntime, monitor: LoopMonitor, *, in_process: bool, rt_priority: int | None, **options):
@@ -216,11 +231,13 @@ def run_live(
     - ``switch_interval_s``: Python's GIL switch interval during the run (default 0.5 ms instead of
       5 ms): how long the loop may wait for the GIL held by the dashboard or a source thread.
 
-    Ctrl-C stops the run cleanly (the stats are still returned).
+    Ctrl-C (and SIGTERM, when run on the main thread) stops the run cleanly (the stats are still returned).
     """
     clock = clock or MonotonicClock()
     monitor = LoopMonitor()
+    stop = stop_event if stop_event is not None else threading.Event()
     with contextlib.ExitStack() as stack:  # closed in reverse: dashboard, runtime, outputs, niceness
+        stack.enter_context(_terminate_ends_run(stop))
         factories = ([functools.partial(MotorUdpSink.to, motor_udp)] if motor_udp is not None else []) + list(outputs)
         sinks = [stack.enter_context(contextlib.closing(open_sink())) for open_sink in factories]
         if rt_priority is not None:
@@ -235,7 +252,7 @@ def run_live(
                 runtime, monitor, in_process=not view_process, rt_priority=rt_priority, host=host, port=port, out=out, **(dashboard_options or {})
             )))
         pacing = _Pacing(
-            runtime, clock, round(params.dt_s * NS_PER_S), duration_s=duration_s, stop=stop_event if stop_event is not None else threading.Event(),
+            runtime, clock, round(params.dt_s * NS_PER_S), duration_s=duration_s, stop=stop,
             stop_when_finished=not view if stop_when_finished is None else stop_when_finished, on_frame=on_frame, out=out,
         )
         with _switch_interval(switch_interval_s), _realtime(rt_priority, out) if rt_priority is not None else contextlib.nullcontext():

@@ -373,6 +373,25 @@ def test_run_live_opens_the_outputs_it_is_given_and_closes_them_however_the_run_
     assert len(outs) == 2 and outs[1].closed and outs[1].ticks == []
 
 
+def test_sigterm_ends_a_run_at_the_next_tick_with_the_recording_complete(tmp_path):
+    import os
+    import signal
+
+    before = signal.getsignal(signal.SIGTERM)
+    seen = []
+
+    def on_frame(frame):
+        seen.append(frame)
+        if len(seen) == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    path = tmp_path / "rec.csv"
+    stats = run_live(lambda: IteratorSource(_samples()), DEFAULT_PARAMS, view=False, clock=FakeClock(), duration_s=10.0, record_csv=path, on_frame=on_frame)
+    assert stats.frames == len(seen) == 3
+    assert len(read_output_csv(path)["t"]) == 3
+    assert signal.getsignal(signal.SIGTERM) is before  # put back as it was
+
+
 def test_live_command_options_default_to_loopback_and_no_motor_output():
     import argparse
 
