@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 
-from .bus import FrameBus, MonitorView, RuntimeStatus, RuntimeView, SourceStatus
+from .bus import FrameBus, MonitorView, RuntimeStatus, RuntimeView, SinkStatus, SourceStatus
 from .dashboard import Dashboard
 from .loop import LoopStats
 
@@ -65,8 +65,8 @@ class RemoteMonitor:
 
 class RemoteRuntime:
     """What the Dashboard needs of a LiveRuntime (:class:`app.bus.RuntimeView`), fed from the loop's
-    process over a pipe. ``source`` is the source's :class:`~app.bus.SourceStatus` (its name, until
-    the first status snapshot arrives)."""
+    process over a pipe. ``source`` is a :class:`~app.bus.SourceStatus` naming the source and
+    ``motor_sink`` the first output's :class:`~app.bus.SinkStatus` (None without an output)."""
 
     def __init__(self, conn, hello: _Hello, send_lock: threading.Lock) -> None:
         self._conn = conn
@@ -75,7 +75,7 @@ class RemoteRuntime:
         self.params = hello.params
         self.source_label = hello.source_label
         self.source = SourceStatus(hello.source_name)
-        self.motor_sink = object() if hello.motor else None
+        self.motor_sink: SinkStatus | None = SinkStatus("motor UDP") if hello.motor else None  # the first output's status
         self.generation = hello.generation
         self.paused = hello.paused
         self._status: RuntimeStatus | None = None
@@ -108,6 +108,7 @@ class RemoteRuntime:
             self.source_label = status.source_label
             self.generation = generation
             self.source = SourceStatus(source_name)
+            self.motor_sink = status.outputs[0] if status.outputs else None
             if self.local_error and not status.last_error:
                 status = dataclasses.replace(status, last_error=self.local_error)
                 self._status = status

@@ -223,10 +223,33 @@ def test_the_remote_runtime_relays_frames_status_and_commands_like_the_real_one(
     remote.apply(_snapshot(rt, mon), rmon)
     assert remote.bus.latest[1] is not None and remote.bus.latest[1].t_s == rt.bus.latest[1].t_s
     assert remote.status().source.samples == rt.status().source.samples
+    assert remote.source.name == "synthetic" and remote.motor_sink is None
     remote.post(SetPaused(True))  # what a GUI callback in the dashboard process does
     kind, cmd = parent_end.recv()
     assert kind == "cmd" and cmd == SetPaused(True)
     rt.close()
+
+
+def test_the_remote_runtime_shows_the_motor_output_as_the_loop_counts_it():
+    import socket
+    import threading
+    from multiprocessing import Pipe
+
+    from app.dashboard_process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
+    from app.motor_output import MotorUdpSink
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+        rx.bind(("127.0.0.1", 0))
+        sink = MotorUdpSink(rx.getsockname()[1])
+        rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS, outputs=[sink])
+        for n in range(7):
+            rt.step(n)
+        remote = RemoteRuntime(Pipe()[0], _Hello(DEFAULT_PARAMS, "x", "synthetic", True, 0, False), threading.Lock())
+        assert remote.motor_sink is not None and remote.motor_sink.written == 0  # before the first snapshot
+        remote.apply(_snapshot(rt, LoopMonitor()), RemoteMonitor())
+        assert remote.motor_sink.name == "motor UDP" and remote.motor_sink.written == 7
+        rt.close()
+        sink.close()
 
 
 def test_the_default_source_choices_can_cross_to_the_loops_process():
