@@ -125,6 +125,11 @@ def test_no_import_circle_between_modules():
     assert _circles(GRAPH) == []
 
 
+def test_the_dashboard_knows_the_runtime_only_through_the_bus():
+    views = sorted(m for m in MODULES if m.startswith("app.dashboard"))
+    assert views and {m: sorted(GRAPH[m] & {"app.runtime", "app.run", "app.sinks"}) for m in views} == {m: [] for m in views}
+
+
 @pytest.mark.parametrize("name", sorted(m for m in MODULES if m.split(".")[0] in PURE))
 def test_the_pure_layers_import_no_simulator_link_view_or_clock(name):
     bad = [(t, line) for t, line in _imports(name, MODULES[name]) if t.split(".")[0] in FORBIDDEN_IN_PURE]
