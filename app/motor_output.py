@@ -42,6 +42,8 @@ from typing import Protocol
 
 from cueing.types import CueFrame
 
+from .bus import SinkStatus, TickInfo
+
 MAGIC = b"PSMO"
 VERSION = 2
 DATAGRAM_FORMAT = "<4sHHQq3d3d3dII"
@@ -187,7 +189,12 @@ class DeviceOutput(Protocol):
 
 class MotorUdpSink:
     """Sends one :func:`encode_datagram` per tick to ``(host, port)`` without ever blocking, and
-    heartbeats (:meth:`idle`) while there is nothing to command."""
+    heartbeats (:meth:`idle`) while there is nothing to command.
+
+    An output of the live runtime (``app.sinks.Sink``): :meth:`write` each tick, the held frame
+    while paused (flagged)."""
+
+    name = "motor UDP"
 
     def __init__(self, port: int, host: str = "127.0.0.1") -> None:
         self.destination = (host, int(port))
@@ -246,6 +253,18 @@ class MotorUdpSink:
         """Call each tick that has no command to send (idle, paused): a heartbeat when one is due.
         True when one went out."""
         return self.heartbeat(tick, t_ns, flags) if self.heartbeat_due(t_ns) else False
+
+    def write(self, info: TickInfo, frame: CueFrame) -> None:
+        self.send(info.grid_index, info.t_ns, frame, frame_flags(frame, overrun=info.overrun, paused=info.paused))
+
+    def status(self) -> SinkStatus:
+        return SinkStatus(self.name, self.sent, self.errors, f"to {self.destination[0]}:{self.destination[1]}")
+
+    @classmethod
+    def to(cls, destination: str | int) -> "MotorUdpSink":
+        """A sink for ``PORT`` or ``HOST:PORT`` (:func:`parse_destination`; ValueError on a bad one)."""
+        host, port = parse_destination(destination)
+        return cls(port, host)
 
     def close(self) -> None:
         self._sock.close()

@@ -405,6 +405,8 @@ class YawVrSink:
     could not). The frame flags are not used: the device has no notion of them.
     """
 
+    name = "Yaw VR"
+
     def __init__(
         self,
         host: str | None,
@@ -539,6 +541,16 @@ class YawVrSink:
             return False
         due, self._next_ns = stream_due(self._next_ns, t_ns, self.period_ns)
         return self.send_pose(frame.cab_rad) if due else True
+
+    def write(self, info, frame: CueFrame) -> None:
+        """One tick of the live runtime (``app.sinks.Sink``): :meth:`send` of the tick's frame."""
+        self.send(info.grid_index, info.t_ns, frame)
+
+    def status(self):
+        """What the output has done (``app.bus.SinkStatus``)."""
+        from app.bus import SinkStatus
+
+        return SinkStatus(self.name, self.sent, self.errors, self._fault or "")
 
     def park(self, poses_rad: Iterable[Sequence[float]], *, period_s: float | None = None, sleep: Callable[[float], None] = time.sleep) -> int:
         """Stream the caller's parking trajectory (attitudes, rad), one pose per ``period_s``

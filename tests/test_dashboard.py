@@ -22,7 +22,8 @@ from app.dashboard_scene import (
     trail_points,
     wxyz_of,
 )
-from app.live import IteratorSource, LiveRuntime
+from app.runtime import LiveRuntime
+from app.sources import IteratorSource
 from app.loop import LoopMonitor
 from cueing.params import DEFAULT_PARAMS, CueingParams
 from cueing.types import CueFrame, MotionSample
@@ -84,7 +85,7 @@ def test_the_rig_follows_the_motor_angles_not_the_command():
 
 
 def test_an_aircraft_heading_east_points_its_nose_west_negative_y_in_the_view():
-    R = aircraft_rotation_viser((0.0, 0.0, math.pi / 2))  # roll, pitch, yaw
+    R = aircraft_rotation_viser((math.pi / 2, 0.0, 0.0))  # yaw, pitch, roll
     nose = R @ np.array([1.0, 0.0, 0.0])
     assert np.allclose(nose, [0.0, -1.0, 0.0], atol=1e-12)
 
@@ -152,7 +153,7 @@ def test_an_address_that_is_not_this_machines_is_refused_before_viser_tries_1000
 
 
 def _samples():
-    return [MotionSample(k / 30, (1.0, 0.0, -9.80665), (0.1, 0.0, 0.0), attitude_rad=(0.1, 0.0, 0.0), position_ned_m=(k, 0.0, -100.0)) for k in range(90)]
+    return [MotionSample(k / 30, (1.0, 0.0, -9.80665), (0.1, 0.0, 0.0), attitude_rad=(0.0, 0.0, 0.1), position_ned_m=(k, 0.0, -100.0)) for k in range(90)]
 
 
 def test_a_busy_port_is_detected_and_said_and_the_dashboard_shows_the_run():
@@ -209,7 +210,7 @@ def test_the_remote_runtime_relays_frames_status_and_commands_like_the_real_one(
     import threading
 
     from app.dashboard_process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
-    from app.live import SetPaused
+    from app.bus import SetPaused
 
     rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
     mon = LoopMonitor()
@@ -222,10 +223,33 @@ def test_the_remote_runtime_relays_frames_status_and_commands_like_the_real_one(
     remote.apply(_snapshot(rt, mon), rmon)
     assert remote.bus.latest[1] is not None and remote.bus.latest[1].t_s == rt.bus.latest[1].t_s
     assert remote.status().source.samples == rt.status().source.samples
+    assert remote.source.name == "synthetic" and remote.motor_sink is None
     remote.post(SetPaused(True))  # what a GUI callback in the dashboard process does
     kind, cmd = parent_end.recv()
     assert kind == "cmd" and cmd == SetPaused(True)
     rt.close()
+
+
+def test_the_remote_runtime_shows_the_motor_output_as_the_loop_counts_it():
+    import socket
+    import threading
+    from multiprocessing import Pipe
+
+    from app.dashboard_process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
+    from app.motor_output import MotorUdpSink
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+        rx.bind(("127.0.0.1", 0))
+        sink = MotorUdpSink(rx.getsockname()[1])
+        rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS, outputs=[sink])
+        for n in range(7):
+            rt.step(n)
+        remote = RemoteRuntime(Pipe()[0], _Hello(DEFAULT_PARAMS, "x", "synthetic", True, 0, False), threading.Lock())
+        assert remote.motor_sink is not None and remote.motor_sink.written == 0  # before the first snapshot
+        remote.apply(_snapshot(rt, LoopMonitor()), RemoteMonitor())
+        assert remote.motor_sink.name == "motor UDP" and remote.motor_sink.written == 7
+        rt.close()
+        sink.close()
 
 
 def test_the_default_source_choices_can_cross_to_the_loops_process():

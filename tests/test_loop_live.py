@@ -9,21 +9,10 @@ import threading
 import pytest
 
 from app.cuecsv import read_output_csv
-from app.live import (
-    FrameBus,
-    IteratorSource,
-    LiveRuntime,
-    Reset,
-    SetParams,
-    SetPaused,
-    StartRecording,
-    StopRecording,
-    SwitchSource,
-    TickInfo,
-    as_source,
-    run_live,
-    run_offline,
-)
+from app.bus import FrameBus, Reset, SetParams, SetPaused, SinkStatus, StartRecording, StopRecording, SwitchSource, TickInfo, UpdateParams
+from app.run import add_live_arguments, live_kwargs, run_live, run_offline
+from app.runtime import LiveRuntime
+from app.sources import IteratorSource, as_source
 from app.loop import FakeClock
 from app.motor_output import FLAG_OVERRUN, decode_datagram
 from cueing.params import DEFAULT_PARAMS
@@ -40,7 +29,7 @@ def _samples(duration_s=2.0, rate_hz=30.0, t0=0.0, surge=2.0, roll_rate=0.3):
         t = t0 + i / rate_hz
         fx = surge if t - t0 > 0.2 else 0.0
         p = roll_rate if 0.3 < t - t0 < 0.8 else 0.0
-        out.append(MotionSample(t, (fx, 0.5 * fx, -G), (p, 0.1 * p, -0.2 * p), attitude_rad=(0.0, 0.0, 0.1 * t), position_ned_m=(30.0 * t, 0.0, -100.0)))
+        out.append(MotionSample(t, (fx, 0.5 * fx, -G), (p, 0.1 * p, -0.2 * p), attitude_rad=(0.1 * t, 0.0, 0.0), position_ned_m=(30.0 * t, 0.0, -100.0)))
     return out
 
 
@@ -299,8 +288,6 @@ def test_a_sample_a_stepped_model_produced_past_the_tick_waits_for_its_own_tick(
 
 
 def test_an_invalid_parameter_change_is_refused_reported_and_changes_nothing():
-    from app.live import UpdateParams
-
     rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS)
     rt.post(UpdateParams({"pitch_bound_rad": 5.0}))  # 286 degrees: out of range
     rt.post(UpdateParams({"no_such_field": 1.0}))
@@ -311,8 +298,6 @@ def test_an_invalid_parameter_change_is_refused_reported_and_changes_nothing():
 
 
 def test_two_quick_gui_edits_both_survive():
-    from app.live import UpdateParams
-
     rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS)
     rt.post(UpdateParams({"pitch_bound_rad": math.radians(10)}))
     rt.post(UpdateParams({"roll_bound_rad": math.radians(11)}))
@@ -334,10 +319,81 @@ def test_a_bad_dashboard_host_is_a_clear_error_and_leaves_the_source_closed():
     assert closed == [True]
 
 
+class _RigOutput:
+    """An output of one's own (as a new rig's driver would be): what it was given, and when."""
+
+    name = "test rig"
+
+    def __init__(self, runtime_of=None) -> None:
+        self.runtime_of = runtime_of  # to look at the bus while writing
+        self.ticks: list[tuple[int, bool, float]] = []
+        self.bus_seq_at_write: list[int] = []
+        self.closed = False
+
+    def write(self, info, frame) -> None:
+        self.ticks.append((info.seq, info.paused, frame.t_s))
+        if self.runtime_of is not None:
+            latest = self.runtime_of().bus.latest
+            self.bus_seq_at_write.append(latest[0].seq if latest is not None else 0)
+
+    def status(self):
+        return SinkStatus(self.name, len(self.ticks))
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_an_output_of_ones_own_gets_every_tick_before_the_views_and_the_held_frame_while_paused():
+    holder = []
+    out = _RigOutput(lambda: holder[0])
+    rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS, outputs=[out])
+    holder.append(rt)
+    for n in range(5):
+        rt.step(n)
+    rt.post(SetPaused(True))
+    rt.step(5)
+    rt.close()
+    assert [seq for seq, _, _ in out.ticks] == [1, 2, 3, 4, 5, 6]
+    assert out.bus_seq_at_write == [0, 1, 2, 3, 4, 5]  # written before the frame reaches the bus
+    assert out.ticks[-1][1] is True and out.ticks[-1][2] == out.ticks[-2][2]  # paused: the held frame
+    assert rt.status().outputs == (SinkStatus("test rig", 6),) and rt.status().motor_sent == 6
+
+
+def test_run_live_opens_the_outputs_it_is_given_and_closes_them_however_the_run_ends():
+    outs = []
+
+    def factory():
+        outs.append(_RigOutput())
+        return outs[-1]
+
+    stats = run_live(lambda: IteratorSource(_samples()), DEFAULT_PARAMS, view=False, clock=FakeClock(), duration_s=0.045, outputs=[factory])
+    assert len(outs) == 1 and outs[0].closed and len(outs[0].ticks) == stats.frames == 5
+    with pytest.raises(ValueError, match="not an address of this machine"):
+        run_live(lambda: IteratorSource(_samples()), DEFAULT_PARAMS, view=True, host="203.0.113.9", port=0, clock=FakeClock(), duration_s=0.1, outputs=[factory])
+    assert len(outs) == 2 and outs[1].closed and outs[1].ticks == []
+
+
+def test_sigterm_ends_a_run_at_the_next_tick_with_the_recording_complete(tmp_path):
+    import os
+    import signal
+
+    before = signal.getsignal(signal.SIGTERM)
+    seen = []
+
+    def on_frame(frame):
+        seen.append(frame)
+        if len(seen) == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    path = tmp_path / "rec.csv"
+    stats = run_live(lambda: IteratorSource(_samples()), DEFAULT_PARAMS, view=False, clock=FakeClock(), duration_s=10.0, record_csv=path, on_frame=on_frame)
+    assert stats.frames == len(seen) == 3
+    assert len(read_output_csv(path)["t"]) == 3
+    assert signal.getsignal(signal.SIGTERM) is before  # put back as it was
+
+
 def test_live_command_options_default_to_loopback_and_no_motor_output():
     import argparse
-
-    from app.live import add_live_arguments, live_kwargs
 
     p = argparse.ArgumentParser()
     add_live_arguments(p)
@@ -348,8 +404,6 @@ def test_live_command_options_default_to_loopback_and_no_motor_output():
 
 
 def test_the_loop_period_cannot_be_changed_from_the_gui():
-    from app.live import UpdateParams
-
     rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS)
     rt.post(UpdateParams({"dt_s": 0.02}))
     rt.step(0)

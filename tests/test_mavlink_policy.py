@@ -16,7 +16,9 @@ import pytest
 
 from aircraft.mavlink_link import LinkPolicy
 from app.dashboard import default_source_choices
-from app.live import IteratorSource, LiveRuntime, SwitchSource
+from app.bus import SwitchSource
+from app.runtime import LiveRuntime
+from app.sources import IteratorSource
 from cueing.params import DEFAULT_PARAMS
 from cueing.types import MotionSample
 from mavlink_peers import AutopilotPeer, wait_for
@@ -177,7 +179,7 @@ def test_the_command_line_may_let_the_dashboard_connect_anywhere():
 
 def test_a_reset_reopens_the_command_lines_own_link_whatever_the_dashboards_policy():
     from aircraft.mavlink_source import MavlinkFactory
-    from app.live import Reset
+    from app.bus import Reset
 
     listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     listener.bind(("127.0.0.1", 0))

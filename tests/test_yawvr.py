@@ -13,7 +13,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from app.errors import UsageError
-from app.live import IteratorSource, LiveRuntime
+from app.runtime import LiveRuntime
+from app.sources import IteratorSource
 from app.yawvr import (
     CMD_CHECK_IN,
     CMD_EXIT,
@@ -218,13 +219,14 @@ def _moving_samples(n=60, rate_hz=30.0):
     return [MotionSample(i / rate_hz, (2.0, 1.0, -9.80665), (0.3, 0.03, -0.06), attitude_rad=(0.0, 0.0, 0.0)) for i in range(n)]
 
 
-def test_the_live_runtime_drives_it_through_its_motor_sink_slot():
+def test_the_live_runtime_drives_it_as_one_of_its_outputs():
     with StandInYawDevice() as dev:
         sink = _sink(dev).open()
-        rt = LiveRuntime(lambda: IteratorSource(_moving_samples()), DEFAULT_PARAMS, motor_sink=sink)
+        rt = LiveRuntime(lambda: IteratorSource(_moving_samples()), DEFAULT_PARAMS, outputs=[sink])
         frames = [rt.step(n) for n in range(40)]
         assert dev.wait_for(lambda: len(dev.motion) == 40)
-        rt.close()  # closes the sink: STOP, EXIT
+        rt.close()
+        sink.close()  # the run's owner closes its outputs: STOP, EXIT
         assert dev.wait_for(lambda: dev.commands == SESSION)
     want = [device_angles_deg(f.cab_rad) for f in frames]
     assert dev.motion == want and rt.status().motor_sent == 40

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from app.errors import UsageError
 from cueing.params import ALGORITHMS, DEFAULT_PARAMS, CueingParams, ParamsError, load_params
 
 
@@ -15,8 +16,6 @@ def add_cueing_arguments(parser: argparse.ArgumentParser) -> None:
 
 def params_from_args(args: argparse.Namespace) -> CueingParams:
     """The parameters a command runs with: defaults, then ``--config``, then ``--algorithm``."""
-    from app.cli import UsageError
-
     try:
         params = load_params(args.config) if getattr(args, "config", None) else DEFAULT_PARAMS
         if getattr(args, "algorithm", None):
@@ -30,8 +29,7 @@ def live_options(args: argparse.Namespace) -> dict:
     """``run_live``'s keywords for ``--host``/``--port``/``--motor-udp``/``--rt-priority`` and
     ``--dashboard-mavlink`` (the dashboard's MAVLink link policy), with bad values reported as one
     line (exit 2)."""
-    from app.cli import UsageError
-    from app.live import live_kwargs
+    from app.run import live_kwargs
 
     from aircraft.mavlink_link import LinkPolicy
 

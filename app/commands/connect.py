@@ -19,6 +19,7 @@ import threading
 import time
 
 from app.commands.common import add_cueing_arguments, live_options, params_from_args
+from app.errors import UsageError
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, metavar="HZ", default=50.0, help="IMU/ATTITUDE rate to ask the autopilot for (default 50)")
     parser.add_argument("--reassert", type=float, metavar="S", default=5.0, help="re-send the stream requests every S seconds (default 5)")
     add_cueing_arguments(parser)
-    from app.live import add_live_arguments
+    from app.run import add_live_arguments
 
     add_live_arguments(parser)
 
@@ -52,8 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from aircraft.mavlink_link import LinkError, parse_link
     from aircraft.mavlink_source import MavlinkSource, format_stats
-    from app.cli import UsageError
-    from app.live import run_live
+    from app.run import run_live
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration must be a positive number of seconds, got {args.duration!r}")

@@ -6,8 +6,10 @@ import argparse
 import logging
 import time
 
+from aircraft.cue_csv import CueCsvError, read_cue_csv
 from app.commands.common import Progress, add_cueing_arguments, params_from_args
-from app.cuecsv import CueCsvError, ParallelFrameCsvWriter, read_cue_csv
+from app.cuecsv import ParallelFrameCsvWriter
+from app.errors import UsageError
 
 log = logging.getLogger(__name__)
 
@@ -21,7 +23,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.cli import UsageError
     from cueing.pipeline import initial_state, iter_ticks
 
     params = params_from_args(args)

@@ -13,6 +13,7 @@ import time
 from typing import Callable
 
 from app.commands.common import Progress, add_cueing_arguments, live_options, params_from_args
+from app.errors import UsageError
 
 log = logging.getLogger(__name__)
 
@@ -33,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="flight duration in sim seconds (default: the manoeuvre's)")
     parser.add_argument("--rate-hz", type=float, default=30.0, help="source sample rate in Hz (JSBSim itself runs at 120 Hz; default 30)")
     add_cueing_arguments(parser)
-    from app.live import add_live_arguments
+    from app.run import add_live_arguments
 
     add_live_arguments(parser)
 
@@ -55,7 +56,6 @@ def make_source_factory(name: str | None, aircraft: str | None = None, duration_
     Raises :class:`~app.cli.UsageError` with one line for anything the user can fix."""
     from aircraft.jsbsim_source import JSBSimError, JSBSimSource
     from aircraft.manoeuvres import DEFAULT_MANOEUVRE, MANOEUVRES, make_manoeuvre_source
-    from app.cli import UsageError
 
     name = name or DEFAULT_MANOEUVRE
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
@@ -169,9 +169,8 @@ def fly_headless(source, params, *, on_frame: Callable | None = None, progress: 
 
 
 def fly_live(factory: Callable, params, args: argparse.Namespace) -> int:
-    """Real time with the dashboard (``app.live.run_live``), JSBSim stepped by the 10 ms loop."""
-    from app.cli import UsageError
-    from app.live import run_live
+    """Real time with the dashboard (``app.run.run_live``), JSBSim stepped by the 10 ms loop."""
+    from app.run import run_live
 
     live = live_options(args)
     first = factory()  # fail early, with one line, on a model that does not trim
@@ -189,8 +188,6 @@ def fly_live(factory: Callable, params, args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.cli import UsageError
-
     if args.list:
         print(list_manoeuvres())
         return 0
