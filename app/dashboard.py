@@ -157,9 +157,15 @@ class Dashboard:
         plot_rate_hz: float = 25.0,
         choices: SourceChoices | None = None,
         start_refresh: bool = True,
+        token: bool | str = True,
         out=sys.stdout,
     ) -> None:
+        """``token``: True (default) draws a fresh per-run secret the page and its WebSocket must
+        carry (``app.dashboard_access``); a string uses that one; False serves without (the Origin
+        check stays)."""
         import viser
+
+        from .dashboard_access import AccessPolicy, guarded_serve, new_token
 
         _check_host(host, port)
         for name in ("websockets.server", "websockets"):
@@ -170,12 +176,19 @@ class Dashboard:
         self.monitor = monitor
         self.refresh_period_s = 1.0 / refresh_hz
         self.out = out
-        self.server = viser.ViserServer(host=host, port=port, label="polarstar", verbose=False)
+        self.token = (new_token() if token is True else token) or None
+        self.access = AccessPolicy(host, self.token)
+        with guarded_serve(self.access) as guarded:
+            self.server = viser.ViserServer(host=host, port=port, label="polarstar", verbose=False)
+        if not guarded:  # viser no longer starts its server through websockets' serve: never run unguarded
+            self.server.stop()
+            raise RuntimeError("the dashboard's Origin check could not be installed (viser changed how it serves)")
         self.host = host
         self.port = self.server.get_port()
         self.port_asked = port
         shown = "127.0.0.1" if host in ("0.0.0.0", "") else ("[" + host + "]" if ":" in host else host)
-        self.url = f"http://{shown}:{self.port}"
+        self.base_url = f"http://{shown}:{self.port}"
+        self.url = f"{self.base_url}/{self.token}/" if self.token else self.base_url
         if port not in (0, self.port):
             print(f"polarstar: port {port} is busy; the dashboard moved to port {self.port}", file=out)
         if host in ("0.0.0.0", "::"):
