@@ -200,6 +200,8 @@ class Dashboard:
         self._perceived = None
         self.trail: deque = deque(maxlen=int(window_s * 3 * 5))  # 30 s of path at 5 Hz
         self._trail_last_t: float | None = None
+        self._trail_version = 0  # bumps when the trail changes; the scene redraws it only then
+        self._trail_drawn = -1
         self._seq = 0
         self._generation = runtime.generation
         self._refreshes = RecentWindow(64)
@@ -346,6 +348,7 @@ class Dashboard:
                 self._perceived = None
                 self.trail.clear()
                 self._trail_last_t = None
+                self._trail_version += 1
             if info.paused:
                 continue
             self.history.append(frame, self._perceived_error(frame))
@@ -353,13 +356,19 @@ class Dashboard:
             if ac is not None and ac.position_ned_m is not None and (self._trail_last_t is None or frame.t_s >= self._trail_last_t + 0.2 or frame.t_s < self._trail_last_t):
                 self.trail.append(ac.position_ned_m)
                 self._trail_last_t = frame.t_s
+                self._trail_version += 1
         latest = rt.bus.latest
         if latest is not None:
             frame = latest[1]
             att = frame.aircraft.attitude_rad if frame.aircraft is not None else None
-            self.scene.update(frame.motors_rad, att, np.array(self.trail) if len(self.trail) >= 2 else None)
+            trail_changed = self._trail_drawn != self._trail_version
+            self._trail_drawn = self._trail_version
+            self.scene.update(frame.motors_rad, att, np.array(self.trail) if trail_changed and len(self.trail) >= 2 else None)
             self.plots.update(self.history, rt.params.angle_bounds_rad)
-            self.plots.limits.content = "limits now (yaw, pitch, roll): " + ", ".join(f"`{x or '-'}`" for x in frame.limit_active)
+            if self.plots.shown == "KKT":
+                limits = "limits now (yaw, pitch, roll): " + ", ".join(f"`{x or '-'}`" for x in frame.limit_active)
+                if limits != self.plots.limits.content:
+                    self.plots.limits.content = limits
         if full_status:
             self.status_md.content = self.status_text()
         self.refresh_count += 1

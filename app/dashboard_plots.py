@@ -7,6 +7,9 @@ numpy columns: fixed memory). :class:`PlotPanel` draws it with viser's uPlot:
 - the error vector of the paper's eqs. (1)-(5), per cue, ``cab - reference`` (and its RMS over the window);
 - cab angles against their bounds (deg); motor angles (deg) and speeds (deg/s);
 - the active KKT case per axis (1 interior, 2 angle bound, 3 rate bound).
+
+One group of charts is shown at a time (a row of buttons picks it); see :class:`PlotPanel` for why
+the others are unmounted rather than hidden in tabs.
 """
 
 from __future__ import annotations
@@ -63,10 +66,12 @@ class PlotHistory:
         self._data = np.full((self.capacity, len(COLUMNS)), np.nan)
         self._n = 0
         self._last_t: float | None = None
+        self.version = 0  # bumps whenever the content changes (views redraw only then)
 
     def clear(self) -> None:
         self._n = 0
         self._last_t = None
+        self.version += 1
 
     def append(self, frame: CueFrame, perceived_error: dict | None = None) -> bool:
         """Add a frame if at least one plot period after the last one kept; a frame earlier than the
@@ -81,6 +86,7 @@ class PlotHistory:
         self._data[self._n % self.capacity] = frame_row(frame, perceived_error)
         self._n += 1
         self._last_t = t
+        self.version += 1
         return True
 
     def __len__(self) -> int:
@@ -122,8 +128,23 @@ def _series(label: str, colour: str, width: float = 1.5, dash: bool = False) -> 
     return s
 
 
+#: the plot groups, in the order of their buttons
+GROUPS = ("Cues", "Error", "Cab", "Motors", "KKT")
+
+
 class PlotPanel:
-    """The uPlot charts, created once inside the current GUI container; :meth:`update` redraws them."""
+    """The uPlot charts in groups, one group shown at a time; :meth:`update` redraws the shown one.
+
+    Why not viser's tabs. viser's client keeps a tab's charts mounted while the tab is hidden. A
+    hidden chart is resized to zero width, and uPlot's x scale comes out of that resize degenerate
+    (a window of a second or so); viser's chart component then takes that scale for a user's zoom
+    and re-applies it, relative to the data, on every update, for good: the chart shows empty axes
+    stuck at an early time window. So the charts of the groups not shown are *not mounted*
+    (``visible = False``, which unmounts them in the client) and a group's charts are mounted
+    afresh, with the current window, when it is picked with the button row. A group not shown
+    is sent nothing, and the shown one only when its history has new rows: less traffic, less
+    work for the browser.
+    """
 
     def __init__(self, gui, height_px: int = 150) -> None:
         self.gui = gui
@@ -131,69 +152,113 @@ class PlotPanel:
         x = {"label": "t (s)"}
         scales = {"x": {"time": False}}
         self.plots: dict[str, object] = {}
-        tabs = gui.add_tab_group()
-        with tabs.add_tab("Cues"):
-            for cue, title, _ in CUES:
-                self.plots[cue] = gui.add_uplot(
-                    (empty, empty, empty), (x, _series("reference", _BLUE), _series("cab", _ORANGE)),
-                    title=f"{title} at the head", scales=scales, height=height_px,
-                )
-        with tabs.add_tab("Error"):
-            self.error_kind = gui.add_dropdown("error shown", ("raw", "perceived"), initial_value="raw", hint="perceived: through the vestibular models (canals, otoliths; docs/perception.md)")
-            self.plots["error_f"] = gui.add_uplot(
-                (empty, empty, empty), (x, _series("e f_x", _BLUE), _series("e f_y", _ORANGE)),
-                title="error cab - reference, f (m/s^2)", scales=scales, height=height_px,
-            )
-            self.plots["error_w"] = gui.add_uplot(
-                (empty, empty, empty, empty), (x, _series("e p", _GREEN), _series("e q", _RED), _series("e r", _PURPLE)),
-                title="error cab - reference, rates (deg/s)", scales=scales, height=height_px,
-            )
-            self.rms = gui.add_markdown("")
-        with tabs.add_tab("Cab"):
-            for axis in ("yaw", "pitch", "roll"):
-                self.plots[axis] = gui.add_uplot(
-                    (empty, empty, empty, empty),
-                    (x, _series(f"{axis} (deg)", _BLUE), _series("+bound", _GREY, 1.0, True), _series("-bound", _GREY, 1.0, True)),
-                    title=f"cab {axis} vs bound (deg)", scales=scales, height=height_px,
-                )
-        with tabs.add_tab("Motors"):
-            self.plots["motors"] = gui.add_uplot(
-                (empty,) * 4, (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
-                title="motor angles (deg, continuous)", scales=scales, height=height_px,
-            )
-            self.plots["speeds"] = gui.add_uplot(
-                (empty,) * 4, (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
-                title="motor speeds (deg/s)", scales=scales, height=height_px,
-            )
-        with tabs.add_tab("KKT"):
-            self.plots["kkt"] = gui.add_uplot(
-                (empty,) * 4, (x, _series("yaw", _BLUE), _series("pitch", _ORANGE), _series("roll", _GREEN)),
-                title="active KKT case (1 interior, 2 angle bound, 3 rate bound)",
-                scales={"x": {"time": False}, "y": {"auto": False, "range": [0.5, 3.5]}}, height=height_px,
-            )
-            self.limits = gui.add_markdown("")
+        self.members: dict[str, list] = {g: [] for g in GROUPS}
+        self.shown = GROUPS[0]
+        self.wanted = GROUPS[0]
+        self._drawn: tuple | None = None  # (history version, group, bounds, error kind) last sent
+        self.picker = gui.add_button_group("plots", GROUPS)
+        self.heading = gui.add_markdown(f"plots: **{self.shown}**")
 
-    def update(self, h: PlotHistory, bounds_rad: tuple[float, float, float]) -> None:
-        if len(h) < 2:
-            return
+        @self.picker.on_click
+        def _(_ev) -> None:  # viser's thread: only say what is wanted; the refresh thread applies it
+            self.show(self.picker.value)
+
+        def add(group: str, name: str | None, handle):
+            self.members[group].append(handle)
+            if name is not None:
+                self.plots[name] = handle
+            handle.visible = group == self.shown
+            return handle
+
+        for cue, title, _ in CUES:
+            add("Cues", cue, gui.add_uplot(
+                (empty, empty, empty), (x, _series("reference", _BLUE), _series("cab", _ORANGE)),
+                title=f"{title} at the head", scales=scales, height=height_px,
+            ))
+        self.error_kind = add("Error", None, gui.add_dropdown(
+            "error shown", ("raw", "perceived"), initial_value="raw",
+            hint="perceived: through the vestibular models (canals, otoliths; docs/perception.md)",
+        ))
+        add("Error", "error_f", gui.add_uplot(
+            (empty, empty, empty), (x, _series("e f_x", _BLUE), _series("e f_y", _ORANGE)),
+            title="error cab - reference, f (m/s^2)", scales=scales, height=height_px,
+        ))
+        add("Error", "error_w", gui.add_uplot(
+            (empty, empty, empty, empty), (x, _series("e p", _GREEN), _series("e q", _RED), _series("e r", _PURPLE)),
+            title="error cab - reference, rates (deg/s)", scales=scales, height=height_px,
+        ))
+        self.rms = add("Error", None, gui.add_markdown(""))
+        for axis in ("yaw", "pitch", "roll"):
+            add("Cab", axis, gui.add_uplot(
+                (empty, empty, empty, empty),
+                (x, _series(f"{axis} (deg)", _BLUE), _series("+bound", _GREY, 1.0, True), _series("-bound", _GREY, 1.0, True)),
+                title=f"cab {axis} vs bound (deg)", scales=scales, height=height_px,
+            ))
+        add("Motors", "motors", gui.add_uplot(
+            (empty,) * 4, (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
+            title="motor angles (deg, continuous)", scales=scales, height=height_px,
+        ))
+        add("Motors", "speeds", gui.add_uplot(
+            (empty,) * 4, (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
+            title="motor speeds (deg/s)", scales=scales, height=height_px,
+        ))
+        add("KKT", "kkt", gui.add_uplot(
+            (empty,) * 4, (x, _series("yaw", _BLUE), _series("pitch", _ORANGE), _series("roll", _GREEN)),
+            title="active KKT case (1 interior, 2 angle bound, 3 rate bound)",
+            scales={"x": {"time": False}, "y": {"auto": False, "range": [0.5, 3.5]}}, height=height_px,
+        ))
+        self.limits = add("KKT", None, gui.add_markdown(""))
+        self.group_of = {name: g for g, hs in self.members.items() for name, h in self.plots.items() if h in hs}
+
+    def show(self, group: str) -> None:
+        """Ask for ``group`` to be shown (any thread); the next :meth:`update` switches."""
+        if group in GROUPS:
+            self.wanted = group
+
+    def update(self, h: PlotHistory, bounds_rad: tuple[float, float, float]) -> bool:
+        """Redraw the shown group if anything it draws changed (switching groups first, when asked).
+        True when something was sent."""
+        group = self.wanted
+        kind = self.error_kind.value
+        key = (h.version, group, tuple(bounds_rad), kind)
+        if key == self._drawn:
+            return False
+        switching = group != self.shown
+        if len(h) >= 2:
+            self._draw(group, h, bounds_rad, kind == "perceived")
+        if switching:
+            for handle in self.members[self.shown]:
+                handle.visible = False
+            for handle in self.members[group]:
+                handle.visible = True  # mounted afresh in the client, with the data just set
+            self.shown = group
+            self.heading.content = f"plots: **{group}**"
+        self._drawn = key
+        return True
+
+    def _draw(self, group: str, h: PlotHistory, bounds_rad, perceived: bool) -> None:
         t = h.column("t")
         f32 = np.float32
         col = lambda name, k=1.0: (h.column(name) * k).astype(f32)  # noqa: E731
-        for cue, _, k in CUES:
-            self.plots[cue].data = (t, col(f"ref_{cue}", k), col(f"cab_{cue}", k))
-        perceived = self.error_kind.value == "perceived"
-        err = {cue: h.error(cue, perceived) * k for cue, _, k in CUES}
-        self.plots["error_f"].data = (t, err["fx"].astype(f32), err["fy"].astype(f32))
-        self.plots["error_w"].data = (t, err["p"].astype(f32), err["q"].astype(f32), err["r"].astype(f32))
-        rms = h.error_rms(perceived)
-        self.rms.content = (
-            ("Perceived error, RMS over the window: " if perceived else "RMS over the window (eq. 2): ")
-            + f"f_x {rms['fx']:.3f}, f_y {rms['fy']:.3f} m/s²; "
-            + f"p {rms['p'] * DEG:.2f}, q {rms['q'] * DEG:.2f}, r {rms['r'] * DEG:.2f} deg/s"
-        )
-        ones = np.ones_like(t, dtype=f32)
-        for axis, b in zip(("yaw", "pitch", "roll"), bounds_rad):
-            self.plots[axis].data = (t, col(axis, DEG), ones * f32(b * DEG), ones * f32(-b * DEG))
-        self.plots["motors"].data = (t, col("m1", DEG), col("m2", DEG), col("m3", DEG))
-        self.plots["speeds"].data = (t, col("s1", DEG), col("s2", DEG), col("s3", DEG))
-        self.plots["kkt"].data = (t, col("case_yaw"), col("case_pitch"), col("case_roll"))
+        if group == "Cues":
+            for cue, _, k in CUES:
+                self.plots[cue].data = (t, col(f"ref_{cue}", k), col(f"cab_{cue}", k))
+        elif group == "Error":
+            err = {cue: h.error(cue, perceived) * k for cue, _, k in CUES}
+            self.plots["error_f"].data = (t, err["fx"].astype(f32), err["fy"].astype(f32))
+            self.plots["error_w"].data = (t, err["p"].astype(f32), err["q"].astype(f32), err["r"].astype(f32))
+            rms = h.error_rms(perceived)
+            self.rms.content = (
+                ("Perceived error, RMS over the window: " if perceived else "RMS over the window (eq. 2): ")
+                + f"f_x {rms['fx']:.3f}, f_y {rms['fy']:.3f} m/s²; "
+                + f"p {rms['p'] * DEG:.2f}, q {rms['q'] * DEG:.2f}, r {rms['r'] * DEG:.2f} deg/s"
+            )
+        elif group == "Cab":
+            ones = np.ones_like(t, dtype=f32)
+            for axis, b in zip(("yaw", "pitch", "roll"), bounds_rad):
+                self.plots[axis].data = (t, col(axis, DEG), ones * f32(b * DEG), ones * f32(-b * DEG))
+        elif group == "Motors":
+            self.plots["motors"].data = (t, col("m1", DEG), col("m2", DEG), col("m3", DEG))
+            self.plots["speeds"].data = (t, col("s1", DEG), col("s2", DEG), col("s3", DEG))
+        elif group == "KKT":
+            self.plots["kkt"].data = (t, col("case_yaw"), col("case_pitch"), col("case_roll"))

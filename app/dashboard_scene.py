@@ -196,19 +196,30 @@ class SceneView:
         self.trail = sc.add_line_segments("/trail", np.zeros((1, 2, 3), dtype=np.float32), colors=(40, 90, 220), thickness=4.0, thickness_units="screen")
         self.trail_label = sc.add_label("/trail_label", "aircraft path", position=tuple(AIRCRAFT_VISER_M + np.array([0.0, 0.0, 0.5])))
         self.scale = 0.05
+        self._last_pose_in: tuple | None = None
+        self._last_att: tuple | None = None
+        self._last_pose: RigPose | None = None
         server.initial_camera.position = (4.5, -3.5, 3.2)
         server.initial_camera.look_at = (0.0, 1.6, 1.0)
 
     def update(self, motors_rad, attitude_rad, trail_ned_m: np.ndarray | None) -> RigPose:
-        pose = rig_pose(motors_rad, self.head_offset_m)
+        """Pose the rig and the aircraft; ``trail_ned_m``: a new path to draw (None: keep the drawn one).
+        Nothing is sent when nothing moved (a paused or held cab costs no traffic)."""
+        motors = tuple(float(m) for m in motors_rad)
+        att = None if attitude_rad is None else tuple(float(a) for a in attitude_rad)
+        if motors == self._last_pose_in and att == self._last_att and (trail_ned_m is None or len(trail_ned_m) < 2):
+            return self._last_pose
+        pose = rig_pose(motors, self.head_offset_m)
         with self.server.atomic():
-            self.turntable.wxyz = wxyz_of(pose.turntable_viser)
-            self.gimbal.wxyz = wxyz_of(pose.gimbal_local_viser)
-            self.cab.wxyz = wxyz_of(pose.cab_viser)
-            if attitude_rad is not None:
-                self.aircraft.wxyz = wxyz_of(aircraft_rotation_viser(attitude_rad))
+            if motors != self._last_pose_in:
+                self.turntable.wxyz = wxyz_of(pose.turntable_viser)
+                self.gimbal.wxyz = wxyz_of(pose.gimbal_local_viser)
+                self.cab.wxyz = wxyz_of(pose.cab_viser)
+            if att is not None and att != self._last_att:
+                self.aircraft.wxyz = wxyz_of(aircraft_rotation_viser(att))
             if trail_ned_m is not None and len(trail_ned_m) >= 2:
                 pts, self.scale = trail_points(trail_ned_m)
                 segs = np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
                 self.trail.points = segs
+        self._last_pose_in, self._last_att, self._last_pose = motors, att, pose
         return pose

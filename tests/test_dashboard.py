@@ -167,7 +167,7 @@ def test_a_busy_port_is_detected_and_said_and_the_dashboard_shows_the_run():
         assert dash.port != port
         text = out.getvalue()
         assert f"port {port} is busy" in text and f"moved to port {dash.port}" in text
-        assert f"dashboard at http://127.0.0.1:{dash.port}" in text
+        assert f"dashboard at http://127.0.0.1:{dash.port}/{dash.token}/" in text
         for n in range(100):
             rt.step(n)
         dash.refresh()
@@ -252,6 +252,7 @@ def test_the_error_tab_shows_the_perceived_error_the_offline_report_computes():
             frames.append(rt.step(n))
             dash.refresh()  # every frame, as the refresh thread would at 100 Hz
         frames = [f for f in frames if f is not None]
+        dash.plots.show("Error")
         dash.plots.error_kind.value = "perceived"
         dash.plots.update(dash.history, rt.params.angle_bounds_rad)
         want = perceived_error_traces(columns_from_frames(frames), dt_s=rt.params.dt_s)
@@ -263,6 +264,37 @@ def test_the_error_tab_shows_the_perceived_error_the_offline_report_computes():
         assert "Perceived error" in dash.plots.rms.content
         raw = dash.history.error("q")
         assert not np.allclose(raw, got)  # the two views differ
+    finally:
+        dash.close()
+        rt.close()
+
+
+def test_only_the_shown_plot_group_is_mounted_and_sent_and_only_when_its_history_changed():
+    rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
+    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False)
+    try:
+        plots = dash.plots
+        for n in range(100):
+            rt.step(n)
+        dash.refresh()
+        assert plots.shown == "Cues"
+        assert all(h.visible for h in plots.members["Cues"]) and not any(h.visible for g in ("Error", "Cab", "Motors", "KKT") for h in plots.members[g])
+        assert len(plots.plots["yaw"].data[0]) == 0  # a group not shown is sent nothing
+        assert not plots.update(dash.history, rt.params.angle_bounds_rad)  # nothing new: nothing sent
+        plots.show("Cab")  # what the button row's callback does
+        assert plots.shown == "Cues"  # applied by the refresh thread, not the callback
+        dash.refresh()
+        assert plots.shown == "Cab" and all(h.visible for h in plots.members["Cab"]) and not any(h.visible for h in plots.members["Cues"])
+        assert len(plots.plots["yaw"].data[0]) == len(dash.history)  # its data set before it is mounted
+        np.testing.assert_allclose(plots.plots["yaw"].data[1], dash.history.column("yaw") * 180 / math.pi, rtol=1e-6)
+        rt.step(100)
+        rt.step(101)
+        rt.step(102)
+        rt.step(103)
+        dash.refresh()
+        assert plots.plots["yaw"].data[0][-1] == dash.history.column("t")[-1]
+        plots.show("no such group")
+        assert plots.wanted == "Cab"
     finally:
         dash.close()
         rt.close()

@@ -1,4 +1,4 @@
-"""The dashboard in a real browser: headless Debian chromium takes a screenshot of a live run.
+"""The dashboard in a real browser: headless Debian chromium shows a live run, every plot group drawing.
 
 Skipped when chromium is absent, except under CI (environment variable ``CI`` set): then it fails.
 """
@@ -132,7 +132,7 @@ def test_the_dashboard_renders_the_rig_and_the_plots_and_listens_on_loopback_onl
         assert "error" not in result, result.get("error")
         url = catcher.url
         assert url.startswith("http://127.0.0.1:")
-        port = int(url.rsplit(":", 1)[1])
+        port = int(url.split("/")[2].rsplit(":", 1)[1])
 
         # listening on 127.0.0.1 only
         addrs = _listening_addresses(port)
@@ -177,3 +177,121 @@ def test_the_dashboard_renders_the_rig_and_the_plots_and_listens_on_loopback_onl
     assert not failed, f"not rendered after 3 screenshots: {', '.join(failed)}"
     stats = result["stats"]
     assert stats.frames > 0 and stats.url == url
+
+
+# -- every plot group, in turn and back, through Playwright driving the same chromium ---------
+
+#: the series colours of the plots (app/dashboard_plots.py); the grey bound lines are not series data
+_SERIES_RGB = ((0x1F, 0x77, 0xB4), (0xFF, 0x7F, 0x0E), (0x2C, 0xA0, 0x2C), (0xD6, 0x27, 0x28), (0x94, 0x67, 0xBD))
+
+_CHARTS_JS = """(rgbs) => {
+  const reg = (window.__viserTestpoints || {}).uplots || {};
+  return Object.values(reg).filter((v) => v.chart.root.isConnected).map((v) => {
+    const c = v.chart, x = c.data[0], b = c.bbox;
+    const px = b.width > 0 && b.height > 0 ? c.ctx.getImageData(b.left, b.top, b.width, b.height).data : [];
+    let series = 0;
+    for (let i = 0; i < px.length; i += 8) {
+      for (const [r, g, b] of rgbs) {
+        if (Math.abs(px[i] - r) < 30 && Math.abs(px[i + 1] - g) < 30 && Math.abs(px[i + 2] - b) < 30) { series++; break; }
+      }
+    }
+    return {title: c.root.querySelector('.u-title')?.textContent || '', n: x.length, x_last: x.length ? x[x.length - 1] : null,
+            scale_min: c.scales.x.min, scale_max: c.scales.x.max, width: c.width, series_px: series};
+  });
+}"""
+
+#: the groups' plot titles (a prefix of each)
+_GROUP_TITLES = {
+    "Cues": ("f_x", "f_y", "p (deg/s)", "q (deg/s)", "r (deg/s)"),
+    "Error": ("error cab - reference, f", "error cab - reference, rates"),
+    "Cab": ("cab yaw", "cab pitch", "cab roll"),
+    "Motors": ("motor angles", "motor speeds"),
+    "KKT": ("active KKT case",),
+}
+
+
+def _drawing(charts: list[dict], titles: tuple[str, ...]) -> list[str]:
+    """What is wrong with the charts of a group (empty when each draws its current window)."""
+    wrong = []
+    for want in titles:
+        mine = [c for c in charts if c["title"].startswith(want)]
+        if len(mine) != 1:
+            wrong.append(f"{want}: {len(mine)} charts mounted")
+            continue
+        c = mine[0]
+        if c["n"] < 2 or c["width"] <= 0:
+            wrong.append(f"{want}: no data or no width ({c})")
+        elif not (c["scale_min"] is not None and c["scale_max"] is not None and c["scale_min"] <= c["x_last"] <= c["scale_max"] + 1e-6
+                  and c["scale_max"] - c["scale_min"] > 5.0):
+            wrong.append(f"{want}: x window {c['scale_min']}..{c['scale_max']} does not show the data up to {c['x_last']}")
+        elif c["series_px"] < 25:
+            wrong.append(f"{want}: the canvas holds no series pixels ({c['series_px']})")
+    return wrong
+
+
+def test_every_plot_group_draws_live_data_whatever_the_order_of_visits(tmp_path):
+    chromium = _need_chromium()
+    from playwright.sync_api import sync_playwright
+
+    catcher = _UrlCatcher()
+    stop = threading.Event()
+    result: dict = {}
+
+    def run() -> None:
+        try:
+            result["stats"] = run_live(lambda: IteratorSource(_manoeuvring_aircraft(), name="synthetic"), DEFAULT_PARAMS,
+                                       view=True, port=0, duration_s=240.0, stop_event=stop, out=catcher)
+        except BaseException as exc:  # reported below
+            result["error"] = exc
+            catcher.seen.set()
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    visits = ("Cues", "Error", "Cab", "Motors", "KKT", "Cues", "KKT", "Error", "Cab")
+    report = []
+    try:
+        assert catcher.seen.wait(30), "the dashboard did not start"
+        assert "error" not in result, result.get("error")
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=chromium, args=[
+                "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                "--disable-sync", "--no-first-run"])
+            try:
+                page = browser.new_page(viewport={"width": 1280, "height": 800})
+                page.goto(catcher.url)
+                page.get_by_role("button", name="Cues", exact=True).wait_for(timeout=30_000)
+                page.wait_for_timeout(3000)  # a few seconds of history
+                for i, group in enumerate(visits):
+                    try:
+                        page.get_by_role("button", name=group, exact=True).click(timeout=60_000)
+                    except Exception:
+                        page.screenshot(path=str(tmp_path / f"visit-{i}-{group}-click-failed.png"))
+                        raise
+                    # within a second on an idle machine; this 2-core machine is shared, so allow more
+                    deadline_ms, waited, wrong = 8000, 0, ["not looked at"]
+                    while waited <= deadline_ms:
+                        charts = page.evaluate(_CHARTS_JS, [list(c) for c in _SERIES_RGB])
+                        wrong = _drawing(charts, _GROUP_TITLES[group])
+                        others = [c["title"] for c in charts if not any(c["title"].startswith(t) for t in _GROUP_TITLES[group])]
+                        if not wrong and not others:
+                            break
+                        page.wait_for_timeout(250)
+                        waited += 250
+                    page.screenshot(path=str(tmp_path / f"visit-{i}-{group}.png"))
+                    assert not wrong, f"visit {i} ({group}): {'; '.join(wrong)}"
+                    assert not others, f"visit {i} ({group}): charts of other groups still mounted: {others}"
+                    first = {c["title"]: c["x_last"] for c in charts}
+                    page.wait_for_timeout(600)
+                    later = {c["title"]: c["x_last"] for c in page.evaluate(_CHARTS_JS, [list(c) for c in _SERIES_RGB])}
+                    assert all(later[t] > first[t] for t in first), f"visit {i} ({group}): the data does not grow: {first} -> {later}"
+                    report.append((group, waited))
+            finally:
+                browser.close()
+        keep = os.environ.get("POLARSTAR_KEEP_SCREENSHOT_DIR")
+        if keep:
+            shutil.copytree(tmp_path, keep, dirs_exist_ok=True)
+    finally:
+        stop.set()
+        thread.join(timeout=30)
+    assert "error" not in result, result.get("error")
+    assert [g for g, _ in report] == list(visits)
