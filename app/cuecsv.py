@@ -154,10 +154,11 @@ _N_NUMERIC = OUTPUT_COLUMNS.index("limit_yaw")  # the numbers before the limit n
 class FrameCsvWriter:
     """Streams frames to a cue CSV (header first). Use as a context manager."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, *, exclusive: bool = False):
+        """``exclusive``: create the file; one that exists is refused (never overwritten)."""
         self.path = Path(path)
         try:
-            self._fh = self.path.open("w", newline="", encoding="utf-8")
+            self._fh = self.path.open("x" if exclusive else "w", newline="", encoding="utf-8")
         except OSError as exc:
             raise CueCsvError(f"{self.path}: cannot write ({exc.strerror})") from None
         self._fh.write(",".join(OUTPUT_COLUMNS) + "\n")

@@ -31,8 +31,8 @@ from cueing.params import ALGORITHMS
 from .dashboard_plots import PlotHistory, PlotPanel
 from .dashboard_scene import SceneView
 from .live import (
-    IteratorSource,
     LiveRuntime,
+    LogReplay,
     Reset,
     SetPaused,
     SourceFactory,
@@ -83,12 +83,6 @@ class SourceChoices:
     default_mavlink_url: str = "udpin:127.0.0.1:14550"
 
 
-def _log_source(path: str, speed: float):
-    from aircraft.logs import read_log
-
-    return IteratorSource(read_log(path).samples, name=f"log {os.path.basename(path)}", speed=speed)
-
-
 def default_source_choices() -> SourceChoices:
     """Manoeuvres (aircraft.manoeuvres), MAVLink (aircraft.mavlink_source), logs (aircraft.logs), when present.
 
@@ -113,7 +107,7 @@ def default_source_choices() -> SourceChoices:
     try:
         import aircraft.logs  # noqa: F401
 
-        choices.log = lambda path, speed: functools.partial(_log_source, path, speed)
+        choices.log = LogReplay  # a name under the loop's --log-dir, checked by the runtime
     except Exception:  # noqa: BLE001
         pass
     return choices
@@ -245,10 +239,10 @@ class Dashboard:
                 def _(_ev) -> None:
                     rt.post(SwitchSource(ch.mavlink(url.value.strip()), f"MAVLink {url.value.strip()}"))
 
-            if ch.log is not None:
-                path = gui.add_text("log file", "")
+            if ch.log is not None and getattr(rt, "log_dir", None) is not None:
+                path = self.controls["log_path"] = gui.add_text("log file", "", hint=f"a log under {rt.log_dir} (--log-dir)")
                 speed = gui.add_number("replay speed", 1.0, min=0.1, max=10.0, step=0.1)
-                replay = gui.add_button("Replay log")
+                replay = self.controls["replay"] = gui.add_button("Replay log")
 
                 @replay.on_click
                 def _(_ev) -> None:
@@ -269,8 +263,8 @@ class Dashboard:
             def _(_ev) -> None:
                 rt.post(Reset())
 
-            rec_path = gui.add_text("record to CSV", "polarstar-record.csv")
-            rec = gui.add_button("Start recording")
+            rec_path = self.controls["record_name"] = gui.add_text("record to CSV", "polarstar-record.csv", hint=f"a file name in {rt.record_dir} (--record-dir); an existing file is never overwritten")
+            rec = self.controls["record"] = gui.add_button("Start recording")
             stop = gui.add_button("Stop recording")
 
             @rec.on_click

@@ -43,6 +43,8 @@ class _Hello:
     motor: bool
     generation: int
     paused: bool
+    log_dir: str | None = None  # the dashboard shows a log field only when the loop allows one
+    record_dir: str = "."
 
 
 def _snapshot(runtime: LiveRuntime, monitor: LoopMonitor):
@@ -76,6 +78,8 @@ class RemoteRuntime:
         self.motor_sink = object() if hello.motor else None
         self.generation = hello.generation
         self.paused = hello.paused
+        self.log_dir = hello.log_dir
+        self.record_dir = hello.record_dir
         self._status: RuntimeStatus | None = None
         self.local_error = ""
 
@@ -176,7 +180,8 @@ class DashboardProcess:
         self.out = out
         self._refresh = (0, 0.0, 0.0)
         self.ended: str | None = None
-        hello = _Hello(runtime.params, runtime.source_label, runtime.source.name, runtime.motor_sink is not None, runtime.generation, runtime.paused)
+        hello = _Hello(runtime.params, runtime.source_label, runtime.source.name, runtime.motor_sink is not None, runtime.generation, runtime.paused,
+                       str(runtime.log_dir) if runtime.log_dir is not None else None, str(runtime.record_dir))
         parent_sock, child_sock = socket.socketpair()
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)

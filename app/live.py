@@ -28,6 +28,7 @@ import collections
 import dataclasses
 import gc
 import math
+import os
 import queue
 import sys
 import threading
@@ -287,7 +288,58 @@ class SwitchSource:
 
 @dataclass(frozen=True)
 class StartRecording:
+    """Record to ``path``. From the dashboard (``confined``) it is a plain file name, created in the
+    runtime's record folder and never over an existing file (:func:`recording_path`)."""
+
     path: str
+    confined: bool = True
+
+
+def recording_path(record_dir: str | Path, name: str) -> Path:
+    """Where a recording named ``name`` goes: a plain file name in ``record_dir`` (``.csv`` added
+    when missing). ValueError for a name with a folder part, ``..``, an absolute path or nothing."""
+    name = name.strip()
+    if not name or "\x00" in name:
+        raise ValueError("a recording needs a file name")
+    if any(c in name for c in ("/", "\\", os.sep, os.altsep or "/")) or name in (".", "..") or Path(name).is_absolute():
+        raise ValueError(f"a recording is a plain file name in the record folder, not a path: {name!r}")
+    if not name.lower().endswith(".csv"):
+        name += ".csv"
+    return Path(record_dir) / name
+
+
+@dataclass(frozen=True)
+class LogReplay:
+    """A source factory replaying a log file *named relative to the log folder* (the dashboard's
+    replay field); :meth:`LiveRuntime` resolves it against its ``log_dir`` before building it."""
+
+    path: str
+    speed: float = 1.0
+    resolved: str | None = None  # set by the runtime once checked
+
+    def __call__(self):
+        if self.resolved is None:
+            raise ValueError("log replay: the path was not checked against the log folder")
+        from aircraft.logs import read_log
+
+        return IteratorSource(read_log(self.resolved).samples, name=f"log {Path(self.resolved).name}", speed=self.speed)
+
+    def under(self, log_dir: str | Path | None) -> "LogReplay":
+        """This replay with its path checked to lie under ``log_dir`` (ValueError otherwise; the
+        message never says whether a path outside the folder exists)."""
+        if log_dir is None:
+            raise ValueError("log replay from the dashboard is off (start with --log-dir DIR to allow the logs in DIR)")
+        root = Path(log_dir).resolve()
+        raw = self.path.strip()
+        if not raw or "\x00" in raw:
+            raise ValueError("log replay: no file name given")
+        candidate = Path(raw)
+        full = (candidate if candidate.is_absolute() else root / candidate).resolve()
+        if not full.is_relative_to(root) or full == root:
+            raise ValueError(f"log replay: {raw!r} is not a file in the log folder")
+        if not full.is_file():
+            raise ValueError(f"log replay: no log {raw!r} in the log folder")
+        return dataclasses.replace(self, resolved=str(full))
 
 
 @dataclass(frozen=True)
@@ -351,11 +403,11 @@ class FrameBus:
 class CsvRecorder:
     """Writes frames with ``app.cuecsv.FrameCsvWriter`` on its own thread (bounded queue, drops counted)."""
 
-    def __init__(self, path: str | Path, capacity: int = 60_000) -> None:
+    def __init__(self, path: str | Path, capacity: int = 60_000, *, exclusive: bool = False) -> None:
         from .cuecsv import FrameCsvWriter
 
         self.path = Path(path)
-        self._writer = FrameCsvWriter(self.path)
+        self._writer = FrameCsvWriter(self.path, exclusive=exclusive)
         self._q: queue.Queue = queue.Queue(maxsize=capacity)
         self.rows = 0
         self.dropped = 0
@@ -438,7 +490,14 @@ class LiveRuntime:
         motor_sink: MotorUdpSink | None = None,
         record_csv: str | Path | None = None,
         bus: FrameBus | None = None,
+        record_dir: str | Path = ".",
+        log_dir: str | Path | None = None,
     ) -> None:
+        """``record_dir``: where the dashboard's recordings go (by file name only); ``log_dir``: the
+        folder the dashboard may replay logs from (None: none). ``record_csv``, from the command
+        line, is any path."""
+        self.record_dir = Path(record_dir)
+        self.log_dir = Path(log_dir) if log_dir is not None else None
         self.params = params
         self.pipeline = Pipeline(params)
         self.mailbox: Mailbox = Mailbox()
@@ -474,6 +533,8 @@ class LiveRuntime:
 
     def _build_source(self, cmd: SwitchSource) -> None:
         try:
+            if isinstance(cmd.factory, LogReplay):
+                cmd = dataclasses.replace(cmd, factory=cmd.factory.under(self.log_dir))
             src = as_source(cmd.factory())
         except Exception as exc:  # bad URL, missing file, failed trim: shown, the run goes on
             self._set_error(f"source {cmd.label or ''} failed: {exc}")
@@ -518,11 +579,17 @@ class LiveRuntime:
         elif isinstance(cmd, _SourceReady):
             self._replace_source(cmd.source, cmd.factory, cmd.label)
         elif isinstance(cmd, StartRecording):
+            try:
+                path = recording_path(self.record_dir, cmd.path) if cmd.confined else Path(cmd.path)
+            except ValueError as exc:
+                self._set_error(f"not recording: {exc}")
+                return
             self._stop_recording()
             try:
-                self.recorder = CsvRecorder(cmd.path)
+                self.recorder = CsvRecorder(path, exclusive=cmd.confined)
             except Exception as exc:
-                self._set_error(f"cannot record to {cmd.path}: {exc}")
+                exists = cmd.confined and path.exists()
+                self._set_error(f"cannot record to {path}: " + ("it exists, and a recording never overwrites a file" if exists else str(exc)))
         elif isinstance(cmd, StopRecording):
             self._stop_recording()
 
@@ -712,6 +779,8 @@ def run_live(
     view_process: bool = True,
     rt_priority: int | None = None,
     switch_interval_s: float | None = 0.0005,
+    record_dir: str | Path = ".",
+    log_dir: str | Path | None = None,
     out=sys.stdout,
 ) -> LiveStats:
     """Run a source through the cueing pipeline in real time (100 Hz at the default ``dt_s``).
@@ -731,6 +800,8 @@ def run_live(
       run goes on at normal priority). Off by default.
     - ``switch_interval_s``: Python's GIL switch interval during the run (default 0.5 ms instead of
       5 ms): how long the loop may wait for the GIL held by the dashboard or a source thread.
+    - ``record_dir``: the folder the dashboard records into (by plain file name, never overwriting);
+      ``log_dir``: the folder whose logs the dashboard may replay (None: the replay field is absent).
 
     Ctrl-C stops the run cleanly (the stats are still returned).
     """
@@ -739,7 +810,7 @@ def run_live(
     old_nice = _raise_nice(-10) if rt_priority is not None else None
     try:
         _prepare_for(params)  # before the clock starts
-        runtime = LiveRuntime(source_factory, params, source_label=source_label, motor_sink=sink, record_csv=record_csv)
+        runtime = LiveRuntime(source_factory, params, source_label=source_label, motor_sink=sink, record_csv=record_csv, record_dir=record_dir, log_dir=log_dir)
     except BaseException:
         if sink is not None:
             sink.close()
@@ -846,6 +917,10 @@ def add_live_arguments(parser) -> None:
                         help="send motor angles each tick as UDP datagrams (docs/dashboard.md); off by default, host 127.0.0.1")
     parser.add_argument("--rt-priority", type=int, default=None, metavar="N",
                         help="run the 10 ms loop thread SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE)")
+    parser.add_argument("--record-dir", metavar="DIR", default=".",
+                        help="folder the dashboard's recordings go to, by plain file name, never overwriting (default: the current one)")
+    parser.add_argument("--log-dir", metavar="DIR", default=None,
+                        help="folder whose logs the dashboard may replay (default: none, and the dashboard has no log field)")
 
 
 def live_kwargs(args) -> dict:
@@ -856,4 +931,11 @@ def live_kwargs(args) -> dict:
         raise ValueError(f"--port must be in 0..65535, got {args.port}")
     if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
         raise ValueError(f"--rt-priority must be in 1..99, got {args.rt_priority}")
-    return {"host": args.host, "port": args.port, "motor_udp": args.motor_udp, "rt_priority": args.rt_priority}
+    folders = {}
+    for flag, name in (("--record-dir", "record_dir"), ("--log-dir", "log_dir")):
+        value = getattr(args, name, None)
+        if value is not None:
+            if not Path(value).is_dir():
+                raise ValueError(f"{flag} {value}: not a folder")
+            folders[name] = value
+    return {"host": args.host, "port": args.port, "motor_udp": args.motor_udp, "rt_priority": args.rt_priority, **folders}

@@ -235,8 +235,10 @@ def test_the_default_source_choices_can_cross_to_the_loops_process():
 
     ch = default_source_choices()
     assert "steady-turn" in ch.manoeuvres
-    for factory in (ch.manoeuvre("steady-turn"), ch.mavlink("udpin:127.0.0.1:0"), ch.log("/tmp/x.tlog", 2.0)):
+    for factory in (ch.manoeuvre("steady-turn"), ch.mavlink("udpin:127.0.0.1:0")):
         assert pickle.loads(pickle.dumps(factory)).args == factory.args
+    replay = ch.log("flights/x.tlog", 2.0)
+    assert pickle.loads(pickle.dumps(replay)) == replay
 
 
 def test_the_error_tab_shows_the_perceived_error_the_offline_report_computes():

@@ -198,10 +198,10 @@ def test_recording_writes_every_unpaused_tick_to_the_cue_csv(tmp_path):
 
 
 def test_recording_can_start_and_stop_from_the_dashboard(tmp_path):
-    rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS)
+    rt = LiveRuntime(lambda: IteratorSource(_samples()), DEFAULT_PARAMS, record_dir=tmp_path)
     for n in range(10):
         rt.step(n)
-    rt.post(StartRecording(str(tmp_path / "part.csv")))
+    rt.post(StartRecording("part.csv"))  # a name in the record folder, as the dashboard sends it
     for n in range(10, 35):
         rt.step(n)
     rt.post(StopRecording())
@@ -341,7 +341,9 @@ def test_live_command_options_default_to_loopback_and_no_motor_output():
 
     p = argparse.ArgumentParser()
     add_live_arguments(p)
-    assert live_kwargs(p.parse_args([])) == {"host": "127.0.0.1", "port": 8080, "motor_udp": None, "rt_priority": None}
+    assert live_kwargs(p.parse_args([])) == {"host": "127.0.0.1", "port": 8080, "motor_udp": None, "rt_priority": None, "record_dir": "."}
+    with pytest.raises(ValueError, match="--log-dir"):
+        live_kwargs(p.parse_args(["--log-dir", "/no/such/folder"]))
     assert live_kwargs(p.parse_args(["--motor-udp", "9000", "--port", "0"]))["motor_udp"] == "9000"
     with pytest.raises(ValueError, match="HOST:PORT"):
         live_kwargs(p.parse_args(["--motor-udp", "rig:x"]))
