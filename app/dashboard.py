@@ -149,12 +149,14 @@ class Dashboard:
         refresh_hz: float = 40.0,
         window_s: float = 10.0,
         plot_rate_hz: float = 25.0,
+        plot_send_hz: float = 12.5,
         choices: SourceChoices | None = None,
         start_refresh: bool = True,
         token: bool | str = True,
         out=sys.stdout,
     ) -> None:
-        """``token``: True (default) draws a fresh per-run secret the page and its WebSocket must
+        """``plot_send_hz``: how often at most the shown charts are sent (the history itself is kept at
+        ``plot_rate_hz``). ``token``: True (default) draws a fresh per-run secret the page and its WebSocket must
         carry (``app.dashboard_access``); a string uses that one; False serves without (the Origin
         check stays)."""
         import viser
@@ -190,6 +192,8 @@ class Dashboard:
         print(f"polarstar: dashboard at {self.url}", file=out, flush=True)
         self.choices = choices if choices is not None else default_source_choices()
         self.history = PlotHistory(window_s, plot_rate_hz)
+        self.plot_send_period_ns = round(1e9 / plot_send_hz) if plot_send_hz > 0 else 0
+        self._plots_sent_ns: int | None = None
         self._vestibular = None  # designed on first use, for the run's dt
         self._perceived = None
         self.trail: deque = deque(maxlen=int(window_s * 3 * 5))  # 30 s of path at 5 Hz
@@ -358,7 +362,10 @@ class Dashboard:
             trail_changed = self._trail_drawn != self._trail_version
             self._trail_drawn = self._trail_version
             self.scene.update(frame.motors_rad, att, np.array(self.trail) if trail_changed and len(self.trail) >= 2 else None)
-            self.plots.update(self.history, rt.params.angle_bounds_rad)
+            now_ns = time.monotonic_ns()
+            due = self._plots_sent_ns is None or now_ns - self._plots_sent_ns >= self.plot_send_period_ns or self.plots.wanted != self.plots.shown
+            if due and self.plots.update(self.history, rt.params.angle_bounds_rad):
+                self._plots_sent_ns = now_ns  # the charts redraw at most plot_send_hz: each push costs the browser a redraw
             if self.plots.shown == "KKT":
                 limits = "limits now (yaw, pitch, roll): " + ", ".join(f"`{x or '-'}`" for x in frame.limit_active)
                 if limits != self.plots.limits.content:

@@ -33,6 +33,9 @@ from .loop import LoopMonitor, LoopStats
 BRIDGE_PERIOD_S = 0.025
 STATUS_EVERY = 4  # bridge periods
 START_TIMEOUT_S = 60.0
+#: niceness of the dashboard process (and every thread it starts: viser's server, its pool, the
+#: refresh): on a small machine the loop, at nice 0, then wins the CPU whenever it wants it
+DASHBOARD_NICE = 10
 
 
 @dataclass(frozen=True)
@@ -170,10 +173,12 @@ class DashboardProcess:
         port: int = 8080,
         out=sys.stdout,
         bridge_rt_priority: int | None = None,
+        nice: int = DASHBOARD_NICE,
         **options,
     ) -> None:
         """``bridge_rt_priority``: SCHED_FIFO for the bridge thread (set it just below the loop's, so a
-        bridge holding the GIL is never preempted by other programs while the loop waits for it)."""
+        bridge holding the GIL is never preempted by other programs while the loop waits for it).
+        ``nice``: niceness of the dashboard process (default :data:`DASHBOARD_NICE`; 0 keeps the caller's)."""
         self.bridge_rt_priority = bridge_rt_priority
         self.runtime = runtime
         self.monitor = monitor
@@ -187,7 +192,7 @@ class DashboardProcess:
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
         try:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "app.dashboard_process", str(child_sock.fileno())], pass_fds=[child_sock.fileno()], env=env
+                [sys.executable, "-m", "app.dashboard_process", str(child_sock.fileno()), str(int(nice))], pass_fds=[child_sock.fileno()], env=env
             )
         finally:
             child_sock.close()
@@ -276,7 +281,18 @@ class DashboardProcess:
         self._conn.close()
 
 
+def _lower_priority(nice: int) -> None:
+    """Make this process yield to the loop's (before any thread starts: Linux niceness is per
+    thread, and threads inherit their creator's)."""
+    if nice > 0:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, max(os.getpriority(os.PRIO_PROCESS, 0), nice))
+        except (AttributeError, OSError):
+            pass
+
+
 def _main(argv: list[str]) -> int:
+    _lower_priority(int(argv[2]) if len(argv) > 2 else DASHBOARD_NICE)
     conn = Connection(int(argv[1]))
     try:
         host, port, hello, options = conn.recv()

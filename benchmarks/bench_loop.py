@@ -4,10 +4,13 @@
     python benchmarks/bench_loop.py --seconds 20    # shorter
     python benchmarks/bench_loop.py --no-browser    # the loop and the dashboard server alone
     python benchmarks/bench_loop.py --no-view       # the loop alone
+    python benchmarks/bench_loop.py --compare-nice  # A/B in one invocation: dashboard at nice 0, then niced
 
-Prints the tick jitter (lateness of each tick's start against its absolute deadline: p50, p99,
-max), the overruns and missed ticks, the tick duration, the dashboard refresh rate, and whether
-the target holds (p99 <= 1 ms, no overruns, refresh >= 30 Hz).
+Prints, for each run, the machine's floor (an empty 10 ms loop timed just before) and the load
+average beside the tick jitter (lateness of each tick's start against its absolute deadline: p50,
+p99, max), the overruns and missed ticks, the tick duration, the dashboard refresh rate, and
+whether the target holds (p99 <= 1 ms, no overruns, refresh >= 30 Hz). On a shared machine compare
+variants within one invocation (``--compare-nice``), never across invocations.
 """
 
 from __future__ import annotations
@@ -19,8 +22,6 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -40,37 +41,40 @@ def _start_browser(url: str, profile: str, size: str) -> subprocess.Popen:
     return subprocess.Popen([CHROMIUM, *flags, url], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seconds", type=float, default=120.0, help="length of the run (default 120)")
-    ap.add_argument("--manoeuvre", default="steady-turn")
-    ap.add_argument("--no-browser", action="store_true", help="serve the dashboard but attach no browser")
-    ap.add_argument("--no-view", action="store_true", help="no dashboard at all")
-    ap.add_argument("--window-size", default="1280,800", help="browser window (default 1280,800)")
-    ap.add_argument("--rt-priority", type=int, default=None, help="SCHED_FIFO priority for the loop thread (needs CAP_SYS_NICE)")
-    ap.add_argument("--port", type=int, default=0)
-    ap.add_argument("--baseline-seconds", type=float, default=10.0, help="first time an empty loop: the machine's own jitter (0: skip)")
-    args = ap.parse_args()
+def _load() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
 
-    from aircraft.manoeuvres import make_manoeuvre_source
 
-    duration = args.seconds + 30.0  # the flight outlasts the run
+def _floor(seconds: float, rt_priority: int | None) -> str:
+    """The machine's own jitter: an empty 10 ms loop, same priority, nothing else of polarstar."""
+    from app.loop import LoopMonitor, MonotonicClock, run_loop
 
-    def factory():
-        return make_manoeuvre_source(args.manoeuvre, duration_s=duration)
+    n = int(seconds * 100)
+    old = None
+    if rt_priority is not None:
+        old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+    base = run_loop(MonotonicClock(), 10_000_000, lambda k, t: None, lambda k: k >= n, monitor=LoopMonitor())
+    if old is not None:
+        os.sched_setscheduler(0, *old)
+    return (f"floor (empty 10 ms loop, {seconds:g} s): p99 {base.jitter_p99_ns / 1e3:.0f} us, max {base.jitter_max_ns / 1e3:.0f} us, "
+            f"{base.overruns} overruns; {_load()}")
 
+
+def run_once(args, factory, dashboard_options: dict, label: str):
+    """One run of the loop with the dashboard (and a browser, unless told otherwise); returns its stats."""
     browser: subprocess.Popen | None = None
     profile = tempfile.mkdtemp(prefix="polarstar-bench-chromium-")
-    started = threading.Event()
+    with_browser = args.browser and not args.no_view
 
     def attach(url: str) -> None:
         nonlocal browser
-        if not args.no_view and not args.no_browser:
+        if with_browser:
             if not os.path.exists(CHROMIUM):
                 print(f"no {CHROMIUM}: running without a browser", file=sys.stderr)
             else:
                 browser = _start_browser(url, profile, args.window_size)
-        started.set()
 
     class _Out:
         """Catches the URL line run_live prints, to attach the browser."""
@@ -84,26 +88,14 @@ def main() -> int:
         def flush(self) -> None:
             sys.stdout.flush()
 
-    if args.baseline_seconds > 0:
-        from app.loop import LoopMonitor, MonotonicClock, run_loop
-
-        n = int(args.baseline_seconds * 100)
-        old = None
-        if args.rt_priority is not None:
-            old = (os.sched_getscheduler(0), os.sched_getparam(0))
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
-        base = run_loop(MonotonicClock(), 10_000_000, lambda k, t: None, lambda k: k >= n, monitor=LoopMonitor())
-        if old is not None:
-            os.sched_setscheduler(0, *old)
-        print(f"machine floor (an empty 10 ms loop, {args.baseline_seconds:g} s, same priority, nothing else of polarstar): jitter p50 {base.jitter_p50_ns / 1e3:.0f} us, "
-              f"p99 {base.jitter_p99_ns / 1e3:.0f} us, max {base.jitter_max_ns / 1e3:.0f} us, {base.missed_ticks} missed ticks")
-    print(f"bench_loop: {args.seconds:g} s, JSBSim {args.manoeuvre}, view={'no' if args.no_view else 'yes'}, "
-          f"browser={'no' if args.no_view or args.no_browser else 'chromium ' + args.window_size}, rt_priority={args.rt_priority}")
-    t0 = time.monotonic()
+    print(f"[{label}] {args.seconds:g} s, JSBSim {args.manoeuvre}, view={'no' if args.no_view else 'yes'}, "
+          f"browser={'chromium ' + args.window_size if with_browser else 'no'}, rt_priority={args.rt_priority}, "
+          f"dashboard options {dashboard_options}; {_load()}", flush=True)
     try:
         stats = run_live(
             factory, DEFAULT_PARAMS, view=not args.no_view, port=args.port, duration_s=args.seconds,
             source_label=f"manoeuvre {args.manoeuvre}", out=_Out(), rt_priority=args.rt_priority,
+            dashboard_options=dashboard_options,
         )
     finally:
         if browser is not None:
@@ -113,20 +105,61 @@ def main() -> int:
             except subprocess.TimeoutExpired:
                 os.killpg(browser.pid, signal.SIGKILL)
         shutil.rmtree(profile, ignore_errors=True)
-    wall = time.monotonic() - t0
+    return stats, _load()
+
+
+def _line(label: str, stats, load: str, seconds: float) -> str:
     lp = stats.loop
-    print(f"wall time               {wall:8.1f} s")
-    print(f"ticks                   {lp.ticks:8d}   ({lp.ticks / args.seconds:.1f} Hz)")
-    print(f"overruns / missed ticks {lp.overruns:8d} / {lp.missed_ticks}")
-    print(f"tick jitter p50         {lp.jitter_p50_ns / 1e3:8.0f} us")
-    print(f"tick jitter p99         {lp.jitter_p99_ns / 1e3:8.0f} us")
-    print(f"tick jitter max         {lp.jitter_max_ns / 1e3:8.0f} us")
-    print(f"tick duration p99 / max {lp.tick_p99_ns / 1e3:8.0f} / {lp.tick_max_ns / 1e3:.0f} us")
-    print(f"source                  {stats.source.samples} samples ({stats.source.rate_hz:.1f} Hz), {stats.source.rejected} rejected")
-    if not args.no_view:
-        print(f"dashboard refresh       {stats.dashboard_refresh_hz:8.1f} Hz (mean over the run; in its own process)")
-    ok = lp.jitter_p99_ns <= 1_000_000 and lp.missed_ticks == 0 and (args.no_view or stats.dashboard_refresh_hz >= 30.0)
-    print(f"target (p99 <= 1 ms, no overruns, refresh >= 30 Hz): {'MET' if ok else 'NOT MET'}")
+    return (f"{label:<26} p99 {lp.jitter_p99_ns / 1e3:6.0f} us  max {lp.jitter_max_ns / 1e3:7.0f} us  overruns {lp.overruns:4d} "
+            f"({lp.missed_ticks} missed)  p50 {lp.jitter_p50_ns / 1e3:4.0f} us  tick p99 {lp.tick_p99_ns / 1e3:5.0f} us  "
+            f"refresh {stats.dashboard_refresh_hz:5.1f} Hz  {lp.ticks / seconds:5.1f} Hz; after: {load}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=120.0, help="length of each run (default 120)")
+    ap.add_argument("--manoeuvre", default="steady-turn")
+    ap.add_argument("--browser", dest="browser", action="store_true", default=True,
+                    help="attach one headless chromium to the dashboard (the default)")
+    ap.add_argument("--no-browser", dest="browser", action="store_false", help="serve the dashboard but attach no browser")
+    ap.add_argument("--no-view", action="store_true", help="no dashboard at all")
+    ap.add_argument("--window-size", default="1280,800", help="browser window (default 1280,800)")
+    ap.add_argument("--rt-priority", type=int, default=None, help="SCHED_FIFO priority for the loop thread (needs CAP_SYS_NICE)")
+    ap.add_argument("--port", type=int, default=0)
+    ap.add_argument("--baseline-seconds", type=float, default=10.0, help="time an empty loop first: the machine's own jitter (0: skip)")
+    ap.add_argument("--compare-nice", action="store_true",
+                    help="A/B in one invocation: the dashboard process at nice 0 (A), then at its default niceness (B)")
+    ap.add_argument("--ab", nargs=2, metavar=("A", "B"), default=None,
+                    help='A/B in one invocation: two JSON dicts of dashboard options, e.g. \'{"plot_send_hz": 25}\' \'{}\'')
+    args = ap.parse_args()
+
+    from aircraft.manoeuvres import make_manoeuvre_source
+    from app.dashboard_process import DASHBOARD_NICE
+
+    duration = args.seconds + 30.0  # the flight outlasts the run
+
+    def factory():
+        return make_manoeuvre_source(args.manoeuvre, duration_s=duration)
+
+    variants = [("B: dashboard default", {})]
+    if args.compare_nice:
+        variants = [("A: dashboard nice 0", {"nice": 0}), (f"B: dashboard nice {DASHBOARD_NICE}", {})]
+    elif args.ab:
+        import json
+
+        variants = [(f"{k}: {v}", json.loads(v)) for k, v in zip("AB", args.ab)]
+    results = []
+    for label, options in variants:
+        floor = _floor(args.baseline_seconds, args.rt_priority) if args.baseline_seconds > 0 else "floor not measured"
+        stats, load = run_once(args, factory, options, label)
+        results.append((label, stats, load, floor))
+    print()
+    for label, stats, load, floor in results:
+        print(f"{label:<26} {floor}")
+        print(_line(label, stats, load, args.seconds))
+        lp = stats.loop
+        ok = lp.jitter_p99_ns <= 1_000_000 and lp.missed_ticks == 0 and (args.no_view or stats.dashboard_refresh_hz >= 30.0)
+        print(f"{label:<26} target (p99 <= 1 ms, no overruns, refresh >= 30 Hz): {'MET' if ok else 'NOT MET'}")
     return 0
 
 

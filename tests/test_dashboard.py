@@ -273,7 +273,7 @@ def test_the_error_tab_shows_the_perceived_error_the_offline_report_computes():
 
 def test_only_the_shown_plot_group_is_mounted_and_sent_and_only_when_its_history_changed():
     rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
-    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False)
+    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False, plot_send_hz=0)
     try:
         plots = dash.plots
         for n in range(100):
