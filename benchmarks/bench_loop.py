@@ -22,6 +22,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -62,6 +63,53 @@ def _floor(seconds: float, rt_priority: int | None) -> str:
             f"{base.overruns} overruns; {_load()}")
 
 
+class _CpuMeter:
+    """CPU seconds used by the browser (its session) and by the dashboard process, sampled each
+    second from /proc while they live: the work they cost, a figure the machine's load does not move much."""
+
+    def __init__(self) -> None:
+        self.browser_sid: int | None = None
+        self._seen: dict[tuple[str, int], float] = {}
+        self._stop = threading.Event()
+        self._tick = os.sysconf("SC_CLK_TCK")
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _sample(self) -> None:
+        me = os.getpid()
+        for entry in os.listdir("/proc"):
+            if not entry.isdigit():
+                continue
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+                ppid, sid = int(fields[1]), int(fields[3])
+                cpu = (int(fields[11]) + int(fields[12])) / self._tick
+                kind = None
+                if self.browser_sid is not None and sid == self.browser_sid:
+                    kind = "browser"
+                elif ppid == me:
+                    with open(f"/proc/{entry}/cmdline", "rb") as f:
+                        if b"app.dashboard_process" in f.read():
+                            kind = "dashboard"
+            except (OSError, ValueError, IndexError):
+                continue
+            if kind is not None:
+                self._seen[(kind, int(entry))] = max(cpu, self._seen.get((kind, int(entry)), 0.0))
+
+    def _run(self) -> None:
+        while not self._stop.wait(1.0):
+            self._sample()
+
+    def stop(self) -> dict[str, float]:
+        self._sample()
+        self._stop.set()
+        out = {"browser": 0.0, "dashboard": 0.0}
+        for (kind, _), cpu in self._seen.items():
+            out[kind] += cpu
+        return out
+
+
 def run_once(args, factory, dashboard_options: dict, label: str):
     """One run of the loop with the dashboard (and a browser, unless told otherwise); returns its stats."""
     browser: subprocess.Popen | None = None
@@ -75,6 +123,7 @@ def run_once(args, factory, dashboard_options: dict, label: str):
                 print(f"no {CHROMIUM}: running without a browser", file=sys.stderr)
             else:
                 browser = _start_browser(url, profile, args.window_size)
+                meter.browser_sid = browser.pid  # its own session (start_new_session)
 
     class _Out:
         """Catches the URL line run_live prints, to attach the browser."""
@@ -91,6 +140,7 @@ def run_once(args, factory, dashboard_options: dict, label: str):
     print(f"[{label}] {args.seconds:g} s, JSBSim {args.manoeuvre}, view={'no' if args.no_view else 'yes'}, "
           f"browser={'chromium ' + args.window_size if with_browser else 'no'}, rt_priority={args.rt_priority}, "
           f"dashboard options {dashboard_options}; {_load()}", flush=True)
+    meter = _CpuMeter()
     try:
         stats = run_live(
             factory, DEFAULT_PARAMS, view=not args.no_view, port=args.port, duration_s=args.seconds,
@@ -98,6 +148,7 @@ def run_once(args, factory, dashboard_options: dict, label: str):
             dashboard_options=dashboard_options,
         )
     finally:
+        cpu = meter.stop()
         if browser is not None:
             os.killpg(browser.pid, signal.SIGTERM)
             try:
@@ -105,14 +156,15 @@ def run_once(args, factory, dashboard_options: dict, label: str):
             except subprocess.TimeoutExpired:
                 os.killpg(browser.pid, signal.SIGKILL)
         shutil.rmtree(profile, ignore_errors=True)
-    return stats, _load()
+    return stats, _load(), cpu
 
 
-def _line(label: str, stats, load: str, seconds: float) -> str:
+def _line(label: str, stats, load: str, seconds: float, cpu: dict) -> str:
     lp = stats.loop
     return (f"{label:<26} p99 {lp.jitter_p99_ns / 1e3:6.0f} us  max {lp.jitter_max_ns / 1e3:7.0f} us  overruns {lp.overruns:4d} "
             f"({lp.missed_ticks} missed)  p50 {lp.jitter_p50_ns / 1e3:4.0f} us  tick p99 {lp.tick_p99_ns / 1e3:5.0f} us  "
-            f"refresh {stats.dashboard_refresh_hz:5.1f} Hz  {lp.ticks / seconds:5.1f} Hz; after: {load}")
+            f"refresh {stats.dashboard_refresh_hz:5.1f} Hz  {lp.ticks / seconds:5.1f} Hz  "
+            f"CPU: dashboard {100 * cpu['dashboard'] / seconds:4.0f} %, browser {100 * cpu['browser'] / seconds:4.0f} % of a core; after: {load}")
 
 
 def main() -> int:
@@ -151,12 +203,12 @@ def main() -> int:
     results = []
     for label, options in variants:
         floor = _floor(args.baseline_seconds, args.rt_priority) if args.baseline_seconds > 0 else "floor not measured"
-        stats, load = run_once(args, factory, options, label)
-        results.append((label, stats, load, floor))
+        stats, load, cpu = run_once(args, factory, options, label)
+        results.append((label, stats, load, floor, cpu))
     print()
-    for label, stats, load, floor in results:
+    for label, stats, load, floor, cpu in results:
         print(f"{label:<26} {floor}")
-        print(_line(label, stats, load, args.seconds))
+        print(_line(label, stats, load, args.seconds, cpu))
         lp = stats.loop
         ok = lp.jitter_p99_ns <= 1_000_000 and lp.missed_ticks == 0 and (args.no_view or stats.dashboard_refresh_hz >= 30.0)
         print(f"{label:<26} target (p99 <= 1 ms, no overruns, refresh >= 30 Hz): {'MET' if ok else 'NOT MET'}")

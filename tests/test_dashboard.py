@@ -300,3 +300,22 @@ def test_only_the_shown_plot_group_is_mounted_and_sent_and_only_when_its_history
     finally:
         dash.close()
         rt.close()
+
+
+def test_the_dashboard_process_yields_to_the_loop():
+    import os
+
+    from app.dashboard_process import DASHBOARD_NICE, DashboardProcess
+
+    rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
+    dash = DashboardProcess(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices())
+    try:
+        assert os.getpriority(os.PRIO_PROCESS, dash.proc.pid) >= DASHBOARD_NICE
+        threads = os.listdir(f"/proc/{dash.proc.pid}/task")
+        assert len(threads) > 1  # viser's server thread, its pool, the refresh thread...
+        for tid in threads:  # ... all started after the process lowered itself, so all inherit it
+            assert os.getpriority(os.PRIO_PROCESS, int(tid)) >= DASHBOARD_NICE
+        assert os.getpriority(os.PRIO_PROCESS, 0) < DASHBOARD_NICE  # the loop's process is untouched
+    finally:
+        dash.close()
+        rt.close()
