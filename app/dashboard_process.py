@@ -282,11 +282,18 @@ class DashboardProcess:
 
 
 def _lower_priority(nice: int) -> None:
-    """Make this process yield to the loop's (before any thread starts: Linux niceness is per
-    thread, and threads inherit their creator's)."""
-    if nice > 0:
+    """Make this process yield to the loop's. Linux niceness is per thread and new threads inherit
+    their creator's: so every thread there is now (numpy's BLAS pool starts at import) is lowered,
+    before viser starts its own."""
+    if nice <= 0:
+        return
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
         try:
-            os.setpriority(os.PRIO_PROCESS, 0, max(os.getpriority(os.PRIO_PROCESS, 0), nice))
+            os.setpriority(os.PRIO_PROCESS, tid, max(os.getpriority(os.PRIO_PROCESS, tid), nice))
         except (AttributeError, OSError):
             pass
 
