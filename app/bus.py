@@ -15,8 +15,10 @@ This module is the only thing the dashboard (in this process or its own) knows o
 from __future__ import annotations
 
 import collections
+import os
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Protocol
 
 from cueing.params import CueingParams
@@ -71,7 +73,24 @@ class SwitchSource:
 
 @dataclass(frozen=True)
 class StartRecording:
+    """Record to ``path``. From the dashboard (``confined``) it is a plain file name, created in the
+    runtime's record folder and never over an existing file (:func:`recording_path`)."""
+
     path: str
+    confined: bool = True
+
+
+def recording_path(record_dir: str | Path, name: str) -> Path:
+    """Where a recording named ``name`` goes: a plain file name in ``record_dir`` (``.csv`` added
+    when missing). ValueError for a name with a folder part, ``..``, an absolute path or nothing."""
+    name = name.strip()
+    if not name or "\x00" in name:
+        raise ValueError("a recording needs a file name")
+    if any(c in name for c in ("/", "\\", os.sep, os.altsep or "/")) or name in (".", "..") or Path(name).is_absolute():
+        raise ValueError(f"a recording is a plain file name in the record folder, not a path: {name!r}")
+    if not name.lower().endswith(".csv"):
+        name += ".csv"
+    return Path(record_dir) / name
 
 
 @dataclass(frozen=True)
@@ -187,6 +206,8 @@ class RuntimeView(Protocol):
     source_label: str
     paused: bool
     generation: int  # bumps on reset / source switch
+    record_dir: Path | str  # where the dashboard's recordings go (by plain file name)
+    log_dir: Path | str | None  # the folder the dashboard may replay logs from (None: no log field)
 
     @property
     def source(self) -> NamedSource: ...

@@ -44,7 +44,7 @@ from .bus import (
 from aircraft.rates import RateMeter
 
 from .loop import LoopMonitor, WaitClock, run_loop
-from .sources import IteratorSource
+from .sources import IteratorSource, LogReplay
 
 R = math.radians
 
@@ -86,12 +86,6 @@ class SourceChoices:
     default_mavlink_url: str = "udpin:127.0.0.1:14550"
 
 
-def _log_source(path: str, speed: float):
-    from aircraft.logs import read_log
-
-    return IteratorSource(read_log(path).samples, name=f"log {os.path.basename(path)}", speed=speed)
-
-
 def default_source_choices() -> SourceChoices:
     """Manoeuvres (aircraft.manoeuvres), MAVLink (aircraft.mavlink_source), logs (aircraft.logs), when present.
 
@@ -118,7 +112,7 @@ def default_source_choices() -> SourceChoices:
     try:
         import aircraft.logs  # noqa: F401
 
-        choices.log = lambda path, speed: functools.partial(_log_source, path, speed)
+        choices.log = LogReplay  # a name under the loop's --log-dir, checked by the runtime
     except Exception:  # noqa: BLE001
         pass
     return choices
@@ -160,11 +154,19 @@ class Dashboard:
         refresh_hz: float = 40.0,
         window_s: float = 10.0,
         plot_rate_hz: float = 25.0,
+        plot_send_hz: float = 12.5,
         choices: SourceChoices | None = None,
         start_refresh: bool = True,
+        token: bool | str = True,
         out=sys.stdout,
     ) -> None:
+        """``plot_send_hz``: how often at most the shown charts are sent (the history itself is kept at
+        ``plot_rate_hz``). ``token``: True (default) draws a fresh per-run secret the page and its WebSocket must
+        carry (``app.dashboard_access``); a string uses that one; False serves without (the Origin
+        check stays)."""
         import viser
+
+        from .dashboard_access import AccessPolicy, guarded_serve, new_token
 
         _check_host(host, port)
         for name in ("websockets.server", "websockets"):
@@ -175,12 +177,19 @@ class Dashboard:
         self.monitor = monitor
         self.refresh_period_s = 1.0 / refresh_hz
         self.out = out
-        self.server = viser.ViserServer(host=host, port=port, label="polarstar", verbose=False)
+        self.token = (new_token() if token is True else token) or None
+        self.access = AccessPolicy(host, self.token)
+        with guarded_serve(self.access) as guarded:
+            self.server = viser.ViserServer(host=host, port=port, label="polarstar", verbose=False)
+        if not guarded:  # viser no longer starts its server through websockets' serve: never run unguarded
+            self.server.stop()
+            raise RuntimeError("the dashboard's Origin check could not be installed (viser changed how it serves)")
         self.host = host
         self.port = self.server.get_port()
         self.port_asked = port
         shown = "127.0.0.1" if host in ("0.0.0.0", "") else ("[" + host + "]" if ":" in host else host)
-        self.url = f"http://{shown}:{self.port}"
+        self.base_url = f"http://{shown}:{self.port}"
+        self.url = f"{self.base_url}/{self.token}/" if self.token else self.base_url
         if port not in (0, self.port):
             print(f"polarstar: port {port} is busy; the dashboard moved to port {self.port}", file=out)
         if host in ("0.0.0.0", "::"):
@@ -188,10 +197,14 @@ class Dashboard:
         print(f"polarstar: dashboard at {self.url}", file=out, flush=True)
         self.choices = choices if choices is not None else default_source_choices()
         self.history = PlotHistory(window_s, plot_rate_hz)
+        self.plot_send_period_ns = round(1e9 / plot_send_hz) if plot_send_hz > 0 else 0
+        self._plots_sent_ns: int | None = None
         self._vestibular = None  # designed on first use, for the run's dt
         self._perceived = None
         self.trail: deque = deque(maxlen=int(window_s * 3 * 5))  # 30 s of path at 5 Hz
         self._trail_last_t: float | None = None
+        self._trail_version = 0  # bumps when the trail changes; the scene redraws it only then
+        self._trail_drawn = -1
         self._seq = 0
         self._generation = runtime.generation
         self._refreshes = RateMeter(64, per_second=1e9)
@@ -235,10 +248,10 @@ class Dashboard:
                 def _(_ev) -> None:
                     rt.post(SwitchSource(ch.mavlink(url.value.strip()), f"MAVLink {url.value.strip()}"))
 
-            if ch.log is not None:
-                path = gui.add_text("log file", "")
+            if ch.log is not None and getattr(rt, "log_dir", None) is not None:
+                path = self.controls["log_path"] = gui.add_text("log file", "", hint=f"a log under {rt.log_dir} (--log-dir)")
                 speed = gui.add_number("replay speed", 1.0, min=0.1, max=10.0, step=0.1)
-                replay = gui.add_button("Replay log")
+                replay = self.controls["replay"] = gui.add_button("Replay log")
 
                 @replay.on_click
                 def _(_ev) -> None:
@@ -259,8 +272,8 @@ class Dashboard:
             def _(_ev) -> None:
                 rt.post(Reset())
 
-            rec_path = gui.add_text("record to CSV", "polarstar-record.csv")
-            rec = gui.add_button("Start recording")
+            rec_path = self.controls["record_name"] = gui.add_text("record to CSV", "polarstar-record.csv", hint=f"a file name in {rt.record_dir} (--record-dir); an existing file is never overwritten")
+            rec = self.controls["record"] = gui.add_button("Start recording")
             stop = gui.add_button("Stop recording")
 
             @rec.on_click
@@ -334,6 +347,7 @@ class Dashboard:
                 self._perceived = None
                 self.trail.clear()
                 self._trail_last_t = None
+                self._trail_version += 1
             if info.paused:
                 continue
             self.history.append(frame, self._perceived_error(frame))
@@ -341,13 +355,22 @@ class Dashboard:
             if ac is not None and ac.position_ned_m is not None and (self._trail_last_t is None or frame.t_s >= self._trail_last_t + 0.2 or frame.t_s < self._trail_last_t):
                 self.trail.append(ac.position_ned_m)
                 self._trail_last_t = frame.t_s
+                self._trail_version += 1
         latest = rt.bus.latest
         if latest is not None:
             frame = latest[1]
             att = frame.aircraft.attitude_rad if frame.aircraft is not None else None
-            self.scene.update(frame.motors_rad, att, np.array(self.trail) if len(self.trail) >= 2 else None)
-            self.plots.update(self.history, rt.params.angle_bounds_rad)
-            self.plots.limits.content = "limits now (yaw, pitch, roll): " + ", ".join(f"`{x or '-'}`" for x in frame.limit_active)
+            trail_changed = self._trail_drawn != self._trail_version
+            self._trail_drawn = self._trail_version
+            self.scene.update(frame.motors_rad, att, np.array(self.trail) if trail_changed and len(self.trail) >= 2 else None)
+            now_ns = time.monotonic_ns()
+            due = self._plots_sent_ns is None or now_ns - self._plots_sent_ns >= self.plot_send_period_ns or self.plots.wanted != self.plots.shown
+            if due and self.plots.update(self.history, rt.params.angle_bounds_rad):
+                self._plots_sent_ns = now_ns  # the charts redraw at most plot_send_hz: each push costs the browser a redraw
+            if self.plots.shown == "KKT":
+                limits = "limits now (yaw, pitch, roll): " + ", ".join(f"`{x or '-'}`" for x in frame.limit_active)
+                if limits != self.plots.limits.content:
+                    self.plots.limits.content = limits
         if full_status:
             self.status_md.content = self.status_text()
         self.refresh_count += 1

@@ -33,6 +33,9 @@ from .loop import LoopStats
 BRIDGE_PERIOD_S = 0.025
 STATUS_EVERY = 4  # bridge periods
 START_TIMEOUT_S = 60.0
+#: niceness of the dashboard process (and every thread it starts: viser's server, its pool, the
+#: refresh): on a small machine the loop, at nice 0, then wins the CPU whenever it wants it
+DASHBOARD_NICE = 10
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,8 @@ class _Hello:
     motor: bool
     generation: int
     paused: bool
+    log_dir: str | None = None  # the dashboard shows a log field only when the loop allows one
+    record_dir: str = "."
 
 
 def _snapshot(runtime: RuntimeView, monitor: MonitorView):
@@ -78,6 +83,8 @@ class RemoteRuntime:
         self.motor_sink: SinkStatus | None = SinkStatus("motor UDP") if hello.motor else None  # the first output's status
         self.generation = hello.generation
         self.paused = hello.paused
+        self.log_dir = hello.log_dir
+        self.record_dir = hello.record_dir
         self._status: RuntimeStatus | None = None
         self.local_error = ""
 
@@ -165,23 +172,26 @@ class DashboardProcess:
         port: int = 8080,
         out=sys.stdout,
         bridge_rt_priority: int | None = None,
+        nice: int = DASHBOARD_NICE,
         **options,
     ) -> None:
         """``bridge_rt_priority``: SCHED_FIFO for the bridge thread (set it just below the loop's, so a
-        bridge holding the GIL is never preempted by other programs while the loop waits for it)."""
+        bridge holding the GIL is never preempted by other programs while the loop waits for it).
+        ``nice``: niceness of the dashboard process (default :data:`DASHBOARD_NICE`; 0 keeps the caller's)."""
         self.bridge_rt_priority = bridge_rt_priority
         self.runtime = runtime
         self.monitor = monitor
         self.out = out
         self._refresh = (0, 0.0, 0.0)
         self.ended: str | None = None
-        hello = _Hello(runtime.params, runtime.source_label, runtime.source.name, runtime.motor_sink is not None, runtime.generation, runtime.paused)
+        hello = _Hello(runtime.params, runtime.source_label, runtime.source.name, runtime.motor_sink is not None, runtime.generation, runtime.paused,
+                       str(runtime.log_dir) if runtime.log_dir is not None else None, str(runtime.record_dir))
         parent_sock, child_sock = socket.socketpair()
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
         try:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "app.dashboard_process", str(child_sock.fileno())], pass_fds=[child_sock.fileno()], env=env
+                [sys.executable, "-m", "app.dashboard_process", str(child_sock.fileno()), str(int(nice))], pass_fds=[child_sock.fileno()], env=env
             )
         finally:
             child_sock.close()
@@ -270,7 +280,25 @@ class DashboardProcess:
         self._conn.close()
 
 
+def _lower_priority(nice: int) -> None:
+    """Make this process yield to the loop's. Linux niceness is per thread and new threads inherit
+    their creator's: so every thread there is now (numpy's BLAS pool starts at import) is lowered,
+    before viser starts its own."""
+    if nice <= 0:
+        return
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, max(os.getpriority(os.PRIO_PROCESS, tid), nice))
+        except (AttributeError, OSError):
+            pass
+
+
 def _main(argv: list[str]) -> int:
+    _lower_priority(int(argv[2]) if len(argv) > 2 else DASHBOARD_NICE)
     conn = Connection(int(argv[1]))
     try:
         host, port, hello, options = conn.recv()

@@ -214,6 +214,8 @@ def run_live(
     rt_priority: int | None = None,
     switch_interval_s: float | None = 0.0005,
     link_policy: LinkPolicy | None = None,
+    record_dir: str | Path = ".",
+    log_dir: str | Path | None = None,
     out=sys.stdout,
 ) -> LiveStats:
     """Run a source through the cueing pipeline in real time (100 Hz at the default ``dt_s``).
@@ -237,6 +239,8 @@ def run_live(
       5 ms): how long the loop may wait for the GIL held by the dashboard or a source thread.
     - ``link_policy``: which MAVLink links a source switch (the dashboard's) may open
       (:class:`aircraft.mavlink_link.LinkPolicy`; default: listen on loopback only).
+    - ``record_dir``: the folder the dashboard records into (by plain file name, never overwriting);
+      ``log_dir``: the folder whose logs the dashboard may replay (None: the replay field is absent).
     - ``out``: where the dashboard's URL line goes (diagnostics go to the ``logging`` module).
 
     Ctrl-C (and SIGTERM, when run on the main thread) stops the run cleanly (the stats are still returned).
@@ -252,7 +256,8 @@ def run_live(
             stack.enter_context(_niceness(-10))
         prepare_for(params)  # before the clock starts
         runtime = stack.enter_context(contextlib.closing(
-            LiveRuntime(source_factory, params, source_label=source_label, outputs=sinks, record_csv=record_csv, link_policy=link_policy)
+            LiveRuntime(source_factory, params, source_label=source_label, outputs=sinks, record_csv=record_csv, link_policy=link_policy,
+                        record_dir=record_dir, log_dir=log_dir)
         ))
         dash = None
         if view:  # a bad host, Ctrl-C while starting: the stack leaves nothing open
@@ -302,6 +307,10 @@ def add_live_arguments(parser) -> None:
     parser.add_argument("--dashboard-mavlink", choices=("loopback", "any"), default="loopback",
                         help="MAVLink links the dashboard may switch to: loopback (default: udpin:/tcpin: on 127.0.0.1 only) "
                         "or any (other hosts, all interfaces, outbound tcp:/udpout:, serial devices)")
+    parser.add_argument("--record-dir", metavar="DIR", default=".",
+                        help="folder the dashboard's recordings go to, by plain file name, never overwriting (default: the current one)")
+    parser.add_argument("--log-dir", metavar="DIR", default=None,
+                        help="folder whose logs the dashboard may replay (default: none, and the dashboard has no log field)")
 
 
 def live_kwargs(args) -> dict:
@@ -319,4 +328,10 @@ def live_kwargs(args) -> dict:
     others = tuple(functools.partial(opt.open, value) for opt, value in chosen if opt.dest != "motor_udp")
     if others:
         kw["outputs"] = others
+    for flag, name in (("--record-dir", "record_dir"), ("--log-dir", "log_dir")):
+        value = getattr(args, name, None)
+        if value is not None:
+            if not Path(value).is_dir():
+                raise ValueError(f"{flag} {value}: not a folder")
+            kw[name] = value
     return kw

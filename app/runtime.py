@@ -22,6 +22,7 @@ Pacing, signals and clean-up are :mod:`app.run`'s.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 from dataclasses import dataclass
@@ -46,10 +47,11 @@ from .bus import (
     SwitchSource,
     TickInfo,
     UpdateParams,
+    recording_path,
 )
 from .loop import NS_PER_S, Mailbox
 from .sinks import CsvRecorder, Sink
-from .sources import DrainedSource, Source, as_source
+from .sources import DrainedSource, LogReplay, Source, as_source
 
 log = logging.getLogger(__name__)
 
@@ -92,7 +94,14 @@ class LiveRuntime:
         record_csv: str | Path | None = None,
         bus: FrameBus | None = None,
         link_policy: LinkPolicy | None = None,
+        record_dir: str | Path = ".",
+        log_dir: str | Path | None = None,
     ) -> None:
+        """``record_dir``: where the dashboard's recordings go (by file name only); ``log_dir``: the
+        folder the dashboard may replay logs from (None: none). ``record_csv``, from the command
+        line, is any path."""
+        self.record_dir = Path(record_dir)
+        self.log_dir = Path(log_dir) if log_dir is not None else None
         self.link_policy = link_policy if link_policy is not None else LinkPolicy()  # dashboard switches: loopback listen only
         self.sources_refused = 0
         self.params = params
@@ -157,6 +166,8 @@ class LiveRuntime:
 
     def _build_source(self, cmd: SwitchSource) -> None:
         try:
+            if isinstance(cmd.factory, LogReplay):
+                cmd = dataclasses.replace(cmd, factory=cmd.factory.under(self.log_dir))
             src = as_source(cmd.factory())
         except Exception as exc:  # bad URL, missing file, failed trim: shown, the run goes on
             self._set_error(f"source {cmd.label or ''} failed: {exc}")
@@ -201,11 +212,17 @@ class LiveRuntime:
         elif isinstance(cmd, _SourceReady):
             self._replace_source(cmd.source, cmd.factory, cmd.label)
         elif isinstance(cmd, StartRecording):
+            try:
+                path = recording_path(self.record_dir, cmd.path) if cmd.confined else Path(cmd.path)
+            except ValueError as exc:
+                self._set_error(f"not recording: {exc}")
+                return
             self._stop_recording()
             try:
-                self.recorder = CsvRecorder(cmd.path)
+                self.recorder = CsvRecorder(path, exclusive=cmd.confined)
             except Exception as exc:
-                self._set_error(f"cannot record to {cmd.path}: {exc}")
+                exists = cmd.confined and path.exists()
+                self._set_error(f"cannot record to {path}: " + ("it exists, and a recording never overwrites a file" if exists else str(exc)))
         elif isinstance(cmd, StopRecording):
             self._stop_recording()
 

@@ -50,9 +50,9 @@ class CsvRecorder:
 
     name = "CSV"
 
-    def __init__(self, path: str | Path, capacity: int = 60_000) -> None:
+    def __init__(self, path: str | Path, capacity: int = 60_000, *, exclusive: bool = False) -> None:
         self.path = Path(path)
-        self._writer = FrameCsvWriter(self.path)
+        self._writer = FrameCsvWriter(self.path, exclusive=exclusive)
         self._q: queue.Queue = queue.Queue(maxsize=capacity)
         self.rows = 0
         self.dropped = 0

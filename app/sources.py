@@ -13,6 +13,8 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Protocol, Sequence
 
 from aircraft.rates import RateMeter
@@ -193,3 +195,36 @@ def as_source(obj: Any, name: str | None = None) -> Source:
         return IteratorSource(obj, name or getattr(obj, "name", "replay"), on_close=getattr(obj, "close", None))
     raise TypeError(f"not a sample source: {type(obj).__name__} (needs poll/advance_to/drain or iteration)")
 
+
+@dataclass(frozen=True)
+class LogReplay:
+    """A source factory replaying a log file *named relative to the log folder* (the dashboard's
+    replay field); the runtime resolves it against its ``log_dir`` (:meth:`under`) before building it."""
+
+    path: str
+    speed: float = 1.0
+    resolved: str | None = None  # set by the runtime once checked
+
+    def __call__(self):
+        if self.resolved is None:
+            raise ValueError("log replay: the path was not checked against the log folder")
+        from aircraft.logs import read_log
+
+        return IteratorSource(read_log(self.resolved).samples, name=f"log {Path(self.resolved).name}", speed=self.speed)
+
+    def under(self, log_dir: str | Path | None) -> "LogReplay":
+        """This replay with its path checked to lie under ``log_dir`` (ValueError otherwise; the
+        message never says whether a path outside the folder exists)."""
+        if log_dir is None:
+            raise ValueError("log replay from the dashboard is off (start with --log-dir DIR to allow the logs in DIR)")
+        root = Path(log_dir).resolve()
+        raw = self.path.strip()
+        if not raw or "\x00" in raw:
+            raise ValueError("log replay: no file name given")
+        candidate = Path(raw)
+        full = (candidate if candidate.is_absolute() else root / candidate).resolve()
+        if not full.is_relative_to(root) or full == root:
+            raise ValueError(f"log replay: {raw!r} is not a file in the log folder")
+        if not full.is_file():
+            raise ValueError(f"log replay: no log {raw!r} in the log folder")
+        return dataclasses.replace(self, resolved=str(full))
