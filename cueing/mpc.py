@@ -495,7 +495,7 @@ def axis_parameter_vectors(params: CueingParams, ref, angles, rates, accel_prev,
     """The per-axis parameter vectors ``s`` of the QPs for one tick (pitch, roll).
 
     ``trends``: the filtered rates of change of (f_x, f_y, p, q) of the reference."""
-    _, fx, fy, _fz, p_ref, q_ref, _r = ref
+    fx, fy, p_ref, q_ref = ref.fx_mps2, ref.fy_mps2, ref.p_radps, ref.q_radps
     yaw, pitch, roll = angles
     dyaw, dpitch, droll = rates
     (fx0, fy0, _), (p0, q0, _) = head_cues(angles, rates, (0.0, 0.0, 0.0), params.head_offset_m)
@@ -510,7 +510,7 @@ def axis_parameter_vectors(params: CueingParams, ref, angles, rates, accel_prev,
 def _update_trends(params: CueingParams, st: "MpcState", ref) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Filtered rates of change of the reference (f_x, f_y, p, q): a first-order low-pass of
     ``mpc_trend_filter_s`` on the tick-to-tick differences (zero on the first tick)."""
-    now = (ref[1], ref[2], ref[4], ref[5])
+    now = (ref.fx_mps2, ref.fy_mps2, ref.p_radps, ref.q_radps)
     if st.ref_prev is None or params.mpc_trend_s <= 0.0:
         return now, (0.0, 0.0, 0.0, 0.0)
     T = params.dt_s
@@ -523,7 +523,7 @@ def _update_trends(params: CueingParams, st: "MpcState", ref) -> tuple[tuple[flo
 def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, hp_f, lp_f, preview=None):
     """One tick: next pitch and roll target angles (rad) and their cases (1..3).
 
-    ``ref = (t, fx, fy, fz, p, q, r)`` the resampled aircraft reference; ``angles``, ``rates`` the
+    ``ref``: the resampled aircraft reference, a :class:`~cueing.resample.MotionRow`; ``angles``, ``rates`` the
     cab's (yaw, pitch, roll) and their rates; ``b`` the classical targets (unused by the optimiser:
     kept for the interface); ``hp_f``, ``lp_f`` the high- and low-passed specific force (x, y); the
     low-passed part is where the prediction decays to.
@@ -582,22 +582,22 @@ def prepare(params: CueingParams) -> None:
 def preview_from_rows(params: CueingParams, ref, future_rows) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """The ``preview`` argument of :func:`mpc_step` from known future reference rows.
 
-    ``ref``: this tick's resampled reference ``(t, fx, fy, fz, p, q, r)``; ``future_rows``: rows of
-    the same form with later times **on the loop's clock** (e.g. samples a scripted flight or a log
+    ``ref``: this tick's resampled reference (a :class:`~cueing.resample.MotionRow`); ``future_rows``:
+    rows of the same type with later times **on the loop's clock** (e.g. samples a scripted flight or a log
     replay delivered ahead of their time, mapped the way the resampler maps them). Returns
     ``(fx, fy, p, q)`` at this tick and the following ticks up to the horizon or the last row,
     linearly interpolated, or None when no row lies ahead."""
-    t0 = ref[0]
-    rows = [r for r in future_rows if r[0] > t0]
+    t0 = ref.t_s
+    rows = [r for r in future_rows if r.t_s > t0]
     if not rows:
         return None
-    rows.sort(key=lambda r: r[0])
+    rows.sort(key=lambda r: r.t_s)
     T = params.dt_s
-    t_last = min(rows[-1][0], t0 + params.mpc_horizon_s)
+    t_last = min(rows[-1].t_s, t0 + params.mpc_horizon_s)
     n = int(math.floor((t_last - t0) / T + 1e-9)) + 1
     t = t0 + T * np.arange(n)
-    tt = np.array([t0] + [r[0] for r in rows])
+    tt = np.array([t0] + [r.t_s for r in rows])
     cols = []
-    for i in (1, 2, 4, 5):
-        cols.append(np.interp(t, tt, np.array([ref[i]] + [r[i] for r in rows])))
+    for field in ("fx_mps2", "fy_mps2", "p_radps", "q_radps"):
+        cols.append(np.interp(t, tt, np.array([getattr(ref, field)] + [getattr(r, field) for r in rows])))
     return cols[0], cols[1], cols[2], cols[3]

@@ -441,6 +441,7 @@ def mpc_preview_run(params: CueingParams, samples: Sequence[MotionSample], previ
     to the full-preview optimum is causality."""
     from . import mpc as mpc_mod
     from .limits import limit_axis
+    from .resample import MotionRow
 
     _, frames = simulate(params.replace(algorithm="classical"), samples)
     cols = metrics.columns_from_frames(frames)
@@ -461,7 +462,7 @@ def mpc_preview_run(params: CueingParams, samples: Sequence[MotionSample], previ
     cab_f = np.empty((n, 3))
     cab_w = np.empty((n, 3))
     for k in range(n):
-        ref = (cols["t"][k], rf[k, 0], rf[k, 1], rf[k, 2], rw[k, 0], rw[k, 1], rw[k, 2])
+        ref = MotionRow(cols["t"][k], rf[k, 0], rf[k, 1], rf[k, 2], rw[k, 0], rw[k, 1], rw[k, 2])
         a_lp = T * lp / (1 + T * lp)
         lpf = [lpf[0] + a_lp * (rf[k, 0] - lpf[0]), lpf[1] + a_lp * (rf[k, 1] - lpf[1])]
         pv = None if preview_s <= 0 else (rf[k : k + L, 0], rf[k : k + L, 1], rw[k : k + L, 0], rw[k : k + L, 1])

@@ -1,82 +1,88 @@
 """The whole cueing chain as one pure ``step``, and ``simulate`` as a plain loop over it.
 
-Per 10 ms tick (DESIGN.md pipeline):
+Per 10 ms tick, each stage a function of :mod:`cueing.stages`:
 
 1. resample the source samples at the tick (:mod:`cueing.resample`);
-2. classical split (:mod:`cueing.filters`): specific force x/y into high-pass (onset) and
-   low-pass (sustained) parts; the sustained part to tilt coordination
-   (``pitch = asin(ks f_x,lp / g)``, ``roll = -asin(ks f_y,lp / g)``) rate-limited to the tilt-rate
-   threshold; body rates high-passed and integrated (the rotational channel);
-3. YWF (eq. 54) on yaw;
-4. ROMA per axis (:mod:`cueing.roma`), ``b`` = rotational + tilt angle, ``c`` = onset angle,
-   ``W = Kp |f_hp| exp(-Ke |x_k|)``; the classical washout is the same problem with ``W = 0``;
-5. AWF (eqs. 55-58) against the software bounds;
-6. platform limits (:mod:`cueing.limits`): angle, rate, acceleration, braking in time;
+2. the classical split (``washout_step``): specific force x/y into high-pass (onset) and low-pass
+   (sustained) parts, body rates high-passed;
+3. tilt coordination (``tilt_step``) and the rotational channel (``rotational_step``) make the
+   classical pitch and roll targets ``b``; YWF (``ywf_step``, the paper's eq. 54) the yaw target;
+4. ROMA per axis (``kkt_step``): ``c`` = the classical target plus the damped onset
+   (``onset_step``), ``W`` from the smoothed onset envelope (``onset_weight_step``); the classical
+   washout is the same problem with ``W = 0``; or the MPC (:mod:`cueing.mpc`) for pitch and roll;
+5. AWF (``awf``, eqs. 55-58) against the software bounds;
+6. platform limits (``limits_step``): angle, rate, acceleration, braking in time;
 7. continuous inverse kinematics to motor angles, and the cues at the pilot's head (physics).
 
-A source that delivers nothing for ``stale_timeout_s`` makes the cab fade home at the
-indifference rates (tilt-rate limit for pitch/roll, yaw indifference rate for yaw), braking onto
-home without overshoot; when samples return, the filters restart in steady state on the new
-input, so the cueing re-engages without a jolt (the tilt channel brings the cab back at its rate
-and acceleration limits).
+A source that delivers nothing for ``stale_timeout_s`` makes the cab fade home (``fade_step``) at
+the indifference rates, braking onto home without overshoot; when samples return, the filters
+restart in steady state on the new input, so the cueing re-engages without a jolt (the tilt
+channel brings the cab back at its rate and acceleration limits).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Iterable, Iterator, Sequence
+from typing import Iterable, Iterator, NamedTuple, Sequence
 
-from kinematics.head import G_MPS2, head_cues
+from kinematics import G_MPS2
+from kinematics.head import head_cues
 from kinematics.polarstar import MotorState, continuous_inverse_step
 
 from . import resample as rs
-from .filters import Biquad, biquad_steady_state, design_highpass1, design_highpass2, design_lowpass2
-from .limits import LIMIT_NONE, limit_axis, track_axis
+from .filters import design_highpass1, design_highpass2, design_lowpass2
 from .params import CueingParams
-from .roma import adaptive_weight, paper_onset_pitch, paper_onset_roll, solve_axis_scalar
+from .resample import MotionRow
+from .stages import (
+    OnsetState,
+    OnsetWeightState,
+    RotationalState,
+    TiltState,
+    WashoutCoefficients,
+    WashoutState,
+    awf,
+    fade_step,
+    kkt_step,
+    kkt_yaw,
+    limits_step,
+    onset_step,
+    onset_weight_step,
+    paper_onset,
+    rotational_step,
+    tilt_from_cab,
+    tilt_step,
+    washout_step,
+    washout_steady_state,
+    ywf_step,
+)
 from .types import CueFrame, MotionSample
 
-Z0 = (0.0, 0.0)
-#: bandwidth of the smoothing of ROMA's onset weight (damped onset), rad/s
-ONSET_WEIGHT_RADPS = 8.0
-
-
-@dataclass(frozen=True, slots=True)
-class Coefficients:
-    """Everything derived from the parameters once (design kept apart from running)."""
-
-    hp_f: Biquad
-    lp_f: Biquad
-    hp_pr: Biquad
-    hp_yaw: Biquad
+#: everything derived from the parameters once (design kept apart from running)
+Coefficients = WashoutCoefficients
 
 
 def design(params: CueingParams) -> Coefficients:
     dt = params.dt_s
     return Coefficients(
-        hp_f=design_highpass2(params.sf_highpass_radps, params.sf_highpass_damping, dt),
-        lp_f=design_lowpass2(params.tilt_lowpass_radps, params.tilt_lowpass_damping, dt),
-        hp_pr=design_highpass1(params.rot_highpass_pitch_roll_radps, dt),
-        hp_yaw=design_highpass1(params.rot_highpass_yaw_radps, dt),
+        highpass_force=design_highpass2(params.sf_highpass_radps, params.sf_highpass_damping, dt),
+        lowpass_force=design_lowpass2(params.tilt_lowpass_radps, params.tilt_lowpass_damping, dt),
+        highpass_pitch_roll=design_highpass1(params.rot_highpass_pitch_roll_radps, dt),
+        highpass_yaw=design_highpass1(params.rot_highpass_yaw_radps, dt),
     )
 
 
-@dataclass(frozen=True, slots=True)
-class PipelineState:
-    """The chain's whole memory. ``filters`` holds the (z1, z2) of hp_fx, hp_fy, lp_fx, lp_fy, hp_p, hp_q, hp_r."""
+class PipelineState(NamedTuple):
+    """The chain's whole memory: each stage's state, and the cab's (yaw, pitch, roll)."""
 
     resampler: rs.ResamplerState = rs.ResamplerState()
-    filters: tuple = (Z0,) * 7
-    filters_primed: bool = False
-    tilt_rad: tuple[float, float] = (0.0, 0.0)  # pitch, roll
-    tilt_rate_radps: tuple[float, float] = (0.0, 0.0)
-    rot_rad: tuple[float, float] = (0.0, 0.0)  # pitch, roll rotational channel
-    onset: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # e_pitch, de_pitch, e_roll, de_roll
-    onset_envelope: tuple[float, float] = (0.0, 0.0)  # held |f_x,hp|, |f_y,hp| (damped onset)
-    onset_weight_filter: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # smoothed envelopes and their rates
+    washout: WashoutState = WashoutState()
+    washout_primed: bool = False  # False: restart the filters in steady state on the next sample
+    tilt: TiltState = TiltState()
+    rotational: RotationalState = RotationalState()
+    onset: OnsetState = OnsetState()
+    onset_weight: OnsetWeightState = OnsetWeightState()
     mpc: object = None  # the MPC's own state (cueing/mpc.py), None until first used
-    angles: tuple[float, float, float] = (0.0, 0.0, 0.0)  # yaw, pitch, roll
+    angles: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
     prev_angles: tuple[float, float, float] = (0.0, 0.0, 0.0)
     motors: MotorState = MotorState()
@@ -85,19 +91,13 @@ class PipelineState:
     ticks: int = 0
 
 
+#: the onset, its weight and the rotational channel while the feed is stale
+_AT_REST = (OnsetState(), OnsetWeightState(), RotationalState())
+
+
 def initial_state(params: CueingParams | None = None) -> PipelineState:
     """Cab at home, no source yet (stale until the first sample)."""
     return PipelineState()
-
-
-def _row(s: MotionSample) -> rs.Row:
-    f = s.specific_force_body_mps2
-    w = s.omega_body_radps
-    return (s.t_s, f[0], f[1], f[2], w[0], w[1], w[2])
-
-
-def _sign(x: float) -> float:
-    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
 def step(
@@ -112,246 +112,89 @@ def step(
 
     ``preview``: samples that have *not* arrived yet (an offline run knows them), used only by
     ``algorithm = "mpc"`` with ``mpc_preview_s > 0`` as the future of its reference."""
-    c = coefficients or design(params)
-    dt = params.dt_s
-    l = params.head_offset_m
-    rstate = state.resampler
-    latest = state.latest
+    resampler, latest = state.resampler, state.latest
     for s in samples:
-        before = rstate.rejected
-        rstate = rs.push(rstate, t_s, _row(s))
-        if rstate.rejected == before:
+        before = resampler.rejected
+        resampler = rs.push(resampler, t_s, MotionRow.of(s))
+        if resampler.rejected == before:
             latest = s
-    rstate, ref = rs.read(rstate, t_s, params.resampler)
-    last_arrival = rstate.last_arrival_tick_s
+    resampler, ref = rs.read(resampler, t_s, params.resampler)
+    last_arrival = resampler.last_arrival_tick_s
     stale = ref is None or last_arrival is None or (t_s - last_arrival) > params.stale_timeout_s
-
-    yaw_k, pitch_k, roll_k = state.angles
-    filters = state.filters
-    primed = state.filters_primed
-    tilt_p, tilt_r = state.tilt_rad
-    vtilt_p, vtilt_r = state.tilt_rate_radps
-    tilt_bound = params.software_bound_fraction * min(params.pitch_bound_rad, params.roll_bound_rad)
-    rot_p, rot_r = state.rot_rad
-    e_p, de_p, e_r, de_r = state.onset
-    env_x, env_y = state.onset_envelope
-    sx, dsx, sy, dsy = state.onset_weight_filter
-    mpc = state.mpc
+    angles, rates = state.angles, state.rates
+    washout, primed, tilt, rotational, onset, onset_weight, mpc = state.washout, state.washout_primed, state.tilt, state.rotational, state.onset, state.onset_weight, state.mpc
     cases = (1, 1, 1)
-
-    if stale:
-        # fade home at the indifference rates: pitch and roll through the tilt channel (rate- and
-        # acceleration-limited, braking onto home), yaw likewise at the yaw indifference rate;
-        # forget the filters (they restart in steady state on the first sample back)
+    if stale:  # fade home; forget the filters (they restart in steady state on the first sample back)
         if ref is None:
-            ref = (t_s, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
-        tr, ta = params.tilt_rate_limit_radps, params.tilt_accel_limit_radps2
-        if not state.stale:
-            # the feed just stalled: the tilt channel takes over the cab as it is (angle and rate),
-            # so the fade starts without a jump and then runs at the tilt-rate threshold
-            tilt_p, vtilt_p = pitch_k, state.rates[1]
-            tilt_r, vtilt_r = roll_k, state.rates[2]
-            rot_p = rot_r = 0.0
-        tilt_p, vtilt_p, _, _ = track_axis(0.0, tilt_p, vtilt_p, max(tilt_bound, abs(tilt_p)), tr, ta, dt)
-        tilt_r, vtilt_r, _, _ = track_axis(0.0, tilt_r, vtilt_r, max(tilt_bound, abs(tilt_r)), tr, ta, dt)
-        tgt_yaw, _, _, _ = track_axis(0.0, yaw_k, state.rates[0], max(params.yaw_bound_rad, abs(yaw_k)), params.yaw_indifference_radps, ta, dt)
-        tgt_pitch = tilt_p
-        tgt_roll = tilt_r
-        e_p = de_p = e_r = de_r = env_x = env_y = sx = dsx = sy = dsy = 0.0
-        mpc = None
-        primed = False
+            ref = MotionRow(t_s, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
+        if not state.stale:  # the feed just stalled: the tilt channel takes over the cab as it is
+            tilt = tilt_from_cab(angles, rates)
+        onset, onset_weight, rotational = _AT_REST
+        tilt, targets = fade_step(params, tilt, angles, rates)
+        mpc, primed = None, False
     else:
-        _, fx, fy, fz, p, q, r = ref
+        c = coefficients or design(params)
         if not primed:
-            filters = (
-                biquad_steady_state(c.hp_f, fx),
-                biquad_steady_state(c.hp_f, fy),
-                biquad_steady_state(c.lp_f, fx),
-                biquad_steady_state(c.lp_f, fy),
-                biquad_steady_state(c.hp_pr, p),
-                biquad_steady_state(c.hp_pr, q),
-                biquad_steady_state(c.hp_yaw, r),
-            )
-            primed = True
-        z = filters
-        # --- classical split (inlined biquads: the 10 ms path) ---
-        hb = c.hp_f
-        hp_fx = hb.b0 * fx + z[0][0]
-        z_hfx = (hb.b1 * fx - hb.a1 * hp_fx + z[0][1], hb.b2 * fx - hb.a2 * hp_fx)
-        hp_fy = hb.b0 * fy + z[1][0]
-        z_hfy = (hb.b1 * fy - hb.a1 * hp_fy + z[1][1], hb.b2 * fy - hb.a2 * hp_fy)
-        lb = c.lp_f
-        lp_fx = lb.b0 * fx + z[2][0]
-        z_lfx = (lb.b1 * fx - lb.a1 * lp_fx + z[2][1], lb.b2 * fx - lb.a2 * lp_fx)
-        lp_fy = lb.b0 * fy + z[3][0]
-        z_lfy = (lb.b1 * fy - lb.a1 * lp_fy + z[3][1], lb.b2 * fy - lb.a2 * lp_fy)
-        pb = c.hp_pr
-        hp_p = pb.b0 * p + z[4][0]
-        z_hp = (pb.b1 * p - pb.a1 * hp_p + z[4][1], 0.0)
-        hp_q = pb.b0 * q + z[5][0]
-        z_hq = (pb.b1 * q - pb.a1 * hp_q + z[5][1], 0.0)
-        yb = c.hp_yaw
-        hp_r = yb.b0 * r + z[6][0]
-        z_hr = (yb.b1 * r - yb.a1 * hp_r + z[6][1], 0.0)
-        filters = (z_hfx, z_hfy, z_lfx, z_lfy, z_hp, z_hq, z_hr)
-
-        # --- tilt coordination, limited to the tilt-rate threshold (and an acceleration that
-        # keeps the tilt's own tangential cue below the specific-force threshold) ---
-        ks = params.tilt_scale
-        smax = math.sin(tilt_bound)
-        sp = ks * lp_fx / G_MPS2
-        sr = ks * lp_fy / G_MPS2
-        want_tp = math.asin(smax if sp > smax else (-smax if sp < -smax else sp))
-        want_tr = -math.asin(smax if sr > smax else (-smax if sr < -smax else sr))
-        tr, ta = params.tilt_rate_limit_radps, params.tilt_accel_limit_radps2
-        tilt_p, vtilt_p, _, _ = track_axis(want_tp, tilt_p, vtilt_p, tilt_bound, tr, ta, dt)
-        tilt_r, vtilt_r, _, _ = track_axis(want_tr, tilt_r, vtilt_r, tilt_bound, tr, ta, dt)
-
-        # --- rotational channel ---
-        leak = 1.0 - params.rot_angle_washout_radps * dt
-        rot_p = rot_p * leak + hp_q * dt
-        rot_r = rot_r * leak + hp_p * dt
-        b_pitch = rot_p + tilt_p
-        b_roll = rot_r + tilt_r
-
-        # --- YWF (eq. 54) ---
-        ind = params.yaw_indifference_radps
-        if abs(hp_r) <= ind:
-            # home at the indifference rate, entered and left at the washout acceleration (the
-            # paper's switch from following to washing out is otherwise a one-tick rate reversal)
-            b_yaw, _, _, _ = track_axis(0.0, yaw_k, state.rates[0], params.yaw_bound_rad, ind, params.tilt_accel_limit_radps2, dt)
-        else:
-            b_yaw = yaw_k + hp_r * dt
-
-        # --- ROMA (classical: W = 0) ---
-        if params.algorithm == "roma":
-            kp, ke = params.onset_gain_kp, params.onset_decay_ke
-            if params.onset_mode == "paper":
-                w_pitch = adaptive_weight(kp, ke, hp_fx, pitch_k)
-                w_roll = adaptive_weight(kp, ke, hp_fy, roll_k)
-                _, pitch_km1, roll_km1 = state.prev_angles
-                c_pitch = paper_onset_pitch(pitch_k, pitch_km1, hp_fx, dt, l)
-                c_roll = paper_onset_roll(roll_k, roll_km1, hp_fy, dt, l)
-            else:
-                # damped onset: e'' = -+f_hp / l - 2 zeta w e' - w^2 e (semi-implicit Euler); the
-                # weight follows the held envelope of |f_hp|, so the excursion e returns through
-                # its own damped dynamics instead of being dropped when f_hp crosses zero
-                tau = params.onset_envelope_s
-                decay = math.exp(-dt / tau) if tau > 0 else 0.0
-                env_x = max(abs(hp_fx), env_x * decay)
-                env_y = max(abs(hp_fy), env_y * decay)
-                # ...and rises smoothly (critically damped at ONSET_WEIGHT_RADPS): a weight that
-                # jumps while an excursion is out would step the blend b + W/(1+W) e, a jolt
-                ws = ONSET_WEIGHT_RADPS
-                dsx += dt * (ws * ws * (env_x - sx) - 2.0 * ws * dsx)
-                sx += dt * dsx
-                dsy += dt * (ws * ws * (env_y - sy) - 2.0 * ws * dsy)
-                sy += dt * dsy
-                w_pitch = adaptive_weight(kp, ke, max(sx, 0.0), pitch_k)
-                w_roll = adaptive_weight(kp, ke, max(sy, 0.0), roll_k)
-                wn = params.onset_washout_radps
-                zt = params.onset_washout_damping
-                de_p += dt * (-hp_fx / l - 2.0 * zt * wn * de_p - wn * wn * e_p)
-                e_p += dt * de_p
-                de_r += dt * (hp_fy / l - 2.0 * zt * wn * de_r - wn * wn * e_r)
-                e_r += dt * de_r
-                c_pitch = b_pitch + e_p
-                c_roll = b_roll + e_r
-        else:
-            w_pitch = w_roll = 0.0
-            c_pitch, c_roll = b_pitch, b_roll
-        tgt_yaw, case_y, _ = solve_axis_scalar(b_yaw, b_yaw, 0.0, yaw_k, params.yaw_bound_rad, params.yaw_rate_bound_radps, dt)
+            washout, primed = washout_steady_state(c, ref), True
+        washout, (hp_fx, hp_fy, lp_fx, lp_fy, hp_p, hp_q, hp_r) = washout_step(c, washout, ref)
+        tilt, (tilt_pitch, tilt_roll) = tilt_step(params, tilt, (lp_fx, lp_fy))
+        rotational, (rot_pitch, rot_roll) = rotational_step(params, rotational, (hp_p, hp_q))
+        classical = (ywf_step(params, angles[0], rates[0], hp_r), rot_pitch + tilt_pitch, rot_roll + tilt_roll)
         if params.algorithm == "mpc":
-            # receding-horizon optimum on the head specific-force model (cueing/mpc.py; loaded
-            # only when selected). Its state is opaque and immutable, like every other here.
-            from .mpc import mpc_step
-
-            known = None
-            if preview and params.mpc_preview_s > 0.0:
-                from .mpc import preview_from_rows
-
-                # future samples on the loop clock, as the resampler will present them
-                shift = rstate.offset_s + (rstate.period_s if params.resampler == "linear" else 0.0)
-                known = preview_from_rows(params, ref, [(s.t_s + shift, *s.specific_force_body_mps2, *s.omega_body_radps) for s in preview])
-            mpc, (tgt_pitch, tgt_roll), (case_p, case_r) = mpc_step(
-                params, mpc, ref, state.angles, state.rates, (b_pitch, b_roll), (hp_fx, hp_fy), (lp_fx, lp_fy), preview=known
-            )
+            mpc, targets, cases = _mpc_targets(params, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview)
         else:
-            tgt_pitch, case_p, _ = solve_axis_scalar(b_pitch, c_pitch, w_pitch, pitch_k, params.pitch_bound_rad, params.pitch_rate_bound_radps, dt)
-            tgt_roll, case_r, _ = solve_axis_scalar(b_roll, c_roll, w_roll, roll_k, params.roll_bound_rad, params.roll_rate_bound_radps, dt)
-        cases = (case_y, case_p, case_r)
-
-    # --- AWF (eqs. 55-58) against the software bounds ---
-    frac = params.software_bound_fraction
-    awf = [False, False, False]
-    soft_y = frac * params.yaw_bound_rad
-    if abs(yaw_k) > soft_y:
-        tgt_yaw = yaw_k - _sign(yaw_k) * params.yaw_indifference_radps * dt  # (55)
-        awf[0] = True
-        if yaw_k * tgt_yaw < 0.0 or abs(tgt_yaw) <= params.awf_epsilon_rad:
-            tgt_yaw = 0.0  # (56) no hunting about home
-    # (the YWF and the stale fade track home with braking, so they neither overshoot nor hunt;
-    # a cab following the aircraft's yaw through zero is not held there)
-    if abs(pitch_k) > frac * params.pitch_bound_rad and abs(tgt_pitch) > abs(pitch_k):
-        tgt_pitch, awf[1] = pitch_k, True  # (58): no further outward motion
-    if abs(roll_k) > frac * params.roll_bound_rad and abs(tgt_roll) > abs(roll_k):
-        tgt_roll, awf[2] = roll_k, True  # (57)
-
-    # --- platform limits ---
-    vy, vp, vr = state.rates
-    y1, vy1, ay, why_y = limit_axis(tgt_yaw, yaw_k, vy, params.yaw_bound_rad, params.yaw_rate_bound_radps, params.yaw_accel_bound_radps2, dt)
-    p1, vp1, ap, why_p = limit_axis(tgt_pitch, pitch_k, vp, params.pitch_bound_rad, params.pitch_rate_bound_radps, params.pitch_accel_bound_radps2, dt)
-    r1, vr1, ar, why_r = limit_axis(tgt_roll, roll_k, vr, params.roll_bound_rad, params.roll_rate_bound_radps, params.roll_accel_bound_radps2, dt)
-    limits = (
-        why_y or ("awf" if awf[0] else LIMIT_NONE),
-        why_p or ("awf" if awf[1] else LIMIT_NONE),
-        why_r or ("awf" if awf[2] else LIMIT_NONE),
-    )
-
-    # --- kinematics and what the pilot feels ---
+            weights, onset_rad = (0.0, 0.0), classical[1:]
+            if params.algorithm == "roma" and params.onset_mode == "paper":
+                onset_rad, weights = paper_onset(params, angles, state.prev_angles, (hp_fx, hp_fy))
+            elif params.algorithm == "roma":
+                onset_weight, weights = onset_weight_step(params, onset_weight, (hp_fx, hp_fy), angles)
+                onset, (e_pitch, e_roll) = onset_step(params, onset, (hp_fx, hp_fy))
+                onset_rad = (classical[1] + e_pitch, classical[2] + e_roll)
+            targets, cases = kkt_step(params, angles, classical, onset_rad, weights)
+    targets, awf_active = awf(params, angles, targets)
+    cab, cab_rates, cab_accels, limits = limits_step(params, angles, rates, targets, awf_active)
     m2_limit = params.motor2_speed_limit_radps
-    ik = continuous_inverse_step(state.motors, y1, p1, r1, dt, m2_limit if m2_limit > 0.0 else None)
-    motors = ik.state
-    f_cab, w_cab = head_cues((y1, p1, r1), (vy1, vp1, vr1), (ay, ap, ar), l)
-
+    ik = continuous_inverse_step(state.motors, cab[0], cab[1], cab[2], params.dt_s, m2_limit if m2_limit > 0.0 else None)
+    f_cab, w_cab = head_cues(cab, cab_rates, cab_accels, params.head_offset_m)
     new_state = PipelineState(
-        resampler=rstate,
-        filters=filters,
-        filters_primed=primed,
-        tilt_rad=(tilt_p, tilt_r),
-        tilt_rate_radps=(vtilt_p, vtilt_r),
-        rot_rad=(rot_p, rot_r),
-        onset=(e_p, de_p, e_r, de_r),
-        onset_envelope=(env_x, env_y),
-        onset_weight_filter=(sx, dsx, sy, dsy),
-        mpc=mpc,
-        angles=(y1, p1, r1),
-        rates=(vy1, vp1, vr1),
-        prev_angles=state.angles,
-        motors=motors,
-        stale=stale,
-        latest=latest,
-        ticks=state.ticks + 1,
+        resampler, washout, primed, tilt, rotational, onset, onset_weight, mpc, cab, cab_rates, angles, ik.state, stale, latest, state.ticks + 1
     )
     frame = CueFrame(
         t_s=t_s,
-        ref_specific_force_mps2=(ref[1], ref[2], ref[3]),
-        ref_omega_radps=(ref[4], ref[5], ref[6]),
-        cab_rad=(y1, p1, r1),
-        cab_rate_radps=(vy1, vp1, vr1),
-        cab_accel_radps2=(ay, ap, ar),
-        motors_rad=motors.m_rad,
-        motor_speed_radps=motors.speed_radps,
+        ref_specific_force_mps2=(ref.fx_mps2, ref.fy_mps2, ref.fz_mps2),
+        ref_omega_radps=(ref.p_radps, ref.q_radps, ref.r_radps),
+        cab_rad=cab,
+        cab_rate_radps=cab_rates,
+        cab_accel_radps2=cab_accels,
+        motors_rad=ik.state.m_rad,
+        motor_speed_radps=ik.state.speed_radps,
         cab_specific_force_mps2=f_cab,
         cab_omega_radps=w_cab,
         kkt_case=cases,
         limit_active=limits,
         stale=stale,
-        rejected_samples=rstate.rejected,
+        rejected_samples=resampler.rejected,
         aircraft=latest,
         motor_attitude_error_rad=ik.attitude_error_rad,
     )
     return new_state, frame
+
+
+def _mpc_targets(params, mpc, ref, resampler, angles, rates, classical, highpass_force, lowpass_force, preview):
+    """Yaw by the KKT solution of its washout, pitch and roll by the receding-horizon optimum on
+    the head's specific-force model (cueing/mpc.py, loaded only when selected; its state is
+    opaque and immutable like every other here). ``preview``: samples not yet arrived, mapped
+    onto the loop clock as the resampler will present them."""
+    from . import mpc as mpc_module
+
+    yaw, case_y = kkt_yaw(params, angles, classical[0])
+    known = None
+    if preview and params.mpc_preview_s > 0.0:
+        shift = resampler.offset_s + (resampler.period_s if params.resampler == "linear" else 0.0)
+        future = [MotionRow(s.t_s + shift, *s.specific_force_body_mps2, *s.omega_body_radps) for s in preview]
+        known = mpc_module.preview_from_rows(params, ref, future)
+    mpc, (pitch, roll), (case_p, case_r) = mpc_module.mpc_step(params, mpc, ref, angles, rates, classical[1:], highpass_force, lowpass_force, preview=known)
+    return mpc, (yaw, pitch, roll), (case_y, case_p, case_r)
 
 
 class Pipeline:

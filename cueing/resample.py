@@ -22,6 +22,7 @@ a jump of more than ``RESYNC_GAP_S`` restarts the buffer (a new epoch, e.g. an a
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 #: offset creep allowed per second of loop time (clock drift, 500 ppm)
 DRIFT_PER_S = 5e-4
@@ -30,12 +31,31 @@ RESYNC_GAP_S = 2.0
 #: period assumed before two samples have been seen
 DEFAULT_PERIOD_S = 1.0 / 30.0
 
-Row = tuple[float, float, float, float, float, float, float]  # t, fx, fy, fz, p, q, r
+
+
+class MotionRow(NamedTuple):
+    """One sample as the chain uses it: source time, specific force and body rates (SI, FRD)."""
+
+    t_s: float
+    fx_mps2: float
+    fy_mps2: float
+    fz_mps2: float
+    p_radps: float
+    q_radps: float
+    r_radps: float
+
+    @classmethod
+    def of(cls, s) -> "MotionRow":
+        """The row of a :class:`~cueing.types.MotionSample`."""
+        f = s.specific_force_body_mps2
+        w = s.omega_body_radps
+        return cls(s.t_s, f[0], f[1], f[2], w[0], w[1], w[2])
+
 
 
 @dataclass(frozen=True, slots=True)
 class ResamplerState:
-    rows: tuple[Row, ...] = ()  # newest last, at most 4
+    rows: tuple[MotionRow, ...] = ()  # newest last, at most 4
     offset_s: float | None = None  # t_tick - t_source estimate, as of the last arrival
     period_s: float = DEFAULT_PERIOD_S
     last_arrival_tick_s: float | None = None
@@ -43,26 +63,26 @@ class ResamplerState:
     resyncs: int = 0
 
 
-def push(state: ResamplerState, t_tick_s: float, row: Row) -> ResamplerState:
+def push(state: ResamplerState, t_tick_s: float, row: MotionRow) -> ResamplerState:
     """Take one sample that arrived by tick ``t_tick_s``."""
     rows = state.rows
     offset = state.offset_s
     period = state.period_s
     resyncs = state.resyncs
     if rows:
-        last_t = rows[-1][0]
-        if row[0] <= last_t:
-            if row[0] < last_t - RESYNC_GAP_S:
+        last_t = rows[-1].t_s
+        if row.t_s <= last_t:
+            if row.t_s < last_t - RESYNC_GAP_S:
                 # source clock restarted (reboot): new epoch
                 rows, offset, resyncs = (), None, resyncs + 1
             else:
                 return _replace(state, rejected=state.rejected + 1)
-        elif row[0] - last_t > RESYNC_GAP_S:
+        elif row.t_s - last_t > RESYNC_GAP_S:
             rows, offset, resyncs = (), None, resyncs + 1
         else:
-            gap = row[0] - last_t
+            gap = row.t_s - last_t
             period = gap if len(rows) == 1 and state.period_s == DEFAULT_PERIOD_S else period + 0.1 * (gap - period)
-    observed = t_tick_s - row[0]
+    observed = t_tick_s - row.t_s
     if offset is not None and state.last_arrival_tick_s is not None:
         offset += DRIFT_PER_S * (t_tick_s - state.last_arrival_tick_s)  # the creep since the last arrival
     if offset is None or observed < offset:
@@ -77,7 +97,7 @@ def _replace(state: ResamplerState, **kw) -> ResamplerState:
     return ResamplerState(**d)
 
 
-def read(state: ResamplerState, t_tick_s: float, mode: str) -> tuple[ResamplerState, Row | None]:
+def read(state: ResamplerState, t_tick_s: float, mode: str) -> tuple[ResamplerState, MotionRow | None]:
     """The reference at tick ``t_tick_s`` (``None`` before the first sample); the state comes back
     unchanged (reading is pure; it is returned for the ``state -> state`` shape of every stage)."""
     rows = state.rows
@@ -91,31 +111,31 @@ def read(state: ResamplerState, t_tick_s: float, mode: str) -> tuple[ResamplerSt
     tau = t_tick_s - offset
     if mode == "linear":
         tau -= state.period_s
-        if tau >= newest[0]:
+        if tau >= newest.t_s:
             return state, newest
-        if tau <= rows[0][0]:
+        if tau <= rows[0].t_s:
             return state, rows[0]
         for i in range(len(rows) - 1, 0, -1):
             a = rows[i - 1]
-            if a[0] <= tau:
+            if a.t_s <= tau:
                 return state, _lerp(a, rows[i], tau)
         return state, rows[0]
     if mode == "extrapolate":
         a = rows[-2]
-        tau = min(tau, newest[0] + state.period_s)
+        tau = min(tau, newest.t_s + state.period_s)
         return state, _lerp(a, newest, tau)
     raise ValueError(f"unknown resampler mode {mode!r}")
 
 
-def _lerp(a: Row, b: Row, tau: float) -> Row:
-    span = b[0] - a[0]
-    w = (tau - a[0]) / span
-    return (
+def _lerp(a: MotionRow, b: MotionRow, tau: float) -> MotionRow:
+    span = b.t_s - a.t_s
+    w = (tau - a.t_s) / span
+    return MotionRow(
         tau,
-        a[1] + w * (b[1] - a[1]),
-        a[2] + w * (b[2] - a[2]),
-        a[3] + w * (b[3] - a[3]),
-        a[4] + w * (b[4] - a[4]),
-        a[5] + w * (b[5] - a[5]),
-        a[6] + w * (b[6] - a[6]),
+        a.fx_mps2 + w * (b.fx_mps2 - a.fx_mps2),
+        a.fy_mps2 + w * (b.fy_mps2 - a.fy_mps2),
+        a.fz_mps2 + w * (b.fz_mps2 - a.fz_mps2),
+        a.p_radps + w * (b.p_radps - a.p_radps),
+        a.q_radps + w * (b.q_radps - a.q_radps),
+        a.r_radps + w * (b.r_radps - a.r_radps),
     )

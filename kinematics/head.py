@@ -25,9 +25,8 @@ import math
 
 import numpy as np
 
+from . import G_MPS2
 from .polarstar import rotation_xyz
-
-G_MPS2 = 9.80665
 
 
 def body_rates(yaw, pitch, roll, yaw_rate, pitch_rate, roll_rate):

@@ -3,7 +3,6 @@ bounds for any input, physics of the cues it chooses, determinism, counted fallb
 error against the classical washout and the physical limit."""
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,6 +12,7 @@ from cueing import metrics, mpc
 from cueing.optimum import SCORED_AXES, _errors_of_frames, compare_to_limit, geomean, manoeuvre_suite, mpc_preview_run, optimum
 from cueing.params import CueingParams, ParamsError
 from cueing.pipeline import initial_state, simulate
+from cueing.resample import MotionRow
 from cueing.types import MotionSample
 from kinematics import G_MPS2
 from bounds import assert_within_bounds as assert_bounds_hold
@@ -190,7 +190,7 @@ def test_a_cab_left_outside_the_mpc_bound_is_brought_back_inside():
     # another algorithm (or a bound change) left the cab at 95 % of the pitch bound: the QP is
     # infeasible for a few ticks (counted), the limiter keeps the bounds, the cab returns inside
     x = 0.95 * P_MPC.pitch_bound_rad
-    s0 = replace(initial_state(P_MPC), angles=(0.0, x, 0.0), prev_angles=(0.0, x, 0.0))
+    s0 = initial_state(P_MPC)._replace(angles=(0.0, x, 0.0), prev_angles=(0.0, x, 0.0))
     st_, frames = simulate(P_MPC, samples_of(fx=lambda t: G_MPS2 * math.sin(x), seconds=4), state=s0)
     assert_bounds_hold(P_MPC, frames)
     x_max = P_MPC.mpc_bound_margin * P_MPC.software_bound_fraction * P_MPC.pitch_bound_rad
@@ -292,8 +292,8 @@ def test_runs_on_two_threads_give_the_same_frames_as_one_after_the_other():
 
 
 def test_a_preview_is_interpolated_onto_the_ticks_from_rows_ahead():
-    ref = (1.0, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
-    rows = [(1.1, 1.0, -1.0, -G_MPS2, 0.1, 0.2, 0.0), (0.9, 5.0, 5.0, -G_MPS2, 5.0, 5.0, 0.0)]
+    ref = MotionRow(1.0, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
+    rows = [MotionRow(1.1, 1.0, -1.0, -G_MPS2, 0.1, 0.2, 0.0), MotionRow(0.9, 5.0, 5.0, -G_MPS2, 5.0, 5.0, 0.0)]
     fx, fy, p, q = mpc.preview_from_rows(P_MPC, ref, rows)
     assert fx.size == 11  # this tick and ten ticks of 10 ms to the last row
     assert fx[0] == 0.0 and fx[-1] == pytest.approx(1.0) and fx[5] == pytest.approx(0.5)

@@ -1,0 +1,310 @@
+"""The stages of the 10 ms chain, one function per stage of the paper, on floats.
+
+Each stage with memory is ``stage_step(params, state, x) -> (state, y)`` (the shape of
+python-control's ``updfcn(t, x, u, params)``): ``state`` an immutable NamedTuple (named fields at
+the cost of a tuple), ``x`` this tick's input, ``y`` its output. Stages without memory of their
+own read the cab's state and return a value. :func:`cueing.pipeline.step` wires them:
+
+    washout_step      classical split: specific force x/y high- and low-passed, body rates high-passed
+    tilt_step         tilt coordination: asin(ks f_lp / g), at the tilt-rate threshold
+    rotational_step   the rotational channel: high-passed rate, leaky integral
+    ywf_step          the yawing washout, the paper's eq. (54)
+    onset_weight_step ROMA's weight W = Kp |f_hp| exp(-Ke |theta|) on the held, smoothed |f_hp|
+    onset_step        the damped onset excursion (ROMA's c); paper_onset: the paper's eqs. (14)/(20)
+    kkt_step          ROMA per axis, the analytic KKT solution (classical: W = 0)
+    awf               the adaptive washout, the paper's eqs. (55)-(58), against the software bounds
+    fade_step         a stale feed: the cab fades home at the indifference rates
+    limits_step       platform limits (angle, rate, acceleration, braking in time)
+
+Axis order in every triple is (yaw, pitch, roll); pairs are (pitch, roll), or (x, y) for forces.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from kinematics import G_MPS2
+
+from .filters import Biquad, biquad_steady_state, biquad_step
+from .limits import LIMIT_NONE, limit_axis, track_axis
+from .params import CueingParams
+from .resample import MotionRow
+from .roma import adaptive_weight, paper_onset_pitch, paper_onset_roll, solve_axis_scalar
+
+#: bandwidth of the smoothing of ROMA's onset weight (damped onset), rad/s
+ONSET_WEIGHT_RADPS = 8.0
+LIMIT_AWF = "awf"
+
+Pair = tuple[float, float]
+Triple = tuple[float, float, float]
+
+
+# --- the classical split ------------------------------------------------------------------------
+
+
+class WashoutCoefficients(NamedTuple):
+    """The designed washout filters (:mod:`cueing.filters`)."""
+
+    highpass_force: Biquad  # specific force x, y: onset
+    lowpass_force: Biquad  # specific force x, y: sustained, to tilt coordination
+    highpass_pitch_roll: Biquad  # body rates p, q: the rotational channel
+    highpass_yaw: Biquad  # body rate r: YWF
+
+
+class WashoutState(NamedTuple):
+    """The ``(z1, z2)`` memory of each washout filter (``zi -> zf``, :func:`filters.biquad_step`)."""
+
+    highpass_fx: Pair = (0.0, 0.0)
+    highpass_fy: Pair = (0.0, 0.0)
+    lowpass_fx: Pair = (0.0, 0.0)
+    lowpass_fy: Pair = (0.0, 0.0)
+    highpass_p: Pair = (0.0, 0.0)
+    highpass_q: Pair = (0.0, 0.0)
+    highpass_r: Pair = (0.0, 0.0)
+
+
+def washout_steady_state(c: WashoutCoefficients, row: MotionRow) -> WashoutState:
+    """The filters as if ``row`` had been the input forever (a restart without a transient)."""
+    return WashoutState(
+        biquad_steady_state(c.highpass_force, row.fx_mps2),
+        biquad_steady_state(c.highpass_force, row.fy_mps2),
+        biquad_steady_state(c.lowpass_force, row.fx_mps2),
+        biquad_steady_state(c.lowpass_force, row.fy_mps2),
+        biquad_steady_state(c.highpass_pitch_roll, row.p_radps),
+        biquad_steady_state(c.highpass_pitch_roll, row.q_radps),
+        biquad_steady_state(c.highpass_yaw, row.r_radps),
+    )
+
+
+def washout_step(c: WashoutCoefficients, state: WashoutState, row: MotionRow):
+    """All seven filters one sample on: ``(state, (hp_fx, hp_fy, lp_fx, lp_fy, hp_p, hp_q, hp_r))``
+    (m/s^2 and rad/s)."""
+    hp_fx, z_hp_fx = biquad_step(c.highpass_force, state.highpass_fx, row.fx_mps2)
+    hp_fy, z_hp_fy = biquad_step(c.highpass_force, state.highpass_fy, row.fy_mps2)
+    lp_fx, z_lp_fx = biquad_step(c.lowpass_force, state.lowpass_fx, row.fx_mps2)
+    lp_fy, z_lp_fy = biquad_step(c.lowpass_force, state.lowpass_fy, row.fy_mps2)
+    hp_p, z_hp_p = biquad_step(c.highpass_pitch_roll, state.highpass_p, row.p_radps)
+    hp_q, z_hp_q = biquad_step(c.highpass_pitch_roll, state.highpass_q, row.q_radps)
+    hp_r, z_hp_r = biquad_step(c.highpass_yaw, state.highpass_r, row.r_radps)
+    new = WashoutState(z_hp_fx, z_hp_fy, z_lp_fx, z_lp_fy, z_hp_p, z_hp_q, z_hp_r)
+    return new, (hp_fx, hp_fy, lp_fx, lp_fy, hp_p, hp_q, hp_r)
+
+
+# --- tilt coordination and the rotational channel -------------------------------------------------
+
+
+class TiltState(NamedTuple):
+    """The tilt-coordination angles and their rates (the channel moves at its own rate limits)."""
+
+    pitch_rad: float = 0.0
+    roll_rad: float = 0.0
+    pitch_rate_radps: float = 0.0
+    roll_rate_radps: float = 0.0
+
+
+def tilt_bound_rad(params: CueingParams) -> float:
+    """The largest tilt: the software bound of the smaller of the pitch and roll bounds."""
+    return params.software_bound_fraction * min(params.pitch_bound_rad, params.roll_bound_rad)
+
+
+def tilt_step(params: CueingParams, state: TiltState, lowpass_force_mps2: Pair) -> tuple[TiltState, Pair]:
+    """Tilt coordination: the sustained specific force as gravity, ``pitch = asin(ks f_x,lp / g)``,
+    ``roll = -asin(ks f_y,lp / g)`` (FRD), within the tilt bound, reached at no more than the
+    tilt-rate threshold and an acceleration whose own tangential cue stays below the
+    specific-force threshold, without overshoot. Returns the tilt angles ``(pitch, roll)``."""
+    lp_fx, lp_fy = lowpass_force_mps2
+    bound = tilt_bound_rad(params)
+    ks = params.tilt_scale
+    sin_max = math.sin(bound)
+    sin_pitch = ks * lp_fx / G_MPS2
+    sin_roll = ks * lp_fy / G_MPS2
+    want_pitch = math.asin(sin_max if sin_pitch > sin_max else (-sin_max if sin_pitch < -sin_max else sin_pitch))
+    want_roll = -math.asin(sin_max if sin_roll > sin_max else (-sin_max if sin_roll < -sin_max else sin_roll))
+    rate, accel, dt = params.tilt_rate_limit_radps, params.tilt_accel_limit_radps2, params.dt_s
+    pitch, pitch_rate, _, _ = track_axis(want_pitch, state.pitch_rad, state.pitch_rate_radps, bound, rate, accel, dt)
+    roll, roll_rate, _, _ = track_axis(want_roll, state.roll_rad, state.roll_rate_radps, bound, rate, accel, dt)
+    return TiltState(pitch, roll, pitch_rate, roll_rate), (pitch, roll)
+
+
+class RotationalState(NamedTuple):
+    """The integrated high-passed body rates (pitch from q, roll from p)."""
+
+    pitch_rad: float = 0.0
+    roll_rad: float = 0.0
+
+
+def rotational_step(params: CueingParams, state: RotationalState, highpass_rates_radps: Pair) -> tuple[RotationalState, Pair]:
+    """The rotational channel: the high-passed rates ``(p_hp, q_hp)`` integrated with a leak of
+    ``rot_angle_washout_radps`` (``x_k+1 = x_k (1 - w T) + rate T``): returns ``(pitch, roll)``."""
+    hp_p, hp_q = highpass_rates_radps
+    dt = params.dt_s
+    leak = 1.0 - params.rot_angle_washout_radps * dt
+    pitch = state.pitch_rad * leak + hp_q * dt
+    roll = state.roll_rad * leak + hp_p * dt
+    return RotationalState(pitch, roll), (pitch, roll)
+
+
+def ywf_step(params: CueingParams, yaw_rad: float, yaw_rate_radps: float, highpass_r_radps: float) -> float:
+    """The yawing washout (the paper, eq. 54): the yaw target. Above the indifference threshold
+    the cab follows the high-passed yaw rate; at or below it the cab goes home at the
+    indifference rate, entered and left at the tilt acceleration limit and braking onto home
+    (the paper's switch is otherwise a one-tick rate reversal, and would hunt about home)."""
+    ind = params.yaw_indifference_radps
+    dt = params.dt_s
+    if abs(highpass_r_radps) <= ind:
+        target, _, _, _ = track_axis(0.0, yaw_rad, yaw_rate_radps, params.yaw_bound_rad, ind, params.tilt_accel_limit_radps2, dt)
+        return target
+    return yaw_rad + highpass_r_radps * dt
+
+
+# --- ROMA: onset angle, weight, the KKT solution --------------------------------------------------
+
+
+class OnsetWeightState(NamedTuple):
+    """The held envelope of ``|f_hp|`` (x, y) and its critically damped smoothing (value, rate)."""
+
+    envelope_x_mps2: float = 0.0
+    envelope_y_mps2: float = 0.0
+    smooth_x_mps2: float = 0.0
+    smooth_x_rate_mps3: float = 0.0
+    smooth_y_mps2: float = 0.0
+    smooth_y_rate_mps3: float = 0.0
+
+
+def onset_weight_step(params: CueingParams, state: OnsetWeightState, highpass_force_mps2: Pair, angles_rad: Triple) -> tuple[OnsetWeightState, Pair]:
+    """ROMA's adaptive weight ``W = Kp |f_hp| exp(-Ke |theta_k|)`` (pitch, roll) for the damped
+    onset: ``|f_hp|`` is held (decaying over ``onset_envelope_s``), so the excursion returns
+    through its own dynamics instead of being dropped when ``f_hp`` crosses zero, and rises
+    smoothly (critically damped at :data:`ONSET_WEIGHT_RADPS`), since a weight that jumps while an
+    excursion is out would step the blend ``(b + W c) / (1 + W)``."""
+    hp_fx, hp_fy = highpass_force_mps2
+    dt = params.dt_s
+    tau = params.onset_envelope_s
+    decay = math.exp(-dt / tau) if tau > 0 else 0.0
+    env_x = max(abs(hp_fx), state.envelope_x_mps2 * decay)
+    env_y = max(abs(hp_fy), state.envelope_y_mps2 * decay)
+    ws = ONSET_WEIGHT_RADPS
+    sx, dsx, sy, dsy = state.smooth_x_mps2, state.smooth_x_rate_mps3, state.smooth_y_mps2, state.smooth_y_rate_mps3
+    dsx += dt * (ws * ws * (env_x - sx) - 2.0 * ws * dsx)
+    sx += dt * dsx
+    dsy += dt * (ws * ws * (env_y - sy) - 2.0 * ws * dsy)
+    sy += dt * dsy
+    kp, ke = params.onset_gain_kp, params.onset_decay_ke
+    weights = (adaptive_weight(kp, ke, max(sx, 0.0), angles_rad[1]), adaptive_weight(kp, ke, max(sy, 0.0), angles_rad[2]))
+    return OnsetWeightState(env_x, env_y, sx, dsx, sy, dsy), weights
+
+
+class OnsetState(NamedTuple):
+    """The damped onset excursions ``e`` and their rates (pitch, roll)."""
+
+    pitch_rad: float = 0.0
+    pitch_rate_radps: float = 0.0
+    roll_rad: float = 0.0
+    roll_rate_radps: float = 0.0
+
+
+def onset_step(params: CueingParams, state: OnsetState, highpass_force_mps2: Pair) -> tuple[OnsetState, Pair]:
+    """The damped onset: ``e'' = -+f_hp / l - 2 zeta w e' - w^2 e`` (semi-implicit Euler; minus
+    for pitch, plus for roll in FRD), the excursion whose tangential acceleration at the head
+    gives the high-passed specific force. Returns ``(e_pitch, e_roll)``, added to the classical
+    target to make ROMA's ``c``."""
+    hp_fx, hp_fy = highpass_force_mps2
+    dt, l = params.dt_s, params.head_offset_m
+    wn, zt = params.onset_washout_radps, params.onset_washout_damping
+    e_p, de_p, e_r, de_r = state
+    de_p += dt * (-hp_fx / l - 2.0 * zt * wn * de_p - wn * wn * e_p)
+    e_p += dt * de_p
+    de_r += dt * (hp_fy / l - 2.0 * zt * wn * de_r - wn * wn * e_r)
+    e_r += dt * de_r
+    return OnsetState(e_p, de_p, e_r, de_r), (e_p, e_r)
+
+
+def paper_onset(params: CueingParams, angles_rad: Triple, previous_angles_rad: Triple, highpass_force_mps2: Pair) -> tuple[Pair, Pair]:
+    """The paper's onset: ``c`` from the cab's last two angles (eqs. 14 and 20 in FRD) and ``W``
+    on the instantaneous ``|f_hp|``. Returns ``((c_pitch, c_roll), (w_pitch, w_roll))``."""
+    hp_fx, hp_fy = highpass_force_mps2
+    dt, l = params.dt_s, params.head_offset_m
+    kp, ke = params.onset_gain_kp, params.onset_decay_ke
+    _, pitch, roll = angles_rad
+    weights = (adaptive_weight(kp, ke, hp_fx, pitch), adaptive_weight(kp, ke, hp_fy, roll))
+    onset = (paper_onset_pitch(pitch, previous_angles_rad[1], hp_fx, dt, l), paper_onset_roll(roll, previous_angles_rad[2], hp_fy, dt, l))
+    return onset, weights
+
+
+def kkt_yaw(params: CueingParams, angles_rad: Triple, classical_yaw_rad: float) -> tuple[float, int]:
+    """Yaw's one-axis problem (no onset term: ``W = 0``): ``(target, KKT case)``."""
+    target, case, _ = solve_axis_scalar(classical_yaw_rad, classical_yaw_rad, 0.0, angles_rad[0], params.yaw_bound_rad, params.yaw_rate_bound_radps, params.dt_s)
+    return target, case
+
+
+def kkt_step(params: CueingParams, angles_rad: Triple, classical_rad: Triple, onset_rad: Pair, weights: Pair) -> tuple[Triple, tuple[int, int, int]]:
+    """ROMA per axis (the paper's eqs. 8-43): ``min (x - b)^2 + W (x - c)^2`` within the angle
+    and one-tick rate bounds, solved in closed form (:func:`cueing.roma.solve_axis_scalar`);
+    ``b`` the classical targets, ``c`` the onset targets (pitch, roll), ``W`` their weights (the
+    classical washout: ``W = 0``). Returns the targets and the KKT cases."""
+    dt = params.dt_s
+    yaw, case_y = kkt_yaw(params, angles_rad, classical_rad[0])
+    pitch, case_p, _ = solve_axis_scalar(classical_rad[1], onset_rad[0], weights[0], angles_rad[1], params.pitch_bound_rad, params.pitch_rate_bound_radps, dt)
+    roll, case_r, _ = solve_axis_scalar(classical_rad[2], onset_rad[1], weights[1], angles_rad[2], params.roll_bound_rad, params.roll_rate_bound_radps, dt)
+    return (yaw, pitch, roll), (case_y, case_p, case_r)
+
+
+# --- washout against the bounds, the stale fade, the platform limits ----------------------------------
+
+
+def awf(params: CueingParams, angles_rad: Triple, targets_rad: Triple) -> tuple[Triple, tuple[bool, bool, bool]]:
+    """The adaptive washout (the paper, eqs. 55-58) against the software bounds
+    (``software_bound_fraction`` of each bound). Yaw beyond its software bound steps home at the
+    indifference rate (55), and is set to home rather than cross it or hunt within ``awf_epsilon``
+    of it (56); pitch and roll beyond theirs may not move further out (58, 57). Returns the
+    targets and, per axis, whether the AWF acted."""
+    yaw, pitch, roll = angles_rad
+    tgt_yaw, tgt_pitch, tgt_roll = targets_rad
+    frac = params.software_bound_fraction
+    act_y = act_p = act_r = False
+    if abs(yaw) > frac * params.yaw_bound_rad:
+        sign = 1.0 if yaw > 0.0 else (-1.0 if yaw < 0.0 else 0.0)
+        tgt_yaw = yaw - sign * params.yaw_indifference_radps * params.dt_s  # (55)
+        act_y = True
+        if yaw * tgt_yaw < 0.0 or abs(tgt_yaw) <= params.awf_epsilon_rad:
+            tgt_yaw = 0.0  # (56)
+    if abs(pitch) > frac * params.pitch_bound_rad and abs(tgt_pitch) > abs(pitch):
+        tgt_pitch, act_p = pitch, True  # (58)
+    if abs(roll) > frac * params.roll_bound_rad and abs(tgt_roll) > abs(roll):
+        tgt_roll, act_r = roll, True  # (57)
+    return (tgt_yaw, tgt_pitch, tgt_roll), (act_y, act_p, act_r)
+
+
+def tilt_from_cab(angles_rad: Triple, rates_radps: Triple) -> TiltState:
+    """The tilt channel taking over the cab as it is (a fade starts without a jump)."""
+    return TiltState(angles_rad[1], angles_rad[2], rates_radps[1], rates_radps[2])
+
+
+def fade_step(params: CueingParams, state: TiltState, angles_rad: Triple, rates_radps: Triple) -> tuple[TiltState, Triple]:
+    """A stale feed: the cab fades home at the indifference rates, pitch and roll through the
+    tilt channel (its rate and acceleration limits, braking onto home without overshoot), yaw
+    likewise at the yaw indifference rate. Returns the tilt state and the targets."""
+    rate, accel, dt = params.tilt_rate_limit_radps, params.tilt_accel_limit_radps2, params.dt_s
+    bound = tilt_bound_rad(params)
+    pitch, pitch_rate, _, _ = track_axis(0.0, state.pitch_rad, state.pitch_rate_radps, max(bound, abs(state.pitch_rad)), rate, accel, dt)
+    roll, roll_rate, _, _ = track_axis(0.0, state.roll_rad, state.roll_rate_radps, max(bound, abs(state.roll_rad)), rate, accel, dt)
+    yaw = angles_rad[0]
+    tgt_yaw, _, _, _ = track_axis(0.0, yaw, rates_radps[0], max(params.yaw_bound_rad, abs(yaw)), params.yaw_indifference_radps, accel, dt)
+    return TiltState(pitch, roll, pitch_rate, roll_rate), (tgt_yaw, pitch, roll)
+
+
+def limits_step(params: CueingParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, awf_active: tuple[bool, bool, bool]):
+    """The platform limits on each axis (:func:`cueing.limits.limit_axis`): the next angles,
+    rates and accelerations, and per axis the limit that shaped the command (the AWF's when it
+    acted and no platform limit did). Returns ``(angles, rates, accels, limit_active)``."""
+    p, dt = params, params.dt_s
+    y1, vy1, ay, why_y = limit_axis(targets_rad[0], angles_rad[0], rates_radps[0], p.yaw_bound_rad, p.yaw_rate_bound_radps, p.yaw_accel_bound_radps2, dt)
+    p1, vp1, ap, why_p = limit_axis(targets_rad[1], angles_rad[1], rates_radps[1], p.pitch_bound_rad, p.pitch_rate_bound_radps, p.pitch_accel_bound_radps2, dt)
+    r1, vr1, ar, why_r = limit_axis(targets_rad[2], angles_rad[2], rates_radps[2], p.roll_bound_rad, p.roll_rate_bound_radps, p.roll_accel_bound_radps2, dt)
+    limits = (
+        why_y or (LIMIT_AWF if awf_active[0] else LIMIT_NONE),
+        why_p or (LIMIT_AWF if awf_active[1] else LIMIT_NONE),
+        why_r or (LIMIT_AWF if awf_active[2] else LIMIT_NONE),
+    )
+    return (y1, p1, r1), (vy1, vp1, vr1), (ay, ap, ar), limits
