@@ -57,6 +57,8 @@ from .stages import (
 )
 from .types import CueFrame, MotionSample
 
+_new = tuple.__new__  # a NamedTuple from its fields, without the keyword-handling __new__
+
 #: everything derived from the parameters once (design kept apart from running)
 Coefficients = WashoutCoefficients
 
@@ -144,20 +146,23 @@ def step(
             mpc, targets, cases = _mpc_targets(params, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview)
         else:
             weights, onset_rad = (0.0, 0.0), classical[1:]
-            if params.algorithm == "roma" and params.onset_mode == "paper":
-                onset_rad, weights = paper_onset(params, angles, state.prev_angles, (hp_fx, hp_fy))
-            elif params.algorithm == "roma":
-                onset_weight, weights = onset_weight_step(params, onset_weight, (hp_fx, hp_fy), angles)
-                onset, (e_pitch, e_roll) = onset_step(params, onset, (hp_fx, hp_fy))
-                onset_rad = (classical[1] + e_pitch, classical[2] + e_roll)
+            if params.algorithm == "roma":
+                highpass_force = (hp_fx, hp_fy)
+                if params.onset_mode == "paper":
+                    onset_rad, weights = paper_onset(params, angles, state.prev_angles, highpass_force)
+                else:
+                    onset_weight, weights = onset_weight_step(params, onset_weight, highpass_force, angles)
+                    onset, (e_pitch, e_roll) = onset_step(params, onset, highpass_force)
+                    onset_rad = (classical[1] + e_pitch, classical[2] + e_roll)
             targets, cases = kkt_step(params, angles, classical, onset_rad, weights)
     targets, awf_active = awf(params, angles, targets)
     cab, cab_rates, cab_accels, limits = limits_step(params, angles, rates, targets, awf_active)
     m2_limit = params.motor2_speed_limit_radps
     ik = continuous_inverse_step(state.motors, cab[0], cab[1], cab[2], params.dt_s, m2_limit if m2_limit > 0.0 else None)
     f_cab, w_cab = head_cues(cab, cab_rates, cab_accels, params.head_offset_m)
-    new_state = PipelineState(
-        resampler, washout, primed, tilt, rotational, onset, onset_weight, mpc, cab, cab_rates, angles, ik.state, stale, latest, state.ticks + 1
+    new_state = _new(
+        PipelineState,
+        (resampler, washout, primed, tilt, rotational, onset, onset_weight, mpc, cab, cab_rates, angles, ik.state, stale, latest, state.ticks + 1),
     )
     frame = CueFrame(
         t_s=t_s,

@@ -32,6 +32,9 @@ RESYNC_GAP_S = 2.0
 DEFAULT_PERIOD_S = 1.0 / 30.0
 
 
+#: a NamedTuple built from its fields without the keyword-handling ``__new__`` (the 10 ms path)
+_new = tuple.__new__
+
 
 class MotionRow(NamedTuple):
     """One sample as the chain uses it: source time, specific force and body rates (SI, FRD)."""
@@ -47,9 +50,7 @@ class MotionRow(NamedTuple):
     @classmethod
     def of(cls, s) -> "MotionRow":
         """The row of a :class:`~cueing.types.MotionSample`."""
-        f = s.specific_force_body_mps2
-        w = s.omega_body_radps
-        return cls(s.t_s, f[0], f[1], f[2], w[0], w[1], w[2])
+        return _new(cls, (s.t_s, *s.specific_force_body_mps2, *s.omega_body_radps))
 
 
 
@@ -130,12 +131,15 @@ def read(state: ResamplerState, t_tick_s: float, mode: str) -> tuple[ResamplerSt
 def _lerp(a: MotionRow, b: MotionRow, tau: float) -> MotionRow:
     span = b.t_s - a.t_s
     w = (tau - a.t_s) / span
-    return MotionRow(
-        tau,
-        a.fx_mps2 + w * (b.fx_mps2 - a.fx_mps2),
-        a.fy_mps2 + w * (b.fy_mps2 - a.fy_mps2),
-        a.fz_mps2 + w * (b.fz_mps2 - a.fz_mps2),
-        a.p_radps + w * (b.p_radps - a.p_radps),
-        a.q_radps + w * (b.q_radps - a.q_radps),
-        a.r_radps + w * (b.r_radps - a.r_radps),
+    return _new(
+        MotionRow,
+        (
+            tau,
+            a.fx_mps2 + w * (b.fx_mps2 - a.fx_mps2),
+            a.fy_mps2 + w * (b.fy_mps2 - a.fy_mps2),
+            a.fz_mps2 + w * (b.fz_mps2 - a.fz_mps2),
+            a.p_radps + w * (b.p_radps - a.p_radps),
+            a.q_radps + w * (b.q_radps - a.q_radps),
+            a.r_radps + w * (b.r_radps - a.r_radps),
+        ),
     )

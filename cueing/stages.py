@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 from kinematics import G_MPS2
 
-from .filters import Biquad, biquad_steady_state, biquad_step
+from .filters import Biquad, biquad_steady_state
 from .limits import LIMIT_NONE, limit_axis, track_axis
 from .params import CueingParams
 from .resample import MotionRow
@@ -35,6 +35,10 @@ from .roma import adaptive_weight, paper_onset_pitch, paper_onset_roll, solve_ax
 #: bandwidth of the smoothing of ROMA's onset weight (damped onset), rad/s
 ONSET_WEIGHT_RADPS = 8.0
 LIMIT_AWF = "awf"
+
+#: a state's NamedTuple built from its fields without the keyword-handling ``__new__`` (a third
+#: of the cost, on the 10 ms path): ``_new(TiltState, (pitch, roll, pitch_rate, roll_rate))``
+_new = tuple.__new__
 
 Pair = tuple[float, float]
 Triple = tuple[float, float, float]
@@ -79,15 +83,31 @@ def washout_steady_state(c: WashoutCoefficients, row: MotionRow) -> WashoutState
 
 def washout_step(c: WashoutCoefficients, state: WashoutState, row: MotionRow):
     """All seven filters one sample on: ``(state, (hp_fx, hp_fy, lp_fx, lp_fy, hp_p, hp_q, hp_r))``
-    (m/s^2 and rad/s)."""
-    hp_fx, z_hp_fx = biquad_step(c.highpass_force, state.highpass_fx, row.fx_mps2)
-    hp_fy, z_hp_fy = biquad_step(c.highpass_force, state.highpass_fy, row.fy_mps2)
-    lp_fx, z_lp_fx = biquad_step(c.lowpass_force, state.lowpass_fx, row.fx_mps2)
-    lp_fy, z_lp_fy = biquad_step(c.lowpass_force, state.lowpass_fy, row.fy_mps2)
-    hp_p, z_hp_p = biquad_step(c.highpass_pitch_roll, state.highpass_p, row.p_radps)
-    hp_q, z_hp_q = biquad_step(c.highpass_pitch_roll, state.highpass_q, row.q_radps)
-    hp_r, z_hp_r = biquad_step(c.highpass_yaw, state.highpass_r, row.r_radps)
-    new = WashoutState(z_hp_fx, z_hp_fy, z_lp_fx, z_lp_fy, z_hp_p, z_hp_q, z_hp_r)
+    (m/s^2 and rad/s). Each channel is :func:`cueing.filters.biquad_step` (transposed direct
+    form II, ``y = b0 x + z1``, ``z1' = b1 x - a1 y + z2``, ``z2' = b2 x - a2 y``), written out for
+    the seven in one call: the 10 ms path, tested against ``scipy.signal.lfilter`` channel by
+    channel."""
+    fx, fy, p, q, r = row.fx_mps2, row.fy_mps2, row.p_radps, row.q_radps, row.r_radps
+    z_hfx, z_hfy, z_lfx, z_lfy, z_hp, z_hq, z_hr = state
+    f = c.highpass_force
+    hp_fx = f.b0 * fx + z_hfx[0]
+    hp_fy = f.b0 * fy + z_hfy[0]
+    z_hfx = (f.b1 * fx - f.a1 * hp_fx + z_hfx[1], f.b2 * fx - f.a2 * hp_fx)
+    z_hfy = (f.b1 * fy - f.a1 * hp_fy + z_hfy[1], f.b2 * fy - f.a2 * hp_fy)
+    f = c.lowpass_force
+    lp_fx = f.b0 * fx + z_lfx[0]
+    lp_fy = f.b0 * fy + z_lfy[0]
+    z_lfx = (f.b1 * fx - f.a1 * lp_fx + z_lfx[1], f.b2 * fx - f.a2 * lp_fx)
+    z_lfy = (f.b1 * fy - f.a1 * lp_fy + z_lfy[1], f.b2 * fy - f.a2 * lp_fy)
+    f = c.highpass_pitch_roll
+    hp_p = f.b0 * p + z_hp[0]
+    hp_q = f.b0 * q + z_hq[0]
+    z_hp = (f.b1 * p - f.a1 * hp_p + z_hp[1], f.b2 * p - f.a2 * hp_p)
+    z_hq = (f.b1 * q - f.a1 * hp_q + z_hq[1], f.b2 * q - f.a2 * hp_q)
+    f = c.highpass_yaw
+    hp_r = f.b0 * r + z_hr[0]
+    z_hr = (f.b1 * r - f.a1 * hp_r + z_hr[1], f.b2 * r - f.a2 * hp_r)
+    new = _new(WashoutState, (z_hfx, z_hfy, z_lfx, z_lfy, z_hp, z_hq, z_hr))
     return new, (hp_fx, hp_fy, lp_fx, lp_fy, hp_p, hp_q, hp_r)
 
 
@@ -114,7 +134,7 @@ def tilt_step(params: CueingParams, state: TiltState, lowpass_force_mps2: Pair) 
     tilt-rate threshold and an acceleration whose own tangential cue stays below the
     specific-force threshold, without overshoot. Returns the tilt angles ``(pitch, roll)``."""
     lp_fx, lp_fy = lowpass_force_mps2
-    bound = tilt_bound_rad(params)
+    bound = params.software_bound_fraction * min(params.pitch_bound_rad, params.roll_bound_rad)  # tilt_bound_rad
     ks = params.tilt_scale
     sin_max = math.sin(bound)
     sin_pitch = ks * lp_fx / G_MPS2
@@ -124,7 +144,7 @@ def tilt_step(params: CueingParams, state: TiltState, lowpass_force_mps2: Pair) 
     rate, accel, dt = params.tilt_rate_limit_radps, params.tilt_accel_limit_radps2, params.dt_s
     pitch, pitch_rate, _, _ = track_axis(want_pitch, state.pitch_rad, state.pitch_rate_radps, bound, rate, accel, dt)
     roll, roll_rate, _, _ = track_axis(want_roll, state.roll_rad, state.roll_rate_radps, bound, rate, accel, dt)
-    return TiltState(pitch, roll, pitch_rate, roll_rate), (pitch, roll)
+    return _new(TiltState, (pitch, roll, pitch_rate, roll_rate)), (pitch, roll)
 
 
 class RotationalState(NamedTuple):
@@ -142,7 +162,7 @@ def rotational_step(params: CueingParams, state: RotationalState, highpass_rates
     leak = 1.0 - params.rot_angle_washout_radps * dt
     pitch = state.pitch_rad * leak + hp_q * dt
     roll = state.roll_rad * leak + hp_p * dt
-    return RotationalState(pitch, roll), (pitch, roll)
+    return _new(RotationalState, (pitch, roll)), (pitch, roll)
 
 
 def ywf_step(params: CueingParams, yaw_rad: float, yaw_rate_radps: float, highpass_r_radps: float) -> float:
@@ -180,19 +200,19 @@ def onset_weight_step(params: CueingParams, state: OnsetWeightState, highpass_fo
     excursion is out would step the blend ``(b + W c) / (1 + W)``."""
     hp_fx, hp_fy = highpass_force_mps2
     dt = params.dt_s
+    env_x, env_y, sx, dsx, sy, dsy = state
     tau = params.onset_envelope_s
     decay = math.exp(-dt / tau) if tau > 0 else 0.0
-    env_x = max(abs(hp_fx), state.envelope_x_mps2 * decay)
-    env_y = max(abs(hp_fy), state.envelope_y_mps2 * decay)
+    env_x = max(abs(hp_fx), env_x * decay)
+    env_y = max(abs(hp_fy), env_y * decay)
     ws = ONSET_WEIGHT_RADPS
-    sx, dsx, sy, dsy = state.smooth_x_mps2, state.smooth_x_rate_mps3, state.smooth_y_mps2, state.smooth_y_rate_mps3
     dsx += dt * (ws * ws * (env_x - sx) - 2.0 * ws * dsx)
     sx += dt * dsx
     dsy += dt * (ws * ws * (env_y - sy) - 2.0 * ws * dsy)
     sy += dt * dsy
     kp, ke = params.onset_gain_kp, params.onset_decay_ke
     weights = (adaptive_weight(kp, ke, max(sx, 0.0), angles_rad[1]), adaptive_weight(kp, ke, max(sy, 0.0), angles_rad[2]))
-    return OnsetWeightState(env_x, env_y, sx, dsx, sy, dsy), weights
+    return _new(OnsetWeightState, (env_x, env_y, sx, dsx, sy, dsy)), weights
 
 
 class OnsetState(NamedTuple):
@@ -217,7 +237,7 @@ def onset_step(params: CueingParams, state: OnsetState, highpass_force_mps2: Pai
     e_p += dt * de_p
     de_r += dt * (hp_fy / l - 2.0 * zt * wn * de_r - wn * wn * e_r)
     e_r += dt * de_r
-    return OnsetState(e_p, de_p, e_r, de_r), (e_p, e_r)
+    return _new(OnsetState, (e_p, de_p, e_r, de_r)), (e_p, e_r)
 
 
 def paper_onset(params: CueingParams, angles_rad: Triple, previous_angles_rad: Triple, highpass_force_mps2: Pair) -> tuple[Pair, Pair]:
@@ -244,7 +264,7 @@ def kkt_step(params: CueingParams, angles_rad: Triple, classical_rad: Triple, on
     ``b`` the classical targets, ``c`` the onset targets (pitch, roll), ``W`` their weights (the
     classical washout: ``W = 0``). Returns the targets and the KKT cases."""
     dt = params.dt_s
-    yaw, case_y = kkt_yaw(params, angles_rad, classical_rad[0])
+    yaw, case_y, _ = solve_axis_scalar(classical_rad[0], classical_rad[0], 0.0, angles_rad[0], params.yaw_bound_rad, params.yaw_rate_bound_radps, dt)
     pitch, case_p, _ = solve_axis_scalar(classical_rad[1], onset_rad[0], weights[0], angles_rad[1], params.pitch_bound_rad, params.pitch_rate_bound_radps, dt)
     roll, case_r, _ = solve_axis_scalar(classical_rad[2], onset_rad[1], weights[1], angles_rad[2], params.roll_bound_rad, params.roll_rate_bound_radps, dt)
     return (yaw, pitch, roll), (case_y, case_p, case_r)
@@ -291,7 +311,7 @@ def fade_step(params: CueingParams, state: TiltState, angles_rad: Triple, rates_
     roll, roll_rate, _, _ = track_axis(0.0, state.roll_rad, state.roll_rate_radps, max(bound, abs(state.roll_rad)), rate, accel, dt)
     yaw = angles_rad[0]
     tgt_yaw, _, _, _ = track_axis(0.0, yaw, rates_radps[0], max(params.yaw_bound_rad, abs(yaw)), params.yaw_indifference_radps, accel, dt)
-    return TiltState(pitch, roll, pitch_rate, roll_rate), (tgt_yaw, pitch, roll)
+    return _new(TiltState, (pitch, roll, pitch_rate, roll_rate)), (tgt_yaw, pitch, roll)
 
 
 def limits_step(params: CueingParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, awf_active: tuple[bool, bool, bool]):
