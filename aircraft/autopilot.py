@@ -21,8 +21,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-G_MPS2 = 9.80665
-
 
 def _check_finite(obj, nonneg: tuple[str, ...] = ()) -> None:
     for f in fields(obj):

@@ -35,7 +35,6 @@ from cueing.types import MotionSample
 
 FT_TO_M = 0.3048
 KT_TO_MPS = 1852.0 / 3600.0
-G_MPS2 = 9.80665
 EARTH_RADIUS_M = 6378137.0
 
 

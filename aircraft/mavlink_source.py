@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from cueing.types import MotionSample
+from kinematics import G_MPS2
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402  (must follow MAVLINK20)
@@ -36,8 +37,7 @@ DIALECT = "ardupilotmega"  # a superset of common.xml: PX4 and ArduPilot message
 mavutil.set_dialect(DIALECT)
 
 #: Unit conversions at the boundary (ArduPilot RAW_IMU / SCALED_IMU*: milli-g, millirad/s).
-G0_MPS2 = 9.80665
-MILLI_G_TO_MPS2 = G0_MPS2 * 1e-3
+MILLI_G_TO_MPS2 = G_MPS2 * 1e-3
 MILLIRAD_TO_RAD = 1e-3
 
 # MAVLink constants used here (numbers from common.xml, so this module reads without the dialect)

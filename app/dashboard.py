@@ -308,8 +308,8 @@ class Dashboard:
     def _perceived_error(self, frame) -> dict:
         """Perceived cab-minus-aircraft error of this frame: both through the vestibular models,
         stepped on every frame (the models' dynamics need the 10 ms grid, not the plot rate)."""
-        from cueing.metrics import perceived_error_initial_state, perceived_error_step
-        from cueing.perception import design_vestibular
+        from cueing.evaluation.metrics import perceived_error_initial_state, perceived_error_step
+        from cueing.evaluation.perception import design_vestibular
 
         dt = self.runtime.params.dt_s
         if self._vestibular is None or self._vestibular.dt_s != dt:

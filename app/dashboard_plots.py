@@ -71,7 +71,7 @@ class PlotHistory:
     def append(self, frame: CueFrame, perceived_error: dict | None = None) -> bool:
         """Add a frame if at least one plot period after the last one kept; a frame earlier than the
         last one (a reset) restarts the history. True when kept. ``perceived_error``: the
-        perceived cab-minus-aircraft error of this frame (``cueing.metrics.perceived_error_step``)."""
+        perceived cab-minus-aircraft error of this frame (``cueing.evaluation.metrics.perceived_error_step``)."""
         t = frame.t_s
         if self._last_t is not None:
             if t < self._last_t:

@@ -2,6 +2,11 @@
 throughput on one hour of 30 Hz input, the resampler comparison, peak memory.
 
     python benchmarks/bench_core.py [--hours 1.0] [--skip-cue]
+    python benchmarks/bench_core.py --against DIR   # this tree's chain against another checkout's
+
+``--against`` imports another checkout's ``cueing`` and ``kinematics`` beside this tree's (e.g.
+``git archive main | tar -x -C /tmp/base``) and times both chains in one process, alternating
+blocks of ticks over the same flight, so both see the same load on a shared machine.
 
 Targets (issues 3 and 7): whole chain <= 50 us per tick (median), cue >= 300x real time.
 """
@@ -25,11 +30,10 @@ from cueing.limits import limit_axis  # noqa: E402
 from cueing.params import DEFAULT_PARAMS  # noqa: E402
 from cueing.pipeline import design, initial_state, simulate, step  # noqa: E402
 from cueing.roma import solve_axis_scalar  # noqa: E402
-from cueing.scenarios import aerobatic  # noqa: E402
+from cueing.evaluation.scenarios import aerobatic  # noqa: E402
 from cueing.types import MotionSample  # noqa: E402
+from kinematics import G_MPS2 as G  # noqa: E402
 from kinematics import MotorState, continuous_inverse_step, head_cues  # noqa: E402
-
-G = 9.80665
 
 
 def timed(fn, n=20000):
@@ -65,10 +69,65 @@ def chain_cost(params, samples):
     return float(np.median(c)), float(np.percentile(c, 99))
 
 
+def chain_cost_against(other_tree: str, repeats: int = 3, block: int = 200) -> dict[str, tuple[float, float]]:
+    """Median per-tick cost (us) of ``step`` here and in ``other_tree``, per algorithm: both
+    chains imported side by side, alternating blocks of ``block`` ticks over the aerobatic flight."""
+    import importlib
+
+    def load(tree: str | None):
+        for name in [m for m in sys.modules if m.split(".")[0] in ("cueing", "kinematics")]:
+            del sys.modules[name]
+        if tree:
+            sys.path.insert(0, tree)
+        try:
+            pipeline = importlib.import_module("cueing.pipeline")
+            params = importlib.import_module("cueing.params").DEFAULT_PARAMS
+            try:
+                flight = importlib.import_module("cueing.evaluation.scenarios").aerobatic()
+            except ImportError:  # a checkout from before cueing/evaluation/
+                flight = importlib.import_module("cueing.scenarios").aerobatic()
+        finally:
+            if tree:
+                sys.path.remove(tree)
+        return pipeline, params, flight
+
+    chains = {"other": load(str(Path(other_tree).resolve())), "this": load(None)}
+    out = {}
+    for alg in ("classical", "roma"):
+        costs: dict[str, list[int]] = {k: [] for k in chains}
+        for _ in range(repeats):
+            runs = {}
+            for k, (pipeline, defaults, flight) in chains.items():
+                p = defaults.replace(algorithm=alg)
+                runs[k] = [pipeline.step, p, pipeline.design(p), pipeline.initial_state(p), 0, flight]
+            t0 = runs["this"][5][0].t_s
+            n_ticks = int((runs["this"][5][-1].t_s - t0) / 0.01)
+            order = ["other", "this"]
+            pc = time.perf_counter_ns
+            for start in range(0, n_ticks, block):
+                order.reverse()
+                for k in order:
+                    step_fn, p, c, st, i, flight = runs[k]
+                    n, cc = len(flight), costs[k]
+                    for tick in range(start, min(start + block, n_ticks)):
+                        t = t0 + tick * 0.01
+                        j = i
+                        while j < n and flight[j].t_s <= t:
+                            j += 1
+                        batch = flight[i:j]
+                        i = j
+                        a = pc()
+                        st, _ = step_fn(p, st, t, batch, c)
+                        cc.append(pc() - a)
+                    runs[k][3], runs[k][4] = st, i
+        out[alg] = (float(np.median(costs["this"])) / 1000.0, float(np.median(costs["other"])) / 1000.0)
+    return out
+
+
 def stage_costs():
     rstate = rs.ResamplerState()
     for k in range(4):
-        rstate = rs.push(rstate, k / 30, (k / 30, 0.1, 0.2, -G, 0.01, 0.02, 0.03))
+        rstate = rs.push(rstate, k / 30, rs.MotionRow(k / 30, 0.1, 0.2, -G, 0.01, 0.02, 0.03))
     rows = {}
     rows["resample (read, linear)"] = timed(lambda: rs.read(rstate, 0.09, "linear"))
     rows["ROMA solve_axis x3"] = timed(lambda: (solve_axis_scalar(0.1, 0.12, 3.0, 0.09, 0.5, 1.0, 0.01), solve_axis_scalar(0.1, 0.12, 3.0, 0.09, 0.5, 1.0, 0.01), solve_axis_scalar(0.1, 0.12, 3.0, 0.09, 0.5, 1.0, 0.01)))
@@ -133,7 +192,13 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--skip-cue", action="store_true")
+    ap.add_argument("--against", metavar="DIR", help="time this tree's chain against the checkout in DIR (one process, alternating), and stop")
     args = ap.parse_args()
+    if args.against:
+        print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; per-tick median (us), this tree vs {args.against}")
+        for alg, (this, other) in chain_cost_against(args.against).items():
+            print(f"  whole chain, {alg:9s} (aerobatic)  this {this:7.2f}  other {other:7.2f}  difference {this - other:+.2f}")
+        return
     print(f"machine: {os.cpu_count()} cores, python {sys.version.split()[0]}")
     print("\nper-tick cost of each stage (us): median, p99")
     for name, (med, p99) in stage_costs().items():

@@ -23,7 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cueing import mpc as mpc_mod  # noqa: E402
-from cueing.optimum import SCORED_AXES, compare_to_limit, geomean, limit_table_markdown, manoeuvre_suite  # noqa: E402
+from cueing.evaluation.optimum import SCORED_AXES, compare_to_limit, geomean, limit_table_markdown, manoeuvre_suite  # noqa: E402
 from cueing.params import CueingParams  # noqa: E402
 from cueing.pipeline import simulate  # noqa: E402
 from cueing.types import MotionSample  # noqa: E402
@@ -229,7 +229,7 @@ def print_limit_table(suite: dict, params_by_name: dict, title: str) -> None:
 
 def preview_table(suites: dict, base: CueingParams) -> None:
     """Geomean error vs the length of a known future handed to the same MPC (offline)."""
-    from cueing.optimum import _errors_of_frames, mpc_preview_run
+    from cueing.evaluation.optimum import _errors_of_frames, mpc_preview_run
 
     print("\nvalue of preview (the same MPC told the next S seconds of the reference; geomean over axes and manoeuvres, x classical):")
     print("| suite | preview 0 s | 0.25 s | 0.5 s | 1.0 s |")
@@ -254,7 +254,7 @@ def sweep(suite: dict, base: CueingParams) -> None:
     print("\nrate-weight trade-off (mpc_weight_rate; others default):")
     print("| mpc_weight_rate | geomean | x classical | combined RMS | x classical |")
     print("| --- | --- | --- | --- | --- |")
-    from cueing.optimum import _errors_of_frames
+    from cueing.evaluation.optimum import _errors_of_frames
 
     def score(p):
         vals, ss = [], []

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from cueing import metrics, omct, perception
+from cueing.evaluation import metrics, omct, perception
 from cueing.params import DEFAULT_PARAMS
 from cueing.types import CueFrame
 

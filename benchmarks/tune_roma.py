@@ -2,7 +2,7 @@
 
     python benchmarks/tune_roma.py [--quick]
 
-Scores on the onset suite and the built-in aerobatic flight (cueing.scenarios):
+Scores on the onset suite and the built-in aerobatic flight (cueing.evaluation.scenarios):
 - onset: RMSE of the tangential cue at the head (-l alpha, +l alpha) against the high-passed
   reference, x and y (the paper's measure, Figs. 11-14);
 - whole: RMSE of the whole specific force at the head (gravity included) against the reference.
@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from app.report import Run, onset_reference, tangential_cue  # noqa: E402
 from cueing.params import DEFAULT_PARAMS  # noqa: E402
 from cueing.pipeline import simulate  # noqa: E402
-from cueing.scenarios import aerobatic, onset_suite  # noqa: E402
+from cueing.evaluation.scenarios import aerobatic, onset_suite  # noqa: E402
 
 
 def score(params, flights) -> tuple[float, float]:

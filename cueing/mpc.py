@@ -72,7 +72,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinematics.head import G_MPS2, head_cues
+from kinematics import G_MPS2
+from kinematics.head import head_cues
 
 from .limits import limit_axis
 from .params import CueingParams

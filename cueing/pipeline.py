@@ -8,7 +8,7 @@ Per 10 ms tick, each stage a function of :mod:`cueing.stages`:
 3. tilt coordination (``tilt_step``) and the rotational channel (``rotational_step``) make the
    classical pitch and roll targets ``b``; YWF (``ywf_step``, the paper's eq. 54) the yaw target;
 4. ROMA per axis (``kkt_step``): ``c`` = the classical target plus the damped onset
-   (``onset_step``), ``W`` from the smoothed onset envelope (``onset_weight_step``); the classical
+   (``onset_step``), ``W`` (:func:`cueing.roma.adaptive_weight`) on its smoothed envelope; the classical
    washout is the same problem with ``W = 0``; or the MPC (:mod:`cueing.mpc`) for pitch and roll;
 5. AWF (``awf``, eqs. 55-58) against the software bounds;
 6. platform limits (``limits_step``): angle, rate, acceleration, braking in time;
@@ -35,7 +35,6 @@ from .params import CueingParams
 from .resample import MotionRow
 from .stages import (
     OnsetState,
-    OnsetWeightState,
     RotationalState,
     TiltState,
     WashoutCoefficients,
@@ -46,7 +45,6 @@ from .stages import (
     kkt_yaw,
     limits_step,
     onset_step,
-    onset_weight_step,
     paper_onset,
     rotational_step,
     tilt_from_cab,
@@ -82,7 +80,6 @@ class PipelineState(NamedTuple):
     tilt: TiltState = TiltState()
     rotational: RotationalState = RotationalState()
     onset: OnsetState = OnsetState()
-    onset_weight: OnsetWeightState = OnsetWeightState()
     mpc: object = None  # the MPC's own state (cueing/mpc.py), None until first used
     angles: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -93,8 +90,8 @@ class PipelineState(NamedTuple):
     ticks: int = 0
 
 
-#: the onset, its weight and the rotational channel while the feed is stale
-_AT_REST = (OnsetState(), OnsetWeightState(), RotationalState())
+#: the onset and the rotational channel while the feed is stale
+_AT_REST = (OnsetState(), RotationalState())
 
 
 def initial_state(params: CueingParams | None = None) -> PipelineState:
@@ -124,14 +121,14 @@ def step(
     last_arrival = resampler.last_arrival_tick_s
     stale = ref is None or last_arrival is None or (t_s - last_arrival) > params.stale_timeout_s
     angles, rates = state.angles, state.rates
-    washout, primed, tilt, rotational, onset, onset_weight, mpc = state.washout, state.washout_primed, state.tilt, state.rotational, state.onset, state.onset_weight, state.mpc
+    washout, primed, tilt, rotational, onset, mpc = state.washout, state.washout_primed, state.tilt, state.rotational, state.onset, state.mpc
     cases = (1, 1, 1)
     if stale:  # fade home; forget the filters (they restart in steady state on the first sample back)
         if ref is None:
             ref = MotionRow(t_s, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
         if not state.stale:  # the feed just stalled: the tilt channel takes over the cab as it is
             tilt = tilt_from_cab(angles, rates)
-        onset, onset_weight, rotational = _AT_REST
+        onset, rotational = _AT_REST
         tilt, targets = fade_step(params, tilt, angles, rates)
         mpc, primed = None, False
     else:
@@ -145,15 +142,13 @@ def step(
         if params.algorithm == "mpc":
             mpc, targets, cases = _mpc_targets(params, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview)
         else:
-            weights, onset_rad = (0.0, 0.0), classical[1:]
-            if params.algorithm == "roma":
-                highpass_force = (hp_fx, hp_fy)
-                if params.onset_mode == "paper":
-                    onset_rad, weights = paper_onset(params, angles, state.prev_angles, highpass_force)
-                else:
-                    onset_weight, weights = onset_weight_step(params, onset_weight, highpass_force, angles)
-                    onset, (e_pitch, e_roll) = onset_step(params, onset, highpass_force)
-                    onset_rad = (classical[1] + e_pitch, classical[2] + e_roll)
+            if params.algorithm != "roma":  # the classical washout: no onset term
+                onset_rad, weights = classical[1:], (0.0, 0.0)
+            elif params.onset_mode == "paper":
+                onset_rad, weights = paper_onset(params, angles, state.prev_angles, (hp_fx, hp_fy))
+            else:
+                onset, (e_pitch, e_roll), weights = onset_step(params, onset, (hp_fx, hp_fy), angles)
+                onset_rad = (classical[1] + e_pitch, classical[2] + e_roll)
             targets, cases = kkt_step(params, angles, classical, onset_rad, weights)
     targets, awf_active = awf(params, angles, targets)
     cab, cab_rates, cab_accels, limits = limits_step(params, angles, rates, targets, awf_active)
@@ -162,7 +157,7 @@ def step(
     f_cab, w_cab = head_cues(cab, cab_rates, cab_accels, params.head_offset_m)
     new_state = _new(
         PipelineState,
-        (resampler, washout, primed, tilt, rotational, onset, onset_weight, mpc, cab, cab_rates, angles, ik.state, stale, latest, state.ticks + 1),
+        (resampler, washout, primed, tilt, rotational, onset, mpc, cab, cab_rates, angles, ik.state, stale, latest, state.ticks + 1),
     )
     frame = CueFrame(
         t_s=t_s,

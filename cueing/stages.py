@@ -9,8 +9,8 @@ own read the cab's state and return a value. :func:`cueing.pipeline.step` wires 
     tilt_step         tilt coordination: asin(ks f_lp / g), at the tilt-rate threshold
     rotational_step   the rotational channel: high-passed rate, leaky integral
     ywf_step          the yawing washout, the paper's eq. (54)
-    onset_weight_step ROMA's weight W = Kp |f_hp| exp(-Ke |theta|) on the held, smoothed |f_hp|
-    onset_step        the damped onset excursion (ROMA's c); paper_onset: the paper's eqs. (14)/(20)
+    onset_step        the damped onset (ROMA's c) and ROMA's weight W = Kp |f_hp| exp(-Ke |theta|)
+                      on the held, smoothed |f_hp|; paper_onset: the paper's eqs. (14)/(20)
     kkt_step          ROMA per axis, the analytic KKT solution (classical: W = 0)
     awf               the adaptive washout, the paper's eqs. (55)-(58), against the software bounds
     fade_step         a stale feed: the cab fades home at the indifference rates
@@ -181,9 +181,14 @@ def ywf_step(params: CueingParams, yaw_rad: float, yaw_rate_radps: float, highpa
 # --- ROMA: onset angle, weight, the KKT solution --------------------------------------------------
 
 
-class OnsetWeightState(NamedTuple):
-    """The held envelope of ``|f_hp|`` (x, y) and its critically damped smoothing (value, rate)."""
+class OnsetState(NamedTuple):
+    """The damped onset: the excursions ``e`` and their rates (pitch, roll), and for ROMA's weight
+    the held envelope of ``|f_hp|`` (x, y) with its critically damped smoothing (value, rate)."""
 
+    pitch_rad: float = 0.0
+    pitch_rate_radps: float = 0.0
+    roll_rad: float = 0.0
+    roll_rate_radps: float = 0.0
     envelope_x_mps2: float = 0.0
     envelope_y_mps2: float = 0.0
     smooth_x_mps2: float = 0.0
@@ -192,15 +197,21 @@ class OnsetWeightState(NamedTuple):
     smooth_y_rate_mps3: float = 0.0
 
 
-def onset_weight_step(params: CueingParams, state: OnsetWeightState, highpass_force_mps2: Pair, angles_rad: Triple) -> tuple[OnsetWeightState, Pair]:
-    """ROMA's adaptive weight ``W = Kp |f_hp| exp(-Ke |theta_k|)`` (pitch, roll) for the damped
-    onset: ``|f_hp|`` is held (decaying over ``onset_envelope_s``), so the excursion returns
-    through its own dynamics instead of being dropped when ``f_hp`` crosses zero, and rises
-    smoothly (critically damped at :data:`ONSET_WEIGHT_RADPS`), since a weight that jumps while an
-    excursion is out would step the blend ``(b + W c) / (1 + W)``."""
+def onset_step(params: CueingParams, state: OnsetState, highpass_force_mps2: Pair, angles_rad: Triple) -> tuple[OnsetState, Pair, Pair]:
+    """The damped onset and ROMA's weight for it. Returns ``(state, (e_pitch, e_roll), (w_pitch, w_roll))``.
+
+    - The excursion: ``e'' = -+f_hp / l - 2 zeta w e' - w^2 e`` (semi-implicit Euler; minus for
+      pitch, plus for roll in FRD), whose tangential acceleration at the head gives the
+      high-passed specific force; added to the classical target it makes ROMA's ``c``.
+    - The weight, :func:`cueing.roma.adaptive_weight` ``W = Kp |f_hp| exp(-Ke |theta_k|)``, on
+      ``|f_hp|`` held (decaying over ``onset_envelope_s``), so the excursion returns through its
+      own dynamics instead of being dropped when ``f_hp`` crosses zero, and risen smoothly
+      (critically damped at :data:`ONSET_WEIGHT_RADPS`), since a weight that jumps while an
+      excursion is out would step the blend ``(b + W c) / (1 + W)``.
+    """
     hp_fx, hp_fy = highpass_force_mps2
+    e_p, de_p, e_r, de_r, env_x, env_y, sx, dsx, sy, dsy = state
     dt = params.dt_s
-    env_x, env_y, sx, dsx, sy, dsy = state
     tau = params.onset_envelope_s
     decay = math.exp(-dt / tau) if tau > 0 else 0.0
     env_x = max(abs(hp_fx), env_x * decay)
@@ -212,32 +223,12 @@ def onset_weight_step(params: CueingParams, state: OnsetWeightState, highpass_fo
     sy += dt * dsy
     kp, ke = params.onset_gain_kp, params.onset_decay_ke
     weights = (adaptive_weight(kp, ke, max(sx, 0.0), angles_rad[1]), adaptive_weight(kp, ke, max(sy, 0.0), angles_rad[2]))
-    return _new(OnsetWeightState, (env_x, env_y, sx, dsx, sy, dsy)), weights
-
-
-class OnsetState(NamedTuple):
-    """The damped onset excursions ``e`` and their rates (pitch, roll)."""
-
-    pitch_rad: float = 0.0
-    pitch_rate_radps: float = 0.0
-    roll_rad: float = 0.0
-    roll_rate_radps: float = 0.0
-
-
-def onset_step(params: CueingParams, state: OnsetState, highpass_force_mps2: Pair) -> tuple[OnsetState, Pair]:
-    """The damped onset: ``e'' = -+f_hp / l - 2 zeta w e' - w^2 e`` (semi-implicit Euler; minus
-    for pitch, plus for roll in FRD), the excursion whose tangential acceleration at the head
-    gives the high-passed specific force. Returns ``(e_pitch, e_roll)``, added to the classical
-    target to make ROMA's ``c``."""
-    hp_fx, hp_fy = highpass_force_mps2
-    dt, l = params.dt_s, params.head_offset_m
-    wn, zt = params.onset_washout_radps, params.onset_washout_damping
-    e_p, de_p, e_r, de_r = state
+    l, wn, zt = params.head_offset_m, params.onset_washout_radps, params.onset_washout_damping
     de_p += dt * (-hp_fx / l - 2.0 * zt * wn * de_p - wn * wn * e_p)
     e_p += dt * de_p
     de_r += dt * (hp_fy / l - 2.0 * zt * wn * de_r - wn * wn * e_r)
     e_r += dt * de_r
-    return _new(OnsetState, (e_p, de_p, e_r, de_r)), (e_p, e_r)
+    return _new(OnsetState, (e_p, de_p, e_r, de_r, env_x, env_y, sx, dsx, sy, dsy)), (e_p, e_r), weights
 
 
 def paper_onset(params: CueingParams, angles_rad: Triple, previous_angles_rad: Triple, highpass_force_mps2: Pair) -> tuple[Pair, Pair]:

@@ -8,10 +8,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from kinematics import G_MPS2
+
 Vec3 = tuple[float, float, float]
 
 #: Magnitudes beyond these are not aircraft motion but garbage (rejected, counted).
-MAX_ABS_SPECIFIC_FORCE_MPS2 = 30.0 * 9.80665  # 30 g
+MAX_ABS_SPECIFIC_FORCE_MPS2 = 30.0 * G_MPS2  # 30 g
 MAX_ABS_RATE_RADPS = 50.0  # ~2900 deg/s
 
 

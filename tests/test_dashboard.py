@@ -240,7 +240,7 @@ def test_the_default_source_choices_can_cross_to_the_loops_process():
 
 
 def test_the_error_tab_shows_the_perceived_error_the_offline_report_computes():
-    from cueing.metrics import columns_from_frames, perceived_error_traces
+    from cueing.evaluation.metrics import columns_from_frames, perceived_error_traces
 
     hz = 30.0
     samples = [MotionSample(k / hz, (2.0 if k > 30 else 0.0, 0.0, -9.80665), (0.0, 0.2 if 30 < k < 45 else 0.0, 0.0)) for k in range(int(6 * hz))]

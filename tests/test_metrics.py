@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cueing import metrics as mx
-from cueing import perception
+from cueing.evaluation import metrics as mx
+from cueing.evaluation import perception
 
 G = 9.80665
 DT = 0.01

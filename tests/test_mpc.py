@@ -1,4 +1,4 @@
-"""Receding-horizon cueing (cueing/mpc.py) and the full-preview optimum (cueing/optimum.py):
+"""Receding-horizon cueing (cueing/mpc.py) and the full-preview optimum (cueing/evaluation/optimum.py):
 bounds for any input, physics of the cues it chooses, determinism, counted fallbacks, and its
 error against the classical washout and the physical limit."""
 
@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-from cueing import metrics, mpc
-from cueing.optimum import SCORED_AXES, _errors_of_frames, compare_to_limit, geomean, manoeuvre_suite, mpc_preview_run, optimum
+from cueing import mpc
+from cueing.evaluation import metrics
+from cueing.evaluation.optimum import SCORED_AXES, _errors_of_frames, compare_to_limit, geomean, manoeuvre_suite, mpc_preview_run, optimum
 from cueing.params import CueingParams, ParamsError
 from cueing.pipeline import initial_state, simulate
 from cueing.resample import MotionRow

@@ -4,8 +4,8 @@ the distance to the physical limit is causality. Live runs never have it (the de
 import numpy as np
 
 from bounds import assert_within_bounds
-from cueing.metrics import geometric_mean, normalised_rms_error
-from cueing.optimum import manoeuvre_suite
+from cueing.evaluation.metrics import geometric_mean, normalised_rms_error
+from cueing.evaluation.optimum import manoeuvre_suite
 from cueing.params import DEFAULT_PARAMS
 from cueing.pipeline import simulate
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from cueing import omct
+from cueing.evaluation import omct
 from cueing.params import DEFAULT_PARAMS
 
 DT = 0.01
@@ -179,7 +179,7 @@ def test_the_plot_is_a_png_with_one_curve_per_algorithm(tmp_path, synthetic_tabl
 
 def test_importing_the_evaluation_modules_loads_no_plotting_or_simulator_modules():
     code = (
-        "import sys; import cueing.omct, cueing.metrics, cueing.perception; "
+        "import sys; import cueing.evaluation.omct, cueing.evaluation.metrics, cueing.evaluation.perception; "
         "bad = [m for m in ('matplotlib', 'jsbsim', 'pymavlink', 'viser') if m in sys.modules]; print(bad)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -191,6 +191,6 @@ def test_the_evaluation_modules_never_read_a_clock(module):
     import importlib
     import inspect
 
-    src = inspect.getsource(importlib.import_module(f"cueing.{module}"))
+    src = inspect.getsource(importlib.import_module(f"cueing.evaluation.{module}"))
     for bad in ("import time", "from time", "import datetime", "import jsbsim", "import pymavlink", "import viser"):
         assert bad not in src

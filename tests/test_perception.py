@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
-from cueing import perception as pc
+from cueing.evaluation import perception as pc
 
 G = 9.80665
 TAU_L = {"roll": 6.1, "pitch": 5.3, "yaw": 10.2}

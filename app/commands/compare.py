@@ -10,7 +10,7 @@ from pathlib import Path
 from app.commands.common import params_from_args
 from app.cuecsv import CueCsvError, read_cue_csv
 from cueing.params import ALGORITHMS
-from cueing.scenarios import BUILTIN
+from cueing.evaluation.scenarios import BUILTIN
 
 HELP = "compare cueing algorithms on a cue CSV or a built-in flight: paper Figs. 11-18 (PNG), metrics, OMCT"
 
@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         "",
     ]
     try:
-        from cueing.metrics import columns_from_frames, comparison_markdown, cue_metrics_from_frames, perceived_error_traces, plot_error_traces
+        from cueing.evaluation.metrics import columns_from_frames, comparison_markdown, cue_metrics_from_frames, perceived_error_traces, plot_error_traces
 
         perceived = {r.name: cue_metrics_from_frames(r.frames, r.params.dt_s, bounds_rad=r.params.angle_bounds_rad) for r in runs}
         lines += ["## Perception-based metrics", "", comparison_markdown(perceived), ""]
@@ -67,21 +67,21 @@ def run(args: argparse.Namespace) -> int:
     except ImportError:  # pragma: no cover - the perception module ships with polarstar
         pass
     if not args.no_limit:
-        from cueing.optimum import compare_to_limit, limit_table_markdown
+        from cueing.evaluation.optimum import compare_to_limit, limit_table_markdown
 
         limit_rows = compare_to_limit({Path(source).stem if args.input else args.builtin: samples}, params_by_name)
         lines += [
             "## Distance to the physical limit",
             "",
             "Threshold-normalised RMS error at the head (f in units of 0.17 m/s^2, rates in 3 deg/s) of each",
-            "algorithm and of the non-causal full-preview optimum of the same rig model (cueing/optimum.py);",
+            "algorithm and of the non-causal full-preview optimum of the same rig model (cueing/evaluation/optimum.py);",
             "'x limit' is the ratio to the optimum's geometric mean.",
             "",
             limit_table_markdown(limit_rows),
             "",
         ]
     if not args.no_omct:
-        from cueing.omct import omct_table, plot_omct
+        from cueing.evaluation.omct import omct_table, plot_omct
 
         tables = {n: omct_table(params=p) for n, p in params_by_name.items()}
         figures.append(plot_omct(tables, outdir / "omct.png", title="Objective motion cueing test"))

@@ -35,12 +35,13 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from kinematics.head import G_MPS2, head_cues
+from kinematics import G_MPS2
+from kinematics.head import head_cues
 
 from . import metrics
-from .params import CueingParams
-from .pipeline import simulate
-from .types import MotionSample
+from ..params import CueingParams
+from ..pipeline import simulate
+from ..types import MotionSample
 
 FORCE_UNIT_MPS2 = 0.17
 RATE_UNIT_RADPS = math.radians(3.0)
@@ -439,9 +440,9 @@ def mpc_preview_run(params: CueingParams, samples: Sequence[MotionSample], previ
     ``preview_s`` of the reference each tick (0 = none: the stated prediction alone). The AWF is
     not needed (the MPC keeps inside the software bound). Used to measure how much of the distance
     to the full-preview optimum is causality."""
-    from . import mpc as mpc_mod
-    from .limits import limit_axis
-    from .resample import MotionRow
+    from .. import mpc as mpc_mod
+    from ..limits import limit_axis
+    from ..resample import MotionRow
 
     _, frames = simulate(params.replace(algorithm="classical"), samples)
     cols = metrics.columns_from_frames(frames)

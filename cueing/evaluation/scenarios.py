@@ -11,9 +11,9 @@ import math
 
 import numpy as np
 
-from .types import MotionSample
+from kinematics import G_MPS2
 
-G = 9.80665
+from ..types import MotionSample
 
 
 def _edge(t: np.ndarray, t0: float, t1: float, edge_s: float) -> np.ndarray:
@@ -34,7 +34,7 @@ def aerobatic(rate_hz: float = 30.0, seed: int = 10) -> list[MotionSample]:
     t = np.arange(0.0, 120.0, 1.0 / rate_hz)
     fx = np.zeros_like(t)
     fy = np.zeros_like(t)
-    fz = np.full_like(t, -G)
+    fz = np.full_like(t, -G_MPS2)
     p = np.zeros_like(t)
     q = np.zeros_like(t)
     r = np.zeros_like(t)
@@ -51,7 +51,7 @@ def aerobatic(rate_hz: float = 30.0, seed: int = 10) -> list[MotionSample]:
         turn = _edge(t, t0 + 1.0, t0 + 10.0, 0.5)
         r += sgn * 0.18 * turn
         q += 0.05 * turn
-        fz -= (G / math.cos(math.radians(30)) - G) * turn
+        fz -= (G_MPS2 / math.cos(math.radians(30)) - G_MPS2) * turn
     # sideslip / sway gusts
     for t0, a in ((76.0, 1.5), (79.0, -1.8), (82.0, 1.0)):
         fy += a * _edge(t, t0, t0 + 0.8, 0.2)
@@ -73,7 +73,7 @@ def onset_suite(rate_hz: float = 30.0) -> dict[str, list[MotionSample]]:
     band-limited random surge/sway."""
     t = np.arange(0.0, 8.0, 1.0 / rate_hz)
     z = np.zeros_like(t)
-    g = np.full_like(t, -G)
+    g = np.full_like(t, -G_MPS2)
     rng = np.random.default_rng(5)
     noise_x = np.convolve(rng.normal(size=t.size), np.ones(8) / 8, "same") * 3
     noise_y = np.convolve(rng.normal(size=t.size), np.ones(8) / 8, "same") * 2

@@ -3,7 +3,7 @@
 The five cues a rotation-only cab can present (paper eq. 2) are the axes here, body FRD, SI:
 ``fx``, ``fy`` (specific force at the head, m/s^2) and ``p``, ``q``, ``r`` (angular rate, rad/s).
 Errors are ``cab - reference``. "Perceived" signals are both records passed through the vestibular
-models of :mod:`cueing.perception` (otoliths for fx, fy; canals roll, pitch, yaw for p, q, r), each
+models of :mod:`cueing.evaluation.perception` (otoliths for fx, fy; canals roll, pitch, yaw for p, q, r), each
 filter starting in steady state on its record's first value.
 
 Per axis (:class:`AxisMetrics`):

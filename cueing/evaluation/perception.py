@@ -34,6 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from kinematics import G_MPS2
+
 #: canal long time constant per axis (s)
 CANAL_TAU_L_S = {"roll": 6.1, "pitch": 5.3, "yaw": 10.2}
 #: canal short time constant (s)
@@ -201,7 +203,7 @@ def design_vestibular(dt_s: float = DEFAULT_DT_S) -> VestibularCoeffs:
 
 def vestibular_initial_state(
     coeffs: VestibularCoeffs,
-    specific_force_mps2=(0.0, 0.0, -9.80665),
+    specific_force_mps2=(0.0, 0.0, -G_MPS2),
     omega_radps=(0.0, 0.0, 0.0),
 ) -> VestibularState:
     """State of a pilot who has felt ``specific_force_mps2`` and ``omega_radps`` (FRD) forever.

@@ -35,9 +35,10 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .types import MotionSample
+from kinematics import G_MPS2
 
-G_MPS2 = 9.80665
+from ..types import MotionSample
+
 
 #: ICAO 9625 OMCT frequencies: 10^(k/5) * 0.1 rad/s, k = 0..11 (0.1 ... 15.85 rad/s)
 OMCT_OMEGAS_RADPS: tuple[float, ...] = tuple(0.1 * 10.0 ** (k / 5.0) for k in range(12))
@@ -377,8 +378,8 @@ def omct_table(
 
 def pipeline_runner(params=None) -> Runner:
     """``run(samples) -> frames`` through :func:`cueing.pipeline.simulate` with ``params``."""
-    from .params import DEFAULT_PARAMS
-    from .pipeline import simulate
+    from ..params import DEFAULT_PARAMS
+    from ..pipeline import simulate
 
     p = DEFAULT_PARAMS if params is None else params
 
