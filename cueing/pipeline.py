@@ -147,8 +147,7 @@ def step(
             elif params.onset_mode == "paper":
                 onset_rad, weights = paper_onset(params, angles, state.prev_angles, (hp_fx, hp_fy))
             else:
-                onset, (e_pitch, e_roll), weights = onset_step(params, onset, (hp_fx, hp_fy), angles)
-                onset_rad = (classical[1] + e_pitch, classical[2] + e_roll)
+                onset, onset_rad, weights = onset_step(params, onset, (hp_fx, hp_fy), angles, classical)
             targets, cases = kkt_step(params, angles, classical, onset_rad, weights)
     targets, awf_active = awf(params, angles, targets)
     cab, cab_rates, cab_accels, limits = limits_step(params, angles, rates, targets, awf_active)

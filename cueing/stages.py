@@ -35,6 +35,7 @@ from .roma import adaptive_weight, paper_onset_pitch, paper_onset_roll, solve_ax
 #: bandwidth of the smoothing of ROMA's onset weight (damped onset), rad/s
 ONSET_WEIGHT_RADPS = 8.0
 LIMIT_AWF = "awf"
+_AWF_IDLE = (False, False, False)
 
 #: a state's NamedTuple built from its fields without the keyword-handling ``__new__`` (a third
 #: of the cost, on the 10 ms path): ``_new(TiltState, (pitch, roll, pitch_rate, roll_rate))``
@@ -197,8 +198,10 @@ class OnsetState(NamedTuple):
     smooth_y_rate_mps3: float = 0.0
 
 
-def onset_step(params: CueingParams, state: OnsetState, highpass_force_mps2: Pair, angles_rad: Triple) -> tuple[OnsetState, Pair, Pair]:
-    """The damped onset and ROMA's weight for it. Returns ``(state, (e_pitch, e_roll), (w_pitch, w_roll))``.
+def onset_step(params: CueingParams, state: OnsetState, highpass_force_mps2: Pair, angles_rad: Triple, classical_rad: Triple) -> tuple[OnsetState, Pair, Pair]:
+    """The damped onset and ROMA's weight for it: ROMA's onset targets ``c = b + e`` (``b`` the
+    classical pitch and roll targets in ``classical_rad``) and weights. Returns
+    ``(state, (c_pitch, c_roll), (w_pitch, w_roll))``.
 
     - The excursion: ``e'' = -+f_hp / l - 2 zeta w e' - w^2 e`` (semi-implicit Euler; minus for
       pitch, plus for roll in FRD), whose tangential acceleration at the head gives the
@@ -228,7 +231,7 @@ def onset_step(params: CueingParams, state: OnsetState, highpass_force_mps2: Pai
     e_p += dt * de_p
     de_r += dt * (hp_fy / l - 2.0 * zt * wn * de_r - wn * wn * e_r)
     e_r += dt * de_r
-    return _new(OnsetState, (e_p, de_p, e_r, de_r, env_x, env_y, sx, dsx, sy, dsy)), (e_p, e_r), weights
+    return _new(OnsetState, (e_p, de_p, e_r, de_r, env_x, env_y, sx, dsx, sy, dsy)), (classical_rad[1] + e_p, classical_rad[2] + e_r), weights
 
 
 def paper_onset(params: CueingParams, angles_rad: Triple, previous_angles_rad: Triple, highpass_force_mps2: Pair) -> tuple[Pair, Pair]:
@@ -271,8 +274,10 @@ def awf(params: CueingParams, angles_rad: Triple, targets_rad: Triple) -> tuple[
     of it (56); pitch and roll beyond theirs may not move further out (58, 57). Returns the
     targets and, per axis, whether the AWF acted."""
     yaw, pitch, roll = angles_rad
-    tgt_yaw, tgt_pitch, tgt_roll = targets_rad
     frac = params.software_bound_fraction
+    if abs(yaw) <= frac * params.yaw_bound_rad and abs(pitch) <= frac * params.pitch_bound_rad and abs(roll) <= frac * params.roll_bound_rad:
+        return targets_rad, _AWF_IDLE  # inside every software bound (most ticks)
+    tgt_yaw, tgt_pitch, tgt_roll = targets_rad
     act_y = act_p = act_r = False
     if abs(yaw) > frac * params.yaw_bound_rad:
         sign = 1.0 if yaw > 0.0 else (-1.0 if yaw < 0.0 else 0.0)

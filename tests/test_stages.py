@@ -149,13 +149,15 @@ def test_ywf_at_home_stays_home_instead_of_hunting_about_it():
 def test_the_damped_onset_is_a_semi_implicit_euler_step_of_its_spring_and_settles_on_minus_f_over_l_w2():
     l, wn, zt = P.head_offset_m, P.onset_washout_radps, P.onset_washout_damping
     state = sg.OnsetState(0.01, 0.02, -0.03, 0.04)
-    new, (e_p, e_r), _ = sg.onset_step(P, state, (1.0, 2.0), (0.0, 0.0, 0.0))
+    new, (e_p, e_r), _ = sg.onset_step(P, state, (1.0, 2.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     de_p = 0.02 + T * (-1.0 / l - 2 * zt * wn * 0.02 - wn * wn * 0.01)
     de_r = 0.04 + T * (2.0 / l - 2 * zt * wn * 0.04 - wn * wn * -0.03)
     assert (new.pitch_rate_radps, new.roll_rate_radps) == pytest.approx((de_p, de_r), abs=1e-15)
     assert (e_p, e_r) == pytest.approx((0.01 + T * de_p, -0.03 + T * de_r), abs=1e-15)
+    _, (c_p, c_r), _ = sg.onset_step(P, state, (1.0, 2.0), (0.0, 0.0, 0.0), (0.0, 0.2, -0.1))
+    assert (c_p, c_r) == pytest.approx((0.2 + e_p, -0.1 + e_r), abs=1e-15)  # c = b + e
     for _ in range(3000):
-        state, (e_p, e_r), _ = sg.onset_step(P, state, (1.0, 2.0), (0.0, 0.0, 0.0))
+        state, (e_p, e_r), _ = sg.onset_step(P, state, (1.0, 2.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     assert e_p == pytest.approx(-1.0 / (l * wn * wn), rel=1e-6)  # pitch nose down: the tangential cue is f_x = -l alpha
     assert e_r == pytest.approx(2.0 / (l * wn * wn), rel=1e-6)
 
@@ -164,24 +166,24 @@ def test_roma_weight_settles_on_kp_f_exp_minus_ke_theta_and_is_largest_at_home()
     state = sg.OnsetState()
     angles = (0.0, 0.1, -0.2)
     for _ in range(2000):
-        state, _, (w_pitch, w_roll) = sg.onset_step(P, state, (1.5, -0.5), angles)
+        state, _, (w_pitch, w_roll) = sg.onset_step(P, state, (1.5, -0.5), angles, (0.0, 0.0, 0.0))
     kp, ke = P.onset_gain_kp, P.onset_decay_ke
     assert w_pitch == pytest.approx(kp * 1.5 * math.exp(-ke * 0.1), rel=1e-6)
     assert w_roll == pytest.approx(kp * 0.5 * math.exp(-ke * 0.2), rel=1e-6)
-    _, _, (w_home, _) = sg.onset_step(P, state, (1.5, -0.5), (0.0, 0.0, 0.0))
+    _, _, (w_home, _) = sg.onset_step(P, state, (1.5, -0.5), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     assert w_home > w_pitch
 
 
 def test_roma_weight_rises_smoothly_instead_of_jumping_with_the_onset():
-    state, _, (w_first, _) = sg.onset_step(P, sg.OnsetState(), (2.0, 0.0), (0.0, 0.0, 0.0))
+    state, _, (w_first, _) = sg.onset_step(P, sg.OnsetState(), (2.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     assert 0.0 < w_first < 0.01 * P.onset_gain_kp * 2.0  # one tick of a critically damped rise
 
 
 def test_roma_weight_holds_the_onset_envelope_and_lets_it_decay_over_the_envelope_time():
-    state, _, _ = sg.onset_step(P, sg.OnsetState(), (2.0, 0.0), (0.0, 0.0, 0.0))
+    state, _, _ = sg.onset_step(P, sg.OnsetState(), (2.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     n = int(round(P.onset_envelope_s / T))
     for _ in range(n):
-        state, _, _ = sg.onset_step(P, state, (0.0, 0.0), (0.0, 0.0, 0.0))
+        state, _, _ = sg.onset_step(P, state, (0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     assert state.envelope_x_mps2 == pytest.approx(2.0 * math.exp(-1.0), rel=1e-9)
 
 
