@@ -6,7 +6,8 @@ throughput on one hour of 30 Hz input, the resampler comparison, peak memory.
 
 ``--against`` imports another checkout's ``cueing`` and ``kinematics`` beside this tree's (e.g.
 ``git archive main | tar -x -C /tmp/base``) and times both chains in one process, alternating
-blocks of ticks over the same flight, so both see the same load on a shared machine.
+blocks of ticks over the same flight, so both see the same load on a shared machine; ten such
+processes, alternating which checkout is imported first, and the median of their differences.
 
 Targets (issues 3 and 7): whole chain <= 50 us per tick (median), cue >= 300x real time.
 """
@@ -69,16 +70,16 @@ def chain_cost(params, samples):
     return float(np.median(c)), float(np.percentile(c, 99))
 
 
-def chain_cost_against(other_tree: str, repeats: int = 3, block: int = 200) -> dict[str, tuple[float, float]]:
-    """Median per-tick cost (us) of ``step`` here and in ``other_tree``, per algorithm: both
-    chains imported side by side, alternating blocks of ``block`` ticks over the aerobatic flight."""
+def _chain_pair_cost(first_tree: str, second_tree: str, block: int = 100) -> dict[str, dict[str, float]]:
+    """One process: the chains of two checkouts imported side by side (``first_tree`` first), each
+    ``step`` timed over the aerobatic flight in alternating blocks of ``block`` ticks; the median
+    per-tick cost (us) per algorithm and tree."""
     import importlib
 
-    def load(tree: str | None):
+    def load(tree: str):
         for name in [m for m in sys.modules if m.split(".")[0] in ("cueing", "kinematics")]:
             del sys.modules[name]
-        if tree:
-            sys.path.insert(0, tree)
+        sys.path.insert(0, tree)
         try:
             pipeline = importlib.import_module("cueing.pipeline")
             params = importlib.import_module("cueing.params").DEFAULT_PARAMS
@@ -87,41 +88,65 @@ def chain_cost_against(other_tree: str, repeats: int = 3, block: int = 200) -> d
             except ImportError:  # a checkout from before cueing/evaluation/
                 flight = importlib.import_module("cueing.scenarios").aerobatic()
         finally:
-            if tree:
-                sys.path.remove(tree)
+            sys.path.remove(tree)
         return pipeline, params, flight
 
-    chains = {"other": load(str(Path(other_tree).resolve())), "this": load(None)}
-    out = {}
+    chains = {tree: load(tree) for tree in (first_tree, second_tree)}
+    out: dict[str, dict[str, float]] = {}
     for alg in ("classical", "roma"):
         costs: dict[str, list[int]] = {k: [] for k in chains}
-        for _ in range(repeats):
-            runs = {}
-            for k, (pipeline, defaults, flight) in chains.items():
-                p = defaults.replace(algorithm=alg)
-                runs[k] = [pipeline.step, p, pipeline.design(p), pipeline.initial_state(p), 0, flight]
-            t0 = runs["this"][5][0].t_s
-            n_ticks = int((runs["this"][5][-1].t_s - t0) / 0.01)
-            order = ["other", "this"]
-            pc = time.perf_counter_ns
-            for start in range(0, n_ticks, block):
-                order.reverse()
-                for k in order:
-                    step_fn, p, c, st, i, flight = runs[k]
-                    n, cc = len(flight), costs[k]
-                    for tick in range(start, min(start + block, n_ticks)):
-                        t = t0 + tick * 0.01
-                        j = i
-                        while j < n and flight[j].t_s <= t:
-                            j += 1
-                        batch = flight[i:j]
-                        i = j
-                        a = pc()
-                        st, _ = step_fn(p, st, t, batch, c)
-                        cc.append(pc() - a)
-                    runs[k][3], runs[k][4] = st, i
-        out[alg] = (float(np.median(costs["this"])) / 1000.0, float(np.median(costs["other"])) / 1000.0)
+        runs = {}
+        for k, (pipeline, defaults, flight) in chains.items():
+            p = defaults.replace(algorithm=alg)
+            runs[k] = [pipeline.step, p, pipeline.design(p), pipeline.initial_state(p), 0, flight]
+        flight = runs[first_tree][5]
+        t0 = flight[0].t_s
+        n_ticks = int((flight[-1].t_s - t0) / 0.01)
+        order = [first_tree, second_tree]
+        pc = time.perf_counter_ns
+        for start in range(0, n_ticks, block):
+            order.reverse()
+            for k in order:
+                step_fn, p, c, st, i, samples = runs[k]
+                n, cc = len(samples), costs[k]
+                for tick in range(start, min(start + block, n_ticks)):
+                    t = t0 + tick * 0.01
+                    j = i
+                    while j < n and samples[j].t_s <= t:
+                        j += 1
+                    batch = samples[i:j]
+                    i = j
+                    a = pc()
+                    st, _ = step_fn(p, st, t, batch, c)
+                    cc.append(pc() - a)
+                runs[k][3], runs[k][4] = st, i
+        out[alg] = {k: float(np.median(v)) / 1000.0 for k, v in costs.items()}
     return out
+
+
+def chain_cost_against(other_tree: str, processes: int = 10) -> dict[str, tuple[float, float, float]]:
+    """This tree's ``step`` against ``other_tree``'s: ``processes`` runs of :func:`_chain_pair_cost`,
+    each in its own process, alternating which tree is imported first (a fixed order biases the
+    comparison by about a microsecond). Per algorithm: median cost here, there (us), and the
+    median of the per-process differences."""
+    import json
+    import subprocess
+
+    here = str(Path(__file__).resolve().parents[1])
+    other = str(Path(other_tree).resolve())
+    code = "import json, sys; sys.path.insert(0, sys.argv[3]); import bench_core as b; print(json.dumps(b._chain_pair_cost(sys.argv[1], sys.argv[2])))"
+    this_c: dict[str, list[float]] = {"classical": [], "roma": []}
+    other_c: dict[str, list[float]] = {"classical": [], "roma": []}
+    diff: dict[str, list[float]] = {"classical": [], "roma": []}
+    for r in range(processes):
+        first, second = (other, here) if r % 2 == 0 else (here, other)
+        run = subprocess.run([sys.executable, "-c", code, first, second, str(Path(__file__).resolve().parent)], capture_output=True, text=True, check=True)
+        res = json.loads(run.stdout.strip().splitlines()[-1])
+        for alg, by_tree in res.items():
+            this_c[alg].append(by_tree[here])
+            other_c[alg].append(by_tree[other])
+            diff[alg].append(by_tree[here] - by_tree[other])
+    return {alg: (float(np.median(this_c[alg])), float(np.median(other_c[alg])), float(np.median(diff[alg]))) for alg in diff}
 
 
 def stage_costs():
@@ -196,8 +221,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.against:
         print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; per-tick median (us), this tree vs {args.against}")
-        for alg, (this, other) in chain_cost_against(args.against).items():
-            print(f"  whole chain, {alg:9s} (aerobatic)  this {this:7.2f}  other {other:7.2f}  difference {this - other:+.2f}")
+        for alg, (this, other, difference) in chain_cost_against(args.against).items():
+            print(f"  whole chain, {alg:9s} (aerobatic)  this {this:7.2f}  other {other:7.2f}  difference (median of 10 processes) {difference:+.2f}")
         return
     print(f"machine: {os.cpu_count()} cores, python {sys.version.split()[0]}")
     print("\nper-tick cost of each stage (us): median, p99")
