@@ -34,6 +34,7 @@ from typing import Any, Callable
 from aircraft.mavlink_link import LinkDropped, LinkError, LinkPolicy, LinkSpec, open_link, parse_link
 from aircraft.rates import RateMeter
 from cueing.types import MotionSample
+from kinematics import G_MPS2
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402  (must follow MAVLINK20)
@@ -44,8 +45,7 @@ mavutil.set_dialect(DIALECT)
 log = logging.getLogger(__name__)
 
 #: Unit conversions at the boundary (ArduPilot RAW_IMU / SCALED_IMU*: milli-g, millirad/s).
-G0_MPS2 = 9.80665
-MILLI_G_TO_MPS2 = G0_MPS2 * 1e-3
+MILLI_G_TO_MPS2 = G_MPS2 * 1e-3
 MILLIRAD_TO_RAD = 1e-3
 
 # MAVLink constants used here (numbers from common.xml, so this module reads without the dialect)

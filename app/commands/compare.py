@@ -11,7 +11,7 @@ from aircraft.cue_csv import CueCsvError, read_cue_csv
 from app.commands.common import Progress, params_from_args
 from app.errors import UsageError
 from cueing.params import ALGORITHMS
-from cueing.scenarios import BUILTIN
+from cueing.evaluation.scenarios import BUILTIN
 
 log = logging.getLogger(__name__)
 
@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         "",
     ]
     try:
-        from cueing.metrics import columns_from_frames, comparison_markdown, cue_metrics_from_frames, perceived_error_traces, plot_error_traces
+        from cueing.evaluation.metrics import columns_from_frames, comparison_markdown, cue_metrics_from_frames, perceived_error_traces, plot_error_traces
 
         perceived = {r.name: cue_metrics_from_frames(r.frames, r.params.dt_s, bounds_rad=r.params.angle_bounds_rad) for r in runs}
         lines += ["## Perception-based metrics", "", comparison_markdown(perceived), ""]
@@ -83,14 +83,14 @@ def run(args: argparse.Namespace) -> int:
         pass
     step_done()
     if not args.no_limit:
-        from cueing.optimum import compare_to_limit, limit_table_markdown
+        from cueing.evaluation.optimum import compare_to_limit, limit_table_markdown
 
         limit_rows = compare_to_limit({Path(source).stem if args.input else args.builtin: samples}, params_by_name)
         lines += [
             "## Distance to the physical limit",
             "",
             "Threshold-normalised RMS error at the head (f in units of 0.17 m/s^2, rates in 3 deg/s) of each",
-            "algorithm and of the non-causal full-preview optimum of the same rig model (cueing/optimum.py);",
+            "algorithm and of the non-causal full-preview optimum of the same rig model (cueing/evaluation/optimum.py);",
             "'x limit' is the ratio to the optimum's geometric mean.",
             "",
             limit_table_markdown(limit_rows),
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         ]
         step_done()
     if not args.no_omct:
-        from cueing.omct import omct_table, plot_omct
+        from cueing.evaluation.omct import omct_table, plot_omct
 
         tables = {n: omct_table(params=p) for n, p in params_by_name.items()}
         figures.append(plot_omct(tables, outdir / "omct.png", title="Objective motion cueing test"))
