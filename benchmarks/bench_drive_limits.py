@@ -32,11 +32,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cueing.metrics import geometric_mean, normalised_rms_error  # noqa: E402
-from cueing.optimum import manoeuvre_suite  # noqa: E402
+from cueing.evaluation.metrics import geometric_mean, normalised_rms_error  # noqa: E402
+from cueing.evaluation.optimum import manoeuvre_suite  # noqa: E402
 from cueing.params import CueingParams  # noqa: E402
 from cueing.pipeline import simulate  # noqa: E402
-from cueing.scenarios import BUILTIN, onset_suite  # noqa: E402
+from cueing.evaluation.scenarios import BUILTIN, onset_suite  # noqa: E402
 from cueing.types import MotionSample  # noqa: E402
 from kinematics.drive_limits import DriveParams, run  # noqa: E402
 from kinematics.head import G_MPS2, head_cues_from_history  # noqa: E402

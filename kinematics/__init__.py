@@ -3,11 +3,7 @@
 Pure numerics: no clocks, sockets, threads, UI, jsbsim, pymavlink or viser.
 """
 
-#: standard gravity (m/s^2): the one definition every package imports (kinematics is the lowest layer)
-G_MPS2 = 9.80665
-
-# (defined before the submodules are imported: they take it from here)
-
+from .constants import G_MPS2
 from .head import body_rates, head_cues, head_cues_from_history
 from .polarstar import (
     SINGULAR_TILT_RAD,

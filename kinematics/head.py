@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from . import G_MPS2
+from .constants import G_MPS2
 from .polarstar import rotation_xyz
 
 

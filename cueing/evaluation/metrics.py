@@ -46,7 +46,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from . import perception
-from .columns import CAB_ANGLE_COLUMNS, CAB_F_COLUMNS, CAB_OMEGA_COLUMNS, REF_F_COLUMNS, REF_OMEGA_COLUMNS, columns_from_frames  # noqa: F401 (columns_from_frames: part of this module's face)
+from cueing.columns import CAB_ANGLE_COLUMNS, CAB_F_COLUMNS, CAB_OMEGA_COLUMNS, REF_F_COLUMNS, REF_OMEGA_COLUMNS, columns_from_frames  # noqa: F401 (columns_from_frames: part of this module's face)
 
 CUE_AXES = ("fx", "fy", "p", "q", "r")
 CAB_AXES = ("yaw", "pitch", "roll")
