@@ -209,9 +209,7 @@ def test_the_real_ardupilot_tlog_sent_over_udp_decodes_exactly_as_the_offline_re
 
     from aircraft.mavlink_source import DIALECT, MavlinkDecoder, mavutil
 
-    tlog = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ardupilot_quadplane_sitl_vtol.tlog"
-    if not tlog.exists():
-        pytest.skip(f"shared log not found: {tlog}")
+    tlog = Path(__file__).resolve().parent / "data" / "ardupilot_quadplane_sitl_vtol.tlog"
     log = mavutil.mavlink_connection(str(tlog), dialect=DIALECT)
     msgs = []
     while len(msgs) < 6000:  # the first ~40 s of the flight (after the parameter download), with its late block

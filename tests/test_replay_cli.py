@@ -44,8 +44,6 @@ def test_replaying_a_log_headless_writes_one_row_per_tick_and_reports_the_logged
 
 
 def test_the_px4_ulog_replays_headless_from_the_cli(tmp_path, capsys):
-    if not ULOG.exists():
-        pytest.skip(f"shared log not found: {ULOG}")
     out = tmp_path / "ulog.csv"
     assert main(["replay", str(ULOG), "--no-view", "-o", str(out), "--algorithm", "classical"]) == 0
     printed = capsys.readouterr().out

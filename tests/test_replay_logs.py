@@ -13,26 +13,20 @@ import pytest
 
 from aircraft.logs import LogError, detect_format, read_dataflash, read_log, read_tlog, read_ulog
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+DATA = Path(__file__).resolve().parent / "data"  # real logs carried by the repo: tests/data/README.md
 TLOG = DATA / "ardupilot_quadplane_sitl_vtol.tlog"
 ULOG = DATA / "px4_quad_real_battery_brownout.ulg"
 G0 = 9.80665
 
-needs_tlog = pytest.mark.skipif(not TLOG.exists(), reason=f"shared log not found: {TLOG} (shared/ must sit beside the repo)")
-needs_ulog = pytest.mark.skipif(not ULOG.exists(), reason=f"shared log not found: {ULOG} (shared/ must sit beside the repo)")
 
 
 @pytest.fixture(scope="module")
 def tlog():
-    if not TLOG.exists():
-        pytest.skip(f"shared log not found: {TLOG}")
     return read_log(TLOG)
 
 
 @pytest.fixture(scope="module")
 def ulog():
-    if not ULOG.exists():
-        pytest.skip(f"shared log not found: {ULOG}")
     return read_log(ULOG)
 
 
@@ -79,8 +73,6 @@ def test_the_px4_ulog_gives_filtered_imu_samples_at_the_logged_50_hz(ulog):
 
 
 def test_the_px4_ulog_raw_choice_reads_sensor_combined_at_221_hz():
-    if not ULOG.exists():
-        pytest.skip(f"shared log not found: {ULOG}")
     raw = read_ulog(ULOG, imu="raw")
     assert raw.source == "sensor_combined"
     assert raw.sample_rate_hz == pytest.approx(221, rel=0.05)
@@ -244,8 +236,6 @@ def test_random_bytes_never_crash_or_hang_a_reader(tmp_path, seed):
 @pytest.mark.parametrize("fraction", [0.0005, 0.01, 0.37, 0.9])
 def test_truncated_real_logs_read_what_is_there_or_fail_cleanly(tmp_path, fraction):
     for src in (TLOG, ULOG):
-        if not src.exists():
-            pytest.skip(f"shared log not found: {src}")
         data = src.read_bytes()
         p = tmp_path / src.name
         p.write_bytes(data[: max(1, int(len(data) * fraction))])
