@@ -1,4 +1,4 @@
-"""The cue CSV of DESIGN.md: input samples of ``polarstar cue`` and the per-tick output of every run.
+"""The cue CSV of docs/conventions.md: input samples of ``polarstar cue`` and the per-tick output of every run.
 
 Input columns: ``t p q r fx fy fz`` (s, rad/s, m/s^2; body FRD, specific force at the pilot),
 optional ``phi theta psi`` (rad). Output columns (one row per 10 ms tick) are :data:`OUTPUT_COLUMNS`.
@@ -25,7 +25,7 @@ OUTPUT_COLUMNS = (
     "ref_fx", "ref_fy", "ref_fz", "ref_p", "ref_q", "ref_r",
     "cab_fx", "cab_fy", "cab_fz", "cab_p", "cab_q", "cab_r",
     "case_yaw", "case_pitch", "case_roll",
-    # more columns may follow (DESIGN.md)
+    # more columns may follow (docs/conventions.md)
     "yaw_rate", "pitch_rate", "roll_rate",
     "yaw_accel", "pitch_accel", "roll_accel",
     "m1_speed", "m2_speed", "m3_speed",

@@ -5,7 +5,7 @@
 when the port asked for is busy viser silently takes the next free one: that is detected and said.
 
 Threads. The dashboard never touches the pipeline: it *reads* finished frames from the runtime's
-:class:`~app.live.FrameBus` on its own refresh thread (30 Hz by default, decoupled from the 100 Hz
+:class:`~app.live.FrameBus` on its own refresh thread (40 Hz by default, decoupled from the 100 Hz
 loop) and *posts* commands (parameters, pause, reset, source, recording) to the runtime's mailbox
 from viser's callback threads; the loop applies them at a tick boundary.
 """

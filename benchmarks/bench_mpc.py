@@ -2,7 +2,7 @@
 
     python benchmarks/bench_mpc.py                 # timing + solvers + limit table (synthetic suite)
     python benchmarks/bench_mpc.py --fly-dir DIR   # also the JSBSim cue CSVs in DIR (polarstar fly NAME --no-view -o DIR/NAME.csv)
-    python benchmarks/bench_mpc.py --log-dir DIR   # also replayed logs (polarstar replay LOG --no-view -o DIR/NAME.csv)
+    python benchmarks/bench_mpc.py --log-dir DIR   # also replayed logs (polarstar replay tests/data/LOG --no-view -o DIR/NAME.csv)
     python benchmarks/bench_mpc.py --sweep         # also the rate-weight trade-off (geomean vs combined RMS)
     python benchmarks/bench_mpc.py --preview       # also the value of a known future (0-1 s) to the same MPC
     python benchmarks/bench_mpc.py --live 30       # also 30 s of the real-time loop with mpc selected

@@ -6,6 +6,11 @@
 Each benchmark runs in its own process (so their peak memory is measured apart, and no two
 compete for the 2 cores); their whole output goes to ``benchmarks/last_run.log``. The table gives
 each figure with its target (issues 3, 4, 6, 7, 9) and whether it was met in this run.
+
+So that a record says how idle the machine was, it prints the load average (1, 5, 15 min) at the
+start and at the end, and beside the loop figures the floor: the same figures for an empty 10 ms
+loop measured just before (``bench_loop.py``'s machine-floor line). A loop figure near its floor
+is the machine's, not polarstar's.
 """
 
 from __future__ import annotations
@@ -48,7 +53,9 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
     q = args.quick
-    log = []
+    load_start = os.getloadavg()
+    print(f"load average at the start: {load_start[0]:.2f} {load_start[1]:.2f} {load_start[2]:.2f} (1, 5, 15 min)", file=sys.stderr, flush=True)
+    log = [f"load average at the start: {load_start[0]:.2f} {load_start[1]:.2f} {load_start[2]:.2f} (1, 5, 15 min)"]
     rows: list[tuple[str, float | None, str, str]] = []  # label, value, unit, target-text, met?
 
     def add(label, value, unit, target=None, ok=None):
@@ -73,6 +80,8 @@ def main() -> int:
         out, mb = run(script, *a)
         outputs[key], rss[key] = out, mb
         log.append(f"===== {script} {' '.join(a)}  (peak RSS {mb:.0f} MB)\n{out}")
+    load_end = os.getloadavg()
+    log.append(f"load average at the end: {load_end[0]:.2f} {load_end[1]:.2f} {load_end[2]:.2f} (1, 5, 15 min)")
     (HERE / "last_run.log").write_text("\n".join(log))
 
     core = outputs.get("bench_core.py", "")
@@ -97,6 +106,13 @@ def main() -> int:
             continue
         # the run's own figures follow the machine-floor line; read after "wall time"
         body = lo[lo.find("wall time"):] if "wall time" in lo else lo
+        floor = re.search(r"^machine floor .*?jitter p50 (\d+) us, p99 (\d+) us, max (\d+) us, (\d+) missed ticks", lo, re.MULTILINE)
+        if floor:
+            fsec = find(r"^machine floor \(an empty 10 ms loop, ([\d.]+) s", lo)
+            add(f"floor: empty 10 ms loop jitter p50 ({fsec:g} s, before the run {label})", float(floor.group(1)), "us")
+            add(f"floor: empty 10 ms loop jitter p99 ({fsec:g} s, before the run {label})", float(floor.group(2)), "us")
+            add(f"floor: empty 10 ms loop jitter max ({fsec:g} s, before the run {label})", float(floor.group(3)), "us")
+            add(f"floor: empty 10 ms loop missed ticks ({fsec:g} s, before the run {label})", float(floor.group(4)), "")
         add(f"loop jitter p50, {label}", find(r"tick jitter p50\s+([\d.]+) us", body), "us")
         add(f"loop jitter p99, {label}", find(r"tick jitter p99\s+([\d.]+) us", body), "us", "<= 1000 us", lambda v: v <= 1000)
         add(f"loop jitter max, {label}", find(r"tick jitter max\s+([\d.]+) us", body), "us")
@@ -119,8 +135,10 @@ def main() -> int:
     if "bench_mpc.py" in rss:
         add("peak memory, MPC benchmark (offline optimum of a 14-flight suite)", rss["bench_mpc.py"], "MB")
 
-    load = os.getloadavg()[0]
-    print(f"\npolarstar performance record: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, load average {load:.2f} at the end")
+    print(
+        f"\npolarstar performance record: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"load average (1 min) {load_start[0]:.2f} at the start, {load_end[0]:.2f} at the end (5 min: {load_start[1]:.2f}, {load_end[1]:.2f})"
+    )
     print("| figure | value | target | met |")
     print("| --- | --- | --- | --- |")
     for label, value, unit, target, met in rows:

@@ -69,7 +69,7 @@ NORMALISING_UNITS = {
     "r": math.radians(3.0),
 }
 AXIS_UNITS = {"fx": "m/s^2", "fy": "m/s^2", "p": "rad/s", "q": "rad/s", "r": "rad/s"}
-#: hardware bounds (yaw, pitch, roll), rad: DESIGN.md defaults; pass the params' own to be exact
+#: hardware bounds (yaw, pitch, roll), rad: docs/conventions.md defaults; pass the params' own to be exact
 DEFAULT_BOUNDS_RAD = (math.radians(120.0), math.radians(30.0), math.radians(30.0))
 DEFAULT_MAX_LAG_S = 2.0
 #: floor (in threshold units) applied to each axis before taking a geometric mean, so one perfect

@@ -1,6 +1,6 @@
 """Receding-horizon optimal cueing (``--algorithm mpc``): per tick, one small QP per tilt axis.
 
-Model (DESIGN.md, FRD), per axis, on the XYZ angle ``x`` (pitch or roll) as the limiter's discrete
+Model (docs/conventions.md, FRD), per axis, on the XYZ angle ``x`` (pitch or roll) as the limiter's discrete
 double integrator with the angular acceleration ``a`` as input (:mod:`cueing.limits`)::
 
     v[k+1] = v[k] + T a[k]          x[k+1] = x[k] + T v[k+1]
@@ -77,7 +77,7 @@ from kinematics.head import G_MPS2, head_cues
 from .limits import limit_axis
 from .params import CueingParams
 
-#: perception-threshold units of the cost (DESIGN.md): specific force and rate
+#: perception-threshold units of the cost (docs/conventions.md): specific force and rate
 FORCE_UNIT_MPS2 = 0.17
 RATE_UNIT_RADPS = math.radians(3.0)
 

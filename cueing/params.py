@@ -1,4 +1,4 @@
-"""All cueing parameters in one frozen, validated type (defaults: DESIGN.md / paper Appendix B).
+"""All cueing parameters in one frozen, validated type (defaults: docs/conventions.md / paper Appendix B).
 
 SI units inside (rad, rad/s, rad/s^2, m, s). A TOML file (``--config``) may give any field by its
 name, or a ``*_rad``/``*_radps``/``*_radps2`` field in degrees as ``*_deg``/``*_degps``/``*_degps2``.
@@ -83,7 +83,8 @@ class CueingParams:
     """Parameters of the whole cueing chain. Construct with keywords; invalid values raise ParamsError.
 
     Algorithm and structure:
-    - ``algorithm``: "roma" (the paper's optimal cueing) or "classical" (CLWF baseline).
+    - ``algorithm``: "roma" (the paper's optimal cueing), "classical" (CLWF baseline) or "mpc"
+      (receding-horizon optimal cueing, docs/mpc.md); :data:`ALGORITHMS` lists them.
     - ``onset_mode``: how ROMA builds its onset angle ``c`` (eqs. 14/20): "paper" from the cab's actual
       last two angles (an undamped spring, see docs/cueing.md), "damped" from a washed-out onset state.
     - ``resampler``: "hold", "linear" (one source period of delay) or "extrapolate".
@@ -118,7 +119,7 @@ class CueingParams:
     rot_highpass_pitch_roll_radps: float = 1.0
     rot_highpass_yaw_radps: float = 0.5
     # the integrated rotational angle leaks home at this rate, so a sustained body rate (a turn's q)
-    # leaves no sustained angle, i.e. no false tilt cue (0 = DESIGN.md's plain integral)
+    # leaves no sustained angle, i.e. no false tilt cue (0 = docs/conventions.md's plain integral)
     rot_angle_washout_radps: float = 1.0
     tilt_scale: float = 0.8
     onset_gain_kp: float = 10.0

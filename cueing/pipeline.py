@@ -1,6 +1,6 @@
 """The whole cueing chain as one pure ``step``, and ``simulate`` as a plain loop over it.
 
-Per 10 ms tick (DESIGN.md pipeline):
+Per 10 ms tick (the pipeline of docs/conventions.md):
 
 1. resample the source samples at the tick (:mod:`cueing.resample`);
 2. classical split (:mod:`cueing.filters`): specific force x/y into high-pass (onset) and

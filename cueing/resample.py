@@ -12,8 +12,8 @@ stands for is ``tau = t_tick - offset - delay``, and the reference is read there
 - ``extrapolate``: the line through the last two samples, continued to ``tau`` (no delay), capped
   at one period ahead: no lag on ramps, overshoot on steps and noise.
 
-``benchmarks/bench_resample.py`` measures the cue error each gives; DESIGN's default is the one
-with the smallest error there (see docs/cueing.md).
+``python benchmarks/bench_core.py --skip-cue`` measures the cue error each gives; the default
+(``linear``) is the one with the smallest error there on noisy input (see docs/cueing.md).
 
 Samples whose time does not advance (duplicates, time going backwards) are rejected and counted;
 a jump of more than ``RESYNC_GAP_S`` restarts the buffer (a new epoch, e.g. an autopilot reboot).

@@ -13,7 +13,7 @@ empty (the cab is outside its angle bound by more than one rate step, e.g. after
 lowered) the solution moves back toward the bound at the rate limit (reported as case 3,
 ``feasible=False``).
 
-FRD onset angles (DESIGN.md; the paper's signs are flipped for pitch and roll):
+FRD onset angles (docs/conventions.md; the paper's signs are flipped for pitch and roll):
 pitch ``c = 2 theta_k - theta_{k-1} - (T^2 / l) f_x,hp`` (eq. 14), roll
 ``c = 2 phi_k - phi_{k-1} + (T^2 / l) f_y,hp`` (eq. 20).
 """
