@@ -1,4 +1,4 @@
-"""The per-tick cue CSV every run writes (columns: ``cueing.columns.OUTPUT_COLUMNS``).
+"""The per-tick cue CSV every run writes (columns: ``cueing.columns.OUTPUT_COLUMNS``; docs/conventions.md).
 
 Floats are written with ``repr``, so they read back exactly. The input cue CSV is read by
 :mod:`aircraft.cue_csv`; its :class:`~aircraft.cue_csv.CueCsvError` is this module's error too.

@@ -1,6 +1,6 @@
 """The whole cueing chain as one pure ``step``, and ``simulate`` as a plain loop over it.
 
-Per 10 ms tick, each stage a function of :mod:`cueing.stages`:
+Per 10 ms tick (the pipeline of docs/conventions.md), each stage a function of :mod:`cueing.stages`:
 
 1. resample the source samples at the tick (:mod:`cueing.resample`);
 2. the classical split (``washout_step``): specific force x/y into high-pass (onset) and low-pass
