@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -298,6 +299,10 @@ def _lower_priority(nice: int) -> None:
 
 
 def _main(argv: list[str]) -> int:
+    # Ctrl-C in a terminal reaches the whole process group: the loop's process owns the end of the
+    # run (it sends "stop", or its pipe closes), so the dashboard ignores SIGINT instead of dying
+    # mid-message with a traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _lower_priority(int(argv[2]) if len(argv) > 2 else DASHBOARD_NICE)
     conn = Connection(int(argv[1]))
     try:
