@@ -12,7 +12,9 @@ from viser's callback threads; the loop applies them at a tick boundary.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 import logging
 import math
 import os
@@ -179,7 +181,9 @@ class Dashboard:
         self.out = out
         self.token = (new_token() if token is True else token) or None
         self.access = AccessPolicy(host, self.token)
-        with guarded_serve(self.access) as guarded:
+        # viser prints a banner with the bare URL, which the token makes a 403: the URL line below
+        # is the one to open, so the banner is swallowed
+        with guarded_serve(self.access) as guarded, contextlib.redirect_stdout(io.StringIO()):
             self.server = viser.ViserServer(host=host, port=port, label="polarstar", verbose=False)
         if not guarded:  # viser no longer starts its server through websockets' serve: never run unguarded
             self.server.stop()
