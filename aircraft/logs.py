@@ -13,6 +13,11 @@ Formats (chosen by the file's first bytes, then by its name):
   fallback), ``vehicle_attitude`` for the attitude; time from ``timestamp_sample`` / ``timestamp``.
 - cue CSV (``t, p q r, fx fy fz [, phi theta psi]``), read by :func:`app.cuecsv.read_cue_csv`.
 
+Every reader judges its time stamps with :mod:`aircraft.timestamps` (one notion of a trustworthy
+clock): a stamp far off its stream's time line (a bit flip, a record re-stamped an hour ahead, a
+first outlier) is a rejected record, counted, never the run's new length; a jump back that the
+following records confirm (a reboot) is a new epoch, shifted so that output time keeps increasing.
+
 Any problem (missing, empty, unknown, corrupt, no motion in it) raises :class:`LogError` with a
 one-line message; readers never hang on garbage (they only move forward through the file).
 """
@@ -20,6 +25,7 @@ one-line message; readers never hang on garbage (they only move forward through 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import math
 import os
@@ -29,6 +35,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from aircraft import timestamps as ts
 from cueing.types import MotionSample
 
 FORMATS = ("tlog", "dataflash-bin", "dataflash-text", "ulog", "cue-csv")
@@ -171,7 +178,7 @@ def read_tlog(path: str | os.PathLike) -> FlightLog:
             conn.close()
         c = decoder.counters
         streams = tuple(StreamInfo(r.name, r.count, r.mean_rate_hz) for r in decoder.message_rates())
-        rejected = c.rejected_samples + c.duplicates + c.reordered
+        rejected = c.rejected_samples + c.duplicates + c.reordered + c.time_outliers
         return FlightLog(
             str(path), "tlog", tuple(samples), streams, rejected, decoder.imu_source or "",
             details={"autopilot": decoder.autopilot_kind, "counters": c},
@@ -205,11 +212,10 @@ def read_dataflash(path: str | os.PathLike) -> FlightLog:
         reader = DFReader.DFReader_binary(str(path)) if fmt == "dataflash-bin" else DFReader.DFReader_text(str(path))
         samples: list[MotionSample] = []
         counts = {"IMU": 0, "ATT": 0}
-        first_t: dict[str, float] = {}
-        last_t: dict[str, float] = {}
+        att_clock = ts.ClockState()
+        att_times: list[float] = []
         attitude: tuple[float, float, float] | None = None
         rejected = 0
-        t_prev: float | None = None
         size = max(os.path.getsize(path), 1)
         try:
             for _ in range(size + 10):
@@ -222,6 +228,11 @@ def read_dataflash(path: str | os.PathLike) -> FlightLog:
                     rejected += 1
                     continue
                 if mtype == "ATT":
+                    counts["ATT"] += 1
+                    att_clock, verdict = ts.step(ts.DEFAULT_CLOCK, att_clock, t)
+                    if not verdict.accepted:  # an attitude off the time line is not the latest one
+                        continue
+                    att_times.append(t)
                     try:
                         attitude = (
                             math.radians(float(m.Roll)),
@@ -232,18 +243,10 @@ def read_dataflash(path: str | os.PathLike) -> FlightLog:
                             attitude = None
                     except (AttributeError, TypeError, ValueError):
                         attitude = None
-                    counts["ATT"] += 1
-                    first_t.setdefault("ATT", t)
-                    last_t["ATT"] = t
                     continue
                 if int(getattr(m, "I", 0) or 0) != 0:  # other IMU instances
                     continue
                 counts["IMU"] += 1
-                first_t.setdefault("IMU", t)
-                last_t["IMU"] = t
-                if t_prev is not None and t <= t_prev:
-                    rejected += 1
-                    continue
                 try:
                     s = MotionSample(
                         t_s=t,
@@ -255,18 +258,18 @@ def read_dataflash(path: str | os.PathLike) -> FlightLog:
                     rejected += 1
                     continue
                 samples.append(s)
-                t_prev = t
         finally:
             try:
                 reader.filehandle.close()
             except Exception:
                 pass
-        streams = tuple(
-            StreamInfo(k, n, (n - 1) / (last_t[k] - first_t[k]) if n >= 2 and last_t[k] > first_t[k] else None)
-            for k, n in counts.items()
-            if n
-        )
-        return FlightLog(str(path), fmt, tuple(samples), streams, rejected, "IMU")
+        clean = ts.clean_times([s.t_s for s in samples])
+        samples = [dataclasses.replace(s, t_s=t) for s, k, t in zip(samples, clean.keep, clean.t_out_s) if k]
+        rejected += clean.rejected
+        rates = {"IMU": _mean_rate([s.t_s for s in samples]), "ATT": _mean_rate(att_times)}
+        streams = tuple(StreamInfo(k, n, rates[k]) for k, n in counts.items() if n)
+        details = {"time": {"outliers": clean.outliers, "epochs": clean.epochs, "dropped": dict(clean.reasons)}}
+        return FlightLog(str(path), fmt, tuple(samples), streams, rejected, "IMU", details=details)
 
     return _guard(path, "dataflash log", run)
 
@@ -290,14 +293,22 @@ def _interp(t: np.ndarray, ts: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(t, ts, v[:, i]) for i in range(v.shape[1])], axis=1)
 
 
-def _increasing(ts: np.ndarray) -> np.ndarray:
-    """Mask keeping records whose time is strictly after every earlier kept one."""
-    keep = np.zeros(len(ts), dtype=bool)
+def _mean_rate(times: list[float]) -> float | None:
+    """Mean rate of increasing stamps (None for fewer than two)."""
+    n = len(times)
+    return (n - 1) / (times[-1] - times[0]) if n >= 2 and times[-1] > times[0] else None
+
+
+def _increasing(t: np.ndarray) -> np.ndarray:
+    """Mask keeping records on a trustworthy time line (:func:`aircraft.timestamps.clean_times`)
+    whose time is strictly after every earlier kept one (a ULog is one boot: no second epoch)."""
+    trusted = ts.clean_times(t.tolist()).keep
+    keep = np.zeros(len(t), dtype=bool)
     newest = -np.inf
-    for i, t in enumerate(ts):
-        if t > newest:
+    for i, x in enumerate(t):
+        if trusted[i] and x > newest:
             keep[i] = True
-            newest = t
+            newest = x
     return keep
 
 
@@ -318,10 +329,9 @@ def read_ulog(path: str | os.PathLike, *, imu: str = "auto") -> FlightLog:
         streams = []
         for name in _ULOG_TOPICS:
             if name in topics:
-                ts = np.asarray(topics[name]["timestamp"], dtype=float) * 1e-6
-                n = len(ts)
-                rate = (n - 1) / (ts.max() - ts.min()) if n >= 2 and ts.max() > ts.min() else None
-                streams.append(StreamInfo(name, n, rate))
+                t_topic = np.asarray(topics[name]["timestamp"], dtype=float) * 1e-6
+                good = t_topic[_increasing(t_topic)]
+                streams.append(StreamInfo(name, len(t_topic), _mean_rate(good.tolist())))
         have_filtered = "vehicle_acceleration" in topics and "vehicle_angular_velocity" in topics
         choice = imu
         if choice == "auto":

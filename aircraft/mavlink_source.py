@@ -5,9 +5,13 @@ Two layers:
 - :class:`MavlinkDecoder` is pure bookkeeping: it takes pymavlink message objects (from a socket,
   a ``.tlog`` or a test) and returns :class:`cueing.types.MotionSample` s in SI units, body FRD,
   stamped with the autopilot's own clock (``time_usec`` / ``time_boot_ms``, never arrival time).
-  It picks the best acceleration source available, converts milli-g and millirad/s once, drops
-  duplicates and out-of-order messages, starts a new epoch when the boot clock jumps back (a
-  reboot) and counts everything it did. No sockets, threads or clocks: arrival times are passed in.
+  It picks the best acceleration source available, converts milli-g and millirad/s once, and
+  judges every stream's time stamps with :mod:`aircraft.timestamps` (the one trustworthy-clock
+  stage of every reader): duplicates and late messages are dropped, a stamp far off the stream's
+  time line (one packet an hour ahead, a second vehicle with the same ids and another clock) is
+  refused and counted, a new epoch starts only when the following messages confirm the boot clock
+  went back (a reboot). It follows one vehicle: the first autopilot heard (or the system and
+  component ids it is given); everything else is counted and ignored. No sockets, threads or clocks: arrival times are passed in.
 - :class:`MavlinkSource` is the thin live part: one receiving thread around a link opened by
   :func:`aircraft.mavlink_link.open_link` (never ``mavutil.mavlink_connection``, which executes
   some paths), which sends our GCS HEARTBEAT, waits for the autopilot's, asks for the streams it
@@ -31,6 +35,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from aircraft import timestamps as ts
 from aircraft.mavlink_link import LinkDropped, LinkError, LinkPolicy, LinkSpec, open_link, parse_link
 from cueing.types import MotionSample
 
@@ -70,6 +75,11 @@ _HIGHRES_GYRO_BITS = 0b111000
 EPOCH_RESET_S = 1.0
 #: ... once the new time line has gone on for this long (source time) without returning to the old.
 EPOCH_CONFIRM_S = 0.5
+#: A live source whose streams had at least this many stamps off their time line within the last
+#: RATE_WINDOW_S (arrival time) flags a clock conflict (a second sender with the same ids?).
+CLOCK_CONFLICT_COUNT = 5
+#: A message type not heard for this long (arrival time) reports no rate: its feed is stale.
+STALE_RATE_S = 0.5
 #: An IMU source silent (arrival time) for this long lets a lower-priority one take over.
 IMU_FALLBACK_S = 1.0
 #: ATTITUDE rates are used for an IMU message without gyro only if at most this old (source time).
@@ -114,9 +124,11 @@ class DecoderCounters:
     reordered: int = 0  # older than the newest of its stream: dropped
     lost_packets: int = 0  # gaps in the MAVLink sequence numbers
     epochs: int = 0  # boot-clock epochs seen (1 after the first message, +1 per reset)
-    clock_resets: int = 0  # time jumped back by more than EPOCH_RESET_S
+    clock_resets: int = 0  # time jumped back by more than EPOCH_RESET_S, confirmed by what followed
+    time_outliers: int = 0  # stamps refused: far ahead of their stream's time line, non-finite, absurd
     unused_imu: int = 0  # IMU messages of a lower-priority source while a better one is live
     other_system: int = 0  # messages from systems other than the autopilot we locked on
+    other_component: int = 0  # messages from other components of that system
     no_accel: int = 0  # IMU messages without usable acceleration
 
 
@@ -147,17 +159,33 @@ class MavlinkStats:
     link_state: str = "up"  # "up", "waiting for a TCP client", "down: reopening every 1 s"
     link_drops: int = 0  # times a TCP or serial link dropped
     link_reopens: int = 0  # times it was reopened
+    clock_conflicts: int = 0  # stamps off their stream's time line in the last RATE_WINDOW_S
+
+    @property
+    def clock_conflict(self) -> bool:
+        """True while stamps keep arriving off the time line (another sender with the same ids?)."""
+        return self.clock_conflicts >= CLOCK_CONFLICT_COUNT
 
     def __str__(self) -> str:
-        """One line for a status panel: who, from what, at what rate, what was dropped."""
+        """One line for a status panel: who, from what, at what rate (stale: none), what was dropped."""
         rates = {m.name: m.rate_hz for m in self.messages}
         src = self.imu_source
-        rate = f" {rates[src]:.1f} Hz" if src in rates else ""
+        rate = ""
+        if src in rates:
+            rate = f" {rates[src]:.1f} Hz" if rates[src] > 0 else " stale"
         c = self.counters
-        return (
+        line = (
             f"{self.autopilot} {src or 'no IMU yet'}{rate}; {c.samples} samples, {c.rejected_samples} rejected, "
             f"{c.bad_data} bad data, {c.lost_packets} lost, {c.reordered} reordered, {c.clock_resets} clock resets"
         )
+        if c.time_outliers:
+            line += f", {c.time_outliers} bad time stamps"
+        others = c.other_system + c.other_component
+        if others:
+            line += f"; {others} msgs from other vehicles ignored"
+        if self.clock_conflict:
+            line += f"; CLOCK CONFLICT: {self.clock_conflicts} stamps off the time line (a second sender with the same ids?)"
+        return line
 
     @property
     def rejected(self) -> int:
@@ -168,13 +196,14 @@ class MavlinkStats:
 class _Rate:
     """Counts and a windowed rate of one message type."""
 
-    __slots__ = ("count", "arrivals", "first_t", "last_t")
+    __slots__ = ("count", "arrivals", "clock", "steps", "span_s")
 
     def __init__(self) -> None:
         self.count = 0
         self.arrivals: deque[float] = deque()
-        self.first_t: float | None = None
-        self.last_t: float | None = None
+        self.clock = ts.ClockState()  # the message's own stamps, judged like the samples' ones
+        self.steps = 0
+        self.span_s = 0.0  # source time covered by steps along a trusted time line
 
     def add(self, arrival_s: float | None, t_src_s: float | None) -> None:
         self.count += 1
@@ -183,24 +212,24 @@ class _Rate:
             while self.arrivals and self.arrivals[0] < arrival_s - RATE_WINDOW_S:
                 self.arrivals.popleft()
         if t_src_s is not None:
-            if self.first_t is None or t_src_s < self.first_t:
-                self.first_t = t_src_s
-            if self.last_t is None or t_src_s > self.last_t:
-                self.last_t = t_src_s
+            last = self.clock.last_s
+            self.clock, v = ts.step(ts.DEFAULT_CLOCK, self.clock, t_src_s)
+            if v.reason == ts.ACCEPT and last is not None:
+                self.steps += 1
+                self.span_s += t_src_s - last
 
     def snapshot(self, name: str, now_s: float | None) -> MessageRate:
         rate = 0.0
         arr = list(self.arrivals)
         if now_s is not None:
             arr = [a for a in arr if a >= now_s - RATE_WINDOW_S]
-        if len(arr) >= 2 and arr[-1] > arr[0]:
+        fresh = now_s is None or (bool(arr) and now_s - arr[-1] <= STALE_RATE_S)
+        if fresh and len(arr) >= 2 and arr[-1] > arr[0]:
             span = arr[-1] - arr[0]
             if now_s is not None:
                 span = max(span, now_s - arr[0])
             rate = (len(arr) - 1) / span
-        mean = None
-        if self.first_t is not None and self.last_t is not None and self.last_t > self.first_t and self.count >= 2:
-            mean = (self.count - 1) / (self.last_t - self.first_t)
+        mean = self.steps / self.span_s if self.steps >= 1 and self.span_s > 0 else None
         return MessageRate(name, self.count, rate, mean)
 
 
@@ -229,6 +258,8 @@ class MavlinkDecoder:
         epoch_reset_s: float = EPOCH_RESET_S,
         epoch_confirm_s: float = EPOCH_CONFIRM_S,
         imu_fallback_s: float = IMU_FALLBACK_S,
+        system_id: int | None = None,
+        component_id: int | None = None,
     ) -> None:
         if not epoch_reset_s > 0:
             raise ValueError(f"epoch_reset_s must be > 0, got {epoch_reset_s!r}")
@@ -239,14 +270,20 @@ class MavlinkDecoder:
             raise ValueError(f"imu_fallback_s must be > 0, got {imu_fallback_s!r}")
         self._epoch_reset_s = float(epoch_reset_s)
         self._imu_fallback_s = float(imu_fallback_s)
+        for name, v in (("system_id", system_id), ("component_id", component_id)):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255):
+                raise ValueError(f"{name} must be an integer in [1, 255], got {v!r}")
+        self.wanted_system_id = system_id
+        self.wanted_component_id = component_id
+        self._clock = ts.ClockParams(reorder_s=self._epoch_reset_s, confirm_s=self._epoch_confirm_s)
+        self._conflict_arrivals: deque[float] = deque()  # arrival times of stamps off their time line
         self._c: dict[str, int] = {f: 0 for f in DecoderCounters.__dataclass_fields__}
         self.system_id: int | None = None
         self.component_id: int | None = None
         self.autopilot: int | None = None
         self._rates: dict[str, _Rate] = {}
         self._last_seq: dict[tuple[int, int], int] = {}
-        self._last_t: dict[str, float] = {}  # newest raw time per stream, current epoch
-        self._reset_candidate: dict[str, float] = {}  # a time stamp far behind, awaiting confirmation
+        self._clocks: dict[str, ts.ClockState] = {}  # each stream's time line, current epoch
         self._imu_seen_arrival: dict[str, float | None] = {}
         self.imu_source: str | None = None
         self._offset_s = 0.0  # output time = raw time + offset (per epoch)
@@ -266,6 +303,12 @@ class MavlinkDecoder:
 
     def message_rates(self, now_s: float | None = None) -> tuple[MessageRate, ...]:
         return tuple(r.snapshot(name, now_s) for name, r in sorted(self._rates.items()))
+
+    def clock_conflicts(self, now_s: float | None) -> int:
+        """Stamps off their stream's time line within the last RATE_WINDOW_S before ``now_s``."""
+        if now_s is None:
+            return len(self._conflict_arrivals)
+        return sum(1 for a in self._conflict_arrivals if a >= now_s - RATE_WINDOW_S)
 
     @property
     def autopilot_kind(self) -> str:
@@ -295,6 +338,9 @@ class MavlinkDecoder:
         if self.system_id is not None and src[0] != self.system_id:
             self._c["other_system"] += 1
             return []
+        if self.component_id is not None and src[1] != self.component_id:
+            self._c["other_component"] += 1
+            return []
         self._sequence(msg, src)
         if mtype == "ATTITUDE":
             self._attitude_msg(msg, arrival_s)
@@ -312,6 +358,10 @@ class MavlinkDecoder:
     def _heartbeat(self, msg: Any, src: tuple[int, int]) -> None:
         ap = getattr(msg, "autopilot", MAV_AUTOPILOT_INVALID)
         if ap == MAV_AUTOPILOT_INVALID:  # a GCS, a companion, a gimbal...
+            return
+        if self.wanted_system_id is not None and src[0] != self.wanted_system_id:
+            return
+        if self.wanted_component_id is not None and src[1] != self.wanted_component_id:
             return
         if self.system_id is None:
             self.system_id, self.component_id = src
@@ -337,47 +387,60 @@ class MavlinkDecoder:
         # else: an older packet arriving late; the stream check drops it
 
     def _stream_time(self, mtype: str, t_raw: float, arrival_s: float | None) -> bool:
-        """Order check for one stream; False if the message must be dropped. May start an epoch.
+        """The stream's clock check (:func:`aircraft.timestamps.step`); False if the message must
+        be dropped. May start an epoch.
 
         A time stamp more than ``epoch_reset_s`` behind the stream's newest is a reboot only once the
         stream has moved on along the new time line by ``epoch_confirm_s`` without coming back to the
         old one; until then those messages are dropped as reordered (real SITL logs hold blocks of
-        late, old messages).
+        late, old messages). A stamp far ahead (one packet an hour ahead, a second sender with the
+        same ids and a later clock) is refused and counted as a time outlier, never a new epoch,
+        unless the stream goes on from there (a genuine gap).
         """
-        last = self._last_t.get(mtype)
-        if last is None:
-            if self._c["epochs"] == 0:
-                self._c["epochs"] = 1
-            self._last_t[mtype] = t_raw
-            return True
-        if t_raw == last:
+        st, v = ts.step(self._clock, self._clocks.get(mtype, ts.ClockState()), t_raw)
+        self._clocks[mtype] = st
+        r = v.reason
+        if r == ts.DUPLICATE:
             self._c["duplicates"] += 1
             return False
-        if t_raw > last:
-            self._reset_candidate.pop(mtype, None)
-            self._last_t[mtype] = t_raw
-            return True
-        if last - t_raw <= self._epoch_reset_s:
+        if r in (ts.REORDERED, ts.PENDING_BACK):
             self._c["reordered"] += 1
+            if r == ts.PENDING_BACK:
+                self._conflict(arrival_s)
             return False
-        cand = self._reset_candidate.get(mtype)
-        if cand is None or t_raw < cand:
-            self._reset_candidate[mtype] = cand = t_raw
-        if t_raw - cand >= self._epoch_confirm_s:
+        if not v.accepted:  # far ahead, non-finite, absurd
+            self._c["time_outliers"] += 1
+            self._conflict(arrival_s)
+            return False
+        if self._c["epochs"] == 0:
+            self._c["epochs"] = 1
+        if r == ts.EPOCH:
             self._new_epoch(t_raw, arrival_s)
-            self._last_t[mtype] = t_raw
-            return True
-        self._c["reordered"] += 1
-        return False
+            self._clocks[mtype] = st
+        elif r == ts.REPLACE:  # the first few stamps of this stream were the outliers
+            self._c["time_outliers"] += v.retract
+            if self._last_out_t is not None and t_raw + self._offset_s <= self._last_out_t:
+                self._shift_epoch(t_raw, arrival_s)
+        return True
+
+    def _conflict(self, arrival_s: float | None) -> None:
+        if arrival_s is None:
+            return
+        self._conflict_arrivals.append(arrival_s)
+        while self._conflict_arrivals and self._conflict_arrivals[0] < arrival_s - RATE_WINDOW_S:
+            self._conflict_arrivals.popleft()
 
     def _new_epoch(self, t_raw: float, arrival_s: float | None) -> None:
         """The autopilot's clock went back: keep output time increasing across the reboot."""
         self._c["clock_resets"] += 1
         self._c["epochs"] += 1
-        self._last_t.clear()
-        self._reset_candidate.clear()
+        self._clocks.clear()
         self._attitude = self._attitude_rates = self._attitude_t = None
         self._position = self._velocity = None
+        self._shift_epoch(t_raw, arrival_s)
+
+    def _shift_epoch(self, t_raw: float, arrival_s: float | None) -> None:
+        """Output time = raw time + offset: the offset that makes ``t_raw`` follow the last output."""
         if self._last_out_t is not None:
             gap = 0.01
             if arrival_s is not None and self._last_out_arrival is not None:
@@ -505,7 +568,10 @@ class MavlinkSource:
     ``reassert_s`` (a MAVProxy in between resets stream rates).
 
     A feed that stops simply stops delivering: the pipeline fades the cab home after its stale
-    timeout. A TCP or serial link that drops is reopened every ``reopen_s`` (counted in
+    timeout. One vehicle per run: the first autopilot heard, or the one with ``system_id`` /
+    ``component_id``; messages of any other are counted and ignored. A second sender with the same
+    ids but another clock cannot take over (its stamps are off the time line): it is counted and
+    flagged in :meth:`stats` (:attr:`MavlinkStats.clock_conflict`). A TCP or serial link that drops is reopened every ``reopen_s`` (counted in
     :meth:`stats`, the streams asked for again). Garbage on the link is counted (BAD_DATA) and
     never stops the stream.
     """
@@ -523,6 +589,8 @@ class MavlinkSource:
         max_queue: int = 10_000,
         reopen_s: float = REOPEN_PERIOD_S,
         clock: Callable[[], float] = _default_clock,
+        system_id: int | None = None,
+        component_id: int | None = None,
     ) -> None:
         if not (0 < rate_hz <= 1000):
             raise ValueError(f"rate_hz must be in (0, 1000], got {rate_hz!r}")
@@ -538,7 +606,7 @@ class MavlinkSource:
         self._ids = {"source_system": source_system, "source_component": source_component}
         self._send_heartbeat = send_heartbeat
         self._clock = clock
-        self._decoder = MavlinkDecoder()
+        self._decoder = MavlinkDecoder(system_id=system_id, component_id=component_id)
         self._lock = threading.Lock()
         self._queue: deque[MotionSample] = deque(maxlen=max_queue)
         self._stop = threading.Event()
@@ -621,6 +689,7 @@ class MavlinkSource:
                 link_state=self._link_state(),
                 link_drops=self._link_drops,
                 link_reopens=self._link_reopens,
+                clock_conflicts=d.clock_conflicts(self._clock()),
             )
 
     def close(self, timeout_s: float = 2.0) -> None:
@@ -866,11 +935,18 @@ def format_stats(stats: MavlinkStats, *, mean_rates: bool = False) -> str:
     c = stats.counters
     lines.append(
         "  samples {s}, rejected {r}, bad data {b}, duplicates {d}, reordered {o}, lost packets {l}, "
-        "epochs {e} ({cr} clock resets), unused IMU msgs {u}, other systems {os}".format(
+        "epochs {e} ({cr} clock resets), bad time stamps {to}, unused IMU msgs {u}, other systems {os}, "
+        "other components {oc}".format(
             s=c.samples, r=c.rejected_samples, b=c.bad_data, d=c.duplicates, o=c.reordered, l=c.lost_packets,
-            e=c.epochs, cr=c.clock_resets, u=c.unused_imu, os=c.other_system,
+            e=c.epochs, cr=c.clock_resets, to=c.time_outliers, u=c.unused_imu, os=c.other_system,
+            oc=c.other_component,
         )
     )
+    if stats.clock_conflict:
+        lines.append(
+            f"  CLOCK CONFLICT: {stats.clock_conflicts} stamps off the time line in the last {RATE_WINDOW_S:g} s "
+            "(a second sender with the same system and component ids?); they are ignored"
+        )
     if stats.link_drops or stats.link_state != "up":
         lines.append(f"  link {stats.link_state}; dropped {stats.link_drops}x, reopened {stats.link_reopens}x")
     if stats.receive_errors:

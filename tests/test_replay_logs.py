@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import random
 import struct
 import threading
@@ -13,7 +14,18 @@ import pytest
 
 from aircraft.logs import LogError, detect_format, read_dataflash, read_log, read_tlog, read_ulog
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+def _data_dir() -> Path:
+    """The real logs: tests/data, else $POLARSTAR_TEST_DATA, else shared/data beside the repo."""
+    here = Path(__file__).resolve().parent / "data"
+    if (here / "ardupilot_quadplane_sitl_vtol.tlog").exists():
+        return here
+    env = os.environ.get("POLARSTAR_TEST_DATA")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+DATA = _data_dir()
 TLOG = DATA / "ardupilot_quadplane_sitl_vtol.tlog"
 ULOG = DATA / "px4_quad_real_battery_brownout.ulg"
 G0 = 9.80665

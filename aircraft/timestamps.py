@@ -1,0 +1,269 @@
+"""One notion of a trustworthy source clock, for every reader (logs, cue CSV, live MAVLink).
+
+A pure, clock-free stage: :func:`step` ``(params, state, t_src_s) -> (state, verdict)`` with a
+frozen :class:`ClockState`, no I/O. It follows one time line per stream:
+
+- a stamp that advances by at most the *jump bound* is accepted. The bound is derived from the
+  stream's observed rate: ``max(min_jump_s, jump_periods * period)``, ``period`` a running mean of
+  the accepted steps (``min_jump_s`` alone before two samples);
+- a stamp equal to the newest is a duplicate; one behind it by at most ``reorder_s`` is a late
+  (reordered) message: both dropped, as before;
+- a stamp further ahead than the bound, or further behind than ``reorder_s``, is not a new epoch:
+  it is *pending* (dropped, counted). It starts a candidate time line; the candidate wins only if
+  the samples that follow confirm it: at least ``confirm_n`` samples on it, spanning at least
+  ``confirm_s`` of source time, each step within the jump bound, and no sample of the old time line
+  in between (one of those drops the candidate). A confirmed backward line is a new epoch (an
+  autopilot reboot: readers shift it so their output time keeps increasing); a confirmed forward
+  line is a genuine gap (time simply goes on from there, as before);
+- while the current time line is young (fewer than ``confirm_n`` samples) a candidate needs only
+  ``confirm_n`` samples, and when it wins it *replaces* that line: the young line's samples were
+  the outliers (``verdict.retract`` of them), the candidate's held samples are good
+  (``verdict.adopt`` of them). So a first row at t = 10 s followed by a stream from 0.02 s keeps
+  the stream and rejects the one row;
+- non-finite stamps and stamps beyond ``max_abs_s`` in magnitude are rejected at once, without
+  arithmetic on them (no overflow at 1e308).
+
+:func:`clean_times` runs the stage over a whole column of stamps (a log or a cue CSV) and returns
+which ones to keep and their output times (increasing, epochs shifted), honouring retract/adopt.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Iterable
+
+#: verdict reasons
+ACCEPT = "accept"  # on the time line
+GAP = "gap"  # a confirmed forward jump (a genuine gap in the stream); accepted
+EPOCH = "epoch"  # a confirmed backward jump (a reboot): accepted, a new epoch starts here
+REPLACE = "replace"  # a confirmed line replacing a young one (whose samples were outliers); accepted
+DUPLICATE = "duplicate"
+REORDERED = "reordered"
+PENDING_JUMP = "pending-jump"  # too far ahead: held as a candidate time line, dropped for now
+PENDING_BACK = "pending-back"  # too far behind: the same, backwards
+NONFINITE = "nonfinite"
+ABSURD = "absurd"
+
+ACCEPTED = frozenset({ACCEPT, GAP, EPOCH, REPLACE})
+#: reasons that are time-stamp outliers (as opposed to ordinary duplicates and late messages)
+OUTLIERS = frozenset({PENDING_JUMP, PENDING_BACK, NONFINITE, ABSURD})
+
+
+@dataclass(frozen=True, slots=True)
+class ClockParams:
+    """Bounds of a trustworthy clock (see the module doc). Defaults suit 1-1000 Hz streams."""
+
+    min_jump_s: float = 2.0
+    jump_periods: float = 100.0
+    reorder_s: float = 1.0
+    confirm_n: int = 5
+    confirm_s: float = 0.5
+    max_abs_s: float = 1e11  # about 3000 years: covers boot clocks and Unix time alike
+
+    def __post_init__(self) -> None:
+        for name in ("min_jump_s", "jump_periods", "reorder_s", "max_abs_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        if not (isinstance(self.confirm_s, (int, float)) and math.isfinite(self.confirm_s) and self.confirm_s >= 0):
+            raise ValueError(f"confirm_s must be a finite number >= 0, got {self.confirm_s!r}")
+        if isinstance(self.confirm_n, bool) or not isinstance(self.confirm_n, int) or self.confirm_n < 1:
+            raise ValueError(f"confirm_n must be an integer >= 1, got {self.confirm_n!r}")
+
+
+DEFAULT_CLOCK = ClockParams()
+
+
+@dataclass(frozen=True, slots=True)
+class ClockState:
+    """One stream's time line: the newest accepted stamp, how many, the mean step; a candidate."""
+
+    last_s: float | None = None
+    n: int = 0  # samples on the current line
+    period_s: float | None = None  # running mean of accepted steps
+    cand_first_s: float | None = None  # candidate time line (pending stamps)
+    cand_last_s: float | None = None
+    cand_n: int = 0
+    counts: tuple[tuple[str, int], ...] = field(default=())  # reason -> count, sorted
+
+    def count(self, reason: str) -> int:
+        return dict(self.counts).get(reason, 0)
+
+    @property
+    def outliers(self) -> int:
+        """Stamps refused as outliers so far (pending ones included)."""
+        d = dict(self.counts)
+        return sum(d.get(r, 0) for r in OUTLIERS)
+
+
+@dataclass(frozen=True, slots=True)
+class Verdict:
+    """What to do with one stamp: keep it or not, why, and what it did to the time line.
+
+    ``retract``: how many of the most recent accepted samples to withdraw (a young line replaced);
+    ``adopt``: how many of the most recent pending samples become good, just before this one.
+    """
+
+    reason: str
+    retract: int = 0
+    adopt: int = 0
+
+    @property
+    def accepted(self) -> bool:
+        return self.reason in ACCEPTED
+
+
+def _bump(counts: tuple[tuple[str, int], ...], reason: str, by: int = 1) -> tuple[tuple[str, int], ...]:
+    d = dict(counts)
+    d[reason] = d.get(reason, 0) + by
+    return tuple(sorted(d.items()))
+
+
+def jump_bound_s(params: ClockParams, state: ClockState) -> float:
+    """How far ahead of the newest stamp a sample may be and still be on the time line."""
+    if state.period_s is None:
+        return params.min_jump_s
+    return max(params.min_jump_s, params.jump_periods * state.period_s)
+
+
+def step(params: ClockParams, state: ClockState, t_src_s: float) -> tuple[ClockState, Verdict]:
+    """Judge one source time stamp (seconds); see the module doc."""
+    try:
+        t = float(t_src_s)
+    except (TypeError, ValueError, OverflowError):
+        t = math.nan
+    if not math.isfinite(t):
+        return replace(state, counts=_bump(state.counts, NONFINITE)), Verdict(NONFINITE)
+    if abs(t) > params.max_abs_s:
+        return replace(state, counts=_bump(state.counts, ABSURD)), Verdict(ABSURD)
+    last = state.last_s
+    if last is None:
+        return replace(state, last_s=t, n=1, counts=_bump(state.counts, ACCEPT)), Verdict(ACCEPT)
+    d = t - last
+    bound = jump_bound_s(params, state)
+    if d == 0:
+        return replace(state, counts=_bump(state.counts, DUPLICATE)), Verdict(DUPLICATE)
+    if 0 < d <= bound:
+        period = d if state.period_s is None else state.period_s + (d - state.period_s) / min(state.n, 50)
+        new = replace(
+            state, last_s=t, n=state.n + 1, period_s=period,
+            cand_first_s=None, cand_last_s=None, cand_n=0, counts=_bump(state.counts, ACCEPT),
+        )
+        return new, Verdict(ACCEPT)
+    if -params.reorder_s <= d < 0:
+        return replace(state, counts=_bump(state.counts, REORDERED)), Verdict(REORDERED)
+    # off the time line: a candidate of its own
+    forward = d > 0
+    cf, cl, cn = state.cand_first_s, state.cand_last_s, state.cand_n
+    if cl is not None and 0 < t - cl <= bound:
+        cn += 1
+        cl = t
+    elif cl is not None and t == cl:
+        return replace(state, counts=_bump(state.counts, DUPLICATE)), Verdict(DUPLICATE)
+    else:
+        cf, cl, cn = t, t, 1
+    young = state.n < params.confirm_n
+    confirmed = cn >= params.confirm_n and (young or cl - cf >= params.confirm_s)
+    if not confirmed:
+        reason = PENDING_JUMP if forward else PENDING_BACK
+        new = replace(state, cand_first_s=cf, cand_last_s=cl, cand_n=cn, counts=_bump(state.counts, reason))
+        return new, Verdict(reason)
+    period = (cl - cf) / (cn - 1) if cn >= 2 and cl > cf else state.period_s
+    if young:
+        verdict = Verdict(REPLACE, retract=state.n, adopt=cn - 1)
+    else:
+        verdict = Verdict(GAP if forward else EPOCH, adopt=cn - 1)
+    new = ClockState(last_s=t, n=cn, period_s=period, counts=_bump(state.counts, verdict.reason))
+    return new, verdict
+
+
+@dataclass(frozen=True, slots=True)
+class CleanTimes:
+    """The result of :func:`clean_times`: which stamps to keep, their output times, what was dropped."""
+
+    keep: tuple[bool, ...]
+    t_out_s: tuple[float, ...]  # output time of each kept stamp (nan for dropped ones)
+    reasons: dict[str, int]  # why stamps were dropped, by reason
+    epochs: int  # time lines joined (1 + backward restarts), 0 if nothing was kept
+
+    @property
+    def rejected(self) -> int:
+        return len(self.keep) - sum(self.keep)
+
+    @property
+    def outliers(self) -> int:
+        """Dropped as time-stamp outliers (not counting duplicates and late messages)."""
+        return sum(n for r, n in self.reasons.items() if r in OUTLIERS)
+
+
+def clean_times(ts: Iterable[float], params: ClockParams = DEFAULT_CLOCK, *, epoch_gap_s: float | None = None) -> CleanTimes:
+    """Run :func:`step` over a whole column of stamps (a log's records, a cue CSV's ``t``).
+
+    With the whole column at hand nothing confirmed is lost: the held samples of a confirmed
+    candidate line are kept (``adopt``) and a replaced young line's samples become outliers
+    (``retract``). Kept stamps get increasing output times: a line that starts behind the previous
+    output (a reboot) is shifted to follow it by ``epoch_gap_s`` (default: the stream's mean step,
+    else 1 ms).
+    """
+    ts = list(ts)
+    st = ClockState()
+    keep = [False] * len(ts)
+    why = [""] * len(ts)
+    pending: list[int] = []  # indices held on the current candidate line
+    line: list[int] = []  # indices accepted on the current time line
+    for i, t in enumerate(ts):
+        st, v = step(params, st, t)
+        why[i] = v.reason
+        if v.reason in (PENDING_JUMP, PENDING_BACK):
+            if st.cand_n == 1:
+                pending = []
+            pending.append(i)
+            continue
+        if not v.accepted:
+            continue
+        if v.reason == ACCEPT:
+            keep[i] = True
+            line.append(i)
+            continue
+        if v.retract:
+            for j in line[-v.retract:]:
+                keep[j] = False
+                why[j] = PENDING_JUMP if float(ts[j]) > float(t) else PENDING_BACK
+        adopted = pending[-v.adopt:] if v.adopt else []
+        for j in adopted:
+            keep[j] = True
+            why[j] = v.reason if j == adopted[0] else ACCEPT
+        why[i] = ACCEPT if adopted else v.reason
+        keep[i] = True
+        line = adopted + [i]
+        pending = []
+    # output times: increasing across restarts
+    gap = epoch_gap_s if epoch_gap_s is not None else (st.period_s if st.period_s else 1e-3)
+    t_out = [math.nan] * len(ts)
+    last_out: float | None = None
+    offset = 0.0
+    epochs = 0
+    for i, t in enumerate(ts):
+        if not keep[i]:
+            continue
+        tr = float(t)
+        if last_out is None:
+            epochs = 1
+        elif tr + offset <= last_out:
+            offset = last_out + gap - tr
+            epochs += 1
+        t_out[i] = tr + offset
+        last_out = t_out[i]
+    reasons: dict[str, int] = {}
+    for k, r in zip(keep, why):
+        if not k:
+            reasons[r] = reasons.get(r, 0) + 1
+    return CleanTimes(tuple(keep), tuple(t_out), reasons, epochs)
+
+
+__all__ = [
+    "ABSURD", "ACCEPT", "ACCEPTED", "DEFAULT_CLOCK", "DUPLICATE", "EPOCH", "GAP", "NONFINITE", "OUTLIERS",
+    "PENDING_BACK", "PENDING_JUMP", "REORDERED", "REPLACE",
+    "ClockParams", "ClockState", "CleanTimes", "Verdict", "clean_times", "jump_bound_s", "step",
+]
