@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterable
 
@@ -83,7 +83,6 @@ def read_cue_csv(path: str | Path) -> CueCsvInput:
         idx = [names.index(c) for c in INPUT_REQUIRED]
         opt = [names.index(c) for c in INPUT_OPTIONAL] if all(c in names for c in INPUT_OPTIONAL) else None
         out = CueCsvInput(samples=[])
-        last_t = -math.inf
         try:
             for row in reader:
                 if not row or all(not c.strip() for c in row):
@@ -99,21 +98,31 @@ def read_cue_csv(path: str | Path) -> CueCsvInput:
                 if not math.isfinite(t):
                     out.reject("bad time")
                     continue
-                if t <= last_t:
-                    out.reject("time not advancing")
-                    continue
                 try:
                     s = MotionSample(t, (fx, fy, fz), (p, q, r), attitude_rad=att)
                 except ValueError as exc:
                     out.reject("NaN/Inf" if ("finite" in str(exc)) else "absurd magnitude")
                     continue
-                last_t = t
                 out.samples.append(s)
         except (UnicodeDecodeError, csv.Error) as exc:
             raise CueCsvError(f"{path}: not a CSV text file ({exc})") from None
+    _clean_time_column(out)
     if not out.samples:
         raise CueCsvError(f"{path}: no usable rows ({out.summary()})")
     return out
+
+
+def _clean_time_column(out: CueCsvInput) -> None:
+    """The rows' time column through the one trustworthy-clock stage (aircraft.timestamps): a
+    far-off stamp (t = 1e9 among rows 10 ms apart, a first row at t = 10 before rows from 0.02 s)
+    is a rejected row, not the run's new length; duplicates and times going back are rejected."""
+    from aircraft.timestamps import OUTLIERS, clean_times
+
+    clean = clean_times([s.t_s for s in out.samples])
+    for reason, n in clean.reasons.items():
+        for _ in range(n):
+            out.reject("bad time" if reason in OUTLIERS else "time not advancing")
+    out.samples = [s if s.t_s == t else replace(s, t_s=t) for s, k, t in zip(out.samples, clean.keep, clean.t_out_s) if k]
 
 
 def _numeric(f: CueFrame) -> tuple:
