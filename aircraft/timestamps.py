@@ -101,7 +101,8 @@ class ClockState:
 class Verdict:
     """What to do with one stamp: keep it or not, why, and what it did to the time line.
 
-    ``retract``: how many of the most recent accepted samples to withdraw (a young line replaced);
+    ``retract``: a young line was replaced: how many samples it had (a reader holding them
+    withdraws those not within a jump bound before the new line's first stamp: the outliers);
     ``adopt``: how many of the most recent pending samples become good, just before this one.
     """
 
@@ -226,11 +227,14 @@ def clean_times(ts: Iterable[float], params: ClockParams = DEFAULT_CLOCK, *, epo
             keep[i] = True
             line.append(i)
             continue
-        if v.retract:
-            for j in line[-v.retract:]:
-                keep[j] = False
-                why[j] = PENDING_JUMP if float(ts[j]) > float(t) else PENDING_BACK
         adopted = pending[-v.adopt:] if v.adopt else []
+        if v.retract:
+            first_new = float(ts[adopted[0]] if adopted else t)
+            bound = jump_bound_s(params, st)
+            for j in line[-v.retract:]:
+                if not 0 < first_new - float(ts[j]) <= bound:  # not just before the new line: an outlier
+                    keep[j] = False
+                    why[j] = PENDING_JUMP
         for j in adopted:
             keep[j] = True
             why[j] = v.reason if j == adopted[0] else ACCEPT

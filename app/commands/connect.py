@@ -43,6 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", metavar="OUT.csv", default=None, help="write the per-tick cue CSV here")
     parser.add_argument("--rate", type=float, metavar="HZ", default=50.0, help="IMU/ATTITUDE rate to ask the autopilot for (default 50)")
     parser.add_argument("--reassert", type=float, metavar="S", default=5.0, help="re-send the stream requests every S seconds (default 5)")
+    parser.add_argument("--sysid", type=int, metavar="N", default=None, help="follow the autopilot with this MAVLink system id (default: the first heard)")
+    parser.add_argument("--compid", type=int, metavar="N", default=None, help="... and this component id (default: that of its first HEARTBEAT)")
     add_cueing_arguments(parser)
     from app.live import add_live_arguments
 
@@ -61,6 +63,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--rate must be in (0, 1000] Hz, got {args.rate!r}")
     if not (math.isfinite(args.reassert) and args.reassert > 0):
         raise UsageError(f"--reassert must be > 0 s, got {args.reassert!r}")
+    for flag, v in (("--sysid", args.sysid), ("--compid", args.compid)):
+        if v is not None and not 1 <= v <= 255:
+            raise UsageError(f"{flag} must be a MAVLink id in [1, 255], got {v}")
     try:
         spec = parse_link(args.url, baud=args.baud)
     except LinkError as exc:
@@ -73,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
 
     def open_source() -> MavlinkSource:
         try:
-            src = MavlinkSource(spec, rate_hz=args.rate, reassert_s=args.reassert)
+            src = MavlinkSource(spec, rate_hz=args.rate, reassert_s=args.reassert, system_id=args.sysid, component_id=args.compid)
         except LinkError as exc:
             raise UsageError(str(exc)) from None
         opened.append(src)
