@@ -162,7 +162,7 @@ def read_tlog(path: str | os.PathLike) -> FlightLog:
         # the log class itself: mavlink_connection() would *execute* a path ending in .elf or
         # holding /bin/, and guesses from the name what else it might be
         conn = mavutil.mavlogfile(str(path), notimestamps=False, robust_parsing=True)
-        decoder = MavlinkDecoder()
+        decoder = MavlinkDecoder(offline=True)
         samples: list[MotionSample] = []
         size = max(os.path.getsize(path), 1)
         try:
@@ -174,6 +174,10 @@ def read_tlog(path: str | os.PathLike) -> FlightLog:
                 if arrival is not None and not math.isfinite(arrival):
                     arrival = None
                 samples.extend(decoder.feed(msg, arrival))
+                withdrawn = decoder.pop_retracted()
+                if withdrawn:  # a first record far off the stream that followed it
+                    gone = set(withdrawn)
+                    samples = [s for s in samples if s.t_s not in gone]
         finally:
             conn.close()
         c = decoder.counters

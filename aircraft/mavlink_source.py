@@ -196,7 +196,7 @@ class MavlinkStats:
 class _Rate:
     """Counts and a windowed rate of one message type."""
 
-    __slots__ = ("count", "arrivals", "clock", "steps", "span_s")
+    __slots__ = ("count", "arrivals", "clock", "steps", "span_s", "skipped")
 
     def __init__(self) -> None:
         self.count = 0
@@ -204,6 +204,7 @@ class _Rate:
         self.clock = ts.ClockState()  # the message's own stamps, judged like the samples' ones
         self.steps = 0
         self.span_s = 0.0  # source time covered by steps along a trusted time line
+        self.skipped = 0  # outliers since the last accepted stamp (holes in the line)
 
     def add(self, arrival_s: float | None, t_src_s: float | None) -> None:
         self.count += 1
@@ -215,8 +216,12 @@ class _Rate:
             last = self.clock.last_s
             self.clock, v = ts.step(ts.DEFAULT_CLOCK, self.clock, t_src_s)
             if v.reason == ts.ACCEPT and last is not None:
-                self.steps += 1
+                self.steps += 1 + self.skipped
                 self.span_s += t_src_s - last
+            if v.accepted:
+                self.skipped = 0
+            elif v.reason in ts.OUTLIERS:
+                self.skipped += 1
 
     def snapshot(self, name: str, now_s: float | None) -> MessageRate:
         rate = 0.0
@@ -246,7 +251,10 @@ def _msg_time_s(msg: Any) -> float | None:
 class MavlinkDecoder:
     """pymavlink messages in, :class:`MotionSample` s out; pure bookkeeping (see the module doc).
 
-    ``feed(msg, arrival_s)`` returns the samples that message completes (zero or one). ``arrival_s``
+    ``feed(msg, arrival_s)`` returns the samples that message completes (usually zero or one).
+    ``offline=True`` (a log read whole) also keeps the IMU records held on a candidate time line
+    that the records after them confirm (returned with the confirming one) and reports through
+    :meth:`pop_retracted` samples of a first record that turned out to be the outlier. ``arrival_s``
     is only used to measure rates, to notice a silent IMU source and to bridge a reboot; samples
     are always stamped with the autopilot's clock, shifted by a constant per epoch so that the
     output time keeps increasing across reboots.
@@ -260,6 +268,7 @@ class MavlinkDecoder:
         imu_fallback_s: float = IMU_FALLBACK_S,
         system_id: int | None = None,
         component_id: int | None = None,
+        offline: bool = False,
     ) -> None:
         if not epoch_reset_s > 0:
             raise ValueError(f"epoch_reset_s must be > 0, got {epoch_reset_s!r}")
@@ -277,6 +286,13 @@ class MavlinkDecoder:
         self.wanted_component_id = component_id
         self._clock = ts.ClockParams(reorder_s=self._epoch_reset_s, confirm_s=self._epoch_confirm_s)
         self._conflict_arrivals: deque[float] = deque()  # arrival times of stamps off their time line
+        # offline (a log read whole): IMU records held while their time line is unconfirmed, so
+        # that a confirmed one loses nothing, and samples withdrawn when a first record was the outlier
+        self._offline = bool(offline)
+        self._held: list[tuple[str, tuple]] = []
+        self._line: list[tuple[float, float]] = []  # (raw, output) times of the current line's first samples
+        self._line_before: float | None = None  # the output time before the current line
+        self._retracted: list[float] = []
         self._c: dict[str, int] = {f: 0 for f in DecoderCounters.__dataclass_fields__}
         self.system_id: int | None = None
         self.component_id: int | None = None
@@ -335,7 +351,8 @@ class MavlinkDecoder:
         self._rates.setdefault(mtype, _Rate()).add(arrival_s, _msg_time_s(msg))
         if mtype == "HEARTBEAT":
             self._heartbeat(msg, src)
-        if self.system_id is not None and src[0] != self.system_id:
+        system = self.system_id if self.system_id is not None else self.wanted_system_id
+        if system is not None and src[0] != system:
             self._c["other_system"] += 1
             return []
         if self.component_id is not None and src[1] != self.component_id:
@@ -387,6 +404,10 @@ class MavlinkDecoder:
         # else: an older packet arriving late; the stream check drops it
 
     def _stream_time(self, mtype: str, t_raw: float, arrival_s: float | None) -> bool:
+        """:meth:`_stream_verdict` for a stream whose messages are kept, not output (attitude...)."""
+        return self._stream_verdict(mtype, t_raw, arrival_s).accepted
+
+    def _stream_verdict(self, mtype: str, t_raw: float, arrival_s: float | None) -> ts.Verdict:
         """The stream's clock check (:func:`aircraft.timestamps.step`); False if the message must
         be dropped. May start an epoch.
 
@@ -402,26 +423,20 @@ class MavlinkDecoder:
         r = v.reason
         if r == ts.DUPLICATE:
             self._c["duplicates"] += 1
-            return False
-        if r in (ts.REORDERED, ts.PENDING_BACK):
+        elif r in (ts.REORDERED, ts.PENDING_BACK):
             self._c["reordered"] += 1
             if r == ts.PENDING_BACK:
                 self._conflict(arrival_s)
-            return False
-        if not v.accepted:  # far ahead, non-finite, absurd
+        elif not v.accepted:  # far ahead, non-finite, absurd
             self._c["time_outliers"] += 1
             self._conflict(arrival_s)
-            return False
-        if self._c["epochs"] == 0:
-            self._c["epochs"] = 1
-        if r == ts.EPOCH:
-            self._new_epoch(t_raw, arrival_s)
-            self._clocks[mtype] = st
-        elif r == ts.REPLACE:  # the first few stamps of this stream were the outliers
-            self._c["time_outliers"] += v.retract
-            if self._last_out_t is not None and t_raw + self._offset_s <= self._last_out_t:
-                self._shift_epoch(t_raw, arrival_s)
-        return True
+        else:
+            if self._c["epochs"] == 0:
+                self._c["epochs"] = 1
+            if r == ts.EPOCH:
+                self._new_epoch(t_raw, arrival_s)
+                self._clocks[mtype] = st
+        return v
 
     def _conflict(self, arrival_s: float | None) -> None:
         if arrival_s is None:
@@ -431,7 +446,8 @@ class MavlinkDecoder:
             self._conflict_arrivals.popleft()
 
     def _new_epoch(self, t_raw: float, arrival_s: float | None) -> None:
-        """The autopilot's clock went back: keep output time increasing across the reboot."""
+        """The autopilot's clock went back: output time is shifted to keep increasing across the
+        reboot (by the IMU path, from the first sample kept on the new time line)."""
         self._c["clock_resets"] += 1
         self._c["epochs"] += 1
         self._clocks.clear()
@@ -496,13 +512,17 @@ class MavlinkDecoder:
             self._c["unused_imu"] += 1
             return []
         t_raw = _msg_time_s(msg)
-        if t_raw is None or not self._stream_time(mtype, t_raw, arrival_s):
+        if t_raw is None:
+            return []
+        v = self._stream_verdict(mtype, t_raw, arrival_s)
+        pending = v.reason in (ts.PENDING_JUMP, ts.PENDING_BACK)
+        if not v.accepted and not (pending and self._offline):
             return []
         try:
             if mtype == "HIGHRES_IMU":
                 bits = int(getattr(msg, "fields_updated", 0))
                 if bits and (bits & _HIGHRES_ACCEL_BITS) != _HIGHRES_ACCEL_BITS:
-                    self._c["no_accel"] += 1
+                    self._c["no_accel"] += not pending
                     return []
                 f = (float(msg.xacc), float(msg.yacc), float(msg.zacc))
                 w: tuple[float, float, float] | None = (float(msg.xgyro), float(msg.ygyro), float(msg.zgyro))
@@ -512,13 +532,50 @@ class MavlinkDecoder:
                 f = (msg.xacc * MILLI_G_TO_MPS2, msg.yacc * MILLI_G_TO_MPS2, msg.zacc * MILLI_G_TO_MPS2)
                 w = (msg.xgyro * MILLIRAD_TO_RAD, msg.ygyro * MILLIRAD_TO_RAD, msg.zgyro * MILLIRAD_TO_RAD)
         except (AttributeError, TypeError, ValueError):
-            self._c["no_accel"] += 1
+            self._c["no_accel"] += not pending
             return []
         if w is None:
             if self._attitude_rates is None or self._attitude_t is None or abs(t_raw - self._attitude_t) > ATTITUDE_RATES_MAX_AGE_S:
-                self._c["no_accel"] += 1
+                self._c["no_accel"] += not pending
                 return []
             w = self._attitude_rates
+        rec = (t_raw, f, w, self._attitude, self._position, self._velocity)
+        if pending:  # offline: held, in case the records that follow confirm its time line
+            if self._clocks[mtype].cand_n == 1:
+                self._held.clear()
+            self._held.append((v.reason, rec))
+            return []
+        out: list[MotionSample] = []
+        if v.reason != ts.ACCEPT:  # a new time line starts here
+            adopted = self._held[-v.adopt:] if (self._offline and v.adopt) else []
+            self._held = []
+            if v.reason == ts.REPLACE and self._offline:  # withdraw the young line's outliers
+                first_new = adopted[0][1][0] if adopted else t_raw
+                bound = ts.jump_bound_s(self._clock, self._clocks[mtype])
+                keep_line = []
+                for raw, t_out in self._line:
+                    if 0 < first_new - raw <= bound:
+                        keep_line.append(t_out)
+                    else:
+                        self._retracted.append(t_out)
+                        self._c["time_outliers"] += 1
+                        self._c["samples"] -= 1
+                self._last_out_t = keep_line[-1] if keep_line else self._line_before
+            elif v.reason == ts.REPLACE:
+                self._c["time_outliers"] += v.retract
+            first_raw = adopted[0][1][0] if adopted else t_raw
+            if self._last_out_t is not None and first_raw + self._offset_s <= self._last_out_t:
+                self._shift_epoch(first_raw, arrival_s)
+            self._line_before = self._last_out_t
+            self._line = []
+            for reason, held in adopted:
+                self._c["time_outliers" if reason == ts.PENDING_JUMP else "reordered"] -= 1
+                out += self._emit(held, arrival_s)
+        out += self._emit(rec, arrival_s)
+        return out
+
+    def _emit(self, rec: tuple, arrival_s: float | None) -> list[MotionSample]:
+        t_raw, f, w, attitude, position, velocity = rec
         t_out = t_raw + self._offset_s
         if self._last_out_t is not None and t_out <= self._last_out_t:
             self._c["reordered"] += 1  # a source switch that would go back in time
@@ -528,9 +585,9 @@ class MavlinkDecoder:
                 t_s=t_out,
                 specific_force_body_mps2=f,
                 omega_body_radps=w,
-                attitude_rad=self._attitude,
-                position_ned_m=self._position,
-                velocity_ned_mps=self._velocity,
+                attitude_rad=attitude,
+                position_ned_m=position,
+                velocity_ned_mps=velocity,
             )
         except ValueError:
             self._c["rejected_samples"] += 1
@@ -538,7 +595,15 @@ class MavlinkDecoder:
         self._last_out_t = t_out
         self._last_out_arrival = arrival_s
         self._c["samples"] += 1
+        if len(self._line) < self._clock.confirm_n:
+            self._line.append((t_raw, t_out))
         return [sample]
+
+    def pop_retracted(self) -> list[float]:
+        """Offline only: output times of samples already returned that turned out to be time
+        outliers (a first record far off the stream that followed); the caller drops them."""
+        out, self._retracted = self._retracted, []
+        return out
 
 
 # ============================================================================================

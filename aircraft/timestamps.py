@@ -12,7 +12,7 @@ frozen :class:`ClockState`, no I/O. It follows one time line per stream:
   it is *pending* (dropped, counted). It starts a candidate time line; the candidate wins only if
   the samples that follow confirm it: at least ``confirm_n`` samples on it, spanning at least
   ``confirm_s`` of source time, each step within the jump bound, and no sample of the old time line
-  in between (one of those drops the candidate). A confirmed backward line is a new epoch (an
+  in between (one of those drops the candidate, once the old line is confirmed itself). A confirmed backward line is a new epoch (an
   autopilot reboot: readers shift it so their output time keeps increasing); a confirmed forward
   line is a genuine gap (time simply goes on from there, as before);
 - while the current time line is young (fewer than ``confirm_n`` samples) a candidate needs only
@@ -147,10 +147,13 @@ def step(params: ClockParams, state: ClockState, t_src_s: float) -> tuple[ClockS
         return replace(state, counts=_bump(state.counts, DUPLICATE)), Verdict(DUPLICATE)
     if 0 < d <= bound:
         period = d if state.period_s is None else state.period_s + (d - state.period_s) / min(state.n, 50)
-        new = replace(
-            state, last_s=t, n=state.n + 1, period_s=period,
-            cand_first_s=None, cand_last_s=None, cand_n=0, counts=_bump(state.counts, ACCEPT),
-        )
+        if state.n + 1 < params.confirm_n:  # a young line does not yet outweigh a candidate
+            new = replace(state, last_s=t, n=state.n + 1, period_s=period, counts=_bump(state.counts, ACCEPT))
+        else:
+            new = replace(
+                state, last_s=t, n=state.n + 1, period_s=period,
+                cand_first_s=None, cand_last_s=None, cand_n=0, counts=_bump(state.counts, ACCEPT),
+            )
         return new, Verdict(ACCEPT)
     if -params.reorder_s <= d < 0:
         return replace(state, counts=_bump(state.counts, REORDERED)), Verdict(REORDERED)

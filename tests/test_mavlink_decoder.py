@@ -253,3 +253,127 @@ def test_any_mix_of_reordering_duplicates_and_losses_gives_increasing_times_and_
         assert s.specific_force_body_mps2[0] == pytest.approx(0.01 * k, abs=1e-6)
     c = dec.counters
     assert c.samples + c.duplicates + c.reordered == len(stream)
+
+
+# ---------------------------------------------------------------------------------------------
+# Time integrity (aircraft.timestamps in the decoder) and one vehicle per run
+# ---------------------------------------------------------------------------------------------
+def test_one_packet_an_hour_ahead_is_refused_and_the_real_data_after_it_is_kept():
+    wire, dec = Wire(), MavlinkDecoder()
+    dec.feed(wire.heartbeat(), 0.0)
+    times = [10.0 + 0.02 * k for k in range(100)]
+    msgs = [wire.highres(t + (3600.0 if k == 40 else 0.0)) for k, t in enumerate(times)]
+    out = feed_all(dec, msgs, [0.02 * k for k in range(100)])
+    assert [s.t_s for s in out] == pytest.approx([t for k, t in enumerate(times) if k != 40])
+    c = dec.counters
+    assert c.time_outliers == 1 and c.clock_resets == 0 and c.reordered == 0
+
+
+def test_an_absurd_time_stamp_is_refused_without_overflow():
+    wire, dec = Wire(), MavlinkDecoder()
+    msgs = [wire.highres(1.0), wire("HIGHRES_IMU", 2**64 - 1, 0.0, 0.0, -G0, 0, 0, 0, 0, 0, 0, 1013.0, 0, 0, 20.0, 0x3F), wire.highres(1.02)]
+    out = feed_all(dec, msgs)
+    assert [s.t_s for s in out] == pytest.approx([1.0, 1.02])
+    assert dec.counters.time_outliers == 1
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    kind=st.sampled_from(["HIGHRES_IMU", "RAW_IMU"]),
+    offline=st.booleans(),
+    spikes=st.lists(st.tuples(st.integers(0, 199), st.integers(30 * 10**6, 2**63)), min_size=1, max_size=5),
+)
+def test_generated_far_future_stamps_are_the_only_losses_and_never_a_clock_reset(kind, offline, spikes):
+    wire, dec = Wire(), MavlinkDecoder(offline=offline)
+    dec.feed(wire.heartbeat(MAV.MAV_AUTOPILOT_ARDUPILOTMEGA), 0.0)
+    hit: dict[int, int] = {}
+    for i, d in spikes:
+        # live, a first record cannot be taken back once delivered (see the offline test below)
+        if all(abs(i - j) >= 2 for j in hit) and (offline or i > 0):
+            hit[i] = d
+    msgs = []
+    for k in range(200):
+        t_us = 5_000_000 + 20_000 * k + hit.get(k, 0)
+        t_us = min(t_us, 2**64 - 1)
+        if kind == "HIGHRES_IMU":
+            msgs.append(wire("HIGHRES_IMU", t_us, 0.0, 0.0, -G0, 0, 0, 0, 0, 0, 0, 1013.0, 0, 0, 20.0, 0x3F))
+        else:
+            msgs.append(wire("RAW_IMU", t_us, 0, 0, -1000, 0, 0, 0, 0, 0, 0))
+    out = []
+    for k, m in enumerate(msgs):
+        out += dec.feed(m, 0.02 * k)
+        gone = set(dec.pop_retracted())
+        out = [s for s in out if s.t_s not in gone]
+    want = [5.0 + 0.02 * k for k in range(200) if k not in hit]
+    assert [s.t_s for s in out] == pytest.approx(want)
+    assert dec.counters.time_outliers == len(hit) and dec.counters.clock_resets == 0
+    (rate,) = [r for r in dec.message_rates() if r.name == kind]
+    assert rate.mean_rate_hz == pytest.approx(50.0, rel=0.01)  # the spikes do not stretch the span
+
+
+def test_offline_a_first_record_far_ahead_is_withdrawn_and_the_stream_after_it_kept_whole():
+    wire = Wire()
+    for offline in (True, False):
+        dec = MavlinkDecoder(offline=offline)
+        dec.feed(wire.heartbeat(), 0.0)
+        times = [3600.0] + [0.02 * k for k in range(1, 100)]
+        out = []
+        for k, t in enumerate(times):
+            out += dec.feed(wire.highres(t), 0.02 * k)
+            gone = set(dec.pop_retracted())
+            out = [s for s in out if s.t_s not in gone]
+        ts_out = [s.t_s for s in out]
+        assert all(b > a for a, b in zip(ts_out, ts_out[1:]))
+        if offline:
+            assert ts_out == pytest.approx(times[1:])
+        else:  # live: the first record was delivered; the stream goes on after it, 4 records held back lost
+            assert len(ts_out) == 1 + 99 - 4 and ts_out[0] == pytest.approx(3600.0)
+        assert dec.counters.clock_resets == 0
+
+
+def test_a_second_sender_with_the_same_ids_and_a_later_clock_never_takes_over_and_is_flagged():
+    ours, theirs, dec = Wire(1, 1), Wire(1, 1), MavlinkDecoder()
+    dec.feed(ours.heartbeat(), 0.0)
+    out = []
+    for k in range(100):
+        out += dec.feed(ours.highres(10.0 + 0.02 * k, f=(1.0, 0.0, -G0)), 0.02 * k)
+        out += dec.feed(theirs.highres(500.0 + 0.02 * k, f=(-3.0, 0.0, -G0)), 0.02 * k + 0.001)
+    assert len(out) == 100 and all(s.specific_force_body_mps2[0] == 1.0 for s in out)
+    assert out[-1].t_s == pytest.approx(10.0 + 0.02 * 99)
+    assert dec.counters.time_outliers == 100 and dec.counters.clock_resets == 0
+    assert dec.clock_conflicts(now_s=2.0) >= 100
+
+
+def test_the_decoder_follows_the_system_and_component_it_is_told_and_counts_the_others():
+    one, two, gimbal = Wire(1, 1), Wire(2, 1), Wire(2, 154)
+    dec = MavlinkDecoder(system_id=2)
+    dec.feed(one.heartbeat(), 0.0)  # heard first, but not the one asked for
+    dec.feed(two.heartbeat(MAV.MAV_AUTOPILOT_ARDUPILOTMEGA), 0.01)
+    out = feed_all(dec, [one.highres(1.0, f=(5.0, 0, -G0)), two.highres(1.0, f=(1.0, 0, -G0)), gimbal.highres(1.01, f=(7.0, 0, -G0))])
+    assert [s.specific_force_body_mps2[0] for s in out] == [1.0]
+    assert (dec.system_id, dec.component_id) == (2, 1) and dec.autopilot_kind == "ardupilot"
+    c = dec.counters
+    assert c.other_system == 2 and c.other_component == 1  # one's HEARTBEAT and IMU; the gimbal's IMU
+    with pytest.raises(ValueError, match="system_id"):
+        MavlinkDecoder(system_id=0)
+    with pytest.raises(ValueError, match="component_id"):
+        MavlinkDecoder(component_id=2.5)
+
+
+def test_a_silent_feed_reports_no_rate_and_the_status_line_says_stale():
+    from aircraft.mavlink_source import STALE_RATE_S, MavlinkStats
+
+    wire, dec = Wire(), MavlinkDecoder()
+    dec.feed(wire.heartbeat(), 0.0)
+    for k in range(50):
+        dec.feed(wire.highres(1.0 + 0.02 * k), 0.02 * k)
+
+    def status(now):
+        return MavlinkStats("test", dec.autopilot_kind, 1, 1, dec.imu_source, (), dec.message_rates(now), dec.counters)
+
+    fresh = status(0.98 + 0.01)
+    assert {m.name: m.rate_hz for m in fresh.messages}["HIGHRES_IMU"] == pytest.approx(50.0, rel=0.05)
+    assert "50.0 Hz" in str(fresh) or "49." in str(fresh)
+    stale = status(0.98 + STALE_RATE_S + 0.01)
+    assert {m.name: m.rate_hz for m in stale.messages}["HIGHRES_IMU"] == 0.0
+    assert "HIGHRES_IMU stale" in str(stale) and " Hz" not in str(stale)

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from aircraft.logs import LogError, detect_format, read_dataflash, read_log, read_tlog, read_ulog
 
@@ -124,8 +126,12 @@ def _df_fmt(type_id: int, name: str, fmt: str, columns: str, length: int) -> byt
     return b"\xa3\x95\x80" + struct.pack("<BB4s16s64s", type_id, length, name.encode(), fmt.encode(), columns.encode())
 
 
-def write_dataflash_bin(path: Path, *, old_format: bool, n: int = 50, dt_s: float = 0.02, fx: float = 1.5) -> None:
-    """IMU + ATT records, new (TimeUS, IMU instance I) or old (TimeMS) layout."""
+def write_dataflash_bin(
+    path: Path, *, old_format: bool, n: int = 50, dt_s: float = 0.02, fx: float = 1.5, restamp: dict[int, int] | None = None
+) -> None:
+    """IMU + ATT records, new (TimeUS, IMU instance I) or old (TimeMS) layout; ``restamp``: record
+    index -> raw time field written instead (a bit flip, a corrupt stamp)."""
+    restamp = restamp or {}
     out = bytearray()
     if old_format:
         out += _df_fmt(129, "IMU", "Iffffff", "TimeMS,GyrX,GyrY,GyrZ,AccX,AccY,AccZ", 3 + 4 + 24)
@@ -138,10 +144,10 @@ def write_dataflash_bin(path: Path, *, old_format: bool, n: int = 50, dt_s: floa
         imu = (0.01, 0.2, -0.03, fx, 0.0, -G0)
         att = (int(5.0 * 100), int(-2.5 * 100), int(270.0 * 100))  # degrees * 100
         if old_format:
-            out += b"\xa3\x95\x81" + struct.pack("<Iffffff", int(round(t * 1e3)), *imu)
+            out += b"\xa3\x95\x81" + struct.pack("<Iffffff", restamp.get(k, int(round(t * 1e3))), *imu)
             out += b"\xa3\x95\x82" + struct.pack("<IhhH", int(round(t * 1e3)), *att)
         else:
-            out += b"\xa3\x95\x81" + struct.pack("<QBffffff", int(round(t * 1e6)), 0, *imu)
+            out += b"\xa3\x95\x81" + struct.pack("<QBffffff", restamp.get(k, int(round(t * 1e6))), 0, *imu)
             out += b"\xa3\x95\x81" + struct.pack("<QBffffff", int(round(t * 1e6)), 1, 0, 0, 0, 99.0, 0, 0)  # IMU 2
             out += b"\xa3\x95\x82" + struct.pack("<QhhH", int(round(t * 1e6)), *att)
     path.write_bytes(bytes(out))
@@ -278,3 +284,133 @@ def test_format_detection_looks_at_the_contents_first(tmp_path):
     p = tmp_path / "renamed.dat"
     write_dataflash_bin(p, old_format=False, n=3)
     assert detect_format(p) == "dataflash-bin"
+
+
+# ---------------------------------------------------------------------------------------------
+# Time integrity: one bad stamp never takes a run over (aircraft.timestamps in every reader)
+# ---------------------------------------------------------------------------------------------
+def restamp_tlog(src: Path, dst: Path, types=("RAW_IMU", "ATTITUDE"), offset_s: float = 3600.0, after: int = 200) -> list[float]:
+    """Copy a tlog, re-stamping the ``after``-th message of each of ``types`` ``offset_s`` ahead
+    (re-packed: a valid CRC). Returns the original stamps of the messages changed."""
+    from aircraft.mavlink_source import mavutil
+
+    conn = mavutil.mavlogfile(str(src), notimestamps=False, robust_parsing=True)
+    out, seen, changed = bytearray(), {}, []
+    try:
+        while (m := conn.recv_msg()) is not None:
+            if m.get_type() == "BAD_DATA":
+                continue
+            buf = bytes(m.get_msgbuf())
+            name = m.get_type()
+            seen[name] = seen.get(name, 0) + 1
+            if name in types and seen[name] == after:
+                if "time_usec" in m.__dict__:
+                    changed.append(m.time_usec * 1e-6)
+                    m.time_usec += int(offset_s * 1e6)
+                else:
+                    changed.append(m.time_boot_ms * 1e-3)
+                    m.time_boot_ms += int(offset_s * 1e3)
+                mav = mavutil.mavlink.MAVLink(None, srcSystem=m.get_srcSystem(), srcComponent=m.get_srcComponent())
+                mav.seq = m.get_seq()
+                buf = bytes(m.pack(mav))
+            out += struct.pack(">Q", int(m._timestamp * 1e6)) + buf
+    finally:
+        conn.close()
+    dst.write_bytes(bytes(out))
+    return changed
+
+
+@needs_tlog
+def test_a_real_tlog_with_packets_an_hour_ahead_replays_like_the_clean_one(tmp_path, tlog):
+    import shutil
+
+    from cueing.params import DEFAULT_PARAMS
+    from cueing.pipeline import simulate
+
+    src = tmp_path / "clean.tlog"
+    shutil.copyfile(TLOG, src)
+    spiked = tmp_path / "spiked.tlog"
+    changed = restamp_tlog(src, spiked)
+    assert len(changed) == 2  # one RAW_IMU and one ATTITUDE, CRC valid
+    log = read_log(spiked)
+    assert log.duration_s == pytest.approx(tlog.duration_s, abs=0.5)  # not 3726 s
+    assert log.samples[0].t_s == pytest.approx(tlog.samples[0].t_s)
+    assert log.samples[-1].t_s == pytest.approx(tlog.samples[-1].t_s)  # the real flight to its end
+    t_clean = [s.t_s for s in tlog.samples]
+    t_spiked = [s.t_s for s in log.samples]
+    assert len(t_spiked) == len(t_clean) - 1  # the one RAW_IMU sample, nothing after it
+    assert set(t_spiked) <= set(t_clean)
+    assert log.details["counters"].time_outliers == 2 and log.details["counters"].clock_resets == 0
+    rates = {s.name: s.rate_hz for s in log.streams}
+    assert 3.0 <= rates["RAW_IMU"] <= 5.0 and 3.0 <= rates["ATTITUDE"] <= 5.0
+    # replayed: as many 10 ms ticks as the clean log, none of them stale in the middle
+    _, frames = simulate(DEFAULT_PARAMS, log.samples[:400])
+    _, frames_clean = simulate(DEFAULT_PARAMS, tlog.samples[:400])
+    assert abs(len(frames) - len(frames_clean)) <= 30
+    assert sum(f.stale for f in frames) <= sum(f.stale for f in frames_clean) + 30
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    old_format=st.booleans(),
+    spikes=st.lists(st.tuples(st.integers(0, 149), st.integers(0, 63)), min_size=1, max_size=4),
+)
+def test_generated_bit_flips_in_dataflash_time_fields_only_cost_the_flipped_records(tmp_path_factory, old_format, spikes):
+    n, dt = 150, 0.02
+    unit = 1e3 if old_format else 1e6
+    bits = 32 if old_format else 64
+    flips: dict[int, int] = {}
+    for i, bit in spikes:
+        raw = int(round((10.0 + i * dt) * unit))
+        flipped = raw ^ (1 << (bit % bits))
+        if abs(flipped - raw) / unit < 30.0 or any(abs(i - j) < 2 for j in flips):
+            continue  # a flip of a low bit moves the stamp by less than a jump: it is just jitter
+        flips[i] = flipped
+    p = tmp_path_factory.mktemp("df") / "flight.bin"
+    write_dataflash_bin(p, old_format=old_format, n=n, dt_s=dt, restamp=flips)
+    log = read_log(p)
+    want = [10.0 + k * dt for k in range(n) if k not in flips]
+    assert [s.t_s for s in log.samples] == pytest.approx(want, abs=2e-6)
+    assert log.rejected == len(flips)
+    assert {s.name: s.rate_hz for s in log.streams}["IMU"] == pytest.approx(50.0, rel=0.05)  # holes: a few %
+
+
+def test_a_dataflash_log_whose_first_record_is_far_ahead_keeps_the_stream_after_it(tmp_path):
+    p = tmp_path / "flight.bin"
+    write_dataflash_bin(p, old_format=False, n=100, restamp={0: int(3.6e9)})
+    log = read_log(p)
+    assert len(log.samples) == 99 and log.samples[0].t_s == pytest.approx(10.02)
+    assert log.duration_s == pytest.approx(98 * 0.02)
+
+
+def _ulog_records(data: bytes):
+    """(offset, type, payload offset, size) of every ULog message after the 16-byte header."""
+    pos = 16
+    while pos + 3 <= len(data):
+        size, mtype = struct.unpack_from("<HB", data, pos)
+        yield pos, chr(mtype), pos + 3, size
+        pos += 3 + size
+
+
+@needs_ulog
+def test_a_flipped_bit_in_a_real_ulog_time_field_costs_one_record(tmp_path, ulog):
+    data = bytearray(ULOG.read_bytes())
+    ids, data_records = {}, []
+    for _pos, mtype, start, size in _ulog_records(data):
+        if mtype == "A":  # add logged message: multi_id, msg_id, name
+            multi_id, msg_id = struct.unpack_from("<BH", data, start)
+            ids[msg_id] = (data[start + 3 : start + size].decode("latin-1"), multi_id)
+        elif mtype == "D":
+            (msg_id,) = struct.unpack_from("<H", data, start)
+            if ids.get(msg_id) == ("vehicle_angular_velocity", 0):
+                data_records.append(start + 2)
+    assert len(data_records) > 1000
+    at = data_records[len(data_records) // 2]
+    (t_us,) = struct.unpack_from("<Q", data, at)
+    struct.pack_into("<Q", data, at, t_us ^ (1 << 52))  # about 143 years ahead
+    flipped = tmp_path / "flipped.ulg"
+    flipped.write_bytes(bytes(data))
+    log = read_log(flipped)
+    assert log.duration_s == pytest.approx(ulog.duration_s, abs=0.1)
+    assert len(log.samples) >= len(ulog.samples) - 2
+    assert log.samples[-1].t_s == pytest.approx(ulog.samples[-1].t_s)
