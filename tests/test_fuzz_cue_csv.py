@@ -3,6 +3,8 @@ rejections, never another exception or a hang."""
 
 import random
 
+import pytest
+
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -57,3 +59,50 @@ def test_a_large_garbage_line_is_rejected_not_a_hang(tmp_path):
     rnd = random.Random(1)
     junk = bytes(rnd.randrange(32, 127) for _ in range(200_000))
     read_or_error(tmp_path, GOOD + junk + b"\n" + GOOD.split(b"\n", 1)[1])
+
+
+# ---------------------------------------------------------------------------------------------
+# The time column: one bad stamp never takes the run over (aircraft.timestamps)
+# ---------------------------------------------------------------------------------------------
+def rows(times) -> bytes:
+    return b"t,p,q,r,fx,fy,fz\n" + b"".join(f"{t!r},0,0,0,0.5,0,-9.80665\n".encode() for t in times)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    n=st.integers(30, 200),
+    spikes=st.lists(
+        st.tuples(st.integers(0, 10_000), st.sampled_from(["1e9", "1e308", "-1e308", "inf", "nan", "3600.5", "-500"])),
+        min_size=1, max_size=4,
+    ),
+)
+def test_generated_time_spikes_cost_only_their_rows(tmp_path_factory, n, spikes):
+    times = [repr(0.02 * k) for k in range(1, n + 1)]
+    hit = set()
+    for pos, bad in spikes:
+        i = pos % n
+        if any(abs(i - j) < 2 for j in hit):
+            continue
+        hit.add(i)
+        times[i] = bad
+    data = b"t,p,q,r,fx,fy,fz\n" + b"".join(f"{t},0,0,0,0.5,0,-9.80665\n".encode() for t in times)
+    out = read_or_error(tmp_path_factory.mktemp("t"), data)
+    assert out is not None
+    assert [s.t_s for s in out.samples] == [0.02 * (k + 1) for k in range(n) if k not in hit]
+    assert out.rejected == len(hit) and set(out.reasons) == {"bad time"}
+
+
+def test_a_first_row_at_t_10_before_rows_from_0_02_s_loses_only_itself(tmp_path):
+    out = read_or_error(tmp_path, rows([10.0] + [0.02 * k for k in range(1, 500)]))
+    assert len(out.samples) == 499 and out.rejected == 1
+    assert out.samples[0].t_s == 0.02 and out.samples[-1].t_s == pytest.approx(9.98)
+
+
+def test_a_row_at_t_1e308_neither_hangs_nor_overflows_the_run(tmp_path):
+    from cueing.params import DEFAULT_PARAMS
+    from cueing.pipeline import simulate
+
+    out = read_or_error(tmp_path, rows([0.02 * k for k in range(1, 100)] + [1e308] + [2.0 + 0.02 * k for k in range(50)]))
+    assert out.rejected == 1 and out.samples[-1].t_s == pytest.approx(2.98)
+    _, frames = simulate(DEFAULT_PARAMS, out.samples)
+    assert len(frames) == pytest.approx(296, abs=3)
