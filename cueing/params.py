@@ -3,6 +3,13 @@
 SI units inside (rad, rad/s, rad/s^2, m, s). A TOML file (``--config``) may give any field by its
 name, or a ``*_rad``/``*_radps``/``*_radps2`` field in degrees as ``*_deg``/``*_degps``/``*_degps2``.
 Unknown keys and out-of-range values are rejected with a message naming the key.
+
+Ranges are chosen so that every algorithm stays sane at every corner (tests/test_params_physics.py
+runs each algorithm at both ends of each range on a gentle input and checks that no false cue
+above twice the 0.17 m/s^2 specific-force perception threshold appears). Where a bound comes from
+physics rather than taste, the field's comment in :class:`CueingParams` derives it; bounds that
+couple fields (the MPC horizon and the head offset, the move blocks and the horizon) are checked
+after the ranges, with a message naming the field and the bound.
 """
 
 from __future__ import annotations
@@ -19,6 +26,11 @@ ONSET_MODES = ("damped", "paper")
 
 _D = math.radians
 
+#: gravity used in the physical bounds (m/s^2)
+G_MPS2 = 9.80665
+#: the MPC horizon must span at least this many tilt time constants sqrt(l / g) (see mpc_horizon_s)
+MPC_HORIZON_TIME_CONSTANTS = 2.0
+
 
 class ParamsError(ValueError):
     """A parameter is unknown or out of range; the message names it."""
@@ -27,7 +39,7 @@ class ParamsError(ValueError):
 #: field -> (min, max) inclusive, for numeric fields
 _RANGES: dict[str, tuple[float, float]] = {
     "dt_s": (0.001, 0.1),
-    "head_offset_m": (0.1, 2.0),
+    "head_offset_m": (0.2, 2.0),
     "yaw_bound_rad": (_D(1), _D(180)),
     "pitch_bound_rad": (_D(1), _D(60)),
     "roll_bound_rad": (_D(1), _D(60)),
@@ -41,7 +53,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "tilt_rate_limit_radps": (_D(0.1), _D(30)),
     "tilt_accel_limit_radps2": (0.01, 20.0),
     "yaw_indifference_radps": (_D(0.1), _D(20)),
-    "sf_highpass_radps": (0.05, 50.0),
+    "sf_highpass_radps": (0.5, 50.0),
     "sf_highpass_damping": (0.2, 3.0),
     "tilt_lowpass_radps": (0.05, 50.0),
     "tilt_lowpass_damping": (0.2, 3.0),
@@ -58,9 +70,9 @@ _RANGES: dict[str, tuple[float, float]] = {
     "awf_epsilon_rad": (0.0, _D(1)),
     "motor2_speed_limit_radps": (0.0, 1000.0),
     # receding-horizon cueing (cueing/mpc.py, docs/mpc.md)
-    "mpc_horizon_s": (0.05, 3.0),
+    "mpc_horizon_s": (0.2, 3.0),
     "mpc_preview_s": (0.0, 3.0),
-    "mpc_moves": (1, 100),
+    "mpc_moves": (2, 100),
     "mpc_weight_force": (0.0, 1e3),
     "mpc_weight_rate": (0.0, 1e3),
     "mpc_weight_angle": (0.0, 1e3),
@@ -76,6 +88,9 @@ _RANGES: dict[str, tuple[float, float]] = {
     "mpc_bound_margin": (0.5, 1.0),
     "mpc_max_iterations": (1, 10000),
 }
+
+#: fields that are counts: integers (an integral float such as 20.0 from a TOML file is taken)
+_INT_FIELDS = frozenset({"mpc_moves", "mpc_max_iterations"})
 
 
 @dataclass(frozen=True)
@@ -96,6 +111,9 @@ class CueingParams:
     onset_mode: str = "damped"
     resampler: str = "linear"
     dt_s: float = 0.01
+    # head above the pivot. At least 0.2 m: ROMA renders the onset of a force by the tangential
+    # cue l * alpha, so a shorter arm asks alpha = f / l of the tilt and its return is felt as an
+    # opposite cue (at 0.1 m, 0.59 m/s^2 against a 0.5 m/s^2 step; 0.26 at 0.2 m)
     head_offset_m: float = 0.55
     yaw_bound_rad: float = _D(120)
     pitch_bound_rad: float = _D(30)
@@ -111,6 +129,9 @@ class CueingParams:
     # the tilt's own tangential cue l * alpha stays under the 0.17 m/s^2 specific-force threshold
     tilt_accel_limit_radps2: float = 0.17 / 0.55
     yaw_indifference_radps: float = _D(2.6)
+    # at least 0.5 rad/s (a 12.6 s period): a lower corner keeps the high-passed force of even a
+    # gentle 0.5 m/s^2 step alive longer than the onset tilt can follow, and its washout is an
+    # opposite cue (0.56 m/s^2 at 0.2 rad/s, 0.95 at 0.05; 0.26 at 0.5)
     sf_highpass_radps: float = 2.5
     sf_highpass_damping: float = 1.0
     tilt_lowpass_radps: float = 5.0
@@ -133,11 +154,18 @@ class CueingParams:
     motor2_speed_limit_radps: float = 0.0
     # --- mpc (docs/mpc.md): horizon, move blocks, cost weights (per tick, in perception-threshold
     # units: 0.17 m/s^2, 3 deg/s), reference prediction, bound margin, solver iteration budget ---
+    # at least 2 sqrt(l / g) (0.47 s at the 0.55 m head offset, checked against head_offset_m):
+    # a cab tilted by theta is a pendulum whose cue at the head settles on the time scale
+    # sqrt(l / g); a horizon shorter than two of them cannot see a tilt's tangential kick
+    # (-l alpha) pay off as g theta, so the plan chases the kick and pins the cab at its bounds
+    # (0.2 s: pitch -25.8 deg, a -4.3 m/s^2 false surge cue against +0.5)
     mpc_horizon_s: float = 1.0
     # offline runs only (cue, compare, replay --no-view): hand the MPC the next mpc_preview_s of the
     # real reference instead of its stated prediction (0 = causal, as in every live run)
     mpc_preview_s: float = 0.0
-    mpc_moves: float = 20
+    # an integer >= 2 and enough blocks that the first one is a single tick over the horizon's
+    # N = mpc_horizon_s / dt_s ticks (block lengths grow quadratically: N / moves^2 < 1.5)
+    mpc_moves: int = 20
     mpc_weight_force: float = 1.0
     mpc_weight_rate: float = 1.0
     mpc_weight_angle: float = 0.0
@@ -151,7 +179,7 @@ class CueingParams:
     mpc_false_cue_mps2: float = 0.17
     mpc_false_cue_s: float = 0.1
     mpc_bound_margin: float = 0.97
-    mpc_max_iterations: float = 200
+    mpc_max_iterations: int = 200  # an integer
 
     def __post_init__(self) -> None:
         for name, allowed in (("algorithm", ALGORITHMS), ("resampler", RESAMPLERS), ("onset_mode", ONSET_MODES)):
@@ -161,11 +189,29 @@ class CueingParams:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ParamsError(f"{name}: must be a number, got {v!r}")
+            if name in _INT_FIELDS:
+                if not (math.isfinite(v) and v == int(v)):
+                    raise ParamsError(f"{name}: must be an integer, got {v!r}")
+                v = int(v)
             if not (math.isfinite(v) and lo <= v <= hi):
                 raise ParamsError(f"{name}: {v!r} is out of range [{lo:g}, {hi:g}]")
-            object.__setattr__(self, name, float(v))
+            object.__setattr__(self, name, v if name in _INT_FIELDS else float(v))
         if self.stale_timeout_s < 2 * self.dt_s:
             raise ParamsError(f"stale_timeout_s: must be at least 2 * dt_s ({2 * self.dt_s:g} s)")
+        min_horizon = MPC_HORIZON_TIME_CONSTANTS * math.sqrt(self.head_offset_m / G_MPS2)
+        if self.mpc_horizon_s < min_horizon:
+            raise ParamsError(
+                f"mpc_horizon_s: {self.mpc_horizon_s:g} s is shorter than 2 sqrt(head_offset_m / g) = {min_horizon:.3f} s "
+                f"(two tilt time constants at head_offset_m {self.head_offset_m:g} m)"
+            )
+        if self.algorithm == "mpc":
+            n_ticks = mpc_horizon_ticks(self)
+            least = min_mpc_moves(n_ticks)
+            if min(self.mpc_moves, n_ticks) < least:
+                raise ParamsError(
+                    f"mpc_moves: {self.mpc_moves} move blocks cannot start with a one-tick block over the "
+                    f"{n_ticks}-tick horizon (mpc_horizon_s / dt_s); use at least {least}"
+                )
 
     # per-axis views, in (yaw, pitch, roll) order -------------------------------------------
     @property
@@ -190,6 +236,20 @@ class CueingParams:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+def mpc_horizon_ticks(params: "CueingParams") -> int:
+    """The MPC horizon in ticks, as cueing/mpc.py builds it."""
+    return max(2, int(round(params.mpc_horizon_s / params.dt_s)))
+
+
+def min_mpc_moves(n_ticks: int) -> int:
+    """The fewest move blocks whose first one is a single tick over ``n_ticks`` (cueing/mpc.py's
+    block boundaries are round(N (j / n)^2): the first is at most one tick when N / n^2 < 1.5)."""
+    n = 1
+    while n < n_ticks and int(round(n_ticks * (1 / n) ** 2)) > 1:  # the same float expression
+        n += 1
+    return n
 
 
 DEFAULT_PARAMS = CueingParams()
