@@ -210,6 +210,7 @@ class DrainedSource:
 
     def status(self) -> SourceStatus:
         rejected, detail = 0, ""
+        rate = self._rate.rate_hz()
         stats = getattr(self._rx, "stats", None)
         if stats is not None:
             try:
@@ -229,8 +230,17 @@ class DrainedSource:
                     parts.append(f"link {st.link_state} ({st.link_drops} drops)")
                 if getattr(st, "last_error", None):
                     parts.append(f"error: {st.last_error}")
+                others = getattr(counters, "other_system", 0) + getattr(counters, "other_component", 0)
+                if others:
+                    parts.append(f"{others} msgs from other vehicles ignored")
+                if getattr(st, "clock_conflict", False):
+                    parts.append(f"CLOCK CONFLICT ({st.clock_conflicts} stamps off the time line)")
+                # the receiver's arrival-clock rate of its IMU message: 0 once the feed is stale
+                rates = {m.name: m.rate_hz for m in getattr(st, "messages", ())}
+                if getattr(st, "imu_source", None) in rates:
+                    rate = rates[st.imu_source]
                 detail = ", ".join(parts)
-        return SourceStatus(self.name, self._count, rejected, self._rate.rate_hz(), False, detail)
+        return SourceStatus(self.name, self._count, rejected, rate, False, detail)
 
     def close(self) -> None:
         self._rx.close()

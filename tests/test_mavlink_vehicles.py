@@ -92,3 +92,42 @@ def test_a_feed_that_stops_reports_stale_not_its_old_rate(source):
         assert wait_for(lambda: "RAW_IMU stale" in str(source.stats()), TIMEOUT_S), source.stats()
     rates = {m.name: m.rate_hz for m in source.stats().messages}
     assert rates["RAW_IMU"] == 0.0
+
+
+def test_the_dashboard_source_status_shows_no_rate_once_the_feed_is_stale_and_names_the_conflict(source):
+    from app.live import DrainedSource
+
+    port = source.local_address[1]
+    drained = DrainedSource(source)
+    with peer(port, system_id=1, motion=level_at_rest, boot_s=100.0) as p:
+        assert wait_for(lambda: len(drained.poll(0.0)) > 0 and drained.status().rate_hz > 5.0, TIMEOUT_S), drained.status()
+        with peer(port, system_id=1, motion=sustained_surge(3.0), boot_s=5000.0):
+            assert wait_for(lambda: "CLOCK CONFLICT" in drained.status().detail, TIMEOUT_S), drained.status()
+        p.silence()
+        assert wait_for(lambda: drained.status().rate_hz == 0.0, TIMEOUT_S), drained.status()
+
+
+def test_one_packet_an_hour_ahead_on_the_live_link_costs_only_itself():
+    from mavlink_peers import MAV
+
+    src = MavlinkSource("udpin:127.0.0.1:0", reassert_s=0.5)
+    try:
+        port = src.local_address[1]
+        with peer(port, system_id=1, motion=level_at_rest, boot_s=100.0):
+            got: list = []
+            assert drain_until(src, 5, got), src.stats()
+            import socket
+
+            mav = MAV.MAVLink(None, srcSystem=1, srcComponent=1)
+            spike = mav.raw_imu_encode(int((100.0 + 3600.0) * 1e6), 0, 0, -1000, 0, 0, 0, 0, 0, 0).pack(mav)
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                s.sendto(bytes(spike), ("127.0.0.1", port))
+            assert wait_for(lambda: src.stats().counters.time_outliers == 1, TIMEOUT_S), src.stats()
+            n = len(got)
+            assert drain_until(src, n + 5, got)
+        st = src.stats()
+    finally:
+        src.close()
+    t = [s.t_s for s in got]
+    assert all(b > a for a, b in zip(t, t[1:])) and max(t) < 200.0
+    assert st.counters.clock_resets == 0
