@@ -289,7 +289,7 @@ class MavlinkDecoder:
         # offline (a log read whole): IMU records held while their time line is unconfirmed, so
         # that a confirmed one loses nothing, and samples withdrawn when a first record was the outlier
         self._offline = bool(offline)
-        self._held: list[tuple[str, tuple]] = []
+        self._held: dict[float, list[tuple[str, tuple]]] = {}  # by candidate line
         self._line: list[tuple[float, float]] = []  # (raw, output) times of the current line's first samples
         self._line_before: float | None = None  # the output time before the current line
         self._retracted: list[float] = []
@@ -541,14 +541,16 @@ class MavlinkDecoder:
             w = self._attitude_rates
         rec = (t_raw, f, w, self._attitude, self._position, self._velocity)
         if pending:  # offline: held, in case the records that follow confirm its time line
-            if self._clocks[mtype].cand_n == 1:
-                self._held.clear()
-            self._held.append((v.reason, rec))
+            if len(self._held) > ts.MAX_CANDIDATES:  # forget evicted candidates
+                alive = {c[0] for c in self._clocks[mtype].cands}
+                self._held = {k: h for k, h in self._held.items() if k in alive}
+            self._held.setdefault(v.line_s, []).append((v.reason, rec))
             return []
         out: list[MotionSample] = []
         if v.reason != ts.ACCEPT:  # a new time line starts here
-            adopted = self._held[-v.adopt:] if (self._offline and v.adopt) else []
-            self._held = []
+            held = self._held.get(v.line_s, [])
+            adopted = held[-v.adopt:] if (self._offline and v.adopt) else []
+            self._held = {}
             if v.reason == ts.REPLACE and self._offline:  # withdraw the young line's outliers
                 first_new = adopted[0][1][0] if adopted else t_raw
                 bound = ts.jump_bound_s(self._clock, self._clocks[mtype])

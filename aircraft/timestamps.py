@@ -9,7 +9,8 @@ frozen :class:`ClockState`, no I/O. It follows one time line per stream:
 - a stamp equal to the newest is a duplicate; one behind it by at most ``reorder_s`` is a late
   (reordered) message: both dropped, as before;
 - a stamp further ahead than the bound, or further behind than ``reorder_s``, is not a new epoch:
-  it is *pending* (dropped, counted). It starts a candidate time line; the candidate wins only if
+  it is *pending* (dropped, counted). It starts (or extends) a candidate time line (a few are
+  followed at once, so a spike among a candidate's first samples does not end it); one wins only if
   the samples that follow confirm it: at least ``confirm_n`` samples on it, spanning at least
   ``confirm_s`` of source time, each step within the jump bound, and no sample of the old time line
   in between (one of those drops the candidate, once the old line is confirmed itself). A confirmed backward line is a new epoch (an
@@ -46,6 +47,9 @@ NONFINITE = "nonfinite"
 ABSURD = "absurd"
 
 ACCEPTED = frozenset({ACCEPT, GAP, EPOCH, REPLACE})
+PENDING = frozenset({PENDING_JUMP, PENDING_BACK})
+#: candidate time lines followed at once (the one with the fewest stamps gives way to a new one)
+MAX_CANDIDATES = 4
 #: reasons that are time-stamp outliers (as opposed to ordinary duplicates and late messages)
 OUTLIERS = frozenset({PENDING_JUMP, PENDING_BACK, NONFINITE, ABSURD})
 
@@ -77,14 +81,14 @@ DEFAULT_CLOCK = ClockParams()
 
 @dataclass(frozen=True, slots=True)
 class ClockState:
-    """One stream's time line: the newest accepted stamp, how many, the mean step; a candidate."""
+    """One stream's time line: the newest accepted stamp, how many, the mean step; candidates."""
 
     last_s: float | None = None
     n: int = 0  # samples on the current line
     period_s: float | None = None  # running mean of accepted steps
-    cand_first_s: float | None = None  # candidate time line (pending stamps)
-    cand_last_s: float | None = None
-    cand_n: int = 0
+    # candidate time lines of pending stamps, (first stamp, last stamp, count) each, at most
+    # MAX_CANDIDATES (a spike among the first samples of a candidate starts one of its own)
+    cands: tuple[tuple[float, float, int], ...] = ()
     counts: tuple[tuple[str, int], ...] = field(default=())  # reason -> count, sorted
 
     def count(self, reason: str) -> int:
@@ -103,12 +107,14 @@ class Verdict:
 
     ``retract``: a young line was replaced: how many samples it had (a reader holding them
     withdraws those not within a jump bound before the new line's first stamp: the outliers);
-    ``adopt``: how many of the most recent pending samples become good, just before this one.
+    ``adopt``: how many of the candidate's pending samples (the line ``line_s``) become good,
+    just before this one.
     """
 
     reason: str
     retract: int = 0
     adopt: int = 0
+    line_s: float | None = None  # pending / confirmed: the first stamp of the candidate line
 
     @property
     def accepted(self) -> bool:
@@ -150,34 +156,35 @@ def step(params: ClockParams, state: ClockState, t_src_s: float) -> tuple[ClockS
         if state.n + 1 < params.confirm_n:  # a young line does not yet outweigh a candidate
             new = replace(state, last_s=t, n=state.n + 1, period_s=period, counts=_bump(state.counts, ACCEPT))
         else:
-            new = replace(
-                state, last_s=t, n=state.n + 1, period_s=period,
-                cand_first_s=None, cand_last_s=None, cand_n=0, counts=_bump(state.counts, ACCEPT),
-            )
+            new = replace(state, last_s=t, n=state.n + 1, period_s=period, cands=(), counts=_bump(state.counts, ACCEPT))
         return new, Verdict(ACCEPT)
     if -params.reorder_s <= d < 0:
         return replace(state, counts=_bump(state.counts, REORDERED)), Verdict(REORDERED)
     # off the time line: a candidate of its own
     forward = d > 0
-    cf, cl, cn = state.cand_first_s, state.cand_last_s, state.cand_n
-    if cl is not None and 0 < t - cl <= bound:
-        cn += 1
-        cl = t
-    elif cl is not None and t == cl:
+    cands = list(state.cands)
+    k = next((i for i, c in enumerate(cands) if 0 <= t - c[1] <= bound), None)
+    if k is not None and t == cands[k][1]:
         return replace(state, counts=_bump(state.counts, DUPLICATE)), Verdict(DUPLICATE)
+    if k is None:
+        if len(cands) >= MAX_CANDIDATES:
+            cands.pop(min(range(len(cands)), key=lambda i: cands[i][2]))
+        cands.append((t, t, 1))
+        k = len(cands) - 1
     else:
-        cf, cl, cn = t, t, 1
+        cands[k] = (cands[k][0], t, cands[k][2] + 1)
+    cf, cl, cn = cands[k]
     young = state.n < params.confirm_n
     confirmed = cn >= params.confirm_n and (young or cl - cf >= params.confirm_s)
     if not confirmed:
         reason = PENDING_JUMP if forward else PENDING_BACK
-        new = replace(state, cand_first_s=cf, cand_last_s=cl, cand_n=cn, counts=_bump(state.counts, reason))
-        return new, Verdict(reason)
+        new = replace(state, cands=tuple(cands), counts=_bump(state.counts, reason))
+        return new, Verdict(reason, line_s=cf)
     period = (cl - cf) / (cn - 1) if cn >= 2 and cl > cf else state.period_s
     if young:
-        verdict = Verdict(REPLACE, retract=state.n, adopt=cn - 1)
+        verdict = Verdict(REPLACE, retract=state.n, adopt=cn - 1, line_s=cf)
     else:
-        verdict = Verdict(GAP if forward else EPOCH, adopt=cn - 1)
+        verdict = Verdict(GAP if forward else EPOCH, adopt=cn - 1, line_s=cf)
     new = ClockState(last_s=t, n=cn, period_s=period, counts=_bump(state.counts, verdict.reason))
     return new, verdict
 
@@ -214,15 +221,16 @@ def clean_times(ts: Iterable[float], params: ClockParams = DEFAULT_CLOCK, *, epo
     st = ClockState()
     keep = [False] * len(ts)
     why = [""] * len(ts)
-    pending: list[int] = []  # indices held on the current candidate line
+    pending: dict[float, list[int]] = {}  # indices held on each candidate line (by its first stamp)
     line: list[int] = []  # indices accepted on the current time line
     for i, t in enumerate(ts):
         st, v = step(params, st, t)
         why[i] = v.reason
-        if v.reason in (PENDING_JUMP, PENDING_BACK):
-            if st.cand_n == 1:
-                pending = []
-            pending.append(i)
+        if v.reason in PENDING:
+            if len(pending) > MAX_CANDIDATES:  # forget evicted candidates
+                alive = {c[0] for c in st.cands}
+                pending = {f: idx for f, idx in pending.items() if f in alive}
+            pending.setdefault(v.line_s, []).append(i)
             continue
         if not v.accepted:
             continue
@@ -230,7 +238,8 @@ def clean_times(ts: Iterable[float], params: ClockParams = DEFAULT_CLOCK, *, epo
             keep[i] = True
             line.append(i)
             continue
-        adopted = pending[-v.adopt:] if v.adopt else []
+        held = pending.get(v.line_s, [])
+        adopted = held[-v.adopt:] if v.adopt else []
         if v.retract:
             first_new = float(ts[adopted[0]] if adopted else t)
             bound = jump_bound_s(params, st)
@@ -244,7 +253,7 @@ def clean_times(ts: Iterable[float], params: ClockParams = DEFAULT_CLOCK, *, epo
         why[i] = ACCEPT if adopted else v.reason
         keep[i] = True
         line = adopted + [i]
-        pending = []
+        pending = {}
     # output times: increasing across restarts
     gap = epoch_gap_s if epoch_gap_s is not None else (st.period_s if st.period_s else 1e-3)
     t_out = [math.nan] * len(ts)

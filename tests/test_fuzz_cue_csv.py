@@ -89,7 +89,9 @@ def test_generated_time_spikes_cost_only_their_rows(tmp_path_factory, n, spikes)
     out = read_or_error(tmp_path_factory.mktemp("t"), data)
     assert out is not None
     assert [s.t_s for s in out.samples] == [0.02 * (k + 1) for k in range(n) if k not in hit]
-    assert out.rejected == len(hit) and set(out.reasons) == {"bad time"}
+    assert out.rejected == len(hit)
+    # a spike repeating the very same stamp as an earlier one is a duplicate (time not advancing)
+    assert "bad time" in out.reasons and set(out.reasons) <= {"bad time", "time not advancing"}
 
 
 def test_a_first_row_at_t_10_before_rows_from_0_02_s_loses_only_itself(tmp_path):
