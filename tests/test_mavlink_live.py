@@ -215,11 +215,10 @@ def test_connect_with_a_bad_url_or_duration_is_a_one_line_error_with_status_2(ca
 
 def test_the_real_ardupilot_tlog_sent_over_udp_decodes_exactly_as_the_offline_replay():
     import socket
-    from pathlib import Path
 
     from aircraft.mavlink_source import MavlinkDecoder, mavutil
+    from test_replay_logs import TLOG as tlog  # tests/data, $POLARSTAR_TEST_DATA or shared/data beside the repo
 
-    tlog = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ardupilot_quadplane_sitl_vtol.tlog"
     if not tlog.exists():
         pytest.skip(f"shared log not found: {tlog}")
     log = mavutil.mavmmaplog(str(tlog))
