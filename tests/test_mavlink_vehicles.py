@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from aircraft.mavlink_source import MavlinkSource
@@ -131,3 +132,26 @@ def test_one_packet_an_hour_ahead_on_the_live_link_costs_only_itself():
     t = [s.t_s for s in got]
     assert all(b > a for a, b in zip(t, t[1:])) and max(t) < 200.0
     assert st.counters.clock_resets == 0
+
+
+def test_connect_sysid_follows_that_vehicle_and_a_bad_id_is_a_one_line_error(tmp_path, capsys):
+    from app.cli import main
+    from app.cuecsv import read_output_csv
+    from mavlink_peers import free_port
+
+    assert main(["connect", "--no-view", "--duration", "1", "--sysid", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--sysid must be a MAVLink id in [1, 255], got 0" in err
+    assert main(["connect", "--no-view", "--duration", "1", "--compid", "256"]) == 2
+    assert "--compid" in capsys.readouterr().err
+
+    port = free_port()
+    out = tmp_path / "live.csv"
+    with peer(port, system_id=1, motion=level_at_rest, transport="udpout"), peer(port, system_id=7, motion=sustained_surge(3.0), transport="udpout"):
+        rc = main(["connect", f"udpin:127.0.0.1:{port}", "--sysid", "7", "--no-view", "--duration", "2", "-o", str(out)])
+    assert rc == 0
+    printed = capsys.readouterr().err
+    assert "system 7, component 1" in printed and "other systems" in printed
+    c = read_output_csv(out)
+    live = c["stale"] == 0
+    assert live.any() and np.allclose(c["ref_fx"][live], 3.0, atol=0.05)  # only vehicle 7's surge
