@@ -215,10 +215,8 @@ def test_connect_with_a_bad_url_or_duration_is_a_one_line_error_with_status_2(ca
 
 def test_the_real_ardupilot_tlog_sent_over_udp_decodes_exactly_as_the_offline_replay():
     import socket
-    from pathlib import Path
 
     from aircraft.mavlink_source import MavlinkDecoder, mavutil
-
     tlog = Path(__file__).resolve().parent / "data" / "ardupilot_quadplane_sitl_vtol.tlog"
     log = mavutil.mavmmaplog(str(tlog))
     msgs = []
