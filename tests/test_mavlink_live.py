@@ -6,6 +6,7 @@ Every wait is bounded (``wait_for`` with a timeout); every test ends well within
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 import time
 
 import numpy as np

@@ -96,7 +96,7 @@ def test_a_feed_that_stops_reports_stale_not_its_old_rate(source):
 
 
 def test_the_dashboard_source_status_shows_no_rate_once_the_feed_is_stale_and_names_the_conflict(source):
-    from app.live import DrainedSource
+    from app.sources import DrainedSource
 
     port = source.local_address[1]
     drained = DrainedSource(source)

@@ -15,13 +15,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cueing.metrics import PERCEPTION_THRESHOLDS, peak_false_cue
+from cueing.evaluation.metrics import PERCEPTION_THRESHOLDS, peak_false_cue
 from cueing.mpc import block_lengths
 from cueing.params import _RANGES, ALGORITHMS, CueingParams, ParamsError, min_mpc_moves, params_from_mapping
 from cueing.pipeline import simulate
 from cueing.types import MotionSample
 
-G = 9.80665
+from kinematics import G_MPS2 as G
 THRESHOLD_MPS2 = PERCEPTION_THRESHOLDS["fx"]
 FALSE_CUE_LIMIT_MPS2 = 2.0 * THRESHOLD_MPS2
 ONSET_S = 0.3

@@ -299,7 +299,6 @@ def restamp_tlog(src: Path, dst: Path, types=("RAW_IMU", "ATTITUDE"), offset_s: 
     return changed
 
 
-@needs_tlog
 def test_a_real_tlog_with_packets_an_hour_ahead_replays_like_the_clean_one(tmp_path, tlog):
     import shutil
 
@@ -371,7 +370,6 @@ def _ulog_records(data: bytes):
         pos += 3 + size
 
 
-@needs_ulog
 def test_a_flipped_bit_in_a_real_ulog_time_field_costs_one_record(tmp_path, ulog):
     data = bytearray(ULOG.read_bytes())
     ids, data_records = {}, []

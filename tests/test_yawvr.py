@@ -43,7 +43,7 @@ from app.yawvr import (
 )
 from cueing.params import DEFAULT_PARAMS
 from cueing.types import CueFrame, MotionSample
-from tests.yawvr_device import StandInYawDevice
+from yawvr_device import StandInYawDevice
 
 FAST = 0.5  # the tests' bound on each wait, s
 SESSION = [CMD_CHECK_IN, CMD_START, CMD_STOP, CMD_EXIT]
