@@ -54,6 +54,11 @@ class SetPaused:
 
 
 @dataclass(frozen=True)
+class StopRun:
+    """End the run (the dashboard's Stop): the cab is parked at home, then the outputs stop."""
+
+
+@dataclass(frozen=True)
 class Reset:
     """Back to run time 0: a fresh source from the current factory (built on a helper thread, like
     :class:`SwitchSource`), the pipeline at home."""
@@ -113,6 +118,8 @@ class TickInfo:
     overrun: bool
     paused: bool
     generation: int  # bumps on reset / source switch: views clear their trails
+    parking: bool = False  # the run is ending: the cab is brought home (outputs flag it)
+    fault: bool = False  # an output faulted: the others are parked
 
 
 class FrameBus:

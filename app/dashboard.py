@@ -38,6 +38,7 @@ from .bus import (
     SourceFactory,
     StartRecording,
     StopRecording,
+    StopRun,
     SwitchSource,
     UpdateParams,
 )
@@ -272,6 +273,12 @@ class Dashboard:
             def _(_ev) -> None:
                 rt.post(Reset())
 
+            end = self.controls["stop_run"] = gui.add_button("Stop", hint="end the run: the cab is parked at home, then the rig is stopped")
+
+            @end.on_click
+            def _(_ev) -> None:
+                rt.post(StopRun())
+
             rec_path = self.controls["record_name"] = gui.add_text("record to CSV", "polarstar-record.csv", hint=f"a file name in {rt.record_dir} (--record-dir); an existing file is never overwritten")
             rec = self.controls["record"] = gui.add_button("Start recording")
             stop = gui.add_button("Stop recording")
@@ -403,7 +410,7 @@ class Dashboard:
             + (f" · {st.sources_refused} source switches refused" if getattr(st, "sources_refused", 0) else ""),
             f"**Run** t = {st.t_s:.2f} s · {st.params.algorithm}" + (" · **PAUSED**" if st.paused else "")
             + (f" · recording {st.recording} ({st.csv_rows} rows)" if st.recording else "")
-            + (f" · motor UDP {st.motor_sent} sent, {st.motor_errors} errors" if rt.motor_sink is not None else ""),
+            + "".join(f" · {o.name} {o.detail}, {o.written} sent, {o.errors} errors" for o in st.outputs),
             f"**View** {self.refresh_hz():.1f} Hz refresh" + (f" · {self.refresh_errors} refresh errors ({self.last_refresh_error})" if self.refresh_errors else ""),
         ]
         if st.last_error:

@@ -211,6 +211,9 @@ class MotorUdpSink:
         self._seq = 0
         self._last_frame: CueFrame | None = None
         self._last_sent_ns: int | None = None
+        self._last_tick = (0, 0)
+        self._released = False
+        self._state = "idle"
 
     @property
     def fault(self) -> str | None:
@@ -255,10 +258,32 @@ class MotorUdpSink:
         return self.heartbeat(tick, t_ns, flags) if self.heartbeat_due(t_ns) else False
 
     def write(self, info: TickInfo, frame: CueFrame) -> None:
-        self.send(info.grid_index, info.t_ns, frame, frame_flags(frame, overrun=info.overrun, paused=info.paused))
+        """One tick of the live runtime: a command flagged :data:`FLAG_ENGAGED` (and
+        :data:`FLAG_PARKING` / :data:`FLAG_FAULT` as the run says) while the run commands the rig;
+        while paused, no command (the held one is not sent again) but heartbeats (:meth:`idle`)."""
+        parking, fault = bool(getattr(info, "parking", False)), bool(getattr(info, "fault", False))
+        self._state = "parking" if parking else ("paused" if info.paused else "engaged")
+        if info.paused and not parking:
+            self._last_frame = self._last_frame or frame
+            self.idle(info.grid_index, info.t_ns, frame_flags(frame, overrun=info.overrun, paused=True, engaged=True, fault=fault))
+            return
+        self._last_tick = (info.grid_index, info.t_ns)
+        self.send(info.grid_index, info.t_ns, frame, frame_flags(frame, overrun=info.overrun, engaged=True, parking=parking, fault=fault))
+
+    def release(self) -> bool:
+        """The end of a run: one last command, the last frame's angles with :data:`FLAG_ENGAGED`
+        clear (the rig is parked, a controller may hold or power down); heartbeats stop after it.
+        False when there was no command to follow (nothing sent) or it could not go out."""
+        if self._last_frame is None or self._released:
+            return False
+        self._released = True
+        self._state = "released"
+        tick, t_ns = self._last_tick
+        frame = self._last_frame
+        return self._emit(encode_datagram(tick + 1, t_ns + 1, frame, frame_flags(frame), self._seq + 1), t_ns + 1)
 
     def status(self) -> SinkStatus:
-        return SinkStatus(self.name, self.sent, self.errors, f"to {self.destination[0]}:{self.destination[1]}")
+        return SinkStatus(self.name, self.sent, self.errors, f"{self._state} to {self.destination[0]}:{self.destination[1]}")
 
     @classmethod
     def to(cls, destination: str | int) -> "MotorUdpSink":
@@ -267,7 +292,11 @@ class MotorUdpSink:
         return cls(port, host)
 
     def close(self) -> None:
-        self._sock.close()
+        """:meth:`release` (the final, not-engaged datagram), then close: no more heartbeats."""
+        try:
+            self.release()
+        finally:
+            self._sock.close()
 
     def __enter__(self) -> "MotorUdpSink":
         return self

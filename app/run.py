@@ -13,6 +13,7 @@ import contextlib
 import functools
 import gc
 import logging
+import math
 import os
 import signal
 import sys
@@ -162,7 +163,7 @@ class _Pacing:
             self.on_frame(frame)
 
     def should_stop(self, k: int) -> bool:
-        if self.stop.is_set():
+        if self.stop.is_set() or self.runtime.stop_requested:
             return True
         if self.end_ns is not None and self.t0_ns is not None and self.clock.now_ns() - self.t0_ns >= self.end_ns:
             return True
@@ -176,6 +177,45 @@ class _Pacing:
             elif not finished:
                 self.told_finished = False
         return False
+
+
+#: the longest parking phase by default (the fade brings yaw home at the yaw indifference rate)
+PARK_TIMEOUT_S = 60.0
+
+
+def park_bound_s(params: CueingParams, angles_rad=(math.pi, 0.5, 0.5)) -> float:
+    """A bound on the time the fade needs to bring the cab home from ``angles_rad`` (yaw, pitch,
+    roll): distance over rate plus the ramp up and down on each axis, the slowest axis."""
+    acc = params.tilt_accel_limit_radps2
+    axes = ((abs(angles_rad[0]), params.yaw_indifference_radps), (abs(angles_rad[1]), params.tilt_rate_limit_radps),
+            (abs(angles_rad[2]), params.tilt_rate_limit_radps))
+    return max(d / v + 2 * v / acc for d, v in axes) + params.stale_timeout_s + 1.0
+
+
+def _park(runtime: LiveRuntime, pacing: "_Pacing", clock: Clock, monitor: LoopMonitor, timeout_s: float) -> bool:
+    """The parking phase: ticks still paced on the loop's grid, the source no longer polled, the
+    fade bringing the cab home within the platform limits, the outputs flagged ``parking``; ends
+    at home, or after ``timeout_s`` (said), or on a second Ctrl-C. True when the cab got home."""
+    runtime.begin_parking()
+    t_end_ns = clock.now_ns() + round(timeout_s * NS_PER_S)
+    home = [runtime.at_home()]
+
+    def done(k: int) -> bool:
+        if k > 0 and runtime.at_home():
+            home[0] = True
+            return True
+        return clock.now_ns() >= t_end_ns
+
+    if not home[0]:
+        log.info("parking: bringing the cab home within the limits (at most %.0f s)", timeout_s)
+        try:
+            run_loop(clock, pacing.period_ns, pacing.tick, done, monitor=monitor)
+        except KeyboardInterrupt:
+            log.warning("parking cut short by a second Ctrl-C: the cab is not at home")
+            return False
+    if not home[0]:
+        log.warning("parking: the cab was not home after %.0f s; stopping the outputs where it is", timeout_s)
+    return home[0]
 
 
 # --------------------------------------------------------------------------------------------
@@ -216,6 +256,7 @@ def run_live(
     link_policy: LinkPolicy | None = None,
     record_dir: str | Path = ".",
     log_dir: str | Path | None = None,
+    park_timeout_s: float | None = None,
     out=sys.stdout,
 ) -> LiveStats:
     """Run a source through the cueing pipeline in real time (100 Hz at the default ``dt_s``).
@@ -241,9 +282,14 @@ def run_live(
       (:class:`aircraft.mavlink_link.LinkPolicy`; default: listen on loopback only).
     - ``record_dir``: the folder the dashboard records into (by plain file name, never overwriting);
       ``log_dir``: the folder whose logs the dashboard may replay (None: the replay field is absent).
+    - ``park_timeout_s``: the bound on the parking phase (default: :func:`park_bound_s`, at most
+      :data:`PARK_TIMEOUT_S`).
     - ``out``: where the dashboard's URL line goes (diagnostics go to the ``logging`` module).
 
-    Ctrl-C (and SIGTERM, when run on the main thread) stops the run cleanly (the stats are still returned).
+    However the run ends (the duration, the source's end, Ctrl-C, SIGTERM when run on the main
+    thread, the dashboard's Stop, an output that faulted, an exception in the loop), a parking
+    phase brings the cab home within the limits before the outputs are closed (a device is told
+    to stop there). The stats are still returned; an exception is raised again after parking.
     """
     clock = clock or MonotonicClock()
     monitor = LoopMonitor()
@@ -270,8 +316,20 @@ def run_live(
         )
         with _switch_interval(switch_interval_s), _realtime(rt_priority, out) if rt_priority is not None else contextlib.nullcontext():
             gc.freeze()  # everything built so far (modules, JSBSim, the dashboard bridge) leaves the GC's scans: shorter pauses
-            with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C: the run ends here, cleanly
+            failure: BaseException | None = None
+            try:
                 run_loop(clock, pacing.period_ns, pacing.tick, pacing.should_stop, monitor=monitor)
+            except KeyboardInterrupt:  # Ctrl-C: the run ends here, cleanly
+                pass
+            except Exception as exc:  # the loop failed (a source, the pipeline): park, then raise it
+                failure = exc
+                log.error("the run failed (%s: %s); parking the cab", type(exc).__name__, exc)
+            if sinks:
+                cab = runtime.last_frame.cab_rad if runtime.last_frame is not None else (0.0, 0.0, 0.0)
+                _park(runtime, pacing, clock, monitor,
+                      park_timeout_s if park_timeout_s is not None else min(PARK_TIMEOUT_S, park_bound_s(runtime.params, cab)))
+            if failure is not None:
+                raise failure
         loop_stats = monitor.stats()
         refresh = dash.mean_refresh_hz() if dash is not None else 0.0
         url = dash.url if dash is not None else None
@@ -302,6 +360,8 @@ def add_live_arguments(parser) -> None:
     parser.add_argument("--port", type=int, default=8080, help="dashboard port (default 8080; the next free one if busy)")
     for opt in OUTPUT_OPTIONS:
         parser.add_argument(opt.flag, metavar=opt.metavar, default=None, help=opt.help)
+        for sub in opt.options:
+            parser.add_argument(sub.flag, metavar=sub.metavar, default=None, help=sub.help)
     parser.add_argument("--rt-priority", type=int, default=None, metavar="N",
                         help="run the 10 ms loop thread SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE)")
     parser.add_argument("--dashboard-mavlink", choices=("loopback", "any"), default="loopback",
@@ -313,19 +373,34 @@ def add_live_arguments(parser) -> None:
                         help="folder whose logs the dashboard may replay (default: none, and the dashboard has no log field)")
 
 
+def device_flags(args) -> list[str]:
+    """The device outputs (:attr:`app.sinks.OutputOption.device`) asked for on the command line:
+    such a run is always paced in real time."""
+    return [opt.flag for opt in OUTPUT_OPTIONS if opt.device and getattr(args, opt.dest, None) is not None]
+
+
 def live_kwargs(args) -> dict:
     """The :func:`run_live` keywords from :func:`add_live_arguments`' options (ValueError on bad ones).
 
     ``motor_udp`` is passed as it is; any other output flag given becomes a factory in ``outputs``."""
-    chosen = [(opt, getattr(args, opt.dest)) for opt in OUTPUT_OPTIONS if getattr(args, opt.dest) is not None]
+    chosen = [(opt, getattr(args, opt.dest)) for opt in OUTPUT_OPTIONS if getattr(args, opt.dest, None) is not None]
     for opt, value in chosen:
         opt.check(value)  # fail before anything opens
+    extras: dict[str, dict] = {}
+    for opt in OUTPUT_OPTIONS:
+        for sub in opt.options:
+            text = getattr(args, sub.dest, None)
+            if text is None:
+                continue
+            if getattr(args, opt.dest, None) is None:
+                raise ValueError(f"{sub.flag} needs {opt.flag}")
+            extras.setdefault(opt.dest, {})[sub.keyword] = sub.parse(text)
     if not 0 <= args.port <= 65535:
         raise ValueError(f"--port must be in 0..65535, got {args.port}")
     if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
         raise ValueError(f"--rt-priority must be in 1..99, got {args.rt_priority}")
-    kw = {"host": args.host, "port": args.port, "motor_udp": args.motor_udp, "rt_priority": args.rt_priority}
-    others = tuple(functools.partial(opt.open, value) for opt, value in chosen if opt.dest != "motor_udp")
+    kw = {"host": args.host, "port": args.port, "motor_udp": getattr(args, "motor_udp", None), "rt_priority": args.rt_priority}
+    others = tuple(functools.partial(opt.open, value, **extras.get(opt.dest, {})) for opt, value in chosen if opt.dest != "motor_udp")
     if others:
         kw["outputs"] = others
     for flag, name in (("--record-dir", "record_dir"), ("--log-dir", "log_dir")):

@@ -41,9 +41,11 @@ from .bus import (
     SetParams,
     SetPaused,
     SourceFactory,
+    SinkStatus,
     SourceStatus,
     StartRecording,
     StopRecording,
+    StopRun,
     SwitchSource,
     TickInfo,
     UpdateParams,
@@ -125,6 +127,10 @@ class LiveRuntime:
         self.last_error = ""
         self._error_lock = threading.Lock()
         self._closed_source: SourceStatus | None = None  # the source's last status, once closed
+        # the run's end: a Stop asked for (the dashboard's), a faulted output; then the parking phase
+        self.stop_requested = False
+        self.parking = False
+        self.faults: dict[int, str] = {}  # output index -> why it faulted (never written again)
 
     @property
     def motor_sink(self) -> Sink | None:
@@ -207,6 +213,8 @@ class LiveRuntime:
             if self.paused and not cmd.paused and isinstance(self.source, DrainedSource):
                 self.pipeline.reset()  # a live feed kept running during the pause: re-engage from home
             self.paused = cmd.paused
+        elif isinstance(cmd, StopRun):
+            self.stop_requested = True
         elif isinstance(cmd, Reset):
             self._replace_source(None, self._factory, self.source_label)
         elif isinstance(cmd, _SourceReady):
@@ -253,11 +261,18 @@ class LiveRuntime:
         Returns the frame (None while paused: the cab holds, sinks receive the held frame).
         """
         for cmd in self.mailbox.drain():
+            if self.parking and not isinstance(cmd, (StopRun, StopRecording)):
+                continue  # the run is ending: no new source, parameters or pause
             self._apply(cmd)
         overrun = self._last_grid is not None and grid_index > self._last_grid + 1
         advance = 0 if self._last_grid is None else grid_index - self._last_grid
         self._last_grid = grid_index
-        if self.paused:
+        if self.parking:
+            self.run_index += advance  # the source is not polled: the cab fades home
+            frame = self.pipeline.step(self.t_s, ())
+            self.last_frame = frame
+            self.frames += 1
+        elif self.paused:
             if isinstance(self.source, DrainedSource):
                 self.source.poll(self.t_s)  # keep a live feed's queue short; samples dropped
             frame = None
@@ -275,18 +290,72 @@ class LiveRuntime:
         if held is None:
             return None
         self._seq += 1
-        info = TickInfo(self._seq, grid_index, t_ns if t_ns is not None else grid_index * round(self.params.dt_s * NS_PER_S), overrun, self.paused, self.generation)
-        for out in self.outputs:  # the rig first
-            out.write(info, held)
+        info = TickInfo(self._seq, grid_index, t_ns if t_ns is not None else grid_index * round(self.params.dt_s * NS_PER_S), overrun, self.paused,
+                        self.generation, self.parking, bool(self.faults))
+        for i, out in enumerate(self.outputs):  # the rig first
+            if i in self.faults:
+                continue
+            try:
+                out.write(info, held)
+            except Exception as exc:  # noqa: BLE001 - this output faults; the others are parked
+                self._fault(i, f"{type(exc).__name__}: {exc}")
+                continue
+            fault = getattr(out, "fault", None)  # an output that stopped itself (a device link lost)
+            if fault:
+                self._fault(i, str(fault))
         self.bus.publish(info, held)
         if self.recorder is not None:
             self.recorder.write(info, held)
         return frame
 
+    def _fault(self, index: int, why: str) -> None:
+        out = self.outputs[index]
+        self.faults[index] = why
+        self.stop_requested = True
+        self._set_error(f"{out.name} faulted ({why}); the run ends, the other outputs park the cab")
+        log.error("%s faulted (%s); parking the cab on the other outputs", out.name, why)
+        mark = getattr(out, "mark_fault", None)
+        if mark is not None:
+            try:
+                mark(why)
+            except Exception:  # noqa: BLE001 - already faulted
+                pass
+
+    # -- the end of a run (loop thread) ---------------------------------------------------
+    def begin_parking(self) -> None:
+        """Start the parking phase: from the next :meth:`step` on, the source is no longer polled
+        and the pipeline's fade (the stale-feed path, within the platform's rate and acceleration
+        limits) brings the cab home; every output sees ``info.parking``. Commands other than Stop
+        are ignored from now on."""
+        if self.parking:
+            return
+        self.parking = True
+        self.paused = False
+        self._fresh = False
+        p = self.params
+        quick = min(p.stale_timeout_s, 2 * p.dt_s)  # the fade starts two ticks after the last sample
+        if quick != p.stale_timeout_s:
+            self.pipeline.set_params(p.replace(stale_timeout_s=quick))
+
+    def at_home(self, angle_tol_rad: float = 1e-4, rate_tol_radps: float = 1e-3) -> bool:
+        """True when the last frame has the cab at home and at rest (or there was no frame)."""
+        f = self.last_frame
+        if f is None:
+            return True
+        return all(abs(a) <= angle_tol_rad for a in f.cab_rad) and all(abs(w) <= rate_tol_radps for w in f.cab_rate_radps)
+
+    def output_status(self, index: int) -> SinkStatus:
+        out = self.outputs[index]
+        st = out.status()
+        why = self.faults.get(index)
+        if why is not None and not st.detail.startswith("FAULT"):
+            st = dataclasses.replace(st, detail=f"FAULT: {why}")
+        return st
+
     def status(self) -> RuntimeStatus:
         rec = self.recorder
         last = self.last_frame
-        outputs = tuple(o.status() for o in self.outputs)
+        outputs = tuple(self.output_status(i) for i in range(len(self.outputs)))
         return RuntimeStatus(
             t_s=self.t_s,
             paused=self.paused,

@@ -105,17 +105,37 @@ class CsvRecorder:
 
 
 @dataclass(frozen=True)
+class SubOption:
+    """A flag that tunes an output (``--yawvr-rate HZ``): ``parse(text)`` (ValueError on a bad
+    value) gives the keyword ``keyword`` of the output's ``open``."""
+
+    flag: str
+    metavar: str
+    help: str
+    keyword: str
+    parse: Callable[[str], object]
+
+    @property
+    def dest(self) -> str:
+        return self.flag.lstrip("-").replace("-", "_")
+
+
+@dataclass(frozen=True)
 class OutputOption:
     """A flag of the live commands (fly, connect, replay) that adds an output: ``flag VALUE``.
 
-    ``check(value)`` raises ValueError on a bad value before anything opens; ``open(value)``
-    builds the output when the run starts (``run_live`` closes it at the end)."""
+    ``check(value)`` raises ValueError on a bad value before anything opens; ``open(value, **kw)``
+    builds the output when the run starts (``run_live`` closes it at the end), ``kw`` from the
+    ``options`` given. ``device``: the output drives a rig, so the run is paced in real time
+    (never "as fast as possible")."""
 
     flag: str
     metavar: str
     help: str
     check: Callable[[str], object]
-    open: Callable[[str], Sink]
+    open: Callable[..., Sink]
+    device: bool = True
+    options: tuple[SubOption, ...] = ()
 
     @property
     def dest(self) -> str:
@@ -123,10 +143,51 @@ class OutputOption:
         return self.flag.lstrip("-").replace("-", "_")
 
 
+def _rate_hz(text: str) -> float:
+    try:
+        rate = float(text)
+    except ValueError:
+        raise ValueError(f"--yawvr-rate must be a number of Hz, got {text!r}") from None
+    if not (rate >= 50.0 and rate < float("inf")):
+        raise ValueError(f"--yawvr-rate must be at least 50 Hz, got {text}")
+    return rate
+
+
+def _yawvr_check(value: str) -> object:
+    from .yawvr import parse_target
+
+    return parse_target(value)  # UsageError is a ValueError
+
+
+def _yawvr_open(value: str, **options) -> Sink:
+    from .yawvr import open_yawvr
+
+    return open_yawvr(value, **options)
+
+
+def _yawvr_convention(text: str):
+    from .yawvr import parse_convention
+
+    return parse_convention(text)
+
+
 OUTPUT_OPTIONS: tuple[OutputOption, ...] = (
     OutputOption(
         "--motor-udp", "[HOST:]PORT",
         "send motor angles each tick as UDP datagrams (docs/dashboard.md); off by default, host 127.0.0.1",
         parse_destination, MotorUdpSink.to,
+    ),
+    OutputOption(
+        "--yawvr", "HOST[:PORT]|discover",
+        "drive a Yaw VR (docs/yawvr.md): discovery to HOST (UDP port 50010 unless given), or 'discover' "
+        "to broadcast it on the local network (the only way to broadcast)",
+        _yawvr_check, _yawvr_open,
+        options=(
+            SubOption("--yawvr-rate", "HZ", "Yaw VR motion stream rate (>= 50 Hz; default: every 10 ms tick)", "rate_hz", _rate_hz),
+            SubOption("--yawvr-signs", "SIGNS",
+                      "Yaw VR sign convention: three signs for yaw, pitch, roll (default +++), and 'signed' to send pitch "
+                      "and roll as signed degrees instead of wrapped into [0, 360), e.g. '+-+,signed'",
+                      "convention", _yawvr_convention),
+        ),
     ),
 )  # fmt: skip

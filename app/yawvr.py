@@ -54,8 +54,9 @@ DEFAULT_TIMEOUT_S = 2.0
 _QUIET_S = 0.1  #: a refused check-in's reason is complete when the link is quiet this long
 
 
-class YawVrError(Exception):
-    """The device could not be used (no answer, reserved, refused, link lost): one clear line."""
+class YawVrError(UsageError):
+    """The device could not be used (no answer, reserved, refused, link lost): one clear line
+    (the command line reports it like bad input, exit status 2)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -444,6 +445,8 @@ class YawVrSink:
         self._link: _Link | None = None
         self._motion_addr: tuple[str, int] | None = None
         self._streaming = False
+        self._parking = False
+        self._stopped = False
         self._next_ns: int | None = None
 
     # -- setup ---------------------------------------------------------------------------
@@ -543,14 +546,32 @@ class YawVrSink:
         return self.send_pose(frame.cab_rad) if due else True
 
     def write(self, info, frame: CueFrame) -> None:
-        """One tick of the live runtime (``app.sinks.Sink``): :meth:`send` of the tick's frame."""
+        """One tick of the live runtime (``app.sinks.Sink``): :meth:`send` of the tick's frame
+        (the parking phase's frames too: the device follows the cab home, then :meth:`close`
+        STOPs it)."""
+        self._parking = bool(getattr(info, "parking", False))
         self.send(info.grid_index, info.t_ns, frame)
 
+    def mark_fault(self, why: str) -> None:
+        """The runtime saw this output fail (an exception in :meth:`write`): stop streaming."""
+        self._fault = self._fault or why
+        self._streaming = False
+
+    @property
+    def state(self) -> str:
+        """One word or line for the dashboard: idle, streaming, parking, stopped, or FAULT: why."""
+        if self._fault:
+            return f"FAULT: {self._fault}"
+        if self._streaming:
+            return "parking" if self._parking else "streaming"
+        return "stopped" if self._stopped else "idle"
+
     def status(self):
-        """What the output has done (``app.bus.SinkStatus``)."""
+        """What the output has done (``app.bus.SinkStatus``; ``detail`` is :attr:`state` and the device)."""
         from app.bus import SinkStatus
 
-        return SinkStatus(self.name, self.sent, self.errors, self._fault or "")
+        where = f" ({self.device.host}:{self.udp_port})" if self.device is not None else ""
+        return SinkStatus(self.name, self.sent, self.errors, self.state + where)
 
     def park(self, poses_rad: Iterable[Sequence[float]], *, period_s: float | None = None, sleep: Callable[[float], None] = time.sleep) -> int:
         """Stream the caller's parking trajectory (attitudes, rad), one pose per ``period_s``
@@ -574,18 +595,20 @@ class YawVrSink:
         if self._link is None:
             raise YawVrError(self._fault or "Yaw VR output is not open")
         self._streaming = False
+        self._parking = False
         try:
             self._link.send(command(CMD_STOP), "STOP")
             self._link.expect_echo(CMD_STOP)
+            self._stopped = True
         except YawVrError as exc:
             self._stop_with_fault(str(exc))
             raise
 
     def close(self) -> None:
-        """STOP if still streaming, EXIT, close. Never raises; a failure is left in ``fault``."""
+        """STOP if not yet stopped, EXIT, close. Never raises; a failure is left in ``fault``."""
         try:
             if self._link is not None:
-                if self._streaming:
+                if not self._stopped:
                     self.stop()
                 self._link.send(command(CMD_EXIT), "EXIT")
                 self._link.expect_echo(CMD_EXIT)
@@ -648,6 +671,17 @@ def parse_target(text: str) -> YawVrTarget:
     if not 1 <= port <= 65535:
         raise UsageError(f"Yaw VR UDP port must be in 1..65535, got {port}")
     return YawVrTarget(host, port)
+
+
+def parse_convention(text: str) -> YawVrConvention:
+    """``+++`` (yaw, pitch, roll signs), optionally ``,signed`` or ``,wrapped`` (the tilt angles'
+    form) -> :class:`YawVrConvention`; ValueError names the problem."""
+    parts = [p.strip().lower() for p in str(text).split(",")]
+    signs, rest = parts[0], parts[1:]
+    if len(signs) != 3 or any(c not in "+-" for c in signs) or len(rest) > 1 or (rest and rest[0] not in ("signed", "wrapped")):
+        raise ValueError(f"Yaw VR signs must be three of + or - (yaw, pitch, roll), then optionally ',signed' or ',wrapped'; got {text!r}")
+    y, p, r = (1 if c == "+" else -1 for c in signs)
+    return YawVrConvention(y, p, r, wrap_tilt=not (rest and rest[0] == "signed"))
 
 
 def open_yawvr(target: str, **options) -> YawVrSink:

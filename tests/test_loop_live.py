@@ -14,7 +14,7 @@ from app.run import add_live_arguments, live_kwargs, run_live, run_offline
 from app.runtime import LiveRuntime
 from app.sources import IteratorSource, as_source
 from app.loop import FakeClock
-from app.motor_output import FLAG_OVERRUN, decode_datagram
+from app.motor_output import FLAG_ENGAGED, FLAG_OVERRUN, decode_datagram
 from cueing.params import DEFAULT_PARAMS
 from cueing.pipeline import simulate
 from cueing.types import MotionSample
@@ -219,9 +219,10 @@ def test_motor_udp_output_sends_one_datagram_per_tick_and_flags_the_overrun():
         got = [decode_datagram(rx.recvfrom(256)[0]) for _ in range(stats.motor_sent)]
     finally:
         rx.close()
-    assert stats.motor_sent == stats.loop.ticks == 5
-    assert [d.tick for d in got] == [0, 1, 3, 4, 5]
-    assert [bool(d.flags & FLAG_OVERRUN) for d in got] == [False, False, True, False, False]
+    assert stats.loop.ticks == 5 and stats.motor_sent == 6  # one per tick, then the release at the end
+    assert [d.tick for d in got] == [0, 1, 3, 4, 5, 6]
+    assert [bool(d.flags & FLAG_OVERRUN) for d in got] == [False, False, True, False, False, False]
+    assert [bool(d.flags & FLAG_ENGAGED) for d in got] == [True] * 5 + [False]
 
 
 def test_a_replay_at_double_speed_delivers_the_log_in_half_the_run_time():

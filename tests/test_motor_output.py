@@ -144,8 +144,9 @@ def test_heartbeats_go_out_at_10_hz_while_idle_and_repeat_the_held_command_with_
         sink.send(0, 0, _frame(m=(1.0, 2.0, 3.0), cab=(0.1, 0.2, 0.3)), FLAG_ENGAGED)
         sent = [n for n in range(1, 36) if sink.idle(n, n * tick_ns, FLAG_PAUSED)]  # 350 ms paused
         got = [decode_datagram(receiver.recvfrom(1024)[0]) for _ in range(1 + len(sent))]
+        counts = (sink.heartbeats, sink.sent)
     assert sent == [10, 20, 30]
-    assert sink.heartbeats == 3 and sink.sent == 4
+    assert counts == (3, 4)
     beats = got[1:]
     assert [b.tick for b in beats] == [10, 20, 30] and [b.t_ns for b in beats] == [100_000_000, 200_000_000, 300_000_000]
     assert [b.seq for b in got] == [1, 2, 3, 4]
@@ -172,7 +173,8 @@ def test_a_receiver_that_is_not_listening_never_raises_into_the_loop():
     probe.close()  # nobody listens there now: ICMP port unreachable comes back
     with MotorUdpSink(port) as sink:
         results = [sink.send(k, 0, _frame()) for k in range(5)] + [sink.heartbeat(5, 0)]
-    assert sink.sent + sink.errors == 6
+        counted = sink.sent + sink.errors
+    assert counted == 6
     assert results.count(True) == sink.sent
     assert sink.fault is None
 

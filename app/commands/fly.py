@@ -178,7 +178,7 @@ def fly_live(factory: Callable, params, args: argparse.Namespace) -> int:
     first.close()
     summary = _Summary(params)
     try:
-        stats = run_live(factory, params, view=True, record_csv=args.output, source_label=label, on_frame=summary.add, **live)
+        stats = run_live(factory, params, view=not args.no_view, record_csv=args.output, source_label=label, on_frame=summary.add, **live)
     except ValueError as exc:  # a bad --host or --motor-udp
         raise UsageError(str(exc)) from None
     log.info("%s", stats.summary())
@@ -193,7 +193,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     params = params_from_args(args)
     factory = make_source_factory(args.manoeuvre, args.aircraft, args.duration, args.rate_hz)
-    if not args.no_view:
+    from app.run import device_flags
+
+    if not args.no_view or device_flags(args):  # a device output always runs in real time
         return fly_live(factory, params, args)
 
     source = factory()

@@ -80,10 +80,15 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
     from app.run import run_live  # imported before the clock starts (scipy is slow to load)
     from app.sources import IteratorSource
 
+    from app.run import device_flags
+
     view = not args.no_view
-    speed = args.speed if args.speed is not None else (1.0 if view else 0.0)
+    devices = device_flags(args)
+    speed = args.speed if args.speed is not None else (1.0 if view or devices else 0.0)
     if not (math.isfinite(speed) and speed >= 0):
         raise UsageError(f"--speed must be >= 0 (0 = as fast as possible), got {args.speed!r}")
+    if devices and speed == 0:
+        raise UsageError(f"{' and '.join(devices)} drive a rig in real time: --speed 0 (as fast as possible) cannot; use --speed 1 (or any X > 0)")
     live = live_options(args)
     params = params_from_args(args)
     try:
