@@ -197,10 +197,14 @@ def _park(runtime: LiveRuntime, pacing: "_Pacing", clock: Clock, monitor: LoopMo
     fade bringing the cab home within the platform limits, the outputs flagged ``parking``; ends
     at home, or after ``timeout_s`` (said), or on a second Ctrl-C. True when the cab got home."""
     runtime.begin_parking()
+    if pacing.t0_ns is not None and runtime.last_grid is not None:  # the next slot of the run's grid (a Ctrl-C cut a tick short)
+        clock.sleep_until_ns(pacing.t0_ns + (runtime.last_grid + 1) * pacing.period_ns)
     t_end_ns = clock.now_ns() + round(timeout_s * NS_PER_S)
     home = [runtime.at_home()]
+    before, parked_ticks = monitor.ticks, [0]
 
     def done(k: int) -> bool:
+        parked_ticks[0] = k
         if k > 0 and runtime.at_home():
             home[0] = True
             return True
@@ -213,6 +217,8 @@ def _park(runtime: LiveRuntime, pacing: "_Pacing", clock: Clock, monitor: LoopMo
         except KeyboardInterrupt:
             log.warning("parking cut short by a second Ctrl-C: the cab is not at home")
             return False
+        finally:
+            monitor.ticks = before + parked_ticks[0]  # the run's ticks, parking included
     if not home[0]:
         log.warning("parking: the cab was not home after %.0f s; stopping the outputs where it is", timeout_s)
     return home[0]

@@ -322,6 +322,11 @@ class LiveRuntime:
                 pass
 
     # -- the end of a run (loop thread) ---------------------------------------------------
+    @property
+    def last_grid(self) -> int | None:
+        """The grid slot of the last :meth:`step` (None before the first)."""
+        return self._last_grid
+
     def begin_parking(self) -> None:
         """Start the parking phase: from the next :meth:`step` on, the source is no longer polled
         and the pipeline's fade (the stale-feed path, within the platform's rate and acceleration
