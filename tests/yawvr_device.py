@@ -14,6 +14,7 @@ from __future__ import annotations
 import select
 import socket
 import threading
+import time
 
 from app.yawvr import (
     ANSWER_CHECK_IN,
@@ -67,6 +68,7 @@ class StandInYawDevice:
         self.other_datagrams: list[bytes] = []
         self.motion: list[tuple[float, float, float]] = []
         self.motion_raw: list[bytes] = []
+        self.motion_t: list[float] = []  # time.monotonic() at each motion datagram's arrival
         self.commands: list[int] = []  # in arrival order
         self.check_ins: list[tuple[int, str]] = []
         self.connections = 0
@@ -121,7 +123,8 @@ class StandInYawDevice:
             except ValueError:
                 self._record(lambda: self.other_datagrams.append(data))
                 continue
-            self._record(lambda: (self.motion.append(pose), self.motion_raw.append(data)))
+            arrived = time.monotonic()
+            self._record(lambda: (self.motion.append(pose), self.motion_raw.append(data), self.motion_t.append(arrived)))
             n = len(self.motion)
             if n == self.close_after_motion and self._conn is not None:
                 self._conn.shutdown(socket.SHUT_RDWR)
