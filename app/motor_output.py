@@ -236,6 +236,7 @@ class MotorUdpSink:
     def send(self, tick: int, t_ns: int, frame: CueFrame, flags: int = 0) -> bool:
         """Send one tick's command; False (and ``errors`` counted) when it could not be sent."""
         self._last_frame = frame
+        self._last_tick = (tick, t_ns)
         return self._emit(encode_datagram(tick, t_ns, frame, flags, self._seq + 1), t_ns)
 
     def heartbeat_due(self, t_ns: int) -> bool:
@@ -267,7 +268,6 @@ class MotorUdpSink:
             self._last_frame = self._last_frame or frame
             self.idle(info.grid_index, info.t_ns, frame_flags(frame, overrun=info.overrun, paused=True, engaged=True, fault=fault))
             return
-        self._last_tick = (info.grid_index, info.t_ns)
         self.send(info.grid_index, info.t_ns, frame, frame_flags(frame, overrun=info.overrun, engaged=True, parking=parking, fault=fault))
 
     def release(self) -> bool:

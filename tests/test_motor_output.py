@@ -173,9 +173,9 @@ def test_a_receiver_that_is_not_listening_never_raises_into_the_loop():
     probe.close()  # nobody listens there now: ICMP port unreachable comes back
     with MotorUdpSink(port) as sink:
         results = [sink.send(k, 0, _frame()) for k in range(5)] + [sink.heartbeat(5, 0)]
-        counted = sink.sent + sink.errors
+        counted, sent = sink.sent + sink.errors, sink.sent
     assert counted == 6
-    assert results.count(True) == sink.sent
+    assert results.count(True) == sent
     assert sink.fault is None
 
 
@@ -187,3 +187,18 @@ def test_destinations_default_to_loopback_and_bad_ports_are_refused():
         parse_destination("70000")
     with pytest.raises(ValueError, match="HOST:PORT"):
         parse_destination("rig:abc")
+
+
+def test_close_releases_the_rig_with_one_not_engaged_datagram_of_the_last_command_and_none_when_nothing_was_commanded(receiver):
+    port = receiver.getsockname()[1]
+    with MotorUdpSink(port):
+        pass  # never commanded: nothing to release
+    with MotorUdpSink(port) as sink:
+        sink.send(7, 70_000_000, _frame(cab=(0.01, 0.0, 0.0)), FLAG_ENGAGED)
+    first, last = (decode_datagram(receiver.recvfrom(1024)[0]) for _ in range(2))
+    assert first.flags & FLAG_ENGAGED and first.tick == 7
+    assert not last.flags & FLAG_ENGAGED and not last.heartbeat and last.tick == 8 and last.cab_rad == (0.01, 0.0, 0.0)
+    assert last.seq == first.seq + 1
+    receiver.settimeout(0.2)
+    with pytest.raises(socket.timeout):
+        receiver.recvfrom(1024)  # one release, then silence: no more heartbeats

@@ -370,3 +370,41 @@ def test_the_entry_point_lists_the_device_that_answers_and_fails_in_one_line_oth
     assert out.getvalue() == "polarstar yawvr: no Yaw VR answered within 0.2 s\n"
     assert main(["yaw:abc"], out=io.StringIO()) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+# -- on the command line and at the end of a run ---------------------------------------------
+
+def test_sign_options_parse_three_signs_and_the_tilt_form():
+    from app.yawvr import parse_convention
+
+    assert parse_convention("+++") == YawVrConvention()
+    assert parse_convention("-+-,signed") == YawVrConvention(-1, 1, -1, wrap_tilt=False)
+    assert parse_convention("+-+,wrapped") == YawVrConvention(1, -1, 1, wrap_tilt=True)
+    for bad in ("++", "+*+", "+++,sideways", "+++,signed,signed", ""):
+        with pytest.raises(ValueError, match="three of"):
+            parse_convention(bad)
+
+
+def test_the_status_says_streaming_then_parking_then_stopped_and_close_stops_the_device_after_a_parking_phase():
+    from app.bus import TickInfo
+
+    with StandInYawDevice() as dev:
+        sink = _sink(dev).open()
+        assert sink.status().detail.startswith("streaming (127.0.0.1:")
+        sink.write(TickInfo(1, 0, 0, False, False, 0), _frame((0.1, 0.0, 0.0)))
+        sink.write(TickInfo(2, 1, 10_000_000, False, False, 0, parking=True), _frame((0.05, 0.0, 0.0)))
+        assert sink.status().detail.startswith("parking")
+        sink.write(TickInfo(3, 2, 20_000_000, False, False, 0, parking=True), _frame())
+        sink.close()
+        assert dev.wait_for(lambda: dev.commands == SESSION)
+        assert sink.status().detail.startswith("stopped") and sink.fault is None
+    assert dev.motion[-1] == (0.0, 0.0, 0.0) and len(dev.motion) == 3
+
+
+def test_an_output_the_runtime_faulted_stops_streaming_says_why_and_still_stops_the_device_at_close():
+    with StandInYawDevice() as dev:
+        sink = _sink(dev).open()
+        sink.mark_fault("RuntimeError: boom")
+        assert not sink.send(0, 0, _frame()) and sink.status().detail.startswith("FAULT: RuntimeError: boom")
+        sink.close()
+        assert dev.wait_for(lambda: dev.commands == SESSION)
