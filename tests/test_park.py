@@ -271,3 +271,21 @@ def test_motor_udp_sends_heartbeats_while_paused_instead_of_the_held_command_and
     assert parking and all(d.flags & FLAG_FAULT and d.flags & FLAG_ENGAGED for d in parking)
     assert not any(d.flags & FLAG_FAULT for d in got if not d.flags & FLAG_PARKING)
     assert got[-1] is not parking[-1] and not got[-1].flags & FLAG_ENGAGED  # then the release
+
+
+def test_a_yaw_vr_that_drops_its_link_mid_run_faults_and_the_other_outputs_park_the_cab():
+    from app.yawvr import YawVrSink
+    from tests.yawvr_device import StandInYawDevice
+
+    with StandInYawDevice(close_after_motion=100) as dev:
+        yaw = YawVrSink("127.0.0.1", udp_port=dev.udp_port, timeout_s=0.5).open()
+        rec = Recorder()
+
+        def on_frame(_f):  # let the device's thread see each datagram before the next tick (bounded, no sleep)
+            dev.wait_for(lambda: len(dev.motion) >= min(len(rec.ticks), 100) or dev.link_closed.is_set(), 1.0)
+
+        stats, _ = _run(None, sinks=[yaw, rec], on_frame=on_frame)
+    assert stats.outputs[0].detail.startswith("FAULT: Yaw VR at 127.0.0.1:") and "closed the TCP link" in stats.outputs[0].detail
+    running = [i for i, _ in rec.ticks if not i.parking]
+    assert 100 <= len(running) <= 110
+    _assert_parked_within_limits(rec, None)
