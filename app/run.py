@@ -183,13 +183,15 @@ class _Pacing:
 PARK_TIMEOUT_S = 60.0
 
 
-def park_bound_s(params: CueingParams, angles_rad=(math.pi, 0.5, 0.5)) -> float:
+def park_bound_s(params: CueingParams, angles_rad=(math.pi, 0.5, 0.5), rates_radps=(0.0, 0.0, 0.0)) -> float:
     """A bound on the time the fade needs to bring the cab home from ``angles_rad`` (yaw, pitch,
-    roll): distance over rate plus the ramp up and down on each axis, the slowest axis."""
+    roll) moving at ``rates_radps``: braking from the rate (and the way it costs), the distance
+    at the fade's rate, the ramp up and down; the slowest axis, plus a second of margin."""
     acc = params.tilt_accel_limit_radps2
-    axes = ((abs(angles_rad[0]), params.yaw_indifference_radps), (abs(angles_rad[1]), params.tilt_rate_limit_radps),
-            (abs(angles_rad[2]), params.tilt_rate_limit_radps))
-    return max(d / v + 2 * v / acc for d, v in axes) + params.stale_timeout_s + 1.0
+    speeds = (params.yaw_indifference_radps, params.tilt_rate_limit_radps, params.tilt_rate_limit_radps)
+    return max(
+        (abs(d) + w * w / (2 * acc)) / v + 2 * v / acc + abs(w) / acc for d, w, v in zip(angles_rad, rates_radps, speeds)
+    ) + 2 * params.dt_s + 1.0
 
 
 def _park(runtime: LiveRuntime, pacing: "_Pacing", clock: Clock, monitor: LoopMonitor, timeout_s: float) -> bool:
@@ -331,9 +333,9 @@ def run_live(
                 failure = exc
                 log.error("the run failed (%s: %s); parking the cab", type(exc).__name__, exc)
             if sinks:
-                cab = runtime.last_frame.cab_rad if runtime.last_frame is not None else (0.0, 0.0, 0.0)
-                _park(runtime, pacing, clock, monitor,
-                      park_timeout_s if park_timeout_s is not None else min(PARK_TIMEOUT_S, park_bound_s(runtime.params, cab)))
+                last = runtime.last_frame
+                bound = park_bound_s(runtime.params, last.cab_rad, last.cab_rate_radps) if last is not None else 0.0
+                _park(runtime, pacing, clock, monitor, park_timeout_s if park_timeout_s is not None else min(PARK_TIMEOUT_S, bound))
             if failure is not None:
                 raise failure
         loop_stats = monitor.stats()

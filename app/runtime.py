@@ -32,6 +32,7 @@ from typing import Any, Sequence
 from aircraft.mavlink_link import LinkPolicy
 from cueing.params import CueingParams
 from cueing.pipeline import Pipeline
+from cueing.stages import tilt_from_cab
 from cueing.types import CueFrame
 
 from .bus import (
@@ -211,7 +212,7 @@ class LiveRuntime:
             self.pipeline.set_params(new)
         elif isinstance(cmd, SetPaused):
             if self.paused and not cmd.paused and isinstance(self.source, DrainedSource):
-                self.pipeline.reset()  # a live feed kept running during the pause: re-engage from home
+                self._re_engage()  # a live feed kept running during the pause: the filters restart
             self.paused = cmd.paused
         elif isinstance(cmd, StopRun):
             self.stop_requested = True
@@ -249,11 +250,24 @@ class LiveRuntime:
                 self._set_error(f"reset failed: {exc}")
                 return
         self.source, self._factory, self.source_label = new, factory, label
-        self.pipeline.reset()
+        self._re_engage()
         self.run_index = 0
         self._fresh = True
         self.generation += 1
         threading.Thread(target=old.close, name="polarstar-source-close", daemon=True).start()
+
+    def _re_engage(self) -> None:
+        """Forget the source's history (the filters restart on the next sample). Without a rig
+        output the cab restarts at home; with one, the cab is never moved by a command: it stays
+        where it is (angles, rates, motors), the tilt channel takes it over as it is, and the
+        limits bring it to the new cueing (or the fade home) within their rate and acceleration
+        bounds."""
+        old = self.pipeline.state
+        self.pipeline.reset()
+        if self.outputs and any(old.angles + old.rates):
+            self.pipeline.state = self.pipeline.state._replace(
+                angles=old.angles, rates=old.rates, prev_angles=old.prev_angles, motors=old.motors, tilt=tilt_from_cab(old.angles, old.rates),
+            )
 
     def step(self, grid_index: int, t_ns: int | None = None) -> CueFrame | None:
         """One tick at grid slot ``grid_index``: commands, source, pipeline, sinks.

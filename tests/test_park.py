@@ -91,7 +91,8 @@ def test_a_run_that_reaches_its_duration_parks_the_cab_at_home_within_the_limits
     parking = _assert_parked_within_limits(rec, clock)
     assert len(rec.ticks) == 300 + len(parking)
     assert stats.loop.ticks == len(rec.ticks) and stats.frames == len(rec.ticks)
-    assert len(parking) * 0.01 <= park_bound_s(P, rec.ticks[299][1].cab_rad)
+    last = rec.ticks[299][1]
+    assert len(parking) * 0.01 <= park_bound_s(P, last.cab_rad, last.cab_rate_radps) - 1.0  # home with the margin to spare
 
 
 def test_ctrl_c_during_the_run_parks_the_cab_before_the_run_ends():
@@ -289,3 +290,43 @@ def test_a_yaw_vr_that_drops_its_link_mid_run_faults_and_the_other_outputs_park_
     running = [i for i, _ in rec.ticks if not i.parking]
     assert 100 <= len(running) <= 110
     _assert_parked_within_limits(rec, None)
+
+
+def _no_jump(frames):
+    for a, b in zip(frames, frames[1:]):
+        for axis in range(3):
+            assert abs(b.cab_rad[axis] - a.cab_rad[axis]) <= RATE_BOUNDS[axis] * P.dt_s * (1 + 1e-9)
+            assert abs(b.cab_rate_radps[axis]) <= RATE_BOUNDS[axis] * (1 + 1e-9)
+            assert abs(b.cab_accel_radps2[axis]) <= ACCEL_BOUNDS[axis] * (1 + 1e-9)
+
+
+def test_with_a_rig_attached_a_reset_mid_run_never_jumps_the_cab_home_it_re_engages_within_the_limits():
+    from app.bus import Reset
+
+    rec = Recorder()
+    import app.run as run_module
+
+    orig = run_module.LiveRuntime
+
+    class Resetting(orig):
+        def step(self, grid_index, t_ns=None):
+            if grid_index == 300:
+                posted = threading.Event()
+                post = self.mailbox.post
+                self.mailbox.post = lambda u: (post(u), posted.set())
+                self.post(Reset())  # the fresh source is built on a helper thread
+                assert posted.wait(10.0)
+                self.mailbox.post = post
+            return super().step(grid_index, t_ns)
+
+    run_module.LiveRuntime = Resetting
+    try:
+        _run(700, sinks=[rec])
+    finally:
+        run_module.LiveRuntime = orig
+    gens = [i.generation for i, _ in rec.ticks]
+    k = gens.index(1)
+    before = rec.ticks[k - 1][1]
+    assert max(abs(a) for a in before.cab_rad) > math.radians(1.0)  # the cab was out when the reset came
+    _no_jump([f for _, f in rec.ticks])
+    assert max(abs(a) for a in rec.ticks[k][1].cab_rad) > math.radians(0.5)  # still out on the first tick after it
