@@ -9,7 +9,7 @@ This module is the only thing the dashboard (in this process or its own) knows o
 - :class:`RuntimeStatus` (with :class:`SourceStatus`, :class:`SinkStatus`): a snapshot for the status panel;
 - :class:`RuntimeView` and :class:`MonitorView`: what a view may read and post. The live runtime
   (``app.runtime.LiveRuntime``) and the dashboard process's stand-in
-  (``app.dashboard_process.RemoteRuntime``) both satisfy them.
+  (``app.dashboard.process.RemoteRuntime``) both satisfy them.
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ from cueing.types import CueFrame
 
 from .bus import SinkStatus, SourceFactory, SourceStatus
 from .dashboard import run_dashboard
-from .dashboard_process import DashboardProcess
+from .dashboard.process import DashboardProcess
 from .loop import NS_PER_S, Clock, LoopMonitor, LoopStats, MonotonicClock, run_loop
 from .motor_output import MotorUdpSink
 from .runtime import LiveRuntime, prepare_for

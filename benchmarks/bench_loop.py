@@ -90,7 +90,7 @@ class _CpuMeter:
                     kind = "browser"
                 elif ppid == me:
                     with open(f"/proc/{entry}/cmdline", "rb") as f:
-                        if b"app.dashboard_process" in f.read():
+                        if b"\x00-m\x00app.dashboard\x00" in f.read():
                             kind = "dashboard"
             except (OSError, ValueError, IndexError):
                 continue
@@ -186,7 +186,7 @@ def main() -> int:
     args = ap.parse_args()
 
     from aircraft.manoeuvres import make_manoeuvre_source
-    from app.dashboard_process import DASHBOARD_NICE
+    from app.dashboard import DASHBOARD_NICE
 
     duration = args.seconds + 30.0  # the flight outlasts the run
 

@@ -75,7 +75,7 @@ def _layer(module: str) -> int:
 
 def test_the_tree_is_found():
     assert {"kinematics.polarstar", "cueing.pipeline", "aircraft.logs", "app.run", "app.bus"} <= set(MODULES)
-    assert "app.bus" in GRAPH["app.dashboard"] and "cueing.types" in GRAPH["app.bus"]  # the parser sees imports
+    assert "app.bus" in GRAPH["app.dashboard.panel"] and "cueing.types" in GRAPH["app.bus"]  # the parser sees imports
 
 
 def _upward(graph: dict[str, set[str]]) -> list[str]:
@@ -125,9 +125,52 @@ def test_no_import_circle_between_modules():
     assert _circles(GRAPH) == []
 
 
-def test_the_dashboard_knows_the_runtime_only_through_the_bus():
-    views = sorted(m for m in MODULES if m.startswith("app.dashboard"))
-    assert views and {m: sorted(GRAPH[m] & {"app.runtime", "app.run", "app.sinks"}) for m in views} == {m: [] for m in views}
+#: the dashboard package (app/dashboard/) and what of the app it may reach, directly or through what it
+#: imports: the bus (commands, frames, status, the views' protocols), the loop (its own refresh loop) and
+#: app.sources, only for ``LogReplay``: the source factory the replay field posts, which the runtime
+#: recognises to check its path against the log folder (app.sources itself sits on the bus). The
+#: layers below the app (aircraft, cueing, kinematics) are open to it, as to every app module.
+DASHBOARD = "app.dashboard"
+DASHBOARD_MAY_REACH = frozenset({"app.bus", "app.loop", "app.sources"})
+
+
+def _in_dashboard(module: str) -> bool:
+    return module == DASHBOARD or module.startswith(DASHBOARD + ".")
+
+
+def _dashboard_reaches_outside(graph: dict[str, set[str]]) -> list[str]:
+    """The app modules outside the dashboard package that it imports, directly or round about
+    (following every import of ours from the package), beyond :data:`DASHBOARD_MAY_REACH`."""
+    seen: set[str] = set()
+    todo = [m for m in graph if _in_dashboard(m)]
+    while todo:
+        m = todo.pop()
+        for t in graph.get(m, ()):
+            if t not in seen:
+                seen.add(t)
+                todo.append(t)
+    return sorted(t for t in seen if t.split(".")[0] == "app" and not _in_dashboard(t) and t not in DASHBOARD_MAY_REACH)
+
+
+def test_the_dashboard_is_a_package_of_its_own():
+    assert {"app.dashboard", "app.dashboard.panel", "app.dashboard.plots", "app.dashboard.scene", "app.dashboard.access", "app.dashboard.process"} <= set(MODULES)
+    assert not any(m.startswith("app.dashboard_") for m in MODULES)  # the old flat modules are gone
+    assert "app.dashboard.panel" in GRAPH["app.dashboard"] and "app.bus" in GRAPH["app.dashboard.process"]
+
+
+def test_the_dashboard_depends_on_the_bus_and_the_loop_only():
+    """Never app.runtime, app.run, app.commands (nor app.sinks, app.cuecsv, ...): not even through a module it imports."""
+    assert _dashboard_reaches_outside(GRAPH) == []
+
+
+def test_the_dashboard_check_sees_a_direct_and_a_round_about_import_of_the_runtime():
+    direct = {m: set(t) for m, t in GRAPH.items()}
+    direct["app.dashboard.plots"] = direct["app.dashboard.plots"] | {"app.runtime"}
+    assert "app.runtime" in _dashboard_reaches_outside(direct)
+    via = {m: set(t) for m, t in GRAPH.items()}
+    via["app.sources"] = via["app.sources"] | {"app.commands.common"}  # the package imports app.sources
+    assert "app.commands.common" in _dashboard_reaches_outside(via)
+    assert _dashboard_reaches_outside({**GRAPH, "app.dashboard.scene": GRAPH["app.dashboard.scene"] | {"app.cuecsv"}}) == ["app.cuecsv"]
 
 
 @pytest.mark.parametrize("name", sorted(m for m in MODULES if m.split(".")[0] in PURE))

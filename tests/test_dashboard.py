@@ -10,9 +10,10 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
-from app.dashboard import TUNABLES, Dashboard, SourceChoices, _check_host, slider_range
-from app.dashboard_plots import PlotHistory
-from app.dashboard_scene import (
+from app.dashboard import TUNABLES, Dashboard, SourceChoices, slider_range
+from app.dashboard.panel import _check_host
+from app.dashboard.plots import PlotHistory
+from app.dashboard.scene import (
     AIRCRAFT_VISER_M,
     PIVOT_VISER_M,
     aircraft_rotation_viser,
@@ -209,7 +210,7 @@ def test_the_remote_runtime_relays_frames_status_and_commands_like_the_real_one(
     from multiprocessing import Pipe
     import threading
 
-    from app.dashboard_process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
+    from app.dashboard.process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
     from app.bus import SetPaused
 
     rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
@@ -235,7 +236,7 @@ def test_the_remote_runtime_shows_the_motor_output_as_the_loop_counts_it():
     import threading
     from multiprocessing import Pipe
 
-    from app.dashboard_process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
+    from app.dashboard.process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
     from app.motor_output import MotorUdpSink
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
@@ -330,7 +331,7 @@ def test_only_the_shown_plot_group_is_mounted_and_sent_and_only_when_its_history
 def test_the_dashboard_process_yields_to_the_loop():
     import os
 
-    from app.dashboard_process import DASHBOARD_NICE, DashboardProcess
+    from app.dashboard.process import DASHBOARD_NICE, DashboardProcess
 
     rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
     dash = DashboardProcess(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices())

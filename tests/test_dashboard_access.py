@@ -10,7 +10,7 @@ import urllib.request
 import pytest
 
 from app.dashboard import Dashboard, SourceChoices
-from app.dashboard_access import AccessPolicy, own_origins
+from app.dashboard.access import AccessPolicy, own_origins
 from app.runtime import LiveRuntime
 from app.sources import IteratorSource
 from app.loop import LoopMonitor

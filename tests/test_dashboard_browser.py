@@ -182,7 +182,7 @@ def test_the_dashboard_renders_the_rig_and_the_plots_and_listens_on_loopback_onl
 
 # -- every plot group, in turn and back, through Playwright driving the same chromium ---------
 
-#: the series colours of the plots (app/dashboard_plots.py); the grey bound lines are not series data
+#: the series colours of the plots (app/dashboard/plots.py); the grey bound lines are not series data
 _SERIES_RGB = ((0x1F, 0x77, 0xB4), (0xFF, 0x7F, 0x0E), (0x2C, 0xA0, 0x2C), (0xD6, 0x27, 0x28), (0x94, 0x67, 0xBD))
 
 _CHARTS_JS = """(rgbs) => {

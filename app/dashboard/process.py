@@ -4,7 +4,7 @@ The viser server, its websocket serialisation and the 40 Hz refresh cost several
 in Python. In the loop's process that work holds the GIL in slices, and on a busy machine a thread
 holding the GIL can be descheduled while the loop thread waits for it: late ticks. Here the
 :class:`~app.dashboard.Dashboard` runs unchanged in a child process (``python -m
-app.dashboard_process FD``, talking over a socket pair; not ``multiprocessing``'s spawn, which
+app.dashboard FD NICE``, talking over a socket pair; not ``multiprocessing``'s spawn, which
 would re-run the caller's main script) against a
 :class:`RemoteRuntime` that looks like the live runtime to it; the loop's process keeps only a
 light *bridge* thread that every 25 ms forwards the new finished frames and (every 100 ms) a status
@@ -26,9 +26,9 @@ import time
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 
-from .bus import FrameBus, MonitorView, RuntimeStatus, RuntimeView, SinkStatus, SourceStatus
-from .dashboard import Dashboard
-from .loop import LoopStats
+from ..bus import FrameBus, MonitorView, RuntimeStatus, RuntimeView, SinkStatus, SourceStatus
+from ..loop import LoopStats
+from .panel import Dashboard
 
 BRIDGE_PERIOD_S = 0.025
 STATUS_EVERY = 4  # bridge periods
@@ -191,7 +191,7 @@ class DashboardProcess:
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
         try:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "app.dashboard_process", str(child_sock.fileno()), str(int(nice))], pass_fds=[child_sock.fileno()], env=env
+                [sys.executable, "-m", "app.dashboard", str(child_sock.fileno()), str(int(nice))], pass_fds=[child_sock.fileno()], env=env
             )
         finally:
             child_sock.close()
@@ -308,6 +308,3 @@ def _main(argv: list[str]) -> int:
     conn.close()
     return 0
 
-
-if __name__ == "__main__":
-    sys.exit(_main(sys.argv))

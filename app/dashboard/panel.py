@@ -26,11 +26,10 @@ from typing import Callable
 
 import numpy as np
 
+from aircraft.rates import RateMeter
 from cueing.params import ALGORITHMS
 
-from .dashboard_plots import PlotHistory, PlotPanel
-from .dashboard_scene import SceneView
-from .bus import (
+from ..bus import (
     MonitorView,
     Reset,
     RuntimeView,
@@ -41,10 +40,10 @@ from .bus import (
     SwitchSource,
     UpdateParams,
 )
-from aircraft.rates import RateMeter
-
-from .loop import LoopMonitor, WaitClock, run_loop
-from .sources import IteratorSource, LogReplay
+from ..loop import LoopMonitor, WaitClock, run_loop
+from ..sources import LogReplay
+from .plots import PlotHistory, PlotPanel
+from .scene import SceneView
 
 R = math.radians
 
@@ -162,11 +161,11 @@ class Dashboard:
     ) -> None:
         """``plot_send_hz``: how often at most the shown charts are sent (the history itself is kept at
         ``plot_rate_hz``). ``token``: True (default) draws a fresh per-run secret the page and its WebSocket must
-        carry (``app.dashboard_access``); a string uses that one; False serves without (the Origin
+        carry (``app.dashboard.access``); a string uses that one; False serves without (the Origin
         check stays)."""
         import viser
 
-        from .dashboard_access import AccessPolicy, guarded_serve, new_token
+        from .access import AccessPolicy, guarded_serve, new_token
 
         _check_host(host, port)
         for name in ("websockets.server", "websockets"):
