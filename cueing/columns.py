@@ -1,14 +1,15 @@
 """The per-tick record's columns: which :class:`~cueing.types.CueFrame` field fills each column.
 
 One table (:data:`FRAME_FIELDS`) for everything that turns frames into columns: the cue CSV writer
-and reader (``app.cuecsv``), the metrics (``columns_from_frames``) and the views. Column names are
+and reader (``app.cuecsv``), the metrics (``columns_from_frames``) and the views (``row_of_frame``:
+the dashboard's plot history). Column names are
 those of the cue CSV; the order is the CSV's.
 """
 
 from __future__ import annotations
 
 from operator import attrgetter
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -80,3 +81,21 @@ def columns_from_frames(frames: Iterable[CueFrame], names: Sequence[str] = CUE_C
             arrays[field] = np.array([getattr(fr, field) for fr in frames], dtype=float).reshape(len(frames), 3)
         out[name] = arrays[field][:, i]
     return out
+
+
+def row_of_frame(names: Sequence[str]) -> Callable[[CueFrame], list[float]]:
+    """A function giving one frame's numeric columns ``names``, in that order, as floats (``stale``
+    0/1): a view's row, built once per view. ValueError for a text column or a name not in the table."""
+    bad = [n for n in names if n not in _FIELD_OF or n in TEXT_COLUMNS]
+    if bad:
+        raise ValueError(f"not numeric cue columns: {', '.join(map(repr, bad))}")
+    fields = tuple(dict.fromkeys(_FIELD_OF[n][0] for n in names))
+    get = attrgetter(*fields)
+    where = tuple((fields.index(_FIELD_OF[n][0]), _FIELD_OF[n][1]) for n in names)
+    single = len(fields) == 1
+
+    def row(frame: CueFrame) -> list[float]:
+        values = (get(frame),) if single else get(frame)
+        return [float(values[k] if i is None else values[k][i]) for k, i in where]
+
+    return row

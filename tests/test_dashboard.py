@@ -128,6 +128,41 @@ def test_plot_history_restarts_when_time_goes_back_after_a_reset():
     assert list(h.column("t")) == [0.0]
 
 
+def _distinct_frame(t):
+    """A frame whose every number differs from every other, so a column taken from the wrong field shows."""
+    v = iter(np.arange(1.0, 100.0) / 8)
+    three = lambda: (next(v), next(v), next(v))  # noqa: E731
+    return CueFrame(
+        t_s=t, ref_specific_force_mps2=three(), ref_omega_radps=three(), cab_rad=three(), cab_rate_radps=three(),
+        cab_accel_radps2=three(), motors_rad=three(), motor_speed_radps=three(), cab_specific_force_mps2=three(), cab_omega_radps=three(),
+        kkt_case=(1, 2, 3), limit_active=("", "pitch", ""), stale=True, rejected_samples=4, motor_attitude_error_rad=next(v),
+    )
+
+
+def test_the_plot_history_fills_its_columns_as_the_cue_csv_does():
+    from app.dashboard.plots import FRAME_COLUMNS
+    from cueing.columns import OUTPUT_COLUMNS, frame_values
+
+    f = _distinct_frame(1.25)
+    h = PlotHistory(window_s=1.0, rate_hz=25.0)
+    h.append(f, {"fx": 0.1, "fy": 0.2, "p": 0.3, "q": 0.4, "r": 0.5})
+    csv = dict(zip(OUTPUT_COLUMNS, frame_values(f)))
+    assert set(FRAME_COLUMNS) <= set(OUTPUT_COLUMNS)
+    assert {name: h.column(name)[-1] for name in FRAME_COLUMNS} == {name: csv[name] for name in FRAME_COLUMNS}
+    assert [h.column(f"perr_{cue}")[-1] for cue in ("fx", "fy", "p", "q", "r")] == [0.1, 0.2, 0.3, 0.4, 0.5]
+    assert np.isclose(h.error("q")[-1], csv["cab_q"] - csv["ref_q"])
+
+
+def test_a_view_row_refuses_a_text_column_or_a_name_the_table_lacks():
+    from cueing.columns import row_of_frame
+
+    assert row_of_frame(("stale", "m2_speed", "t"))(_distinct_frame(2.0)) == [1.0, _distinct_frame(2.0).motor_speed_radps[1], 2.0]
+    with pytest.raises(ValueError, match="limit_pitch"):
+        row_of_frame(("t", "limit_pitch"))
+    with pytest.raises(ValueError, match="s1"):
+        row_of_frame(("s1",))
+
+
 def test_the_error_vector_is_cab_minus_reference_per_cue():
     h = PlotHistory(window_s=1.0, rate_hz=100.0)
     for k in range(10):

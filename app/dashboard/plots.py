@@ -18,41 +18,37 @@ import math
 
 import numpy as np
 
+from cueing.columns import CAB_ANGLE_COLUMNS, CAB_F_COLUMNS, CAB_OMEGA_COLUMNS, REF_F_COLUMNS, REF_OMEGA_COLUMNS, row_of_frame
 from cueing.types import CueFrame
 
 DEG = 180.0 / math.pi
 
-#: history columns
-COLUMNS = (
-    "t",
-    "ref_fx", "ref_fy", "ref_p", "ref_q", "ref_r",
-    "cab_fx", "cab_fy", "cab_p", "cab_q", "cab_r",
-    "yaw", "pitch", "roll",
-    "m1", "m2", "m3", "s1", "s2", "s3",
-    "case_yaw", "case_pitch", "case_roll",
-    "north", "east", "down",
-    "perr_fx", "perr_fy", "perr_p", "perr_q", "perr_r",
-)  # fmt: skip
-_IDX = {c: i for i, c in enumerate(COLUMNS)}
-
 #: the five cues of eq. (2), with how they are shown
 CUES = (("fx", "f_x (m/s^2)", 1.0), ("fy", "f_y (m/s^2)", 1.0), ("p", "p (deg/s)", DEG), ("q", "q (deg/s)", DEG), ("r", "r (deg/s)", DEG))
 
-
-_NO_PERCEIVED = {cue: math.nan for cue in ("fx", "fy", "p", "q", "r")}
+#: the history's columns taken from each frame: cue CSV columns, filled through the one column
+#: table (``cueing.columns``)
+FRAME_COLUMNS: tuple[str, ...] = (
+    "t",
+    *REF_F_COLUMNS[:2], *REF_OMEGA_COLUMNS,
+    *CAB_F_COLUMNS[:2], *CAB_OMEGA_COLUMNS,
+    *CAB_ANGLE_COLUMNS,
+    "m1", "m2", "m3", "m1_speed", "m2_speed", "m3_speed",
+    "case_yaw", "case_pitch", "case_roll",
+)  # fmt: skip
+#: the perceived error per cue: not a frame field, computed by the view (vestibular models)
+PERCEIVED_COLUMNS: tuple[str, ...] = tuple(f"perr_{cue}" for cue, _, _ in CUES)
+#: history columns
+COLUMNS = FRAME_COLUMNS + PERCEIVED_COLUMNS
+_IDX = {c: i for i, c in enumerate(COLUMNS)}
+_frame_row = row_of_frame(FRAME_COLUMNS)
+_NO_PERCEIVED = [math.nan] * len(PERCEIVED_COLUMNS)
 
 
 def frame_row(frame: CueFrame, perceived_error: dict | None = None) -> list[float]:
-    f = frame
-    pos = f.aircraft.position_ned_m if f.aircraft is not None and f.aircraft.position_ned_m is not None else (math.nan,) * 3
-    pe = perceived_error or _NO_PERCEIVED
-    return [
-        f.t_s,
-        f.ref_specific_force_mps2[0], f.ref_specific_force_mps2[1], *f.ref_omega_radps,
-        f.cab_specific_force_mps2[0], f.cab_specific_force_mps2[1], *f.cab_omega_radps,
-        *f.cab_rad, *f.motors_rad, *f.motor_speed_radps, *f.kkt_case, *pos,
-        pe["fx"], pe["fy"], pe["p"], pe["q"], pe["r"],
-    ]  # fmt: skip
+    """One history row: the frame's columns, then the perceived error (NaN when not given)."""
+    pe = [perceived_error[cue] for cue, _, _ in CUES] if perceived_error else _NO_PERCEIVED
+    return _frame_row(frame) + pe
 
 
 class PlotHistory:
@@ -259,6 +255,6 @@ class PlotPanel:
                 self.plots[axis].data = (t, col(axis, DEG), ones * f32(b * DEG), ones * f32(-b * DEG))
         elif group == "Motors":
             self.plots["motors"].data = (t, col("m1", DEG), col("m2", DEG), col("m3", DEG))
-            self.plots["speeds"].data = (t, col("s1", DEG), col("s2", DEG), col("s3", DEG))
+            self.plots["speeds"].data = (t, col("m1_speed", DEG), col("m2_speed", DEG), col("m3_speed", DEG))
         elif group == "KKT":
             self.plots["kkt"].data = (t, col("case_yaw"), col("case_pitch"), col("case_roll"))
