@@ -332,6 +332,19 @@ def test_the_error_tab_shows_the_perceived_error_the_offline_report_computes():
         rt.close()
 
 
+def test_no_chart_is_ever_empty_so_a_new_page_never_gets_a_nan_x_window():
+    rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
+    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False)
+    try:
+        for name, handle in dash.plots.plots.items():
+            x, *ys = handle.data
+            assert len(x) >= 2 and x[-1] > x[0], name  # an x span from the start: viser's client scales the window by it
+            assert all(np.all(np.isnan(y)) for y in ys), name  # and no value is shown before there is data
+    finally:
+        dash.close()
+        rt.close()
+
+
 def test_only_the_shown_plot_group_is_mounted_and_sent_and_only_when_its_history_changed():
     rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
     dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False, plot_send_hz=0)
@@ -342,7 +355,7 @@ def test_only_the_shown_plot_group_is_mounted_and_sent_and_only_when_its_history
         dash.refresh()
         assert plots.shown == "Cues"
         assert all(h.visible for h in plots.members["Cues"]) and not any(h.visible for g in ("Error", "Cab", "Motors", "KKT") for h in plots.members[g])
-        assert len(plots.plots["yaw"].data[0]) == 0  # a group not shown is sent nothing
+        assert np.all(np.isnan(plots.plots["yaw"].data[1])) and len(plots.plots["yaw"].data[0]) == 2  # a group not shown is sent nothing
         assert not plots.update(dash.history, rt.params.angle_bounds_rad)  # nothing new: nothing sent
         plots.show("Cab")  # what the button row's callback does
         assert plots.shown == "Cues"  # applied by the refresh thread, not the callback

@@ -1,5 +1,10 @@
 """The dashboard in a real browser: headless Debian chromium shows a live run, every plot group drawing.
 
+Each check waits for what it looks for, up to a deadline on the wall clock (a real browser has no
+fake clock): a slow, shared machine passes, and a dashboard that never draws fails at the deadline
+with what it showed last. Waiting never widens what passes: a chart with no x window, no width or
+no series pixels when the deadline comes is a failure.
+
 Skipped when chromium is absent, except under CI (environment variable ``CI`` set): then it fails.
 """
 
@@ -9,8 +14,9 @@ import math
 import os
 import shutil
 import socket
-import subprocess
 import threading
+import time
+from typing import Callable, TypeVar
 
 import numpy as np
 import pytest
@@ -21,6 +27,26 @@ from cueing.params import DEFAULT_PARAMS
 from cueing.types import MotionSample
 
 CHROMIUM = "/usr/bin/chromium"
+#: how long a page may take to show what a check waits for (it takes about a second on an idle
+#: machine; the 2-core machine these run on is shared with other work)
+DEADLINE_S = 30.0
+_BROWSER_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run"]
+
+T = TypeVar("T")
+
+
+def _wait_for(look: Callable[[], T], wrong: Callable[[T], list[str]], deadline_s: float = DEADLINE_S, every_s: float = 0.25) -> tuple[T, list[str], float]:
+    """Look until nothing is wrong or the deadline passes: ``(last look, what was wrong with it, seconds
+    waited)``. The last look is always judged, so a page that is right only after the deadline fails."""
+    start = time.monotonic()
+    while True:
+        seen = look()
+        bad = wrong(seen)
+        waited = time.monotonic() - start
+        if not bad or waited >= deadline_s:
+            return seen, bad, waited
+        time.sleep(every_s)
 
 pytestmark = pytest.mark.browser
 
@@ -148,24 +174,25 @@ def test_the_dashboard_renders_the_rig_and_the_plots_and_listens_on_loopback_onl
                 s.settimeout(2)
                 assert s.connect_ex((addr, port)) != 0, f"reachable on {addr}"
 
-        # The page builds its scene from the websocket after it loads; on a loaded 2-core machine
-        # that can outlast chromium's virtual-time budget. Take up to three screenshots with a
-        # longer budget each time: a dashboard that never renders fails all three.
-        checks = None
-        for attempt, budget_ms in enumerate((8000, 15000, 25000)):
-            shot = tmp_path / f"dashboard-{attempt}.png"
-            profile = tmp_path / f"profile-{attempt}"
-            cmd = [
-                chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                f"--user-data-dir={profile}", f"--virtual-time-budget={budget_ms}", f"--screenshot={shot}",
-                "--window-size=1280,800", url,
-            ]  # fmt: skip
-            proc = subprocess.run(cmd, capture_output=True, timeout=120)
-            assert shot.exists(), proc.stderr.decode(errors="replace")[-2000:]
-            checks = _rendered(shot)
-            if all(checks.values()):
-                break
+        # The page builds its scene from the websocket after it loads and fades the charts in: look
+        # (screenshot and charts) until the rig and the plots show, up to the deadline.
+        from playwright.sync_api import sync_playwright
+
+        shot = tmp_path / "dashboard.png"
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=chromium, args=_BROWSER_ARGS)
+            try:
+                page = browser.new_page(viewport={"width": 1280, "height": 800})
+                page.goto(url)
+
+                def look() -> tuple[dict[str, bool], list[str]]:
+                    page.screenshot(path=str(shot))
+                    charts = page.evaluate(_CHARTS_JS, [list(c) for c in _SERIES_RGB])
+                    return _rendered(shot), _drawing(charts, _GROUP_TITLES["Cues"])
+
+                _, wrong, waited = _wait_for(look, lambda seen: [w for w, ok in seen[0].items() if not ok] + seen[1], deadline_s=2 * DEADLINE_S)
+            finally:
+                browser.close()
         keep = os.environ.get("POLARSTAR_KEEP_SCREENSHOT")
         if keep:
             shutil.copy(shot, keep)
@@ -174,8 +201,7 @@ def test_the_dashboard_renders_the_rig_and_the_plots_and_listens_on_loopback_onl
         thread.join(timeout=30)
     assert not thread.is_alive()
     assert "error" not in result, result.get("error")
-    failed = [what for what, ok in checks.items() if not ok]
-    assert not failed, f"not rendered after 3 screenshots: {', '.join(failed)}"
+    assert not wrong, f"not rendered after {waited:.0f} s: {'; '.join(wrong)}"
     stats = result["stats"]
     assert stats.frames > 0 and stats.url == url
 
@@ -254,9 +280,7 @@ def test_every_plot_group_draws_live_data_whatever_the_order_of_visits(tmp_path)
         assert catcher.seen.wait(30), "the dashboard did not start"
         assert "error" not in result, result.get("error")
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=chromium, args=[
-                "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-                "--disable-sync", "--no-first-run"])
+            browser = pw.chromium.launch(executable_path=chromium, args=_BROWSER_ARGS)
             try:
                 page = browser.new_page(viewport={"width": 1280, "height": 800})
                 page.goto(catcher.url)
@@ -268,23 +292,22 @@ def test_every_plot_group_draws_live_data_whatever_the_order_of_visits(tmp_path)
                     except Exception:
                         page.screenshot(path=str(tmp_path / f"visit-{i}-{group}-click-failed.png"))
                         raise
-                    # within a second on an idle machine; this 2-core machine is shared, so allow more
-                    deadline_ms, waited, wrong = 8000, 0, ["not looked at"]
-                    while waited <= deadline_ms:
-                        charts = page.evaluate(_CHARTS_JS, [list(c) for c in _SERIES_RGB])
-                        wrong = _drawing(charts, _GROUP_TITLES[group])
+                    def look() -> list[dict]:
+                        return page.evaluate(_CHARTS_JS, [list(c) for c in _SERIES_RGB])
+
+                    def wrong_with(charts: list[dict]) -> list[str]:
                         others = [c["title"] for c in charts if not any(c["title"].startswith(t) for t in _GROUP_TITLES[group])]
-                        if not wrong and not others:
-                            break
-                        page.wait_for_timeout(250)
-                        waited += 250
+                        return _drawing(charts, _GROUP_TITLES[group]) + ([f"charts of other groups still mounted: {others}"] if others else [])
+
+                    charts, wrong, waited = _wait_for(look, wrong_with)
                     page.screenshot(path=str(tmp_path / f"visit-{i}-{group}.png"))
-                    assert not wrong, f"visit {i} ({group}): {'; '.join(wrong)}"
-                    assert not others, f"visit {i} ({group}): charts of other groups still mounted: {others}"
+                    assert not wrong, f"visit {i} ({group}) after {waited:.1f} s: {'; '.join(wrong)}"
                     first = {c["title"]: c["x_last"] for c in charts}
-                    page.wait_for_timeout(600)
-                    later = {c["title"]: c["x_last"] for c in page.evaluate(_CHARTS_JS, [list(c) for c in _SERIES_RGB])}
-                    assert all(later[t] > first[t] for t in first), f"visit {i} ({group}): the data does not grow: {first} -> {later}"
+                    later, stuck, _ = _wait_for(
+                        lambda: {c["title"]: c["x_last"] for c in look()},
+                        lambda now: [t for t in first if not (t in now and now[t] is not None and now[t] > first[t])],
+                    )
+                    assert not stuck, f"visit {i} ({group}): the data does not grow: {first} -> {later}"
                     report.append((group, waited))
             finally:
                 browser.close()

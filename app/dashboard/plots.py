@@ -144,7 +144,13 @@ class PlotPanel:
 
     def __init__(self, gui, height_px: int = 150) -> None:
         self.gui = gui
-        empty = np.zeros(0)
+        def blank(n: int) -> tuple:
+            # Never an empty chart: viser's client keeps a chart's x window relative to its data's
+            # span, and an empty x (span -inf) turns that window into NaN for good. A client that
+            # renders a chart's creation before its first data (a new page on a busy machine) would
+            # show empty axes from then on. So a chart starts with an x span of 1 s and no values.
+            return (np.array([0.0, 1.0]),) + (np.full(2, np.nan),) * (n - 1)
+
         x = {"label": "t (s)"}
         scales = {"x": {"time": False}}
         self.plots: dict[str, object] = {}
@@ -168,7 +174,7 @@ class PlotPanel:
 
         for cue, title, _ in CUES:
             add("Cues", cue, gui.add_uplot(
-                (empty, empty, empty), (x, _series("reference", _BLUE), _series("cab", _ORANGE)),
+                blank(3), (x, _series("reference", _BLUE), _series("cab", _ORANGE)),
                 title=f"{title} at the head", scales=scales, height=height_px,
             ))
         self.error_kind = add("Error", None, gui.add_dropdown(
@@ -176,30 +182,30 @@ class PlotPanel:
             hint="perceived: through the vestibular models (canals, otoliths; docs/perception.md)",
         ))
         add("Error", "error_f", gui.add_uplot(
-            (empty, empty, empty), (x, _series("e f_x", _BLUE), _series("e f_y", _ORANGE)),
+            blank(3), (x, _series("e f_x", _BLUE), _series("e f_y", _ORANGE)),
             title="error cab - reference, f (m/s^2)", scales=scales, height=height_px,
         ))
         add("Error", "error_w", gui.add_uplot(
-            (empty, empty, empty, empty), (x, _series("e p", _GREEN), _series("e q", _RED), _series("e r", _PURPLE)),
+            blank(4), (x, _series("e p", _GREEN), _series("e q", _RED), _series("e r", _PURPLE)),
             title="error cab - reference, rates (deg/s)", scales=scales, height=height_px,
         ))
         self.rms = add("Error", None, gui.add_markdown(""))
         for axis in ("yaw", "pitch", "roll"):
             add("Cab", axis, gui.add_uplot(
-                (empty, empty, empty, empty),
+                blank(4),
                 (x, _series(f"{axis} (deg)", _BLUE), _series("+bound", _GREY, 1.0, True), _series("-bound", _GREY, 1.0, True)),
                 title=f"cab {axis} vs bound (deg)", scales=scales, height=height_px,
             ))
         add("Motors", "motors", gui.add_uplot(
-            (empty,) * 4, (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
+            blank(4), (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
             title="motor angles (deg, continuous)", scales=scales, height=height_px,
         ))
         add("Motors", "speeds", gui.add_uplot(
-            (empty,) * 4, (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
+            blank(4), (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
             title="motor speeds (deg/s)", scales=scales, height=height_px,
         ))
         add("KKT", "kkt", gui.add_uplot(
-            (empty,) * 4, (x, _series("yaw", _BLUE), _series("pitch", _ORANGE), _series("roll", _GREEN)),
+            blank(4), (x, _series("yaw", _BLUE), _series("pitch", _ORANGE), _series("roll", _GREEN)),
             title="active KKT case (1 interior, 2 angle bound, 3 rate bound)",
             scales={"x": {"time": False}, "y": {"auto": False, "range": [0.5, 3.5]}}, height=height_px,
         ))
