@@ -345,6 +345,32 @@ def test_no_chart_is_ever_empty_so_a_new_page_never_gets_a_nan_x_window():
         rt.close()
 
 
+def test_a_group_shown_again_gets_new_charts_in_the_old_places_holding_the_current_window():
+    rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
+    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False, plot_send_hz=0)
+    try:
+        plots, cues = dash.plots, ("fx", "fy", "p", "q", "r")
+        for n in range(100):
+            rt.step(n)
+        dash.refresh()
+        before = {c: plots.plots[c] for c in cues}
+        plots.show("Cab")
+        dash.refresh()
+        for n in range(100, 200):
+            rt.step(n)
+        plots.show("Cues")
+        dash.refresh()
+        after = {c: plots.plots[c] for c in cues}
+        assert all(after[c] is not before[c] for c in cues)  # not the old elements shown again
+        assert [after[c].order for c in cues] == [before[c].order for c in cues]
+        shown = [id(h) for h in plots.members["Cues"]]
+        assert all(id(h) in shown and h.visible for h in after.values()) and not any(id(h) in shown for h in before.values())
+        assert after["fx"].data[0][-1] == dash.history.column("t")[-1] > before["fx"].data[0][-1]
+    finally:
+        dash.close()
+        rt.close()
+
+
 def test_only_the_shown_plot_group_is_mounted_and_sent_and_only_when_its_history_changed():
     rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
     dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False, plot_send_hz=0)

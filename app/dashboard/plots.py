@@ -136,8 +136,8 @@ class PlotPanel:
     (a window of a second or so); viser's chart component then takes that scale for a user's zoom
     and re-applies it, relative to the data, on every update, for good: the chart shows empty axes
     stuck at an early time window. So the charts of the groups not shown are *not mounted*
-    (``visible = False``, which unmounts them in the client) and a group's charts are mounted
-    afresh, with the current window, when it is picked with the button row. A group not shown
+    (``visible = False``, which unmounts them in the client) and a group picked with the button row
+    gets new chart elements in the old ones' places (:meth:`_remake`), filled with the current window. A group not shown
     is sent nothing, and the shown one only when its history has new rows: less traffic, less
     work for the browser.
     """
@@ -155,6 +155,7 @@ class PlotPanel:
         scales = {"x": {"time": False}}
         self.plots: dict[str, object] = {}
         self.members: dict[str, list] = {g: [] for g in GROUPS}
+        self.group_of: dict[str, str] = {}  # chart name -> its group
         self.shown = GROUPS[0]
         self.wanted = GROUPS[0]
         self._drawn: tuple | None = None  # (history version, group, bounds, error kind) last sent
@@ -165,52 +166,62 @@ class PlotPanel:
         def _(_ev) -> None:  # viser's thread: only say what is wanted; the refresh thread applies it
             self.show(self.picker.value)
 
+        self._blank = blank
+        self._made: dict[str, tuple[int, tuple, dict]] = {}  # chart name -> (columns, series, options)
+
+        def chart(n: int, series: tuple, **options):
+            return ("chart", n, series, options)
+
         def add(group: str, name: str | None, handle):
+            if isinstance(handle, tuple) and handle[0] == "chart":
+                _, n, series, options = handle
+                self._made[name] = (n, series, {**options, "height": height_px})
+                handle = gui.add_uplot(blank(n), series, **options, height=height_px)
             self.members[group].append(handle)
             if name is not None:
                 self.plots[name] = handle
+                self.group_of[name] = group
             handle.visible = group == self.shown
             return handle
 
         for cue, title, _ in CUES:
-            add("Cues", cue, gui.add_uplot(
-                blank(3), (x, _series("reference", _BLUE), _series("cab", _ORANGE)),
-                title=f"{title} at the head", scales=scales, height=height_px,
+            add("Cues", cue, chart(
+                3, (x, _series("reference", _BLUE), _series("cab", _ORANGE)),
+                title=f"{title} at the head", scales=scales,
             ))
         self.error_kind = add("Error", None, gui.add_dropdown(
             "error shown", ("raw", "perceived"), initial_value="raw",
             hint="perceived: through the vestibular models (canals, otoliths; docs/perception.md)",
         ))
-        add("Error", "error_f", gui.add_uplot(
-            blank(3), (x, _series("e f_x", _BLUE), _series("e f_y", _ORANGE)),
-            title="error cab - reference, f (m/s^2)", scales=scales, height=height_px,
+        add("Error", "error_f", chart(
+            3, (x, _series("e f_x", _BLUE), _series("e f_y", _ORANGE)),
+            title="error cab - reference, f (m/s^2)", scales=scales,
         ))
-        add("Error", "error_w", gui.add_uplot(
-            blank(4), (x, _series("e p", _GREEN), _series("e q", _RED), _series("e r", _PURPLE)),
-            title="error cab - reference, rates (deg/s)", scales=scales, height=height_px,
+        add("Error", "error_w", chart(
+            4, (x, _series("e p", _GREEN), _series("e q", _RED), _series("e r", _PURPLE)),
+            title="error cab - reference, rates (deg/s)", scales=scales,
         ))
         self.rms = add("Error", None, gui.add_markdown(""))
         for axis in ("yaw", "pitch", "roll"):
-            add("Cab", axis, gui.add_uplot(
-                blank(4),
+            add("Cab", axis, chart(
+                4,
                 (x, _series(f"{axis} (deg)", _BLUE), _series("+bound", _GREY, 1.0, True), _series("-bound", _GREY, 1.0, True)),
-                title=f"cab {axis} vs bound (deg)", scales=scales, height=height_px,
+                title=f"cab {axis} vs bound (deg)", scales=scales,
             ))
-        add("Motors", "motors", gui.add_uplot(
-            blank(4), (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
-            title="motor angles (deg, continuous)", scales=scales, height=height_px,
+        add("Motors", "motors", chart(
+            4, (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
+            title="motor angles (deg, continuous)", scales=scales,
         ))
-        add("Motors", "speeds", gui.add_uplot(
-            blank(4), (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
-            title="motor speeds (deg/s)", scales=scales, height=height_px,
+        add("Motors", "speeds", chart(
+            4, (x, _series("m1", _BLUE), _series("m2", _ORANGE), _series("m3", _GREEN)),
+            title="motor speeds (deg/s)", scales=scales,
         ))
-        add("KKT", "kkt", gui.add_uplot(
-            blank(4), (x, _series("yaw", _BLUE), _series("pitch", _ORANGE), _series("roll", _GREEN)),
+        add("KKT", "kkt", chart(
+            4, (x, _series("yaw", _BLUE), _series("pitch", _ORANGE), _series("roll", _GREEN)),
             title="active KKT case (1 interior, 2 angle bound, 3 rate bound)",
-            scales={"x": {"time": False}, "y": {"auto": False, "range": [0.5, 3.5]}}, height=height_px,
+            scales={"x": {"time": False}, "y": {"auto": False, "range": [0.5, 3.5]}},
         ))
         self.limits = add("KKT", None, gui.add_markdown(""))
-        self.group_of = {name: g for g, hs in self.members.items() for name, h in self.plots.items() if h in hs}
 
     def show(self, group: str) -> None:
         """Ask for ``group`` to be shown (any thread); the next :meth:`update` switches."""
@@ -226,17 +237,35 @@ class PlotPanel:
         if key == self._drawn:
             return False
         switching = group != self.shown
-        if len(h) >= 2:
-            self._draw(group, h, bounds_rad, kind == "perceived")
         if switching:
             for handle in self.members[self.shown]:
                 handle.visible = False
+            self._remake(group)
+        if len(h) >= 2:
+            self._draw(group, h, bounds_rad, kind == "perceived")
+        if switching:
             for handle in self.members[group]:
-                handle.visible = True  # mounted afresh in the client, with the data just set
+                handle.visible = True
             self.shown = group
             self.heading.content = f"plots: **{group}**"
         self._drawn = key
         return True
+
+    def _remake(self, group: str) -> None:
+        """New chart elements for ``group``, in the places of the old ones, as a new page first sees
+        them (blank, shown; the data follows). Showing the old elements again instead let the
+        client mount a chart with the data it held from the last time, still at zero width: under
+        load its x window came up stuck at a second or so of that time, empty, for good."""
+        for name, g in self.group_of.items():
+            if g != group:
+                continue
+            old = self.plots[name]
+            n, series, options = self._made[name]
+            new = self.gui.add_uplot(self._blank(n), series, order=old.order, **options)
+            old.remove()
+            self.plots[name] = new
+            members = self.members[group]  # by identity: handles compare their (array) fields with ==
+            members[next(i for i, m in enumerate(members) if m is old)] = new
 
     def _draw(self, group: str, h: PlotHistory, bounds_rad, perceived: bool) -> None:
         t = h.column("t")
