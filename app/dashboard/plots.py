@@ -137,9 +137,9 @@ class PlotPanel:
     and re-applies it, relative to the data, on every update, for good: the chart shows empty axes
     stuck at an early time window. So the charts of the groups not shown are *not mounted*
     (``visible = False``, which unmounts them in the client) and a group picked with the button row
-    gets new chart elements in the old ones' places (:meth:`_remake`), filled with the current window. A group not shown
-    is sent nothing, and the shown one only when its history has new rows: less traffic, less
-    work for the browser.
+    gets new chart elements in the old ones' places (:meth:`_remake`), filled with the current
+    window. A group not shown is sent nothing, and the shown one only when its history has new
+    rows: less traffic, less work for the browser.
     """
 
     def __init__(self, gui, height_px: int = 150) -> None:
