@@ -371,31 +371,6 @@ def test_a_group_shown_again_gets_new_charts_in_the_old_places_holding_the_curre
         rt.close()
 
 
-def test_a_new_page_gets_the_shown_charts_made_anew_with_the_current_window():
-    rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
-    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False, plot_send_hz=0)
-    try:
-        plots = dash.plots
-        for n in range(100):
-            rt.step(n)
-        dash.refresh()
-        before = plots.plots["fx"]
-        for n in range(100, 110):
-            rt.step(n)
-        dash.refresh()
-        assert plots.plots["fx"] is before  # an update sends data to the same chart
-        plots.renew()  # what a page connecting does
-        for n in range(110, 120):
-            rt.step(n)
-        dash.refresh()
-        assert plots.plots["fx"] is not before and plots.plots["fx"].order == before.order
-        assert plots.plots["fx"].data[0][-1] == dash.history.column("t")[-1]
-        assert plots.plots["yaw"].visible is False  # a group not shown stays unmounted
-    finally:
-        dash.close()
-        rt.close()
-
-
 def test_only_the_shown_plot_group_is_mounted_and_sent_and_only_when_its_history_changed():
     rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
     dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False, plot_send_hz=0)

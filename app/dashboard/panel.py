@@ -218,7 +218,6 @@ class Dashboard:
         self.scene = SceneView(self.server, runtime.params.head_offset_m)
         self.status_md = gui.add_markdown("starting...")
         self.plots = PlotPanel(gui)
-        self.server.on_client_connect(lambda _client: self.plots.renew())  # a new page mounts charts holding the current window
         self._build_controls(gui)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="polarstar-dashboard", daemon=True)

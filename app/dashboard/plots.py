@@ -137,7 +137,7 @@ class PlotPanel:
     and re-applies it, relative to the data, on every update, for good: the chart shows empty axes
     stuck at an early time window. So the charts of the groups not shown are *not mounted*
     (``visible = False``, which unmounts them in the client) and a group picked with the button row
-    gets new chart elements in the old ones' places (:meth:`_put`), filled with the current
+    gets new chart elements in the old ones' places (:meth:`_remake`), filled with the current
     window. A group not shown is sent nothing, and the shown one only when its history has new
     rows: less traffic, less work for the browser.
     """
@@ -158,9 +158,7 @@ class PlotPanel:
         self.group_of: dict[str, str] = {}  # chart name -> its group
         self.shown = GROUPS[0]
         self.wanted = GROUPS[0]
-        self._drawn: tuple | None = None  # (history version, group, bounds, error kind, renewals) last sent
-        self._renewals = 0
-        self._to_make: set[str] = set()  # charts to be made anew with their next data
+        self._drawn: tuple | None = None  # (history version, group, bounds, error kind) last sent
         self.picker = gui.add_button_group("plots", GROUPS)
         self.heading = gui.add_markdown(f"plots: **{self.shown}**")
 
@@ -230,27 +228,19 @@ class PlotPanel:
         if group in GROUPS:
             self.wanted = group
 
-    def renew(self) -> None:
-        """Ask for the shown group's charts to be made anew at the next :meth:`update` (any thread;
-        the dashboard calls it when a page connects, so the page mounts charts that hold the
-        current window from their first render)."""
-        self._renewals += 1
-
     def update(self, h: PlotHistory, bounds_rad: tuple[float, float, float]) -> bool:
         """Redraw the shown group if anything it draws changed (switching groups first, when asked).
         True when something was sent."""
         group = self.wanted
         kind = self.error_kind.value
-        renewals = self._renewals
-        key = (h.version, group, tuple(bounds_rad), kind, renewals)
+        key = (h.version, group, tuple(bounds_rad), kind)
         if key == self._drawn:
             return False
         switching = group != self.shown
         if switching:
             for handle in self.members[self.shown]:
                 handle.visible = False
-        if switching or renewals != (self._drawn[-1] if self._drawn is not None else 0):
-            self._to_make = {name for name, g in self.group_of.items() if g == group}
+            self._remake(group)
         if len(h) >= 2:
             self._draw(group, h, bounds_rad, kind == "perceived")
         if switching:
@@ -261,26 +251,21 @@ class PlotPanel:
         self._drawn = key
         return True
 
-    def _put(self, name: str, data: tuple) -> None:
-        """Send a chart its data; a chart to be made anew is made with it, in the old one's place.
-
-        Why new elements. viser's client keeps a chart's x window relative to its data's span,
-        from the window it reads back after each update; on a loaded machine that read can lag its
-        own last setting (the chart still at zero width while mounting), and after a jump of the
-        data (blank or an old window, then the current one) the window stays off by that jump for
-        good: a second-wide window of the past, empty axes. A chart created holding the current
-        window never jumps: its updates move it by one plot period at a time."""
-        if name not in self._to_make:
-            self.plots[name].data = data
-            return
-        self._to_make.discard(name)
-        old = self.plots[name]
-        n, series, options = self._made[name]
-        new = self.gui.add_uplot(data, series, order=old.order, **options)
-        old.remove()
-        self.plots[name] = new
-        members = self.members[self.group_of[name]]  # by identity: handles compare their (array) fields with ==
-        members[next(i for i, m in enumerate(members) if m is old)] = new
+    def _remake(self, group: str) -> None:
+        """New chart elements for ``group``, in the places of the old ones, as a new page first sees
+        them (blank, shown; the data follows). Showing the old elements again instead let the
+        client mount a chart with the data it held from the last time, still at zero width: under
+        load its x window came up stuck at a second or so of that time, empty, for good."""
+        for name, g in self.group_of.items():
+            if g != group:
+                continue
+            old = self.plots[name]
+            n, series, options = self._made[name]
+            new = self.gui.add_uplot(self._blank(n), series, order=old.order, **options)
+            old.remove()
+            self.plots[name] = new
+            members = self.members[group]  # by identity: handles compare their (array) fields with ==
+            members[next(i for i, m in enumerate(members) if m is old)] = new
 
     def _draw(self, group: str, h: PlotHistory, bounds_rad, perceived: bool) -> None:
         t = h.column("t")
@@ -288,11 +273,11 @@ class PlotPanel:
         col = lambda name, k=1.0: (h.column(name) * k).astype(f32)  # noqa: E731
         if group == "Cues":
             for cue, _, k in CUES:
-                self._put(cue, (t, col(f"ref_{cue}", k), col(f"cab_{cue}", k)))
+                self.plots[cue].data = (t, col(f"ref_{cue}", k), col(f"cab_{cue}", k))
         elif group == "Error":
             err = {cue: h.error(cue, perceived) * k for cue, _, k in CUES}
-            self._put("error_f", (t, err["fx"].astype(f32), err["fy"].astype(f32)))
-            self._put("error_w", (t, err["p"].astype(f32), err["q"].astype(f32), err["r"].astype(f32)))
+            self.plots["error_f"].data = (t, err["fx"].astype(f32), err["fy"].astype(f32))
+            self.plots["error_w"].data = (t, err["p"].astype(f32), err["q"].astype(f32), err["r"].astype(f32))
             rms = h.error_rms(perceived)
             self.rms.content = (
                 ("Perceived error, RMS over the window: " if perceived else "RMS over the window (eq. 2): ")
@@ -302,9 +287,9 @@ class PlotPanel:
         elif group == "Cab":
             ones = np.ones_like(t, dtype=f32)
             for axis, b in zip(("yaw", "pitch", "roll"), bounds_rad):
-                self._put(axis, (t, col(axis, DEG), ones * f32(b * DEG), ones * f32(-b * DEG)))
+                self.plots[axis].data = (t, col(axis, DEG), ones * f32(b * DEG), ones * f32(-b * DEG))
         elif group == "Motors":
-            self._put("motors", (t, col("m1", DEG), col("m2", DEG), col("m3", DEG)))
-            self._put("speeds", (t, col("m1_speed", DEG), col("m2_speed", DEG), col("m3_speed", DEG)))
+            self.plots["motors"].data = (t, col("m1", DEG), col("m2", DEG), col("m3", DEG))
+            self.plots["speeds"].data = (t, col("m1_speed", DEG), col("m2_speed", DEG), col("m3_speed", DEG))
         elif group == "KKT":
-            self._put("kkt", (t, col("case_yaw"), col("case_pitch"), col("case_roll")))
+            self.plots["kkt"].data = (t, col("case_yaw"), col("case_pitch"), col("case_roll"))
