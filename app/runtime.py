@@ -31,7 +31,7 @@ from typing import Any, Sequence
 
 from aircraft.mavlink_link import LinkPolicy
 from cueing.params import CueingParams
-from cueing.pipeline import Pipeline
+from cueing.pipeline import Pipeline, preview_window_s
 from cueing.types import CueFrame
 
 from .bus import (
@@ -268,7 +268,9 @@ class LiveRuntime:
                 self.run_index += advance
             t_s = self.t_s
             samples = self.source.poll(t_s)
-            frame = self.pipeline.step(t_s, samples)
+            look = preview_window_s(self.pipeline.params)
+            ahead = getattr(self.source, "ahead", None) if look > 0.0 else None  # a live link has none: causal
+            frame = self.pipeline.step(t_s, samples, ahead(t_s, look) if ahead is not None else ())
             self.last_frame = frame
             self.frames += 1
         held = frame if frame is not None else self.last_frame

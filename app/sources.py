@@ -53,7 +53,8 @@ class IteratorSource:
         self.name = name
         self.speed = float(speed)
         self._it: Iterator = iter(samples)
-        self._next: MotionSample | None = None
+        # pulled, not delivered: (run time, sample restamped when speed != 1)
+        self._buf: collections.deque[tuple[float, MotionSample]] = collections.deque()
         self._t_first: float | None = None
         self._done = False
         self._count = 0
@@ -61,37 +62,48 @@ class IteratorSource:
         self._rate = RateMeter()
         self._on_close = on_close
 
-    def _peek(self) -> MotionSample | None:
-        while self._next is None and not self._done:
+    def _pull(self) -> bool:
+        """One more sample into the buffer (restamped to run time); False at the end."""
+        while not self._done:
             try:
                 item = next(self._it)
             except StopIteration:
                 self._done = True
                 break
             if isinstance(item, MotionSample):
-                self._next = item
-            else:
-                self._rejected += 1
-        return self._next
+                if self._t_first is None:
+                    self._t_first = item.t_s
+                run_t = (item.t_s - self._t_first) / self.speed
+                if self.speed != 1.0:
+                    item = dataclasses.replace(item, t_s=run_t)
+                self._buf.append((run_t, item))
+                return True
+            self._rejected += 1
+        return False
 
     def poll(self, t_s: float) -> list[MotionSample]:
         out: list[MotionSample] = []
-        while (s := self._peek()) is not None:
-            if self._t_first is None:
-                self._t_first = s.t_s
-            run_t = (s.t_s - self._t_first) / self.speed
+        while self._buf or self._pull():
+            run_t, s = self._buf[0]
             if run_t > t_s + _EPS_S:
                 break
-            self._next = None
-            if self.speed != 1.0:
-                s = dataclasses.replace(s, t_s=run_t)
+            self._buf.popleft()
             out.append(s)
             self._count += 1
             self._rate.add(s.t_s)
         return out
 
+    def ahead(self, t_s: float, horizon_s: float) -> list[MotionSample]:
+        """The samples not delivered yet that are stamped up to ``t_s + horizon_s`` (a log knows its
+        future: the MPC's preview). Delivery is unchanged: :meth:`poll` still hands each one over at
+        its own tick."""
+        end = t_s + horizon_s
+        while (not self._buf or self._buf[-1][0] <= end) and self._pull():
+            pass
+        return [s for run_t, s in self._buf if run_t <= end]
+
     def status(self) -> SourceStatus:
-        return SourceStatus(self.name, self._count, self._rejected, self._rate.rate_hz(), self._done and self._next is None)
+        return SourceStatus(self.name, self._count, self._rejected, self._rate.rate_hz(), self._done and not self._buf)
 
     def close(self) -> None:
         if self._on_close is not None:
@@ -123,6 +135,15 @@ class SteppedSource:
         for s in out:
             self._rate.add(s.t_s)
         return out
+
+    def ahead(self, t_s: float, horizon_s: float) -> list[MotionSample]:
+        """Fly ahead: step the simulation to ``t_s + horizon_s`` now (a scripted flight is
+        deterministic and runs far faster than real time) and return the samples not delivered yet
+        up to then. :meth:`poll` still delivers each at its own tick, so the cab shows the present
+        with the next ``horizon_s`` known."""
+        end = t_s + horizon_s
+        self._pending.extend(self._sim.advance_to(end))
+        return [s for s in self._pending if s.t_s <= end]
 
     def status(self) -> SourceStatus:
         sim = self._sim

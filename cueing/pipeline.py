@@ -220,9 +220,15 @@ class Pipeline:
     def reset(self) -> None:
         self.state = initial_state(self._params)
 
-    def step(self, t_s: float, samples: Sequence[MotionSample] = ()) -> CueFrame:
-        self.state, frame = step(self._params, self.state, t_s, samples, self._coefficients)
+    def step(self, t_s: float, samples: Sequence[MotionSample] = (), preview: Sequence[MotionSample] = ()) -> CueFrame:
+        self.state, frame = step(self._params, self.state, t_s, samples, self._coefficients, preview)
         return frame
+
+
+def preview_window_s(params: CueingParams) -> float:
+    """How far past a tick its ``preview`` samples must reach (0: the run uses none): the MPC's
+    ``mpc_preview_s`` plus two 30 Hz source periods, so the interpolation has a row beyond it."""
+    return params.mpc_preview_s + 2.0 / 30.0 if params.algorithm == "mpc" and params.mpc_preview_s > 0.0 else 0.0
 
 
 def tick_times(t_start_s: float, t_end_s: float, dt_s: float) -> Iterator[float]:
@@ -251,7 +257,7 @@ def iter_ticks(
     t0 = samples[0].t_s if t_start_s is None else t_start_s
     t_end = t_end_s if t_end_s is not None else (samples[-1].t_s if samples else t0)
     i, n = 0, len(samples)
-    look = params.mpc_preview_s + 2.0 / 30.0 if params.algorithm == "mpc" and params.mpc_preview_s > 0.0 else 0.0
+    look = preview_window_s(params)
     k_end = 0
     for t in tick_times(t0, t_end, params.dt_s):
         j = i

@@ -2,10 +2,12 @@
 the distance to the physical limit is causality. Live runs never have it (the default is 0)."""
 
 import numpy as np
+import pytest
 
 from bounds import assert_within_bounds
 from cueing.evaluation.metrics import geometric_mean, normalised_rms_error
 from cueing.evaluation.optimum import manoeuvre_suite
+from cueing.evaluation.scenarios import onset_suite
 from cueing.params import DEFAULT_PARAMS
 from cueing.pipeline import simulate
 
@@ -47,3 +49,106 @@ def test_the_default_mpc_is_causal_and_ignores_what_it_could_see():
     _, cl = simulate(CLASSICAL, samples)
     _, cl2 = simulate(CLASSICAL.replace(mpc_preview_s=0.5), samples)
     assert cl == cl2
+
+
+# --- the known future in the commands and the live loop (--preview) ---------------------------
+
+
+def _jsbsim_available() -> bool:
+    try:
+        import jsbsim  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.jsbsim
+@pytest.mark.skipif(not _jsbsim_available(), reason="needs jsbsim")
+def test_a_scripted_flight_live_on_a_fake_clock_flies_ahead_and_matches_its_offline_run_frame_for_frame():
+    from aircraft.manoeuvres import make_manoeuvre_source
+    from app.commands.fly import fly_headless
+    from app.loop import FakeClock
+    from app.run import run_live
+
+    params = MPC.replace(mpc_preview_s=1.0)
+    factory = lambda: make_manoeuvre_source("pull-up", duration_s=3.0)  # noqa: E731
+    offline, causal = [], []
+    with factory() as src:
+        fly_headless(src, params, on_frame=offline.append)
+    with factory() as src:
+        fly_headless(src, params.replace(mpc_preview_s=0.0), on_frame=causal.append)
+    live = []
+    run_live(factory, params, view=False, clock=FakeClock(), duration_s=len(offline) * params.dt_s - 0.005, on_frame=live.append)
+    assert len(live) == len(offline)
+    assert live == offline  # bit for bit: the loop flew JSBSim a second ahead and knew what offline knew
+    assert max(abs(a.cab_rad[1] - b.cab_rad[1]) for a, b in zip(offline, causal)) > 1e-5  # and the preview was used
+
+
+def test_a_log_replayed_in_real_time_hands_the_mpc_the_same_future_as_the_offline_run():
+    from app.loop import FakeClock
+    from app.run import run_live
+    from app.sources import IteratorSource
+
+    samples = onset_suite()["surge-pulse-0.3s"]
+    _, expected = simulate(PREVIEW, samples)
+    live = []
+    run_live(lambda: IteratorSource(samples), PREVIEW, view=False, clock=FakeClock(), duration_s=len(expected) * PREVIEW.dt_s - 0.005, on_frame=live.append)
+    assert live == expected
+
+
+def test_a_live_link_source_gets_no_preview_and_the_loop_stays_causal():
+    from app.runtime import LiveRuntime
+    from app.sources import IteratorSource
+
+    samples = onset_suite()["surge-pulse-0.3s"]
+
+    class Causal:  # what a MAVLink source looks like to the loop: poll, status, close, no ahead()
+        def __init__(self):
+            self._it = IteratorSource(samples)
+            self.poll, self.status, self.close = self._it.poll, self._it.status, self._it.close
+
+    rt = LiveRuntime(Causal, PREVIEW)
+    frames = [rt.step(k) for k in range(300)]
+    rt.close()
+    _, causal = simulate(PREVIEW.replace(mpc_preview_s=0.0), samples, t_end_s=samples[0].t_s + 2.99)
+    assert frames == causal
+
+
+def test_cue_defaults_to_a_second_of_preview_says_so_beside_the_csv_and_zero_is_the_causal_run(tmp_path):
+    import json
+
+    from app.cli import main
+
+    samples = onset_suite()["surge-pulse-0.3s"]
+    src = tmp_path / "in.csv"
+    src.write_text("t,p,q,r,fx,fy,fz\n" + "".join(
+        ",".join(repr(v) for v in (s.t_s, *s.omega_body_radps, *s.specific_force_body_mps2)) + "\n" for s in samples))
+    assert main(["cue", str(src), "-o", str(tmp_path / "a.csv"), "--algorithm", "mpc", "-q"]) == 0
+    assert main(["cue", str(src), "-o", str(tmp_path / "b.csv"), "--algorithm", "mpc", "--preview", "0", "-q"]) == 0
+    a = json.loads((tmp_path / "a.csv.run.json").read_text())
+    b = json.loads((tmp_path / "b.csv.run.json").read_text())
+    assert (a["preview_s"], a["causal"], b["preview_s"], b["causal"]) == (1.0, False, 0.0, True)
+    assert (tmp_path / "a.csv").read_text() != (tmp_path / "b.csv").read_text()
+    assert (tmp_path / "a.csv").read_text().splitlines()[0] == (tmp_path / "b.csv").read_text().splitlines()[0]  # the CSV stays plain
+
+
+def test_a_config_sets_the_preview_unless_the_flag_does(tmp_path):
+    import argparse
+
+    from app.commands.common import add_cueing_arguments, params_from_args
+
+    cfg = tmp_path / "p.toml"
+    cfg.write_text('algorithm = "mpc"\nmpc_preview_s = 0.5\n')
+    parser = argparse.ArgumentParser()
+    add_cueing_arguments(parser)
+    assert params_from_args(parser.parse_args([])).mpc_preview_s == 1.0
+    assert params_from_args(parser.parse_args(["--config", str(cfg)])).mpc_preview_s == 0.5
+    assert params_from_args(parser.parse_args(["--config", str(cfg), "--preview", "0"])).mpc_preview_s == 0.0
+
+
+def test_preview_on_a_live_link_is_refused_with_one_line(capsys):
+    from app.cli import main
+
+    assert main(["connect", "--preview", "1", "--no-view"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "knows no future" in err

@@ -3,26 +3,74 @@
 from __future__ import annotations
 
 import argparse
+import math
+from pathlib import Path
 
 from app.errors import UsageError
 from cueing.params import ALGORITHMS, DEFAULT_PARAMS, CueingParams, ParamsError, load_params
 
 
-def add_cueing_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--algorithm`` and ``--config``, the same in every command."""
+#: seconds of the known future an offline run (and a scripted flight or a log replay, which know
+#: theirs) hands the MPC by default: the value that measured best (docs/mpc.md)
+DEFAULT_PREVIEW_S = 1.0
+
+
+def add_cueing_arguments(parser: argparse.ArgumentParser, *, preview_default_s: float | None = DEFAULT_PREVIEW_S) -> None:
+    """``--algorithm``, ``--config`` and ``--preview``, the same in every command.
+
+    ``preview_default_s``: the command's default preview (``None``: a live link, which knows no
+    future: only ``--preview 0`` is accepted)."""
     parser.add_argument("--algorithm", choices=ALGORITHMS, default=None, help="cueing algorithm (default: the config's, else roma)")
     parser.add_argument("--config", metavar="FILE", default=None, help="TOML file of cueing parameters (see docs/cueing.md)")
+    add_preview_argument(parser, preview_default_s)
+
+
+def add_preview_argument(parser: argparse.ArgumentParser, default_s: float | None = DEFAULT_PREVIEW_S) -> None:
+    """``--preview S``: seconds of the known future the cueing may use."""
+    if default_s is None:
+        text = "seconds of the known future the cueing may use; a live link knows none, so only 0 (the default) is accepted"
+    else:
+        text = (
+            f"seconds of the known future the cueing may use (default: the config's mpc_preview_s, else {default_s:g}; "
+            "0 = causal, as a live link). Used by --algorithm mpc only: classical and roma ignore it"
+        )
+    parser.add_argument("--preview", type=float, default=None, metavar="S", help=text)
+    parser.set_defaults(preview_default_s=default_s)
 
 
 def params_from_args(args: argparse.Namespace) -> CueingParams:
-    """The parameters a command runs with: defaults, then ``--config``, then ``--algorithm``."""
+    """The parameters a command runs with: defaults (with the command's default preview), then
+    ``--config``, then ``--algorithm`` and ``--preview``."""
+    default_s = getattr(args, "preview_default_s", None)
+    preview = getattr(args, "preview", None)
+    if preview is not None and not (math.isfinite(preview) and preview >= 0.0):
+        raise UsageError(f"--preview must be >= 0 seconds (0 = causal), got {preview!r}")
+    if default_s is None and preview:
+        raise UsageError(f"--preview {preview:g}: a live link knows no future; only --preview 0 is accepted here")
+    base = DEFAULT_PARAMS.replace(mpc_preview_s=default_s or 0.0)
     try:
-        params = load_params(args.config) if getattr(args, "config", None) else DEFAULT_PARAMS
+        params = load_params(args.config, base) if getattr(args, "config", None) else base
+        if default_s is None and params.mpc_preview_s > 0.0:
+            raise ParamsError(f"{args.config}: mpc_preview_s = {params.mpc_preview_s:g}: a live link knows no future; set it to 0")
         if getattr(args, "algorithm", None):
             params = params.replace(algorithm=args.algorithm)
+        if preview is not None:
+            try:
+                params = params.replace(mpc_preview_s=preview)
+            except ParamsError as exc:
+                raise ParamsError(f"--preview: {exc}") from None
     except ParamsError as exc:
         raise UsageError(str(exc)) from None
     return params
+
+
+def preview_note(params: CueingParams) -> str:
+    """One line on the preview a run used (for logs and reports)."""
+    if params.algorithm != "mpc":
+        return f"preview: not used ({params.algorithm} is causal by construction)"
+    if params.mpc_preview_s <= 0.0:
+        return "preview: 0 s (causal, as a live link)"
+    return f"preview: {params.mpc_preview_s:g} s of the known future"
 
 
 def live_options(args: argparse.Namespace) -> dict:
@@ -85,3 +133,26 @@ class Progress:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def sidecar_path(output_csv: str | Path) -> Path:
+    """Where a cue CSV's run description goes: ``OUT.csv.run.json`` beside it (the CSV itself
+    stays plain: no comment line a CSV reader would trip on, no constant column)."""
+    p = Path(output_csv)
+    return p.with_name(p.name + ".run.json")
+
+
+def write_run_sidecar(output_csv: str | Path, params: CueingParams) -> Path:
+    """Record beside ``output_csv`` what the run used: the algorithm and its preview (seconds of
+    the known future; 0 = causal). Written for ``mpc`` runs (classical and roma are causal by
+    construction: no sidecar). Returns the sidecar's path."""
+    import json
+
+    path = sidecar_path(output_csv)
+    used = params.mpc_preview_s if params.algorithm == "mpc" else 0.0
+    text = json.dumps({"algorithm": params.algorithm, "preview_s": used, "causal": used <= 0.0, "note": preview_note(params)}, indent=1)
+    try:
+        path.write_text(text + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot write ({exc.strerror})") from None
+    return path

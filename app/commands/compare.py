@@ -8,7 +8,7 @@ import logging
 from pathlib import Path
 
 from aircraft.cue_csv import CueCsvError, read_cue_csv
-from app.commands.common import Progress, params_from_args
+from app.commands.common import Progress, add_preview_argument, params_from_args, preview_note
 from app.errors import UsageError
 from cueing.params import ALGORITHMS
 from cueing.evaluation.scenarios import BUILTIN
@@ -26,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-omct", action="store_true", help="skip the objective motion cueing test (faster)")
     parser.add_argument("--no-limit", action="store_true", help="skip the full-preview optimum (the physical limit of the rig)")
     parser.add_argument("--config", metavar="FILE", default=None, help="TOML file of cueing parameters (shared by all algorithms)")
+    add_preview_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,7 +66,9 @@ def run(args: argparse.Namespace) -> int:
     figures = write_figures(runs, outdir)
     step_done()
     rows = metrics_table(runs)
-    lines = [f"# polarstar comparison: {source}", "", "## The paper's measures and limits", "", table_markdown(rows), ""]
+    lines = [f"# polarstar comparison: {source}", ""]
+    lines += [f"- {n}: {preview_note(p)}" for n, p in params_by_name.items()] + [""]
+    lines += ["## The paper's measures and limits", "", table_markdown(rows), ""]
     lines += [
         "onset_rmse: tangential cue at the head (-l alpha) against the high-passed reference (the paper's Figs. 11-14);",
         "whole_f: the whole specific force at the head, gravity included, against the reference;",

@@ -44,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", metavar="OUT.csv", default=None, help="write the per-tick cue CSV here")
     parser.add_argument("--rate", type=float, metavar="HZ", default=50.0, help="IMU/ATTITUDE rate to ask the autopilot for (default 50)")
     parser.add_argument("--reassert", type=float, metavar="S", default=5.0, help="re-send the stream requests every S seconds (default 5)")
-    add_cueing_arguments(parser)
+    add_cueing_arguments(parser, preview_default_s=None)  # a live link: causal
     from app.run import add_live_arguments
 
     add_live_arguments(parser)

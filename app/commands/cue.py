@@ -7,7 +7,7 @@ import logging
 import time
 
 from aircraft.cue_csv import CueCsvError, read_cue_csv
-from app.commands.common import Progress, add_cueing_arguments, params_from_args
+from app.commands.common import Progress, add_cueing_arguments, params_from_args, preview_note, write_run_sidecar
 from app.cuecsv import ParallelFrameCsvWriter
 from app.errors import UsageError
 
@@ -53,9 +53,12 @@ def run(args: argparse.Namespace) -> int:
                 peak[1] = abs(p)
             if r > peak[2] or -r > peak[2]:
                 peak[2] = abs(r)
+    if params.algorithm == "mpc":  # the only algorithm a preview changes
+        write_run_sidecar(args.output, params)
     elapsed = time.perf_counter() - started
     span = t_end - t0
     log.info("%s: %s; %d rejected by the resampler", args.input, data.summary(), state.resampler.rejected)
+    log.info("%s: %s", params.algorithm, preview_note(params))
     log.info(
         f"{params.algorithm}: {n_ticks} ticks ({span:.1f} s) in {elapsed:.2f} s ({span / elapsed if elapsed > 0 else float('inf'):.0f}x real time) -> {args.output}; "
         f"peak |yaw| {peak[0] * 57.29578:.1f} deg, |pitch| {peak[1] * 57.29578:.1f} deg, |roll| {peak[2] * 57.29578:.1f} deg"

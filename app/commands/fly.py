@@ -12,7 +12,7 @@ import math
 import time
 from typing import Callable
 
-from app.commands.common import Progress, add_cueing_arguments, live_options, params_from_args
+from app.commands.common import Progress, add_cueing_arguments, live_options, params_from_args, preview_note, write_run_sidecar
 from app.errors import UsageError
 
 log = logging.getLogger(__name__)
@@ -135,9 +135,10 @@ def fly_headless(source, params, *, on_frame: Callable | None = None, progress: 
     divergence the cab fades home on the stale feed) or, for an open-ended script, until it ends.
     Returns ``(state, n_ticks)``.
     """
-    from cueing.pipeline import design, initial_state, step
+    from cueing.pipeline import design, initial_state, preview_window_s, step
 
     coeffs = design(params)
+    look = preview_window_s(params)  # the MPC's preview: the flight is flown that far ahead
     state = initial_state(params)
     dt_ns = round(params.dt_s * 1e9)  # the pipeline's integer-nanosecond tick grid (cueing.pipeline.tick_times)
     t_end = source.duration_s
@@ -149,16 +150,17 @@ def fly_headless(source, params, *, on_frame: Callable | None = None, progress: 
         t = k * dt_ns / 1e9
         if t_end is not None and t > t_end + 1e-9:
             break
-        if not source.finished and (i == len(pending) or pending[-1].t_s <= t + 1e-9):
+        if not source.finished and (i == len(pending) or pending[-1].t_s <= t + look + 1e-9):
             pending = pending[i:]
             i = 0
-            pending.extend(source.advance_to(t + lookahead_s))
+            pending.extend(source.advance_to(t + look + lookahead_s))
         if source.finished and t_end is None and i == len(pending):
             break
         j = i
         while j < len(pending) and pending[j].t_s <= t + 1e-9:
             j += 1
-        state, frame = step(params, state, t, pending[i:j], coeffs)
+        preview = [s for s in pending[j:] if s.t_s <= t + look] if look else ()
+        state, frame = step(params, state, t, pending[i:j], coeffs, preview)
         i = j
         if on_frame is not None:
             on_frame(frame)
@@ -176,6 +178,10 @@ def fly_live(factory: Callable, params, args: argparse.Namespace) -> int:
     first = factory()  # fail early, with one line, on a model that does not trim
     label = first.description
     first.close()
+    if params.algorithm == "mpc":
+        log.info("mpc: %s (the flight is flown that far ahead of the cab)", preview_note(params))
+        if args.output:
+            write_run_sidecar(args.output, params)
     summary = _Summary(params)
     try:
         stats = run_live(factory, params, view=True, record_csv=args.output, source_label=label, on_frame=summary.add, **live)
@@ -221,6 +227,10 @@ def run(args: argparse.Namespace) -> int:
         bar.to(t_s)
 
     log.info("flying %s", source.description)
+    if params.algorithm == "mpc":
+        log.info("mpc: %s", preview_note(params))
+        if args.output:
+            write_run_sidecar(args.output, params)
     try:
         state, n_ticks = fly_headless(source, params, on_frame=on_frame, progress=progress)
     finally:

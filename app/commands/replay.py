@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from app.commands.common import Progress, add_cueing_arguments, live_options, params_from_args
+from app.commands.common import Progress, add_cueing_arguments, live_options, params_from_args, preview_note, write_run_sidecar
 from app.errors import UsageError
 
 log = logging.getLogger(__name__)
@@ -91,6 +91,10 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
     except LogError as exc:
         raise UsageError(str(exc)) from None
     log.info("%s", describe(flight))
+    if params.algorithm == "mpc":
+        log.info("mpc: %s", preview_note(params))
+    if args.output and params.algorithm == "mpc":
+        write_run_sidecar(args.output, params)
     peaks = _Peaks()
     started = time.perf_counter()
     if speed == 0:
