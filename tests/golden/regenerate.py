@@ -72,6 +72,10 @@ def _runs() -> list[Run]:
             runs.append(Run(f"aerobatic-gaps.{algorithm}.{config}", "cue", ("--algorithm", algorithm, "--config", f"{{config}}/{config}.toml"), "aerobatic-gaps"))
     runs.append(Run("aerobatic-gaps.mpc.tight-bounds", "cue", ("--algorithm", "mpc", "--config", "{config}/tight-bounds.toml"), "aerobatic-gaps"))
     runs.append(Run("aerobatic.mpc.mpc-preview", "cue", ("--algorithm", "mpc", "--config", "{config}/mpc-preview.toml"), "aerobatic"))
+    # the causal run (--preview 0, what a live link gets): the mpc outputs from before the offline default
+    for flight in ("aerobatic", "surge-step", "random-surge-sway"):
+        runs.append(Run(f"{flight}.mpc.causal", "cue", ("--algorithm", "mpc", "--preview", "0"), flight))
+    runs.append(Run("fly.steady-turn.mpc.causal", "fly", ("steady-turn", "--duration", "20.0", "--algorithm", "mpc", "--preview", "0")))
     for manoeuvre, seconds in MANOEUVRE_SECONDS.items():
         for algorithm in ALGORITHMS:
             runs.append(Run(f"fly.{manoeuvre}.{algorithm}", "fly", (manoeuvre, "--duration", repr(seconds), "--algorithm", algorithm)))
