@@ -602,3 +602,14 @@ def preview_from_rows(params: CueingParams, ref, future_rows) -> tuple[np.ndarra
     for field in ("fx_mps2", "fy_mps2", "p_radps", "q_radps"):
         cols.append(np.interp(t, tt, np.array([getattr(ref, field)] + [getattr(r, field) for r in rows])))
     return cols[0], cols[1], cols[2], cols[3]
+
+
+def preview_of_presented(ref, presented) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The ``preview`` argument of :func:`mpc_step` from the reference the chain will see at the
+    coming ticks (``presented``: one :class:`~cueing.resample.MotionRow` per tick after this one,
+    e.g. :func:`cueing.resample.presented_ahead`); ``ref`` is this tick's. None when nothing is
+    known ahead."""
+    if not presented:
+        return None
+    rows = (ref, *presented)
+    return tuple(np.array([getattr(r, f) for r in rows]) for f in ("fx_mps2", "fy_mps2", "p_radps", "q_radps"))  # type: ignore[return-value]

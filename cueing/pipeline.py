@@ -140,7 +140,7 @@ def step(
         rotational, (rot_pitch, rot_roll) = rotational_step(params, rotational, (hp_p, hp_q))
         classical = (ywf_step(params, angles[0], rates[0], hp_r), rot_pitch + tilt_pitch, rot_roll + tilt_roll)
         if params.algorithm == "mpc":
-            mpc, targets, cases = _mpc_targets(params, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview)
+            mpc, targets, cases = _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview)
         else:
             if params.algorithm != "roma":  # the classical washout: no onset term
                 onset_rad, weights = classical[1:], (0.0, 0.0)
@@ -179,19 +179,19 @@ def step(
     return new_state, frame
 
 
-def _mpc_targets(params, mpc, ref, resampler, angles, rates, classical, highpass_force, lowpass_force, preview):
+def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, highpass_force, lowpass_force, preview):
     """Yaw by the KKT solution of its washout, pitch and roll by the receding-horizon optimum on
     the head's specific-force model (cueing/mpc.py, loaded only when selected; its state is
-    opaque and immutable like every other here). ``preview``: samples not yet arrived, mapped
-    onto the loop clock as the resampler will present them."""
+    opaque and immutable like every other here). ``preview``: samples not yet arrived, turned
+    into the reference the resampler will present at the coming ticks."""
     from . import mpc as mpc_module
 
     yaw, case_y = kkt_yaw(params, angles, classical[0])
     known = None
-    if preview and params.mpc_preview_s > 0.0:
-        shift = resampler.offset_s + (resampler.period_s if params.resampler == "linear" else 0.0)
-        future = [MotionRow(s.t_s + shift, *s.specific_force_body_mps2, *s.omega_body_radps) for s in preview]
-        known = mpc_module.preview_from_rows(params, ref, future)
+    if preview and params.mpc_preview_s > 0.0:  # the reference the resampler will present, tick by tick
+        n = int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))
+        future = rs.presented_ahead(resampler, t_s, params.dt_s, n, [MotionRow.of(s) for s in preview], params.resampler)
+        known = mpc_module.preview_of_presented(ref, future)
     mpc, (pitch, roll), (case_p, case_r) = mpc_module.mpc_step(params, mpc, ref, angles, rates, classical[1:], highpass_force, lowpass_force, preview=known)
     return mpc, (yaw, pitch, roll), (case_y, case_p, case_r)
 

@@ -143,3 +143,33 @@ def _lerp(a: MotionRow, b: MotionRow, tau: float) -> MotionRow:
             a.r_radps + w * (b.r_radps - a.r_radps),
         ),
     )
+
+
+def presented_ahead(
+    state: ResamplerState, t_tick_s: float, dt_s: float, n_ticks: int, future: "list[MotionRow] | tuple[MotionRow, ...]", mode: str
+) -> list[MotionRow]:
+    """The reference this resampler will present at the next ``n_ticks`` ticks (``t_tick_s + k
+    dt_s``, k = 1..), given rows known ahead of their arrival (``future``, in time order: a log or a
+    scripted flight knows them). Each row is taken to arrive at the first tick at or after its
+    source time plus the current offset; the readings are this module's own :func:`push` and
+    :func:`read` on a copy of the state, so they are exactly what the chain will see if the rows
+    arrive so. Stops at the tick a row beyond ``future`` could have arrived by (the last known
+    row's arrival), so nothing is extrapolated; may return fewer than ``n_ticks`` rows."""
+    if state.offset_s is None or not future:
+        return []
+    offset = state.offset_s
+    last_arrival = future[-1].t_s + offset
+    out: list[MotionRow] = []
+    st, i, n = state, 0, len(future)
+    for k in range(1, n_ticks + 1):
+        t = t_tick_s + k * dt_s
+        if t > last_arrival + 1e-9:
+            break
+        while i < n and future[i].t_s + offset <= t + 1e-9:
+            st = push(st, t, future[i])
+            i += 1
+        _, row = read(st, t, mode)
+        if row is None:
+            break
+        out.append(row)
+    return out

@@ -152,3 +152,31 @@ def test_preview_on_a_live_link_is_refused_with_one_line(capsys):
     assert main(["connect", "--preview", "1", "--no-view"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "knows no future" in err
+
+
+def test_the_preview_the_mpc_is_handed_is_the_reference_the_chain_then_presents(monkeypatch):
+    # a preview mapped on the wrong clock (source time against loop time) hands the MPC a step
+    # a period early or late: on a surge step that is an error of a whole m/s^2 at the edge
+    from cueing import mpc
+
+    samples = onset_suite()["surge-step"]
+    handed = []
+    real = mpc.mpc_step
+
+    def spy(*a, **kw):
+        handed.append(kw.get("preview"))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(mpc, "mpc_step", spy)
+    _, frames = simulate(MPC.replace(mpc_preview_s=1.0), samples)
+    fx = np.array([f.ref_specific_force_mps2[0] for f in frames])
+    q = np.array([f.ref_omega_radps[1] for f in frames])
+    worst, lengths = 0.0, []
+    for k, pv in enumerate(handed):
+        if pv is None:
+            continue
+        n = min(len(pv[0]), len(fx) - k)
+        lengths.append(len(pv[0]))
+        worst = max(worst, float(np.max(np.abs(pv[0][:n] - fx[k : k + n]))), 0.17 * float(np.max(np.abs(pv[3][:n] - q[k : k + n]))))
+    assert worst < 0.05  # m/s^2 (the resampler's clock-drift allowance, not a period's shift)
+    assert max(lengths) == 101  # this tick and the next second
