@@ -6,6 +6,7 @@
     python benchmarks/bench_mpc.py --sweep         # also the rate-weight trade-off (geomean vs combined RMS)
     python benchmarks/bench_mpc.py --preview       # also the value of a known future (0-1 s) to the same MPC
     python benchmarks/bench_mpc.py --live 30       # also 30 s of the real-time loop with mpc selected
+    python benchmarks/bench_mpc.py --commands      # only: the commands' mpc (default --preview, and 0) on the synthetic + onset suites
 
 Prints figures only (no assertions). Timing is wall-clock on this machine (2 shared cores).
 """
@@ -250,6 +251,37 @@ def preview_table(suites: dict, base: CueingParams) -> None:
         print(f"| {name} | " + " | ".join(cells) + " |")
 
 
+def commands_table(base: CueingParams) -> None:
+    """What ``polarstar cue IN -o OUT --algorithm mpc`` gives with its default ``--preview`` and with
+    ``--preview 0`` (the causal, live-equivalent run), through the pipeline exactly as the command
+    runs it, against the classical washout and the full-preview optimum; the suite is the synthetic
+    manoeuvres (steps, pulses, a coordinated turn, random flight) plus the onset suite (surge, brake
+    and sway steps and pulses, random surge/sway). Lists every (manoeuvre, axis) where the causal
+    MPC is worse than classical."""
+    from app.commands.common import DEFAULT_PREVIEW_S
+    from cueing.evaluation.scenarios import onset_suite
+
+    suite = {**manoeuvre_suite(), **onset_suite()}
+    algs = {
+        "classical": base.replace(algorithm="classical"),
+        "mpc --preview 0": base.replace(algorithm="mpc", mpc_preview_s=0.0),
+        f"mpc (default --preview {DEFAULT_PREVIEW_S:g})": base.replace(algorithm="mpc", mpc_preview_s=DEFAULT_PREVIEW_S),
+    }
+    rows = compare_to_limit(suite, algs)
+    print(f"\nthe commands' mpc on {len(suite)} manoeuvres (synthetic + onset suites):")
+    print(limit_table_markdown(rows))
+    g = {r["algorithm"]: r["geomean"] for r in rows if r["manoeuvre"] == "all"}
+    for name in algs:
+        print(f"  {name}: {g[name] / g['classical']:.3f}x classical, {g[name] / g['optimum']:.3f}x the optimum")
+    print(f"  optimum: {g['optimum'] / g['classical']:.3f}x classical (no algorithm can go below it)")
+    by = {(r["manoeuvre"], r["algorithm"]): r for r in rows if r["manoeuvre"] != "all"}
+    worse = [
+        f"{m} {a} ({r[a]:.2f} vs {by[(m, 'classical')][a]:.2f})"
+        for (m, name), r in by.items() if name == "mpc --preview 0" for a in r["scored"] if r[a] > by[(m, "classical")][a]
+    ]
+    print(f"  causal mpc worse than classical on {len(worse)} (manoeuvre, axis): " + ", ".join(worse))
+
+
 def sweep(suite: dict, base: CueingParams) -> None:
     print("\nrate-weight trade-off (mpc_weight_rate; others default):")
     print("| mpc_weight_rate | geomean | x classical | combined RMS | x classical |")
@@ -279,8 +311,12 @@ def main() -> int:
     ap.add_argument("--preview", action="store_true", help="also the value of preview (0-1 s)")
     ap.add_argument("--no-limit", action="store_true", help="skip the limit table")
     ap.add_argument("--live", type=float, default=0.0, metavar="S", help="also S seconds of the real-time loop with mpc (no view)")
+    ap.add_argument("--commands", action="store_true", help="only the commands' mpc (default --preview and 0) against classical and the limit")
     args = ap.parse_args()
     base = CueingParams()
+    if args.commands:
+        commands_table(base)
+        return 0
     p_mpc = base.replace(algorithm="mpc")
     suite = manoeuvre_suite()
     print(f"MPC: horizon {p_mpc.mpc_horizon_s:g} s, {int(p_mpc.mpc_moves)} moves {mpc_mod.axis_design(p_mpc, 'pitch').block_lengths}")
