@@ -140,7 +140,7 @@ def step(
         rotational, (rot_pitch, rot_roll) = rotational_step(params, rotational, (hp_p, hp_q))
         classical = (ywf_step(params, angles[0], rates[0], hp_r), rot_pitch + tilt_pitch, rot_roll + tilt_roll)
         if params.algorithm == "mpc":
-            mpc, targets, cases = _mpc_targets(params, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview)
+            mpc, targets, cases = _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview)
         else:
             if params.algorithm != "roma":  # the classical washout: no onset term
                 onset_rad, weights = classical[1:], (0.0, 0.0)
@@ -179,19 +179,19 @@ def step(
     return new_state, frame
 
 
-def _mpc_targets(params, mpc, ref, resampler, angles, rates, classical, highpass_force, lowpass_force, preview):
+def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, highpass_force, lowpass_force, preview):
     """Yaw by the KKT solution of its washout, pitch and roll by the receding-horizon optimum on
     the head's specific-force model (cueing/mpc.py, loaded only when selected; its state is
-    opaque and immutable like every other here). ``preview``: samples not yet arrived, mapped
-    onto the loop clock as the resampler will present them."""
+    opaque and immutable like every other here). ``preview``: samples not yet arrived, turned
+    into the reference the resampler will present at the coming ticks."""
     from . import mpc as mpc_module
 
     yaw, case_y = kkt_yaw(params, angles, classical[0])
     known = None
-    if preview and params.mpc_preview_s > 0.0:
-        shift = resampler.offset_s + (resampler.period_s if params.resampler == "linear" else 0.0)
-        future = [MotionRow(s.t_s + shift, *s.specific_force_body_mps2, *s.omega_body_radps) for s in preview]
-        known = mpc_module.preview_from_rows(params, ref, future)
+    if preview and params.mpc_preview_s > 0.0:  # the reference the resampler will present, tick by tick
+        n = int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))
+        future = rs.presented_ahead(resampler, t_s, params.dt_s, n, [MotionRow.of(s) for s in preview], params.resampler)
+        known = mpc_module.preview_of_presented(ref, future)
     mpc, (pitch, roll), (case_p, case_r) = mpc_module.mpc_step(params, mpc, ref, angles, rates, classical[1:], highpass_force, lowpass_force, preview=known)
     return mpc, (yaw, pitch, roll), (case_y, case_p, case_r)
 
@@ -220,9 +220,15 @@ class Pipeline:
     def reset(self) -> None:
         self.state = initial_state(self._params)
 
-    def step(self, t_s: float, samples: Sequence[MotionSample] = ()) -> CueFrame:
-        self.state, frame = step(self._params, self.state, t_s, samples, self._coefficients)
+    def step(self, t_s: float, samples: Sequence[MotionSample] = (), preview: Sequence[MotionSample] = ()) -> CueFrame:
+        self.state, frame = step(self._params, self.state, t_s, samples, self._coefficients, preview)
         return frame
+
+
+def preview_window_s(params: CueingParams) -> float:
+    """How far past a tick its ``preview`` samples must reach (0: the run uses none): the MPC's
+    ``mpc_preview_s`` plus two 30 Hz source periods, so the interpolation has a row beyond it."""
+    return params.mpc_preview_s + 2.0 / 30.0 if params.algorithm == "mpc" and params.mpc_preview_s > 0.0 else 0.0
 
 
 def tick_times(t_start_s: float, t_end_s: float, dt_s: float) -> Iterator[float]:
@@ -251,7 +257,7 @@ def iter_ticks(
     t0 = samples[0].t_s if t_start_s is None else t_start_s
     t_end = t_end_s if t_end_s is not None else (samples[-1].t_s if samples else t0)
     i, n = 0, len(samples)
-    look = params.mpc_preview_s + 2.0 / 30.0 if params.algorithm == "mpc" and params.mpc_preview_s > 0.0 else 0.0
+    look = preview_window_s(params)
     k_end = 0
     for t in tick_times(t0, t_end, params.dt_s):
         j = i
