@@ -52,6 +52,9 @@ def test_a_checkout_that_is_not_installed_says_so_and_reads_pyproject(monkeypatc
         raise md.PackageNotFoundError(name)
 
     monkeypatch.setattr(md, "version", not_installed)
+    import app.cli
+
+    monkeypatch.setattr(app.cli, "__file__", str(ROOT / "app" / "cli.py"))  # as if run from the checkout
     want = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
     assert version() == f"{want} (source checkout {ROOT}, not installed)"
 

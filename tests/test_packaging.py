@@ -131,11 +131,9 @@ def test_the_wheel_metadata_names_the_licence_the_entry_point_and_the_dependenci
 
 
 def test_the_four_packages_are_imported_from_the_installed_distribution_not_the_checkout():
-    try:
-        site = Path(importlib.metadata.distribution("polarstar").locate_file("")).resolve()
-    except importlib.metadata.PackageNotFoundError:
-        site = REPO
-    if site == REPO:  # not installed, or only the metadata a build leaves in the checkout (polarstar.egg-info)
+    # an installed distribution, not the metadata a build leaves in the checkout (polarstar.egg-info)
+    installed = [d for d in importlib.metadata.distributions(name="polarstar") if Path(d.locate_file("")).resolve() != REPO]
+    if not installed:
         _skip_or_fail("polarstar is not installed: the tests are running on the checkout (README, Tests: pip install '.[test]')")
     on_path = [Path(p or os.getcwd()).resolve() for p in sys.path]
     assert REPO not in on_path, f"the checkout {REPO} is on sys.path: the tests would import it, not the installed package"
