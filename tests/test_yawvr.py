@@ -398,6 +398,7 @@ def test_the_status_says_streaming_then_parking_then_stopped_and_close_stops_the
         sink.close()
         assert dev.wait_for(lambda: dev.commands == SESSION)
         assert sink.status().detail.startswith("stopped") and sink.fault is None
+        assert dev.wait_for(lambda: len(dev.motion) >= 3)  # the datagrams are read on the device's own thread
     assert dev.motion[-1] == (0.0, 0.0, 0.0) and len(dev.motion) == 3
 
 
