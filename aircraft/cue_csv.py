@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Iterator
 
 from cueing.types import MotionSample
 
@@ -23,12 +25,10 @@ class CueCsvError(ValueError):
     """The file cannot be read as a cue CSV (missing, empty, not CSV, missing a column)."""
 
 
-@dataclass
-class CueCsvInput:
-    samples: list[MotionSample]
-    rows_read: int = 0
-    rejected: int = 0
-    reasons: dict[str, int] = field(default_factory=dict)
+class _Counts:
+    rows_read: int
+    rejected: int
+    reasons: dict[str, int]
 
     def reject(self, reason: str) -> None:
         self.rejected += 1
@@ -41,61 +41,116 @@ class CueCsvInput:
         return f"{self.rows_read} rows read, {self.rejected} rejected ({why})"
 
 
-def read_cue_csv(path: str | Path) -> CueCsvInput:
-    """Read input samples. Bad rows (non-numbers, NaN/Inf, absurd magnitudes, time not advancing)
-    are rejected and counted; a file that is not a cue CSV raises :class:`CueCsvError`."""
-    path = Path(path)
-    if not path.exists():
-        raise CueCsvError(f"{path}: no such file")
-    if path.is_dir():
-        raise CueCsvError(f"{path}: is a directory, not a CSV file")
-    try:
-        fh = path.open("r", newline="", encoding="utf-8")
-    except OSError as exc:
-        raise CueCsvError(f"{path}: cannot open ({exc.strerror})") from None
-    with fh:
+@dataclass
+class CueCsvInput(_Counts):
+    samples: list[MotionSample]
+    rows_read: int = 0
+    rejected: int = 0
+    reasons: dict[str, int] = field(default_factory=dict)
+
+
+class CueCsvStream(_Counts):
+    """The samples of a cue CSV, read lazily (bounded memory whatever the file's length).
+
+    The header is checked when the stream is opened (a file that is not a cue CSV raises
+    :class:`CueCsvError` there); iterating yields the good rows' samples, counting the rejects
+    (``rows_read``, ``rejected``, ``reasons``, :meth:`summary`) as it goes. A file without one
+    usable row raises :class:`CueCsvError` at its end. Iterate once; :meth:`close` (or the
+    end of the file) closes it. ``bytes_read`` / ``size_bytes``: how far it got, for a progress bar."""
+
+    def __init__(self, path: str | Path) -> None:
+        path = Path(path)
+        self.path = path
+        self.rows_read = 0
+        self.rejected = 0
+        self.reasons = {}
+        self.samples_yielded = 0
+        self.last_t_s = math.nan  # the time of the last sample yielded
+        if not path.exists():
+            raise CueCsvError(f"{path}: no such file")
+        if path.is_dir():
+            raise CueCsvError(f"{path}: is a directory, not a CSV file")
         try:
-            reader = csv.reader(fh)
-            header = next(reader, None)
-        except (UnicodeDecodeError, csv.Error):
-            raise CueCsvError(f"{path}: not a CSV text file") from None
-        if header is None or not any(h.strip() for h in header):
-            raise CueCsvError(f"{path}: empty file (no header row)")
-        names = [h.strip() for h in header]
-        missing = [c for c in INPUT_REQUIRED if c not in names]
-        if missing:
-            raise CueCsvError(f"{path}: missing column(s) {', '.join(missing)} (need {' '.join(INPUT_REQUIRED)})")
-        idx = [names.index(c) for c in INPUT_REQUIRED]
-        opt = [names.index(c) for c in INPUT_OPTIONAL] if all(c in names for c in INPUT_OPTIONAL) else None
-        out = CueCsvInput(samples=[])
+            fh = path.open("r", newline="", encoding="utf-8-sig")  # -sig: a byte-order mark is skipped
+            self.size_bytes = os.fstat(fh.fileno()).st_size
+        except OSError as exc:
+            raise CueCsvError(f"{path}: cannot open ({exc.strerror})") from None
+        self._fh = fh
+        try:
+            self._reader = csv.reader(fh)
+            try:
+                header = next(self._reader, None)
+            except (UnicodeDecodeError, csv.Error):
+                raise CueCsvError(f"{path}: not a CSV text file") from None
+            if header is None or not any(h.strip() for h in header):
+                raise CueCsvError(f"{path}: empty file (no header row)")
+            names = [h.strip() for h in header]
+            missing = [c for c in INPUT_REQUIRED if c not in names]
+            if missing:
+                raise CueCsvError(f"{path}: missing column(s) {', '.join(missing)} (need {' '.join(INPUT_REQUIRED)})")
+        except BaseException:
+            fh.close()
+            raise
+        self._idx = [names.index(c) for c in INPUT_REQUIRED]
+        self._opt = [names.index(c) for c in INPUT_OPTIONAL] if all(c in names for c in INPUT_OPTIONAL) else None
+
+    @property
+    def bytes_read(self) -> int:
+        try:
+            return self._fh.buffer.tell()
+        except (OSError, ValueError):
+            return self.size_bytes
+
+    def close(self) -> None:
+        self._fh.close()
+
+    def __enter__(self) -> "CueCsvStream":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __iter__(self) -> Iterator[MotionSample]:
+        idx, opt, path = self._idx, self._opt, self.path
         last_t = -math.inf
-        try:
-            for row in reader:
-                if not row or all(not c.strip() for c in row):
-                    continue
-                out.rows_read += 1
-                try:
-                    vals = [float(row[i]) for i in idx]
-                    att = tuple(float(row[i]) for i in reversed(opt)) if opt else None  # psi, theta, phi: yaw, pitch, roll
-                except (ValueError, IndexError):
-                    out.reject("not numbers")
-                    continue
-                t, p, q, r, fx, fy, fz = vals
-                if not math.isfinite(t):
-                    out.reject("bad time")
-                    continue
-                if t <= last_t:
-                    out.reject("time not advancing")
-                    continue
-                try:
-                    s = MotionSample(t, (fx, fy, fz), (p, q, r), attitude_rad=att)
-                except ValueError as exc:
-                    out.reject("NaN/Inf" if ("finite" in str(exc)) else "absurd magnitude")
-                    continue
-                last_t = t
-                out.samples.append(s)
-        except (UnicodeDecodeError, csv.Error) as exc:
-            raise CueCsvError(f"{path}: not a CSV text file ({exc})") from None
-    if not out.samples:
-        raise CueCsvError(f"{path}: no usable rows ({out.summary()})")
-    return out
+        with self._fh:
+            try:
+                for row in self._reader:
+                    if not row or all(not c.strip() for c in row):
+                        continue
+                    self.rows_read += 1
+                    try:
+                        vals = [float(row[i]) for i in idx]
+                        att = tuple(float(row[i]) for i in reversed(opt)) if opt else None  # psi, theta, phi: yaw, pitch, roll
+                    except (ValueError, IndexError):
+                        self.reject("not numbers")
+                        continue
+                    t, p, q, r, fx, fy, fz = vals
+                    if not math.isfinite(t):
+                        self.reject("bad time")
+                        continue
+                    if t <= last_t:
+                        self.reject("time not advancing")
+                        continue
+                    try:
+                        s = MotionSample(t, (fx, fy, fz), (p, q, r), attitude_rad=att)
+                    except ValueError as exc:
+                        self.reject("NaN/Inf" if ("finite" in str(exc)) else "absurd magnitude")
+                        continue
+                    last_t = t
+                    self.samples_yielded += 1
+                    self.last_t_s = t
+                    yield s
+            except (UnicodeDecodeError, csv.Error) as exc:
+                raise CueCsvError(f"{path}: not a CSV text file ({exc})") from None
+        if not self.samples_yielded:
+            raise CueCsvError(f"{path}: no usable rows ({self.summary()})")
+
+
+def read_cue_csv(path: str | Path) -> CueCsvInput:
+    """Read input samples into memory (:class:`CueCsvStream` streams them). Bad rows (non-numbers,
+    NaN/Inf, absurd magnitudes, time not advancing) are rejected and counted; a file that is not a
+    cue CSV raises :class:`CueCsvError`."""
+    stream = CueCsvStream(path)
+    samples = list(stream)
+    return CueCsvInput(samples=samples, rows_read=stream.rows_read, rejected=stream.rejected, reasons=dict(stream.reasons))

@@ -23,9 +23,12 @@ comparison table of ``compare``, and the dashboard's URL line (``polarstar: dash
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
+import signal
 import sys
+import threading
 from pathlib import Path
 
 #: sub-command name -> module implementing it
@@ -159,13 +162,33 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     try:
-        return int(args._run(args) or 0)
+        with _terminate_is_interrupt():
+            return int(args._run(args) or 0)
     except UsageError as exc:
         print(f"polarstar {args.command}: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"polarstar {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # a command that stopped early says what it kept
+        print(f"polarstar {args.command}: interrupted" + (f"; {exc}" if str(exc) else ""), file=sys.stderr)
         return 130
+
+
+@contextlib.contextmanager
+def _terminate_is_interrupt():
+    """SIGTERM raises KeyboardInterrupt, as Ctrl-C does: every command flushes and summarises the
+    same way on either (a live run's own SIGTERM handler, app/run.py, takes over while it runs).
+    Only the main thread may handle signals: elsewhere, nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(_signum, _frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old if old is not None else signal.SIG_DFL)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ Floats are written with ``repr``, so they read back exactly. The input cue CSV i
 from __future__ import annotations
 
 import csv
+import os
 from pathlib import Path
 from typing import Iterable
 
@@ -47,20 +48,22 @@ class FrameCsvWriter:
         self.rows = 0
 
     def write(self, f: CueFrame) -> None:
-        self._fh.write(format_row(f))
+        try:
+            self._fh.write(format_row(f))
+        except OSError as exc:  # disk full: one line, not a traceback
+            raise CueCsvError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
         self.rows += 1
 
     def write_many(self, frames: Iterable[CueFrame]) -> None:
-        fh = self._fh
-        n = 0
         for f in frames:
-            fh.write(format_row(f))
-            n += 1
-        self.rows += n
+            self.write(f)
 
     def close(self) -> None:
         if not self._fh.closed:
-            self._fh.close()
+            try:
+                self._fh.close()
+            except OSError as exc:
+                raise CueCsvError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
 
     def __enter__(self) -> "FrameCsvWriter":
         return self
@@ -91,7 +94,13 @@ class ParallelFrameCsvWriter:
     """A :class:`FrameCsvWriter` whose text formatting (``repr`` of ~30 floats a row, half the cost
     of an offline run) happens in a second process, on the second core. Rows go over a pipe in
     batches, as plain tuples; the file is byte for byte what :class:`FrameCsvWriter` writes.
-    Falls back to writing in-process where ``fork`` is not available."""
+    Falls back to writing in-process where ``fork`` is not available.
+
+    The writer never outlives its parent: each process closes the pipe end it does not use, so the
+    parent's death (even by SIGKILL) is an end of file for the writer, which then exits; on Linux
+    the writer also asks the kernel for SIGKILL when its parent dies (``PR_SET_PDEATHSIG``). It
+    ignores SIGINT and SIGTERM (Ctrl-C reaches the whole process group): the parent decides when
+    the file ends. The pipe holds at most a few batches, so memory stays bounded."""
 
     BATCH = 2048
 
@@ -114,9 +123,26 @@ class ParallelFrameCsvWriter:
         except OSError as exc:
             raise CueCsvError(f"{self.path}: cannot write ({exc.strerror})") from None
         self._conn, child = ctx.Pipe(duplex=True)
-        self._proc = ctx.Process(target=_writer_main, args=(str(self.path), child), daemon=True)
+        self._proc = ctx.Process(target=_writer_main, args=(str(self.path), child, self._conn, os.getpid()), daemon=True)
         self._proc.start()
         child.close()
+
+    @property
+    def pid(self) -> int | None:
+        """The writer process's pid (None when writing in-process)."""
+        return None if self._inline is not None else self._proc.pid
+
+    def _send(self, batch) -> None:
+        import signal
+
+        # a message cut in half by Ctrl-C would garble the pipe: the signals wait until it is sent
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))
+        try:
+            self._conn.send(batch)
+        except OSError:  # the writer is gone: its reason comes with close()
+            pass
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
     def write(self, f: CueFrame) -> None:
         if self._inline is not None:
@@ -126,8 +152,15 @@ class ParallelFrameCsvWriter:
         self._batch.append(row_values(f))
         self.rows += 1
         if len(self._batch) >= self.BATCH:
-            self._conn.send(self._batch)
+            if self._conn.poll():  # the writer reported a failure early (disk full): stop now
+                self._fail(self._conn.recv())
+            self._send(self._batch)
             self._batch = []
+
+    def _fail(self, error: str) -> None:
+        self._conn.close()
+        self._proc.join(timeout=30)
+        raise CueCsvError(f"{self.path}: cannot write ({error})")
 
     def close(self) -> None:
         if self._inline is not None:
@@ -136,10 +169,13 @@ class ParallelFrameCsvWriter:
         if self._conn.closed:
             return
         if self._batch:
-            self._conn.send(self._batch)
+            self._send(self._batch)
             self._batch = []
-        self._conn.send(None)
-        error = self._conn.recv()  # the writer says when the file is complete
+        self._send(None)
+        try:
+            error = self._conn.recv()  # the writer says when the file is complete
+        except (EOFError, OSError):
+            error = "the writer process ended early"
         self._conn.close()
         self._proc.join(timeout=30)
         if error:
@@ -152,7 +188,31 @@ class ParallelFrameCsvWriter:
         self.close()
 
 
-def _writer_main(path: str, conn) -> None:
+def _die_with_parent(parent_pid: int) -> None:
+    """Linux: SIGKILL this process when its parent dies (the pipe's end of file is the other way)."""
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            PR_SET_PDEATHSIG = 1
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+
+def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    parent_end.close()  # only the parent holds it now: its death is our end of file
+    _die_with_parent(parent_pid)
     error = ""
     try:
         with open(path, "w", newline="", encoding="utf-8") as fh:
@@ -162,13 +222,19 @@ def _writer_main(path: str, conn) -> None:
                 if batch is None:
                     break
                 fh.write("".join(map(format_values, batch)))
-    except OSError as exc:
-        error = exc.strerror or str(exc)
+    except EOFError:  # the parent died: what was written stays, as a partial file
+        os._exit(1)
+    except Exception as exc:  # disk full (OSError), a garbled pipe
+        error = getattr(exc, "strerror", None) or str(exc)
+        try:
+            conn.send(error)  # early: the parent stops at its next batch
+        except OSError:
+            os._exit(1)
         while True:  # drain, so the sender never blocks on a full pipe
             try:
                 if conn.recv() is None:
                     break
-            except EOFError:
-                break
+            except (EOFError, OSError):
+                os._exit(1)
     conn.send(error)
     conn.close()

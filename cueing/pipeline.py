@@ -236,35 +236,83 @@ def tick_times(t_start_s: float, t_end_s: float, dt_s: float) -> Iterator[float]
 
 def iter_ticks(
     params: CueingParams,
-    samples: Sequence[MotionSample],
+    samples: Iterable[MotionSample],
     state: PipelineState | None = None,
     t_start_s: float | None = None,
     t_end_s: float | None = None,
 ) -> Iterator[tuple[PipelineState, CueFrame]]:
     """The offline run as a stream of ``(state, frame)``: ticks every ``dt_s`` from ``t_start_s``
     (default: the first sample's time) to ``t_end_s`` (default: the last sample's time); each
-    sample is delivered at the first tick at or after its timestamp."""
+    sample is delivered at the first tick at or after its timestamp.
+
+    ``samples`` may be any iterable (a reader streaming a file): it is read lazily, only as far
+    as a tick needs (its own samples, the MPC preview, whether another tick follows), and the
+    samples already delivered are dropped, so memory stays bounded whatever the input's length.
+    A lazy input must be in time order for the end to be found (the last sample's time)."""
     coeffs = design(params)
     st = state or initial_state(params)
-    if not samples and t_start_s is None:
+    it = iter(samples)
+    buf: list[MotionSample] = []
+    base = 0  # index (in the whole input) of buf[0]
+    done = False
+    last_t: float | None = None
+
+    def have(idx: int) -> bool:
+        """Read up to sample ``idx``; False when the input ends before it."""
+        nonlocal done, last_t
+        while not done and base + len(buf) <= idx:
+            try:
+                s = next(it)
+            except StopIteration:
+                done = True
+                break
+            buf.append(s)
+            last_t = s.t_s
+        return idx < base + len(buf)
+
+    if not have(0) and t_start_s is None:
         return
-    t0 = samples[0].t_s if t_start_s is None else t_start_s
-    t_end = t_end_s if t_end_s is not None else (samples[-1].t_s if samples else t0)
-    i, n = 0, len(samples)
+    t0 = buf[0].t_s if t_start_s is None else t_start_s
+    dt = params.dt_s
+
+    def n_ticks(t_end: float) -> int:  # as tick_times counts them
+        return int(math.floor((t_end - t0) / dt + 1e-9)) + 1
+
+    if t_end_s is not None:
+        n_fixed: int | None = n_ticks(t_end_s)
+    elif isinstance(samples, Sequence):
+        n_fixed = n_ticks(samples[-1].t_s if len(samples) else t0)
+    else:
+        n_fixed = None
+    t0_ns, dt_ns = round(t0 * 1e9), round(dt * 1e9)
     look = params.mpc_preview_s + 2.0 / 30.0 if params.algorithm == "mpc" and params.mpc_preview_s > 0.0 else 0.0
-    k_end = 0
-    for t in tick_times(t0, t_end, params.dt_s):
+    reach = max(look, 1e-9)
+    i = k_end = k = 0
+    while True:
+        t = (t0_ns + k * dt_ns) / 1e9
+        if n_fixed is None:
+            # read past this tick's reach; the tick is run iff the last sample read is not before it
+            while not done and (last_t is None or last_t <= t + reach or k >= n_ticks(last_t)):
+                have(base + len(buf))
+            if k >= n_ticks(last_t if last_t is not None else t0):
+                return
+        elif k >= n_fixed:
+            return
         j = i
-        while j < n and samples[j].t_s <= t + 1e-9:
+        while have(j) and buf[j - base].t_s <= t + 1e-9:
             j += 1
         preview: Sequence[MotionSample] = ()
         if look:
             k_end = max(k_end, j)
-            while k_end < n and samples[k_end].t_s <= t + look:
+            while have(k_end) and buf[k_end - base].t_s <= t + look:
                 k_end += 1
-            preview = samples[j:k_end]
-        st, frame = step(params, st, t, samples[i:j], coeffs, preview)
+            preview = buf[j - base:k_end - base]
+        st, frame = step(params, st, t, buf[i - base:j - base], coeffs, preview)
         i = j
+        k += 1
+        if i - base >= 4096:  # drop what was delivered
+            del buf[:i - base]
+            base = i
         yield st, frame
 
 

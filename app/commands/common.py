@@ -14,6 +14,11 @@ def add_cueing_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", default=None, help="TOML file of cueing parameters (see docs/cueing.md)")
 
 
+def add_force_argument(parser: argparse.ArgumentParser) -> None:
+    """``--force``: let ``-o`` replace an existing file (never the command's input; app/output_files.py)."""
+    parser.add_argument("--force", action="store_true", help="replace an existing -o output (never the input itself)")
+
+
 def params_from_args(args: argparse.Namespace) -> CueingParams:
     """The parameters a command runs with: defaults, then ``--config``, then ``--algorithm``."""
     try:
@@ -22,6 +27,8 @@ def params_from_args(args: argparse.Namespace) -> CueingParams:
             params = params.replace(algorithm=args.algorithm)
     except ParamsError as exc:
         raise UsageError(str(exc)) from None
+    except OSError as exc:  # a folder, an unreadable file
+        raise UsageError(f"--config {args.config}: cannot read ({exc.strerror or exc})") from None
     return params
 
 

@@ -1,15 +1,23 @@
-"""``polarstar cue IN.csv -o OUT.csv``: run the cueing offline on a cue CSV, as fast as possible."""
+"""``polarstar cue IN.csv -o OUT.csv``: run the cueing offline on a cue CSV, as fast as possible.
+
+The input is streamed: rows are read, cued and handed to the writer as they come, so memory stays
+bounded whatever the file's length (``benchmarks/bench_memory.py``). The output is written as
+``OUT.csv.partial`` and renamed into place when the run ends (``app/output_files.py``); Ctrl-C or
+SIGTERM stops the run, flushes what was cued, keeps it as the partial file and prints the summary.
+"""
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import logging
 import time
 
-from aircraft.cue_csv import CueCsvError, read_cue_csv
-from app.commands.common import Progress, add_cueing_arguments, params_from_args
+from aircraft.cue_csv import CueCsvError, CueCsvStream
+from app.commands.common import Progress, add_cueing_arguments, add_force_argument, params_from_args
 from app.cuecsv import ParallelFrameCsvWriter
 from app.errors import UsageError
+from app.output_files import AtomicOutput
 
 log = logging.getLogger(__name__)
 
@@ -19,6 +27,7 @@ HELP = "run the cueing offline on a cue CSV (t p q r fx fy fz) and write the per
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("input", metavar="IN.csv", help="input samples: t p q r fx fy fz [phi theta psi], SI, body FRD")
     parser.add_argument("-o", "--output", metavar="OUT.csv", required=True, help="output cue CSV, one row per 10 ms tick")
+    add_force_argument(parser)
     add_cueing_arguments(parser)
 
 
@@ -26,38 +35,55 @@ def run(args: argparse.Namespace) -> int:
     from cueing.pipeline import initial_state, iter_ticks
 
     params = params_from_args(args)
+    output = AtomicOutput(args.output, force=getattr(args, "force", False), inputs=[args.input])
     try:
-        data = read_cue_csv(args.input)
+        stream = CueCsvStream(args.input)
+        samples = iter(stream)
+        first = next(samples)  # a file without one usable row fails here, before any output
     except CueCsvError as exc:
         raise UsageError(str(exc)) from None
-    samples = data.samples
     started = time.perf_counter()
-    t0, t_end = samples[0].t_s, samples[-1].t_s
+    t0 = first.t_s
     state = initial_state(params)
     n_ticks = 0
     peak = [0.0, 0.0, 0.0]
-    try:
-        writer = ParallelFrameCsvWriter(args.output)
-    except CueCsvError as exc:
-        raise UsageError(str(exc)) from None
-    with writer, Progress(args, total=t_end - t0, desc="cue", unit="s sim") as bar:
-        for state, frame in iter_ticks(params, samples, state):
-            writer.write(frame)
-            n_ticks += 1
-            if n_ticks % 100 == 0:
-                bar.to(frame.t_s - t0)
-            y, p, r = frame.cab_rad
-            if y > peak[0] or -y > peak[0]:
-                peak[0] = abs(y)
-            if p > peak[1] or -p > peak[1]:
-                peak[1] = abs(p)
-            if r > peak[2] or -r > peak[2]:
-                peak[2] = abs(r)
+    interrupted = False
+    mb = 1 / 1e6
+    with output:
+        try:
+            writer = ParallelFrameCsvWriter(output.path)
+        except CueCsvError as exc:
+            raise UsageError(str(exc)) from None
+        with writer, Progress(args, total=stream.size_bytes * mb, desc="cue", unit="MB") as bar:
+            try:
+                for state, frame in iter_ticks(params, itertools.chain((first,), samples), state):
+                    writer.write(frame)
+                    n_ticks += 1
+                    if n_ticks % 100 == 0:
+                        bar.to(stream.bytes_read * mb)
+                    y, p, r = frame.cab_rad
+                    if y > peak[0] or -y > peak[0]:
+                        peak[0] = abs(y)
+                    if p > peak[1] or -p > peak[1]:
+                        peak[1] = abs(p)
+                    if r > peak[2] or -r > peak[2]:
+                        peak[2] = abs(r)
+            except CueCsvError as exc:
+                if "cannot write" in str(exc):
+                    raise
+                raise UsageError(str(exc)) from None
+            except KeyboardInterrupt:  # Ctrl-C or SIGTERM (app.cli): flush, keep the partial file, summarise
+                interrupted = True
+                output.abandon()
+                stream.close()
     elapsed = time.perf_counter() - started
-    span = t_end - t0
-    log.info("%s: %s; %d rejected by the resampler", args.input, data.summary(), state.resampler.rejected)
+    span = stream.last_t_s - t0
+    log.info("%s: %s; %d rejected by the resampler", args.input, stream.summary(), state.resampler.rejected)
+    dest = f"{output.partial} (interrupted: partial output)" if interrupted else args.output
     log.info(
-        f"{params.algorithm}: {n_ticks} ticks ({span:.1f} s) in {elapsed:.2f} s ({span / elapsed if elapsed > 0 else float('inf'):.0f}x real time) -> {args.output}; "
+        f"{params.algorithm}: {n_ticks} ticks ({span:.1f} s) in {elapsed:.2f} s ({span / elapsed if elapsed > 0 else float('inf'):.0f}x real time) -> {dest}; "
         f"peak |yaw| {peak[0] * 57.29578:.1f} deg, |pitch| {peak[1] * 57.29578:.1f} deg, |roll| {peak[2] * 57.29578:.1f} deg"
     )
+    if interrupted:
+        raise KeyboardInterrupt(output.kept().lstrip("; "))
     return 0
