@@ -110,6 +110,8 @@ class AtomicOutput:
             if not self._abandoned:
                 self.commit()
             return False
+        if issubclass(exc_type, KeyboardInterrupt) and not str(exc):  # say what was kept
+            raise KeyboardInterrupt(self.kept().lstrip("; ")) from None
         if issubclass(exc_type, UsageError):
             raise UsageError(f"{exc}{self.kept()}") from None
         if issubclass(exc_type, OSError):
@@ -164,6 +166,8 @@ class AtomicFolder:
             except OSError as exc2:
                 raise UsageError(_cannot_write(self.final, exc2) + self.kept()) from None
             return False
+        if issubclass(exc_type, KeyboardInterrupt) and not str(exc):  # say what was kept
+            raise KeyboardInterrupt(self.kept().lstrip("; ")) from None
         if issubclass(exc_type, UsageError):
             raise UsageError(f"{exc}{self.kept()}") from None
         if issubclass(exc_type, OSError):

@@ -1,4 +1,11 @@
-"""``polarstar compare``: every algorithm on one flight; the paper's Figs. 11-18, metrics, OMCT."""
+"""``polarstar compare``: every algorithm on one flight; the paper's Figs. 11-18, metrics, OMCT.
+
+The output folder (``-o DIR``, default ``compare-out``): a new or empty folder is written; one that
+holds files is refused unless ``--force``, which replaces only the files this run writes
+(report.md, metrics.json, the PNGs) and leaves any other file alone. The run writes into
+``DIR.partial`` and moves its files into ``DIR`` at the end (``app.output_files.AtomicFolder``): a
+run that fails or is interrupted leaves ``DIR`` as it was and says where its partial folder is.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +17,7 @@ from pathlib import Path
 from aircraft.cue_csv import CueCsvError, read_cue_csv
 from app.commands.common import Progress, params_from_args
 from app.errors import UsageError
+from app.output_files import AtomicFolder
 from cueing.params import ALGORITHMS
 from cueing.evaluation.scenarios import BUILTIN
 
@@ -26,6 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-omct", action="store_true", help="skip the objective motion cueing test (faster)")
     parser.add_argument("--no-limit", action="store_true", help="skip the full-preview optimum (the physical limit of the rig)")
     parser.add_argument("--config", metavar="FILE", default=None, help="TOML file of cueing parameters (shared by all algorithms)")
+    parser.add_argument("--force", action="store_true", help="write into an existing, non-empty -o folder (replacing only the files this run writes)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     bad = [a for a in names if a not in ALGORITHMS]
     if bad or not names:
         raise UsageError(f"--algorithms: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(ALGORITHMS)}")
+    output = AtomicFolder(args.output, force=args.force, inputs=[args.input, args.config])
     if args.input:
         try:
             samples = read_cue_csv(args.input).samples
@@ -46,7 +56,14 @@ def run(args: argparse.Namespace) -> int:
     else:
         samples = BUILTIN[args.builtin]()
         source = f"built-in '{args.builtin}' flight"
-    outdir = Path(args.output)
+    with output:
+        return _compare(args, output.path, samples, source, base, names)
+
+
+def _compare(args: argparse.Namespace, outdir: Path, samples, source: str, base, names: list[str]) -> int:
+    """The runs, figures and report, written into ``outdir`` (the partial folder)."""
+    from app.report import metrics_table, run_algorithms, table_markdown, write_figures
+
     params_by_name = {n: base.replace(algorithm=n) for n in names}
     log.info("compare: %s on %s (%.0f s)", ", ".join(names), source, samples[-1].t_s - samples[0].t_s)
     steps = len(names) + 2 + (not args.no_limit) + (not args.no_omct)  # runs, figures, perception, limit, OMCT
@@ -111,5 +128,5 @@ def run(args: argparse.Namespace) -> int:
     (outdir / "report.md").write_text("\n".join(lines) + "\n")
     (outdir / "metrics.json").write_text(json.dumps(rows, indent=1))
     print(table_markdown(rows))  # the product on stdout: the table the user asked for
-    log.info("compare: wrote %s and %d figures", outdir / "report.md", len(figures))
+    log.info("compare: wrote %s and %d figures", Path(args.output) / "report.md", len(figures))
     return 0

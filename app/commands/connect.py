@@ -13,13 +13,15 @@ rate. Exit status 1, with one line saying for how long it listened, if no autopi
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import threading
 import time
 
-from app.commands.common import add_cueing_arguments, live_options, params_from_args
+from app.commands.common import add_cueing_arguments, add_force_argument, live_options, params_from_args
 from app.errors import UsageError
+from app.output_files import AtomicOutput
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-view", action="store_true", help="run headless (no dashboard)")
     parser.add_argument("--duration", type=float, metavar="S", default=None, help="stop after S seconds (default: until Ctrl-C)")
     parser.add_argument("-o", "--output", metavar="OUT.csv", default=None, help="write the per-tick cue CSV here")
+    add_force_argument(parser)
     parser.add_argument("--rate", type=float, metavar="HZ", default=50.0, help="IMU/ATTITUDE rate to ask the autopilot for (default 50)")
     parser.add_argument("--reassert", type=float, metavar="S", default=5.0, help="re-send the stream requests every S seconds (default 5)")
     add_cueing_arguments(parser)
@@ -68,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     view = not args.no_view
     live = live_options(args)
     params = params_from_args(args)
+    output = AtomicOutput(args.output, force=getattr(args, "force", False), inputs=[getattr(args, "config", None)]) if args.output else None
 
     opened: list[MavlinkSource] = []
 
@@ -117,13 +121,14 @@ def run(args: argparse.Namespace) -> int:
 
     started = time.monotonic()
     try:
-        try:
-            stats = run_live(
-                factory, params, view=view, duration_s=args.duration, record_csv=args.output,
-                source_label=str(spec), stop_when_finished=False, on_frame=on_frame, **live,
-            )
-        except ValueError as exc:  # a bad --host or --motor-udp
-            raise UsageError(str(exc)) from None
+        with output if output is not None else contextlib.nullcontext():
+            try:
+                stats = run_live(
+                    factory, params, view=view, duration_s=args.duration, record_csv=output.path if output is not None else None,
+                    source_label=str(spec), stop_when_finished=False, on_frame=on_frame, **live,
+                )
+            except ValueError as exc:  # a bad --host or --motor-udp
+                raise UsageError(str(exc)) from None
     finally:
         for src in opened:
             src.close()

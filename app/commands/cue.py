@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from cueing.pipeline import initial_state, iter_ticks
 
     params = params_from_args(args)
-    output = AtomicOutput(args.output, force=getattr(args, "force", False), inputs=[args.input])
+    output = AtomicOutput(args.output, force=getattr(args, "force", False), inputs=[args.input, getattr(args, "config", None)])
     try:
         stream = CueCsvStream(args.input)
         samples = iter(stream)

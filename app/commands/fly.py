@@ -7,13 +7,15 @@ otherwise it flies in real time with the dashboard. ``--list`` lists the manoeuv
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import time
 from typing import Callable
 
-from app.commands.common import Progress, add_cueing_arguments, live_options, params_from_args
+from app.commands.common import Progress, add_cueing_arguments, add_force_argument, live_options, params_from_args
 from app.errors import UsageError
+from app.output_files import AtomicOutput
 
 log = logging.getLogger(__name__)
 
@@ -30,6 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--list", action="store_true", help="list the manoeuvres and exit")
     parser.add_argument("--no-view", action="store_true", help="headless: fly as fast as possible, no dashboard")
     parser.add_argument("-o", "--output", metavar="OUT.csv", default=None, help="write the per-tick cue CSV here")
+    add_force_argument(parser)
     parser.add_argument("--aircraft", default=None, help="JSBSim aircraft (default: the manoeuvre's, e.g. c172x, f16, 737)")
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="flight duration in sim seconds (default: the manoeuvre's)")
     parser.add_argument("--rate-hz", type=float, default=30.0, help="source sample rate in Hz (JSBSim itself runs at 120 Hz; default 30)")
@@ -168,7 +171,7 @@ def fly_headless(source, params, *, on_frame: Callable | None = None, progress: 
     return state, k
 
 
-def fly_live(factory: Callable, params, args: argparse.Namespace) -> int:
+def fly_live(factory: Callable, params, args: argparse.Namespace, output: AtomicOutput | None = None) -> int:
     """Real time with the dashboard (``app.run.run_live``), JSBSim stepped by the 10 ms loop."""
     from app.run import run_live
 
@@ -177,10 +180,12 @@ def fly_live(factory: Callable, params, args: argparse.Namespace) -> int:
     label = first.description
     first.close()
     summary = _Summary(params)
-    try:
-        stats = run_live(factory, params, view=True, record_csv=args.output, source_label=label, on_frame=summary.add, **live)
-    except ValueError as exc:  # a bad --host or --motor-udp
-        raise UsageError(str(exc)) from None
+    with output if output is not None else contextlib.nullcontext():
+        try:
+            stats = run_live(factory, params, view=True, record_csv=output.path if output is not None else None, source_label=label,
+                             on_frame=summary.add, **live)
+        except ValueError as exc:  # a bad --host or --motor-udp
+            raise UsageError(str(exc)) from None
     log.info("%s", stats.summary())
     for line in summary.lines():
         log.info("%s", line)
@@ -193,26 +198,14 @@ def run(args: argparse.Namespace) -> int:
         return 0
     params = params_from_args(args)
     factory = make_source_factory(args.manoeuvre, args.aircraft, args.duration, args.rate_hz)
+    output = None
+    if args.output:
+        output = AtomicOutput(args.output, force=getattr(args, "force", False), inputs=[args.manoeuvre, getattr(args, "config", None)])
     if not args.no_view:
-        return fly_live(factory, params, args)
+        return fly_live(factory, params, args, output)
 
     source = factory()
     summary = _Summary(params)
-    writer = None
-    if args.output:
-        from app.cuecsv import CueCsvError, FrameCsvWriter
-
-        try:
-            writer = FrameCsvWriter(args.output)
-        except (CueCsvError, OSError) as exc:
-            source.close()
-            raise UsageError(f"cannot write {args.output}: {exc}") from None
-
-    def on_frame(f) -> None:
-        summary.add(f)
-        if writer is not None:
-            writer.write(f)
-
     started = time.perf_counter()
     long_run = source.duration_s is None or source.duration_s >= PROGRESS_MIN_S
     bar = Progress(args if long_run else argparse.Namespace(progress="never"), total=source.duration_s, desc="fly", unit="s sim")
@@ -221,23 +214,43 @@ def run(args: argparse.Namespace) -> int:
         bar.to(t_s)
 
     log.info("flying %s", source.description)
-    try:
-        state, n_ticks = fly_headless(source, params, on_frame=on_frame, progress=progress)
-    finally:
-        bar.close()
-        if writer is not None:
-            writer.close()
-        source.close()
+    interrupted = False
+    n_ticks = 0
+    with contextlib.ExitStack() as stack:
+        stack.callback(source.close)
+        stack.callback(bar.close)
+        writer = None
+        if output is not None:
+            from app.cuecsv import FrameCsvWriter
+
+            stack.enter_context(output)
+            writer = stack.enter_context(FrameCsvWriter(output.path))
+
+        def on_frame(f) -> None:
+            nonlocal n_ticks
+            n_ticks += 1
+            summary.add(f)
+            if writer is not None:
+                writer.write(f)
+
+        try:
+            state, n_ticks = fly_headless(source, params, on_frame=on_frame, progress=progress)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: flush, keep the partial file, summarise
+            interrupted = True
+            if output is not None:
+                output.abandon()
     elapsed = time.perf_counter() - started
     span = (n_ticks - 1) * params.dt_s
     rate = span / elapsed if elapsed > 0 else float("inf")
-    out = f" -> {args.output}" if args.output else ""
+    out = f" -> {args.output}" if args.output and not interrupted else ""
     log.info(
         f"{params.algorithm}: {n_ticks} ticks ({span:.1f} s sim) in {elapsed:.2f} s ({rate:.0f}x real time){out}; "
         f"{source.samples_emitted} samples at {source.sample_rate_hz:g} Hz, {source.rejected_samples} rejected"
     )
     for line in summary.lines():
         log.info("%s", line)
+    if interrupted:
+        raise KeyboardInterrupt(output.kept().lstrip("; ") if output is not None else "")
     if not source.diverged and source.duration_s is not None and source.t_s < source.duration_s - 0.5 / source.model_rate_hz:
         log.info("the flight ended at t = %.2f s (end of the script); the cab faded home on the stale feed", source.t_s)
     if source.diverged:

@@ -8,14 +8,16 @@ pilot would feel the motion X times faster). ``--speed 1`` and ``--speed 0`` giv
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import time
 from pathlib import Path
 from typing import Callable
 
-from app.commands.common import Progress, add_cueing_arguments, live_options, params_from_args
+from app.commands.common import Progress, add_cueing_arguments, add_force_argument, live_options, params_from_args
 from app.errors import UsageError
+from app.output_files import AtomicOutput
 
 log = logging.getLogger(__name__)
 
@@ -26,6 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", metavar="LOG", help="MAVLink .tlog, ArduPilot .bin/.log, PX4 .ulg or cue .csv")
     parser.add_argument("--speed", type=float, default=None, metavar="X", help="1 = real time, 0 = as fast as possible (default: 0 with --no-view, else 1)")
     parser.add_argument("-o", "--output", metavar="OUT.csv", default=None, help="write the per-tick cue CSV here")
+    add_force_argument(parser)
     parser.add_argument("--no-view", action="store_true", help="run headless (no dashboard)")
     parser.add_argument(
         "--ulog-imu", choices=("auto", "filtered", "raw"), default="auto",
@@ -86,6 +89,7 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
         raise UsageError(f"--speed must be >= 0 (0 = as fast as possible), got {args.speed!r}")
     live = live_options(args)
     params = params_from_args(args)
+    output = AtomicOutput(args.output, force=getattr(args, "force", False), inputs=[args.log, getattr(args, "config", None)]) if args.output else None
     try:
         flight = read_log(args.log, ulog_imu=args.ulog_imu)
     except LogError as exc:
@@ -93,43 +97,40 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
     log.info("%s", describe(flight))
     peaks = _Peaks()
     started = time.perf_counter()
-    if speed == 0:
-        writer = None
-        if args.output:
-            from app.cuecsv import CueCsvError, FrameCsvWriter
+    interrupted = False
+    with contextlib.ExitStack() as stack:
+        if output is not None:
+            stack.enter_context(output)
+        if speed == 0:
+            writer = None
+            if output is not None:
+                from app.cuecsv import FrameCsvWriter
 
+                writer = stack.enter_context(FrameCsvWriter(output.path))
+
+            def on_frame(frame) -> None:
+                peaks(frame)
+                if writer is not None:
+                    writer.write(frame)
+
+            span_s = flight.samples[-1].t_s - flight.samples[0].t_s if flight.samples else 0.0
             try:
-                writer = FrameCsvWriter(args.output)
-            except CueCsvError as exc:
+                with Progress(args, total=span_s, desc="replay", unit="s log") as bar:
+                    replay_offline(flight.samples, params, on_frame, progress=bar.to)
+            except KeyboardInterrupt:  # Ctrl-C or SIGTERM: flush, keep the partial file, summarise
+                interrupted = True
+                if output is not None:
+                    output.abandon()
+        else:
+            try:
+                stats = run_live(
+                    lambda: IteratorSource(flight.samples, name=Path(args.log).name, speed=speed), params,
+                    view=view, record_csv=output.path if output is not None else None, source_label=str(args.log),
+                    stop_when_finished=not view, on_frame=peaks, clock=clock, **live,
+                )
+            except ValueError as exc:  # a bad --host or --motor-udp
                 raise UsageError(str(exc)) from None
-
-        def on_frame(frame) -> None:
-            peaks(frame)
-            if writer is not None:
-                writer.write(frame)
-
-        span_s = flight.samples[-1].t_s - flight.samples[0].t_s if flight.samples else 0.0
-        try:
-            with Progress(args, total=span_s, desc="replay", unit="s log") as bar:
-                replay_offline(flight.samples, params, on_frame, progress=bar.to)
-        finally:
-            if writer is not None:
-                writer.close()
-    else:
-        if args.output:
-            try:
-                Path(args.output).open("a").close()
-            except OSError as exc:
-                raise UsageError(f"{args.output}: cannot write ({exc.strerror})") from None
-        try:
-            stats = run_live(
-                lambda: IteratorSource(flight.samples, name=Path(args.log).name, speed=speed), params,
-                view=view, record_csv=args.output, source_label=str(args.log), stop_when_finished=not view,
-                on_frame=peaks, clock=clock, **live,
-            )
-        except ValueError as exc:  # a bad --host or --motor-udp
-            raise UsageError(str(exc)) from None
-        log.info("%s", stats.summary())
+            log.info("%s", stats.summary())
     elapsed = time.perf_counter() - started
     span = peaks.ticks * params.dt_s
     d = 57.29577951308232
@@ -138,6 +139,8 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
         + (f" ({span / elapsed:.0f}x real time)" if elapsed > 0 and speed == 0 else "")
         + f"; peak |yaw| {peaks.peak[0] * d:.1f} deg, |pitch| {peaks.peak[1] * d:.1f} deg, |roll| {peaks.peak[2] * d:.1f} deg"
         + f"; {peaks.stale} stale ticks"
-        + (f" -> {args.output}" if args.output else "")
+        + (f" -> {args.output}" if args.output and not interrupted else "")
     )
+    if interrupted:
+        raise KeyboardInterrupt(output.kept().lstrip("; ") if output is not None else "")
     return 0
