@@ -154,7 +154,11 @@ def configure_logging(verbosity: int, command: str | None = None) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()  # imports scipy, jsbsim...: seconds on a loaded machine
+    except KeyboardInterrupt:
+        print("polarstar: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv)
     _settle_globals(args)
     configure_logging(args.verbosity, getattr(args, "command", None))
