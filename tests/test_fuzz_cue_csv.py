@@ -57,3 +57,9 @@ def test_a_large_garbage_line_is_rejected_not_a_hang(tmp_path):
     rnd = random.Random(1)
     junk = bytes(rnd.randrange(32, 127) for _ in range(200_000))
     read_or_error(tmp_path, GOOD + junk + b"\n" + GOOD.split(b"\n", 1)[1])
+
+
+def test_a_file_starting_with_a_utf8_byte_order_mark_reads_every_row(tmp_path):
+    """Spreadsheet exports begin with EF BB BF: the first header name is still ``t``."""
+    out = read_or_error(tmp_path, b"\xef\xbb\xbf" + GOOD)
+    assert out is not None and len(out.samples) == 60 and out.rejected == 0

@@ -1,0 +1,106 @@
+"""Peak memory of ``polarstar cue`` against the input's length: it must be flat (the input streams).
+
+    python benchmarks/bench_memory.py                      # 10^5 and 10^6 rows
+    python benchmarks/bench_memory.py --rows 1e5,1e6,1e7   # and 10^7 (~290 MB of disk, minutes)
+
+Each size is a fresh cue CSV in a temporary folder (deleted afterwards), rows at ``--rate-hz``
+(default 1000: an IMU log; 10^7 rows are 10^6 ticks). ``polarstar cue`` runs in its own process;
+the figure is the peak, sampled every 50 ms, of the resident memory of that process plus its
+children (the forked CSV writer), and the kernel's peak for the largest single process (wait4).
+The target: 10^7 rows below 300 MB, and no growth with the length.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LIMIT_MB = 300.0
+
+
+def write_input(path: Path, rows: int, rate_hz: float) -> int:
+    """A cue CSV of ``rows`` rows (a slow sway and roll), written in chunks; returns its bytes."""
+    import math
+
+    with path.open("w") as fh:
+        fh.write("t,p,q,r,fx,fy,fz\n")
+        chunk = 100_000
+        for start in range(0, rows, chunk):
+            lines = []
+            for k in range(start, min(rows, start + chunk)):
+                t = k / rate_hz
+                s = math.sin(0.5 * t)
+                lines.append(f"{t:.6f},{0.1 * s:.6f},0.0,0.01,{s:.6f},0.2,-9.81\n")
+            fh.write("".join(lines))
+    return path.stat().st_size
+
+
+def _rss_kb(pid: int) -> int:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except (FileNotFoundError, ProcessLookupError):
+        pass
+    return 0
+
+
+def _tree(pid: int) -> list[int]:
+    pids = [pid]
+    try:
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            for k in (task / "children").read_text().split():
+                pids += _tree(int(k))
+    except (FileNotFoundError, ProcessLookupError):
+        pass
+    return pids
+
+
+def measure(inp: Path, out: Path) -> dict:
+    """Run ``polarstar cue`` on ``inp``; its peak tree RSS (MB), the kernel's peak (MB), seconds."""
+    started = time.perf_counter()
+    p = subprocess.Popen([sys.executable, "-m", "app", "-q", "cue", str(inp), "-o", str(out)], cwd=ROOT)
+    peak_kb = 0
+    while True:
+        done, status, usage = os.wait4(p.pid, os.WNOHANG)
+        if done:
+            break
+        peak_kb = max(peak_kb, sum(_rss_kb(q) for q in _tree(p.pid)))
+        time.sleep(0.05)
+    p.returncode = os.waitstatus_to_exitcode(status)
+    if p.returncode != 0:
+        raise SystemExit(f"polarstar cue failed (exit {p.returncode})")
+    return {"tree_mb": peak_kb / 1024, "maxrss_mb": usage.ru_maxrss / 1024, "s": time.perf_counter() - started}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rows", default="1e5,1e6", help="comma-separated row counts (default 1e5,1e6; add 1e7 for the target)")
+    ap.add_argument("--rate-hz", type=float, default=1000.0, help="input rows per second of flight (default 1000)")
+    args = ap.parse_args()
+    sizes = [int(float(x)) for x in args.rows.split(",") if x.strip()]
+    print("| rows | input MB | ticks | peak RSS, cue + writer (MB) | kernel peak, one process (MB) | s |")
+    print("| ---: | ---: | ---: | ---: | ---: | ---: |")
+    results = []
+    for n in sizes:
+        with tempfile.TemporaryDirectory(prefix="polarstar-mem-") as tmp:
+            inp, out = Path(tmp) / "in.csv", Path(tmp) / "out.csv"
+            size = write_input(inp, n, args.rate_hz)
+            r = measure(inp, out)
+            ticks = sum(1 for _ in out.open()) - 1
+        results.append(r)
+        print(f"| {n:,} | {size / 1e6:.0f} | {ticks:,} | {r['tree_mb']:.0f} | {r['maxrss_mb']:.0f} | {r['s']:.0f} |", flush=True)
+    worst = max(r["tree_mb"] for r in results)
+    flat = worst <= 1.25 * min(r["tree_mb"] for r in results) + 10
+    print(f"\nflat: {'yes' if flat else 'NO'}; worst {worst:.0f} MB (target < {LIMIT_MB:.0f} MB): {'yes' if worst < LIMIT_MB else 'NO'}")
+    return 0 if flat and worst < LIMIT_MB else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
