@@ -77,6 +77,12 @@ class Progress:
     def shown(self) -> bool:
         return self._bar is not None
 
+    def set_total(self, total: float) -> None:
+        """A better estimate of the total (a streamed input: its length is known only at its end)."""
+        if self._bar is not None and total > 0:
+            self._bar.total = total
+            self._bar.refresh()
+
     def to(self, done: float) -> None:
         if self._bar is not None and done > self._done:
             self._bar.update(done - self._done)

@@ -48,19 +48,22 @@ def run(args: argparse.Namespace) -> int:
     n_ticks = 0
     peak = [0.0, 0.0, 0.0]
     interrupted = False
-    mb = 1 / 1e6
     with output:
         try:
             writer = ParallelFrameCsvWriter(output.path)
         except CueCsvError as exc:
             raise UsageError(str(exc)) from None
-        with writer, Progress(args, total=stream.size_bytes * mb, desc="cue", unit="MB") as bar:
+        with writer, Progress(args, total=1.0, desc="cue", unit="s sim") as bar:
             try:
                 for state, frame in iter_ticks(params, itertools.chain((first,), samples), state):
                     writer.write(frame)
                     n_ticks += 1
-                    if n_ticks % 100 == 0:
-                        bar.to(stream.bytes_read * mb)
+                    if n_ticks % 100 == 0 and bar.shown:  # the total sim time, estimated from the share of the file read
+                        done_s = frame.t_s - t0
+                        share = stream.bytes_read / stream.size_bytes if stream.size_bytes else 0.0
+                        if share > 0:
+                            bar.set_total(max(done_s / share, done_s))
+                        bar.to(done_s)
                     y, p, r = frame.cab_rad
                     if y > peak[0] or -y > peak[0]:
                         peak[0] = abs(y)
