@@ -208,78 +208,114 @@ class CleanTimes:
         return sum(n for r, n in self.reasons.items() if r in OUTLIERS)
 
 
-def clean_times(ts: Iterable[float], params: ClockParams = DEFAULT_CLOCK, *, epoch_gap_s: float | None = None) -> CleanTimes:
-    """Run :func:`step` over a whole column of stamps (a log's records, a cue CSV's ``t``).
+class TimeCleaner:
+    """:func:`step` over a stream of stamped items, releasing each item once its verdict is final.
 
-    With the whole column at hand nothing confirmed is lost: the held samples of a confirmed
-    candidate line are kept (``adopt``) and a replaced young line's samples become outliers
-    (``retract``). Kept stamps get increasing output times: a line that starts behind the previous
-    output (a reboot) is shifted to follow it by ``epoch_gap_s`` (default: the stream's mean step,
-    else 1 ms).
+    ``push(item, t)`` returns the items now final, in order, each with its output time; ``finish()``
+    the rest at the end. An item is held back only while it could still be undone: the samples of a
+    young time line (fewer than ``confirm_n``, which a confirmed candidate replaces: ``retract``) and
+    those held on a candidate line (kept when it is confirmed: ``adopt``). So at most
+    ``confirm_n * (1 + MAX_CANDIDATES)`` items are held, whatever the stream's length. Kept stamps
+    get increasing output times: a line that starts behind the previous output (a reboot) is shifted
+    to follow it by ``epoch_gap_s`` (default: the stream's mean step so far, else 1 ms).
+    ``reasons`` counts the dropped items by reason.
     """
-    ts = list(ts)
-    st = ClockState()
-    keep = [False] * len(ts)
-    why = [""] * len(ts)
-    pending: dict[float, list[int]] = {}  # indices held on each candidate line (by its first stamp)
-    line: list[int] = []  # indices accepted on the current time line
-    for i, t in enumerate(ts):
-        st, v = step(params, st, t)
-        why[i] = v.reason
+
+    def __init__(self, params: ClockParams = DEFAULT_CLOCK, *, epoch_gap_s: float | None = None) -> None:
+        self.params = params
+        self.state = ClockState()
+        self.reasons: dict[str, int] = {}
+        self.epochs = 0
+        self._gap = epoch_gap_s
+        self._pending: dict[float, list[tuple[object, float, str]]] = {}  # candidate line -> held items
+        self._young: list[tuple[object, float]] = []  # accepted on a line that a candidate may still replace
+        self._last_out: float | None = None
+        self._offset = 0.0
+
+    def _drop(self, reason: str, n: int = 1) -> None:
+        if n:
+            self.reasons[reason] = self.reasons.get(reason, 0) + n
+
+    def _release(self, pairs) -> list[tuple[object, float]]:
+        out = []
+        for item, t in pairs:
+            if self._last_out is None:
+                self.epochs = 1
+            elif t + self._offset <= self._last_out:
+                gap = self._gap if self._gap is not None else (self.state.period_s or 1e-3)
+                self._offset = self._last_out + gap - t
+                self.epochs += 1
+            self._last_out = t + self._offset
+            out.append((item, self._last_out))
+        return out
+
+    def push(self, item, t_src_s: float) -> list[tuple[object, float]]:
+        st, v = step(self.params, self.state, t_src_s)
+        self.state = st
         if v.reason in PENDING:
-            if len(pending) > MAX_CANDIDATES:  # forget evicted candidates
+            if len(self._pending) > MAX_CANDIDATES:  # forget evicted candidates
                 alive = {c[0] for c in st.cands}
-                pending = {f: idx for f, idx in pending.items() if f in alive}
-            pending.setdefault(v.line_s, []).append(i)
-            continue
+                for first in [f for f in self._pending if f not in alive]:
+                    for _, _, why in self._pending.pop(first):
+                        self._drop(why)
+            self._pending.setdefault(v.line_s, []).append((item, float(t_src_s), v.reason))
+            return []
         if not v.accepted:
-            continue
+            self._drop(v.reason)
+            return []
+        t = float(t_src_s)
         if v.reason == ACCEPT:
-            keep[i] = True
-            line.append(i)
-            continue
-        held = pending.get(v.line_s, [])
+            self._young.append((item, t))
+            if st.n < self.params.confirm_n:
+                return []
+            young, self._young = self._young, []
+            return self._release(young)
+        held = self._pending.pop(v.line_s, [])
         adopted = held[-v.adopt:] if v.adopt else []
+        for _, _, why in held[: len(held) - len(adopted)]:
+            self._drop(why)
+        for rest in self._pending.values():
+            for _, _, why in rest:
+                self._drop(why)
+        self._pending = {}
+        kept = self._young
         if v.retract:
-            first_new = float(ts[adopted[0]] if adopted else t)
-            bound = jump_bound_s(params, st)
-            for j in line[-v.retract:]:
-                if not 0 < first_new - float(ts[j]) <= bound:  # not just before the new line: an outlier
-                    keep[j] = False
-                    why[j] = PENDING_JUMP
-        for j in adopted:
-            keep[j] = True
-            why[j] = v.reason if j == adopted[0] else ACCEPT
-        why[i] = ACCEPT if adopted else v.reason
-        keep[i] = True
-        line = adopted + [i]
-        pending = {}
-    # output times: increasing across restarts
-    gap = epoch_gap_s if epoch_gap_s is not None else (st.period_s if st.period_s else 1e-3)
+            first_new = adopted[0][1] if adopted else t
+            bound = jump_bound_s(self.params, st)
+            cut = len(kept) - min(v.retract, len(kept))
+            tail = [(i, tj) for i, tj in kept[cut:] if 0 < first_new - tj <= bound]  # just before the new line: kept
+            self._drop(PENDING_JUMP, len(kept) - cut - len(tail))
+            kept = kept[:cut] + tail
+        self._young = []
+        return self._release(kept + [(i, tj) for i, tj, _ in adopted] + [(item, t)])
+
+    def finish(self) -> list[tuple[object, float]]:
+        """The end of the stream: the young line is kept, candidates never confirmed are dropped."""
+        for rest in self._pending.values():
+            for _, _, why in rest:
+                self._drop(why)
+        self._pending = {}
+        young, self._young = self._young, []
+        return self._release(young)
+
+
+def clean_times(ts: Iterable[float], params: ClockParams = DEFAULT_CLOCK, *, epoch_gap_s: float | None = None) -> CleanTimes:
+    """Run :class:`TimeCleaner` over a whole column of stamps (a log's records, a cue CSV's ``t``):
+    which to keep, their output times, and why the others were dropped."""
+    ts = list(ts)
+    cleaner = TimeCleaner(params, epoch_gap_s=epoch_gap_s)
+    keep = [False] * len(ts)
     t_out = [math.nan] * len(ts)
-    last_out: float | None = None
-    offset = 0.0
-    epochs = 0
     for i, t in enumerate(ts):
-        if not keep[i]:
-            continue
-        tr = float(t)
-        if last_out is None:
-            epochs = 1
-        elif tr + offset <= last_out:
-            offset = last_out + gap - tr
-            epochs += 1
-        t_out[i] = tr + offset
-        last_out = t_out[i]
-    reasons: dict[str, int] = {}
-    for k, r in zip(keep, why):
-        if not k:
-            reasons[r] = reasons.get(r, 0) + 1
-    return CleanTimes(tuple(keep), tuple(t_out), reasons, epochs)
+        for j, tj in cleaner.push(i, t):
+            keep[j], t_out[j] = True, tj
+    for j, tj in cleaner.finish():
+        keep[j], t_out[j] = True, tj
+    return CleanTimes(tuple(keep), tuple(t_out), dict(cleaner.reasons), cleaner.epochs)
 
 
 __all__ = [
     "ABSURD", "ACCEPT", "ACCEPTED", "DEFAULT_CLOCK", "DUPLICATE", "EPOCH", "GAP", "NONFINITE", "OUTLIERS",
     "PENDING_BACK", "PENDING_JUMP", "REORDERED", "REPLACE",
-    "ClockParams", "ClockState", "CleanTimes", "Verdict", "clean_times", "jump_bound_s", "step",
+    "ClockParams", "ClockState", "CleanTimes", "TimeCleaner", "Verdict", "clean_times", "jump_bound_s", "step",
 ]

@@ -108,3 +108,9 @@ def test_a_row_at_t_1e308_neither_hangs_nor_overflows_the_run(tmp_path):
     assert out.rejected == 1 and out.samples[-1].t_s == pytest.approx(2.98)
     _, frames = simulate(DEFAULT_PARAMS, out.samples)
     assert len(frames) == pytest.approx(296, abs=3)
+
+
+def test_a_file_starting_with_a_utf8_byte_order_mark_reads_every_row(tmp_path):
+    """Spreadsheet exports begin with EF BB BF: the first header name is still ``t``."""
+    out = read_or_error(tmp_path, b"\xef\xbb\xbf" + GOOD)
+    assert out is not None and len(out.samples) == 60 and out.rejected == 0

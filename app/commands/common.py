@@ -38,6 +38,11 @@ def add_preview_argument(parser: argparse.ArgumentParser, default_s: float | Non
     parser.set_defaults(preview_default_s=default_s)
 
 
+def add_force_argument(parser: argparse.ArgumentParser) -> None:
+    """``--force``: let ``-o`` replace an existing file (never the command's input; app/output_files.py)."""
+    parser.add_argument("--force", action="store_true", help="replace an existing -o output (never the input itself)")
+
+
 def params_from_args(args: argparse.Namespace) -> CueingParams:
     """The parameters a command runs with: defaults (with the command's default preview), then
     ``--config``, then ``--algorithm`` and ``--preview``."""
@@ -61,6 +66,8 @@ def params_from_args(args: argparse.Namespace) -> CueingParams:
                 raise ParamsError(f"--preview: {exc}") from None
     except ParamsError as exc:
         raise UsageError(str(exc)) from None
+    except OSError as exc:  # a folder, an unreadable file
+        raise UsageError(f"--config {args.config}: cannot read ({exc.strerror or exc})") from None
     return params
 
 
@@ -117,6 +124,12 @@ class Progress:
     @property
     def shown(self) -> bool:
         return self._bar is not None
+
+    def set_total(self, total: float) -> None:
+        """A better estimate of the total (a streamed input: its length is known only at its end)."""
+        if self._bar is not None and total > 0:
+            self._bar.total = total
+            self._bar.refresh()
 
     def to(self, done: float) -> None:
         if self._bar is not None and done > self._done:
