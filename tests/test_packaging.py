@@ -133,6 +133,7 @@ def test_the_wheel_metadata_names_the_licence_the_entry_point_and_the_dependenci
 def test_the_four_packages_are_imported_from_the_installed_distribution_not_the_checkout():
     # an installed distribution, not the metadata a build leaves in the checkout (polarstar.egg-info)
     installed = [d for d in importlib.metadata.distributions(name="polarstar") if Path(d.locate_file("")).resolve() != REPO]
+    site = Path(installed[0].locate_file("")).resolve() if installed else REPO
     if not installed:
         _skip_or_fail("polarstar is not installed: the tests are running on the checkout (README, Tests: pip install '.[test]')")
     on_path = [Path(p or os.getcwd()).resolve() for p in sys.path]
