@@ -276,7 +276,7 @@ def test_motor_udp_sends_heartbeats_while_paused_instead_of_the_held_command_and
 
 def test_a_yaw_vr_that_drops_its_link_mid_run_faults_and_the_other_outputs_park_the_cab():
     from app.yawvr import YawVrSink
-    from tests.yawvr_device import StandInYawDevice
+    from yawvr_device import StandInYawDevice
 
     with StandInYawDevice(close_after_motion=100) as dev:
         yaw = YawVrSink("127.0.0.1", udp_port=dev.udp_port, timeout_s=0.5).open()
