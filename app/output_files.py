@@ -49,6 +49,18 @@ def _cannot_write(path: Path, exc: BaseException) -> str:
     return f"{path}: cannot write ({why})"
 
 
+def _raise_as_one_line(exc_type, exc, final: Path, kept: str) -> None:
+    """A failed run's exception as the one line the user sees, naming what was kept: Ctrl-C with
+    nothing to say gets the partial output's name, a usage error and a write error (OSError) become
+    one UsageError. Anything else is left to propagate (the caller returns False)."""
+    if issubclass(exc_type, KeyboardInterrupt) and not str(exc):
+        raise KeyboardInterrupt(kept.lstrip("; ")) from None
+    if issubclass(exc_type, UsageError):
+        raise UsageError(f"{exc}{kept}") from None
+    if issubclass(exc_type, OSError):
+        raise UsageError(_cannot_write(final, exc) + kept) from None
+
+
 class AtomicOutput:
     """One output file of a run. ``with AtomicOutput(out, force=..., inputs=[in]) as o:`` write to
     ``o.path``; on a clean exit it is renamed to ``out``. :meth:`abandon` (an interrupted run) keeps
@@ -110,12 +122,7 @@ class AtomicOutput:
             if not self._abandoned:
                 self.commit()
             return False
-        if issubclass(exc_type, KeyboardInterrupt) and not str(exc):  # say what was kept
-            raise KeyboardInterrupt(self.kept().lstrip("; ")) from None
-        if issubclass(exc_type, UsageError):
-            raise UsageError(f"{exc}{self.kept()}") from None
-        if issubclass(exc_type, OSError):
-            raise UsageError(_cannot_write(self.final, exc) + self.kept()) from None
+        _raise_as_one_line(exc_type, exc, self.final, self.kept())
         if issubclass(exc_type, ValueError) and "cannot write" in str(exc):  # a writer's CueCsvError
             raise UsageError(f"{exc}{self.kept()}") from None
         return False
@@ -166,10 +173,5 @@ class AtomicFolder:
             except OSError as exc2:
                 raise UsageError(_cannot_write(self.final, exc2) + self.kept()) from None
             return False
-        if issubclass(exc_type, KeyboardInterrupt) and not str(exc):  # say what was kept
-            raise KeyboardInterrupt(self.kept().lstrip("; ")) from None
-        if issubclass(exc_type, UsageError):
-            raise UsageError(f"{exc}{self.kept()}") from None
-        if issubclass(exc_type, OSError):
-            raise UsageError(_cannot_write(self.final, exc) + self.kept()) from None
+        _raise_as_one_line(exc_type, exc, self.final, self.kept())
         return False
