@@ -1,0 +1,390 @@
+"""Fast offline evaluation: the cue error of many parameter sets over many flights.
+
+:func:`evaluate` returns, for each parameter set and each flight, the threshold-normalised RMS
+error at the head per cue axis (fx, fy, p, q, r), exactly what :mod:`cueing.evaluation.metrics`
+computes from :func:`cueing.pipeline.simulate`'s frames (:func:`evaluate_by_simulation` is that
+definition, and the fallback). It is faster in three ways, none of which is a second copy of an
+equation:
+
+1. **The reference is presented once per flight.** The resampler does not depend on the
+   cueing parameters except its mode, the tick and the stale timeout, so every candidate that
+   shares them shares one pass of :func:`cueing.resample.push` / :func:`cueing.resample.read`
+   (:func:`presented_reference`, cached by the flight's content across calls).
+2. **Only what the score needs is computed.** The motor angles (continuous inverse kinematics)
+   and the per-tick :class:`~cueing.types.CueFrame` feed no cue at the head and are skipped.
+3. **The stages are compiled.** With numba installed (``pip install 'polarstar[fast]'``), the
+   per-tick loop and the very stage functions of :mod:`cueing.stages` (and the functions they
+   call in :mod:`cueing.limits`, :mod:`cueing.roma`, :mod:`cueing.filters` and
+   :func:`kinematics.head.head_cues`) are compiled from their own code: :func:`_compiled` copies
+   each function with its module globals, the functions it calls swapped for their compiled
+   copies, and hands that to ``numba.njit``. Without numba the same loop runs as plain Python.
+
+The loop (:func:`_run_flight`) is :func:`cueing.pipeline.step`'s wiring of those stages for a
+feed that is never stale; everything it does not cover runs through ``simulate`` instead, so the
+result is always the same: ``algorithm = "mpc"``, a flight whose feed goes stale at any tick
+(a gap longer than ``stale_timeout_s``, or ticks before its first sample), and parameters with
+fields this module was not written for (a stage added to the chain, e.g. a drive-limit stage,
+is not silently skipped: see :data:`COVERED_FIELDS`). ``tests/test_batch_eval.py`` holds the two
+paths equal on random parameters and signals.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import types
+from collections import OrderedDict
+from dataclasses import fields
+from typing import Callable, NamedTuple, Sequence
+
+import numpy as np
+
+from kinematics.head import head_cues
+
+from .. import resample as rs
+from ..params import CueingParams
+from ..pipeline import design, simulate
+from ..resample import MotionRow
+from ..stages import (
+    OnsetState,
+    RotationalState,
+    TiltState,
+    awf,
+    kkt_step,
+    limits_step,
+    onset_step,
+    paper_onset,
+    rotational_step,
+    tilt_step,
+    washout_step,
+    washout_steady_state,
+    ywf_step,
+)
+from ..types import MotionSample
+from . import metrics
+
+#: the order of the last axis of :func:`evaluate`'s result
+AXES = metrics.CUE_AXES
+
+#: the CueingParams fields the compiled loop was written against. A field outside this set (a
+#: new stage's switch or limits) sends every run through ``simulate`` until the loop covers it.
+COVERED_FIELDS = frozenset(
+    {
+        "algorithm", "onset_mode", "resampler", "dt_s", "head_offset_m",
+        "yaw_bound_rad", "pitch_bound_rad", "roll_bound_rad",
+        "yaw_rate_bound_radps", "pitch_rate_bound_radps", "roll_rate_bound_radps",
+        "yaw_accel_bound_radps2", "pitch_accel_bound_radps2", "roll_accel_bound_radps2",
+        "software_bound_fraction", "tilt_rate_limit_radps", "tilt_accel_limit_radps2",
+        "yaw_indifference_radps", "sf_highpass_radps", "sf_highpass_damping",
+        "tilt_lowpass_radps", "tilt_lowpass_damping", "rot_highpass_pitch_roll_radps",
+        "rot_highpass_yaw_radps", "rot_angle_washout_radps", "tilt_scale", "onset_gain_kp",
+        "onset_decay_ke", "onset_washout_radps", "onset_washout_damping", "onset_envelope_s",
+        "stale_timeout_s", "awf_epsilon_rad",
+        # motor 2's speed limit shapes the motor angles only, never the cab's pose or the cues
+        "motor2_speed_limit_radps",
+        # the MPC's own (algorithm = "mpc" always runs through simulate)
+        "mpc_horizon_s", "mpc_preview_s", "mpc_moves", "mpc_weight_force", "mpc_weight_rate",
+        "mpc_weight_angle", "mpc_weight_accel", "mpc_weight_jerk", "mpc_prediction_decay_s",
+        "mpc_rate_prediction_decay_s", "mpc_terminal_s", "mpc_trend_s", "mpc_trend_filter_s",
+        "mpc_false_cue_mps2", "mpc_false_cue_s", "mpc_bound_margin", "mpc_max_iterations",
+    }
+)
+
+#: algorithms the compiled loop runs (codes for the loop: 0 classical, 1 roma damped, 2 roma paper)
+FAST_ALGORITHMS = ("classical", "roma")
+_CLASSICAL, _ROMA_DAMPED, _ROMA_PAPER = 0, 1, 2
+
+
+# --- the definition (and the fallback) -------------------------------------------------------------
+
+
+def evaluate_by_simulation(params: CueingParams, samples: Sequence[MotionSample], *, t_start_s: float | None = None, t_end_s: float | None = None) -> np.ndarray:
+    """The threshold-normalised RMS error per cue axis (fx, fy, p, q, r) of one run, as ``polarstar
+    compare`` scores it: :func:`cueing.pipeline.simulate`, its frames' cue columns, and
+    :func:`cueing.evaluation.metrics.normalised_rms_error`."""
+    _, frames = simulate(params, samples, t_start_s=t_start_s, t_end_s=t_end_s)
+    cols = metrics.columns_from_frames(frames)
+    e = metrics.normalised_rms_error(*(np.column_stack([cols[c] for c in names]) for names in (metrics.REF_F_COLUMNS, metrics.REF_OMEGA_COLUMNS, metrics.CAB_F_COLUMNS, metrics.CAB_OMEGA_COLUMNS)))
+    return np.array([e[ax] for ax in AXES])
+
+
+# --- the reference each tick presents (shared by every candidate) ----------------------------------
+
+
+class Reference(NamedTuple):
+    """What the resampler presents at each tick of a run: ``rows`` (n, 7) of ``MotionRow`` fields
+    (t, fx, fy, fz, p, q, r) and whether the feed was stale at any tick (then ``rows`` is empty:
+    that run goes through ``simulate``)."""
+
+    rows: np.ndarray
+    any_stale: bool
+
+
+def presented_reference(params: CueingParams, samples: Sequence[MotionSample], t_start_s: float | None = None, t_end_s: float | None = None) -> Reference:
+    """The resampler's reading at every tick of ``simulate(params, samples, ...)``: the same tick
+    grid and delivery (each sample at the first tick at or after its time) as
+    :func:`cueing.pipeline.iter_ticks`, the same :func:`cueing.resample.push` and
+    :func:`~cueing.resample.read`, and the same staleness rule as :func:`cueing.pipeline.step`.
+    Depends on ``params`` through ``resampler``, ``dt_s`` and ``stale_timeout_s`` only."""
+    n_samples = len(samples)
+    if n_samples == 0 and t_start_s is None:
+        return Reference(np.empty((0, 7)), False)
+    t0 = samples[0].t_s if t_start_s is None else t_start_s
+    dt = params.dt_s
+    t_end = t_end_s if t_end_s is not None else (samples[-1].t_s if n_samples else t0)
+    n_ticks = int(math.floor((t_end - t0) / dt + 1e-9)) + 1
+    t0_ns, dt_ns = round(t0 * 1e9), round(dt * 1e9)
+    mode, timeout = params.resampler, params.stale_timeout_s
+    rows = np.empty((max(n_ticks, 0), 7))
+    resampler = rs.ResamplerState()
+    push, read, of = rs.push, rs.read, MotionRow.of
+    j = 0
+    for k in range(n_ticks):
+        t = (t0_ns + k * dt_ns) / 1e9
+        while j < n_samples and samples[j].t_s <= t + 1e-9:
+            resampler = push(resampler, t, of(samples[j]))
+            j += 1
+        resampler, ref = read(resampler, t, mode)
+        last = resampler.last_arrival_tick_s
+        if ref is None or last is None or (t - last) > timeout:
+            return Reference(np.empty((0, 7)), True)
+        rows[k] = ref
+    return Reference(rows, False)
+
+
+def _flight_digest(samples: Sequence[MotionSample]) -> bytes:
+    a = np.array([(s.t_s, *s.specific_force_body_mps2, *s.omega_body_radps) for s in samples], dtype=float)
+    return hashlib.blake2b(a.tobytes(), digest_size=16).digest() + len(samples).to_bytes(8, "little")
+
+
+_REFERENCE_CACHE: "OrderedDict[tuple, Reference]" = OrderedDict()
+_REFERENCE_CACHE_SIZE = 256
+
+
+def _reference(params: CueingParams, samples, digest: bytes, t_start_s, t_end_s) -> Reference:
+    """:func:`presented_reference`, remembered by the flight's content (a tuning loop scores the
+    same flights again and again)."""
+    key = (digest, params.resampler, params.dt_s, params.stale_timeout_s, t_start_s, t_end_s)
+    hit = _REFERENCE_CACHE.get(key)
+    if hit is not None:
+        _REFERENCE_CACHE.move_to_end(key)
+        return hit
+    ref = presented_reference(params, samples, t_start_s, t_end_s)
+    _REFERENCE_CACHE[key] = ref
+    while len(_REFERENCE_CACHE) > _REFERENCE_CACHE_SIZE:
+        _REFERENCE_CACHE.popitem(last=False)
+    return ref
+
+
+# --- the loop: pipeline.step's wiring for a feed that is never stale -------------------------------
+
+
+def _run_flight(params, c, algorithm, ref, cab):
+    """Step the chain over the presented reference ``ref`` (n, 7); write the cues at the head per
+    tick into ``cab`` (n, 6: fx, fy, fz, p, q, r). ``params``: the parameters' fields as a
+    NamedTuple (attribute access as on :class:`CueingParams`), ``c`` the designed washout
+    (:func:`cueing.pipeline.design`, Biquads as NamedTuples), ``algorithm`` 0 classical, 1 ROMA
+    damped onset, 2 ROMA paper onset. The same stages in the same order as
+    :func:`cueing.pipeline.step`'s not-stale branch (its motor angles and frame skipped)."""
+    angles = (0.0, 0.0, 0.0)
+    rates = (0.0, 0.0, 0.0)
+    prev_angles = (0.0, 0.0, 0.0)
+    tilt = TiltState(0.0, 0.0, 0.0, 0.0)
+    rotational = RotationalState(0.0, 0.0)
+    onset = OnsetState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    n = len(ref)
+    if n == 0:
+        return
+    r = ref[0]
+    row = MotionRow(r[0], r[1], r[2], r[3], r[4], r[5], r[6])
+    washout = washout_steady_state(c, row)
+    for k in range(n):
+        r = ref[k]
+        row = MotionRow(r[0], r[1], r[2], r[3], r[4], r[5], r[6])
+        washout, (hp_fx, hp_fy, lp_fx, lp_fy, hp_p, hp_q, hp_r) = washout_step(c, washout, row)
+        tilt, (tilt_pitch, tilt_roll) = tilt_step(params, tilt, (lp_fx, lp_fy))
+        rotational, (rot_pitch, rot_roll) = rotational_step(params, rotational, (hp_p, hp_q))
+        classical = (ywf_step(params, angles[0], rates[0], hp_r), rot_pitch + tilt_pitch, rot_roll + tilt_roll)
+        if algorithm == _CLASSICAL:
+            onset_rad, weights = (classical[1], classical[2]), (0.0, 0.0)
+        elif algorithm == _ROMA_PAPER:
+            onset_rad, weights = paper_onset(params, angles, prev_angles, (hp_fx, hp_fy))
+        else:
+            onset, onset_rad, weights = onset_step(params, onset, (hp_fx, hp_fy), angles, classical)
+        targets, _ = kkt_step(params, angles, classical, onset_rad, weights)
+        targets, awf_active = awf(params, angles, targets)
+        cab_angles, cab_rates, cab_accels, _ = limits_step(params, angles, rates, targets, awf_active)
+        f_cab, w_cab = head_cues(cab_angles, cab_rates, cab_accels, params.head_offset_m)
+        out = cab[k]
+        out[0], out[1], out[2] = f_cab
+        out[3], out[4], out[5] = w_cab
+        prev_angles, angles, rates = angles, cab_angles, cab_rates
+
+
+# --- compiling the stages from their own code --------------------------------------------------------
+
+#: modules whose functions are compiled along with the loop when it calls them
+_OWN_PACKAGES = ("cueing", "kinematics")
+
+
+def _new_stub(cls, fields_tuple):  # pragma: no cover - replaced by its numba overload
+    """Stands in, inside compiled code, for ``tuple.__new__(cls, fields)`` (the stages' ``_new``)."""
+    raise NotImplementedError
+
+
+def _compiled(func: Callable, jit: Callable, memo: dict) -> Callable:
+    """``jit`` of a copy of ``func`` whose module globals have each function of this package that
+    it calls swapped for its own compiled copy (recursively), and ``tuple.__new__`` (the stages'
+    fast NamedTuple constructor) for a compiled one: the same code, compiled."""
+    done = memo.get(func)
+    if done is not None:
+        return done
+    g = dict(func.__globals__)
+    for name in func.__code__.co_names:
+        v = g.get(name)
+        if v is tuple.__new__:
+            g[name] = _new_stub
+        elif isinstance(v, types.FunctionType) and v.__module__.split(".")[0] in _OWN_PACKAGES:
+            g[name] = _compiled(v, jit, memo)
+    copy = types.FunctionType(func.__code__, g, func.__name__, func.__defaults__, func.__closure__)
+    copy.__qualname__ = func.__qualname__
+    memo[func] = done = jit(copy)
+    return done
+
+
+_FAST: dict = {}
+
+
+def _compiled_loop() -> Callable | None:
+    """The compiled :func:`_run_flight` (numba, compiled once per process on first use), or None
+    when numba is not installed."""
+    if "loop" not in _FAST:
+        try:
+            import numba
+            from numba.extending import overload
+        except ImportError:
+            _FAST["loop"] = None
+            return None
+
+        @overload(_new_stub)
+        def _new_overload(cls, fields_tuple):
+            def impl(cls, fields_tuple):
+                return cls(*fields_tuple)
+
+            return impl
+
+        _FAST["loop"] = _compiled(_run_flight, numba.njit, {})
+    return _FAST["loop"]
+
+
+class _Biquad(NamedTuple):
+    b0: float
+    b1: float
+    b2: float
+    a1: float
+    a2: float
+
+
+_PARAMS_TUPLE: dict = {}
+
+
+def _params_tuple(params: CueingParams):
+    """The parameters as a NamedTuple with the same attribute names (what compiled code reads)."""
+    cls = _PARAMS_TUPLE.get("cls")
+    if cls is None:
+        cls = _PARAMS_TUPLE["cls"] = NamedTuple("CueingParamsTuple", [(f.name, type(getattr(params, f.name))) for f in fields(CueingParams)])
+    return cls(*(getattr(params, f.name) for f in fields(CueingParams)))
+
+
+def _coefficients_tuple(params: CueingParams):
+    c = design(params)
+    return type(c)(*(_Biquad(b.b0, b.b1, b.b2, b.a1, b.a2) for b in c))
+
+
+def fast_path_covers(params: CueingParams) -> bool:
+    """Whether :func:`evaluate` runs ``params`` through the loop here (else ``simulate``)."""
+    return params.algorithm in FAST_ALGORITHMS and {f.name for f in fields(params)} <= COVERED_FIELDS
+
+
+def _algorithm_code(params: CueingParams) -> int:
+    if params.algorithm == "classical":
+        return _CLASSICAL
+    return _ROMA_PAPER if params.onset_mode == "paper" else _ROMA_DAMPED
+
+
+def cues_at_head(params: CueingParams, reference: Reference, *, compiled: bool | None = None) -> np.ndarray:
+    """The cab's cues at the head (n, 6: fx, fy, fz, p, q, r) per tick over a presented reference
+    (:func:`presented_reference`, not stale), as ``simulate`` gives them in its frames.
+    ``compiled``: None = compiled when numba is installed; False = the plain-Python loop."""
+    if not fast_path_covers(params):
+        raise ValueError(f"the fast path does not cover these parameters (algorithm {params.algorithm!r})")
+    if reference.any_stale:
+        raise ValueError("the feed goes stale in this run: use simulate")
+    loop = _compiled_loop() if compiled is not False else None
+    if compiled and loop is None:
+        raise RuntimeError("numba is not installed (pip install 'polarstar[fast]')")
+    n = reference.rows.shape[0]
+    cab = np.empty((n, 6))
+    if loop is not None:
+        loop(_params_tuple(params), _coefficients_tuple(params), _algorithm_code(params), reference.rows, cab)
+    else:
+        rows = [MotionRow(*r) for r in reference.rows.tolist()]
+        out = [[0.0] * 6 for _ in range(n)]
+        _run_flight(params, design(params), _algorithm_code(params), rows, out)
+        cab[:] = out
+    return cab
+
+
+def _score(reference: Reference, cab: np.ndarray) -> np.ndarray:
+    rows = reference.rows
+    e = metrics.normalised_rms_error(rows[:, 1:4], rows[:, 4:7], cab[:, 0:3], cab[:, 3:6])
+    return np.array([e[ax] for ax in AXES])
+
+
+# --- the interface ------------------------------------------------------------------------------------
+
+
+def _per_flight(value, n: int, name: str) -> list:
+    if value is None or isinstance(value, (int, float)):
+        return [value] * n
+    values = list(value)
+    if len(values) != n:
+        raise ValueError(f"{name}: {len(values)} values for {n} flights")
+    return values
+
+
+def evaluate(
+    params_list: Sequence[CueingParams],
+    flights: Sequence[Sequence[MotionSample]],
+    *,
+    t_start_s: float | Sequence[float | None] | None = None,
+    t_end_s: float | Sequence[float | None] | None = None,
+    compiled: bool | None = None,
+) -> np.ndarray:
+    """The threshold-normalised RMS error at the head per cue axis, shape
+    ``(len(params_list), len(flights), 5)``, axes :data:`AXES` (fx, fy, p, q, r): equal to
+    :func:`evaluate_by_simulation` of each pair. ``t_start_s`` / ``t_end_s``: one value for every
+    flight or one per flight (None: the flight's first / last sample), as ``simulate`` takes them.
+    ``compiled``: None = the compiled loop when numba is installed, False = never (plain Python).
+
+    Runs the candidates the fast path covers (:func:`fast_path_covers`: classical and ROMA) on
+    the compiled loop, sharing each flight's presented reference among them; the others (MPC),
+    and any flight whose feed goes stale, through ``simulate``."""
+    params_list = list(params_list)
+    n_flights = len(flights)
+    starts = _per_flight(t_start_s, n_flights, "t_start_s")
+    ends = _per_flight(t_end_s, n_flights, "t_end_s")
+    out = np.empty((len(params_list), n_flights, len(AXES)))
+    digests: list[bytes | None] = [None] * n_flights
+    for i, params in enumerate(params_list):
+        fast = fast_path_covers(params)
+        for j, samples in enumerate(flights):
+            if fast:
+                if digests[j] is None:
+                    digests[j] = _flight_digest(samples)
+                reference = _reference(params, samples, digests[j], starts[j], ends[j])
+                if not reference.any_stale and reference.rows.shape[0] > 0:
+                    out[i, j] = _score(reference, cues_at_head(params, reference, compiled=compiled))
+                    continue
+            out[i, j] = evaluate_by_simulation(params, samples, t_start_s=starts[j], t_end_s=ends[j])
+    return out
