@@ -1,0 +1,152 @@
+"""The fast offline evaluation (cueing/evaluation/batch.py) gives the numbers simulate + metrics
+give, for every algorithm it covers, compiled or not, on built-in and random flights with random
+valid parameters; what it does not cover goes through simulate and is equal too."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from cueing.evaluation import batch
+from cueing.evaluation.optimum import manoeuvre_suite
+from cueing.evaluation.scenarios import onset_suite
+from cueing.params import _RANGES, CueingParams, ParamsError
+from cueing.types import MotionSample
+from kinematics import G_MPS2
+from signals import render, signal_strategy
+
+try:
+    import numba  # noqa: F401
+
+    HAVE_NUMBA = True
+except ImportError:
+    HAVE_NUMBA = False
+
+#: the loops a run can take: the compiled one (numba installed) and the plain-Python one
+LOOPS = [pytest.param(True, id="compiled", marks=pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")), pytest.param(False, id="python")]
+
+FLIGHTS = [*manoeuvre_suite(duration_scale=0.15).values(), *list(onset_suite().values())[:3]]
+PARAM_SETS = [
+    CueingParams(algorithm="classical"),
+    CueingParams(algorithm="roma"),
+    CueingParams(algorithm="roma", onset_mode="paper", resampler="hold"),
+    CueingParams(algorithm="roma", resampler="extrapolate", onset_gain_kp=40.0, pitch_bound_rad=math.radians(12), tilt_scale=1.0, sf_highpass_radps=1.0),
+    CueingParams(algorithm="classical", dt_s=0.02, stale_timeout_s=0.1, roll_accel_bound_radps2=math.radians(40)),
+]
+
+
+def _expected(params_list, flights, **kw):
+    return np.array([[batch.evaluate_by_simulation(p, f, **kw) for f in flights] for p in params_list])
+
+
+@pytest.mark.parametrize("compiled", LOOPS)
+def test_fast_evaluation_equals_simulate_and_metrics_on_the_builtin_flights(compiled):
+    got = batch.evaluate(PARAM_SETS, FLIGHTS, compiled=compiled)
+    assert got.shape == (len(PARAM_SETS), len(FLIGHTS), 5)
+    np.testing.assert_array_equal(got, _expected(PARAM_SETS, FLIGHTS))
+
+
+def test_classical_and_roma_run_on_the_fast_loop_not_through_simulate(monkeypatch):
+    def refuse(*a, **kw):
+        raise AssertionError("simulate was called for a run the fast path covers")
+
+    expected = _expected(PARAM_SETS[:3], FLIGHTS[:2])
+    monkeypatch.setattr(batch, "simulate", refuse)
+    np.testing.assert_array_equal(batch.evaluate(PARAM_SETS[:3], FLIGHTS[:2]), expected)
+
+
+def test_the_fast_loop_knows_every_parameter_of_the_chain():
+    # a new field (a new stage, e.g. the drive limits) must be wired into batch._run_flight, or
+    # listed in COVERED_FIELDS when it cannot change the cues; until then every run falls back
+    unknown = {f.name for f in fields(CueingParams)} - batch.COVERED_FIELDS
+    assert not unknown, f"batch.py does not cover {sorted(unknown)}"
+    assert batch.fast_path_covers(CueingParams()) and not batch.fast_path_covers(CueingParams(algorithm="mpc"))
+
+
+def test_mpc_is_scored_through_simulate_with_the_same_numbers():
+    p = CueingParams(algorithm="mpc", mpc_horizon_s=0.5, mpc_moves=10)
+    flights = [FLIGHTS[-1][:60]]
+    np.testing.assert_array_equal(batch.evaluate([p], flights), _expected([p], flights))
+
+
+def _stalling_flight():
+    t = np.arange(0.0, 4.0, 1 / 30)
+    t = np.where(t > 2.0, t + 1.0, t)  # a 1 s gap: the feed goes stale and the cab fades
+    return [MotionSample(float(tk), (2.0 * math.sin(tk), 0.5, -G_MPS2), (0.0, 0.1 * math.cos(tk), 0.05)) for tk in t]
+
+
+@pytest.mark.parametrize("compiled", LOOPS)
+def test_a_flight_whose_feed_goes_stale_is_scored_through_simulate_with_the_same_numbers(compiled):
+    flight = _stalling_flight()
+    assert batch.presented_reference(CueingParams(), flight).any_stale
+    got = batch.evaluate(PARAM_SETS[:2], [flight, FLIGHTS[0]], compiled=compiled)
+    np.testing.assert_array_equal(got, _expected(PARAM_SETS[:2], [flight, FLIGHTS[0]]))
+
+
+@pytest.mark.parametrize("compiled", LOOPS)
+def test_start_and_end_times_per_flight_are_those_simulate_takes(compiled):
+    flights = FLIGHTS[:3]
+    starts, ends = [0.5, None, 0.03], [4.0, 2.5, None]
+    got = batch.evaluate(PARAM_SETS[:2], flights, t_start_s=starts, t_end_s=ends, compiled=compiled)
+    expected = np.array([[batch.evaluate_by_simulation(p, f, t_start_s=a, t_end_s=b) for f, a, b in zip(flights, starts, ends)] for p in PARAM_SETS[:2]])
+    np.testing.assert_array_equal(got, expected)
+    # ticks before the first sample are stale: simulate scores them, and so does evaluate
+    np.testing.assert_array_equal(batch.evaluate(PARAM_SETS[:1], flights[:1], t_start_s=-0.2), _expected(PARAM_SETS[:1], flights[:1], t_start_s=-0.2))
+
+
+def test_one_batch_equals_one_call_per_candidate_and_per_flight():
+    whole = batch.evaluate(PARAM_SETS, FLIGHTS[:3])
+    for i, p in enumerate(PARAM_SETS):
+        for j, f in enumerate(FLIGHTS[:3]):
+            np.testing.assert_array_equal(batch.evaluate([p], [f])[0, 0], whole[i, j])
+
+
+def test_a_start_time_list_of_the_wrong_length_is_refused():
+    with pytest.raises(ValueError, match="t_start_s: 1 values for 2 flights"):
+        batch.evaluate(PARAM_SETS[:1], FLIGHTS[:2], t_start_s=[0.0])
+
+
+# --- random valid parameters on random signals -----------------------------------------------------
+
+#: the fields the fast loop reads, drawn over their whole ranges (the MPC's are not read by it)
+RANDOM_FIELDS = sorted(n for n in _RANGES if not n.startswith("mpc_"))
+
+
+@st.composite
+def random_params(draw):
+    values = {n: draw(st.floats(*_RANGES[n])) for n in RANDOM_FIELDS if draw(st.booleans())}
+    values["algorithm"] = draw(st.sampled_from(batch.FAST_ALGORITHMS))
+    values["onset_mode"] = draw(st.sampled_from(("damped", "paper")))
+    values["resampler"] = draw(st.sampled_from(("hold", "linear", "extrapolate")))
+    if "dt_s" in values:
+        values["dt_s"] = draw(st.floats(0.002, 0.1))  # the whole range but for the slowest ticks
+    try:
+        return CueingParams(**values)
+    except ParamsError:
+        assume(False)
+
+
+@st.composite
+def random_flight(draw):
+    hz = draw(st.sampled_from((20.0, 30.0, 50.0, 100.0)))
+    n = draw(st.integers(2, int(3.0 * hz)))
+    jitter = draw(st.floats(0.0, 0.45))
+    rng = np.random.default_rng(draw(st.integers(0, 2**16)))
+    t = np.arange(n) / hz + jitter / hz * rng.uniform(-1.0, 1.0, n)
+    if draw(st.booleans()):
+        t[rng.integers(0, n)] -= 0.5 / hz  # an out-of-order sample (rejected)
+    sig = [render(draw(signal_strategy(step_amp=8.0, sine_amp=5.0, noise_amp=4.0)), n, hz) for _ in range(5)]
+    return [MotionSample(float(t[k]), (sig[0][k], sig[1][k], -G_MPS2), (0.1 * sig[2][k], 0.1 * sig[3][k], 0.1 * sig[4][k])) for k in range(n)]
+
+
+@pytest.mark.parametrize("compiled", LOOPS)
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(params_list=st.lists(random_params(), min_size=1, max_size=3), flights=st.lists(random_flight(), min_size=1, max_size=3))
+def test_fast_evaluation_equals_simulate_on_random_parameters_and_signals(compiled, params_list, flights):
+    got = batch.evaluate(params_list, flights, compiled=compiled)
+    np.testing.assert_allclose(got, _expected(params_list, flights), rtol=1e-9, atol=1e-12)
