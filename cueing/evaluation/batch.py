@@ -320,19 +320,34 @@ def cues_at_head(params: CueingParams, reference: Reference, *, compiled: bool |
         raise ValueError(f"the fast path does not cover these parameters (algorithm {params.algorithm!r})")
     if reference.any_stale:
         raise ValueError("the feed goes stale in this run: use simulate")
-    loop = _compiled_loop() if compiled is not False else None
-    if compiled and loop is None:
-        raise RuntimeError("numba is not installed (pip install 'polarstar[fast]')")
-    n = reference.rows.shape[0]
-    cab = np.empty((n, 6))
-    if loop is not None:
-        loop(_params_tuple(params), _coefficients_tuple(params), _algorithm_code(params), reference.rows, cab)
-    else:
-        rows = [MotionRow(*r) for r in reference.rows.tolist()]
-        out = [[0.0] * 6 for _ in range(n)]
-        _run_flight(params, design(params), _algorithm_code(params), rows, out)
-        cab[:] = out
-    return cab
+    return _Candidate(params, compiled).cues(reference)
+
+
+class _Candidate:
+    """One parameter set made ready for the loop once (the filter design, the tuples compiled
+    code reads), then run over any number of flights."""
+
+    def __init__(self, params: CueingParams, compiled: bool | None):
+        self.loop = _compiled_loop() if compiled is not False else None
+        if compiled and self.loop is None:
+            raise RuntimeError("numba is not installed (pip install 'polarstar[fast]')")
+        self.code = _algorithm_code(params)
+        if self.loop is not None:
+            self.params, self.coefficients = _params_tuple(params), _coefficients_tuple(params)
+        else:
+            self.params, self.coefficients = params, design(params)
+
+    def cues(self, reference: Reference) -> np.ndarray:
+        n = reference.rows.shape[0]
+        cab = np.empty((n, 6))
+        if self.loop is not None:
+            self.loop(self.params, self.coefficients, self.code, reference.rows, cab)
+        else:
+            rows = [MotionRow(*r) for r in reference.rows.tolist()]
+            out = [[0.0] * 6 for _ in range(n)]
+            _run_flight(self.params, self.coefficients, self.code, rows, out)
+            cab[:] = out
+        return cab
 
 
 def _score(reference: Reference, cab: np.ndarray) -> np.ndarray:
@@ -377,14 +392,14 @@ def evaluate(
     out = np.empty((len(params_list), n_flights, len(AXES)))
     digests: list[bytes | None] = [None] * n_flights
     for i, params in enumerate(params_list):
-        fast = fast_path_covers(params)
+        candidate = _Candidate(params, compiled) if fast_path_covers(params) else None
         for j, samples in enumerate(flights):
-            if fast:
+            if candidate is not None:
                 if digests[j] is None:
                     digests[j] = _flight_digest(samples)
                 reference = _reference(params, samples, digests[j], starts[j], ends[j])
                 if not reference.any_stale and reference.rows.shape[0] > 0:
-                    out[i, j] = _score(reference, cues_at_head(params, reference, compiled=compiled))
+                    out[i, j] = _score(reference, candidate.cues(reference))
                     continue
             out[i, j] = evaluate_by_simulation(params, samples, t_start_s=starts[j], t_end_s=ends[j])
     return out
