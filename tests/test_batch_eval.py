@@ -150,3 +150,17 @@ def random_flight(draw):
 def test_fast_evaluation_equals_simulate_on_random_parameters_and_signals(compiled, params_list, flights):
     got = batch.evaluate(params_list, flights, compiled=compiled)
     np.testing.assert_allclose(got, _expected(params_list, flights), rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_a_loop_numba_cannot_compile_runs_as_plain_python_with_a_warning(monkeypatch):
+    from numba.core.errors import TypingError
+
+    def cannot_compile(*args):
+        raise TypingError("a stage numba cannot type")
+
+    monkeypatch.setitem(batch._FAST, "loop", cannot_compile)
+    with pytest.warns(RuntimeWarning, match="failed to compile"):
+        got = batch.evaluate(PARAM_SETS[:2], FLIGHTS[:2])
+    np.testing.assert_array_equal(got, _expected(PARAM_SETS[:2], FLIGHTS[:2]))
+    assert batch._FAST["loop"] is None  # not tried again in this process

@@ -12,12 +12,13 @@ equation:
    (:func:`presented_reference`, cached by the flight's content across calls).
 2. **Only what the score needs is computed.** The motor angles (continuous inverse kinematics)
    and the per-tick :class:`~cueing.types.CueFrame` feed no cue at the head and are skipped.
-3. **The stages are compiled.** With numba installed (``pip install 'polarstar[fast]'``), the
+3. **The stages are compiled.** With numba (a dependency of the package), the
    per-tick loop and the very stage functions of :mod:`cueing.stages` (and the functions they
    call in :mod:`cueing.limits`, :mod:`cueing.roma`, :mod:`cueing.filters` and
    :func:`kinematics.head.head_cues`) are compiled from their own code: :func:`_compiled` copies
    each function with its module globals, the functions it calls swapped for their compiled
-   copies, and hands that to ``numba.njit``. Without numba the same loop runs as plain Python.
+   copies, and hands that to ``numba.njit``. Without numba (not importable, or it fails to
+   compile: a warning says so) the same loop runs as plain Python, about 1.5x simulate.
 
 The loop (:func:`_run_flight`) is :func:`cueing.pipeline.step`'s wiring of those stages for a
 feed that is never stale; everything it does not cover runs through ``simulate`` instead, so the
@@ -33,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import math
 import types
+import warnings
 from collections import OrderedDict
 from dataclasses import fields
 from typing import Callable, NamedTuple, Sequence
@@ -296,8 +298,8 @@ def _params_tuple(params: CueingParams):
     return cls(*(getattr(params, f.name) for f in fields(CueingParams)))
 
 
-def _coefficients_tuple(params: CueingParams):
-    c = design(params)
+def _coefficients_tuple(c):
+    """The designed washout (:func:`cueing.pipeline.design`) with its Biquads as NamedTuples."""
     return type(c)(*(_Biquad(b.b0, b.b1, b.b2, b.a1, b.a2) for b in c))
 
 
@@ -330,23 +332,28 @@ class _Candidate:
     def __init__(self, params: CueingParams, compiled: bool | None):
         self.loop = _compiled_loop() if compiled is not False else None
         if compiled and self.loop is None:
-            raise RuntimeError("numba is not installed (pip install 'polarstar[fast]')")
+            raise RuntimeError("numba is not installed: the compiled loop is not available")
         self.code = _algorithm_code(params)
+        self.params, self.coefficients = params, design(params)
         if self.loop is not None:
-            self.params, self.coefficients = _params_tuple(params), _coefficients_tuple(params)
-        else:
-            self.params, self.coefficients = params, design(params)
+            self.compiled_args = (_params_tuple(params), _coefficients_tuple(self.coefficients))
 
     def cues(self, reference: Reference) -> np.ndarray:
         n = reference.rows.shape[0]
         cab = np.empty((n, 6))
         if self.loop is not None:
-            self.loop(self.params, self.coefficients, self.code, reference.rows, cab)
-        else:
-            rows = [MotionRow(*r) for r in reference.rows.tolist()]
-            out = [[0.0] * 6 for _ in range(n)]
-            _run_flight(self.params, self.coefficients, self.code, rows, out)
-            cab[:] = out
+            try:
+                self.loop(*self.compiled_args, self.code, reference.rows, cab)
+                return cab
+            except Exception as exc:  # numba's compile errors (a numba release that cannot type a stage)
+                if type(exc).__module__.split(".")[0] != "numba":
+                    raise
+                warnings.warn(f"the compiled evaluation loop failed to compile ({type(exc).__name__}); running it as plain Python", RuntimeWarning, stacklevel=2)
+                _FAST["loop"] = self.loop = None
+        rows = [MotionRow(*r) for r in reference.rows.tolist()]
+        out = [[0.0] * 6 for _ in range(n)]
+        _run_flight(self.params, self.coefficients, self.code, rows, out)
+        cab[:] = out
         return cab
 
 
