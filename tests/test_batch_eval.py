@@ -4,6 +4,7 @@ valid parameters; what it does not cover goes through simulate and is equal too.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import fields
 
@@ -13,9 +14,10 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from cueing.evaluation import batch
-from cueing.evaluation.optimum import manoeuvre_suite
+from cueing.evaluation.optimum import _bounds_held, manoeuvre_suite
 from cueing.evaluation.scenarios import onset_suite
 from cueing.params import _RANGES, CueingParams, ParamsError
+from cueing.pipeline import simulate
 from cueing.types import MotionSample
 from kinematics import G_MPS2
 from signals import render, signal_strategy
@@ -51,12 +53,35 @@ def test_fast_evaluation_equals_simulate_and_metrics_on_the_builtin_flights(comp
     np.testing.assert_array_equal(got, _expected(PARAM_SETS, FLIGHTS))
 
 
+@pytest.mark.parametrize("compiled", LOOPS)
+def test_the_bounds_check_is_that_of_simulate_runs(compiled):
+    got = batch.evaluate_scores(PARAM_SETS, FLIGHTS[:4], compiled=compiled)
+    expected = [[batch.score_by_simulation(p, f) for f in FLIGHTS[:4]] for p in PARAM_SETS]
+    np.testing.assert_array_equal(got.errors, np.array([[e for e, _ in row] for row in expected]))
+    np.testing.assert_array_equal(got.bounds_held, np.array([[h for _, h in row] for row in expected]))
+
+
+@pytest.mark.parametrize("field, axis, excess", [("cab_rad", 1, 1e-8), ("cab_rate_radps", 0, 1e-8), ("cab_accel_radps2", 2, 1e-5)])
+def test_bounds_held_agrees_with_the_optimum_modules_check_on_a_run_that_breaks_a_bound(field, axis, excess):
+    p = PARAM_SETS[1]
+    _, frames = simulate(p, FLIGHTS[0])
+    bound = {"cab_rad": p.angle_bounds_rad, "cab_rate_radps": p.rate_bounds_radps, "cab_accel_radps2": p.accel_bounds_radps2}[field][axis]
+    for value, held in ((bound + excess, False), (-bound, True)):
+        v = list(getattr(frames[5], field))
+        v[axis] = value
+        broken = [*frames[:5], dataclasses.replace(frames[5], **{field: tuple(v)}), *frames[6:]]
+        arrays = [np.array([getattr(fr, name) for fr in broken]) for name in ("cab_rad", "cab_rate_radps", "cab_accel_radps2")]
+        assert batch.bounds_held(p, *arrays) is held
+        assert _bounds_held(p, broken) is held
+
+
 def test_classical_and_roma_run_on_the_fast_loop_not_through_simulate(monkeypatch):
     def refuse(*a, **kw):
         raise AssertionError("simulate was called for a run the fast path covers")
 
     expected = _expected(PARAM_SETS[:3], FLIGHTS[:2])
     monkeypatch.setattr(batch, "simulate", refuse)
+    monkeypatch.setattr(batch, "_REFERENCE_CACHE", type(batch._REFERENCE_CACHE)())
     np.testing.assert_array_equal(batch.evaluate(PARAM_SETS[:3], FLIGHTS[:2]), expected)
 
 
@@ -148,8 +173,10 @@ def random_flight(draw):
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(params_list=st.lists(random_params(), min_size=1, max_size=3), flights=st.lists(random_flight(), min_size=1, max_size=3))
 def test_fast_evaluation_equals_simulate_on_random_parameters_and_signals(compiled, params_list, flights):
-    got = batch.evaluate(params_list, flights, compiled=compiled)
-    np.testing.assert_allclose(got, _expected(params_list, flights), rtol=1e-9, atol=1e-12)
+    got = batch.evaluate_scores(params_list, flights, compiled=compiled)
+    expected = [[batch.score_by_simulation(p, f) for f in flights] for p in params_list]
+    np.testing.assert_allclose(got.errors, np.array([[e for e, _ in row] for row in expected]), rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(got.bounds_held, np.array([[h for _, h in row] for row in expected]))
 
 
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
@@ -160,6 +187,7 @@ def test_a_loop_numba_cannot_compile_runs_as_plain_python_with_a_warning(monkeyp
         raise TypingError("a stage numba cannot type")
 
     monkeypatch.setitem(batch._FAST, "loop", cannot_compile)
+    monkeypatch.setattr(batch, "_CANDIDATES", type(batch._CANDIDATES)())
     with pytest.warns(RuntimeWarning, match="failed to compile"):
         got = batch.evaluate(PARAM_SETS[:2], FLIGHTS[:2])
     np.testing.assert_array_equal(got, _expected(PARAM_SETS[:2], FLIGHTS[:2]))

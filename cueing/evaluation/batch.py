@@ -104,10 +104,27 @@ def evaluate_by_simulation(params: CueingParams, samples: Sequence[MotionSample]
     """The threshold-normalised RMS error per cue axis (fx, fy, p, q, r) of one run, as ``polarstar
     compare`` scores it: :func:`cueing.pipeline.simulate`, its frames' cue columns, and
     :func:`cueing.evaluation.metrics.normalised_rms_error`."""
+    return score_by_simulation(params, samples, t_start_s=t_start_s, t_end_s=t_end_s)[0]
+
+
+def score_by_simulation(params: CueingParams, samples: Sequence[MotionSample], *, t_start_s: float | None = None, t_end_s: float | None = None) -> tuple[np.ndarray, bool]:
+    """:func:`evaluate_by_simulation`, and whether the run kept within the platform bounds
+    (:func:`bounds_held` of the frames' cab angles, rates and accelerations)."""
     _, frames = simulate(params, samples, t_start_s=t_start_s, t_end_s=t_end_s)
     cols = metrics.columns_from_frames(frames)
     e = metrics.normalised_rms_error(*(np.column_stack([cols[c] for c in names]) for names in (metrics.REF_F_COLUMNS, metrics.REF_OMEGA_COLUMNS, metrics.CAB_F_COLUMNS, metrics.CAB_OMEGA_COLUMNS)))
-    return np.array([e[ax] for ax in AXES])
+    held = bounds_held(params, *(np.array([getattr(fr, name) for fr in frames]).reshape(-1, 3) for name in ("cab_rad", "cab_rate_radps", "cab_accel_radps2")))
+    return np.array([e[ax] for ax in AXES]), held
+
+
+def bounds_held(params: CueingParams, angles_rad: np.ndarray, rates_radps: np.ndarray, accels_radps2: np.ndarray) -> bool:
+    """Whether every tick's cab angle, rate and acceleration (n, 3 each: yaw, pitch, roll) is within
+    the platform bounds, to 1e-9 (angles, rates) and 1e-6 (accelerations, a difference of rates)."""
+    return bool(
+        np.all(np.abs(angles_rad) <= np.array(params.angle_bounds_rad) + 1e-9)
+        and np.all(np.abs(rates_radps) <= np.array(params.rate_bounds_radps) + 1e-9)
+        and np.all(np.abs(accels_radps2) <= np.array(params.accel_bounds_radps2) + 1e-6)
+    )
 
 
 # --- the reference each tick presents (shared by every candidate) ----------------------------------
@@ -183,7 +200,8 @@ def _reference(params: CueingParams, samples, digest: bytes, t_start_s, t_end_s)
 
 def _run_flight(params, c, algorithm, ref, cab):
     """Step the chain over the presented reference ``ref`` (n, 7); write the cues at the head per
-    tick into ``cab`` (n, 6: fx, fy, fz, p, q, r). ``params``: the parameters' fields as a
+    tick into ``cab`` (n, 15: fx, fy, fz, p, q, r, then the cab's angles, rates and
+    accelerations, each yaw, pitch, roll). ``params``: the parameters' fields as a
     NamedTuple (attribute access as on :class:`CueingParams`), ``c`` the designed washout
     (:func:`cueing.pipeline.design`, Biquads as NamedTuples), ``algorithm`` 0 classical, 1 ROMA
     damped onset, 2 ROMA paper onset. The same stages in the same order as
@@ -220,6 +238,9 @@ def _run_flight(params, c, algorithm, ref, cab):
         out = cab[k]
         out[0], out[1], out[2] = f_cab
         out[3], out[4], out[5] = w_cab
+        out[6], out[7], out[8] = cab_angles
+        out[9], out[10], out[11] = cab_rates
+        out[12], out[13], out[14] = cab_accels
         prev_angles, angles, rates = angles, cab_angles, cab_rates
 
 
@@ -315,14 +336,19 @@ def _algorithm_code(params: CueingParams) -> int:
 
 
 def cues_at_head(params: CueingParams, reference: Reference, *, compiled: bool | None = None) -> np.ndarray:
-    """The cab's cues at the head (n, 6: fx, fy, fz, p, q, r) per tick over a presented reference
-    (:func:`presented_reference`, not stale), as ``simulate`` gives them in its frames.
+    """The cab's cues at the head and its motion per tick over a presented reference
+    (:func:`presented_reference`, not stale), as ``simulate`` gives them in its frames: (n, 15),
+    fx, fy, fz (m/s^2), p, q, r (rad/s), then the cab's angles, rates and accelerations (yaw,
+    pitch, roll each).
     ``compiled``: None = compiled when numba is installed; False = the plain-Python loop."""
     if not fast_path_covers(params):
         raise ValueError(f"the fast path does not cover these parameters (algorithm {params.algorithm!r})")
     if reference.any_stale:
         raise ValueError("the feed goes stale in this run: use simulate")
-    return _Candidate(params, compiled).cues(reference)
+    return _candidate(params, compiled).cues(reference)
+
+
+_COLUMNS = 15
 
 
 class _Candidate:
@@ -330,37 +356,55 @@ class _Candidate:
     code reads), then run over any number of flights."""
 
     def __init__(self, params: CueingParams, compiled: bool | None):
-        self.loop = _compiled_loop() if compiled is not False else None
-        if compiled and self.loop is None:
+        if compiled and _compiled_loop() is None:
             raise RuntimeError("numba is not installed: the compiled loop is not available")
+        self.compiled = compiled
         self.code = _algorithm_code(params)
         self.params, self.coefficients = params, design(params)
-        if self.loop is not None:
-            self.compiled_args = (_params_tuple(params), _coefficients_tuple(self.coefficients))
+        self.compiled_args: tuple | None = None
 
     def cues(self, reference: Reference) -> np.ndarray:
         n = reference.rows.shape[0]
-        cab = np.empty((n, 6))
-        if self.loop is not None:
+        cab = np.empty((n, _COLUMNS))
+        loop = _compiled_loop() if self.compiled is not False else None
+        if loop is not None:
+            if self.compiled_args is None:
+                self.compiled_args = (_params_tuple(self.params), _coefficients_tuple(self.coefficients))
             try:
-                self.loop(*self.compiled_args, self.code, reference.rows, cab)
+                loop(*self.compiled_args, self.code, reference.rows, cab)
                 return cab
             except Exception as exc:  # numba's compile errors (a numba release that cannot type a stage)
                 if type(exc).__module__.split(".")[0] != "numba":
                     raise
                 warnings.warn(f"the compiled evaluation loop failed to compile ({type(exc).__name__}); running it as plain Python", RuntimeWarning, stacklevel=2)
-                _FAST["loop"] = self.loop = None
+                _FAST["loop"] = None
         rows = [MotionRow(*r) for r in reference.rows.tolist()]
-        out = [[0.0] * 6 for _ in range(n)]
+        out = [[0.0] * _COLUMNS for _ in range(n)]
         _run_flight(self.params, self.coefficients, self.code, rows, out)
         cab[:] = out
         return cab
 
 
-def _score(reference: Reference, cab: np.ndarray) -> np.ndarray:
+def _score(params: CueingParams, reference: Reference, cab: np.ndarray) -> tuple[np.ndarray, bool]:
     rows = reference.rows
     e = metrics.normalised_rms_error(rows[:, 1:4], rows[:, 4:7], cab[:, 0:3], cab[:, 3:6])
-    return np.array([e[ax] for ax in AXES])
+    return np.array([e[ax] for ax in AXES]), bounds_held(params, cab[:, 6:9], cab[:, 9:12], cab[:, 12:15])
+
+
+_CANDIDATES: "OrderedDict[tuple, _Candidate]" = OrderedDict()
+
+
+def _candidate(params: CueingParams, compiled: bool | None) -> _Candidate:
+    """A :class:`_Candidate`, remembered for a while (a caller scoring one flight per call, as a
+    pool of workers does, designs each candidate's filters once, not once per flight)."""
+    key = (params, compiled)
+    c = _CANDIDATES.get(key)
+    if c is None:
+        c = _CANDIDATES[key] = _Candidate(params, compiled)
+    _CANDIDATES.move_to_end(key)
+    while len(_CANDIDATES) > 64:
+        _CANDIDATES.popitem(last=False)
+    return c
 
 
 # --- the interface ------------------------------------------------------------------------------------
@@ -373,6 +417,15 @@ def _per_flight(value, n: int, name: str) -> list:
     if len(values) != n:
         raise ValueError(f"{name}: {len(values)} values for {n} flights")
     return values
+
+
+class Scores(NamedTuple):
+    """:func:`evaluate_scores`: ``errors`` (candidates, flights, 5) as :func:`evaluate` returns
+    them, and ``bounds_held`` (candidates, flights): whether each run kept within the platform
+    bounds (:func:`bounds_held`)."""
+
+    errors: np.ndarray
+    bounds_held: np.ndarray
 
 
 def evaluate(
@@ -392,21 +445,35 @@ def evaluate(
     Runs the candidates the fast path covers (:func:`fast_path_covers`: classical and ROMA) on
     the compiled loop, sharing each flight's presented reference among them; the others (MPC),
     and any flight whose feed goes stale, through ``simulate``."""
+    return evaluate_scores(params_list, flights, t_start_s=t_start_s, t_end_s=t_end_s, compiled=compiled).errors
+
+
+def evaluate_scores(
+    params_list: Sequence[CueingParams],
+    flights: Sequence[Sequence[MotionSample]],
+    *,
+    t_start_s: float | Sequence[float | None] | None = None,
+    t_end_s: float | Sequence[float | None] | None = None,
+    compiled: bool | None = None,
+) -> Scores:
+    """:func:`evaluate`, with whether each run kept within the platform bounds (equal to
+    :func:`score_by_simulation` of each pair)."""
     params_list = list(params_list)
     n_flights = len(flights)
     starts = _per_flight(t_start_s, n_flights, "t_start_s")
     ends = _per_flight(t_end_s, n_flights, "t_end_s")
-    out = np.empty((len(params_list), n_flights, len(AXES)))
+    errors = np.empty((len(params_list), n_flights, len(AXES)))
+    held = np.empty((len(params_list), n_flights), dtype=bool)
     digests: list[bytes | None] = [None] * n_flights
     for i, params in enumerate(params_list):
-        candidate = _Candidate(params, compiled) if fast_path_covers(params) else None
+        candidate = _candidate(params, compiled) if fast_path_covers(params) else None
         for j, samples in enumerate(flights):
             if candidate is not None:
                 if digests[j] is None:
                     digests[j] = _flight_digest(samples)
                 reference = _reference(params, samples, digests[j], starts[j], ends[j])
                 if not reference.any_stale and reference.rows.shape[0] > 0:
-                    out[i, j] = _score(reference, candidate.cues(reference))
+                    errors[i, j], held[i, j] = _score(params, reference, candidate.cues(reference))
                     continue
-            out[i, j] = evaluate_by_simulation(params, samples, t_start_s=starts[j], t_end_s=ends[j])
-    return out
+            errors[i, j], held[i, j] = score_by_simulation(params, samples, t_start_s=starts[j], t_end_s=ends[j])
+    return Scores(errors, held)
