@@ -6,7 +6,9 @@ suite), the same candidates, alternating, with the machine's load average beside
 
 Per-core throughput is ticks scored per second of this process's CPU time (one thread); the
 ratio is fast / simulate. "cold" clears the remembered references first (each flight's resampler
-pass is paid once per batch), "warm" is a tuning loop's steady state (the same flights again).
+pass is paid once per batch), "warm" is a tuning loop's steady state (new candidates, the same
+flights again), "per pair" the same with one candidate and one flight per call (a worker pool's
+tasks).
 The numba compile (once per process) is timed apart. ``--python``: the fast loop uncompiled.
 Target (the tune issue): at least 10x simulate per core, with equal outputs.
 """
@@ -79,22 +81,28 @@ def main(argv=None) -> int:
         _, c, w = cpu(lambda: batch.evaluate(cands[:1], [flights[1][:10]]))
         compile_s = w
         print(f"compile (once per process, numba): {w:.1f} s wall, {c:.1f} s CPU" if batch._compiled_loop() else "numba not installed: the plain-Python loop")
-    slow_cpu, cold_cpu, warm_cpu = [], [], []
+    slow_cpu, cold_cpu, warm_cpu, pair_cpu = [], [], [], []
     max_rel = 0.0
     for _ in range(a.repeats):
         expected, c, _ = cpu(lambda: np.array([[batch.evaluate_by_simulation(p, f) for f in flights] for p in cands]))
         slow_cpu.append(c)
         batch._REFERENCE_CACHE.clear()
+        batch._CANDIDATES.clear()
         got, c, _ = cpu(lambda: batch.evaluate(cands, flights, compiled=compiled))
         cold_cpu.append(c)
+        batch._CANDIDATES.clear()  # new candidates, known flights: a tuning loop's steady state
         got_warm, c, _ = cpu(lambda: batch.evaluate(cands, flights, compiled=compiled))
         warm_cpu.append(c)
-        for g in (got, got_warm):
+        batch._CANDIDATES.clear()
+        got_pairs, c, _ = cpu(lambda: np.array([[batch.evaluate([p], [f], compiled=compiled)[0, 0] for f in flights] for p in cands]))
+        pair_cpu.append(c)
+        for g in (got, got_warm, got_pairs):
             max_rel = max(max_rel, float(np.max(np.abs(g - expected) / np.maximum(np.abs(expected), 1e-300))))
-    s, cold, warm = (float(np.median(x)) for x in (slow_cpu, cold_cpu, warm_cpu))
+    s, cold, warm, pairs = (float(np.median(x)) for x in (slow_cpu, cold_cpu, warm_cpu, pair_cpu))
     print(f"simulate + metrics : {ticks / s:12,.0f} ticks/s per core  ({1e6 * s / ticks:6.2f} us/tick, {s / len(cands):.2f} s per candidate over the suite)")
     print(f"evaluate, cold     : {ticks / cold:12,.0f} ticks/s per core  ({1e6 * cold / ticks:6.2f} us/tick)  ratio {s / cold:6.1f}x")
     print(f"evaluate, warm     : {ticks / warm:12,.0f} ticks/s per core  ({1e6 * warm / ticks:6.2f} us/tick)  ratio {s / warm:6.1f}x")
+    print(f"evaluate, per pair : {ticks / pairs:12,.0f} ticks/s per core  ({1e6 * pairs / ticks:6.2f} us/tick)  ratio {s / pairs:6.1f}x  (one candidate and one flight per call, flights known)")
     print(f"outputs: largest relative difference {max_rel:.3g} ({'equal' if max_rel == 0.0 else 'not bit-equal'})")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}  (median of {a.repeats} alternating repeats, CPU time of this process)")
     if compile_s is not None:

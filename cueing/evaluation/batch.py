@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import threading
 import types
 import warnings
 from collections import OrderedDict
@@ -184,15 +185,26 @@ def _reference(params: CueingParams, samples, digest: bytes, t_start_s, t_end_s)
     """:func:`presented_reference`, remembered by the flight's content (a tuning loop scores the
     same flights again and again)."""
     key = (digest, params.resampler, params.dt_s, params.stale_timeout_s, t_start_s, t_end_s)
-    hit = _REFERENCE_CACHE.get(key)
-    if hit is not None:
-        _REFERENCE_CACHE.move_to_end(key)
-        return hit
-    ref = presented_reference(params, samples, t_start_s, t_end_s)
-    _REFERENCE_CACHE[key] = ref
-    while len(_REFERENCE_CACHE) > _REFERENCE_CACHE_SIZE:
-        _REFERENCE_CACHE.popitem(last=False)
-    return ref
+    return _remember(_REFERENCE_CACHE, _REFERENCE_CACHE_SIZE, key, lambda: presented_reference(params, samples, t_start_s, t_end_s))
+
+
+_CACHE_LOCK = threading.Lock()
+
+
+def _remember(cache: OrderedDict, size: int, key, make: Callable):
+    """``cache[key]``, made by ``make()`` when absent; the least recently used beyond ``size``
+    are forgotten (thread-safe: a pool of threads may share the caches)."""
+    with _CACHE_LOCK:
+        hit = cache.get(key)
+        if hit is not None:
+            cache.move_to_end(key)
+            return hit
+    value = make()
+    with _CACHE_LOCK:
+        cache[key] = value
+        while len(cache) > size:
+            cache.popitem(last=False)
+    return value
 
 
 # --- the loop: pipeline.step's wiring for a feed that is never stale -------------------------------
@@ -296,7 +308,8 @@ def _compiled_loop() -> Callable | None:
 
             return impl
 
-        _FAST["loop"] = _compiled(_run_flight, numba.njit, {})
+        # nogil: threads of one process (a Dask worker's) run the loop side by side
+        _FAST["loop"] = _compiled(_run_flight, numba.njit(nogil=True), {})
     return _FAST["loop"]
 
 
@@ -397,14 +410,7 @@ _CANDIDATES: "OrderedDict[tuple, _Candidate]" = OrderedDict()
 def _candidate(params: CueingParams, compiled: bool | None) -> _Candidate:
     """A :class:`_Candidate`, remembered for a while (a caller scoring one flight per call, as a
     pool of workers does, designs each candidate's filters once, not once per flight)."""
-    key = (params, compiled)
-    c = _CANDIDATES.get(key)
-    if c is None:
-        c = _CANDIDATES[key] = _Candidate(params, compiled)
-    _CANDIDATES.move_to_end(key)
-    while len(_CANDIDATES) > 64:
-        _CANDIDATES.popitem(last=False)
-    return c
+    return _remember(_CANDIDATES, 64, (params, compiled), lambda: _Candidate(params, compiled))
 
 
 # --- the interface ------------------------------------------------------------------------------------
