@@ -3,8 +3,9 @@
 :func:`evaluate` returns, for each parameter set and each flight, the threshold-normalised RMS
 error at the head per cue axis (fx, fy, p, q, r), exactly what :mod:`cueing.evaluation.metrics`
 computes from :func:`cueing.pipeline.simulate`'s frames (:func:`evaluate_by_simulation` is that
-definition, and the fallback). It is faster in three ways, none of which is a second copy of an
-equation:
+definition, and the fallback); :func:`evaluate_scores` adds whether each run kept within the
+platform bounds (:func:`bounds_held`). It is faster in three ways, none of which is a second copy
+of an equation:
 
 1. **The reference is presented once per flight.** The resampler does not depend on the
    cueing parameters except its mode, the tick and the stale timeout, so every candidate that
@@ -18,7 +19,7 @@ equation:
    :func:`kinematics.head.head_cues`) are compiled from their own code: :func:`_compiled` copies
    each function with its module globals, the functions it calls swapped for their compiled
    copies, and hands that to ``numba.njit``. Without numba (not importable, or it fails to
-   compile: a warning says so) the same loop runs as plain Python, about 1.5x simulate.
+   compile: a warning says so) the same loop runs as plain Python, about 2x simulate.
 
 The loop (:func:`_run_flight`) is :func:`cueing.pipeline.step`'s wiring of those stages for a
 feed that is never stale; everything it does not cover runs through ``simulate`` instead, so the
@@ -27,6 +28,11 @@ result is always the same: ``algorithm = "mpc"``, a flight whose feed goes stale
 fields this module was not written for (a stage added to the chain, e.g. a drive-limit stage,
 is not silently skipped: see :data:`COVERED_FIELDS`). ``tests/test_batch_eval.py`` holds the two
 paths equal on random parameters and signals.
+
+The caches (presented references by flight content, prepared candidates by their parameters)
+are bounded and thread-safe; the compiled loop releases the GIL. numba compiles the loop once per
+process on first use (a few seconds); it is not cached on disk, since numba's cache would not
+notice a change in a callee's module.
 """
 
 from __future__ import annotations
