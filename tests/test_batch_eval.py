@@ -192,3 +192,15 @@ def test_a_loop_numba_cannot_compile_runs_as_plain_python_with_a_warning(monkeyp
         got = batch.evaluate(PARAM_SETS[:2], FLIGHTS[:2])
     np.testing.assert_array_equal(got, _expected(PARAM_SETS[:2], FLIGHTS[:2]))
     assert batch._FAST["loop"] is None  # not tried again in this process
+
+
+def test_without_numba_the_same_loop_runs_as_plain_python(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "numba", None)  # import numba now raises ImportError
+    monkeypatch.setattr(batch, "_FAST", {})
+    monkeypatch.setattr(batch, "_CANDIDATES", type(batch._CANDIDATES)())
+    np.testing.assert_array_equal(batch.evaluate(PARAM_SETS[:2], FLIGHTS[:2]), _expected(PARAM_SETS[:2], FLIGHTS[:2]))
+    assert batch._FAST["loop"] is None
+    with pytest.raises(RuntimeError, match="numba is not installed"):
+        batch.evaluate(PARAM_SETS[:1], FLIGHTS[:1], compiled=True)
