@@ -307,12 +307,16 @@ def _compiled_loop() -> Callable | None:
             _FAST["loop"] = None
             return None
 
-        @overload(_new_stub)
-        def _new_overload(cls, fields_tuple):
-            def impl(cls, fields_tuple):
-                return cls(*fields_tuple)
+        if not getattr(_new_stub, "_overloaded", False):
 
-            return impl
+            @overload(_new_stub)
+            def _new_overload(cls, fields_tuple):
+                def impl(cls, fields_tuple):
+                    return cls(*fields_tuple)
+
+                return impl
+
+            _new_stub._overloaded = True  # once per process (numba keeps the registration)
 
         # nogil: threads of one process (a Dask worker's) run the loop side by side
         _FAST["loop"] = _compiled(_run_flight, numba.njit(nogil=True), {})
