@@ -11,7 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
+
+# scipy.signal is imported where a filter is designed, not here: it costs ~0.5 s, and the command
+# line's --help (and any import of the chain) should not pay it before a filter is needed.
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,6 +32,8 @@ class Biquad:
 
 
 def _from_analog(num, den, dt_s: float, warp_radps: float) -> Biquad:
+    from scipy import signal
+
     fs = 1.0 / dt_s
     b, a = signal.bilinear(num, den, fs=fs) if warp_radps <= 0 else _bilinear_warped(num, den, fs, warp_radps)
     b = np.atleast_1d(np.asarray(b, dtype=float))
@@ -40,6 +44,8 @@ def _from_analog(num, den, dt_s: float, warp_radps: float) -> Biquad:
 
 
 def _bilinear_warped(num, den, fs: float, warp_radps: float):
+    from scipy import signal
+
     # Pre-warp so the discrete response matches the analogue one exactly at warp_radps.
     nyq_radps = np.pi * fs
     w = min(warp_radps, 0.9 * nyq_radps)
@@ -81,6 +87,8 @@ def biquad_steady_state(c: Biquad, x: float) -> tuple[float, float]:
 
 def biquad_filter(c: Biquad, x: np.ndarray, z: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, tuple[float, float]]:
     """Batch form (scipy.signal.lfilter with zi); equals repeated :func:`biquad_step`."""
+    from scipy import signal
+
     b, a = c.ba
     y, zf = signal.lfilter(b, a, np.asarray(x, dtype=float), zi=np.asarray(z, dtype=float))
     return y, (float(zf[0]), float(zf[1]))
