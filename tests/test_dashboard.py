@@ -332,40 +332,28 @@ def test_the_error_tab_shows_the_perceived_error_the_offline_report_computes():
         rt.close()
 
 
-def test_no_chart_is_ever_empty_so_a_new_page_never_gets_a_nan_x_window():
+def test_every_chart_has_a_fixed_seconds_before_the_newest_sample_x_axis_the_browser_cannot_re_pin():
     rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
-    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False)
+    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False, window_s=2.0, plot_send_hz=0)
     try:
         for name, handle in dash.plots.plots.items():
+            # a fixed pair: viser's client makes it auto: false and skips its zoom keeping
+            assert handle.scales["x"] == {"time": False, "auto": False, "range": [-2.0, 0.0]}, name
             x, *ys = handle.data
-            assert len(x) >= 2 and x[-1] > x[0], name  # an x span from the start: viser's client scales the window by it
-            assert all(np.all(np.isnan(y)) for y in ys), name  # and no value is shown before there is data
-    finally:
-        dash.close()
-        rt.close()
-
-
-def test_a_group_shown_again_gets_new_charts_in_the_old_places_holding_the_current_window():
-    rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
-    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False, plot_send_hz=0)
-    try:
-        plots, cues = dash.plots, ("fx", "fy", "p", "q", "r")
-        for n in range(100):
+            assert list(x) == [-2.0, 0.0] and all(np.all(np.isnan(y)) for y in ys), name  # made blank over the window
+        assert "no samples yet" in dash.plots.heading.content
+        for n in range(250):
             rt.step(n)
         dash.refresh()
-        before = {c: plots.plots[c] for c in cues}
-        plots.show("Cab")
-        dash.refresh()
-        for n in range(100, 200):
+        x = dash.plots.plots["fx"].data[0]
+        t = dash.history.column("t")
+        np.testing.assert_allclose(x, t - t[-1])
+        assert x[-1] == 0.0 and -2.0 <= x[0] < -1.9  # the whole window, newest at 0
+        assert f"t = {t[-1]:.2f} s" in dash.plots.heading.content and "newest sample" in dash.plots.heading.content
+        for n in range(250, 260):
             rt.step(n)
-        plots.show("Cues")
         dash.refresh()
-        after = {c: plots.plots[c] for c in cues}
-        assert all(after[c] is not before[c] for c in cues)  # not the old elements shown again
-        assert [after[c].order for c in cues] == [before[c].order for c in cues]
-        shown = [id(h) for h in plots.members["Cues"]]
-        assert all(id(h) in shown and h.visible for h in after.values()) and not any(id(h) in shown for h in before.values())
-        assert after["fx"].data[0][-1] == dash.history.column("t")[-1] > before["fx"].data[0][-1]
+        assert f"t = {dash.history.column('t')[-1]:.2f} s" in dash.plots.heading.content and dash.history.column("t")[-1] > t[-1]
     finally:
         dash.close()
         rt.close()
@@ -389,12 +377,13 @@ def test_only_the_shown_plot_group_is_mounted_and_sent_and_only_when_its_history
         assert plots.shown == "Cab" and all(h.visible for h in plots.members["Cab"]) and not any(h.visible for h in plots.members["Cues"])
         assert len(plots.plots["yaw"].data[0]) == len(dash.history)  # its data set before it is mounted
         np.testing.assert_allclose(plots.plots["yaw"].data[1], dash.history.column("yaw") * 180 / math.pi, rtol=1e-6)
+        assert "plots: **Cab**" in plots.heading.content
         rt.step(100)
         rt.step(101)
         rt.step(102)
         rt.step(103)
         dash.refresh()
-        assert plots.plots["yaw"].data[0][-1] == dash.history.column("t")[-1]
+        np.testing.assert_allclose(plots.plots["yaw"].data[1], dash.history.column("yaw") * 180 / math.pi, rtol=1e-6)  # the new rows sent
         plots.show("no such group")
         assert plots.wanted == "Cab"
     finally:

@@ -187,7 +187,7 @@ def test_the_dashboard_renders_the_rig_and_the_plots_and_listens_on_loopback_onl
 
                 def look() -> tuple[dict[str, bool], list[str]]:
                     page.screenshot(path=str(shot))
-                    charts = page.evaluate(_CHARTS_JS, [list(c) for c in _SERIES_RGB])
+                    charts = page.evaluate(_CHARTS_JS, [[list(c) for c in _SERIES_RGB], None])
                     return _rendered(shot), _drawing(charts, _GROUP_TITLES["Cues"])
 
                 _, wrong, waited = _wait_for(look, lambda seen: [w for w, ok in seen[0].items() if not ok] + seen[1], deadline_s=2 * DEADLINE_S)
@@ -211,7 +211,7 @@ def test_the_dashboard_renders_the_rig_and_the_plots_and_listens_on_loopback_onl
 #: the series colours of the plots (app/dashboard/plots.py); the grey bound lines are not series data
 _SERIES_RGB = ((0x1F, 0x77, 0xB4), (0xFF, 0x7F, 0x0E), (0x2C, 0xA0, 0x2C), (0xD6, 0x27, 0x28), (0x94, 0x67, 0xBD))
 
-_CHARTS_JS = """(rgbs) => {
+_CHARTS_JS = """([rgbs, mark]) => {
   const reg = (window.__viserTestpoints || {}).uplots || {};
   return Object.values(reg).filter((v) => v.chart.root.isConnected).map((v) => {
     const c = v.chart, x = c.data[0], b = c.bbox;
@@ -222,10 +222,23 @@ _CHARTS_JS = """(rgbs) => {
         if (Math.abs(px[i] - r) < 30 && Math.abs(px[i + 1] - g) < 30 && Math.abs(px[i + 2] - b) < 30) { series++; break; }
       }
     }
+    // fresh: the chart holds data it was sent after the last look that marked it
+    const fresh = x.__polarstarMark === undefined;
+    if (mark) x.__polarstarMark = mark;
+    let digest = 0;
+    for (let s = 1; s < c.data.length; s++) {
+      const y = c.data[s];
+      for (let i = 0; i < y.length; i++) if (Number.isFinite(y[i])) digest += y[i] * (1 + (i % 7)) * s;
+    }
     return {title: c.root.querySelector('.u-title')?.textContent || '', n: x.length, x_last: x.length ? x[x.length - 1] : null,
-            scale_min: c.scales.x.min, scale_max: c.scales.x.max, width: c.width, series_px: series};
+            scale_min: c.scales.x.min, scale_max: c.scales.x.max, width: c.width, series_px: series, fresh, digest};
   });
 }"""
+
+#: the time of the newest sample, as the heading above the charts says it
+_NEWEST_JS = """() => { const m = document.body.innerText.match(/newest sample t = (-?[0-9.]+) s/); return m ? parseFloat(m[1]) : null; }"""
+#: the charts' fixed x window (app/dashboard/plots.py: seconds before the newest sample)
+_WINDOW = (-10.0, 0.0)
 
 #: the groups' plot titles (a prefix of each)
 _GROUP_TITLES = {
@@ -249,19 +262,13 @@ def _drawing(charts: list[dict], titles: tuple[str, ...]) -> list[str]:
         if c["n"] < 2 or c["width"] <= 0:
             wrong.append(f"{want}: no data or no width ({c})")
         elif not (c["scale_min"] is not None and c["scale_max"] is not None and c["scale_min"] <= c["x_last"] <= c["scale_max"] + 1e-6
-                  and c["scale_max"] - c["scale_min"] > 5.0):
-            wrong.append(f"{want}: x window {c['scale_min']}..{c['scale_max']} does not show the data up to {c['x_last']}")
+                  and abs(c["scale_min"] - _WINDOW[0]) < 1e-6 and abs(c["scale_max"] - _WINDOW[1]) < 1e-6):
+            wrong.append(f"{want}: x window {c['scale_min']}..{c['scale_max']}, not the fixed {_WINDOW[0]:g}..{_WINDOW[1]:g} showing the data up to {c['x_last']}")
         elif c["series_px"] < 25:
             wrong.append(f"{want}: the canvas holds no series pixels ({c['series_px']})")
     return wrong
 
 
-@pytest.mark.xfail(
-    reason="known open bug (docs/dashboard.md, Known limits): a plot group shown again can come up with "
-    "its x window stuck at about one second (viser's chart client keeps a degenerate window as a user's zoom); "
-    "seen on an idle machine too, so this records the bug until it is fixed",
-    strict=False,
-)
 def test_every_plot_group_draws_live_data_whatever_the_order_of_visits(tmp_path):
     chromium = _need_chromium()
     from playwright.sync_api import sync_playwright
@@ -280,7 +287,7 @@ def test_every_plot_group_draws_live_data_whatever_the_order_of_visits(tmp_path)
 
     thread = threading.Thread(target=run, daemon=True)
     thread.start()
-    visits = ("Cues", "Error", "Cab", "Motors", "KKT", "Cues", "KKT", "Error", "Cab")
+    visits = ("Cues", "Cab", "Motors", "KKT", "Error", "Cues", "Cab", "KKT", "Error")
     report = []
     try:
         assert catcher.seen.wait(30), "the dashboard did not start"
@@ -298,8 +305,8 @@ def test_every_plot_group_draws_live_data_whatever_the_order_of_visits(tmp_path)
                     except Exception:
                         page.screenshot(path=str(tmp_path / f"visit-{i}-{group}-click-failed.png"))
                         raise
-                    def look() -> list[dict]:
-                        return page.evaluate(_CHARTS_JS, [list(c) for c in _SERIES_RGB])
+                    def look(mark: str | None = None) -> list[dict]:
+                        return page.evaluate(_CHARTS_JS, [[list(c) for c in _SERIES_RGB], mark])
 
                     def wrong_with(charts: list[dict]) -> list[str]:
                         others = [c["title"] for c in charts if not any(c["title"].startswith(t) for t in _GROUP_TITLES[group])]
@@ -308,12 +315,24 @@ def test_every_plot_group_draws_live_data_whatever_the_order_of_visits(tmp_path)
                     charts, wrong, waited = _wait_for(look, wrong_with)
                     page.screenshot(path=str(tmp_path / f"visit-{i}-{group}.png"))
                     assert not wrong, f"visit {i} ({group}) after {waited:.1f} s: {'; '.join(wrong)}"
-                    first = {c["title"]: c["x_last"] for c in charts}
-                    later, stuck, _ = _wait_for(
-                        lambda: {c["title"]: c["x_last"] for c in look()},
-                        lambda now: [t for t in first if not (t in now and now[t] is not None and now[t] > first[t])],
-                    )
-                    assert not stuck, f"visit {i} ({group}): the data does not grow: {first} -> {later}"
+                    # Live: with x fixed at "seconds before the newest sample" the newest x is always 0,
+                    # so what shows the chart is live is that it keeps being sent new data (a fresh
+                    # array, other values), drawn in the same fixed window, and the heading's newest
+                    # time grows. A chart stuck or no longer fed fails one of these.
+                    first_t = page.evaluate(_NEWEST_JS)
+                    first = {c["title"]: c["digest"] for c in look(mark=f"visit-{i}")}
+                    constant = group == "KKT"  # the KKT cases may all stay 1 (interior) for a whole window
+
+                    def not_live(now: tuple[float | None, list[dict]]) -> list[str]:
+                        t_now, charts = now
+                        bad = [] if (first_t is not None and t_now is not None and t_now > first_t) else [f"newest time {first_t} -> {t_now}"]
+                        bad += [f"{c['title']}: no new data" for c in charts if not c["fresh"]]
+                        if not constant and all(c["digest"] == first.get(c["title"]) for c in charts):  # one cab axis may stay at 0
+                            bad.append("no chart of the group shows other values")
+                        return bad + _drawing(charts, _GROUP_TITLES[group])
+
+                    later, stuck, _ = _wait_for(lambda: (page.evaluate(_NEWEST_JS), look()), not_live)
+                    assert not stuck, f"visit {i} ({group}): not live: {'; '.join(stuck)}"
                     report.append((group, waited))
             finally:
                 browser.close()

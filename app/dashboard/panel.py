@@ -222,7 +222,7 @@ class Dashboard:
         gui.main_panel.dock_right()
         self.scene = SceneView(self.server, runtime.params.head_offset_m)
         self.status_md = gui.add_markdown("starting...")
-        self.plots = PlotPanel(gui)
+        self.plots = PlotPanel(gui, window_s=window_s)
         self._build_controls(gui)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="polarstar-dashboard", daemon=True)

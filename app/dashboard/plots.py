@@ -9,7 +9,9 @@ numpy columns: fixed memory). :class:`PlotPanel` draws it with viser's uPlot:
 - the active KKT case per axis (1 interior, 2 angle bound, 3 rate bound).
 
 One group of charts is shown at a time (a row of buttons picks it); see :class:`PlotPanel` for why
-the others are unmounted rather than hidden in tabs.
+the others are unmounted rather than hidden in tabs. The x axis is "seconds before the newest
+sample" (``t - t_newest``, fixed at ``[-window_s, 0]``); the newest sample's time is in the
+heading above the charts.
 """
 
 from __future__ import annotations
@@ -131,52 +133,53 @@ GROUPS = ("Cues", "Error", "Cab", "Motors", "KKT")
 class PlotPanel:
     """The uPlot charts in groups, one group shown at a time; :meth:`update` redraws the shown one.
 
-    Why not viser's tabs. viser's client keeps a tab's charts mounted while the tab is hidden. A
-    hidden chart is resized to zero width, and uPlot's x scale comes out of that resize degenerate
-    (a window of a second or so); viser's chart component then takes that scale for a user's zoom
-    and re-applies it, relative to the data, on every update, for good: the chart shows empty axes
-    stuck at an early time window. So the charts of the groups not shown are *not mounted*
-    (``visible = False``, which unmounts them in the client) and a group picked with the button row
-    gets new chart elements in the old ones' places (:meth:`_remake`), filled with the current
-    window. A group not shown is sent nothing, and the shown one only when its history has new
-    rows: less traffic, less work for the browser.
+    The x axis. Every chart's x is ``t - t_newest`` in seconds (0 is the newest sample, -10 the
+    oldest of a 10 s window) on an x scale fixed at ``[-window_s, 0]``. viser's chart client keeps
+    the x window a user zoomed to, relative to the data's span, and re-applies it on every data
+    update; a chart that mounted hidden or at zero width came out of uPlot with a degenerate
+    window of a second or so, which that zoom keeping then kept for good (empty axes stuck in
+    the past). The client skips its zoom keeping for an x scale whose range is given as a fixed
+    pair (it turns it into ``auto: false``, pins it when the chart is made and resets to it on a
+    double click), so with this axis nothing the client remembers can pin the window; a user's
+    drag-zoom still holds until a double click. The newest sample's time is written in the
+    heading (:attr:`heading`); after a run ends the charts keep showing its last window.
+
+    Why not viser's tabs, and only one group mounted. viser's client keeps a tab's charts mounted
+    (and redrawn) while the tab is hidden. The charts of the groups not shown are *not mounted*
+    (``visible = False``, which unmounts them in the client) and are sent nothing; a group picked
+    with the button row is sent its current window, then mounted. The shown group is sent only
+    when its history has new rows: less traffic, less work for the browser.
     """
 
-    def __init__(self, gui, height_px: int = 150) -> None:
+    def __init__(self, gui, height_px: int = 150, window_s: float = 10.0) -> None:
+        if not window_s > 0:
+            raise ValueError(f"window_s must be > 0, got {window_s!r}")
         self.gui = gui
-        def blank(n: int) -> tuple:
-            # Never an empty chart: viser's client keeps a chart's x window relative to its data's
-            # span, and an empty x (span -inf) turns that window into NaN for good. A client that
-            # renders a chart's creation before its first data (a new page on a busy machine) would
-            # show empty axes from then on. So a chart starts with an x span of 1 s and no values.
-            return (np.array([0.0, 1.0]),) + (np.full(2, np.nan),) * (n - 1)
+        self.window_s = float(window_s)
+        # A chart is made with two points spanning the window and no values (add_uplot needs data).
+        blank = lambda n: (np.array([-self.window_s, 0.0]),) + (np.full(2, np.nan),) * (n - 1)  # noqa: E731
 
-        x = {"label": "t (s)"}
-        scales = {"x": {"time": False}}
+        x = {"label": "s before the newest sample"}
+        x_scale = {"time": False, "auto": False, "range": [-self.window_s, 0.0]}
+        scales = {"x": x_scale}
         self.plots: dict[str, object] = {}
         self.members: dict[str, list] = {g: [] for g in GROUPS}
         self.group_of: dict[str, str] = {}  # chart name -> its group
         self.shown = GROUPS[0]
         self.wanted = GROUPS[0]
+        self.newest_t_s: float | None = None  # the newest sample drawn (in the heading)
         self._drawn: tuple | None = None  # (history version, group, bounds, error kind) last sent
         self.picker = gui.add_button_group("plots", GROUPS)
-        self.heading = gui.add_markdown(f"plots: **{self.shown}**")
+        self.heading = gui.add_markdown(self._heading_text())
 
         @self.picker.on_click
         def _(_ev) -> None:  # viser's thread: only say what is wanted; the refresh thread applies it
             self.show(self.picker.value)
 
-        self._blank = blank
-        self._made: dict[str, tuple[int, tuple, dict]] = {}  # chart name -> (columns, series, options)
-
         def chart(n: int, series: tuple, **options):
-            return ("chart", n, series, options)
+            return gui.add_uplot(blank(n), series, **options, height=height_px)
 
         def add(group: str, name: str | None, handle):
-            if isinstance(handle, tuple) and handle[0] == "chart":
-                _, n, series, options = handle
-                self._made[name] = (n, series, {**options, "height": height_px})
-                handle = gui.add_uplot(blank(n), series, **options, height=height_px)
             self.members[group].append(handle)
             if name is not None:
                 self.plots[name] = handle
@@ -219,9 +222,13 @@ class PlotPanel:
         add("KKT", "kkt", chart(
             4, (x, _series("yaw", _BLUE), _series("pitch", _ORANGE), _series("roll", _GREEN)),
             title="active KKT case (1 interior, 2 angle bound, 3 rate bound)",
-            scales={"x": {"time": False}, "y": {"auto": False, "range": [0.5, 3.5]}},
+            scales={"x": x_scale, "y": {"auto": False, "range": [0.5, 3.5]}},
         ))
         self.limits = add("KKT", None, gui.add_markdown(""))
+
+    def _heading_text(self) -> str:
+        newest = "no samples yet" if self.newest_t_s is None else f"newest sample t = {self.newest_t_s:.2f} s"
+        return f"plots: **{self.shown}** · {newest}"
 
     def show(self, group: str) -> None:
         """Ask for ``group`` to be shown (any thread); the next :meth:`update` switches."""
@@ -240,35 +247,22 @@ class PlotPanel:
         if switching:
             for handle in self.members[self.shown]:
                 handle.visible = False
-            self._remake(group)
         if len(h) >= 2:
             self._draw(group, h, bounds_rad, kind == "perceived")
-        if switching:
+        if switching:  # its data first, then mounted: it never shows the window of its last visit
             for handle in self.members[group]:
                 handle.visible = True
             self.shown = group
-            self.heading.content = f"plots: **{group}**"
+        self.newest_t_s = float(h.column("t")[-1]) if len(h) else None
+        heading = self._heading_text()
+        if heading != self.heading.content:
+            self.heading.content = heading
         self._drawn = key
         return True
 
-    def _remake(self, group: str) -> None:
-        """New chart elements for ``group``, in the places of the old ones, as a new page first sees
-        them (blank, shown; the data follows). Showing the old elements again instead let the
-        client mount a chart with the data it held from the last time, still at zero width: under
-        load its x window came up stuck at a second or so of that time, empty, for good."""
-        for name, g in self.group_of.items():
-            if g != group:
-                continue
-            old = self.plots[name]
-            n, series, options = self._made[name]
-            new = self.gui.add_uplot(self._blank(n), series, order=old.order, **options)
-            old.remove()
-            self.plots[name] = new
-            members = self.members[group]  # by identity: handles compare their (array) fields with ==
-            members[next(i for i, m in enumerate(members) if m is old)] = new
-
     def _draw(self, group: str, h: PlotHistory, bounds_rad, perceived: bool) -> None:
         t = h.column("t")
+        t = t - t[-1]  # seconds before the newest sample: the fixed x axis
         f32 = np.float32
         col = lambda name, k=1.0: (h.column(name) * k).astype(f32)  # noqa: E731
         if group == "Cues":
