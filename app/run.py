@@ -51,6 +51,7 @@ class LiveStats:
     url: str | None
     dashboard_refresh_hz: float  # mean over the run
     outputs: tuple[SinkStatus, ...] = ()
+    rt_priority: int | None = None  # the loop thread's SCHED_FIFO priority (None: normal priority)
 
     def summary(self) -> str:
         lp = self.loop
@@ -89,18 +90,46 @@ def _niceness(nice: int) -> Iterator[None]:
             pass
 
 
+#: the loop thread's SCHED_FIFO priority when none is named (``rt_priority="auto"``, the default of
+#: the live commands); the dashboard bridge runs one below it
+AUTO_RT_PRIORITY = 50
+
+
+def loop_rt_priority(rt_priority: int | str | None, clock: Clock | None = None) -> int | None:
+    """The SCHED_FIFO priority the loop thread asks for: ``"auto"`` is :data:`AUTO_RT_PRIORITY` when the
+    loop runs on the real clock (:class:`~app.loop.MonotonicClock`; a test's FakeClock has no deadlines
+    and asks for nothing), ``N`` in 1..99 is N, 0 or None is nothing (normal priority)."""
+    if rt_priority is None or rt_priority == 0:
+        return None
+    if rt_priority == "auto":
+        return AUTO_RT_PRIORITY if clock is None or isinstance(clock, MonotonicClock) else None
+    if isinstance(rt_priority, bool) or not isinstance(rt_priority, int) or not 1 <= rt_priority <= 99:
+        raise ValueError(f"rt_priority must be 'auto', 0 (off) or 1..99, got {rt_priority!r}")
+    return rt_priority
+
+
 @contextlib.contextmanager
-def _realtime(priority: int, out) -> Iterator[None]:
-    """SCHED_FIFO for the calling thread (a refusal is said, the run goes on at normal priority)."""
-    try:
-        old = (os.sched_getscheduler(0), os.sched_getparam(0))
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
-    except (AttributeError, OSError, ValueError) as exc:
-        log.warning("real-time priority %s refused (%s); running at normal priority", priority, exc)
-        yield
+def realtime(priority: int | None, *, report: bool = True) -> Iterator[int | None]:
+    """SCHED_FIFO at ``priority`` for the calling thread while inside; yields the priority it runs at,
+    or None when ``priority`` is None or the OS refused (root, CAP_SYS_NICE or an RLIMIT_RTPRIO >=
+    ``priority`` are needed). A refusal never fails the run: it is said in one log line (``report``)
+    and the thread goes on at normal priority. ``SCHED_RESET_ON_FORK``: the threads and processes
+    this thread starts do not inherit it (a source being built, a CSV writer, a dashboard)."""
+    if priority is None:
+        yield None
         return
     try:
-        yield
+        old = (os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_param(int(priority)))
+    except (AttributeError, OSError, ValueError) as exc:
+        if report:
+            log.warning("real-time priority refused (SCHED_FIFO %d: %s); the loop runs at normal priority "
+                        "(root, CAP_SYS_NICE or an RLIMIT_RTPRIO >= %d grant it; --rt-priority 0 does not ask)", priority, exc, priority)
+        yield None
+        return
+    log.info("the loop thread runs SCHED_FIFO at priority %d", priority)
+    try:
+        yield int(priority)
     finally:
         try:
             os.sched_setscheduler(0, old[0], old[1])
@@ -135,7 +164,9 @@ def _terminate_ends_run(stop: threading.Event) -> Iterator[None]:
 
 
 def _open_dashboard(runtime: LiveRuntime, monitor: LoopMonitor, *, in_process: bool, rt_priority: int | None, **options):
-    """The dashboard in its own process (default) or on a thread of this one."""
+    """The dashboard in its own process (default) or on a thread of this one. Opened before the loop
+    thread takes its priority: neither the process nor viser's threads inherit it; only the bridge
+    thread, which feeds the process, asks for SCHED_FIFO one below the loop."""
     if in_process:
         return run_dashboard(runtime, monitor, **options)
     bridge_prio = max(1, rt_priority - 1) if rt_priority is not None else None
@@ -259,7 +290,7 @@ def run_live(
     on_frame: Callable[[CueFrame], None] | None = None,
     stop_event: threading.Event | None = None,
     view_process: bool = True,
-    rt_priority: int | None = None,
+    rt_priority: int | str | None = "auto",
     switch_interval_s: float | None = 0.0005,
     link_policy: LinkPolicy | None = None,
     record_dir: str | Path = ".",
@@ -281,9 +312,12 @@ def run_live(
     - ``view_process``: run the dashboard in a process of its own (default), so its Python work
       never holds the loop's GIL; False keeps it in this process (a thread).
     - ``stop_event``: set it (from any thread) to end the run at the next tick.
-    - ``rt_priority``: run the loop thread under ``SCHED_FIFO`` at this priority (1-99), and the
-      run's other threads at nice -10 (needs CAP_SYS_NICE; refused with a message otherwise, the
-      run goes on at normal priority). Off by default.
+    - ``rt_priority``: the loop thread's real-time priority (:func:`loop_rt_priority`). ``"auto"``
+      (default): ``SCHED_FIFO`` at :data:`AUTO_RT_PRIORITY` on the real clock; ``N`` (1-99): at N;
+      0 or None: normal priority. When one is asked for, the dashboard bridge asks for one below it
+      and the run's other threads for nice -10. Needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO >= N;
+      refused, the run goes on at normal priority after one log line (never an error). The
+      priority the loop ran at is in the stats (``LiveStats.rt_priority``).
     - ``switch_interval_s``: Python's GIL switch interval during the run (default 0.5 ms instead of
       5 ms): how long the loop may wait for the GIL held by the dashboard or a source thread.
     - ``link_policy``: which MAVLink links a source switch (the dashboard's) may open
@@ -299,6 +333,7 @@ def run_live(
     phase brings the cab home within the limits before the outputs are closed (a device is told
     to stop there). The stats are still returned; an exception is raised again after parking.
     """
+    wanted_priority = loop_rt_priority(rt_priority, clock)
     clock = clock or MonotonicClock()
     monitor = LoopMonitor()
     stop = stop_event if stop_event is not None else threading.Event()
@@ -306,7 +341,7 @@ def run_live(
         stack.enter_context(_terminate_ends_run(stop))
         factories = ([functools.partial(MotorUdpSink.to, motor_udp)] if motor_udp is not None else []) + list(outputs)
         sinks = [stack.enter_context(contextlib.closing(open_sink())) for open_sink in factories]
-        if rt_priority is not None:
+        if wanted_priority is not None:
             stack.enter_context(_niceness(-10))
         prepare_for(params)  # before the clock starts
         runtime = stack.enter_context(contextlib.closing(
@@ -316,13 +351,13 @@ def run_live(
         dash = None
         if view:  # a bad host, Ctrl-C while starting: the stack leaves nothing open
             dash = stack.enter_context(contextlib.closing(_open_dashboard(
-                runtime, monitor, in_process=not view_process, rt_priority=rt_priority, host=host, port=port, out=out, **(dashboard_options or {})
+                runtime, monitor, in_process=not view_process, rt_priority=wanted_priority, host=host, port=port, out=out, **(dashboard_options or {})
             )))
         pacing = _Pacing(
             runtime, clock, round(params.dt_s * NS_PER_S), duration_s=duration_s, stop=stop,
             stop_when_finished=not view if stop_when_finished is None else stop_when_finished, on_frame=on_frame, out=out,
         )
-        with _switch_interval(switch_interval_s), _realtime(rt_priority, out) if rt_priority is not None else contextlib.nullcontext():
+        with _switch_interval(switch_interval_s), realtime(wanted_priority) as loop_priority:
             gc.freeze()  # everything built so far (modules, JSBSim, the dashboard bridge) leaves the GC's scans: shorter pauses
             failure: BaseException | None = None
             try:
@@ -353,6 +388,7 @@ def run_live(
         url=url,
         dashboard_refresh_hz=refresh,
         outputs=status.outputs,
+        rt_priority=loop_priority,
     )
 
 
@@ -370,8 +406,10 @@ def add_live_arguments(parser) -> None:
         parser.add_argument(opt.flag, metavar=opt.metavar, default=None, help=opt.help)
         for sub in opt.options:
             parser.add_argument(sub.flag, metavar=sub.metavar, default=None, help=sub.help)
-    parser.add_argument("--rt-priority", type=int, default=None, metavar="N",
-                        help="run the 10 ms loop thread SCHED_FIFO at priority N (1-99; needs CAP_SYS_NICE)")
+    parser.add_argument("--rt-priority", default="auto", metavar="N",
+                        help=f"SCHED_FIFO priority of the 10 ms loop thread: auto (default: {AUTO_RT_PRIORITY} where the OS allows it, "
+                        "else normal priority with one log line), 1-99, or 0 for normal priority "
+                        "(needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO >= N)")
     parser.add_argument("--dashboard-mavlink", choices=("loopback", "any"), default="loopback",
                         help="MAVLink links the dashboard may switch to: loopback (default: udpin:/tcpin: on 127.0.0.1 only) "
                         "or any (other hosts, all interfaces, outbound tcp:/udpout:, serial devices)")
@@ -379,6 +417,20 @@ def add_live_arguments(parser) -> None:
                         help="folder the dashboard's recordings go to, by plain file name, never overwriting (default: the current one)")
     parser.add_argument("--log-dir", metavar="DIR", default=None,
                         help="folder whose logs the dashboard may replay (default: none, and the dashboard has no log field)")
+
+
+def parse_rt_priority(value: int | str | None) -> int | str | None:
+    """``--rt-priority``'s value: ``"auto"``, or an integer 0..99 (0: normal priority); None stays None
+    (nothing asked). ValueError otherwise."""
+    if value is None or value == "auto":
+        return value
+    try:
+        n = int(value)
+    except (TypeError, ValueError):
+        n = -1
+    if not 0 <= n <= 99 or isinstance(value, bool):
+        raise ValueError(f"--rt-priority must be auto, 0 (normal priority) or 1..99, got {value}")
+    return n
 
 
 def device_flags(args) -> list[str]:
@@ -405,9 +457,7 @@ def live_kwargs(args) -> dict:
             extras.setdefault(opt.dest, {})[sub.keyword] = sub.parse(text)
     if not 0 <= args.port <= 65535:
         raise ValueError(f"--port must be in 0..65535, got {args.port}")
-    if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
-        raise ValueError(f"--rt-priority must be in 1..99, got {args.rt_priority}")
-    kw = {"host": args.host, "port": args.port, "motor_udp": getattr(args, "motor_udp", None), "rt_priority": args.rt_priority}
+    kw = {"host": args.host, "port": args.port, "motor_udp": getattr(args, "motor_udp", None), "rt_priority": parse_rt_priority(args.rt_priority)}
     others = tuple(functools.partial(opt.open, value, **extras.get(opt.dest, {})) for opt, value in chosen if opt.dest != "motor_udp")
     if others:
         kw["outputs"] = others

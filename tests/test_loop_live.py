@@ -398,7 +398,7 @@ def test_live_command_options_default_to_loopback_and_no_motor_output():
 
     p = argparse.ArgumentParser()
     add_live_arguments(p)
-    assert live_kwargs(p.parse_args([])) == {"host": "127.0.0.1", "port": 8080, "motor_udp": None, "rt_priority": None, "record_dir": "."}
+    assert live_kwargs(p.parse_args([])) == {"host": "127.0.0.1", "port": 8080, "motor_udp": None, "rt_priority": "auto", "record_dir": "."}
     with pytest.raises(ValueError, match="--log-dir"):
         live_kwargs(p.parse_args(["--log-dir", "/no/such/folder"]))
     assert live_kwargs(p.parse_args(["--motor-udp", "9000", "--port", "0"]))["motor_udp"] == "9000"

@@ -220,7 +220,7 @@ class DashboardProcess:
     def _bridge(self) -> None:
         if self.bridge_rt_priority is not None:
             try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.bridge_rt_priority))
+                os.sched_setscheduler(0, os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_param(self.bridge_rt_priority))
             except (AttributeError, OSError, ValueError):
                 pass  # the loop's own request reports a refusal
         rt, conn = self.runtime, self._conn
