@@ -5,12 +5,20 @@
     python benchmarks/bench_loop.py --no-browser    # the loop and the dashboard server alone
     python benchmarks/bench_loop.py --no-view       # the loop alone
     python benchmarks/bench_loop.py --compare-nice  # A/B in one invocation: dashboard at nice 0, then niced
+    python benchmarks/bench_loop.py --rt-priority 0 # the loop at normal priority (default: auto, as polarstar fly)
 
-Prints, for each run, the machine's floor (an empty 10 ms loop timed just before) and the load
-average beside the tick jitter (lateness of each tick's start against its absolute deadline: p50,
-p99, max), the overruns and missed ticks, the tick duration, the dashboard refresh rate, and
-whether the target holds (p99 <= 1 ms, no overruns, refresh >= 30 Hz). On a shared machine compare
-variants within one invocation (``--compare-nice``), never across invocations.
+Prints, for each run, the machine's floor (an empty 10 ms loop timed just before, at the same
+priority) and the load average beside the tick jitter (lateness of each tick's start against its
+absolute deadline: p50, p99, max), the overruns and missed ticks, the tick duration, the dashboard
+refresh rate, the priority the loop ran at, and whether the target holds (p99 <= 1 ms, no
+overruns, refresh >= 30 Hz). On a shared machine compare variants within one invocation
+(``--compare-nice``, ``--ab``), never across invocations.
+
+Each run ends with one ``record [variant]: key=value ...`` line (what ``run_all.py`` reads and the
+performance record needs): ``priority`` (``fifo:N`` or ``normal``), ``floor_p99_us``,
+``floor_max_us``, ``floor_missed``, ``p50_us``, ``p99_us``, ``max_us``, ``overruns``,
+``missed_ticks``, ``tick_p99_us``, ``refresh_hz``, ``cpu_dashboard_pct``, ``cpu_browser_pct``
+(of one core), ``load_before`` and ``load_after`` (1/5/15 min).
 """
 
 from __future__ import annotations
@@ -27,7 +35,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.run import run_live  # noqa: E402
+from app.run import loop_rt_priority, parse_rt_priority, realtime, run_live  # noqa: E402
 from cueing.params import DEFAULT_PARAMS  # noqa: E402
 
 CHROMIUM = "/usr/bin/chromium"
@@ -47,20 +55,31 @@ def _load() -> str:
     return f"load average {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
 
 
-def _floor(seconds: float, rt_priority: int | None) -> str:
-    """The machine's own jitter: an empty 10 ms loop, same priority, nothing else of polarstar."""
+def _load_key() -> str:
+    return "/".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _floor(seconds: float, rt_priority) -> dict:
+    """The machine's own jitter: an empty 10 ms loop at the priority the run's loop asks for (the same
+    request, ``app.run.realtime``), nothing else of polarstar running."""
     from app.loop import LoopMonitor, MonotonicClock, run_loop
 
     n = int(seconds * 100)
-    old = None
-    if rt_priority is not None:
-        old = (os.sched_getscheduler(0), os.sched_getparam(0))
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
-    base = run_loop(MonotonicClock(), 10_000_000, lambda k, t: None, lambda k: k >= n, monitor=LoopMonitor())
-    if old is not None:
-        os.sched_setscheduler(0, *old)
-    return (f"floor (empty 10 ms loop, {seconds:g} s): p99 {base.jitter_p99_ns / 1e3:.0f} us, max {base.jitter_max_ns / 1e3:.0f} us, "
-            f"{base.overruns} overruns; {_load()}")
+    with realtime(loop_rt_priority(rt_priority), report=False) as prio:
+        base = run_loop(MonotonicClock(), 10_000_000, lambda k, t: None, lambda k: k >= n, monitor=LoopMonitor())
+    return {"seconds": seconds, "p50_us": base.jitter_p50_ns / 1e3, "p99_us": base.jitter_p99_ns / 1e3, "max_us": base.jitter_max_ns / 1e3,
+            "overruns": base.overruns, "missed": base.missed_ticks, "priority": prio, "load": _load()}
+
+
+def _floor_text(f: dict | None) -> str:
+    if f is None:
+        return "floor not measured"
+    return (f"floor (empty 10 ms loop, {f['seconds']:g} s, {_priority(f['priority'])}): p99 {f['p99_us']:.0f} us, max {f['max_us']:.0f} us, "
+            f"{f['overruns']} overruns ({f['missed']} missed); {f['load']}")
+
+
+def _priority(prio: int | None) -> str:
+    return f"fifo:{prio}" if prio is not None else "normal"
 
 
 class _CpuMeter:
@@ -138,7 +157,7 @@ def run_once(args, factory, dashboard_options: dict, label: str):
             sys.stdout.flush()
 
     print(f"[{label}] {args.seconds:g} s, JSBSim {args.manoeuvre}, view={'no' if args.no_view else 'yes'}, "
-          f"browser={'chromium ' + args.window_size if with_browser else 'no'}, rt_priority={args.rt_priority}, "
+          f"browser={'chromium ' + args.window_size if with_browser else 'no'}, rt_priority asked {args.rt_priority}, "
           f"dashboard options {dashboard_options}; {_load()}", flush=True)
     meter = _CpuMeter()
     try:
@@ -159,11 +178,28 @@ def run_once(args, factory, dashboard_options: dict, label: str):
     return stats, _load(), cpu
 
 
+def _record(label: str, stats, floor: dict | None, seconds: float, cpu: dict, load_before: str, load_after: str) -> str:
+    """The one machine-readable line of a run (module docstring)."""
+    lp = stats.loop
+    f = floor or {}
+    fields = {
+        "priority": _priority(stats.rt_priority),
+        "floor_p99_us": f"{f['p99_us']:.0f}" if f else "n/a", "floor_max_us": f"{f['max_us']:.0f}" if f else "n/a",
+        "floor_missed": str(f["missed"]) if f else "n/a",
+        "p50_us": f"{lp.jitter_p50_ns / 1e3:.0f}", "p99_us": f"{lp.jitter_p99_ns / 1e3:.0f}", "max_us": f"{lp.jitter_max_ns / 1e3:.0f}",
+        "overruns": str(lp.overruns), "missed_ticks": str(lp.missed_ticks), "tick_p99_us": f"{lp.tick_p99_ns / 1e3:.0f}",
+        "refresh_hz": f"{stats.dashboard_refresh_hz:.1f}", "seconds": f"{seconds:g}",
+        "cpu_dashboard_pct": f"{100 * cpu['dashboard'] / seconds:.0f}", "cpu_browser_pct": f"{100 * cpu['browser'] / seconds:.0f}",
+        "load_before": load_before, "load_after": load_after,
+    }  # fmt: skip
+    return f"record [{label}]: " + " ".join(f"{k}={v}" for k, v in fields.items())
+
+
 def _line(label: str, stats, load: str, seconds: float, cpu: dict) -> str:
     lp = stats.loop
     return (f"{label:<26} p99 {lp.jitter_p99_ns / 1e3:6.0f} us  max {lp.jitter_max_ns / 1e3:7.0f} us  overruns {lp.overruns:4d} "
             f"({lp.missed_ticks} missed)  p50 {lp.jitter_p50_ns / 1e3:4.0f} us  tick p99 {lp.tick_p99_ns / 1e3:5.0f} us  "
-            f"refresh {stats.dashboard_refresh_hz:5.1f} Hz  {lp.ticks / seconds:5.1f} Hz  "
+            f"refresh {stats.dashboard_refresh_hz:5.1f} Hz  {lp.ticks / seconds:5.1f} Hz  loop priority {_priority(stats.rt_priority)}  "
             f"CPU: dashboard {100 * cpu['dashboard'] / seconds:4.0f} %, browser {100 * cpu['browser'] / seconds:4.0f} % of a core; after: {load}")
 
 
@@ -176,7 +212,8 @@ def main() -> int:
     ap.add_argument("--no-browser", dest="browser", action="store_false", help="serve the dashboard but attach no browser")
     ap.add_argument("--no-view", action="store_true", help="no dashboard at all")
     ap.add_argument("--window-size", default="1280,800", help="browser window (default 1280,800)")
-    ap.add_argument("--rt-priority", type=int, default=None, help="SCHED_FIFO priority for the loop thread (needs CAP_SYS_NICE)")
+    ap.add_argument("--rt-priority", default="auto",
+                    help="SCHED_FIFO priority of the loop thread: auto (default, as polarstar fly: 50 where the OS allows it), 1-99, 0 for normal priority")
     ap.add_argument("--port", type=int, default=0)
     ap.add_argument("--baseline-seconds", type=float, default=10.0, help="time an empty loop first: the machine's own jitter (0: skip)")
     ap.add_argument("--compare-nice", action="store_true",
@@ -184,6 +221,10 @@ def main() -> int:
     ap.add_argument("--ab", nargs=2, metavar=("A", "B"), default=None,
                     help='A/B in one invocation: two JSON dicts of dashboard options, e.g. \'{"plot_send_hz": 25}\' \'{}\'')
     args = ap.parse_args()
+    try:
+        args.rt_priority = parse_rt_priority(args.rt_priority)
+    except ValueError as exc:
+        ap.error(str(exc))
 
     from aircraft.manoeuvres import make_manoeuvre_source
     from app.dashboard import DASHBOARD_NICE
@@ -202,16 +243,19 @@ def main() -> int:
         variants = [(f"{k}: {v}", json.loads(v)) for k, v in zip("AB", args.ab)]
     results = []
     for label, options in variants:
-        floor = _floor(args.baseline_seconds, args.rt_priority) if args.baseline_seconds > 0 else "floor not measured"
+        load_before = _load_key()
+        floor = _floor(args.baseline_seconds, args.rt_priority) if args.baseline_seconds > 0 else None
         stats, load, cpu = run_once(args, factory, options, label)
-        results.append((label, stats, load, floor, cpu))
+        results.append((label, stats, load, floor, cpu, load_before, _load_key()))
     print()
-    for label, stats, load, floor, cpu in results:
-        print(f"{label:<26} {floor}")
+    for label, stats, load, floor, cpu, load_before, load_after in results:
+        print(f"{label:<26} {_floor_text(floor)}")
         print(_line(label, stats, load, args.seconds, cpu))
         lp = stats.loop
         ok = lp.jitter_p99_ns <= 1_000_000 and lp.missed_ticks == 0 and (args.no_view or stats.dashboard_refresh_hz >= 30.0)
         print(f"{label:<26} target (p99 <= 1 ms, no overruns, refresh >= 30 Hz): {'MET' if ok else 'NOT MET'}")
+    for label, stats, load, floor, cpu, load_before, load_after in results:
+        print(_record(label, stats, floor, args.seconds, cpu, load_before, load_after))
     return 0
 
 

@@ -9,8 +9,9 @@ each figure with its target (issues 3, 4, 6, 7, 9) and whether it was met in thi
 
 So that a record says how idle the machine was, it prints the load average (1, 5, 15 min) at the
 start and at the end, and beside the loop figures the floor: the same figures for an empty 10 ms
-loop measured just before (``bench_loop.py``'s machine-floor line). A loop figure near its floor
-is the machine's, not polarstar's.
+loop measured just before at the same priority, the priority the loop ran at, and the load
+average before and after each loop run (all from ``bench_loop.py``'s ``record [...]:`` line). A
+loop figure near its floor is the machine's, not polarstar's.
 """
 
 from __future__ import annotations
@@ -43,6 +44,19 @@ def run(script: str, *args: str, timeout_s: float = 900.0) -> tuple[str, float]:
     return out, usage.ru_maxrss / 1024
 
 
+def loop_record(text: str) -> dict[str, str]:
+    """The ``key=value`` fields of bench_loop.py's last ``record [variant]: ...`` line (empty if none)."""
+    lines = re.findall(r"^record \[[^\]]*\]: (.*)$", text, re.MULTILINE)
+    return dict(re.findall(r"(\w+)=(\S+)", lines[-1])) if lines else {}
+
+
+def number(fields: dict[str, str], key: str) -> float | None:
+    try:
+        return float(fields[key])
+    except (KeyError, ValueError):
+        return None
+
+
 def find(pattern: str, text: str, group: int = 1) -> float | None:
     m = re.search(pattern, text, re.MULTILINE)
     return float(m.group(group)) if m else None
@@ -56,10 +70,10 @@ def main() -> int:
     load_start = os.getloadavg()
     print(f"load average at the start: {load_start[0]:.2f} {load_start[1]:.2f} {load_start[2]:.2f} (1, 5, 15 min)", file=sys.stderr, flush=True)
     log = [f"load average at the start: {load_start[0]:.2f} {load_start[1]:.2f} {load_start[2]:.2f} (1, 5, 15 min)"]
-    rows: list[tuple[str, float | None, str, str]] = []  # label, value, unit, target-text, met?
+    rows: list[tuple[str, float | str | None, str, str, str]] = []  # label, value, unit, target-text, met?
 
     def add(label, value, unit, target=None, ok=None):
-        met = "" if ok is None or value is None else ("yes" if ok(value) else "NO")
+        met = "" if ok is None or value is None or isinstance(value, str) else ("yes" if ok(value) else "NO")
         rows.append((label, value, unit, target or "", met))
 
     steps = [
@@ -104,21 +118,23 @@ def main() -> int:
         lo = outputs.get(key, "")
         if not lo:
             continue
-        # the run's own figures follow the machine-floor line; read after "wall time"
-        body = lo[lo.find("wall time"):] if "wall time" in lo else lo
-        floor = re.search(r"^machine floor .*?jitter p50 (\d+) us, p99 (\d+) us, max (\d+) us, (\d+) missed ticks", lo, re.MULTILINE)
-        if floor:
-            fsec = find(r"^machine floor \(an empty 10 ms loop, ([\d.]+) s", lo)
-            add(f"floor: empty 10 ms loop jitter p50 ({fsec:g} s, before the run {label})", float(floor.group(1)), "us")
-            add(f"floor: empty 10 ms loop jitter p99 ({fsec:g} s, before the run {label})", float(floor.group(2)), "us")
-            add(f"floor: empty 10 ms loop jitter max ({fsec:g} s, before the run {label})", float(floor.group(3)), "us")
-            add(f"floor: empty 10 ms loop missed ticks ({fsec:g} s, before the run {label})", float(floor.group(4)), "")
-        add(f"loop jitter p50, {label}", find(r"tick jitter p50\s+([\d.]+) us", body), "us")
-        add(f"loop jitter p99, {label}", find(r"tick jitter p99\s+([\d.]+) us", body), "us", "<= 1000 us", lambda v: v <= 1000)
-        add(f"loop jitter max, {label}", find(r"tick jitter max\s+([\d.]+) us", body), "us")
-        add(f"loop overruns, {label}", find(r"overruns / missed ticks\s+(\d+)", body), "", "0", lambda v: v == 0)
-        if "dashboard refresh" in body:
-            add("dashboard refresh", find(r"dashboard refresh\s+([\d.]+) Hz", body), "Hz", ">= 30 Hz", lambda v: v >= 30)
+        rec = loop_record(lo)
+        add(f"loop priority, {label}", rec.get("priority"), "")
+        add(f"load average before / after the run {label}", f"{rec.get('load_before', 'n/a')} / {rec.get('load_after', 'n/a')}" if rec else None, "")
+        if rec.get("floor_p99_us", "n/a") != "n/a":
+            add(f"floor: empty 10 ms loop jitter p99 (before the run {label}, same priority)", number(rec, "floor_p99_us"), "us")
+            add(f"floor: empty 10 ms loop jitter max (before the run {label}, same priority)", number(rec, "floor_max_us"), "us")
+            add(f"floor: empty 10 ms loop missed ticks (before the run {label})", number(rec, "floor_missed"), "")
+        add(f"loop jitter p50, {label}", number(rec, "p50_us"), "us")
+        add(f"loop jitter p99, {label}", number(rec, "p99_us"), "us", "<= 1000 us", lambda v: v <= 1000)
+        add(f"loop jitter max, {label}", number(rec, "max_us"), "us")
+        add(f"loop overruns, {label}", number(rec, "overruns"), "", "0", lambda v: v == 0)
+        add(f"loop missed ticks, {label}", number(rec, "missed_ticks"), "", "0", lambda v: v == 0)
+        add(f"loop tick duration p99, {label}", number(rec, "tick_p99_us"), "us")
+        if "--no-view" not in key:
+            add("dashboard refresh", number(rec, "refresh_hz"), "Hz", ">= 30 Hz", lambda v: v >= 30)
+            add("CPU of the browser (one headless chromium)", number(rec, "cpu_browser_pct"), "% of a core")
+            add("CPU of the dashboard process", number(rec, "cpu_dashboard_pct"), "% of a core")
     mpc = outputs.get("bench_mpc.py", "")
     if mpc:
         add("mpc per tick, both axes (median)", find(r"median\s*[=:]?\s*([\d.]+)\s*(?:us|µs)", mpc), "us", "<= 1000 us", lambda v: v <= 1000)
@@ -142,7 +158,12 @@ def main() -> int:
     print("| figure | value | target | met |")
     print("| --- | --- | --- | --- |")
     for label, value, unit, target, met in rows:
-        shown = "n/a" if value is None else (f"{value:.0f} {unit}" if value >= 100 else f"{value:.3g} {unit}")
+        if value is None:
+            shown = "n/a"
+        elif isinstance(value, str):
+            shown = f"{value} {unit}"
+        else:
+            shown = f"{value:.0f} {unit}" if value >= 100 else f"{value:.3g} {unit}"
         print(f"| {label} | {shown.strip()} | {target} | {met} |")
     print(f"\nfull output: {HERE / 'last_run.log'}")
     return 0
