@@ -83,10 +83,14 @@ def _priority(prio: int | None) -> str:
 
 
 class _CpuMeter:
-    """CPU seconds used by the browser (its session) and by the dashboard process, sampled each
-    second from /proc while they live: the work they cost, a figure the machine's load does not move much."""
+    """CPU seconds used by the browser (its session) and by the dashboard process, sampled every
+    ``every_s`` from /proc while they live (and at the end): the work they cost, a figure the
+    machine's load does not move much. Sampling is Python work on a normal-priority thread of the
+    loop's process: preempted while holding the GIL, it makes the real-time loop wait for it, so
+    it samples seldom (the browser's processes live through the run; only their last sample counts)."""
 
-    def __init__(self) -> None:
+    def __init__(self, every_s: float = 15.0) -> None:
+        self.every_s = every_s
         self.browser_sid: int | None = None
         self._seen: dict[tuple[str, int], float] = {}
         self._stop = threading.Event()
@@ -117,7 +121,7 @@ class _CpuMeter:
                 self._seen[(kind, int(entry))] = max(cpu, self._seen.get((kind, int(entry)), 0.0))
 
     def _run(self) -> None:
-        while not self._stop.wait(1.0):
+        while not self._stop.wait(self.every_s):
             self._sample()
 
     def stop(self) -> dict[str, float]:
