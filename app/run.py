@@ -406,7 +406,7 @@ def add_live_arguments(parser) -> None:
         parser.add_argument(opt.flag, metavar=opt.metavar, default=None, help=opt.help)
         for sub in opt.options:
             parser.add_argument(sub.flag, metavar=sub.metavar, default=None, help=sub.help)
-    parser.add_argument("--rt-priority", default="auto", metavar="N",
+    parser.add_argument("--rt-priority", default="auto", metavar="N", type=_rt_priority_option,
                         help=f"SCHED_FIFO priority of the 10 ms loop thread: auto (default: {AUTO_RT_PRIORITY} where the OS allows it, "
                         "else normal priority with one log line), 1-99, or 0 for normal priority "
                         "(needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO >= N)")
@@ -431,6 +431,16 @@ def parse_rt_priority(value: int | str | None) -> int | str | None:
     if not 0 <= n <= 99 or isinstance(value, bool):
         raise ValueError(f"--rt-priority must be auto, 0 (normal priority) or 1..99, got {value}")
     return n
+
+
+def _rt_priority_option(text: str) -> int | str:
+    """argparse's type for ``--rt-priority``: a bad value is refused whatever the mode (exit 2)."""
+    import argparse
+
+    try:
+        return parse_rt_priority(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def device_flags(args) -> list[str]:

@@ -81,15 +81,18 @@ def test_a_fake_clock_run_asks_for_nothing(requests):
     assert loop_rt_priority("auto", FakeClock()) is None and loop_rt_priority("auto", MonotonicClock()) == AUTO_RT_PRIORITY
 
 
-def test_the_command_line_defaults_to_auto_and_takes_0_to_99_only():
+def test_the_command_line_defaults_to_auto_and_takes_0_to_99_only(capsys):
     p = argparse.ArgumentParser()
     add_live_arguments(p)
     assert live_kwargs(p.parse_args([]))["rt_priority"] == "auto"
     assert live_kwargs(p.parse_args(["--rt-priority", "0"]))["rt_priority"] == 0
     assert live_kwargs(p.parse_args(["--rt-priority", "70"]))["rt_priority"] == 70
     for bad in ("100", "-1", "fast", "5.5"):
+        with pytest.raises(SystemExit) as ended:  # refused by the parser, whatever the mode: exit 2
+            p.parse_args(["--rt-priority", bad])
+        assert ended.value.code == 2 and "--rt-priority must be auto, 0 (normal priority) or 1..99" in capsys.readouterr().err
         with pytest.raises(ValueError, match="--rt-priority must be auto, 0"):
-            live_kwargs(p.parse_args(["--rt-priority", bad]))
+            live_kwargs(argparse.Namespace(**{**vars(p.parse_args([])), "rt_priority": bad}))
     with pytest.raises(ValueError, match="rt_priority"):
         loop_rt_priority(150)
 
