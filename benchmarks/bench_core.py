@@ -35,6 +35,7 @@ from cueing.evaluation.scenarios import aerobatic  # noqa: E402
 from cueing.types import MotionSample  # noqa: E402
 from kinematics import G_MPS2 as G  # noqa: E402
 from kinematics import MotorState, continuous_inverse_step, head_cues  # noqa: E402
+from kinematics import drive_limits  # noqa: E402
 
 
 def timed(fn, n=20000):
@@ -159,6 +160,11 @@ def stage_costs():
     rows["platform limits x3"] = timed(lambda: (limit_axis(0.2, 0.1, 0.3, 0.5, 1.0, 5.0, 0.01), limit_axis(0.2, 0.1, 0.3, 0.5, 1.0, 5.0, 0.01), limit_axis(0.2, 0.1, 0.3, 0.5, 1.0, 5.0, 0.01)))
     ms = MotorState((0.1, 0.2, 0.3))
     rows["continuous inverse kinematics"] = timed(lambda: continuous_inverse_step(ms, 0.1, 0.12, -0.05, 0.01))
+    dp = drive_limits.DEFAULT_DRIVE_PARAMS
+    tilted = drive_limits.DriveState(m_rad=(0.1, 0.2, 0.3), goal_rad=(0.1, 0.2, 0.3), tilt_cmd=None, exact=True)
+    rows["drive limits (exact tick)"] = timed(lambda: drive_limits.step(dp, tilted, 0.1, 0.12, -0.05, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    near = drive_limits.DriveState(tilt_cmd=(0.001, 0.0))
+    rows["drive limits (leaving level, search)"] = timed(lambda: drive_limits.step(dp, near, 0.0, 0.0, 0.01), n=2000)
     rows["cue evaluation at the head"] = timed(lambda: head_cues((0.1, 0.12, -0.05), (0.1, 0.2, 0.3), (1.0, 2.0, 3.0), 0.55))
     return rows
 
@@ -232,6 +238,8 @@ def main() -> None:
     for alg in ("classical", "roma"):
         med, p99 = chain_cost(DEFAULT_PARAMS.replace(algorithm=alg), flight)
         print(f"  whole chain, {alg:9s} (aerobatic)  {med:7.2f} {p99:7.2f}   target <= 50 us median")
+        med, p99 = chain_cost(DEFAULT_PARAMS.replace(algorithm=alg, motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0), flight)
+        print(f"    the same, drive limits off       {med:7.2f} {p99:7.2f}")
     for noise in (0.0, 0.1, 0.3):
         print(f"\nresampler (30 Hz source, 0-4 ms timestamp jitter, onset-rich signal, noise {noise} m/s^2 RMS):")
         print("  mode         delay                          ref RMSE   cue RMSE vs 100 Hz input   roughness")

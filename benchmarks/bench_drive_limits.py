@@ -5,7 +5,7 @@ a real drive's limits costs in attitude and in cue error at the head.
     python benchmarks/bench_drive_limits.py --quick          # a few inputs, classical and roma
     python benchmarks/bench_drive_limits.py --fly-dir DIR    # also the JSBSim cue CSVs in DIR
                                                              # (polarstar fly NAME --no-view -o DIR/NAME.csv --duration 30)
-    python benchmarks/bench_drive_limits.py --strategy naive # the stage's other strategy
+    python benchmarks/bench_drive_limits.py --set lead_s=0.1 # another DriveParams field
 
 For each input and algorithm the cueing chain runs offline; its commanded cab attitudes go
 through the drive stage. Per row: the largest motor speed (deg/s) and acceleration (deg/s^2)
@@ -161,11 +161,10 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, help="comma-separated input names to run (after the suites are built)")
     ap.add_argument("--fly-dir", type=Path, default=None, help="folder of JSBSim cue CSVs")
     ap.add_argument("--algorithms", default=None, help="comma-separated (default: classical,roma,mpc; --quick: classical,roma)")
-    ap.add_argument("--strategy", default="lead", help="drive-stage strategy: lead (default) or naive")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="another DriveParams field (a Python literal), repeatable")
     args = ap.parse_args(argv)
     algs = (args.algorithms or ("classical,roma" if args.quick else "classical,roma,mpc")).split(",")
-    kw = {"strategy": args.strategy}
+    kw = {}
     for item in args.set:
         name, _, value = item.partition("=")
         kw[name] = ast.literal_eval(value)
@@ -175,9 +174,9 @@ def main(argv=None) -> int:
         keep = args.only.split(",")
         inputs = {k: v for k, v in inputs.items() if k in keep}
     print(
-        f"drive limits {D(drive.speed_limit_radps[0]):.0f} deg/s, {D(drive.accel_limit_radps2[0]):.0f} deg/s^2; strategy {drive.strategy}, "
-        f"azimuth share {drive.azimuth_share:g}, leads {drive.lead_candidates_s}, park below {D(drive.park_below_rad):g} deg, "
-        ""
+        f"drive limits {D(drive.speed_limit_radps[0]):.0f} deg/s, {D(drive.accel_limit_radps2[0]):.0f} deg/s^2; "
+        f"azimuth share {drive.azimuth_share:g}, lead {drive.lead_s:g} s, align power {drive.align_power:g}, "
+        f"park below {D(drive.park_tilt_rad):g} deg over {drive.park_s:g} s"
     )
     print("| input | alg | max speed deg/s before -> after | max accel deg/s^2 before -> after | att err max / rms deg | cue geomean off -> on | rise | combined off -> on | rise |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")

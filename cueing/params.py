@@ -56,7 +56,9 @@ _RANGES: dict[str, tuple[float, float]] = {
     "onset_envelope_s": (0.0, 10.0),
     "stale_timeout_s": (0.02, 10.0),
     "awf_epsilon_rad": (0.0, _D(1)),
-    "motor2_speed_limit_radps": (0.0, 1000.0),
+    # every motor's drive limits (kinematics/drive_limits.py); 0 = none (the exact inverse)
+    "motor_speed_limit_radps": (0.0, 1000.0),
+    "motor_accel_limit_radps2": (0.0, 1e6),
     # receding-horizon cueing (cueing/mpc.py, docs/mpc.md)
     "mpc_horizon_s": (0.05, 3.0),
     "mpc_preview_s": (0.0, 3.0),
@@ -129,8 +131,10 @@ class CueingParams:
     onset_envelope_s: float = 1.0
     stale_timeout_s: float = 0.5
     awf_epsilon_rad: float = _D(0.02)  # (56): snapping home from within it is slower than the indifference rate
-    # a drive's speed limit for motor 2 (the tilt azimuth) near the level singularity; 0 = none
-    motor2_speed_limit_radps: float = 0.0
+    # every motor's speed and acceleration limit (the drive stage, kinematics/drive_limits.py):
+    # the cab columns and the cues at the head are what the motors realise; 0 = no limit
+    motor_speed_limit_radps: float = _D(360)
+    motor_accel_limit_radps2: float = _D(3600)
     # --- mpc (docs/mpc.md): horizon, move blocks, cost weights (per tick, in perception-threshold
     # units: 0.17 m/s^2, 3 deg/s), reference prediction, bound margin, solver iteration budget ---
     mpc_horizon_s: float = 1.0

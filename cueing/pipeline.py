@@ -12,7 +12,11 @@ Per 10 ms tick, each stage a function of :mod:`cueing.stages`:
    washout is the same problem with ``W = 0``; or the MPC (:mod:`cueing.mpc`) for pitch and roll;
 5. AWF (``awf``, eqs. 55-58) against the software bounds;
 6. platform limits (``limits_step``): angle, rate, acceleration, braking in time;
-7. continuous inverse kinematics to motor angles, and the cues at the pilot's head (physics).
+7. the drives (``drive_step``, :mod:`kinematics.drive_limits`): motor angles within every motor's
+   speed and acceleration limit (the exact continuous inverse whenever the drives can follow it),
+   the attitude they realise, and the cues at the pilot's head from it (physics). The frame's cab
+   columns are the realised attitude and ``motor_attitude_error_rad`` its angle from the command;
+   the chain's own state (the limiter, ROMA, the MPC) keeps the commanded one.
 
 A source that delivers nothing for ``stale_timeout_s`` makes the cab fade home (``fade_step``) at
 the indifference rates, braking onto home without overshoot; when samples return, the filters
@@ -22,12 +26,14 @@ channel brings the cab back at its rate and acceleration limits).
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Iterable, Iterator, NamedTuple, Sequence
 
 from kinematics import G_MPS2
 from kinematics.head import head_cues
-from kinematics.polarstar import MotorState, continuous_inverse_step
+from kinematics import drive_limits
+from kinematics.drive_limits import DriveParams, DriveState
 
 from . import resample as rs
 from .filters import design_highpass1, design_highpass2, design_lowpass2
@@ -84,7 +90,7 @@ class PipelineState(NamedTuple):
     angles: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
     prev_angles: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    motors: MotorState = MotorState()
+    motors: DriveState = DriveState()
     stale: bool = True
     latest: MotionSample | None = None
     ticks: int = 0
@@ -151,22 +157,21 @@ def step(
             targets, cases = kkt_step(params, angles, classical, onset_rad, weights)
     targets, awf_active = awf(params, angles, targets)
     cab, cab_rates, cab_accels, limits = limits_step(params, angles, rates, targets, awf_active)
-    m2_limit = params.motor2_speed_limit_radps
-    ik = continuous_inverse_step(state.motors, cab[0], cab[1], cab[2], params.dt_s, m2_limit if m2_limit > 0.0 else None)
-    f_cab, w_cab = head_cues(cab, cab_rates, cab_accels, params.head_offset_m)
+    motors, drive = drive_step(params, state.motors, cab, cab_rates, cab_accels)
+    f_cab, w_cab = head_cues(drive.attitude_rad, drive.attitude_rate_radps, drive.attitude_accel_radps2, params.head_offset_m)
     new_state = _new(
         PipelineState,
-        (resampler, washout, primed, tilt, rotational, onset, mpc, cab, cab_rates, angles, ik.state, stale, latest, state.ticks + 1),
+        (resampler, washout, primed, tilt, rotational, onset, mpc, cab, cab_rates, angles, motors, stale, latest, state.ticks + 1),
     )
     frame = CueFrame(
         t_s=t_s,
         ref_specific_force_mps2=(ref.fx_mps2, ref.fy_mps2, ref.fz_mps2),
         ref_omega_radps=(ref.p_radps, ref.q_radps, ref.r_radps),
-        cab_rad=cab,
-        cab_rate_radps=cab_rates,
-        cab_accel_radps2=cab_accels,
-        motors_rad=ik.state.m_rad,
-        motor_speed_radps=ik.state.speed_radps,
+        cab_rad=drive.attitude_rad,
+        cab_rate_radps=drive.attitude_rate_radps,
+        cab_accel_radps2=drive.attitude_accel_radps2,
+        motors_rad=drive.motors_rad,
+        motor_speed_radps=drive.motor_speed_radps,
         cab_specific_force_mps2=f_cab,
         cab_omega_radps=w_cab,
         kkt_case=cases,
@@ -174,9 +179,24 @@ def step(
         stale=stale,
         rejected_samples=resampler.rejected,
         aircraft=latest,
-        motor_attitude_error_rad=ik.attitude_error_rad,
+        motor_attitude_error_rad=drive.attitude_error_rad,
     )
     return new_state, frame
+
+
+@functools.lru_cache(maxsize=16)
+def drive_params(dt_s: float, speed_limit_radps: float, accel_limit_radps2: float) -> DriveParams:
+    """The drive stage's parameters from the chain's (0 = no limit), built once per value."""
+    v = speed_limit_radps if speed_limit_radps > 0.0 else math.inf
+    a = accel_limit_radps2 if accel_limit_radps2 > 0.0 else math.inf
+    return DriveParams(dt_s=dt_s, speed_limit_radps=(v, v, v), accel_limit_radps2=(a, a, a))
+
+
+def drive_step(params: CueingParams, state: DriveState, cab, cab_rates, cab_accels):
+    """The drives stage: the commanded cab attitude (with the limiter's rates and accelerations)
+    to motor angles within every motor's limits and the attitude they realise."""
+    dp = drive_params(params.dt_s, params.motor_speed_limit_radps, params.motor_accel_limit_radps2)
+    return drive_limits.step(dp, state, cab[0], cab[1], cab[2], cab_rates, cab_accels)
 
 
 def _mpc_targets(params, mpc, ref, resampler, angles, rates, classical, highpass_force, lowpass_force, preview):

@@ -10,17 +10,25 @@ realise (which is what the pilot feels).
 
 One tick, in order:
 
-1. **Azimuth (motor 2).** The tilt vector ``t = (r13, r23)`` (the cab z axis seen from above,
-   ``sin beta'`` long) must lie on the line the azimuth points along; only the line matters
-   (``beta'`` may change sign: the mirrored branch), so the azimuth heads for the commanded
-   direction modulo pi, whichever is nearer. Strategy ``"lead"`` (default) looks ahead: for each
-   lead time in ``lead_candidates_s`` it rolls the azimuth tracker forward over ``horizon_s``,
-   aiming at the direction the tilt will have that much later (the tilt extrapolated with its
-   present velocity, fading over ``prediction_decay_s``), and keeps the lead whose rollout leaves
-   the least squared tilt error ``sum |t x u_azimuth|^2``; lead 0 wins ties, so a command the
-   azimuth can follow is followed exactly. Strategy ``"naive"`` always aims at the present
-   direction (lead 0 only). The azimuth may use ``azimuth_share`` of motor 2's speed and
-   acceleration, leaving the rest to motor 3, which must turn with it *plus* the tilt's change.
+0. **Exact when it is safe.** The continuous inverse (the Z-Y-Z branch whose azimuth is nearest
+   motor 2 modulo pi, every angle unwrapped nearest the last motors), taken when every motor can
+   follow it within its limits *and* the tilt vector ``t = (r13, r23)``, extrapolated with its
+   present velocity over the look-ahead (``horizon_s`` + the largest lead), stays far enough from
+   level that the azimuth rate it will ask for, ``|t x tdot| / d^2`` at the closest approach
+   ``d``, is below ``EXACT_AZIMUTH_SHARE`` of the azimuth's speed. Closed form, a few
+   microseconds; away from level this is every tick, and the commanded rates pass through.
+   Leaving the exact inverse *before* the drives cannot follow it is what keeps the azimuth ahead
+   of a level pass (measured: it matters more than how the azimuth is then planned).
+1. **Azimuth (motor 2).** The tilt must lie on the line the azimuth points along; only the line
+   matters (``beta'`` may change sign: the mirrored branch), so the azimuth heads for the
+   commanded direction modulo pi, whichever is nearer. Strategy ``"aim"`` (default, closed
+   form) aims at the direction the tilt will have ``aim_ahead_s`` later (the tilt extrapolated
+   with its present velocity, fading over ``prediction_decay_s``). Strategy ``"search"`` (the
+   earlier look-ahead, about 1 ms per tick in CPython: out of the 10 ms loop's budget) rolls the
+   azimuth tracker out over ``horizon_s`` for each lead in ``lead_candidates_s`` and keeps the
+   lead whose rollout leaves the least squared tilt error ``sum |t x u_azimuth|^2``. The
+   azimuth may use ``azimuth_share`` of motor 2's speed and acceleration, leaving the rest to
+   motor 3, which must turn with it *plus* the tilt's change.
 2. **Tilt and spin (motors 3, 1)** are fitted to the azimuth reached: with ``M = Rz(-m2) R``,
    ``beta' = atan2(M13, M33)`` (the commanded tilt projected on the reached line: it only grows
    along the azimuth the drive has reached) and ``gamma' = atan2(M21, M22)``.
@@ -41,14 +49,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 TWO_PI = 2.0 * math.pi
 Vec3 = tuple[float, float, float]
 
-STRATEGIES = ("lead", "naive")
+STRATEGIES = ("aim", "search")
 
 #: Below this tilt (``|t| = sin beta'``) the azimuth is not steered (it has nothing to point at).
 AZIMUTH_HOLD_TILT = 1e-9
+
+#: The exact inverse is taken only while the azimuth rate the extrapolated tilt would ask for stays
+#: below this share of the azimuth's speed (beyond it the look-ahead search plans the azimuth).
+EXACT_AZIMUTH_SHARE = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,13 +75,15 @@ class DriveParams:
     dt_s: float = 0.01
     speed_limit_radps: Vec3 = (TWO_PI, TWO_PI, TWO_PI)
     accel_limit_radps2: Vec3 = (math.radians(3600.0),) * 3
-    strategy: str = "lead"
+    strategy: str = "aim"
     #: share of motor 2's speed and acceleration the azimuth may use (motor 3 turns with it)
     azimuth_share: float = 0.9
     #: lead times the azimuth may aim ahead by (the first is used on ties; keep 0 first)
     lead_candidates_s: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.4)
     #: how far each lead is rolled out to be scored
     horizon_s: float = 0.25
+    #: strategy "aim": the azimuth aims at the tilt direction this far ahead (no search)
+    aim_ahead_s: float = 0.0
     #: the tilt is extrapolated with its present velocity, fading with this time constant
     prediction_decay_s: float = 0.2
     #: while the tilt (now and as predicted) stays below this (rad), the azimuth parks on the
@@ -109,11 +124,11 @@ class DriveParams:
 DEFAULT_DRIVE_PARAMS = DriveParams()
 
 
-@dataclass(frozen=True, slots=True)
-class DriveState:
+class DriveState(NamedTuple):
     """The stage's memory: motor angles and speeds (continuous, rad and rad/s), the last motor
-    goals (their speeds are what the trackers follow), the last commanded tilt vector, and the
-    realised XYZ attitude with its rate (for backward differences)."""
+    goals (their speeds are what the trackers follow), the last commanded tilt vector, the
+    realised XYZ attitude with its rate (for backward differences), and whether the last tick
+    realised the command exactly."""
 
     m_rad: Vec3 = (0.0, 0.0, 0.0)
     speed_radps: Vec3 = (0.0, 0.0, 0.0)
@@ -121,13 +136,13 @@ class DriveState:
     tilt_cmd: tuple[float, float] | None = None
     attitude_rad: Vec3 = (0.0, 0.0, 0.0)
     attitude_rate_radps: Vec3 = (0.0, 0.0, 0.0)
+    exact: bool = False
 
 
-@dataclass(frozen=True, slots=True)
-class DriveOutput:
+class DriveOutput(NamedTuple):
     """What one tick realised: motors (rad, rad/s, rad/s^2), the cab attitude they give as XYZ
-    angles (yaw, pitch, roll) with backward-difference rates and accelerations, and
-    ``attitude_error_rad``, the rotation angle between it and the commanded attitude."""
+    angles (yaw, pitch, roll) with rates and accelerations, ``attitude_error_rad`` (the rotation
+    angle between it and the commanded attitude) and ``exact`` (the command itself was realised)."""
 
     motors_rad: Vec3
     motor_speed_radps: Vec3
@@ -136,6 +151,10 @@ class DriveOutput:
     attitude_rate_radps: Vec3
     attitude_accel_radps2: Vec3
     attitude_error_rad: float
+    exact: bool = False
+
+
+_new = tuple.__new__  # a NamedTuple from its fields, without the keyword-handling __new__
 
 
 def initial_state(yaw: float = 0.0, pitch: float = 0.0, roll: float = 0.0) -> DriveState:
@@ -143,7 +162,7 @@ def initial_state(yaw: float = 0.0, pitch: float = 0.0, roll: float = 0.0) -> Dr
     from .polarstar import inverse
 
     m = tuple(float(x) for x in inverse(yaw, pitch, roll))
-    return DriveState(m_rad=m, attitude_rad=(float(yaw), float(pitch), float(roll)))
+    return DriveState(m_rad=m, goal_rad=m, attitude_rad=(float(yaw), float(pitch), float(roll)))
 
 
 # --- one motor ---------------------------------------------------------------------------------
@@ -259,7 +278,7 @@ def _azimuth_speed(params: DriveParams, state: DriveState, t, tdot) -> float:
     x, v = state.m_rad[1], state.speed_radps[1]
     V = params.azimuth_share * params.speed_limit_radps[1]
     A = params.azimuth_share * params.accel_limit_radps2[1]
-    naive = params.strategy == "naive"
+    naive = params.strategy == "aim"
     leads = (0.0,) if naive else params.lead_candidates_s
     steps = max(1, round(params.horizon_s / params.dt_s))
     if params.park_below_rad > 0.0 and not naive:
@@ -269,7 +288,7 @@ def _azimuth_speed(params: DriveParams, state: DriveState, t, tdot) -> float:
             park = _nearest(math.pi / 4.0, x, math.pi / 2.0)
             return track_moving(x, v, park, park, V, A, params.dt_s)
     if naive:
-        return _rollout(params, x, v, t, tdot, 0.0, 1, V, A)[0]
+        return _rollout(params, x, v, t, tdot, params.aim_ahead_s, 1, V, A)[0]
     best_v, best_cost = None, math.inf
     for lead in leads:
         v1, cost = _rollout(params, x, v, t, tdot, lead, steps, V, A)
@@ -282,19 +301,48 @@ def _azimuth_speed(params: DriveParams, state: DriveState, t, tdot) -> float:
 # --- the stage ---------------------------------------------------------------------------------
 
 
-def step(params: DriveParams, state: DriveState, yaw: float, pitch: float, roll: float) -> tuple[DriveState, DriveOutput]:
+_atan2, _cos, _sin, _hypot = math.atan2, math.cos, math.sin, math.hypot
+_PI = math.pi
+
+
+def step(
+    params: DriveParams,
+    state: DriveState,
+    yaw: float,
+    pitch: float,
+    roll: float,
+    rate_radps: Vec3 | None = None,
+    accel_radps2: Vec3 | None = None,
+) -> tuple[DriveState, DriveOutput]:
     """One tick: motor angles for the commanded attitude ``(yaw, pitch, roll)`` (XYZ angles, rad)
-    within every motor's speed and acceleration limit, and the attitude they realise."""
+    within every motor's speed and acceleration limit, and the attitude they realise.
+
+    ``rate_radps``/``accel_radps2``: the command's own XYZ rates and accelerations (the platform
+    limiter's), passed through while the command is realised exactly (and was the tick before);
+    otherwise the realised attitude's backward differences are given."""
     if not (math.isfinite(yaw) and math.isfinite(pitch) and math.isfinite(roll)):
         raise ValueError(f"attitude must be finite, got {(yaw, pitch, roll)!r}")
     T = params.dt_s
     Vs, As = params.speed_limit_radps, params.accel_limit_radps2
-    R = _xyz_matrix(yaw, pitch, roll)
-    t = (R[0][2], R[1][2])
+    cy, sy = _cos(yaw), _sin(yaw)
+    cp, sp = _cos(pitch), _sin(pitch)
+    cr, sr = _cos(roll), _sin(roll)
+    r13 = cy * sp * cr + sy * sr
+    r23 = sy * sp * cr - cy * sr
+    t = (r13, r23)
     tp = state.tilt_cmd if state.tilt_cmd is not None else t
-    tdot = ((t[0] - tp[0]) / T, (t[1] - tp[1]) / T)
+    tdot = ((r13 - tp[0]) / T, (r23 - tp[1]) / T)
     p1, p2, p3 = state.m_rad
     v1o, v2o, v3o = state.speed_radps
+
+    # 0. the exact continuous inverse (the branch whose azimuth is nearest motor 2, mod pi), taken
+    # when every motor can follow it and the tilt, extrapolated over the look-ahead, stays far
+    # enough from level that the azimuth will not need to run ahead of it (closed form: the
+    # azimuth rate |t x tdot| / d^2 at the closest approach d of the extrapolated tilt)
+    fast = _exact(params, state, t, tdot, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rate_radps, accel_radps2)
+    if fast is not None:
+        return fast
+    R = _xyz_matrix(yaw, pitch, roll)
 
     # 1. the azimuth
     v2 = _azimuth_speed(params, state, t, tdot)
@@ -334,15 +382,67 @@ def step(params: DriveParams, state: DriveState, yaw: float, pitch: float, roll:
     w0 = state.attitude_rate_radps
     att_accel = ((rate[0] - w0[0]) / T, (rate[1] - w0[1]) / T, (rate[2] - w0[2]) / T)
 
-    new_state = DriveState(
-        m_rad=m,
-        speed_radps=speed,
-        goal_rad=(g1, a, g3),
-        tilt_cmd=t,
-        attitude_rad=(ry, rp, r0 + _wrap(rr - r0)),
-        attitude_rate_radps=rate,
+    att = (ry, rp, r0 + _wrap(rr - r0))
+    new_state = _new(DriveState, (m, speed, (g1, a, g3), t, att, rate, False))
+    return new_state, _new(DriveOutput, (m, speed, accel, att, rate, att_accel, err, False))
+
+
+def _exact(params, state, t, tdot, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rate_radps, accel_radps2):
+    """The exact tick, or None when the drives cannot follow it (or soon will not)."""
+    T = params.dt_s
+    V1, V2, V3 = params.speed_limit_radps
+    A1, A2, A3 = params.accel_limit_radps2
+    tx, ty = t
+    dx, dy = tdot
+    dd = dx * dx + dy * dy
+    if dd > 0.0:
+        cross = abs(tx * dy - ty * dx)
+        if cross > 0.0:
+            horizon = params.horizon_s + max(params.lead_candidates_s)
+            s = -(tx * dx + ty * dy) / dd
+            s = 0.0 if s < 0.0 else (horizon if s > horizon else s)
+            cx, cyy = tx + dx * s, ty + dy * s
+            d2 = cx * cx + cyy * cyy
+            if cross >= EXACT_AZIMUTH_SHARE * params.azimuth_share * V2 * d2:
+                return None
+    p1, p2, p3 = state.m_rad
+    o1, o2, o3 = state.speed_radps
+    r31, r32, r33 = -sp, cp * sr, cp * cr
+    s = _hypot(r31, r32)
+    if s <= AZIMUTH_HOLD_TILT:
+        e2 = e3 = p2
+        e1 = _nearest(_atan2(sy * cp, cy * cp), p1)
+    else:
+        alpha = _atan2(ty, tx)
+        k = round((p2 - alpha) / _PI)
+        e2 = alpha + k * _PI
+        if k & 1:
+            e3 = _nearest(e2 - _atan2(s, r33), p3)
+            e1 = _nearest(e2 + _atan2(r32, -r31) + _PI, p1)
+        else:
+            e3 = _nearest(e2 + _atan2(s, r33), p3)
+            e1 = _nearest(e2 + _atan2(r32, -r31), p1)
+    v1, v2, v3 = (e1 - p1) / T, (e2 - p2) / T, (e3 - p3) / T
+    if not (
+        -V1 <= v1 <= V1 and -V2 <= v2 <= V2 and -V3 <= v3 <= V3
+        and -A1 * T <= v1 - o1 <= A1 * T and -A2 * T <= v2 - o2 <= A2 * T and -A3 * T <= v3 - o3 <= A3 * T
+    ):
+        return None
+    m = (e1, e2, e3)
+    speed = (v1, v2, v3)
+    accel = ((v1 - o1) / T, (v2 - o2) / T, (v3 - o3) / T)
+    y0, p0, r0 = state.attitude_rad
+    w0 = state.attitude_rate_radps
+    if rate_radps is not None and accel_radps2 is not None and state.exact:
+        att, rate, att_accel = (yaw, pitch, roll), rate_radps, accel_radps2
+    else:
+        att = (_nearest(yaw, y0), pitch, r0 + _wrap(roll - r0))
+        rate = ((att[0] - y0) / T, (pitch - p0) / T, (att[2] - r0) / T)
+        att_accel = ((rate[0] - w0[0]) / T, (rate[1] - w0[1]) / T, (rate[2] - w0[2]) / T)
+    return (
+        _new(DriveState, (m, speed, m, t, att, rate, True)),
+        _new(DriveOutput, (m, speed, accel, att, rate, att_accel, 0.0, True)),
     )
-    return new_state, DriveOutput(m, speed, accel, (ry, rp, r0 + _wrap(rr - r0)), rate, att_accel, err)
 
 
 def run(params: DriveParams, yaw, pitch, roll, state: DriveState | None = None):

@@ -177,15 +177,40 @@ def test_leaving_level_sideways_costs_little_attitude_and_ends_exact():
     assert np.all(err[100:] < 1e-9)
 
 
-def test_the_look_ahead_beats_aiming_at_the_present_azimuth_on_a_level_pass():
-    # a sway reversal through level with a little surge: the tilt direction flips while small
+def test_a_tilt_heading_for_a_near_miss_of_level_leaves_the_exact_inverse_before_it_becomes_infeasible():
+    # pitch +5 -> -5 deg at 10 deg/s, 1 deg of roll: the azimuth must start turning early
+    k = np.arange(120) * T
+    pitch = D(5) - D(10) * k
+    roll = np.full_like(k, D(1))
+    yaw = np.zeros_like(k)
+    start = initial_state(0.0, float(pitch[0]), float(roll[0]))
+    _, exact_speed = continuous_inverse(yaw[1:], pitch[1:], roll[1:], T, initial=MotorState(start.m_rad))
+    k_need = int(np.argmax(np.abs(exact_speed[:, 1]) > V[1]))
+    assert k_need > 0
+    st, k_leave = start, None
+    for i in range(1, k.size):
+        st, out = step(P, st, float(yaw[i]), float(pitch[i]), float(roll[i]))
+        if not out.exact:
+            k_leave = i - 1
+            break
+    assert k_leave is not None and k_leave < k_need
+
+
+def test_the_look_ahead_search_keeps_the_limits_too():
     k = np.arange(300) * T
     roll = D(6) * np.sin(3.0 * k)
     pitch = D(0.4) * np.cos(1.1 * k)
-    yaw = np.zeros_like(k)
-    _, _, _, _, e_lead = run(P, yaw, pitch, roll)
-    _, _, _, _, e_naive = run(DriveParams(strategy="naive"), yaw, pitch, roll)
-    assert np.sqrt(np.mean(e_lead**2)) < np.sqrt(np.mean(e_naive**2))
+    motors, _, _, _, err = run(DriveParams(strategy="search"), np.zeros_like(k), pitch, roll)
+    _assert_within_limits(motors)
+    assert np.max(err) < D(6)
+
+
+def test_an_exact_tick_passes_the_commanded_rates_through():
+    start = initial_state(0.1, D(10), D(5))
+    st, out = step(P, start._replace(exact=True), 0.1, D(10.01), D(5), (0.0, D(1), 0.0), (0.0, 0.0, 0.0))
+    assert out.exact and out.attitude_error_rad == 0.0
+    assert out.attitude_rate_radps == (0.0, D(1), 0.0)
+    assert out.attitude_rad == (0.1, D(10.01), D(5))
 
 
 def test_a_motor_brakes_onto_a_still_goal_without_overshoot():

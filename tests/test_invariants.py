@@ -75,6 +75,8 @@ def build_samples(sigs, garbage_list, hz=30.0, n=180):
 
 
 def check_frames(params, frames):
+    """The commanded cab (with the drive limits off, the frames' attitude is the command) within
+    every bound, the motors continuous."""
     assert_within_bounds(params, frames, rate_from_angles=False)
     motors = np.array([f.motors_rad for f in frames])
     # motors continuous: no 2*pi or branch jumps beyond what a near-home azimuth swing needs
@@ -88,8 +90,14 @@ def check_frames(params, frames):
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(sigs=st.tuples(signal, signal, signal, signal, signal), junk=garbage, algorithm=st.sampled_from(ALGORITHMS))
 def test_for_any_input_with_garbage_mixed_in_the_cab_keeps_every_bound_and_stays_finite(sigs, junk, algorithm):
-    params = DEFAULT_PARAMS.replace(algorithm=algorithm)
+    # the drive limits off: the frames' attitude is then the commanded one (the chain's own state
+    # is the same either way; the drives only change what is realised)
+    params = DEFAULT_PARAMS.replace(algorithm=algorithm, motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0)
     samples, _ = build_samples(sigs, junk)
+    check_frames(params, _run_live(params, samples))
+
+
+def _run_live(params, samples):
     pipe = Pipeline(params)
     frames = []
     t0 = samples[0].t_s if samples else 0.0
@@ -99,7 +107,31 @@ def test_for_any_input_with_garbage_mixed_in_the_cab_keeps_every_bound_and_stays
         arrivals.setdefault(round(i / 30.0 / params.dt_s), []).append(s)
     for k, t in enumerate(tick_times(t0, t0 + 7.0, params.dt_s)):
         frames.append(pipe.step(t, arrivals.get(k, [])))
-    check_frames(params, frames)
+    return frames
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(sigs=st.tuples(signal, signal, signal, signal, signal), junk=garbage, algorithm=st.sampled_from(ALGORITHMS))
+def test_for_any_input_no_motor_ever_exceeds_its_speed_or_acceleration_limit(sigs, junk, algorithm):
+    params = DEFAULT_PARAMS.replace(algorithm=algorithm)
+    samples, _ = build_samples(sigs, junk)
+    frames = _run_live(params, samples)
+    off = _run_live(params.replace(motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0), samples)
+    T = params.dt_s
+    m = np.array([f.motors_rad for f in frames])
+    v = np.diff(np.vstack([np.zeros(3), m]), axis=0) / T
+    a = np.diff(np.vstack([np.zeros(3), v]), axis=0) / T
+    assert np.all(np.isfinite(m))
+    assert np.max(np.abs(v)) <= params.motor_speed_limit_radps * (1 + 1e-9)
+    assert np.max(np.abs(a)) <= params.motor_accel_limit_radps2 * (1 + 1e-9)
+    assert np.allclose([f.motor_speed_radps for f in frames], v, atol=1e-9)
+    # the chain's own (commanded) state does not depend on the drives: wherever the motors
+    # realise the command, the frames are the limits-off ones
+    exact = np.array([f.motor_attitude_error_rad == 0.0 for f in frames])
+    cab_on, cab_off = np.array([f.cab_rad for f in frames]), np.array([f.cab_rad for f in off])
+    assert np.allclose(cab_on[exact], cab_off[exact], atol=1e-9)
+    err = np.array([f.motor_attitude_error_rad for f in frames])
+    assert np.all(err <= math.pi)
 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
