@@ -5,7 +5,7 @@ a real drive's limits costs in attitude and in cue error at the head.
     python benchmarks/bench_drive_limits.py --quick          # a few inputs, classical and roma
     python benchmarks/bench_drive_limits.py --fly-dir DIR    # also the JSBSim cue CSVs in DIR
                                                              # (polarstar fly NAME --no-view -o DIR/NAME.csv --duration 30)
-    python benchmarks/bench_drive_limits.py --set lead_s=0.1 # another DriveParams field
+    python benchmarks/bench_drive_limits.py --set strategy='"search"'   # another DriveParams field
 
 For each input and algorithm the cueing chain runs offline; its commanded cab attitudes go
 through the drive stage. Per row: the largest motor speed (deg/s) and acceleration (deg/s^2)
@@ -38,6 +38,7 @@ from cueing.params import CueingParams  # noqa: E402
 from cueing.pipeline import simulate  # noqa: E402
 from cueing.evaluation.scenarios import BUILTIN, onset_suite  # noqa: E402
 from cueing.types import MotionSample  # noqa: E402
+from kinematics import drive_limits  # noqa: E402
 from kinematics.drive_limits import DriveParams, run  # noqa: E402
 from kinematics.head import G_MPS2, head_cues_from_history  # noqa: E402
 
@@ -175,15 +176,16 @@ def main(argv=None) -> int:
         inputs = {k: v for k, v in inputs.items() if k in keep}
     print(
         f"drive limits {D(drive.speed_limit_radps[0]):.0f} deg/s, {D(drive.accel_limit_radps2[0]):.0f} deg/s^2; "
-        f"azimuth share {drive.azimuth_share:g}, lead {drive.lead_s:g} s, align power {drive.align_power:g}, "
-        f"park below {D(drive.park_tilt_rad):g} deg over {drive.park_s:g} s"
+        f"strategy {drive.strategy}, azimuth share {drive.azimuth_share:g}, aim ahead {drive.aim_ahead_s:g} s, "
+        f"exact below {drive_limits.EXACT_AZIMUTH_SHARE:g} of the azimuth speed"
     )
     print("| input | alg | max speed deg/s before -> after | max accel deg/s^2 before -> after | att err max / rms deg | cue geomean off -> on | rise | combined off -> on | rise |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     ratios, cratios, worst, any_over, ticks_us = [], [], 0.0, False, []
     for name, samples in inputs.items():
         for alg in algs:
-            _, frames = simulate(CueingParams(algorithm=alg), samples)
+            # the commanded attitude: the chain with the drive limits off (its own state is the same)
+            _, frames = simulate(CueingParams(algorithm=alg, motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0), samples)
             r = evaluate(frames, drive)
             ratios.append(r["cue_on"] / r["cue_off"])
             cratios.append(r["comb_on"] / r["comb_off"])

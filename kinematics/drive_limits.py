@@ -69,6 +69,7 @@ class DriveParams:
     """Limits of the three drives and how the stage meets them (SI: rad/s, rad/s^2, s).
 
     Defaults: every motor at most 360 deg/s and 3600 deg/s^2; the tick is the pipeline's 10 ms.
+    A limit of ``math.inf`` is no limit (the stage is then the exact continuous inverse).
     Invalid values raise ``ValueError`` naming the field.
     """
 
@@ -82,6 +83,9 @@ class DriveParams:
     lead_candidates_s: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.4)
     #: how far each lead is rolled out to be scored
     horizon_s: float = 0.25
+    #: off the exact inverse, the tilt given along the reached azimuth line is the commanded one
+    #: projected on it times cos^align_power of the misalignment (0: the plain projection)
+    align_power: float = 0.0
     #: strategy "aim": the azimuth aims at the tilt direction this far ahead (no search)
     aim_ahead_s: float = 0.0
     #: the tilt is extrapolated with its present velocity, fading with this time constant
@@ -100,7 +104,7 @@ class DriveParams:
                 v = tuple(float(x) for x in v)
             except (TypeError, ValueError):
                 raise ValueError(f"{name}: must be three positive numbers, got {v!r}") from None
-            if len(v) != 3 or not all(math.isfinite(x) and x > 0.0 for x in v):
+            if len(v) != 3 or not all(x > 0.0 for x in v):  # nan fails; inf = no limit
                 raise ValueError(f"{name}: must be three positive numbers, got {v!r}")
             object.__setattr__(self, name, v)
         if self.strategy not in STRATEGIES:
@@ -352,6 +356,12 @@ def step(
     ca, sa = math.cos(a), math.sin(a)
     m13 = ca * R[0][2] + sa * R[1][2]
     m33 = R[2][2]
+    if params.align_power > 0.0:
+        # withhold the tilt the azimuth has not reached: cos^k of the line's misalignment
+        m23 = -sa * R[0][2] + ca * R[1][2]
+        h = m13 * m13 + m23 * m23
+        if h > 0.0:
+            m13 *= (m13 * m13 / h) ** (0.5 * params.align_power)
     m21 = -sa * R[0][0] + ca * R[1][0]
     m22 = -sa * R[0][1] + ca * R[1][1]
     beta = math.atan2(m13, m33)
