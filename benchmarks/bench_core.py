@@ -161,10 +161,10 @@ def stage_costs():
     ms = MotorState((0.1, 0.2, 0.3))
     rows["continuous inverse kinematics"] = timed(lambda: continuous_inverse_step(ms, 0.1, 0.12, -0.05, 0.01))
     dp = drive_limits.DEFAULT_DRIVE_PARAMS
-    tilted = drive_limits.DriveState(m_rad=(0.1, 0.2, 0.3), goal_rad=(0.1, 0.2, 0.3), tilt_cmd=None, exact=True)
-    rows["drive limits (exact tick)"] = timed(lambda: drive_limits.step(dp, tilted, 0.1, 0.12, -0.05, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    tilted = drive_limits.initial_state(0.1, 0.12, -0.05)._replace(exact=True)
+    rows["drive limits (exact tick)"] = timed(lambda: drive_limits.step(dp, tilted, 0.1, 0.1201, -0.05, (0.0, 0.01, 0.0), (0.0, 0.0, 0.0)))
     near = drive_limits.DriveState(tilt_cmd=(0.001, 0.0))
-    rows["drive limits (leaving level, search)"] = timed(lambda: drive_limits.step(dp, near, 0.0, 0.0, 0.01), n=2000)
+    rows["drive limits (leaving level)"] = timed(lambda: drive_limits.step(dp, near, 0.0, 0.0, 0.01), n=2000)
     rows["cue evaluation at the head"] = timed(lambda: head_cues((0.1, 0.12, -0.05), (0.1, 0.2, 0.3), (1.0, 2.0, 3.0), 0.55))
     return rows
 
