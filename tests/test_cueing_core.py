@@ -173,6 +173,8 @@ signals = signal_strategy()
 )
 def test_any_finite_input_keeps_every_angle_rate_and_acceleration_bound(sx, sy, sp, sq, sr, algo):
     params = {"classical": P_CLASSICAL, "roma": P_ROMA, "roma-paper": ALL[2]}[algo]
+    # the commanded cab: with the drive limits off the frames' attitude is the command
+    params = params.replace(motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0)
     _, frames = simulate(params, samples_from_signals(sx, sy, sp, sq, sr, 240, 30.0))
     assert_within_bounds(params, frames)
 
