@@ -9,7 +9,7 @@ This module is the only thing the dashboard (in this process or its own) knows o
 - :class:`RuntimeStatus` (with :class:`SourceStatus`, :class:`SinkStatus`): a snapshot for the status panel;
 - :class:`RuntimeView` and :class:`MonitorView`: what a view may read and post. The live runtime
   (``app.runtime.LiveRuntime``) and the dashboard process's stand-in
-  (``app.dashboard_process.RemoteRuntime``) both satisfy them.
+  (``app.dashboard.process.RemoteRuntime``) both satisfy them.
 """
 
 from __future__ import annotations
@@ -51,6 +51,11 @@ class UpdateParams:
 @dataclass(frozen=True)
 class SetPaused:
     paused: bool
+
+
+@dataclass(frozen=True)
+class StopRun:
+    """End the run (the dashboard's Stop): the cab is parked at home, then the outputs stop."""
 
 
 @dataclass(frozen=True)
@@ -113,6 +118,8 @@ class TickInfo:
     overrun: bool
     paused: bool
     generation: int  # bumps on reset / source switch: views clear their trails
+    parking: bool = False  # the run is ending: the cab is brought home (outputs flag it)
+    fault: bool = False  # an output faulted: the others are parked
 
 
 class FrameBus:

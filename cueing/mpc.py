@@ -1,6 +1,6 @@
 """Receding-horizon optimal cueing (``--algorithm mpc``): per tick, one small QP per tilt axis.
 
-Model (DESIGN.md, FRD), per axis, on the XYZ angle ``x`` (pitch or roll) as the limiter's discrete
+Model (docs/conventions.md, FRD), per axis, on the XYZ angle ``x`` (pitch or roll) as the limiter's discrete
 double integrator with the angular acceleration ``a`` as input (:mod:`cueing.limits`)::
 
     v[k+1] = v[k] + T a[k]          x[k+1] = x[k] + T v[k+1]
@@ -78,7 +78,7 @@ from kinematics.head import head_cues
 from .limits import limit_axis
 from .params import CueingParams
 
-#: perception-threshold units of the cost (DESIGN.md): specific force and rate
+#: perception-threshold units of the cost (docs/conventions.md): specific force and rate
 FORCE_UNIT_MPS2 = 0.17
 RATE_UNIT_RADPS = math.radians(3.0)
 
@@ -602,3 +602,14 @@ def preview_from_rows(params: CueingParams, ref, future_rows) -> tuple[np.ndarra
     for field in ("fx_mps2", "fy_mps2", "p_radps", "q_radps"):
         cols.append(np.interp(t, tt, np.array([getattr(ref, field)] + [getattr(r, field) for r in rows])))
     return cols[0], cols[1], cols[2], cols[3]
+
+
+def preview_of_presented(ref, presented) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The ``preview`` argument of :func:`mpc_step` from the reference the chain will see at the
+    coming ticks (``presented``: one :class:`~cueing.resample.MotionRow` per tick after this one,
+    e.g. :func:`cueing.resample.presented_ahead`); ``ref`` is this tick's. None when nothing is
+    known ahead."""
+    if not presented:
+        return None
+    rows = (ref, *presented)
+    return tuple(np.array([getattr(r, f) for r in rows]) for f in ("fx_mps2", "fy_mps2", "p_radps", "q_radps"))  # type: ignore[return-value]

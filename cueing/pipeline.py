@@ -1,6 +1,6 @@
 """The whole cueing chain as one pure ``step``, and ``simulate`` as a plain loop over it.
 
-Per 10 ms tick, each stage a function of :mod:`cueing.stages`:
+Per 10 ms tick (the pipeline of docs/conventions.md), each stage a function of :mod:`cueing.stages`:
 
 1. resample the source samples at the tick (:mod:`cueing.resample`);
 2. the classical split (``washout_step``): specific force x/y into high-pass (onset) and low-pass
@@ -146,7 +146,7 @@ def step(
         rotational, (rot_pitch, rot_roll) = rotational_step(params, rotational, (hp_p, hp_q))
         classical = (ywf_step(params, angles[0], rates[0], hp_r), rot_pitch + tilt_pitch, rot_roll + tilt_roll)
         if params.algorithm == "mpc":
-            mpc, targets, cases = _mpc_targets(params, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview)
+            mpc, targets, cases = _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview)
         else:
             if params.algorithm != "roma":  # the classical washout: no onset term
                 onset_rad, weights = classical[1:], (0.0, 0.0)
@@ -199,19 +199,19 @@ def drive_step(params: CueingParams, state: DriveState, cab, cab_rates, cab_acce
     return drive_limits.step(dp, state, cab[0], cab[1], cab[2], cab_rates, cab_accels)
 
 
-def _mpc_targets(params, mpc, ref, resampler, angles, rates, classical, highpass_force, lowpass_force, preview):
+def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, highpass_force, lowpass_force, preview):
     """Yaw by the KKT solution of its washout, pitch and roll by the receding-horizon optimum on
     the head's specific-force model (cueing/mpc.py, loaded only when selected; its state is
-    opaque and immutable like every other here). ``preview``: samples not yet arrived, mapped
-    onto the loop clock as the resampler will present them."""
+    opaque and immutable like every other here). ``preview``: samples not yet arrived, turned
+    into the reference the resampler will present at the coming ticks."""
     from . import mpc as mpc_module
 
     yaw, case_y = kkt_yaw(params, angles, classical[0])
     known = None
-    if preview and params.mpc_preview_s > 0.0:
-        shift = resampler.offset_s + (resampler.period_s if params.resampler == "linear" else 0.0)
-        future = [MotionRow(s.t_s + shift, *s.specific_force_body_mps2, *s.omega_body_radps) for s in preview]
-        known = mpc_module.preview_from_rows(params, ref, future)
+    if preview and params.mpc_preview_s > 0.0:  # the reference the resampler will present, tick by tick
+        n = int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))
+        future = rs.presented_ahead(resampler, t_s, params.dt_s, n, [MotionRow.of(s) for s in preview], params.resampler)
+        known = mpc_module.preview_of_presented(ref, future)
     mpc, (pitch, roll), (case_p, case_r) = mpc_module.mpc_step(params, mpc, ref, angles, rates, classical[1:], highpass_force, lowpass_force, preview=known)
     return mpc, (yaw, pitch, roll), (case_y, case_p, case_r)
 
@@ -240,9 +240,15 @@ class Pipeline:
     def reset(self) -> None:
         self.state = initial_state(self._params)
 
-    def step(self, t_s: float, samples: Sequence[MotionSample] = ()) -> CueFrame:
-        self.state, frame = step(self._params, self.state, t_s, samples, self._coefficients)
+    def step(self, t_s: float, samples: Sequence[MotionSample] = (), preview: Sequence[MotionSample] = ()) -> CueFrame:
+        self.state, frame = step(self._params, self.state, t_s, samples, self._coefficients, preview)
         return frame
+
+
+def preview_window_s(params: CueingParams) -> float:
+    """How far past a tick its ``preview`` samples must reach (0: the run uses none): the MPC's
+    ``mpc_preview_s`` plus two 30 Hz source periods, so the interpolation has a row beyond it."""
+    return params.mpc_preview_s + 2.0 / 30.0 if params.algorithm == "mpc" and params.mpc_preview_s > 0.0 else 0.0
 
 
 def tick_times(t_start_s: float, t_end_s: float, dt_s: float) -> Iterator[float]:
@@ -256,35 +262,83 @@ def tick_times(t_start_s: float, t_end_s: float, dt_s: float) -> Iterator[float]
 
 def iter_ticks(
     params: CueingParams,
-    samples: Sequence[MotionSample],
+    samples: Iterable[MotionSample],
     state: PipelineState | None = None,
     t_start_s: float | None = None,
     t_end_s: float | None = None,
 ) -> Iterator[tuple[PipelineState, CueFrame]]:
     """The offline run as a stream of ``(state, frame)``: ticks every ``dt_s`` from ``t_start_s``
     (default: the first sample's time) to ``t_end_s`` (default: the last sample's time); each
-    sample is delivered at the first tick at or after its timestamp."""
+    sample is delivered at the first tick at or after its timestamp.
+
+    ``samples`` may be any iterable (a reader streaming a file): it is read lazily, only as far
+    as a tick needs (its own samples, the MPC preview, whether another tick follows), and the
+    samples already delivered are dropped, so memory stays bounded whatever the input's length.
+    A lazy input must be in time order for the end to be found (the last sample's time)."""
     coeffs = design(params)
     st = state or initial_state(params)
-    if not samples and t_start_s is None:
+    it = iter(samples)
+    buf: list[MotionSample] = []
+    base = 0  # index (in the whole input) of buf[0]
+    done = False
+    last_t: float | None = None
+
+    def have(idx: int) -> bool:
+        """Read up to sample ``idx``; False when the input ends before it."""
+        nonlocal done, last_t
+        while not done and base + len(buf) <= idx:
+            try:
+                s = next(it)
+            except StopIteration:
+                done = True
+                break
+            buf.append(s)
+            last_t = s.t_s
+        return idx < base + len(buf)
+
+    if not have(0) and t_start_s is None:
         return
-    t0 = samples[0].t_s if t_start_s is None else t_start_s
-    t_end = t_end_s if t_end_s is not None else (samples[-1].t_s if samples else t0)
-    i, n = 0, len(samples)
-    look = params.mpc_preview_s + 2.0 / 30.0 if params.algorithm == "mpc" and params.mpc_preview_s > 0.0 else 0.0
-    k_end = 0
-    for t in tick_times(t0, t_end, params.dt_s):
+    t0 = buf[0].t_s if t_start_s is None else t_start_s
+    dt = params.dt_s
+
+    def n_ticks(t_end: float) -> int:  # as tick_times counts them
+        return int(math.floor((t_end - t0) / dt + 1e-9)) + 1
+
+    if t_end_s is not None:
+        n_fixed: int | None = n_ticks(t_end_s)
+    elif isinstance(samples, Sequence):
+        n_fixed = n_ticks(samples[-1].t_s if len(samples) else t0)
+    else:
+        n_fixed = None
+    t0_ns, dt_ns = round(t0 * 1e9), round(dt * 1e9)
+    look = preview_window_s(params)
+    reach = max(look, 1e-9)
+    i = k_end = k = 0
+    while True:
+        t = (t0_ns + k * dt_ns) / 1e9
+        if n_fixed is None:
+            # read past this tick's reach; the tick is run iff the last sample read is not before it
+            while not done and (last_t is None or last_t <= t + reach or k >= n_ticks(last_t)):
+                have(base + len(buf))
+            if k >= n_ticks(last_t if last_t is not None else t0):
+                return
+        elif k >= n_fixed:
+            return
         j = i
-        while j < n and samples[j].t_s <= t + 1e-9:
+        while have(j) and buf[j - base].t_s <= t + 1e-9:
             j += 1
         preview: Sequence[MotionSample] = ()
         if look:
             k_end = max(k_end, j)
-            while k_end < n and samples[k_end].t_s <= t + look:
+            while have(k_end) and buf[k_end - base].t_s <= t + look:
                 k_end += 1
-            preview = samples[j:k_end]
-        st, frame = step(params, st, t, samples[i:j], coeffs, preview)
+            preview = buf[j - base:k_end - base]
+        st, frame = step(params, st, t, buf[i - base:j - base], coeffs, preview)
         i = j
+        k += 1
+        if i - base >= 4096:  # drop what was delivered
+            del buf[:i - base]
+            base = i
         yield st, frame
 
 

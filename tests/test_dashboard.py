@@ -10,9 +10,10 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
-from app.dashboard import TUNABLES, Dashboard, SourceChoices, _check_host, slider_range
-from app.dashboard_plots import PlotHistory
-from app.dashboard_scene import (
+from app.dashboard import TUNABLES, Dashboard, SourceChoices, slider_range
+from app.dashboard.panel import _check_host
+from app.dashboard.plots import PlotHistory
+from app.dashboard.scene import (
     AIRCRAFT_VISER_M,
     PIVOT_VISER_M,
     aircraft_rotation_viser,
@@ -127,6 +128,41 @@ def test_plot_history_restarts_when_time_goes_back_after_a_reset():
     assert list(h.column("t")) == [0.0]
 
 
+def _distinct_frame(t):
+    """A frame whose every number differs from every other, so a column taken from the wrong field shows."""
+    v = iter(np.arange(1.0, 100.0) / 8)
+    three = lambda: (next(v), next(v), next(v))  # noqa: E731
+    return CueFrame(
+        t_s=t, ref_specific_force_mps2=three(), ref_omega_radps=three(), cab_rad=three(), cab_rate_radps=three(),
+        cab_accel_radps2=three(), motors_rad=three(), motor_speed_radps=three(), cab_specific_force_mps2=three(), cab_omega_radps=three(),
+        kkt_case=(1, 2, 3), limit_active=("", "pitch", ""), stale=True, rejected_samples=4, motor_attitude_error_rad=next(v),
+    )
+
+
+def test_the_plot_history_fills_its_columns_as_the_cue_csv_does():
+    from app.dashboard.plots import FRAME_COLUMNS
+    from cueing.columns import OUTPUT_COLUMNS, frame_values
+
+    f = _distinct_frame(1.25)
+    h = PlotHistory(window_s=1.0, rate_hz=25.0)
+    h.append(f, {"fx": 0.1, "fy": 0.2, "p": 0.3, "q": 0.4, "r": 0.5})
+    csv = dict(zip(OUTPUT_COLUMNS, frame_values(f)))
+    assert set(FRAME_COLUMNS) <= set(OUTPUT_COLUMNS)
+    assert {name: h.column(name)[-1] for name in FRAME_COLUMNS} == {name: csv[name] for name in FRAME_COLUMNS}
+    assert [h.column(f"perr_{cue}")[-1] for cue in ("fx", "fy", "p", "q", "r")] == [0.1, 0.2, 0.3, 0.4, 0.5]
+    assert np.isclose(h.error("q")[-1], csv["cab_q"] - csv["ref_q"])
+
+
+def test_a_view_row_refuses_a_text_column_or_a_name_the_table_lacks():
+    from cueing.columns import row_of_frame
+
+    assert row_of_frame(("stale", "m2_speed", "t"))(_distinct_frame(2.0)) == [1.0, _distinct_frame(2.0).motor_speed_radps[1], 2.0]
+    with pytest.raises(ValueError, match="limit_pitch"):
+        row_of_frame(("t", "limit_pitch"))
+    with pytest.raises(ValueError, match="s1"):
+        row_of_frame(("s1",))
+
+
 def test_the_error_vector_is_cab_minus_reference_per_cue():
     h = PlotHistory(window_s=1.0, rate_hz=100.0)
     for k in range(10):
@@ -209,7 +245,7 @@ def test_the_remote_runtime_relays_frames_status_and_commands_like_the_real_one(
     from multiprocessing import Pipe
     import threading
 
-    from app.dashboard_process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
+    from app.dashboard.process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
     from app.bus import SetPaused
 
     rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
@@ -235,7 +271,7 @@ def test_the_remote_runtime_shows_the_motor_output_as_the_loop_counts_it():
     import threading
     from multiprocessing import Pipe
 
-    from app.dashboard_process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
+    from app.dashboard.process import RemoteMonitor, RemoteRuntime, _Hello, _snapshot
     from app.motor_output import MotorUdpSink
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
@@ -296,6 +332,45 @@ def test_the_error_tab_shows_the_perceived_error_the_offline_report_computes():
         rt.close()
 
 
+def test_no_chart_is_ever_empty_so_a_new_page_never_gets_a_nan_x_window():
+    rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
+    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False)
+    try:
+        for name, handle in dash.plots.plots.items():
+            x, *ys = handle.data
+            assert len(x) >= 2 and x[-1] > x[0], name  # an x span from the start: viser's client scales the window by it
+            assert all(np.all(np.isnan(y)) for y in ys), name  # and no value is shown before there is data
+    finally:
+        dash.close()
+        rt.close()
+
+
+def test_a_group_shown_again_gets_new_charts_in_the_old_places_holding_the_current_window():
+    rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
+    dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False, plot_send_hz=0)
+    try:
+        plots, cues = dash.plots, ("fx", "fy", "p", "q", "r")
+        for n in range(100):
+            rt.step(n)
+        dash.refresh()
+        before = {c: plots.plots[c] for c in cues}
+        plots.show("Cab")
+        dash.refresh()
+        for n in range(100, 200):
+            rt.step(n)
+        plots.show("Cues")
+        dash.refresh()
+        after = {c: plots.plots[c] for c in cues}
+        assert all(after[c] is not before[c] for c in cues)  # not the old elements shown again
+        assert [after[c].order for c in cues] == [before[c].order for c in cues]
+        shown = [id(h) for h in plots.members["Cues"]]
+        assert all(id(h) in shown and h.visible for h in after.values()) and not any(id(h) in shown for h in before.values())
+        assert after["fx"].data[0][-1] == dash.history.column("t")[-1] > before["fx"].data[0][-1]
+    finally:
+        dash.close()
+        rt.close()
+
+
 def test_only_the_shown_plot_group_is_mounted_and_sent_and_only_when_its_history_changed():
     rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
     dash = Dashboard(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices(), start_refresh=False, plot_send_hz=0)
@@ -306,7 +381,7 @@ def test_only_the_shown_plot_group_is_mounted_and_sent_and_only_when_its_history
         dash.refresh()
         assert plots.shown == "Cues"
         assert all(h.visible for h in plots.members["Cues"]) and not any(h.visible for g in ("Error", "Cab", "Motors", "KKT") for h in plots.members[g])
-        assert len(plots.plots["yaw"].data[0]) == 0  # a group not shown is sent nothing
+        assert np.all(np.isnan(plots.plots["yaw"].data[1])) and len(plots.plots["yaw"].data[0]) == 2  # a group not shown is sent nothing
         assert not plots.update(dash.history, rt.params.angle_bounds_rad)  # nothing new: nothing sent
         plots.show("Cab")  # what the button row's callback does
         assert plots.shown == "Cues"  # applied by the refresh thread, not the callback
@@ -330,7 +405,7 @@ def test_only_the_shown_plot_group_is_mounted_and_sent_and_only_when_its_history
 def test_the_dashboard_process_yields_to_the_loop():
     import os
 
-    from app.dashboard_process import DASHBOARD_NICE, DashboardProcess
+    from app.dashboard.process import DASHBOARD_NICE, DashboardProcess
 
     rt = LiveRuntime(lambda: IteratorSource(_samples(), name="synthetic"), DEFAULT_PARAMS)
     dash = DashboardProcess(rt, LoopMonitor(), port=0, out=io.StringIO(), choices=SourceChoices())

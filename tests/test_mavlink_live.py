@@ -6,6 +6,7 @@ Every wait is bounded (``wait_for`` with a timeout); every test ends well within
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 import time
 
 import numpy as np
@@ -215,13 +216,9 @@ def test_connect_with_a_bad_url_or_duration_is_a_one_line_error_with_status_2(ca
 
 def test_the_real_ardupilot_tlog_sent_over_udp_decodes_exactly_as_the_offline_replay():
     import socket
-    from pathlib import Path
 
     from aircraft.mavlink_source import MavlinkDecoder, mavutil
-
-    tlog = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ardupilot_quadplane_sitl_vtol.tlog"
-    if not tlog.exists():
-        pytest.skip(f"shared log not found: {tlog}")
+    tlog = Path(__file__).resolve().parent / "data" / "ardupilot_quadplane_sitl_vtol.tlog"
     log = mavutil.mavmmaplog(str(tlog))
     msgs = []
     while len(msgs) < 6000:  # the first ~40 s of the flight (after the parameter download), with its late block

@@ -144,8 +144,9 @@ def test_heartbeats_go_out_at_10_hz_while_idle_and_repeat_the_held_command_with_
         sink.send(0, 0, _frame(m=(1.0, 2.0, 3.0), cab=(0.1, 0.2, 0.3)), FLAG_ENGAGED)
         sent = [n for n in range(1, 36) if sink.idle(n, n * tick_ns, FLAG_PAUSED)]  # 350 ms paused
         got = [decode_datagram(receiver.recvfrom(1024)[0]) for _ in range(1 + len(sent))]
+        counts = (sink.heartbeats, sink.sent)
     assert sent == [10, 20, 30]
-    assert sink.heartbeats == 3 and sink.sent == 4
+    assert counts == (3, 4)
     beats = got[1:]
     assert [b.tick for b in beats] == [10, 20, 30] and [b.t_ns for b in beats] == [100_000_000, 200_000_000, 300_000_000]
     assert [b.seq for b in got] == [1, 2, 3, 4]
@@ -172,8 +173,9 @@ def test_a_receiver_that_is_not_listening_never_raises_into_the_loop():
     probe.close()  # nobody listens there now: ICMP port unreachable comes back
     with MotorUdpSink(port) as sink:
         results = [sink.send(k, 0, _frame()) for k in range(5)] + [sink.heartbeat(5, 0)]
-    assert sink.sent + sink.errors == 6
-    assert results.count(True) == sink.sent
+        counted, sent = sink.sent + sink.errors, sink.sent
+    assert counted == 6
+    assert results.count(True) == sent
     assert sink.fault is None
 
 
@@ -185,3 +187,18 @@ def test_destinations_default_to_loopback_and_bad_ports_are_refused():
         parse_destination("70000")
     with pytest.raises(ValueError, match="HOST:PORT"):
         parse_destination("rig:abc")
+
+
+def test_close_releases_the_rig_with_one_not_engaged_datagram_of_the_last_command_and_none_when_nothing_was_commanded(receiver):
+    port = receiver.getsockname()[1]
+    with MotorUdpSink(port):
+        pass  # never commanded: nothing to release
+    with MotorUdpSink(port) as sink:
+        sink.send(7, 70_000_000, _frame(cab=(0.01, 0.0, 0.0)), FLAG_ENGAGED)
+    first, last = (decode_datagram(receiver.recvfrom(1024)[0]) for _ in range(2))
+    assert first.flags & FLAG_ENGAGED and first.tick == 7
+    assert not last.flags & FLAG_ENGAGED and not last.heartbeat and last.tick == 8 and last.cab_rad == (0.01, 0.0, 0.0)
+    assert last.seq == first.seq + 1
+    receiver.settimeout(0.2)
+    with pytest.raises(socket.timeout):
+        receiver.recvfrom(1024)  # one release, then silence: no more heartbeats

@@ -13,13 +13,15 @@ rate. Exit status 1, with one line saying for how long it listened, if no autopi
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import threading
 import time
 
-from app.commands.common import add_cueing_arguments, live_options, params_from_args
+from app.commands.common import add_cueing_arguments, add_force_argument, live_options, params_from_args
 from app.errors import UsageError
+from app.output_files import AtomicOutput
 
 log = logging.getLogger(__name__)
 
@@ -42,9 +44,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-view", action="store_true", help="run headless (no dashboard)")
     parser.add_argument("--duration", type=float, metavar="S", default=None, help="stop after S seconds (default: until Ctrl-C)")
     parser.add_argument("-o", "--output", metavar="OUT.csv", default=None, help="write the per-tick cue CSV here")
+    add_force_argument(parser)
     parser.add_argument("--rate", type=float, metavar="HZ", default=50.0, help="IMU/ATTITUDE rate to ask the autopilot for (default 50)")
     parser.add_argument("--reassert", type=float, metavar="S", default=5.0, help="re-send the stream requests every S seconds (default 5)")
-    add_cueing_arguments(parser)
+    parser.add_argument("--sysid", type=int, metavar="N", default=None, help="follow the autopilot with this MAVLink system id (default: the first heard)")
+    parser.add_argument("--compid", type=int, metavar="N", default=None, help="... and this component id (default: that of its first HEARTBEAT)")
+    add_cueing_arguments(parser, preview_default_s=None)  # a live link: causal
     from app.run import add_live_arguments
 
     add_live_arguments(parser)
@@ -61,6 +66,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--rate must be in (0, 1000] Hz, got {args.rate!r}")
     if not (math.isfinite(args.reassert) and args.reassert > 0):
         raise UsageError(f"--reassert must be > 0 s, got {args.reassert!r}")
+    for flag, v in (("--sysid", args.sysid), ("--compid", args.compid)):
+        if v is not None and not 1 <= v <= 255:
+            raise UsageError(f"{flag} must be a MAVLink id in [1, 255], got {v}")
     try:
         spec = parse_link(args.url, baud=args.baud)
     except LinkError as exc:
@@ -68,12 +76,13 @@ def run(args: argparse.Namespace) -> int:
     view = not args.no_view
     live = live_options(args)
     params = params_from_args(args)
+    output = AtomicOutput(args.output, force=getattr(args, "force", False), inputs=[getattr(args, "config", None)]) if args.output else None
 
     opened: list[MavlinkSource] = []
 
     def open_source() -> MavlinkSource:
         try:
-            src = MavlinkSource(spec, rate_hz=args.rate, reassert_s=args.reassert)
+            src = MavlinkSource(spec, rate_hz=args.rate, reassert_s=args.reassert, system_id=args.sysid, component_id=args.compid)
         except LinkError as exc:
             raise UsageError(str(exc)) from None
         opened.append(src)
@@ -117,13 +126,14 @@ def run(args: argparse.Namespace) -> int:
 
     started = time.monotonic()
     try:
-        try:
-            stats = run_live(
-                factory, params, view=view, duration_s=args.duration, record_csv=args.output,
-                source_label=str(spec), stop_when_finished=False, on_frame=on_frame, **live,
-            )
-        except ValueError as exc:  # a bad --host or --motor-udp
-            raise UsageError(str(exc)) from None
+        with output if output is not None else contextlib.nullcontext():
+            try:
+                stats = run_live(
+                    factory, params, view=view, duration_s=args.duration, record_csv=output.path if output is not None else None,
+                    source_label=str(spec), stop_when_finished=False, on_frame=on_frame, **live,
+                )
+            except ValueError as exc:  # a bad --host or --motor-udp
+                raise UsageError(str(exc)) from None
     finally:
         for src in opened:
             src.close()

@@ -5,14 +5,16 @@
 when the port asked for is busy viser silently takes the next free one: that is detected and said.
 
 Threads. The dashboard never touches the pipeline: it *reads* finished frames from the runtime's
-:class:`~app.bus.FrameBus` on its own refresh thread (30 Hz by default, decoupled from the 100 Hz
+:class:`~app.bus.FrameBus` on its own refresh thread (40 Hz by default, decoupled from the 100 Hz
 loop) and *posts* commands (parameters, pause, reset, source, recording) to the runtime's mailbox
 from viser's callback threads; the loop applies them at a tick boundary.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 import logging
 import math
 import os
@@ -26,11 +28,10 @@ from typing import Callable
 
 import numpy as np
 
+from aircraft.rates import RateMeter
 from cueing.params import ALGORITHMS
 
-from .dashboard_plots import PlotHistory, PlotPanel
-from .dashboard_scene import SceneView
-from .bus import (
+from ..bus import (
     MonitorView,
     Reset,
     RuntimeView,
@@ -38,13 +39,14 @@ from .bus import (
     SourceFactory,
     StartRecording,
     StopRecording,
+    StopRun,
     SwitchSource,
     UpdateParams,
 )
-from aircraft.rates import RateMeter
-
-from .loop import LoopMonitor, WaitClock, run_loop
-from .sources import IteratorSource, LogReplay
+from ..loop import LoopMonitor, WaitClock, run_loop
+from ..sources import LogReplay
+from .plots import PlotHistory, PlotPanel
+from .scene import SceneView
 
 R = math.radians
 
@@ -162,11 +164,11 @@ class Dashboard:
     ) -> None:
         """``plot_send_hz``: how often at most the shown charts are sent (the history itself is kept at
         ``plot_rate_hz``). ``token``: True (default) draws a fresh per-run secret the page and its WebSocket must
-        carry (``app.dashboard_access``); a string uses that one; False serves without (the Origin
+        carry (``app.dashboard.access``); a string uses that one; False serves without (the Origin
         check stays)."""
         import viser
 
-        from .dashboard_access import AccessPolicy, guarded_serve, new_token
+        from .access import AccessPolicy, guarded_serve, new_token
 
         _check_host(host, port)
         for name in ("websockets.server", "websockets"):
@@ -179,7 +181,9 @@ class Dashboard:
         self.out = out
         self.token = (new_token() if token is True else token) or None
         self.access = AccessPolicy(host, self.token)
-        with guarded_serve(self.access) as guarded:
+        # viser prints a banner with the bare URL, which the token makes a 403: the URL line below
+        # is the one to open, so the banner is swallowed
+        with guarded_serve(self.access) as guarded, contextlib.redirect_stdout(io.StringIO()):
             self.server = viser.ViserServer(host=host, port=port, label="polarstar", verbose=False)
         if not guarded:  # viser no longer starts its server through websockets' serve: never run unguarded
             self.server.stop()
@@ -271,6 +275,12 @@ class Dashboard:
             @reset.on_click
             def _(_ev) -> None:
                 rt.post(Reset())
+
+            end = self.controls["stop_run"] = gui.add_button("Stop", hint="end the run: the cab is parked at home, then the rig is stopped")
+
+            @end.on_click
+            def _(_ev) -> None:
+                rt.post(StopRun())
 
             rec_path = self.controls["record_name"] = gui.add_text("record to CSV", "polarstar-record.csv", hint=f"a file name in {rt.record_dir} (--record-dir); an existing file is never overwritten")
             rec = self.controls["record"] = gui.add_button("Start recording")
@@ -403,7 +413,7 @@ class Dashboard:
             + (f" · {st.sources_refused} source switches refused" if getattr(st, "sources_refused", 0) else ""),
             f"**Run** t = {st.t_s:.2f} s · {st.params.algorithm}" + (" · **PAUSED**" if st.paused else "")
             + (f" · recording {st.recording} ({st.csv_rows} rows)" if st.recording else "")
-            + (f" · motor UDP {st.motor_sent} sent, {st.motor_errors} errors" if rt.motor_sink is not None else ""),
+            + "".join(f" · {o.name} {o.detail}, {o.written} sent, {o.errors} errors" for o in st.outputs),
             f"**View** {self.refresh_hz():.1f} Hz refresh" + (f" · {self.refresh_errors} refresh errors ({self.last_refresh_error})" if self.refresh_errors else ""),
         ]
         if st.last_error:
