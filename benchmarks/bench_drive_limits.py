@@ -5,7 +5,7 @@ a real drive's limits costs in attitude and in cue error at the head.
     python benchmarks/bench_drive_limits.py --quick          # a few inputs, classical and roma
     python benchmarks/bench_drive_limits.py --fly-dir DIR    # also the JSBSim cue CSVs in DIR
                                                              # (polarstar fly NAME --no-view -o DIR/NAME.csv --duration 30)
-    python benchmarks/bench_drive_limits.py --set strategy='"search"'   # another DriveParams field
+    python benchmarks/bench_drive_limits.py --set azimuth_gate_max_s=0   # another CueingParams field (limits-on run)
 
 For each input and algorithm the cueing chain runs offline; its commanded cab attitudes go
 through the drive stage. Per row: the largest motor speed (deg/s) and acceleration (deg/s^2)
@@ -39,7 +39,6 @@ from cueing.pipeline import simulate  # noqa: E402
 from cueing.evaluation.scenarios import BUILTIN, onset_suite  # noqa: E402
 from cueing.types import MotionSample  # noqa: E402
 from kinematics import drive_limits  # noqa: E402
-from kinematics.drive_limits import DriveParams, run  # noqa: E402
 from kinematics.head import G_MPS2, head_cues_from_history  # noqa: E402
 
 D = math.degrees
@@ -113,24 +112,24 @@ def suites(quick: bool, fly_dir: Path | None) -> dict[str, list[MotionSample]]:
     return out
 
 
-def evaluate(frames, drive: DriveParams) -> dict:
-    """Before/after figures of one run (see the module docstring)."""
-    dt = drive.dt_s
-    cmd = np.array([fr.cab_rad for fr in frames])
-    ref_f = np.array([fr.ref_specific_force_mps2 for fr in frames])
-    ref_w = np.array([fr.ref_omega_radps for fr in frames])
-    m_before = np.array([fr.motors_rad for fr in frames])
-    v_before = np.diff(np.vstack([np.zeros(3), m_before]), axis=0) / dt
+def evaluate(frames_off, frames_on, params: CueingParams) -> dict:
+    """Figures of one input and algorithm: ``frames_off`` the chain with the drive limits off (the
+    exact inverse), ``frames_on`` with them on (see the module docstring)."""
+    dt = params.dt_s
+    cmd = np.array([fr.cab_rad for fr in frames_off])
+    att = np.array([fr.cab_rad for fr in frames_on])
+    ref_f = np.array([fr.ref_specific_force_mps2 for fr in frames_off])
+    ref_w = np.array([fr.ref_omega_radps for fr in frames_off])
+    m_before = np.array([fr.motors_rad for fr in frames_off])
+    motors = np.array([fr.motors_rad for fr in frames_on])
+    err = np.array([fr.motor_attitude_error_rad for fr in frames_on])
+    v_before = np.diff(np.vstack([m_before[:1], m_before]), axis=0) / dt
     a_before = np.diff(np.vstack([np.zeros(3), v_before]), axis=0) / dt
-    t0 = time.perf_counter()
-    motors, speeds, accels, att, err = run(drive, cmd[:, 0], cmd[:, 1], cmd[:, 2])
-    per_tick_us = (time.perf_counter() - t0) / len(frames) * 1e6
-    v_after = np.diff(np.vstack([np.zeros(3), motors]), axis=0) / dt
+    v_after = np.diff(np.vstack([motors[:1], motors]), axis=0) / dt
     a_after = np.diff(np.vstack([np.zeros(3), v_after]), axis=0) / dt
-    lim_v = np.array(drive.speed_limit_radps)
-    lim_a = np.array(drive.accel_limit_radps2)
+    lim_v, lim_a = params.motor_speed_limit_radps, params.motor_accel_limit_radps2
     over = bool(np.any(np.abs(v_after) > lim_v * (1 + 1e-9)) or np.any(np.abs(a_after) > lim_a * (1 + 1e-9)))
-    l = CueingParams().head_offset_m
+    l = params.head_offset_m
     f0, w0 = head_cues_from_history(cmd[:, 0], cmd[:, 1], cmd[:, 2], dt, l)
     f1, w1 = head_cues_from_history(att[:, 0], att[:, 1], att[:, 2], dt, l)
     n_off = normalised_rms_error(ref_f, ref_w, f0, w0)
@@ -152,7 +151,8 @@ def evaluate(frames, drive: DriveParams) -> dict:
         "cue_on": g_on,
         "comb_off": c_off,
         "comb_on": c_on,
-        "us_per_tick": per_tick_us,
+        "axes_off": n_off,
+        "axes_on": n_on,
     }
 
 
@@ -162,49 +162,54 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, help="comma-separated input names to run (after the suites are built)")
     ap.add_argument("--fly-dir", type=Path, default=None, help="folder of JSBSim cue CSVs")
     ap.add_argument("--algorithms", default=None, help="comma-separated (default: classical,roma,mpc; --quick: classical,roma)")
-    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="another DriveParams field (a Python literal), repeatable")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="another CueingParams field for the limits-on run (a Python literal), repeatable")
+    ap.add_argument("--axes", action="store_true", help="also print each run's five normalised errors, off -> on")
     args = ap.parse_args(argv)
     algs = (args.algorithms or ("classical,roma" if args.quick else "classical,roma,mpc")).split(",")
     kw = {}
     for item in args.set:
         name, _, value = item.partition("=")
         kw[name] = ast.literal_eval(value)
-    drive = DriveParams(**kw)
+    on = CueingParams(**kw)
     inputs = suites(args.quick, args.fly_dir)
     if args.only:
         keep = args.only.split(",")
         inputs = {k: v for k, v in inputs.items() if k in keep}
     print(
-        f"drive limits {D(drive.speed_limit_radps[0]):.0f} deg/s, {D(drive.accel_limit_radps2[0]):.0f} deg/s^2; "
-        f"strategy {drive.strategy}, azimuth share {drive.azimuth_share:g}, aim ahead {drive.aim_ahead_s:g} s, "
-        f"exact below {drive_limits.EXACT_AZIMUTH_SHARE:g} of the azimuth speed"
+        f"drive limits {D(on.motor_speed_limit_radps):.0f} deg/s, {D(on.motor_accel_limit_radps2):.0f} deg/s^2; "
+        f"azimuth gate {on.azimuth_gate_max_s:g} s; exact below {drive_limits.EXACT_AZIMUTH_SHARE:g} of the azimuth speed"
     )
     print("| input | alg | max speed deg/s before -> after | max accel deg/s^2 before -> after | att err max / rms deg | cue geomean off -> on | rise | combined off -> on | rise |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     ratios, cratios, worst, any_over, ticks_us = [], [], 0.0, False, []
     for name, samples in inputs.items():
         for alg in algs:
-            # the commanded attitude: the chain with the drive limits off (its own state is the same)
-            _, frames = simulate(CueingParams(algorithm=alg, motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0), samples)
-            r = evaluate(frames, drive)
+            # the chain with the drive limits off (the exact inverse) and on (what the motors realise)
+            p_on = on.replace(algorithm=alg)
+            _, frames_off = simulate(p_on.replace(motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0), samples)
+            t0 = time.perf_counter()
+            _, frames_on = simulate(p_on, samples)
+            ticks_us.append((time.perf_counter() - t0) / len(frames_on) * 1e6)
+            r = evaluate(frames_off, frames_on, p_on)
             ratios.append(r["cue_on"] / r["cue_off"])
             cratios.append(r["comb_on"] / r["comb_off"])
             worst = max(worst, r["err_max"])
             any_over |= r["over"]
-            ticks_us.append(r["us_per_tick"])
             print(
                 f"| {name} | {alg} | {r['v_before']:.0f} -> {r['v_after']:.0f} | {r['a_before']:.0f} -> {r['a_after']:.0f} | "
                 f"{r['err_max']:.2f} / {r['err_rms']:.3f} | {r['cue_off']:.3f} -> {r['cue_on']:.3f} | {100 * (ratios[-1] - 1):+.1f} % | "
                 f"{r['comb_off']:.3f} -> {r['comb_on']:.3f} | {100 * (cratios[-1] - 1):+.1f} % |",
                 flush=True,
             )
+            if args.axes:
+                print("    " + ", ".join(f"{k} {r['axes_off'][k]:.4f} -> {r['axes_on'][k]:.4f}" for k in r["axes_off"]))
     gm = float(np.exp(np.mean(np.log(ratios))))
     cm = float(np.exp(np.mean(np.log(cratios))))
     print(
         f"\n{len(ratios)} runs: any motor above its limit: {'YES' if any_over else 'no'}; worst attitude error {worst:.2f} deg; "
         f"cue geomean ratio on/off: geometric mean {100 * (gm - 1):+.2f} %, worst {100 * (max(ratios) - 1):+.1f} %; "
         f"combined ratio: geometric mean {100 * (cm - 1):+.2f} %, worst {100 * (max(cratios) - 1):+.1f} %; "
-        f"stage {np.mean(ticks_us):.0f} us/tick (machine under load)"
+        f"chain with limits on {np.mean(ticks_us):.0f} us/tick (offline simulate, machine under load)"
     )
     return 0
 

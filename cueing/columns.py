@@ -21,6 +21,10 @@ CAB_F_COLUMNS = ("cab_fx", "cab_fy", "cab_fz")
 CAB_OMEGA_COLUMNS = ("cab_p", "cab_q", "cab_r")
 CAB_ANGLE_COLUMNS = ("yaw", "pitch", "roll")
 LIMIT_COLUMNS = ("limit_yaw", "limit_pitch", "limit_roll")
+#: the commanded cab pose (the limiter's output) beside the realised one (``yaw``, ``pitch``, ``roll``)
+CAB_CMD_ANGLE_COLUMNS = ("cab_cmd_yaw", "cab_cmd_pitch", "cab_cmd_roll")
+CAB_CMD_RATE_COLUMNS = ("cab_cmd_yaw_rate", "cab_cmd_pitch_rate", "cab_cmd_roll_rate")
+CAB_CMD_ACCEL_COLUMNS = ("cab_cmd_yaw_accel", "cab_cmd_pitch_accel", "cab_cmd_roll_accel")
 
 #: (CueFrame field, the columns it fills), in the cue CSV's order: the time, the 3-vectors, then
 #: the scalars after them (``stale`` is written 0/1)
@@ -36,6 +40,9 @@ FRAME_FIELDS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("cab_rate_radps", ("yaw_rate", "pitch_rate", "roll_rate")),
     ("cab_accel_radps2", ("yaw_accel", "pitch_accel", "roll_accel")),
     ("motor_speed_radps", ("m1_speed", "m2_speed", "m3_speed")),
+    ("cab_cmd_rad", CAB_CMD_ANGLE_COLUMNS),
+    ("cab_cmd_rate_radps", CAB_CMD_RATE_COLUMNS),
+    ("cab_cmd_accel_radps2", CAB_CMD_ACCEL_COLUMNS),
     ("limit_active", LIMIT_COLUMNS),
     ("stale", ("stale",)),
     ("rejected_samples", ("rejected",)),

@@ -71,6 +71,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     # every motor's drive limits (kinematics/drive_limits.py); 0 = none (the exact inverse)
     "motor_speed_limit_radps": (0.0, 1000.0),
     "motor_accel_limit_radps2": (0.0, 1e6),
+    "azimuth_gate_max_s": (0.0, 2.0),
     # receding-horizon cueing (cueing/mpc.py, docs/mpc.md)
     "mpc_horizon_s": (0.2, 3.0),
     "mpc_preview_s": (0.0, 3.0),
@@ -157,6 +158,10 @@ class CueingParams:
     # the cab columns and the cues at the head are what the motors realise; 0 = no limit
     motor_speed_limit_radps: float = _D(360)
     motor_accel_limit_radps2: float = _D(3600)
+    # from rest at level, pitch and roll wait (at most this long) for the azimuth motor to reach the
+    # target tilt's line, so no tilt is realised along a swinging line (cueing.stages.azimuth_gate);
+    # 0 = no gate (the drives then give the commanded tilt projected on the line reached)
+    azimuth_gate_max_s: float = 0.5
     # --- mpc (docs/mpc.md): horizon, move blocks, cost weights (per tick, in perception-threshold
     # units: 0.17 m/s^2, 3 deg/s), reference prediction, bound margin, solver iteration budget ---
     # at least 2 sqrt(l / g) (0.47 s at the 0.55 m head offset, checked against head_offset_m):

@@ -44,8 +44,10 @@ from .stages import (
     RotationalState,
     TiltState,
     WashoutCoefficients,
+    LIMIT_AZIMUTH,
     WashoutState,
     awf,
+    azimuth_gate,
     fade_step,
     kkt_step,
     kkt_yaw,
@@ -94,6 +96,7 @@ class PipelineState(NamedTuple):
     stale: bool = True
     latest: MotionSample | None = None
     ticks: int = 0
+    gate_ticks: int = 0  # ticks the azimuth gate has held the cab level (cueing.stages.azimuth_gate)
 
 
 #: the onset and the rotational channel while the feed is stale
@@ -156,12 +159,16 @@ def step(
                 onset, onset_rad, weights = onset_step(params, onset, (hp_fx, hp_fy), angles, classical)
             targets, cases = kkt_step(params, angles, classical, onset_rad, weights)
     targets, awf_active = awf(params, angles, targets)
+    targets, aim, gate_ticks, held = azimuth_gate(params, angles, rates, targets, state.motors.m_rad[1], state.motors.speed_radps[1], state.gate_ticks)
     cab, cab_rates, cab_accels, limits = limits_step(params, angles, rates, targets, awf_active)
-    motors, drive = drive_step(params, state.motors, cab, cab_rates, cab_accels)
+    if held:  # the pitch and roll channels wait with the cab (resuming, they start from rest: no catch-up jolt)
+        limits = (limits[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)
+        tilt, rotational, onset, mpc = state.tilt, state.rotational, state.onset, state.mpc
+    motors, drive = drive_step(params, state.motors, cab, cab_rates, cab_accels, aim)
     f_cab, w_cab = head_cues(drive.attitude_rad, drive.attitude_rate_radps, drive.attitude_accel_radps2, params.head_offset_m)
     new_state = _new(
         PipelineState,
-        (resampler, washout, primed, tilt, rotational, onset, mpc, cab, cab_rates, angles, motors, stale, latest, state.ticks + 1),
+        (resampler, washout, primed, tilt, rotational, onset, mpc, cab, cab_rates, angles, motors, stale, latest, state.ticks + 1, gate_ticks),
     )
     frame = CueFrame(
         t_s=t_s,
@@ -180,6 +187,9 @@ def step(
         rejected_samples=resampler.rejected,
         aircraft=latest,
         motor_attitude_error_rad=drive.attitude_error_rad,
+        cab_cmd_rad=cab,
+        cab_cmd_rate_radps=cab_rates,
+        cab_cmd_accel_radps2=cab_accels,
     )
     return new_state, frame
 
@@ -192,11 +202,12 @@ def drive_params(dt_s: float, speed_limit_radps: float, accel_limit_radps2: floa
     return DriveParams(dt_s=dt_s, speed_limit_radps=(v, v, v), accel_limit_radps2=(a, a, a))
 
 
-def drive_step(params: CueingParams, state: DriveState, cab, cab_rates, cab_accels):
+def drive_step(params: CueingParams, state: DriveState, cab, cab_rates, cab_accels, aim_rad: float | None = None):
     """The drives stage: the commanded cab attitude (with the limiter's rates and accelerations)
-    to motor angles within every motor's limits and the attitude they realise."""
+    to motor angles within every motor's limits and the attitude they realise; ``aim_rad``: the
+    azimuth gate's direction for the azimuth to swing to while the cab is held level."""
     dp = drive_params(params.dt_s, params.motor_speed_limit_radps, params.motor_accel_limit_radps2)
-    return drive_limits.step(dp, state, cab[0], cab[1], cab[2], cab_rates, cab_accels)
+    return drive_limits.step(dp, state, cab[0], cab[1], cab[2], cab_rates, cab_accels, aim_rad)
 
 
 def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, highpass_force, lowpass_force, preview):

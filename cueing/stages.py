@@ -292,6 +292,50 @@ def awf(params: CueingParams, angles_rad: Triple, targets_rad: Triple) -> tuple[
     return (tgt_yaw, tgt_pitch, tgt_roll), (act_y, act_p, act_r)
 
 
+#: the azimuth gate's label for pitch and roll while it holds the cab level
+LIMIT_AZIMUTH = "azimuth"
+#: the commanded cab counts as at rest at level while |pitch|, |roll| and their rates are below this
+_LEVEL_EPS = 1e-12
+#: the azimuth counts as on the target tilt's line within this angle (rad)
+_AZIMUTH_ON_LINE_RAD = 1e-6
+
+
+def azimuth_gate(params: CueingParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, azimuth_rad: float, azimuth_speed_radps: float, held_ticks: int):
+    """The azimuth gate: from rest at level, tilt only along the azimuth (motor 2) line.
+
+    A polar-star cab can only tilt along the line its azimuth motor points (modulo pi). Leaving
+    level toward a direction off that line, the azimuth must first swing there (a quarter turn
+    takes about 0.35 s at 360 deg/s and 3600 deg/s^2); a tilt given meanwhile would be realised
+    along the swinging line, a false cue on the other axis. So while the commanded cab rests
+    exactly at level and the target tilt's world direction is off the azimuth line, the pitch and
+    roll targets are held at level and that direction is returned as the drives' aim
+    (:func:`kinematics.drive_limits.step`); the gate opens when the azimuth is on the line and at rest (the
+    commanded tilt then grows from rest along it, within the platform limits, and the drives
+    realise it exactly), or after ``azimuth_gate_max_s`` whatever the azimuth (a target
+    direction wandering faster than the azimuth can follow).
+
+    Returns ``(targets, aim_rad or None, held_ticks, held)``; a no-op (None aim) when the drive
+    limits are off or ``azimuth_gate_max_s`` is 0."""
+    if not (params.azimuth_gate_max_s > 0.0 and params.motor_speed_limit_radps > 0.0 and params.motor_accel_limit_radps2 > 0.0):
+        return targets_rad, None, 0, False
+    if abs(angles_rad[1]) > _LEVEL_EPS or abs(angles_rad[2]) > _LEVEL_EPS or abs(rates_radps[1]) > _LEVEL_EPS or abs(rates_radps[2]) > _LEVEL_EPS:
+        return targets_rad, None, 0, False
+    yaw, pitch, roll = targets_rad
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    sr, cr = math.sin(roll), math.cos(roll)
+    tx = cy * sp * cr + sy * sr  # the target tilt's world direction (r13, r23)
+    ty = sy * sp * cr - cy * sr
+    size = math.hypot(tx, ty)
+    if size <= 1e-9:
+        return targets_rad, None, 0, False
+    off_line = abs(tx * math.sin(azimuth_rad) - ty * math.cos(azimuth_rad)) / size
+    on_line = off_line <= math.sin(_AZIMUTH_ON_LINE_RAD) and abs(azimuth_speed_radps) <= _AZIMUTH_ON_LINE_RAD
+    if on_line or held_ticks * params.dt_s >= params.azimuth_gate_max_s:
+        return targets_rad, None, 0, False
+    return (yaw, 0.0, 0.0), math.atan2(ty, tx), held_ticks + 1, True
+
+
 def tilt_from_cab(angles_rad: Triple, rates_radps: Triple) -> TiltState:
     """The tilt channel taking over the cab as it is (a fade starts without a jump)."""
     return TiltState(angles_rad[1], angles_rad[2], rates_radps[1], rates_radps[2])

@@ -74,7 +74,8 @@ class CueFrame:
 
     - ``t_s``: tick time (s) on the loop's grid.
     - ``ref_specific_force_mps2`` / ``ref_omega_radps``: the aircraft cues after resampling.
-    - ``cab_rad`` / ``cab_rate_radps`` / ``cab_accel_radps2``: commanded cab pose and its derivatives.
+    - ``cab_rad`` / ``cab_rate_radps`` / ``cab_accel_radps2``: the cab pose the motors realise and its
+      derivatives (what the head cues, the motors and the views show).
     - ``motors_rad`` / ``motor_speed_radps``: continuous motor angles (what a drive follows).
     - ``cab_specific_force_mps2`` / ``cab_omega_radps``: what the pilot feels at the head (physics).
     - ``kkt_case``: active KKT case per axis (yaw, pitch, roll): 1 interior, 2 angle bound, 3 rate bound
@@ -84,7 +85,11 @@ class CueFrame:
     - ``stale``: the source gave no sample for longer than the stale timeout; the cab is fading home.
     - ``rejected_samples``: running count of samples the pipeline rejected (time going backwards...).
     - ``aircraft``: the latest source sample (for the view), or None before the first.
-    - ``motor_attitude_error_rad``: how far the motors' pose is from ``cab_rad`` (motor-2 limit).
+    - ``motor_attitude_error_rad``: the rotation angle between the realised pose ``cab_rad`` and the
+      commanded one ``cab_cmd_rad`` (non-zero only while a motor is held to its limits).
+    - ``cab_cmd_rad`` / ``cab_cmd_rate_radps`` / ``cab_cmd_accel_radps2``: the pose the cueing
+      commanded (the platform limiter's output, within its angle, rate and acceleration bounds) and
+      its derivatives; not given (None): the command was realised exactly, so they are the cab's.
     """
 
     t_s: float
@@ -102,6 +107,16 @@ class CueFrame:
     stale: bool
     rejected_samples: int
     aircraft: MotionSample | None = None
-    #: angle (rad) between the pose the motors give and ``cab_rad`` (non-zero only while motor 2
-    #: is held to its speed limit near the level singularity)
+    #: angle (rad) between the pose the motors realise (``cab_rad``) and the commanded one
     motor_attitude_error_rad: float = 0.0
+    cab_cmd_rad: Vec3 | None = None
+    cab_cmd_rate_radps: Vec3 | None = None
+    cab_cmd_accel_radps2: Vec3 | None = None
+
+    def __post_init__(self) -> None:
+        if self.cab_cmd_rad is None:  # realised as commanded
+            object.__setattr__(self, "cab_cmd_rad", self.cab_rad)
+        if self.cab_cmd_rate_radps is None:
+            object.__setattr__(self, "cab_cmd_rate_radps", self.cab_rate_radps)
+        if self.cab_cmd_accel_radps2 is None:
+            object.__setattr__(self, "cab_cmd_accel_radps2", self.cab_accel_radps2)

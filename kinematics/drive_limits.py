@@ -317,13 +317,19 @@ def step(
     roll: float,
     rate_radps: Vec3 | None = None,
     accel_radps2: Vec3 | None = None,
+    aim_rad: float | None = None,
 ) -> tuple[DriveState, DriveOutput]:
     """One tick: motor angles for the commanded attitude ``(yaw, pitch, roll)`` (XYZ angles, rad)
     within every motor's speed and acceleration limit, and the attitude they realise.
 
     ``rate_radps``/``accel_radps2``: the command's own XYZ rates and accelerations (the platform
     limiter's), passed through while the command is realised exactly (and was the tick before);
-    otherwise the realised attitude's backward differences are given."""
+    otherwise the realised attitude's backward differences are given.
+
+    ``aim_rad``: while the commanded tilt is zero, the world direction of the tilt that is coming
+    (the cueing holds the cab level until the azimuth is on that line: :func:`cueing.stages.azimuth_gate`);
+    the azimuth swings to it (modulo pi) at the limits of motors 2 and 3, motor 3 turning with it
+    so the cab stays exactly level. None: the azimuth holds while the tilt is zero."""
     if not (math.isfinite(yaw) and math.isfinite(pitch) and math.isfinite(roll)):
         raise ValueError(f"attitude must be finite, got {(yaw, pitch, roll)!r}")
     T = params.dt_s
@@ -343,13 +349,22 @@ def step(
     # when every motor can follow it and the tilt, extrapolated over the look-ahead, stays far
     # enough from level that the azimuth will not need to run ahead of it (closed form: the
     # azimuth rate |t x tdot| / d^2 at the closest approach d of the extrapolated tilt)
-    fast = _exact(params, state, t, tdot, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rate_radps, accel_radps2)
-    if fast is not None:
-        return fast
+    swing = None
+    if aim_rad is not None and r13 * r13 + r23 * r23 <= AZIMUTH_HOLD_TILT * AZIMUTH_HOLD_TILT:
+        goal = _nearest(aim_rad, p2, _PI)
+        if goal != p2 or v2o != 0.0:
+            swing = goal
+    if swing is None:
+        fast = _exact(params, state, t, tdot, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rate_radps, accel_radps2)
+        if fast is not None:
+            return fast
     R = _xyz_matrix(yaw, pitch, roll)
 
-    # 1. the azimuth
-    v2 = _azimuth_speed(params, state, t, tdot)
+    # 1. the azimuth (swinging at level: the limits motor 3 can follow too, so the tilt stays zero)
+    if swing is not None:
+        v2 = track_moving(p2, v2o, swing, swing, min(Vs[1], Vs[2]), min(As[1], As[2]), T)
+    else:
+        v2 = _azimuth_speed(params, state, t, tdot)
     a = p2 + v2 * T
 
     # 2. tilt and spin fitted to it: M = Rz(-a) R ~ Ry(beta) Rz(gamma)
