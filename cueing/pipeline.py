@@ -163,7 +163,7 @@ def step(
     cab, cab_rates, cab_accels, limits = limits_step(params, angles, rates, targets, awf_active)
     if held:  # the pitch and roll channels wait with the cab (resuming, they start from rest: no catch-up jolt)
         limits = (limits[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)
-        tilt, rotational, onset, mpc = state.tilt, state.rotational, state.onset, state.mpc
+        tilt, rotational, onset = state.tilt, state.rotational, state.onset
     motors, drive = drive_step(params, state.motors, cab, cab_rates, cab_accels, aim)
     f_cab, w_cab = head_cues(drive.attitude_rad, drive.attitude_rate_radps, drive.attitude_accel_radps2, params.head_offset_m)
     new_state = _new(

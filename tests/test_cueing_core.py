@@ -13,7 +13,7 @@ from cueing.limits import limit_axis
 from cueing.params import CueingParams
 from cueing.pipeline import Pipeline, simulate, tick_times
 from cueing.types import MotionSample
-from bounds import assert_within_bounds
+from bounds import assert_motors_within_limits, assert_within_bounds
 from signals import samples_from_signals, signal_strategy
 from kinematics import G_MPS2
 
@@ -107,13 +107,24 @@ def test_sustained_sway_right_rolls_the_cab_left(params):
 
 
 def test_a_roll_rate_pulse_rolls_the_cab_the_same_way_then_washes_out():
-    _, frames = simulate(P_CLASSICAL, samples_of(p=lambda t: 0.5 if 1.0 <= t < 1.5 else 0.0, seconds=15))
+    samples = samples_of(p=lambda t: 0.5 if 1.0 <= t < 1.5 else 0.0, seconds=15)
+    # the drive limits off: the roll starts with the pulse
+    _, frames = simulate(P_CLASSICAL.replace(motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0), samples)
     roll = arr(frames, "cab_rad", 2)
     t = np.array([f.t_s for f in frames])
     assert roll[np.argmin(np.abs(t - 1.5))] > D(5)
     assert abs(roll[-1]) < D(0.5)
     cab_p = arr(frames, "cab_omega_radps", 0)
     assert np.max(cab_p[(t > 1.0) & (t < 1.5)]) > 0.2  # the pilot feels the roll rate
+    # on (the default): from level the azimuth first swings onto the roll line (0.36 s), the cab
+    # held level meanwhile; then the same way, felt, and no false pitch on the way
+    _, frames = simulate(P_CLASSICAL, samples)
+    roll = arr(frames, "cab_rad", 2)
+    assert np.all(np.abs(roll[t < 1.0 + 0.36]) < 1e-9)
+    assert np.max(roll[t < 1.7]) > D(3)
+    assert abs(roll[-1]) < D(0.5)
+    assert np.max(arr(frames, "cab_omega_radps", 0)[(t > 1.0) & (t < 1.5)]) > 0.2
+    assert np.max(np.abs(arr(frames, "cab_specific_force_mps2", 0))) < 1e-9
 
 
 def test_a_yaw_rate_step_yaws_the_cab_then_the_ywf_brings_it_home_at_the_indifference_rate():
@@ -173,8 +184,7 @@ signals = signal_strategy()
 )
 def test_any_finite_input_keeps_every_angle_rate_and_acceleration_bound(sx, sy, sp, sq, sr, algo):
     params = {"classical": P_CLASSICAL, "roma": P_ROMA, "roma-paper": ALL[2]}[algo]
-    # the commanded cab: with the drive limits off the frames' attitude is the command
-    params = params.replace(motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0)
+    # the drive limits on (the default): the commanded pose within the platform's bounds, every motor within its limits
     _, frames = simulate(params, samples_from_signals(sx, sy, sp, sq, sr, 240, 30.0))
     assert_within_bounds(params, frames)
 
@@ -244,9 +254,10 @@ def test_a_stalled_source_fades_the_cab_home_at_the_indifference_rate_and_reenga
     _, frames = simulate(P_ROMA, on + back)
     t = np.array([f.t_s for f in frames])
     stale = np.array([f.stale for f in frames])
-    pitch = arr(frames, "cab_rad", 1)
-    prate = arr(frames, "cab_rate_radps", 1)
-    acc = arr(frames, "cab_accel_radps2", 1)
+    pitch = arr(frames, "cab_cmd_rad", 1)  # the commanded pose: the fade's and re-engagement's promise
+    prate = arr(frames, "cab_cmd_rate_radps", 1)
+    acc = arr(frames, "cab_cmd_accel_radps2", 1)
+    assert_motors_within_limits(P_ROMA, frames)
     assert not stale[(t > 1) & (t < 20)].any()
     assert stale[(t > 20.6) & (t < 40)].all()
     fading = (t > 20.6) & (t < 40)

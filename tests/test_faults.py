@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from aircraft.autopilot import ControlCommands
+from bounds import assert_motors_within_limits
 from aircraft.jsbsim_source import JSBSimSource
 from app.runtime import LiveRuntime
 from app.sources import IteratorSource
@@ -36,8 +37,9 @@ def test_a_jsbsim_model_diverging_to_nan_brings_the_cab_home_and_says_why():
     params = DEFAULT_PARAMS
     frames, status = run_runtime(lambda: JSBSimSource.aircraft("c172x", pilot=pilot, duration_s=30.0), params, 3000)
     t = np.array([f.t_s for f in frames])
-    ang = np.array([f.cab_rad for f in frames])
-    rate = np.array([f.cab_rate_radps for f in frames])
+    ang = np.array([f.cab_cmd_rad for f in frames])  # the commanded pose: the fade's promise
+    rate = np.array([f.cab_cmd_rate_radps for f in frames])
+    assert_motors_within_limits(params, frames)
     assert np.max(np.abs(ang[t < 3.5])) > math.radians(2)  # it was cueing
     assert all(f.stale for f in frames if f.t_s > 4.0)
     settled = t > 5.0  # after braking the cab's own motion (at the tilt channel's acceleration limit)
@@ -55,8 +57,9 @@ def test_a_log_that_ends_fades_home_and_a_feed_that_returns_reengages_without_a_
     frames, _ = run_runtime(lambda: IteratorSource(first + later, speed=1.0), params, 4500)
     t = np.array([f.t_s for f in frames])
     stale = np.array([f.stale for f in frames])
-    acc = np.array([f.cab_accel_radps2 for f in frames])
-    pitch = np.array([f.cab_rad[1] for f in frames])
+    acc = np.array([f.cab_cmd_accel_radps2 for f in frames])  # the commanded pose: the re-engagement's promise
+    pitch = np.array([f.cab_cmd_rad[1] for f in frames])
+    assert_motors_within_limits(params, frames)
     assert stale[(t > 15.6) & (t < 30)].all() and not stale[(t > 31) & (t < 45)].any()
     assert pitch[np.argmin(np.abs(t - 29.9))] < pitch[np.argmin(np.abs(t - 15.0))]
     back = (t >= 30) & (t < 35)

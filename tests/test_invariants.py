@@ -90,9 +90,8 @@ def check_frames(params, frames):
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(sigs=st.tuples(signal, signal, signal, signal, signal), junk=garbage, algorithm=st.sampled_from(ALGORITHMS))
 def test_for_any_input_with_garbage_mixed_in_the_cab_keeps_every_bound_and_stays_finite(sigs, junk, algorithm):
-    # the drive limits off: the frames' attitude is then the commanded one (the chain's own state
-    # is the same either way; the drives only change what is realised)
-    params = DEFAULT_PARAMS.replace(algorithm=algorithm, motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0)
+    # the drive limits on (the default): the commanded pose keeps the platform's bounds, the motors their limits
+    params = DEFAULT_PARAMS.replace(algorithm=algorithm)
     samples, _ = build_samples(sigs, junk)
     check_frames(params, _run_live(params, samples))
 
@@ -125,13 +124,27 @@ def test_for_any_input_no_motor_ever_exceeds_its_speed_or_acceleration_limit(sig
     assert np.max(np.abs(v)) <= params.motor_speed_limit_radps * (1 + 1e-9)
     assert np.max(np.abs(a)) <= params.motor_accel_limit_radps2 * (1 + 1e-9)
     assert np.allclose([f.motor_speed_radps for f in frames], v, atol=1e-9)
-    # the chain's own (commanded) state does not depend on the drives: wherever the motors
-    # realise the command, the frames are the limits-off ones
-    exact = np.array([f.motor_attitude_error_rad == 0.0 for f in frames])
-    cab_on, cab_off = np.array([f.cab_rad for f in frames]), np.array([f.cab_rad for f in off])
-    assert np.allclose(cab_on[exact], cab_off[exact], atol=1e-9)
+    # motor_error is the rotation angle between the realised pose (cab columns) and the commanded one
     err = np.array([f.motor_attitude_error_rad for f in frames])
-    assert np.all(err <= math.pi)
+    angle = np.array([_rotation_angle(f.cab_rad, f.cab_cmd_rad) for f in frames])
+    np.testing.assert_allclose(err, angle, atol=1e-6)
+    # limits off: the command is realised exactly, every tick
+    assert all(f.cab_rad == f.cab_cmd_rad and f.motor_attitude_error_rad == 0.0 for f in off)
+
+
+def _xyz(yaw, pitch, roll):
+    cz, sz, cy, sy, cx, sx = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    return rz @ ry @ rx
+
+
+def _rotation_angle(a, b) -> float:
+    """The angle of the rotation between two XYZ poses (from the quaternion-free axis-angle form)."""
+    d = _xyz(*a).T @ _xyz(*b)
+    skew = np.array([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]])
+    return float(np.arctan2(np.linalg.norm(skew), np.trace(d) - 1.0))
 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
@@ -144,14 +157,23 @@ def test_mirroring_the_lateral_input_mirrors_roll_and_yaw_and_leaves_pitch(algor
     b = [MotionSample(t[k], (fx[k], -fy[k], -G_MPS2), (-p[k], q[k], -r[k])) for k in range(t.size)]
     _, fa = simulate(params, a)
     _, fb = simulate(params, b)
-    ya, pa, ra = np.array([f.cab_rad for f in fa]).T
-    yb, pb, rb = np.array([f.cab_rad for f in fb]).T
+    # the commanded pose mirrors exactly
+    ya, pa, ra = np.array([f.cab_cmd_rad for f in fa]).T
+    yb, pb, rb = np.array([f.cab_cmd_rad for f in fb]).T
     np.testing.assert_allclose(yb, -ya, atol=1e-12)
     np.testing.assert_allclose(rb, -ra, atol=1e-12)
     np.testing.assert_allclose(pb, pa, atol=1e-12)
+    # the realised one within what the drives' own asymmetry allows (motor 3 = azimuth + tilt on
+    # one branch, azimuth - tilt on the mirrored one: the two may meet a motor limit on different
+    # ticks for a few ticks after the azimuth gate opens)
+    ya, pa, ra = np.array([f.cab_rad for f in fa]).T
+    yb, pb, rb = np.array([f.cab_rad for f in fb]).T
+    np.testing.assert_allclose(yb, -ya, atol=1e-4)
+    np.testing.assert_allclose(rb, -ra, atol=1e-4)
+    np.testing.assert_allclose(pb, pa, atol=1e-4)
     fya = np.array([f.cab_specific_force_mps2[1] for f in fa])
     fyb = np.array([f.cab_specific_force_mps2[1] for f in fb])
-    np.testing.assert_allclose(fyb, -fya, atol=1e-9)
+    np.testing.assert_allclose(fyb, -fya, atol=0.017)  # a tenth of the 0.17 m/s^2 threshold
 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)

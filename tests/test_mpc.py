@@ -110,8 +110,8 @@ def test_a_force_beyond_the_workspace_reports_the_angle_bound_case():
     _, frames = simulate(P_MPC, samples_of(fx=lambda t: 8.0 if t > 0.3 else 0.0, seconds=8))
     assert frames[-1].kkt_case[1] == 2
     x_max = P_MPC.mpc_bound_margin * P_MPC.software_bound_fraction * P_MPC.pitch_bound_rad
-    assert frames[-1].cab_rad[1] == pytest.approx(x_max, rel=1e-6)
-    assert max(abs(f.cab_rad[1]) for f in frames) <= x_max + 1e-6  # never into the AWF band
+    assert frames[-1].cab_cmd_rad[1] == pytest.approx(x_max, rel=1e-6)
+    assert max(abs(f.cab_cmd_rad[1]) for f in frames) <= x_max + 1e-6  # never into the AWF band
 
 
 signals = signal_strategy(step_amp=60.0, step_t_max=2.0, sine_amp=30.0, noise_amp=60.0)
@@ -177,7 +177,7 @@ def test_a_failing_solver_falls_back_safely_and_is_counted(monkeypatch):
     assert st_.mpc.last_status[0].startswith("fallback")
     assert_bounds_hold(P_MPC, frames)
     # with no plan left the fallback brakes: the cab comes to rest, it does not run away
-    assert abs(frames[-1].cab_rate_radps[1]) < 1e-9 and abs(frames[-1].cab_rate_radps[2]) < 1e-9
+    assert abs(frames[-1].cab_cmd_rate_radps[1]) < 1e-9 and abs(frames[-1].cab_cmd_rate_radps[2]) < 1e-9
 
 
 def test_an_iteration_budget_of_one_is_counted_not_crashed():
@@ -195,7 +195,7 @@ def test_a_cab_left_outside_the_mpc_bound_is_brought_back_inside():
     st_, frames = simulate(P_MPC, samples_of(fx=lambda t: G_MPS2 * math.sin(x), seconds=4), state=s0)
     assert_bounds_hold(P_MPC, frames)
     x_max = P_MPC.mpc_bound_margin * P_MPC.software_bound_fraction * P_MPC.pitch_bound_rad
-    assert frames[-1].cab_rad[1] <= x_max + 1e-6  # (DAQP primal tolerance)
+    assert frames[-1].cab_cmd_rad[1] <= x_max + 1e-6  # (DAQP primal tolerance)
     assert st_.mpc.fallbacks >= 1
 
 

@@ -7,6 +7,7 @@ import random
 import numpy as np
 
 from app.loop import FakeClock, run_loop
+from bounds import assert_motors_within_limits
 from cueing.params import DEFAULT_PARAMS
 from cueing.pipeline import Pipeline
 from cueing.types import MotionSample
@@ -55,14 +56,15 @@ def test_overruns_skip_periods_on_the_grid_and_never_break_a_bound():
     B = np.array(params.angle_bounds_rad)
     V = np.array(params.rate_bounds_radps)
     A = np.array(params.accel_bounds_radps2)
-    ang = np.array([f.cab_rad for f in frames])
+    ang = np.array([f.cab_cmd_rad for f in frames])  # the commanded pose: the limiter's promise
     t = deadlines / 1e9
     assert np.all(np.abs(ang) <= B + 1e-12)
     # what the drive sees: the command changes once per executed tick, so over the real time
     # between two commands the rate is at most the bound (it only gets slower when ticks are missed)
     real_rate = np.abs(np.diff(ang, axis=0)) / np.diff(t)[:, None]
     assert np.all(real_rate <= V + 1e-9)
-    assert np.all(np.abs(np.array([f.cab_accel_radps2 for f in frames])) <= A * (1 + 1e-9))
+    assert np.all(np.abs(np.array([f.cab_cmd_accel_radps2 for f in frames])) <= A * (1 + 1e-9))
+    assert_motors_within_limits(params, frames)  # and the motors within theirs
     assert max(np.max(np.abs(ang[:, 1])) / B[1], np.max(np.abs(ang[:, 2])) / B[2]) > 0.9  # the bounds were reached
 
 
@@ -70,8 +72,8 @@ def test_beyond_the_software_bound_the_awf_allows_no_further_outward_motion():
     params = DEFAULT_PARAMS
     _, frames, _ = run_with_load(params, 60, seed=2)
     soft = params.software_bound_fraction * np.array(params.angle_bounds_rad)
-    ang = np.array([f.cab_rad for f in frames])
-    rates = np.array([f.cab_rate_radps for f in frames])
+    ang = np.array([f.cab_cmd_rad for f in frames])  # the commanded pose (the AWF acts on it)
+    rates = np.array([f.cab_cmd_rate_radps for f in frames])
     outward_beyond = 0
     for k in range(1, len(frames)):
         for ax in (1, 2):
