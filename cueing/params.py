@@ -162,6 +162,8 @@ class CueingParams:
     # target tilt's line, so no tilt is realised along a swinging line (cueing.stages.azimuth_gate);
     # 0 = no gate (the drives then give the commanded tilt projected on the line reached)
     azimuth_gate_max_s: float = 0.5
+    # the rig's name (the TOML [rig] table's ``name``; shown, never used in the numerics)
+    rig_name: str = "polar-star"
     # --- mpc (docs/mpc.md): horizon, move blocks, cost weights (per tick, in perception-threshold
     # units: 0.17 m/s^2, 3 deg/s), reference prediction, bound margin, solver iteration budget ---
     # at least 2 sqrt(l / g) (0.47 s at the 0.55 m head offset, checked against head_offset_m):
@@ -195,6 +197,8 @@ class CueingParams:
         for name, allowed in (("algorithm", ALGORITHMS), ("resampler", RESAMPLERS), ("onset_mode", ONSET_MODES)):
             if getattr(self, name) not in allowed:
                 raise ParamsError(f"{name}: must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        if not isinstance(self.rig_name, str) or not self.rig_name.strip() or len(self.rig_name) > 80:
+            raise ParamsError(f"rig_name: must be a name of 1 to 80 characters, got {self.rig_name!r}")
         for name, (lo, hi) in _RANGES.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -267,13 +271,50 @@ DEFAULT_PARAMS = CueingParams()
 _DEG_SUFFIXES = {"_deg": "_rad", "_degps": "_radps", "_degps2": "_radps2"}
 
 
+#: what the TOML ``[rig]`` table may set: the hardware (name, head offset, the cab's angle, rate and
+#: acceleration bounds, every motor's speed and acceleration limit), by field name or degree alias
+RIG_FIELDS = frozenset(
+    {"head_offset_m", "motor_speed_limit_radps", "motor_accel_limit_radps2"}
+    | {f"{axis}_{kind}" for axis in ("yaw", "pitch", "roll") for kind in ("bound_rad", "rate_bound_radps", "accel_bound_radps2")}
+)
+
+
+def _rig_mapping(table: dict) -> dict:
+    """The ``[rig]`` table's keys as top-level ones (``name`` -> ``rig_name``); others refused."""
+    out = {}
+    for key, value in table.items():
+        if key == "name":
+            out["rig_name"] = value
+            continue
+        si = key
+        for suf, to in _DEG_SUFFIXES.items():
+            if key.endswith(suf):
+                si = key[: -len(suf)] + to
+        if si not in RIG_FIELDS:
+            raise ParamsError(f"rig.{key}: not a rig parameter (the rig table holds name, head_offset_m, the cab's *_bound_*, motor_speed_limit_*, motor_accel_limit_*)")
+        out[key] = value
+    return out
+
+
 def params_from_mapping(mapping: dict, base: CueingParams = DEFAULT_PARAMS) -> CueingParams:
-    """Apply a flat mapping (as from TOML) to ``base``: field names, or degree aliases."""
+    """Apply a mapping (as from TOML) to ``base``: field names, or degree aliases, at the top level
+    or (the hardware's) in a ``[rig]`` table."""
     known = {f.name for f in fields(CueingParams)}
     changes: dict = {}
+    flat: dict = {}
     for key, value in mapping.items():
+        if key == "rig" and isinstance(value, dict):
+            for k, v in _rig_mapping(value).items():
+                if k in mapping:
+                    raise ParamsError(f"rig.{k}: given twice (in [rig] and at the top level)")
+                flat[k] = v
+        else:
+            flat[key] = value
+    for key, value in flat.items():
+        if key == "rig_name" and "rig" not in mapping:
+            raise ParamsError(f"{key}: unknown parameter (the rig's name is [rig] name)")
         if isinstance(value, dict):
-            raise ParamsError(f"{key}: tables are not supported; give parameters as top-level keys")
+            raise ParamsError(f"{key}: tables are not supported (but [rig]); give parameters as top-level keys")
         name, conv = key, None
         for suf, si in _DEG_SUFFIXES.items():
             if key.endswith(suf) and key[: -len(suf)] + si in known:

@@ -246,3 +246,60 @@ def test_bad_drive_parameters_are_refused_by_name(kwargs, name):
 def test_a_non_finite_attitude_is_refused():
     with pytest.raises(ValueError, match="finite"):
         step(P, DriveState(), 0.0, float("nan"), 0.0)
+
+
+# --- the azimuth gate (cueing.stages.azimuth_gate) and the rig table ---------------------------
+
+
+def _sway_step(seconds: float = 4.0):
+    from cueing.types import MotionSample
+    from kinematics import G_MPS2
+
+    return [MotionSample(k / 30.0, (0.0, 1.5 if k / 30.0 >= 1.0 else 0.0, -G_MPS2), (0.0, 0.0, 0.0)) for k in range(int(seconds * 30))]
+
+
+def test_a_sway_onset_from_level_waits_for_the_azimuth_and_gives_no_false_surge():
+    from cueing.params import DEFAULT_PARAMS
+    from cueing.pipeline import simulate
+
+    params = DEFAULT_PARAMS.replace(algorithm="classical")
+    _, frames = simulate(params, _sway_step())
+    held = [f for f in frames if f.limit_active[1] == "azimuth"]
+    assert 0.3 <= len(held) * params.dt_s <= 0.4  # the quarter turn at 360 deg/s, 3600 deg/s^2
+    assert all(f.cab_cmd_rad[1:] == (0.0, 0.0) for f in held)  # the commanded cab waits at level
+    m2 = np.array([f.motors_rad[1] for f in frames])
+    assert abs(m2[-1]) == pytest.approx(math.pi / 2, abs=1e-9)  # then it tilts along the roll line
+    assert max(abs(f.cab_rad[2]) for f in frames) > math.radians(2)
+    # no tilt along the swinging line: no surge, no pitch rate at the head, ever
+    assert max(abs(f.cab_specific_force_mps2[0]) for f in frames) < 1e-9
+    assert max(abs(f.cab_omega_radps[1]) for f in frames) < 1e-9
+    assert max(f.motor_attitude_error_rad for f in frames) < 1e-9
+
+
+def test_without_the_gate_the_same_onset_leaks_a_surge_along_the_swinging_line():
+    from cueing.params import DEFAULT_PARAMS
+    from cueing.pipeline import simulate
+
+    _, frames = simulate(DEFAULT_PARAMS.replace(algorithm="classical", azimuth_gate_max_s=0.0), _sway_step())
+    assert not any(f.limit_active[1] == "azimuth" for f in frames)
+    assert max(abs(f.cab_specific_force_mps2[0]) for f in frames) > 0.01
+
+
+def test_a_rig_table_sets_the_hardware_and_refuses_anything_else(tmp_path):
+    from cueing.params import ParamsError, load_params
+
+    good = tmp_path / "rig.toml"
+    good.write_text('algorithm = "mpc"\n[rig]\nname = "lab rig"\nhead_offset_m = 0.6\nroll_bound_deg = 20\nmotor_speed_limit_degps = 300\nmotor_accel_limit_degps2 = 2000\n')
+    p = load_params(good)
+    assert (p.rig_name, p.head_offset_m, p.algorithm) == ("lab rig", 0.6, "mpc")
+    assert p.roll_bound_rad == pytest.approx(math.radians(20))
+    assert p.motor_speed_limit_radps == pytest.approx(math.radians(300))
+    assert p.motor_accel_limit_radps2 == pytest.approx(math.radians(2000))
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[rig]\ntilt_scale = 0.5\n")
+    with pytest.raises(ParamsError, match="rig.tilt_scale: not a rig parameter"):
+        load_params(bad)
+    twice = tmp_path / "twice.toml"
+    twice.write_text("head_offset_m = 0.5\n[rig]\nhead_offset_m = 0.6\n")
+    with pytest.raises(ParamsError, match="given twice"):
+        load_params(twice)

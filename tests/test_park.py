@@ -75,8 +75,8 @@ def _assert_parked_within_limits(rec: Recorder, clock: FakeClock):
     end = frames[-1]
     assert all(abs(a) <= 1e-4 for a in end.cab_rad) and all(abs(w) <= 1e-3 for w in end.cab_rate_radps)
     for f in frames[first:]:
-        assert all(abs(w) <= b * (1 + 1e-9) for w, b in zip(f.cab_rate_radps, RATE_BOUNDS))
-        assert all(abs(a) <= b * (1 + 1e-9) for a, b in zip(f.cab_accel_radps2, ACCEL_BOUNDS))
+        assert all(abs(w) <= b * (1 + 1e-9) for w, b in zip(f.cab_cmd_rate_radps, RATE_BOUNDS))
+        assert all(abs(a) <= b * (1 + 1e-9) for a, b in zip(f.cab_cmd_accel_radps2, ACCEL_BOUNDS))
     # paced by the loop: one tick per 10 ms slot of the fake clock, no tick faster than real time
     t_ns = [i.t_ns for i, _ in rec.ticks[first:]]
     assert all(b - a == PERIOD_NS for a, b in zip(t_ns, t_ns[1:]))
@@ -193,8 +193,8 @@ def test_every_run_engages_from_home_and_a_re_engage_after_a_stale_feed_is_rampe
     back = next(k for k in range(stale[-1], len(frames)) if not frames[k].stale and k > 400)
     assert all(abs(a) <= 1e-4 for a in frames[back - 1].cab_rad)  # home before the feed came back
     for f in frames[:back + 150]:
-        assert all(abs(w) <= b * (1 + 1e-9) for w, b in zip(f.cab_rate_radps, RATE_BOUNDS))
-        assert all(abs(a) <= b * (1 + 1e-9) for a, b in zip(f.cab_accel_radps2, ACCEL_BOUNDS))
+        assert all(abs(w) <= b * (1 + 1e-9) for w, b in zip(f.cab_cmd_rate_radps, RATE_BOUNDS))
+        assert all(abs(a) <= b * (1 + 1e-9) for a, b in zip(f.cab_cmd_accel_radps2, ACCEL_BOUNDS))
     assert max(abs(a) for a in frames[back + 150].cab_rad) > math.radians(1.0)  # and it did cue again
 
 
@@ -295,9 +295,9 @@ def test_a_yaw_vr_that_drops_its_link_mid_run_faults_and_the_other_outputs_park_
 def _no_jump(frames):
     for a, b in zip(frames, frames[1:]):
         for axis in range(3):
-            assert abs(b.cab_rad[axis] - a.cab_rad[axis]) <= RATE_BOUNDS[axis] * P.dt_s * (1 + 1e-9)
-            assert abs(b.cab_rate_radps[axis]) <= RATE_BOUNDS[axis] * (1 + 1e-9)
-            assert abs(b.cab_accel_radps2[axis]) <= ACCEL_BOUNDS[axis] * (1 + 1e-9)
+            assert abs(b.cab_cmd_rad[axis] - a.cab_cmd_rad[axis]) <= RATE_BOUNDS[axis] * P.dt_s * (1 + 1e-9)
+            assert abs(b.cab_cmd_rate_radps[axis]) <= RATE_BOUNDS[axis] * (1 + 1e-9)
+            assert abs(b.cab_cmd_accel_radps2[axis]) <= ACCEL_BOUNDS[axis] * (1 + 1e-9)
 
 
 def test_with_a_rig_attached_a_reset_mid_run_never_jumps_the_cab_home_it_re_engages_within_the_limits():

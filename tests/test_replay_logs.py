@@ -90,8 +90,8 @@ def test_each_shared_log_replays_within_the_platform_bounds(which, request):
     p = DEFAULT_PARAMS
     _, frames = simulate(p, log.samples)
     assert len(frames) == pytest.approx(log.duration_s / p.dt_s, abs=2)
-    cab = np.array([f.cab_rad for f in frames])
-    rate = np.array([f.cab_rate_radps for f in frames])
+    cab = np.array([f.cab_cmd_rad for f in frames])
+    rate = np.array([f.cab_cmd_rate_radps for f in frames])
     eps = 1e-9
     assert np.all(np.abs(cab) <= np.array(p.angle_bounds_rad) + eps)
     assert np.all(np.abs(rate) <= np.array(p.rate_bounds_radps) + eps)
