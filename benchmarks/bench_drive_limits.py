@@ -123,9 +123,10 @@ def evaluate(frames_off, frames_on, params: CueingParams) -> dict:
     m_before = np.array([fr.motors_rad for fr in frames_off])
     motors = np.array([fr.motors_rad for fr in frames_on])
     err = np.array([fr.motor_attitude_error_rad for fr in frames_on])
-    v_before = np.diff(np.vstack([m_before[:1], m_before]), axis=0) / dt
+    # the motors start at home, at rest (the chain's initial state)
+    v_before = np.diff(np.vstack([np.zeros(3), m_before]), axis=0) / dt
     a_before = np.diff(np.vstack([np.zeros(3), v_before]), axis=0) / dt
-    v_after = np.diff(np.vstack([motors[:1], motors]), axis=0) / dt
+    v_after = np.diff(np.vstack([np.zeros(3), motors]), axis=0) / dt
     a_after = np.diff(np.vstack([np.zeros(3), v_after]), axis=0) / dt
     lim_v, lim_a = params.motor_speed_limit_radps, params.motor_accel_limit_radps2
     over = bool(np.any(np.abs(v_after) > lim_v * (1 + 1e-9)) or np.any(np.abs(a_after) > lim_a * (1 + 1e-9)))
