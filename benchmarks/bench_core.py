@@ -31,6 +31,7 @@ from cueing.limits import limit_axis  # noqa: E402
 from cueing.params import DEFAULT_PARAMS  # noqa: E402
 from cueing.pipeline import design, initial_state, simulate, step  # noqa: E402
 from cueing.roma import solve_axis_scalar  # noqa: E402
+from cueing.stages import azimuth_gate  # noqa: E402
 from cueing.evaluation.scenarios import aerobatic  # noqa: E402
 from cueing.types import MotionSample  # noqa: E402
 from kinematics import G_MPS2 as G  # noqa: E402
@@ -165,6 +166,10 @@ def stage_costs():
     rows["drive limits (exact tick)"] = timed(lambda: drive_limits.step(dp, tilted, 0.1, 0.1201, -0.05, (0.0, 0.01, 0.0), (0.0, 0.0, 0.0)))
     near = drive_limits.DriveState(tilt_cmd=(0.001, 0.0))
     rows["drive limits (leaving level)"] = timed(lambda: drive_limits.step(dp, near, 0.0, 0.0, 0.01), n=2000)
+    swinging = drive_limits.DriveState(m_rad=(0.0, 0.3, 0.3), speed_radps=(0.0, 3.0, 3.0), goal_rad=(0.0, 0.3, 0.3))
+    rows["drive limits (azimuth swing, level)"] = timed(lambda: drive_limits.step(dp, swinging, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.5))
+    rows["azimuth gate (at rest at level)"] = timed(lambda: azimuth_gate(DEFAULT_PARAMS, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.01), 0.3, 3.0, 4))
+    rows["azimuth gate (tilted: no-op)"] = timed(lambda: azimuth_gate(DEFAULT_PARAMS, (0.0, 0.1, 0.0), (0.0, 0.0, 0.0), (0.0, 0.1, 0.01), 0.3, 0.0, 0))
     rows["cue evaluation at the head"] = timed(lambda: head_cues((0.1, 0.12, -0.05), (0.1, 0.2, 0.3), (1.0, 2.0, 3.0), 0.55))
     return rows
 

@@ -237,9 +237,10 @@ def _errors_of_frames(frames) -> dict[str, float]:
 
 
 def _bounds_held(params: CueingParams, frames) -> bool:
-    ang = np.array([fr.cab_rad for fr in frames])
-    rat = np.array([fr.cab_rate_radps for fr in frames])
-    acc = np.array([fr.cab_accel_radps2 for fr in frames])
+    # the commanded pose (the limiter's promise; the realised one is the drives', within the motor limits)
+    ang = np.array([fr.cab_cmd_rad for fr in frames])
+    rat = np.array([fr.cab_cmd_rate_radps for fr in frames])
+    acc = np.array([fr.cab_cmd_accel_radps2 for fr in frames])
     tol = 1e-9
     return bool(
         np.all(np.abs(ang) <= np.array(params.angle_bounds_rad) + tol)
