@@ -37,7 +37,7 @@ def test_half_a_second_of_preview_brings_the_mpc_under_two_thirds_of_the_classic
         exact = dict(motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0)
         _, c = score(CLASSICAL.replace(**exact), samples)
         frames, m = score(PREVIEW.replace(**exact), samples)
-        assert_within_bounds(PREVIEW, frames)
+        assert_within_bounds(PREVIEW.replace(**exact), frames)
         ratios.append(geometric_mean(m) / geometric_mean(c))
     assert max(ratios) < 0.67
 
