@@ -161,10 +161,6 @@ class MotorSolution:
     state: MotorState
     branch: int
     singular: bool
-    #: True when motor 2 was held to ``motor2_speed_limit_radps`` (the pose is then approximated)
-    motor2_limited: bool = False
-    #: angle (rad) between the attitude the motors give and the one asked for (0 unless limited)
-    attitude_error_rad: float = 0.0
 
 
 _SURE_COST = (math.pi / 4) ** 2  # below this summed squared move, a branch is surely the nearest
@@ -176,7 +172,7 @@ def _nearest(angle: float, ref: float) -> float:
 
 
 def continuous_inverse_step(
-    prev: MotorState, yaw: float, pitch: float, roll: float, dt_s: float, motor2_speed_limit_radps: float | None = None
+    prev: MotorState, yaw: float, pitch: float, roll: float, dt_s: float
 ) -> MotorSolution:
     """Motor angles for the next pose, continuous with ``prev`` (scalars only).
 
@@ -186,10 +182,8 @@ def continuous_inverse_step(
     Motor speeds are the backward difference over ``dt_s``.
 
     Near level, a turning tilt direction asks motor 2 (the azimuth) for a speed that grows as
-    1/tilt. With ``motor2_speed_limit_radps`` set, motor 2 moves at most that fast and the tilt
-    and spin (motors 3 and 1) are fitted to the held azimuth: the attitude then lags by at most
-    about ``tilt * azimuth lag`` (reported as ``attitude_error_rad``), which is small exactly where
-    the limit bites.
+    1/tilt: this is the exact inverse, unlimited; motors a real drive can follow (every motor's
+    speed and acceleration limits) are :mod:`kinematics.drive_limits`.
     """
     if not dt_s > 0.0:
         raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
@@ -235,37 +229,8 @@ def continuous_inverse_step(
                 break
         _, m, branch = best
         singular = False
-        if motor2_speed_limit_radps is not None and abs(m[1] - p2) > motor2_speed_limit_radps * dt_s:
-            return _azimuth_limited(prev, yaw, pitch, roll, dt_s, motor2_speed_limit_radps, branch)
     speed = ((m[0] - p1) / dt_s, (m[1] - p2) / dt_s, (m[2] - p3) / dt_s)
     return MotorSolution(MotorState(m, speed), branch, singular)
-
-
-def _azimuth_limited(prev: MotorState, yaw: float, pitch: float, roll: float, dt_s: float, limit: float, branch: int) -> MotorSolution:
-    """Motor 2 held to its speed limit; beta' and gamma' fitted so the pose is nearest the target."""
-    p1, p2, p3 = prev.m_rad
-    R = rotation_xyz(yaw, pitch, roll)
-    # the tilt direction only matters modulo pi (beta' may change sign): head for the nearer one,
-    # so a fast pass near level is ridden through with the azimuth held, not chased round
-    alpha = math.atan2(R[1, 2], R[0, 2])
-    alpha_goal = alpha + math.pi * round((p2 - alpha) / math.pi)
-    step = limit * dt_s
-    d = alpha_goal - p2
-    a = p2 + (step if d > step else (-step if d < -step else d))
-    ca, sa = math.cos(a), math.sin(a)
-    # M = Rz(-a) R ~ Ry(beta) Rz(gamma): third column (s_beta, *, c_beta), second row (s_gamma, c_gamma, *)
-    m13 = ca * R[0, 2] + sa * R[1, 2]
-    m33 = R[2, 2]
-    m21 = -sa * R[0, 0] + ca * R[1, 0]
-    m22 = -sa * R[0, 1] + ca * R[1, 1]
-    b = math.atan2(m13, m33)
-    g = _nearest(math.atan2(m21, m22), p1 - a)
-    m = (a + g, a, _nearest(a + b, p3))
-    achieved = rotation_zyz(*zyz_from_motors(*m))
-    cos_err = (float(np.trace(achieved.T @ R)) - 1.0) / 2.0
-    err = math.acos(max(-1.0, min(1.0, cos_err)))
-    speed = ((m[0] - p1) / dt_s, (m[1] - p2) / dt_s, (m[2] - p3) / dt_s)
-    return MotorSolution(MotorState(m, speed), branch, False, True, err)
 
 
 def continuous_inverse(yaw, pitch, roll, dt_s: float, initial: MotorState | None = None):

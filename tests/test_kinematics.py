@@ -183,27 +183,3 @@ def test_continuous_inverse_rejects_a_non_positive_dt():
         K.continuous_inverse_step(K.MotorState(), 0.0, 0.0, 0.0, 0.0)
 
 
-@pytest.mark.parametrize("eps_deg", [5.0, 0.5, 0.05])
-def test_a_motor_2_speed_limit_holds_and_costs_an_attitude_error_no_larger_than_twice_the_tilt(eps_deg):
-    w = 2 * np.pi  # coning: tilt direction turning once a second
-    t = np.arange(0, 2, 0.01)
-    state = K.MotorState()
-    worst_err, worst_speed = 0.0, 0.0
-    for k in range(t.size):
-        sol = K.continuous_inverse_step(state, 0.1, D(eps_deg) * np.cos(w * t[k]), D(eps_deg) * np.sin(w * t[k]), 0.01, motor2_speed_limit_radps=3.0)
-        state = sol.state
-        worst_err = max(worst_err, sol.attitude_error_rad)
-        worst_speed = max(worst_speed, abs(state.speed_radps[1]))
-        # the error it reports is the real one
-        got = K.rotation_xyz(*K.forward(*state.m_rad))
-        want = K.rotation_xyz(0.1, D(eps_deg) * np.cos(w * t[k]), D(eps_deg) * np.sin(w * t[k]))
-        assert math.acos(min(1.0, (np.trace(got.T @ want) - 1) / 2)) == pytest.approx(sol.attitude_error_rad, abs=1e-7)
-    assert worst_speed <= 3.0 + 1e-9
-    assert worst_err <= 2 * D(eps_deg) + 1e-9
-
-
-def test_without_need_the_motor_2_limit_changes_nothing():
-    prev = K.MotorState()
-    a = K.continuous_inverse_step(prev, 0.2, D(10), D(-5), 0.01)
-    b = K.continuous_inverse_step(prev, 0.2, D(10), D(-5), 0.01, motor2_speed_limit_radps=1e6)
-    assert a == b and not b.motor2_limited
