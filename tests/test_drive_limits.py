@@ -177,15 +177,40 @@ def test_leaving_level_sideways_costs_little_attitude_and_ends_exact():
     assert np.all(err[100:] < 1e-9)
 
 
-def test_the_look_ahead_beats_aiming_at_the_present_azimuth_on_a_level_pass():
-    # a sway reversal through level with a little surge: the tilt direction flips while small
+def test_a_tilt_heading_for_a_near_miss_of_level_leaves_the_exact_inverse_before_it_becomes_infeasible():
+    # pitch +5 -> -5 deg at 10 deg/s, 1 deg of roll: the azimuth must start turning early
+    k = np.arange(120) * T
+    pitch = D(5) - D(10) * k
+    roll = np.full_like(k, D(1))
+    yaw = np.zeros_like(k)
+    start = initial_state(0.0, float(pitch[0]), float(roll[0]))
+    _, exact_speed = continuous_inverse(yaw[1:], pitch[1:], roll[1:], T, initial=MotorState(start.m_rad))
+    k_need = int(np.argmax(np.abs(exact_speed[:, 1]) > V[1]))
+    assert k_need > 0
+    st, k_leave = start, None
+    for i in range(1, k.size):
+        st, out = step(P, st, float(yaw[i]), float(pitch[i]), float(roll[i]))
+        if not out.exact:
+            k_leave = i - 1
+            break
+    assert k_leave is not None and k_leave < k_need
+
+
+def test_the_look_ahead_search_keeps_the_limits_too():
     k = np.arange(300) * T
     roll = D(6) * np.sin(3.0 * k)
     pitch = D(0.4) * np.cos(1.1 * k)
-    yaw = np.zeros_like(k)
-    _, _, _, _, e_lead = run(P, yaw, pitch, roll)
-    _, _, _, _, e_naive = run(DriveParams(strategy="naive"), yaw, pitch, roll)
-    assert np.sqrt(np.mean(e_lead**2)) < np.sqrt(np.mean(e_naive**2))
+    motors, _, _, _, err = run(DriveParams(strategy="search"), np.zeros_like(k), pitch, roll)
+    _assert_within_limits(motors)
+    assert np.max(err) < D(6)
+
+
+def test_an_exact_tick_passes_the_commanded_rates_through():
+    start = initial_state(0.1, D(10), D(5))
+    st, out = step(P, start._replace(exact=True), 0.1, D(10.01), D(5), (0.0, D(1), 0.0), (0.0, 0.0, 0.0))
+    assert out.exact and out.attitude_error_rad == 0.0
+    assert out.attitude_rate_radps == (0.0, D(1), 0.0)
+    assert out.attitude_rad == (0.1, D(10.01), D(5))
 
 
 def test_a_motor_brakes_onto_a_still_goal_without_overshoot():
@@ -221,3 +246,60 @@ def test_bad_drive_parameters_are_refused_by_name(kwargs, name):
 def test_a_non_finite_attitude_is_refused():
     with pytest.raises(ValueError, match="finite"):
         step(P, DriveState(), 0.0, float("nan"), 0.0)
+
+
+# --- the azimuth gate (cueing.stages.azimuth_gate) and the rig table ---------------------------
+
+
+def _sway_step(seconds: float = 4.0):
+    from cueing.types import MotionSample
+    from kinematics import G_MPS2
+
+    return [MotionSample(k / 30.0, (0.0, 1.5 if k / 30.0 >= 1.0 else 0.0, -G_MPS2), (0.0, 0.0, 0.0)) for k in range(int(seconds * 30))]
+
+
+def test_a_sway_onset_from_level_waits_for_the_azimuth_and_gives_no_false_surge():
+    from cueing.params import DEFAULT_PARAMS
+    from cueing.pipeline import simulate
+
+    params = DEFAULT_PARAMS.replace(algorithm="classical")
+    _, frames = simulate(params, _sway_step())
+    held = [f for f in frames if f.limit_active[1] == "azimuth"]
+    assert 0.3 <= len(held) * params.dt_s <= 0.4  # the quarter turn at 360 deg/s, 3600 deg/s^2
+    assert all(f.cab_cmd_rad[1:] == (0.0, 0.0) for f in held)  # the commanded cab waits at level
+    m2 = np.array([f.motors_rad[1] for f in frames])
+    assert abs(m2[-1]) == pytest.approx(math.pi / 2, abs=1e-9)  # then it tilts along the roll line
+    assert max(abs(f.cab_rad[2]) for f in frames) > math.radians(2)
+    # no tilt along the swinging line: no surge, no pitch rate at the head, ever
+    assert max(abs(f.cab_specific_force_mps2[0]) for f in frames) < 1e-9
+    assert max(abs(f.cab_omega_radps[1]) for f in frames) < 1e-9
+    assert max(f.motor_attitude_error_rad for f in frames) < 1e-9
+
+
+def test_without_the_gate_the_same_onset_leaks_a_surge_along_the_swinging_line():
+    from cueing.params import DEFAULT_PARAMS
+    from cueing.pipeline import simulate
+
+    _, frames = simulate(DEFAULT_PARAMS.replace(algorithm="classical", azimuth_gate_max_s=0.0), _sway_step())
+    assert not any(f.limit_active[1] == "azimuth" for f in frames)
+    assert max(abs(f.cab_specific_force_mps2[0]) for f in frames) > 0.01
+
+
+def test_a_rig_table_sets_the_hardware_and_refuses_anything_else(tmp_path):
+    from cueing.params import ParamsError, load_params
+
+    good = tmp_path / "rig.toml"
+    good.write_text('algorithm = "mpc"\n[rig]\nname = "lab rig"\nhead_offset_m = 0.6\nroll_bound_deg = 20\nmotor_speed_limit_degps = 300\nmotor_accel_limit_degps2 = 2000\n')
+    p = load_params(good)
+    assert (p.rig_name, p.head_offset_m, p.algorithm) == ("lab rig", 0.6, "mpc")
+    assert p.roll_bound_rad == pytest.approx(math.radians(20))
+    assert p.motor_speed_limit_radps == pytest.approx(math.radians(300))
+    assert p.motor_accel_limit_radps2 == pytest.approx(math.radians(2000))
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[rig]\ntilt_scale = 0.5\n")
+    with pytest.raises(ParamsError, match="rig.tilt_scale: not a rig parameter"):
+        load_params(bad)
+    twice = tmp_path / "twice.toml"
+    twice.write_text("head_offset_m = 0.5\n[rig]\nhead_offset_m = 0.6\n")
+    with pytest.raises(ParamsError, match="given twice"):
+        load_params(twice)
