@@ -6,7 +6,9 @@
     python benchmarks/bench_mpc.py --sweep         # also the rate-weight trade-off (geomean vs combined RMS)
     python benchmarks/bench_mpc.py --preview       # also the value of a known future (0-1 s) to the same MPC
     python benchmarks/bench_mpc.py --live 30       # also 30 s of the real-time loop with mpc selected
-    python benchmarks/bench_mpc.py --commands      # only: the commands' mpc (default --preview, and 0) on the synthetic + onset suites
+    python benchmarks/bench_mpc.py --commands      # only: the commands' mpc (default --preview, and 0) on the synthetic + onset suites,
+                                                   # per manoeuvre and axis as ratios to classical, and the pairs worse than classical
+                                                   # (with --fly-dir / --log-dir: the same on those cue CSVs)
 
 Prints figures only (no assertions). Timing is wall-clock on this machine (2 shared cores).
 """
@@ -251,7 +253,7 @@ def preview_table(suites: dict, base: CueingParams) -> None:
         print(f"| {name} | " + " | ".join(cells) + " |")
 
 
-def commands_table(base: CueingParams) -> None:
+def commands_table(base: CueingParams, suite: dict | None = None, title: str = "synthetic + onset suites") -> None:
     """What ``polarstar cue IN -o OUT --algorithm mpc`` gives with its default ``--preview`` and with
     ``--preview 0`` (the causal, live-equivalent run), through the pipeline exactly as the command
     runs it, against the classical washout and the full-preview optimum; the suite is the synthetic
@@ -261,25 +263,37 @@ def commands_table(base: CueingParams) -> None:
     from app.commands.common import DEFAULT_PREVIEW_S
     from cueing.evaluation.scenarios import onset_suite
 
-    suite = {**manoeuvre_suite(), **onset_suite()}
+    if suite is None:
+        suite = {**manoeuvre_suite(), **onset_suite()}
     algs = {
         "classical": base.replace(algorithm="classical"),
         "mpc --preview 0": base.replace(algorithm="mpc", mpc_preview_s=0.0),
         f"mpc (default --preview {DEFAULT_PREVIEW_S:g})": base.replace(algorithm="mpc", mpc_preview_s=DEFAULT_PREVIEW_S),
     }
     rows = compare_to_limit(suite, algs)
-    print(f"\nthe commands' mpc on {len(suite)} manoeuvres (synthetic + onset suites):")
+    print(f"\nthe commands' mpc on {len(suite)} manoeuvres ({title}):")
     print(limit_table_markdown(rows))
     g = {r["algorithm"]: r["geomean"] for r in rows if r["manoeuvre"] == "all"}
     for name in algs:
         print(f"  {name}: {g[name] / g['classical']:.3f}x classical, {g[name] / g['optimum']:.3f}x the optimum")
-    print(f"  optimum: {g['optimum'] / g['classical']:.3f}x classical (no algorithm can go below it)")
+    print(f"  optimum: {g['optimum'] / g['classical']:.3f}x classical (the least sum of squared errors; the geometric mean can go below it)")
+    print(ratio_table(rows, [n for n in algs if n != "classical"] + ["optimum"]))
+
+
+def ratio_table(rows, names, base: str = "classical") -> str:
+    """Per manoeuvre and scored axis, each algorithm's error as a ratio to ``base``'s, and per
+    algorithm the (manoeuvre, axis) pairs where it is worse than ``base``."""
     by = {(r["manoeuvre"], r["algorithm"]): r for r in rows if r["manoeuvre"] != "all"}
-    worse = [
-        f"{m} {a} ({r[a]:.2f} vs {by[(m, 'classical')][a]:.2f})"
-        for (m, name), r in by.items() if name == "mpc --preview 0" for a in r["scored"] if r[a] > by[(m, "classical")][a]
-    ]
-    print(f"  causal mpc worse than classical on {len(worse)} (manoeuvre, axis): " + ", ".join(worse))
+    mans = list(dict.fromkeys(m for m, _ in by))
+    lines = [f"\nerror / {base}'s, per manoeuvre and scored axis (> 1: worse than {base}):", "| manoeuvre | " + " | ".join(names) + " |", "| --- |" + " --- |" * len(names)]
+    for m in mans:
+        b = by[(m, base)]
+        cells = [" ".join(f"{a} {by[(m, n)][a] / max(b[a], 1e-12):.2f}" for a in b["scored"]) for n in names]
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    for n in names:
+        worse = [f"{m} {a} ({by[(m, n)][a]:.2f} vs {by[(m, base)][a]:.2f})" for m in mans for a in by[(m, base)]["scored"] if by[(m, n)][a] > by[(m, base)][a]]
+        lines.append(f"  {n} worse than {base} on {len(worse)} of {sum(len(by[(m, base)]['scored']) for m in mans)} (manoeuvre, axis) pairs" + (": " + ", ".join(worse) if worse else ""))
+    return "\n".join(lines)
 
 
 def sweep(suite: dict, base: CueingParams) -> None:
@@ -316,6 +330,10 @@ def main() -> int:
     base = CueingParams()
     if args.commands:
         commands_table(base)
+        if args.fly_dir is not None:
+            commands_table(base, fly_suite(args.fly_dir), f"JSBSim cue CSVs in {args.fly_dir}, re-cued from their reference columns")
+        if args.log_dir is not None:
+            commands_table(base, fly_suite(args.log_dir, "log"), f"replayed logs in {args.log_dir}")
         return 0
     p_mpc = base.replace(algorithm="mpc")
     suite = manoeuvre_suite()

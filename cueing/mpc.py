@@ -77,6 +77,7 @@ from kinematics.head import head_cues
 
 from .limits import limit_axis
 from .params import CueingParams
+from .roma import solve_axis_scalar
 
 #: perception-threshold units of the cost (docs/conventions.md): specific force and rate
 FORCE_UNIT_MPS2 = 0.17
@@ -276,8 +277,9 @@ def _design_axis(
     )
 
 
-def axis_design(params: CueingParams, axis: str) -> AxisDesign:
-    """The (cached) QP design of ``axis`` ("pitch" or "roll") for ``params``."""
+def axis_design(params: CueingParams, axis: str, preview: bool = False) -> AxisDesign:
+    """The (cached) QP design of ``axis`` ("pitch" or "roll") for ``params``; ``preview``: for a
+    tick handed the known future (its rate weight is ``mpc_preview_weight_rate``)."""
     if axis == "pitch":
         B, V, A = params.pitch_bound_rad, params.pitch_rate_bound_radps, params.pitch_accel_bound_radps2
     elif axis == "roll":
@@ -295,7 +297,7 @@ def axis_design(params: CueingParams, axis: str) -> AxisDesign:
         params.mpc_horizon_s,
         int(params.mpc_moves),
         params.mpc_weight_force,
-        params.mpc_weight_rate,
+        params.mpc_preview_weight_rate if preview else params.mpc_weight_rate,
         params.mpc_weight_angle,
         params.mpc_weight_accel,
         params.mpc_weight_jerk,
@@ -486,6 +488,14 @@ class MpcState:
     fallbacks_by_axis: tuple[int, int] = (0, 0)
     max_iterations: int = 0
     last_status: tuple[str, str] = ("", "")
+    # the guard (mpc_guard_window_s > 0): the classical washout's cab, run alongside ("shadow":
+    # pitch, roll, their rates and last accelerations), the last yaw rate, the windowed squared
+    # cue errors (fx, fy, p, q) of the real cab and of the shadow, and the blend weights (pitch, roll)
+    shadow: tuple[float, float, float, float, float, float] | None = None
+    yaw_rate_prev_radps: float = 0.0
+    error_cab: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    error_classical: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    blend: tuple[float, float] = (1.0, 1.0)
 
 
 def initial_mpc_state() -> MpcState:
@@ -547,11 +557,19 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
     if preview is not None:
         pfx, pfy, pp, pq = (np.asarray(v, dtype=float) for v in preview)
         pv_p, pv_r = (pfx, pq), (-pfy, pp)
-    sol_p = solve_axis(axis_design(params, "pitch"), s_pitch, st.sense_pitch, st.plan_pitch, iters, pv_p)
-    sol_r = solve_axis(axis_design(params, "roll"), s_roll, st.sense_roll, st.plan_roll, iters, pv_r)
+    seen = preview is not None
+    sol_p = solve_axis(axis_design(params, "pitch", seen), s_pitch, st.sense_pitch, st.plan_pitch, iters, pv_p)
+    sol_r = solve_axis(axis_design(params, "roll", seen), s_roll, st.sense_roll, st.plan_roll, iters, pv_r)
     _, pitch, roll = angles
-    tgt_p = pitch + T * (vp + T * sol_p.accel_radps2)
-    tgt_r = roll + T * (vr + T * sol_r.accel_radps2)
+    acc_p, acc_r = sol_p.accel_radps2, sol_r.accel_radps2
+    guard = None
+    if params.mpc_guard_window_s > 0.0 and not seen:  # causal ticks only
+        guard = _guard_step(params, st, ref_now, angles, rates, a_prev, b)
+        (w_p, w_r), (cl_p, cl_r) = guard[4], guard[5]
+        acc_p = cl_p + w_p * (acc_p - cl_p)
+        acc_r = cl_r + w_r * (acc_r - cl_r)
+    tgt_p = pitch + T * (vp + T * acc_p)
+    tgt_r = roll + T * (vr + T * acc_r)
     fb = (st.fallbacks_by_axis[0] + (not sol_p.ok), st.fallbacks_by_axis[1] + (not sol_r.ok))
     new = MpcState(
         plan_pitch=sol_p.plan_radps2,
@@ -566,8 +584,72 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
         fallbacks_by_axis=fb,
         max_iterations=max(st.max_iterations, sol_p.iterations, sol_r.iterations),
         last_status=(sol_p.status, sol_r.status),
+        **({} if guard is None else dict(shadow=guard[0], yaw_rate_prev_radps=guard[1], error_cab=guard[2], error_classical=guard[3], blend=guard[4])),  # else it restarts from the cab
     )
     return new, (tgt_p, tgt_r), (sol_p.case, sol_r.case)
+
+
+_PAIR_AXES = ((0, 3), (1, 2))  # pitch: (fx, q); roll: (fy, p)
+_UNITS = (FORCE_UNIT_MPS2, FORCE_UNIT_MPS2, RATE_UNIT_RADPS, RATE_UNIT_RADPS)
+
+
+def _guard_step(params: CueingParams, st: MpcState, ref_now, angles, rates, a_prev, b):
+    """The guard: never worse than the classical washout, axis by axis, over the last
+    ``mpc_guard_window_s``.
+
+    The classical washout's own cab (its targets ``b`` through the KKT step with no onset weight,
+    the AWF and the platform limiter, exactly as ``algorithm = "classical"`` moves it; yaw is the
+    same in both) runs alongside as a shadow. Both cabs' cue errors at the head against the
+    reference (the last tick's, whose cab is now known) are summed, squared in threshold units,
+    with exponential forgetting over the window. Per tilt axis the blend weight is
+    ``clip((min over its two cues of (E_classical + floor) / (E_cab + floor) - 1) / margin, 0, 1)``;
+    the applied acceleration is ``a_track + w (a_mpc - a_track)``, where ``a_track`` is the shadow's
+    acceleration plus a critically damped pull (``mpc_guard_track_radps``) of the cab onto the
+    shadow: at ``w = 0`` a cab on the shadow moves exactly as the classical washout's.
+
+    Returns ``(shadow, yaw_rate, error_cab, error_classical, blend, (a_track_pitch, a_track_roll))``."""
+    T, l = params.dt_s, params.head_offset_m
+    yaw, pitch, roll = angles
+    dyaw, dpitch, droll = rates
+    if st.shadow is None:
+        shadow = (pitch, roll, dpitch, droll, 0.0, 0.0)
+        e_cab, e_cl = (0.0,) * 4, (0.0,) * 4
+        yaw_acc = 0.0
+    else:
+        shadow, e_cab, e_cl = st.shadow, st.error_cab, st.error_classical
+        yaw_acc = (dyaw - st.yaw_rate_prev_radps) / T
+        if st.ref_prev is not None:  # the last tick's cues of both cabs against its reference
+            keep = math.exp(-T / params.mpc_guard_window_s)
+            (fx, fy, _), (p, q, _) = head_cues(angles, rates, (yaw_acc, a_prev[0], a_prev[1]), l)
+            (sfx, sfy, _), (sp, sq, _) = head_cues((yaw, shadow[0], shadow[1]), (dyaw, shadow[2], shadow[3]), (yaw_acc, shadow[4], shadow[5]), l)
+            rfx, rfy, rp, rq = st.ref_prev
+            e_cab = tuple(keep * e + T * ((c - r) / u) ** 2 for e, c, r, u in zip(e_cab, (fx, fy, p, q), (rfx, rfy, rp, rq), _UNITS))
+            e_cl = tuple(keep * e + T * ((c - r) / u) ** 2 for e, c, r, u in zip(e_cl, (sfx, sfy, sp, sq), (rfx, rfy, rp, rq), _UNITS))
+    floor, margin = params.mpc_guard_floor, params.mpc_guard_margin
+    want = tuple(
+        min(1.0, max(0.0, params.mpc_guard_bias + (min((e_cl[i] + floor) / (e_cab[i] + floor) for i in pair) - 1.0) / margin)) for pair in _PAIR_AXES
+    )
+    # the weights move at most T / mpc_guard_blend_s per tick (no jolt when they change), from 1
+    # (the MPC's own command) when the guard starts, e.g. where a known future runs out
+    step = T / params.mpc_guard_blend_s
+    prev = (1.0, 1.0) if st.shadow is None else st.blend
+    blend = tuple(w0 + min(step, max(-step, w - w0)) for w0, w in zip(prev, want))
+    # the shadow's next tick: the classical chain's KKT step (W = 0), AWF and limiter on its own cab
+    frac = params.software_bound_fraction
+    nxt, track = [], []
+    wn = params.mpc_guard_track_radps
+    for x, v, tgt, B, V, A, x_cab, v_cab in (
+        (shadow[0], shadow[2], b[0], params.pitch_bound_rad, params.pitch_rate_bound_radps, params.pitch_accel_bound_radps2, pitch, dpitch),
+        (shadow[1], shadow[3], b[1], params.roll_bound_rad, params.roll_rate_bound_radps, params.roll_accel_bound_radps2, roll, droll),
+    ):
+        tgt = solve_axis_scalar(tgt, tgt, 0.0, x, B, V, T)[0]
+        if abs(x) > frac * B and abs(tgt) > abs(x):
+            tgt = x
+        x1, v1, a1, _ = limit_axis(tgt, x, v, B, V, A, T)
+        nxt.append((x1, v1, a1))
+        track.append(a1 + wn * wn * (x - x_cab) + 2.0 * wn * (v - v_cab))
+    shadow = (nxt[0][0], nxt[1][0], nxt[0][1], nxt[1][1], nxt[0][2], nxt[1][2])
+    return shadow, dyaw, e_cab, e_cl, blend, tuple(track)
 
 
 def prepare(params: CueingParams) -> None:
@@ -577,7 +659,8 @@ def prepare(params: CueingParams) -> None:
     deadline or two in the live loop): call this where new parameters are accepted, off the 10 ms
     path (e.g. before handing them to the loop). Idempotent and cheap when already cached."""
     for axis in AXES:
-        _backend(axis_design(params, axis))
+        for seen in (False, True) if params.mpc_preview_s > 0.0 else (False,):
+            _backend(axis_design(params, axis, seen))
 
 
 def preview_from_rows(params: CueingParams, ref, future_rows) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:

@@ -87,6 +87,13 @@ _RANGES: dict[str, tuple[float, float]] = {
     "mpc_false_cue_s": (0.0, 1.0),
     "mpc_bound_margin": (0.5, 1.0),
     "mpc_max_iterations": (1, 10000),
+    "mpc_guard_window_s": (0.0, 3600.0),
+    "mpc_guard_margin": (0.001, 10.0),
+    "mpc_guard_floor": (1e-6, 100.0),
+    "mpc_guard_track_radps": (0.1, 20.0),
+    "mpc_guard_bias": (0.0, 1.0),
+    "mpc_guard_blend_s": (0.01, 100.0),
+    "mpc_preview_weight_rate": (0.0, 1e3),
 }
 
 #: fields that are counts: integers (an integral float such as 20.0 from a TOML file is taken)
@@ -168,7 +175,7 @@ class CueingParams:
     # N = mpc_horizon_s / dt_s ticks (block lengths grow quadratically: N / moves^2 < 1.5)
     mpc_moves: int = 20
     mpc_weight_force: float = 1.0
-    mpc_weight_rate: float = 1.0
+    mpc_weight_rate: float = 10.0
     mpc_weight_angle: float = 0.0
     mpc_weight_accel: float = 0.0
     mpc_weight_jerk: float = 0.01
@@ -181,6 +188,13 @@ class CueingParams:
     mpc_false_cue_s: float = 0.1
     mpc_bound_margin: float = 0.97
     mpc_max_iterations: int = 200  # an integer
+    mpc_guard_window_s: float = 30.0
+    mpc_guard_margin: float = 0.3
+    mpc_guard_floor: float = 0.05
+    mpc_guard_track_radps: float = 3.0
+    mpc_guard_bias: float = 0.5
+    mpc_guard_blend_s: float = 0.5
+    mpc_preview_weight_rate: float = 0.4
 
     def __post_init__(self) -> None:
         for name, allowed in (("algorithm", ALGORITHMS), ("resampler", RESAMPLERS), ("onset_mode", ONSET_MODES)):

@@ -20,7 +20,9 @@ from bounds import assert_within_bounds as assert_bounds_hold
 from signals import samples_from_signals, signal_strategy
 
 D = math.radians
-P_MPC = CueingParams(algorithm="mpc")
+# the optimiser itself: equal force and rate weights, no guard (the defaults add both for causal
+# ticks: tests/test_mpc_guard.py)
+P_MPC = CueingParams(algorithm="mpc", mpc_guard_window_s=0.0, mpc_weight_rate=1.0, mpc_preview_weight_rate=1.0)
 P_CLASSICAL = CueingParams(algorithm="classical")
 
 
@@ -44,7 +46,7 @@ def test_move_blocks_start_with_one_tick_and_cover_the_horizon():
 
 
 def test_the_qp_is_built_once_per_parameter_set():
-    assert mpc.axis_design(P_MPC, "pitch") is mpc.axis_design(CueingParams(algorithm="mpc"), "pitch")
+    assert mpc.axis_design(P_MPC, "pitch") is mpc.axis_design(CueingParams(algorithm="mpc", mpc_weight_rate=1.0), "pitch")
     other = mpc.axis_design(P_MPC.replace(mpc_weight_rate=2.0), "pitch")
     assert other is not mpc.axis_design(P_MPC, "pitch")
     assert np.all(np.linalg.eigvalsh(other.H) > 0)

@@ -1,0 +1,92 @@
+"""The causal MPC's guard (``mpc_guard_window_s``): the classical washout's own cab runs alongside,
+and each tilt axis blends from the MPC's command toward a pull onto that cab when the MPC's recent
+cue errors come near the classical washout's (docs/mpc.md, "Causal: the guard")."""
+
+import math
+
+import numpy as np
+import pytest
+
+from bounds import assert_within_bounds
+from cueing import mpc
+from cueing.evaluation.optimum import _errors_of_frames, manoeuvre_suite
+from cueing.evaluation.scenarios import onset_suite
+from cueing.params import DEFAULT_PARAMS, ParamsError
+from cueing.pipeline import simulate
+
+CLASSICAL = DEFAULT_PARAMS.replace(algorithm="classical")
+CAUSAL = DEFAULT_PARAMS.replace(algorithm="mpc", mpc_preview_s=0.0)
+
+
+def cab(frames):
+    return np.array([f.cab_rad for f in frames])
+
+
+def test_with_no_blend_toward_the_mpc_the_guarded_cab_moves_exactly_as_the_classical_washout():
+    # bias 0 and equal errors: the blend weight is 0, so the cab follows the classical washout's own
+    # cab (zero correction is the classical result), however hard the MPC would push
+    samples = onset_suite()["surge-step"]
+    p = CAUSAL.replace(mpc_guard_bias=0.0, mpc_guard_margin=10.0)
+    _, guarded = simulate(p, samples)
+    _, classical = simulate(CLASSICAL, samples)
+    np.testing.assert_allclose(cab(guarded), cab(classical), atol=1e-9)
+    _, free = simulate(p.replace(mpc_guard_window_s=0.0), samples)
+    assert np.max(np.abs(cab(free) - cab(classical))) > math.radians(1.0)
+
+
+def test_the_guard_blends_back_toward_the_classical_washout_where_the_mpc_does_worse():
+    # with equal force and rate weights the unguarded causal MPC is worse than classical on the
+    # random surge/sway record (its hold prediction of a noisy reference: q 1.6x); the guard keeps
+    # it within a few per cent on every axis
+    samples = onset_suite()["random-surge-sway"]
+    p = CAUSAL.replace(mpc_weight_rate=1.0)
+    _, fr = simulate(CLASSICAL, samples)
+    e_cl = _errors_of_frames(fr)
+    _, fr = simulate(p.replace(mpc_guard_window_s=0.0), samples)
+    e_free = _errors_of_frames(fr)
+    _, fr = simulate(p, samples)
+    assert_within_bounds(p, fr)
+    e = _errors_of_frames(fr)
+    assert max(e_free[a] / e_cl[a] for a in ("fx", "fy", "q")) > 1.08
+    assert max(e[a] / e_cl[a] for a in ("fx", "fy", "p", "q")) < 1.03
+
+
+def test_the_guarded_causal_mpc_has_less_error_than_the_classical_washout_on_random_flight():
+    samples = manoeuvre_suite(duration_scale=0.5)["random"]
+    _, fr = simulate(CLASSICAL, samples)
+    e_cl = _errors_of_frames(fr)
+    _, fr = simulate(CAUSAL, samples)
+    e = _errors_of_frames(fr)
+    ratios = [e[a] / e_cl[a] for a in ("fx", "fy", "p", "q")]
+    assert max(ratios) <= 1.0
+    assert math.prod(ratios) ** 0.25 < 0.95
+
+
+def test_ticks_handed_the_future_do_not_run_the_guard():
+    samples = onset_suite()["surge-pulse-1s"]
+    seen = DEFAULT_PARAMS.replace(algorithm="mpc", mpc_preview_s=1.0)
+    _, a = simulate(seen, samples)
+    _, b = simulate(seen.replace(mpc_guard_window_s=0.0), samples)
+    assert a[:-1] == b[:-1]  # the last tick has nothing ahead: it is causal, and the guard starts
+
+
+def test_the_guard_state_reports_its_blend_weights_and_both_cabs_errors():
+    samples = onset_suite()["surge-step"]
+    st, _ = simulate(CAUSAL, samples)
+    g = st.mpc
+    assert all(0.0 <= w <= 1.0 for w in g.blend)
+    assert g.error_classical[0] > 0.0 and g.error_cab[0] > 0.0  # fx accumulated on both cabs
+    assert g.shadow is not None
+
+
+@pytest.mark.parametrize("name, value", [("mpc_guard_window_s", -1.0), ("mpc_guard_margin", 0.0), ("mpc_guard_bias", 1.5), ("mpc_preview_weight_rate", -0.1)])
+def test_guard_and_preview_weight_parameters_are_validated_by_name(name, value):
+    with pytest.raises(ParamsError, match=name):
+        DEFAULT_PARAMS.replace(**{name: value})
+
+
+def test_ticks_handed_the_future_solve_with_their_own_rate_weight():
+    p = DEFAULT_PARAMS.replace(algorithm="mpc", mpc_preview_s=1.0, mpc_weight_rate=10.0, mpc_preview_weight_rate=0.5)
+    seen, causal = mpc.axis_design(p, "pitch", True), mpc.axis_design(p, "pitch", False)
+    assert not np.allclose(seen.H, causal.H)
+    assert seen is mpc.axis_design(p.replace(mpc_weight_rate=0.5), "pitch", False)  # the same QP, cached once
