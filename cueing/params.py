@@ -191,8 +191,8 @@ class CueingParams:
     mpc_guard_window_s: float = 30.0
     mpc_guard_margin: float = 0.3
     mpc_guard_floor: float = 0.05
-    mpc_guard_track_radps: float = 3.0
-    mpc_guard_bias: float = 0.5
+    mpc_guard_track_radps: float = 6.0
+    mpc_guard_bias: float = 0.25
     mpc_guard_blend_s: float = 0.5
     mpc_preview_weight_rate: float = 0.4
 

@@ -86,7 +86,9 @@ def test_a_short_mpc_horizon_is_refused_with_the_physics_bound_in_the_message():
 
 def test_what_the_short_horizon_did_before_it_was_refused_is_a_large_false_cue():
     # below the bound the MPC pins the cab (the reason for the bound): build it past validation
-    p = CueingParams(algorithm="mpc")
+    # (the optimiser itself: equal weights and no guard, which would hand the cab back to the
+    # classical washout)
+    p = CueingParams(algorithm="mpc", mpc_weight_rate=1.0, mpc_guard_window_s=0.0)
     object.__setattr__(p, "mpc_horizon_s", 0.2)
     _, frames = simulate(p, GENTLE)
     assert worst_false_cue(frames) > 10 * THRESHOLD_MPS2
