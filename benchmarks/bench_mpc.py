@@ -71,8 +71,12 @@ def bench_solvers(captured, limit: int = 3000) -> None:
     """The same QP instances through DAQP (warm, cold), OSQP (warm-started) and Clarabel."""
     import clarabel
     import daqp
-    import osqp
     from scipy import sparse
+
+    try:
+        import osqp
+    except ImportError:  # optional: only this comparison uses it
+        osqp = None
 
     # the pipeline solves pitch then roll every tick: keep pitch's sequence (its own warm starts)
     inst = [c for c in captured[0::2] if c[3].ok][:limit]
@@ -125,13 +129,16 @@ def bench_solvers(captured, limit: int = 3000) -> None:
         err = max(err, float(np.max(np.abs(x - ref[k]))))
     rows.append(("daqp.Model kept workspace (not used)", ts, its, err))
     # OSQP, warm-started from the previous solution, fixed rho (deterministic), polished off
+    if osqp is None:
+        print("(osqp is not installed: its row is left out)")
     P = sparse.csc_matrix(np.triu(d0.H))
     A = sparse.csc_matrix(np.vstack([np.eye(n), d0.G]))
-    prob = osqp.OSQP()
-    f, bu, bl = data(inst[0][1])
-    prob.setup(P, f, A, bl, bu, verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=False, adaptive_rho=False, max_iter=4000)
     ts, its, err = [], [], 0.0
-    for k, (_d, s, _sn, _sol) in enumerate(inst):
+    if osqp is not None:
+        prob = osqp.OSQP()
+        f, bu, bl = data(inst[0][1])
+        prob.setup(P, f, A, bl, bu, verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=False, adaptive_rho=False, max_iter=4000)
+    for k, (_d, s, _sn, _sol) in enumerate(inst if osqp is not None else ()):
         f, bu, bl = data(s)
         t0 = time.perf_counter_ns()
         prob.update(q=f, l=bl, u=bu)
@@ -139,7 +146,8 @@ def bench_solvers(captured, limit: int = 3000) -> None:
         ts.append(time.perf_counter_ns() - t0)
         its.append(res.info.iter)
         err = max(err, float(np.max(np.abs(res.x - ref[k]))))
-    rows.append(("osqp warm-started (eps 1e-6)", ts, its, err))
+    if osqp is not None:
+        rows.append(("osqp warm-started (eps 1e-6)", ts, its, err))
     # Clarabel (interior point: no warm start), set up per solve
     Pc = sparse.csc_matrix(np.triu(d0.H))
     Ac = sparse.csc_matrix(np.vstack([np.eye(n), d0.G, -np.eye(n), -d0.G]))
