@@ -56,6 +56,11 @@ depends on its inputs only: chunked and unchunked runs agree bit for bit, and in
 concurrent pipelines do not disturb each other). Measured against OSQP and Clarabel on this
 problem in ``benchmarks/bench_mpc.py``; see ``docs/mpc.md``.
 
+Causal ticks (no preview) run a guard (``mpc_guard_window_s``, :func:`_guard_step`): the classical
+washout's own cab runs alongside, and per tilt axis the command blends from the MPC's toward a pull
+onto that cab where the MPC's recent cue errors come near the classical washout's; at blend 0 the
+cab moves exactly as the classical washout's. Ticks handed the future use ``mpc_preview_weight_rate``.
+
 If a solve fails (infeasible start, e.g. the cab was left outside ``x_max`` by another algorithm,
 or the iteration budget ``mpc_max_iterations`` runs out), the tick follows the tail of the last good
 plan, or else the limiter's safe command toward rest inside ``x_max``, and counts the fallback in

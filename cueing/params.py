@@ -188,12 +188,17 @@ class CueingParams:
     mpc_false_cue_s: float = 0.1
     mpc_bound_margin: float = 0.97
     mpc_max_iterations: int = 200  # an integer
+    # causal ticks (nothing known ahead): the guard (docs/mpc.md): the classical washout's own cab
+    # runs alongside; per tilt axis the command blends from the MPC's toward a pull onto that cab
+    # (w = clip(bias + (r - 1) / margin, 0, 1), r the ratio of windowed squared cue errors, classical
+    # over the cab's, each plus the floor); 0 = no guard
     mpc_guard_window_s: float = 30.0
     mpc_guard_margin: float = 0.3
     mpc_guard_floor: float = 0.05
     mpc_guard_track_radps: float = 6.0
     mpc_guard_bias: float = 0.25
     mpc_guard_blend_s: float = 0.5
+    # the rate weight on ticks handed the known future (mpc_weight_rate is the causal ticks')
     mpc_preview_weight_rate: float = 0.4
 
     def __post_init__(self) -> None:

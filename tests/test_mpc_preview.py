@@ -180,3 +180,26 @@ def test_the_preview_the_mpc_is_handed_is_the_reference_the_chain_then_presents(
         worst = max(worst, float(np.max(np.abs(pv[0][:n] - fx[k : k + n]))), 0.17 * float(np.max(np.abs(pv[3][:n] - q[k : k + n]))))
     assert worst < 0.05  # m/s^2 (the resampler's clock-drift allowance, not a period's shift)
     assert max(lengths) == 101  # this tick and the next second
+
+
+def test_with_the_default_preview_the_mpc_scores_near_half_the_classical_error_on_the_onset_suite():
+    # the geometric mean over the scored axes and manoeuvres (docs/mpc.md: 0.47x on the 11-manoeuvre
+    # suite, 0.53x on these 7 onsets alone); equal force and rate weights on the preview ticks score worse
+    from cueing.evaluation.optimum import SCORED_AXES, _errors_of_frames, _pair_excited
+
+    seen = DEFAULT_PARAMS.replace(algorithm="mpc", mpc_preview_s=1.0)
+    equal = seen.replace(mpc_preview_weight_rate=1.0)
+    cl, pv, eq = [], [], []
+    for samples in onset_suite().values():
+        frames_cl = simulate(CLASSICAL, samples)[1]
+        ref_f = np.array([f.ref_specific_force_mps2 for f in frames_cl])
+        ref_w = np.array([f.ref_omega_radps for f in frames_cl])
+        axes = [a for a in SCORED_AXES if _pair_excited(a, ref_f, ref_w)]
+        for vals, p in ((cl, None), (pv, seen), (eq, equal)):
+            frames = frames_cl if p is None else simulate(p, samples)[1]
+            if p is not None:
+                assert_within_bounds(p, frames)
+            e = _errors_of_frames(frames)
+            vals += [e[a] for a in axes]
+    assert geometric_mean(pv) <= 0.55 * geometric_mean(cl)
+    assert geometric_mean(pv) <= 0.85 * geometric_mean(eq)
