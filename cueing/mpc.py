@@ -83,6 +83,7 @@ from kinematics.head import head_cues
 from .limits import limit_axis
 from .params import CueingParams
 from .roma import solve_axis_scalar
+from .stages import awf
 
 #: perception-threshold units of the cost (docs/conventions.md): specific force and rate
 FORCE_UNIT_MPS2 = 0.17
@@ -599,15 +600,16 @@ _UNITS = (FORCE_UNIT_MPS2, FORCE_UNIT_MPS2, RATE_UNIT_RADPS, RATE_UNIT_RADPS)
 
 
 def _guard_step(params: CueingParams, st: MpcState, ref_now, angles, rates, a_prev, b):
-    """The guard: never worse than the classical washout, axis by axis, over the last
-    ``mpc_guard_window_s``.
+    """The guard: toward never worse than the classical washout, axis by axis, over the last
+    ``mpc_guard_window_s`` (measured in docs/mpc.md; not a guarantee).
 
     The classical washout's own cab (its targets ``b`` through the KKT step with no onset weight,
     the AWF and the platform limiter, exactly as ``algorithm = "classical"`` moves it; yaw is the
     same in both) runs alongside as a shadow. Both cabs' cue errors at the head against the
     reference (the last tick's, whose cab is now known) are summed, squared in threshold units,
     with exponential forgetting over the window. Per tilt axis the blend weight is
-    ``clip((min over its two cues of (E_classical + floor) / (E_cab + floor) - 1) / margin, 0, 1)``;
+    ``clip(bias + (min over its two cues of (E_classical + floor) / (E_cab + floor) - 1) / margin, 0, 1)``,
+    moving at most ``T / mpc_guard_blend_s`` per tick;
     the applied acceleration is ``a_track + w (a_mpc - a_track)``, where ``a_track`` is the shadow's
     acceleration plus a critically damped pull (``mpc_guard_track_radps``) of the cab onto the
     shadow: at ``w = 0`` a cab on the shadow moves exactly as the classical washout's.
@@ -640,16 +642,15 @@ def _guard_step(params: CueingParams, st: MpcState, ref_now, angles, rates, a_pr
     prev = (1.0, 1.0) if st.shadow is None else st.blend
     blend = tuple(w0 + min(step, max(-step, w - w0)) for w0, w in zip(prev, want))
     # the shadow's next tick: the classical chain's KKT step (W = 0), AWF and limiter on its own cab
-    frac = params.software_bound_fraction
+    P = params
+    kkt = (solve_axis_scalar(b[0], b[0], 0.0, shadow[0], P.pitch_bound_rad, P.pitch_rate_bound_radps, T)[0], solve_axis_scalar(b[1], b[1], 0.0, shadow[1], P.roll_bound_rad, P.roll_rate_bound_radps, T)[0])
+    (_, tgt_p, tgt_r), _ = awf(P, (yaw, shadow[0], shadow[1]), (yaw, kkt[0], kkt[1]))
     nxt, track = [], []
-    wn = params.mpc_guard_track_radps
+    wn = P.mpc_guard_track_radps
     for x, v, tgt, B, V, A, x_cab, v_cab in (
-        (shadow[0], shadow[2], b[0], params.pitch_bound_rad, params.pitch_rate_bound_radps, params.pitch_accel_bound_radps2, pitch, dpitch),
-        (shadow[1], shadow[3], b[1], params.roll_bound_rad, params.roll_rate_bound_radps, params.roll_accel_bound_radps2, roll, droll),
+        (shadow[0], shadow[2], tgt_p, P.pitch_bound_rad, P.pitch_rate_bound_radps, P.pitch_accel_bound_radps2, pitch, dpitch),
+        (shadow[1], shadow[3], tgt_r, P.roll_bound_rad, P.roll_rate_bound_radps, P.roll_accel_bound_radps2, roll, droll),
     ):
-        tgt = solve_axis_scalar(tgt, tgt, 0.0, x, B, V, T)[0]
-        if abs(x) > frac * B and abs(tgt) > abs(x):
-            tgt = x
         x1, v1, a1, _ = limit_axis(tgt, x, v, B, V, A, T)
         nxt.append((x1, v1, a1))
         track.append(a1 + wn * wn * (x - x_cab) + 2.0 * wn * (v - v_cab))
