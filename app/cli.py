@@ -38,6 +38,7 @@ COMMANDS: dict[str, str] = {
     "fly": "app.commands.fly",
     "connect": "app.commands.connect",
     "replay": "app.commands.replay",
+    "tune": "app.commands.tune",
 }
 
 #: the loggers of polarstar's own packages (``-v``/``-q`` set their level)
