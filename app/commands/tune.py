@@ -181,7 +181,7 @@ class Evaluator:
             futures = [self._client.submit(fn, p, self._scattered[i], pure=False) for p, i in tasks]
             index = {f.key: k for k, f in enumerate(futures)}
             out: list = [None] * len(futures)
-            for n, fut in enumerate(as_completed(futures), 1):
+            for n, fut in enumerate(as_completed(futures, loop=self._client.loop), 1):
                 out[index[fut.key]] = fut.result()
                 if on_done:
                     on_done(n)
@@ -251,18 +251,20 @@ class EvalsFile:
             lines = self.path.read_text(encoding="utf-8").splitlines()
         except (OSError, UnicodeDecodeError) as exc:
             raise UsageError(f"{self.path}: cannot read ({exc})") from None
-        rows = []
+        rows, torn = [], False
         for line in lines:
             try:
                 rows.append(json.loads(line))
             except ValueError:
-                continue  # a line cut short by an interruption
+                torn = True  # a line cut short by an interruption
         if not rows or "header" not in rows[0]:
             raise UsageError(f"{self.path}: not an evaluated-points file of polarstar tune (--restart discards it)")
         old = rows[0]["header"]
         for k in header:
             if old.get(k) != header[k]:
                 raise UsageError(f"{self.path}: made by another tune ({k} differs); --restart discards it, or choose another -o")
+        if torn:  # rewrite without it, so the points appended next start on a line of their own
+            self._write_lines(rows, mode="w")
         for r in rows[1:]:
             if "point" in r:
                 self.points[r["point"]] = np.array(r["errors"], dtype=float)
@@ -404,8 +406,11 @@ def run(args: argparse.Namespace) -> int:
     budget = args.evaluations if args.evaluations is not None else tuning.budget_default(base.algorithm)
     if budget < 1:
         raise UsageError(f"--evaluations must be at least 1, got {budget}")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {args.workers}")
     output = AtomicOutput(args.output, force=args.force, inputs=[args.config, *(args.flights or [])])
-    report_out = AtomicOutput(report_path(args.output), force=args.force, inputs=[args.config, *(args.flights or [])])
+    report_out = AtomicOutput(report_path(args.output), force=True,  # the TOML's companion: written with it
+                             inputs=[args.config, *(args.flights or [])])
     check_not_input(evals_path(args.output), [args.config, *(args.flights or [])])
     flights = load_flights(args.flights)
     fit, held = tuning.split_flights(flights)
