@@ -1,5 +1,9 @@
 """``polarstar compare``: every algorithm on one flight; the paper's Figs. 11-18, metrics, OMCT.
 
+``--flights DIR ...``: a fleet's worth of recorded flights instead: every log and cue CSV of the
+folders scored the way ``polarstar tune`` scores them, in parallel, one table row per flight and
+a summary row (report.md and metrics.json in ``-o DIR``; no figures).
+
 The output folder (``-o DIR``, default ``compare-out``): a new or empty folder is written; one that
 holds files is refused unless ``--force``, which replaces only the files this run writes
 (report.md, metrics.json, the PNGs) and leaves any other file alone. The run writes into
@@ -36,6 +40,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", default=None, help="TOML file of cueing parameters (shared by all algorithms)")
     add_preview_argument(parser)
     parser.add_argument("--force", action="store_true", help="write into an existing, non-empty -o folder (replacing only the files this run writes)")
+    parser.add_argument(
+        "--flights", nargs="+", default=None, metavar="DIR|FILE|NAME",
+        help="score every flight of these folders of logs / cue CSVs (or files, JSBSim manoeuvre names) in parallel: one table row per flight and a summary",
+    )
+    from app.commands.tune import add_cluster_arguments
+
+    add_cluster_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,6 +58,12 @@ def run(args: argparse.Namespace) -> int:
     bad = [a for a in names if a not in ALGORITHMS]
     if bad or not names:
         raise UsageError(f"--algorithms: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(ALGORITHMS)}")
+    if args.flights:
+        if args.input:
+            raise UsageError("give IN.csv or --flights, not both")
+        output = AtomicFolder(args.output, force=args.force, inputs=[args.config, *args.flights])
+        with output:
+            return compare_flights(args, output.path, base, names)
     output = AtomicFolder(args.output, force=args.force, inputs=[args.input, args.config])
     if args.input:
         try:
@@ -132,4 +149,71 @@ def _compare(args: argparse.Namespace, outdir: Path, samples, source: str, base,
     (outdir / "metrics.json").write_text(json.dumps(rows, indent=1))
     print(table_markdown(rows))  # the product on stdout: the table the user asked for
     log.info("compare: wrote %s and %d figures", Path(args.output) / "report.md", len(figures))
+    return 0
+
+
+def compare_flights(args: argparse.Namespace, outdir: Path, base, names: list[str]) -> int:
+    """``--flights``: each algorithm (and, unless ``--no-limit``, the physical limit) on every
+    flight, scored as ``compare``'s limit table and ``polarstar tune`` score (threshold-normalised
+    RMS at the head, geometric mean over the scored axes), in parallel (``--workers``, or the Dask
+    cluster of ``--scheduler``). One row per flight, then the geometric mean over all flights."""
+    import numpy as np
+
+    from app.commands.tune import Evaluator, _errors_task, _scored_task, flight_limits, load_flights
+    from cueing.evaluation import tuning
+
+    flights = load_flights(args.flights)
+    params_by_name = {n: base.replace(algorithm=n) for n in names}
+    tasks = [(p, j) for p in params_by_name.values() for j in range(len(flights))]
+    log.info("compare: %s on %d flights", ", ".join(names), len(flights))
+    with Evaluator(flights, workers=args.workers, scheduler=args.scheduler) as ev:
+        with Progress(args, total=len(tasks) + len(flights), desc="compare", unit="runs") as bar:
+            got = ev.run(_errors_task, tasks, on_done=bar.to)
+            if args.no_limit:
+                scored = ev.run(_scored_task, [(base, j) for j in range(len(flights))], on_done=lambda n: bar.to(len(tasks) + n))
+                limits = None
+            else:
+                limits = flight_limits(ev, base, flights, bar=None)
+                scored = [lim.scored for lim in limits]
+                bar.to(len(tasks) + len(flights))
+    n_f = len(flights)
+    errors = {n: np.array([got[k * n_f + j][0] for j in range(n_f)]) for k, n in enumerate(names)}
+    held = {n: [got[k * n_f + j][1] for j in range(n_f)] for k, n in enumerate(names)}
+    mask = np.array(scored, dtype=bool)
+    cols = names + ([] if limits is None else ["limit"])
+    if limits is not None:
+        errors["limit"] = np.array([lim.errors for lim in limits])
+    head = "| flight | duration s | scored | " + " | ".join(cols) + " | best | bounds held |"
+    lines = [head, "| " + " | ".join("---" for _ in range(len(cols) + 5)) + " |"]
+    rows = []
+    for j, fl in enumerate(flights):
+        dur = fl.samples[-1].t_s - fl.samples[0].t_s
+        axes = ",".join(a for a, m in zip(tuning.AXES, mask[j]) if m)
+        ok = all(held[n][j] for n in names)
+        if not mask[j].any():
+            lines.append(f"| {fl.name} | {dur:.1f} | (none) | " + " | ".join("" for _ in cols) + f" | | {'yes' if ok else 'NO'} |")
+            rows.append({"flight": fl.name, "duration_s": dur, "scored": [], "bounds_held": ok})
+            continue
+        g = {c: float(tuning.objective(errors[c][j][None], mask[j][None])) for c in cols}
+        best = min(names, key=lambda n: g[n])
+        lines.append(f"| {fl.name} | {dur:.1f} | {axes} | " + " | ".join(f"{g[c]:.3f}" for c in cols) + f" | {best} | {'yes' if ok else 'NO'} |")
+        rows.append({"flight": fl.name, "duration_s": dur, "scored": axes.split(","), **g, "best": best, "bounds_held": ok,
+                     "errors": {c: dict(zip(tuning.AXES, map(float, errors[c][j]))) for c in cols}})
+    if not mask.any():
+        raise UsageError("no flight has a cue above a perception threshold: nothing to score")
+    total = {c: float(tuning.objective(errors[c], mask)) for c in cols}
+    best = min(names, key=lambda n: total[n])
+    all_ok = all(all(v) for v in held.values())
+    lines.append(f"| all ({n_f} flights) | {sum(r['duration_s'] for r in rows):.1f} | | " + " | ".join(f"**{total[c]:.3f}**" for c in cols) + f" | {best} | {'yes' if all_ok else 'NO'} |")
+    table = "\n".join(lines)
+    note = (
+        "Threshold-normalised RMS error at the head (f in 0.17 m/s^2, rates in 3 deg/s), geometric mean over each flight's "
+        "scored axes (fx, fy, p, q where its cue pair is above a perception threshold); 'all': over every flight's scored axes"
+        + ("; 'limit': the non-causal full-preview optimum of the same rig." if limits is not None else ".")
+    )
+    text = "\n".join([f"# polarstar comparison: {n_f} flights ({', '.join(args.flights)})", ""] + [f"- {n}: {preview_note(p)}" for n, p in params_by_name.items()] + ["", note, "", table, ""])
+    (outdir / "report.md").write_text(text)
+    (outdir / "metrics.json").write_text(json.dumps({"flights": rows, "all": total, "best": best, "bounds_held": all_ok}, indent=1))
+    print(table)
+    log.info("compare: wrote %s", Path(args.output) / "report.md")
     return 0

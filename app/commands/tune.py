@@ -138,6 +138,10 @@ def _limit_task(params: CueingParams, flight) -> tuning.FlightLimit:
     return tuning.flight_limit(params, _flight(flight).samples)
 
 
+def _scored_task(params: CueingParams, flight) -> tuple[bool, ...]:
+    return tuning.scored_axes(params, _flight(flight).samples)
+
+
 class Evaluator:
     """Runs ``fn(params, flight)`` tasks in parallel: on local processes (``workers``, default one
     per core; 1 = in this process) or on the Dask cluster at ``scheduler``. The results come back

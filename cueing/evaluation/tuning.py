@@ -209,13 +209,26 @@ class FlightLimit:
     scored: tuple[bool, ...]
 
 
+def _scored_of_reference(ref_f_mps2: np.ndarray, ref_omega_radps: np.ndarray) -> tuple[bool, ...]:
+    return tuple(a in SCORED_AXES and _pair_excited(a, ref_f_mps2, ref_omega_radps) for a in AXES)
+
+
+def scored_axes(params: CueingParams, samples: Sequence[MotionSample]) -> tuple[bool, ...]:
+    """Which of the five axes a flight scores, from its reference as the pipeline resamples it
+    (``compare``'s rule; the same as :func:`flight_limit`'s, without the optimum)."""
+    _, frames = simulate(params.replace(algorithm="classical"), samples)
+    cols = metrics.columns_from_frames(frames)
+    rf = np.column_stack([cols[c] for c in metrics.REF_F_COLUMNS])
+    rw = np.column_stack([cols[c] for c in metrics.REF_OMEGA_COLUMNS])
+    return _scored_of_reference(rf, rw)
+
+
 def flight_limit(params: CueingParams, samples: Sequence[MotionSample]) -> FlightLimit:
     """The full-preview optimum on the rig of ``params`` (cueing/evaluation/optimum.py) and, from
     the same resampled reference, which axes the flight scores (``compare``'s rule)."""
     opt = optimum(params, samples)
     e = metrics.normalised_rms_error(opt.ref_f_mps2, opt.ref_omega_radps, opt.cab_f_mps2, opt.cab_omega_radps)
-    scored = tuple(a in SCORED_AXES and _pair_excited(a, opt.ref_f_mps2, opt.ref_omega_radps) for a in AXES)
-    return FlightLimit(tuple(float(e[a]) for a in AXES), scored)
+    return FlightLimit(tuple(float(e[a]) for a in AXES), _scored_of_reference(opt.ref_f_mps2, opt.ref_omega_radps))
 
 
 def objective(errors: np.ndarray, scored: np.ndarray) -> np.ndarray:
