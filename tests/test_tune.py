@@ -50,7 +50,7 @@ def _scored(flights):
 def _counting_evaluator(flights, calls: list):
     def evaluate_batch(params_list):
         calls.extend(params_list)
-        return tuning.evaluate(params_list, flights)
+        return tuning.evaluate_flights(params_list, flights)
 
     return evaluate_batch
 
@@ -132,7 +132,7 @@ def test_the_tuned_parameters_never_score_worse_than_the_start_on_the_fitting_se
     fit = _tiny_flights()
     scored = _scored(fit)
     base = CueingParams(algorithm="classical")
-    r = tuning.tune(base, fit, scored, evaluate_batch=lambda ps: tuning.evaluate(ps, fit), optimiser=optimiser, budget=9, seed=1)
+    r = tuning.tune(base, fit, scored, evaluate_batch=lambda ps: tuning.evaluate_flights(ps, fit), optimiser=optimiser, budget=9, seed=1)
     assert len(r.evaluations) == 9 and r.best_score <= r.start_score
     # the reported scores are what the runs give, recomputed from scratch
     for params, claimed in ((r.start, r.start_score), (r.best, r.best_score)):

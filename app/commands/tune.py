@@ -134,6 +134,11 @@ def _errors_task(params: CueingParams, flight) -> tuple[np.ndarray, bool]:
     return tuning.flight_errors(params, _flight(flight).samples)
 
 
+def _evaluate_task(params_list: list[CueingParams], flight) -> np.ndarray:
+    """The candidates' errors on one flight, (candidates, 5): one call of the batch evaluator."""
+    return tuning.evaluate_flights(params_list, [_flight(flight)])[:, 0]
+
+
 def _limit_task(params: CueingParams, flight) -> tuning.FlightLimit:
     return tuning.flight_limit(params, _flight(flight).samples)
 
@@ -410,6 +415,11 @@ def run(args: argparse.Namespace) -> int:
     budget = args.evaluations if args.evaluations is not None else tuning.budget_default(base.algorithm)
     if budget < 1:
         raise UsageError(f"--evaluations must be at least 1, got {budget}")
+    if args.optimiser == "tpe":
+        try:
+            import optuna  # noqa: F401
+        except ImportError:
+            raise UsageError("--optimiser tpe needs Optuna: pip install 'polarstar[optuna]'") from None
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
     output = AtomicOutput(args.output, force=args.force, inputs=[args.config, *(args.flights or [])])
@@ -437,9 +447,10 @@ def run(args: argparse.Namespace) -> int:
         done = 0
 
         def evaluate_batch(params_list: list[CueingParams]) -> np.ndarray:
-            tasks = [(p, j) for p in params_list for j in range(len(fit))]
-            got = ev.run(_errors_task, tasks, on_done=lambda n: bar.to(done + n / len(fit)))
-            return np.array([e for e, _ in got]).reshape(len(params_list), len(fit), len(tuning.AXES))
+            # one task per fitting flight with every candidate: the evaluator shares the flight's
+            # presented reference among them
+            got = ev.run(_evaluate_task, [(list(params_list), j) for j in range(len(fit))], on_done=lambda n: bar.to(done + n * len(params_list) / len(fit)))
+            return np.stack(got, axis=1)
 
         def on_evaluated(point: tuning.Evaluated, key: str) -> None:
             nonlocal done

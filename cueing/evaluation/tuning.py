@@ -201,6 +201,11 @@ except ImportError:
     evaluate = _evaluate_fallback
 
 
+def evaluate_flights(params_list: Sequence[CueingParams], flights: Sequence[Flight]) -> np.ndarray:
+    """:func:`evaluate` on :class:`Flight` objects: (candidates, flights, 5)."""
+    return np.asarray(evaluate(list(params_list), [f.samples for f in flights]), dtype=float)
+
+
 @dataclass(frozen=True)
 class FlightLimit:
     """A flight's physical limit (the full-preview optimum's error per axis) and the axes it scores."""
