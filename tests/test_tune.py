@@ -141,6 +141,16 @@ def test_the_tuned_parameters_never_score_worse_than_the_start_on_the_fitting_se
     assert r.start == base
 
 
+@pytest.mark.parametrize("algorithm", ["roma", "mpc"])
+def test_every_algorithm_tunes_within_its_table(algorithm):
+    fit = _tiny_flights()[:1]
+    base = CueingParams(algorithm=algorithm, mpc_preview_s=1.0)
+    r = tuning.tune(base, fit, _scored(fit), evaluate_batch=lambda ps: tuning.evaluate_flights(ps, fit), budget=3, seed=0)
+    assert r.best_score <= r.start_score and len(r.evaluations) == 3
+    untouched = {f for f in base.to_dict() if f not in {t.name for t in tuning.TUNABLES[algorithm]}}
+    assert all(getattr(r.best, f) == getattr(base, f) for f in untouched)  # only the table's fields move
+
+
 def test_the_objective_is_the_geometric_mean_of_the_scored_entries_only():
     e = np.array([[[4.0, 100.0, 1.0, 9.0, 0.0]]])
     m = np.array([[True, False, True, True, False]])

@@ -373,6 +373,8 @@ def report_markdown(result: tuning.TuneResult, flights, held_flags, start_rows, 
         "Score: threshold-normalised RMS error at the head (f in 0.17 m/s^2, rates in 3 deg/s), geometric mean over the",
         "scored axes (fx, fy, p, q where the flight's cue pair is above a perception threshold) and flights, as `compare`;",
         "the limit is the non-causal full-preview optimum of the same rig (cueing/evaluation/optimum.py). Lower is better.",
+        "(The optimum minimises the sum of squares of the scored axes, not their geometric mean: a tuned candidate that",
+        "trades one axis for another can score below it, x limit < 1.)",
         "",
         f"- optimiser {result.optimiser}, seed {result.seed}, {len(result.evaluations)} points of {budget} "
         f"({result.replayed} replayed from the evaluated-points file), on {where}",
