@@ -26,7 +26,7 @@ _N_NUMERIC = OUTPUT_COLUMNS.index("limit_yaw")  # the numbers before the limit n
 def format_values(v: tuple) -> str:
     """One CSV line of :func:`row_values` (floats by ``repr``: they read back exactly)."""
     n = _N_NUMERIC
-    return f"{','.join(map(repr, v[:n]))},{v[n]},{v[n + 1]},{v[n + 2]},{v[n + 3]},{v[n + 4]},{v[n + 5]!r}\n"
+    return f"{','.join(map(repr, v[:n]))},{v[n]},{v[n + 1]},{v[n + 2]},{v[n + 3]},{v[n + 4]},{v[n + 5]!r},{v[n + 6]!r}\n"
 
 
 def format_row(f: CueFrame) -> str:

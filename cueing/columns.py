@@ -40,6 +40,7 @@ FRAME_FIELDS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("stale", ("stale",)),
     ("rejected_samples", ("rejected",)),
     ("motor_attitude_error_rad", ("motor_error",)),
+    ("playout_delay_s", ("playout_delay",)),
 )
 
 #: the cue CSV's output columns, one row per tick
@@ -60,7 +61,7 @@ _FIELD_OF: dict[str, tuple[str, int | None]] = {
 
 def frame_values(f: CueFrame) -> tuple:
     """One frame's values in :data:`OUTPUT_COLUMNS` order."""
-    return sum(_vectors(f), (f.t_s,)) + (int(f.stale), f.rejected_samples, f.motor_attitude_error_rad)
+    return sum(_vectors(f), (f.t_s,)) + (int(f.stale), f.rejected_samples, f.motor_attitude_error_rad, f.playout_delay_s)
 
 
 def columns_from_frames(frames: Iterable[CueFrame], names: Sequence[str] = CUE_COLUMNS) -> dict[str, np.ndarray]:

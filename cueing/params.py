@@ -67,6 +67,10 @@ _RANGES: dict[str, tuple[float, float]] = {
     "onset_washout_damping": (0.2, 3.0),
     "onset_envelope_s": (0.0, 10.0),
     "stale_timeout_s": (0.02, 10.0),
+    "playout_max_s": (0.0, 2.0),
+    "playout_window_s": (0.1, 60.0),
+    "playout_quantile": (0.5, 1.0),
+    "playout_shrink_per_s": (0.001, 0.5),
     "awf_epsilon_rad": (0.0, _D(1)),
     "motor2_speed_limit_radps": (0.0, 1000.0),
     # receding-horizon cueing (cueing/mpc.py, docs/mpc.md)
@@ -111,6 +115,14 @@ class CueingParams:
     algorithm: str = "roma"
     onset_mode: str = "damped"
     resampler: str = "linear"
+    # the playout buffer (cueing/resample.py, docs/cueing.md): reading waits behind the least-delayed
+    # arrival by the playout_quantile of the arrival lateness over the last playout_window_s (less
+    # one tick: the grid's own), at most playout_max_s (0: none); it grows at 0.5 s/s and shrinks at
+    # playout_shrink_per_s. A smooth link keeps ~0, a link delivering in bursts waits for them.
+    playout_max_s: float = 0.5
+    playout_window_s: float = 2.0
+    playout_quantile: float = 0.98
+    playout_shrink_per_s: float = 0.02
     dt_s: float = 0.01
     # head above the pivot. At least 0.2 m: ROMA renders the onset of a force by the tangential
     # cue l * alpha, so a shorter arm asks alpha = f / l of the tilt and its return is felt as an

@@ -114,10 +114,10 @@ def step(
     resampler, latest = state.resampler, state.latest
     for s in samples:
         before = resampler.rejected
-        resampler = rs.push(resampler, t_s, MotionRow.of(s))
+        resampler = rs.push(resampler, t_s, MotionRow.of(s), params)
         if resampler.rejected == before:
             latest = s
-    resampler, ref = rs.read(resampler, t_s, params.resampler)
+    resampler, ref = rs.read(resampler, t_s, params.resampler, params)
     last_arrival = resampler.last_arrival_tick_s
     stale = ref is None or last_arrival is None or (t_s - last_arrival) > params.stale_timeout_s
     angles, rates = state.angles, state.rates
@@ -175,6 +175,7 @@ def step(
         rejected_samples=resampler.rejected,
         aircraft=latest,
         motor_attitude_error_rad=ik.attitude_error_rad,
+        playout_delay_s=rs.playout_delay(resampler, t_s, params),
     )
     return new_state, frame
 
@@ -190,7 +191,7 @@ def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, hig
     known = None
     if preview and params.mpc_preview_s > 0.0:  # the reference the resampler will present, tick by tick
         n = int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))
-        future = rs.presented_ahead(resampler, t_s, params.dt_s, n, [MotionRow.of(s) for s in preview], params.resampler)
+        future = rs.presented_ahead(resampler, t_s, params.dt_s, n, [MotionRow.of(s) for s in preview], params.resampler, params)
         known = mpc_module.preview_of_presented(ref, future)
     mpc, (pitch, roll), (case_p, case_r) = mpc_module.mpc_step(params, mpc, ref, angles, rates, classical[1:], highpass_force, lowpass_force, preview=known)
     return mpc, (yaw, pitch, roll), (case_y, case_p, case_r)

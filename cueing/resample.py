@@ -21,6 +21,8 @@ a jump of more than ``RESYNC_GAP_S`` restarts the buffer (a new epoch, e.g. an a
 
 from __future__ import annotations
 
+import math
+from bisect import bisect_right
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -30,6 +32,13 @@ DRIFT_PER_S = 5e-4
 RESYNC_GAP_S = 2.0
 #: period assumed before two samples have been seen
 DEFAULT_PERIOD_S = 1.0 / 30.0
+#: how fast the playout delay grows toward a larger target: the reference runs at half speed
+#: meanwhile (never backwards: a jump would replay motion already cued)
+PLAYOUT_GROW_PER_S = 0.5
+#: lateness up to one tick plus this is the tick grid's own and adds no playout delay
+PLAYOUT_SLACK_S = 0.001
+#: the buffer never holds more rows than this (a fast source behind a long delay)
+MAX_ROWS = 1024
 
 
 #: a NamedTuple built from its fields without the keyword-handling ``__new__`` (the 10 ms path)
@@ -56,30 +65,55 @@ class MotionRow(NamedTuple):
 
 @dataclass(frozen=True, slots=True)
 class ResamplerState:
-    rows: tuple[MotionRow, ...] = ()  # newest last, at most 4
+    rows: tuple[MotionRow, ...] = ()  # newest last: at least 4, and as far back as a reading can reach
     offset_s: float | None = None  # t_tick - t_source estimate, as of the last arrival
     period_s: float = DEFAULT_PERIOD_S
     last_arrival_tick_s: float | None = None
     rejected: int = 0
     resyncs: int = 0
+    # the playout buffer (module doc): observed offsets in the window, (arrival tick, t_tick - t_source)
+    observed: tuple[tuple[float, float], ...] = ()
+    playout_s: float = 0.0  # the playout delay at the last arrival
+    playout_target_s: float = 0.0  # where it was heading then (the window's quantile, bounded)
 
 
-def push(state: ResamplerState, t_tick_s: float, row: MotionRow) -> ResamplerState:
-    """Take one sample that arrived by tick ``t_tick_s``."""
+def _quantile(values: list[float], q: float) -> float:
+    """The ``q`` quantile of ``values`` (the smallest value with at least a fraction ``q`` at or below it)."""
+    values.sort()
+    return values[max(0, math.ceil(q * len(values)) - 1)]
+
+
+def playout_delay(state: ResamplerState, t_tick_s: float, params=None) -> float:
+    """The playout delay (s) at tick ``t_tick_s``: from its value at the last arrival toward the
+    target, at :data:`PLAYOUT_GROW_PER_S` up, ``params.playout_shrink_per_s`` down. 0 without
+    ``params`` (or with ``playout_max_s = 0``)."""
+    d, target = state.playout_s, state.playout_target_s
+    if d == target or params is None:
+        return d
+    since = t_tick_s - state.last_arrival_tick_s
+    if target > d:
+        return min(target, d + PLAYOUT_GROW_PER_S * since)
+    return max(target, d - params.playout_shrink_per_s * since)
+
+
+def push(state: ResamplerState, t_tick_s: float, row: MotionRow, params=None) -> ResamplerState:
+    """Take one sample that arrived by tick ``t_tick_s``. ``params`` (a
+    :class:`~cueing.params.CueingParams`) sets the playout buffer; without it there is none."""
     rows = state.rows
     offset = state.offset_s
     period = state.period_s
     resyncs = state.resyncs
+    observed_window = state.observed
     if rows:
         last_t = rows[-1].t_s
         if row.t_s <= last_t:
             if row.t_s < last_t - RESYNC_GAP_S:
                 # source clock restarted (reboot): new epoch
-                rows, offset, resyncs = (), None, resyncs + 1
+                rows, offset, resyncs, observed_window = (), None, resyncs + 1, ()
             else:
                 return _replace(state, rejected=state.rejected + 1)
         elif row.t_s - last_t > RESYNC_GAP_S:
-            rows, offset, resyncs = (), None, resyncs + 1
+            rows, offset, resyncs, observed_window = (), None, resyncs + 1, ()
         else:
             gap = row.t_s - last_t
             period = gap if len(rows) == 1 and state.period_s == DEFAULT_PERIOD_S else period + 0.1 * (gap - period)
@@ -88,8 +122,26 @@ def push(state: ResamplerState, t_tick_s: float, row: MotionRow) -> ResamplerSta
         offset += DRIFT_PER_S * (t_tick_s - state.last_arrival_tick_s)  # the creep since the last arrival
     if offset is None or observed < offset:
         offset = observed
-    rows = (rows + (row,))[-4:]
-    return ResamplerState(rows, offset, period, t_tick_s, state.rejected, resyncs)
+    rows = rows + (row,)
+    playout = target = 0.0
+    if params is not None and params.playout_max_s > 0.0:
+        playout = playout_delay(state, t_tick_s, params) if state.last_arrival_tick_s is not None else 0.0
+        since = t_tick_s - params.playout_window_s
+        observed_window = tuple(o for o in observed_window if o[0] > since) + ((t_tick_s, observed),)
+        lateness = _quantile([o[1] for o in observed_window], params.playout_quantile) - offset
+        # lateness within a tick and a millisecond is the tick grid's own (a sample is seen at the
+        # tick after it arrives; offline runs see exactly that): no delay for it
+        target = min(params.playout_max_s, max(0.0, lateness - params.dt_s - PLAYOUT_SLACK_S))
+        # the earliest source time a reading can reach from here on (tau never goes back: the
+        # delay grows slower than time), less a period for the interpolation and one for margin
+        reach = t_tick_s - offset - playout - 3.0 * period
+        keep = bisect_right(rows, reach, key=_time) - 1
+        start = max(0, min(keep, len(rows) - 4), len(rows) - MAX_ROWS)
+        if start:
+            rows = rows[start:]
+    else:
+        rows = rows[-4:]
+    return ResamplerState(rows, offset, period, t_tick_s, state.rejected, resyncs, observed_window, playout, target)
 
 
 def _replace(state: ResamplerState, **kw) -> ResamplerState:
@@ -98,16 +150,24 @@ def _replace(state: ResamplerState, **kw) -> ResamplerState:
     return ResamplerState(**d)
 
 
-def read(state: ResamplerState, t_tick_s: float, mode: str) -> tuple[ResamplerState, MotionRow | None]:
+def read(state: ResamplerState, t_tick_s: float, mode: str, params=None) -> tuple[ResamplerState, MotionRow | None]:
     """The reference at tick ``t_tick_s`` (``None`` before the first sample); the state comes back
-    unchanged (reading is pure; it is returned for the ``state -> state`` shape of every stage)."""
+    unchanged (reading is pure; it is returned for the ``state -> state`` shape of every stage).
+    ``params``: as for :func:`push` (the playout buffer)."""
     rows = state.rows
     if not rows:
         return state, None
     # the offset estimate creeps up since the last arrival (clock drift); reading changes no state
     offset = state.offset_s + DRIFT_PER_S * max(0.0, t_tick_s - state.last_arrival_tick_s)
     newest = rows[-1]
-    if mode == "hold" or len(rows) == 1:
+    if len(rows) == 1:
+        return state, newest
+    delay = playout_delay(state, t_tick_s, params) if state.playout_s or state.playout_target_s else 0.0
+    if delay:
+        return state, _read_delayed(rows, t_tick_s - offset - delay, state.period_s, mode)
+    if len(rows) > 4:  # no delay: read as a four-row buffer always has (offline runs stay as they were)
+        rows = rows[-4:]
+    if mode == "hold":
         return state, newest
     tau = t_tick_s - offset
     if mode == "linear":
@@ -128,6 +188,31 @@ def read(state: ResamplerState, t_tick_s: float, mode: str) -> tuple[ResamplerSt
     raise ValueError(f"unknown resampler mode {mode!r}")
 
 
+def _read_delayed(rows: tuple[MotionRow, ...], tau: float, period: float, mode: str) -> MotionRow:
+    """A reading behind the playout delay: source time ``tau``, as each mode reads it (hold: the
+    latest row at or before it; linear: interpolated one period earlier; extrapolate:
+    interpolated inside the buffer, continued past its newest row)."""
+    if mode == "linear":
+        tau -= period
+    elif mode not in ("hold", "extrapolate"):
+        raise ValueError(f"unknown resampler mode {mode!r}")
+    newest = rows[-1]
+    i = bisect_right(rows, tau, key=_time)  # rows[i - 1].t_s <= tau < rows[i].t_s
+    if i == 0:
+        return rows[0]
+    if mode == "hold":
+        return rows[i - 1]
+    if i == len(rows):
+        if mode == "linear":
+            return newest
+        return _lerp(rows[-2], newest, min(tau, newest.t_s + period))
+    return _lerp(rows[i - 1], rows[i], tau)
+
+
+def _time(row: MotionRow) -> float:
+    return row.t_s
+
+
 def _lerp(a: MotionRow, b: MotionRow, tau: float) -> MotionRow:
     span = b.t_s - a.t_s
     w = (tau - a.t_s) / span
@@ -146,12 +231,12 @@ def _lerp(a: MotionRow, b: MotionRow, tau: float) -> MotionRow:
 
 
 def presented_ahead(
-    state: ResamplerState, t_tick_s: float, dt_s: float, n_ticks: int, future: "list[MotionRow] | tuple[MotionRow, ...]", mode: str
+    state: ResamplerState, t_tick_s: float, dt_s: float, n_ticks: int, future: "list[MotionRow] | tuple[MotionRow, ...]", mode: str, params=None
 ) -> list[MotionRow]:
     """The reference this resampler will present at the next ``n_ticks`` ticks (``t_tick_s + k
     dt_s``, k = 1..), given rows known ahead of their arrival (``future``, in time order: a log or a
     scripted flight knows them). Each row is taken to arrive at the first tick at or after its
-    source time plus the current offset; the readings are this module's own :func:`push` and
+    source time plus the current offset (on time, so a playout delay can only shrink); the readings are this module's own :func:`push` and
     :func:`read` on a copy of the state, so they are exactly what the chain will see if the rows
     arrive so. Stops at the tick a row beyond ``future`` could have arrived by (the last known
     row's arrival), so nothing is extrapolated; may return fewer than ``n_ticks`` rows."""
@@ -166,9 +251,9 @@ def presented_ahead(
         if t > last_arrival + 1e-9:
             break
         while i < n and future[i].t_s + offset <= t + 1e-9:
-            st = push(st, t, future[i])
+            st = push(st, t, future[i], params)
             i += 1
-        _, row = read(st, t, mode)
+        _, row = read(st, t, mode, params)
         if row is None:
             break
         out.append(row)

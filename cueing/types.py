@@ -105,3 +105,5 @@ class CueFrame:
     #: angle (rad) between the pose the motors give and ``cab_rad`` (non-zero only while motor 2
     #: is held to its speed limit near the level singularity)
     motor_attitude_error_rad: float = 0.0
+    #: the resampler's playout delay (s): how long reading waits behind the least-delayed arrival for a bursty link
+    playout_delay_s: float = 0.0
