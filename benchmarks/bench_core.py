@@ -163,9 +163,57 @@ def stage_costs():
     return rows
 
 
-def resampler_comparison(noise_mps2: float = 0.0):
-    """Error of each resampler against the true signal, and the end-to-end cue difference
-    (``noise_mps2``: white measurement noise on the source samples, as a real IMU has)."""
+#: the links the resampler comparison delivers the samples over (arrival = loop time a sample is
+#: seen): "offline" as ``polarstar cue`` (each sample at its own time), "smooth" (1-3 ms transport,
+#: as loopback), "bursty" (held and sent every 0.4 s, as a radio link or a busy autopilot does)
+LINKS = ("offline", "smooth", "bursty")
+BURST_S = 0.4
+
+
+def _arrivals(src_t: np.ndarray, link: str, rng) -> np.ndarray:
+    if link == "smooth":
+        return src_t + rng.uniform(0.001, 0.003, src_t.size)
+    if link == "bursty":
+        return np.ceil(src_t / BURST_S) * BURST_S + 0.001
+    raise ValueError(link)
+
+
+def _over_link(params, samples, arrivals, t_start_s: float, t_end_s: float):
+    """The chain ticking on its grid, each sample handed over at the first tick at or after its arrival."""
+    coeffs = design(params)
+    st = initial_state(params)
+    frames = []
+    i, n = 0, len(samples)
+    while i < n and arrivals[i] < t_start_s:
+        i += 1
+    for k in range(int(round((t_end_s - t_start_s) / params.dt_s)) + 1):
+        t = t_start_s + k * params.dt_s
+        j = i
+        while j < n and arrivals[j] <= t + 1e-9:
+            j += 1
+        st, f = step(params, st, t, samples[i:j], coeffs)
+        frames.append(f)
+        i = j
+    return frames
+
+
+def _lag_s(tt: np.ndarray, y: np.ndarray, t: np.ndarray, sig: np.ndarray) -> float:
+    """The delay of ``y`` behind the true signal: the lag (1 ms steps, 0-0.8 s) of best correlation."""
+    best, best_lag = -2.0, 0.0
+    for lag in np.arange(0.0, 0.8, 0.001):
+        c = float(np.corrcoef(y, np.interp(tt - lag, t, sig))[0, 1])
+        if c > best:
+            best, best_lag = c, float(lag)
+    return best_lag
+
+
+def resampler_comparison(noise_mps2: float = 0.0, link: str = "offline", playout: bool = True, modes=("hold", "linear", "extrapolate"), **playout_params):
+    """Each resampler against the true signal: delay (the lag of best correlation), reference
+    error, the end-to-end cue difference against the chain fed the true signal at 100 Hz (as
+    ``polarstar cue``, no delay), the roughness of the reference (what the high-pass onset channel
+    amplifies) and of the cue at the head. ``noise_mps2``: white measurement noise on the source
+    samples, as a real IMU has; ``link``: one of :data:`LINKS`; ``playout``: the playout buffer on
+    (``playout_params`` override its parameters) or off (``playout_max_s = 0``)."""
     hz_true, hz_src = 1000.0, 30.0
     t = np.arange(0, 60, 1 / hz_true)
     rng = np.random.default_rng(2)
@@ -178,19 +226,47 @@ def resampler_comparison(noise_mps2: float = 0.0):
     truth = [MotionSample(float(tt), (float(v), 0.0, -G), (0.0, 0.0, 0.0)) for tt, v in zip(t[::10], sig[::10])]
     _, ideal = simulate(DEFAULT_PARAMS.replace(resampler="hold"), truth, t_start_s=1.0, t_end_s=59.0)
     ideal_fx = np.array([f.cab_specific_force_mps2[0] for f in ideal])
+    arrivals = None if link == "offline" else _arrivals(src_t, link, np.random.default_rng(3))
     out = {}
-    for mode, delay in (("hold", "~T_src/2 + jitter (staircase)"), ("linear", "T_src (33 ms)"), ("extrapolate", "~0 (overshoots)")):
-        _, fr = simulate(DEFAULT_PARAMS.replace(resampler=mode), samples, t_start_s=1.0, t_end_s=59.0)
+    for mode in modes:
+        p = DEFAULT_PARAMS.replace(resampler=mode, **(playout_params if playout else {"playout_max_s": 0.0}))
+        if arrivals is None:
+            _, fr = simulate(p, samples, t_start_s=1.0, t_end_s=59.0)
+        else:
+            fr = _over_link(p, samples, arrivals, 1.0, 59.0)
         tt = np.array([f.t_s for f in fr])
         ref = np.array([f.ref_specific_force_mps2[0] for f in fr])
+        settled = tt >= 5.0  # the playout delay found
         err_ref = float(np.sqrt(np.mean((ref - np.interp(tt, t, sig)) ** 2)))
         cab = np.array([f.cab_specific_force_mps2[0] for f in fr])
         n = min(cab.size, ideal_fx.size)
         err_cue = float(np.sqrt(np.mean((cab[:n] - ideal_fx[:n]) ** 2)))
-        # roughness of the reference (what the high-pass onset channel amplifies)
         rough = float(np.sqrt(np.mean(np.diff(ref, 2) ** 2)))
-        out[mode] = (delay, err_ref, err_cue, rough)
+        rough_cab = float(np.sqrt(np.mean(np.diff(cab, 2) ** 2)))
+        playout_ms = 1000.0 * float(np.mean([f.playout_delay_s for f in fr]))
+        lag = _lag_s(tt[settled], ref[settled], t, sig)
+        shifted = np.interp(tt[settled] - lag, t, sig)
+        out[mode] = {
+            "delay_ms": 1000.0 * lag,
+            "correlation": float(np.corrcoef(ref[settled], shifted)[0, 1]),
+            "shape_rmse": float(np.sqrt(np.mean((ref[settled] - shifted) ** 2))),
+            "playout_ms": playout_ms,
+            "ref_rmse": err_ref,
+            "cue_rmse": err_cue,
+            "roughness": rough,
+            "cab_roughness": rough_cab,
+        }
     return out
+
+
+RESAMPLER_HEADER = "  mode         delay ms (playout)  corr   shape RMSE  ref RMSE  cue RMSE vs 100 Hz input  roughness ref / cue at head"
+
+
+def resampler_line(mode: str, r: dict) -> str:
+    return (
+        f"  {mode:12s} {r['delay_ms']:6.0f}   ({r['playout_ms']:4.0f})   {r['correlation']:5.3f}  {r['shape_rmse']:7.3f}    {r['ref_rmse']:7.3f}   {r['cue_rmse']:8.3f}"
+        f"                  {r['roughness']:7.4f} / {r['cab_roughness']:.4f}"
+    )
 
 
 def cue_throughput(hours: float):
@@ -233,10 +309,17 @@ def main() -> None:
         med, p99 = chain_cost(DEFAULT_PARAMS.replace(algorithm=alg), flight)
         print(f"  whole chain, {alg:9s} (aerobatic)  {med:7.2f} {p99:7.2f}   target <= 50 us median")
     for noise in (0.0, 0.1, 0.3):
-        print(f"\nresampler (30 Hz source, 0-4 ms timestamp jitter, onset-rich signal, noise {noise} m/s^2 RMS):")
-        print("  mode         delay                          ref RMSE   cue RMSE vs 100 Hz input   roughness")
-        for mode, (delay, e_ref, e_cue, rough) in resampler_comparison(noise).items():
-            print(f"  {mode:12s} {delay:30s} {e_ref:8.3f}   {e_cue:8.3f}                   {rough:8.4f}")
+        print(f"\nresampler, offline (30 Hz source, 0-4 ms timestamp jitter, onset-rich signal, noise {noise} m/s^2 RMS):")
+        print(RESAMPLER_HEADER)
+        for mode, r in resampler_comparison(noise).items():
+            print(resampler_line(mode, r))
+    for link in ("smooth", "bursty"):
+        for noise in (0.0, 0.1):
+            for playout in (False, True):
+                print(f"\nresampler over a {link} link{' (every %g s)' % BURST_S if link == 'bursty' else ' (1-3 ms)'}, noise {noise} m/s^2, playout buffer {'on' if playout else 'off'}:")
+                print(RESAMPLER_HEADER)
+                for mode, r in resampler_comparison(noise, link, playout).items():
+                    print(resampler_line(mode, r))
     if not args.skip_cue:
         x, el = cue_throughput(args.hours)
         print(f"\npolarstar cue on {args.hours:g} h of 30 Hz input (CSV in and out): {el:.1f} s = {x:.0f}x real time (target >= 300x)")

@@ -75,6 +75,7 @@ class ResamplerState:
     observed: tuple[tuple[float, float], ...] = ()
     playout_s: float = 0.0  # the playout delay at the last arrival
     playout_target_s: float = 0.0  # where it was heading then (the window's quantile, bounded)
+    backlog_tick_s: float | None = None  # the first arrival tick after a silence: a backlog, not jitter
 
 
 def _quantile(values: list[float], q: float) -> float:
@@ -104,16 +105,18 @@ def push(state: ResamplerState, t_tick_s: float, row: MotionRow, params=None) ->
     period = state.period_s
     resyncs = state.resyncs
     observed_window = state.observed
+    backlog = state.backlog_tick_s
+    offset_reset = False
     if rows:
         last_t = rows[-1].t_s
         if row.t_s <= last_t:
             if row.t_s < last_t - RESYNC_GAP_S:
                 # source clock restarted (reboot): new epoch
-                rows, offset, resyncs, observed_window = (), None, resyncs + 1, ()
+                rows, offset, resyncs, observed_window, offset_reset = (), None, resyncs + 1, (), True
             else:
                 return _replace(state, rejected=state.rejected + 1)
         elif row.t_s - last_t > RESYNC_GAP_S:
-            rows, offset, resyncs, observed_window = (), None, resyncs + 1, ()
+            rows, offset, resyncs, observed_window, offset_reset = (), None, resyncs + 1, (), True
         else:
             gap = row.t_s - last_t
             period = gap if len(rows) == 1 and state.period_s == DEFAULT_PERIOD_S else period + 0.1 * (gap - period)
@@ -126,9 +129,14 @@ def push(state: ResamplerState, t_tick_s: float, row: MotionRow, params=None) ->
     playout = target = 0.0
     if params is not None and params.playout_max_s > 0.0:
         playout = playout_delay(state, t_tick_s, params) if state.last_arrival_tick_s is not None else 0.0
+        last = state.last_arrival_tick_s
+        if last is None or t_tick_s - last > params.stale_timeout_s or offset_reset:
+            backlog = t_tick_s  # what queued up while nothing came (a start, a stall) is not jitter
         since = t_tick_s - params.playout_window_s
-        observed_window = tuple(o for o in observed_window if o[0] > since) + ((t_tick_s, observed),)
-        lateness = _quantile([o[1] for o in observed_window], params.playout_quantile) - offset
+        observed_window = tuple(o for o in observed_window if o[0] > since)
+        if t_tick_s != backlog:
+            observed_window += ((t_tick_s, observed),)
+        lateness = _quantile([o[1] for o in observed_window], params.playout_quantile) - offset if observed_window else 0.0
         # lateness within a tick and a millisecond is the tick grid's own (a sample is seen at the
         # tick after it arrives; offline runs see exactly that): no delay for it
         target = min(params.playout_max_s, max(0.0, lateness - params.dt_s - PLAYOUT_SLACK_S))
@@ -141,7 +149,7 @@ def push(state: ResamplerState, t_tick_s: float, row: MotionRow, params=None) ->
             rows = rows[start:]
     else:
         rows = rows[-4:]
-    return ResamplerState(rows, offset, period, t_tick_s, state.rejected, resyncs, observed_window, playout, target)
+    return ResamplerState(rows, offset, period, t_tick_s, state.rejected, resyncs, observed_window, playout, target, backlog)
 
 
 def _replace(state: ResamplerState, **kw) -> ResamplerState:
