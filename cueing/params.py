@@ -121,7 +121,7 @@ class CueingParams:
     # playout_shrink_per_s. A smooth link keeps ~0, a link delivering in bursts waits for them.
     playout_max_s: float = 0.5
     playout_window_s: float = 2.0
-    playout_quantile: float = 0.98
+    playout_quantile: float = 0.95
     playout_shrink_per_s: float = 0.02
     dt_s: float = 0.01
     # head above the pivot. At least 0.2 m: ROMA renders the onset of a force by the tangential

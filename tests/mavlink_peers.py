@@ -12,6 +12,8 @@ The peer's motion is a function of its boot time ``t`` returning
 ``(specific_force_body_mps2, omega_body_radps, (roll, pitch, yaw))`` (the attitude in ATTITUDE's
 field order); its clock is its own boot clock (``time_usec`` / ``time_boot_ms``), which
 :meth:`AutopilotPeer.reboot` sets back to zero.
+``burst_s > 0`` makes the link bursty: the IMU and attitude messages are stamped when due but held
+and sent together every ``burst_s`` (a radio link, or an autopilot busy elsewhere).
 Every peer thread stops by itself after ``max_lifetime_s``.
 """
 
@@ -154,6 +156,7 @@ class AutopilotPeer:
         max_lifetime_s: float = 20.0,
         host: str = "127.0.0.1",
         transport: str = "udpout",
+        burst_s: float = 0.0,
     ) -> None:
         if kind not in ("px4", "ardupilot"):
             raise ValueError(f"kind must be 'px4' or 'ardupilot', got {kind!r}")
@@ -174,6 +177,8 @@ class AutopilotPeer:
         self.sent: dict[str, int] = {}
         self.send_log: list[tuple[int, float]] = []  # (monotonic_ns at send, boot time s) of IMU messages
         self._boot_origin = time.monotonic() - boot_s
+        self.burst_s = burst_s
+        self._held: list[tuple[str, float]] = []  # (message, boot time it was due) until the next burst
         self._silent = threading.Event()
         self._stop = threading.Event()
         self._deadline = time.monotonic() + max_lifetime_s
@@ -218,6 +223,7 @@ class AutopilotPeer:
     def _run(self) -> None:
         next_hb = time.monotonic()
         next_msg: dict[str, float] = {}
+        next_burst = time.monotonic() + self.burst_s
         while not self._stop.is_set() and time.monotonic() < self._deadline:
             now = time.monotonic()
             self._receive()
@@ -233,7 +239,16 @@ class AutopilotPeer:
                     due = next_msg.get(name, now)
                     if now >= due:
                         next_msg[name] = max(due + period, now - period)
-                        self._send(name)
+                        if self.burst_s > 0.0:
+                            with self._lock:
+                                self._held.append((name, now - self._boot_origin))
+                        else:
+                            self._send(name)
+                if self.burst_s > 0.0 and now >= next_burst:
+                    next_burst += self.burst_s
+                    held, self._held = self._held, []
+                    for name, t_due in held:
+                        self._send(name, t_due)
             time.sleep(0.002)
 
     def _receive(self) -> None:
@@ -270,9 +285,10 @@ class AutopilotPeer:
             elif t == "HEARTBEAT":
                 self.heartbeats_from_gcs += 1
 
-    def _send(self, name: str) -> None:
-        with self._lock:
-            t = time.monotonic() - self._boot_origin
+    def _send(self, name: str, t: float | None = None) -> None:
+        if t is None:
+            with self._lock:
+                t = time.monotonic() - self._boot_origin
         f, w, att = self.motion(t)
         mav = self.conn.mav
         t_q = int(t * 1e6) * 1e-6 if name in ("HIGHRES_IMU", "RAW_IMU") else int(t * 1e3) * 1e-3

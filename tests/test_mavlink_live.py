@@ -5,6 +5,7 @@ Every wait is bounded (``wait_for`` with a timeout); every test ends well within
 
 from __future__ import annotations
 
+import math
 import threading
 from pathlib import Path
 import time
@@ -246,3 +247,94 @@ def test_the_real_ardupilot_tlog_sent_over_udp_decodes_exactly_as_the_offline_re
     assert len(expected) > 50
     assert got.samples == expected  # same times (autopilot clock), same values, same drops
     assert src.stats().counters.lost_packets == offline.counters.lost_packets
+
+
+def _surge_sines(t: float):
+    """A surge with content at 0.7 and 2.1 Hz (what a 0.4 s burst turns into a staircase)."""
+    fx = 2.0 * math.sin(2 * math.pi * 0.7 * t) + 1.5 * math.sin(2 * math.pi * 2.1 * t + 1.0)
+    return (fx, 0.0, -G0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+
+
+_PEER_PROCESS = """
+import sys, time
+sys.path[:0] = sys.argv[4:]
+from mavlink_peers import AutopilotPeer
+from test_mavlink_live import _surge_sines
+port, burst_s, seconds = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+with AutopilotPeer(port, kind="px4", motion=_surge_sines, burst_s=burst_s, max_lifetime_s=seconds + 5) as peer:
+    print(time.monotonic() - peer.boot_time_s(), flush=True)  # its boot clock's origin on CLOCK_MONOTONIC
+    time.sleep(seconds)
+"""
+
+
+def _cue_a_live_peer(burst_s: float, seconds: float = 7.0, params=None):
+    """A PX4-like peer in its own process (as PX4 SITL is) sending HIGHRES_IMU at 50 Hz (in bursts
+    every ``burst_s`` if > 0), the 10 ms loop cueing it as it arrives. Per tick: the peer's boot
+    time at the tick, the reference's surge specific force, the playout delay."""
+    import subprocess
+    import sys
+
+    from app.loop import NS_PER_S, MonotonicClock, run_loop
+    from cueing.params import DEFAULT_PARAMS
+    from cueing.pipeline import Pipeline
+
+    params = params or DEFAULT_PARAMS
+    here = Path(__file__).resolve().parent
+    src = MavlinkSource("udpin:127.0.0.1:0", reassert_s=60.0)
+    rows: list[tuple[float, float, float]] = []
+    peer = subprocess.Popen(
+        [sys.executable, "-c", _PEER_PROCESS, str(src.local_address[1]), repr(burst_s), repr(seconds + 3.0), str(here), *sys.path],
+        stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        origin_s = float(peer.stdout.readline())
+        assert wait_for(lambda: src.stats().imu_source == "HIGHRES_IMU", TIMEOUT_S), src.stats()
+        pipeline = Pipeline(params)
+        clock = MonotonicClock()
+        t0_ns = clock.now_ns()
+
+        def tick(k: int, deadline_ns: int) -> None:
+            frame = pipeline.step((deadline_ns - t0_ns) / NS_PER_S, src.drain())
+            rows.append((time.monotonic() - origin_s, frame.ref_specific_force_mps2[0], frame.playout_delay_s))
+
+        run_loop(clock, round(params.dt_s * NS_PER_S), tick, lambda k: clock.now_ns() - t0_ns >= seconds * NS_PER_S)
+    finally:
+        src.close()
+        peer.kill()
+        peer.wait(5.0)
+    return np.array(rows)
+
+
+def _best_lag(rows: np.ndarray, settle_s: float = 3.0) -> tuple[float, float]:
+    """(correlation, lag s) of the reference against the sent surge force at the lag (0-1 s) where it is best."""
+    peer_t, ref = rows[:, 0], rows[:, 1]
+    keep = peer_t >= peer_t[0] + settle_s
+    best = (-2.0, 0.0)
+    for lag in np.arange(0.0, 1.0, 0.005):
+        sent = np.array([_surge_sines(t - lag)[0][0] for t in peer_t[keep]])
+        c = float(np.corrcoef(ref[keep], sent)[0, 1])
+        best = max(best, (c, float(lag)))
+    return best
+
+
+def test_a_px4_peer_sending_in_bursts_every_0_4_s_is_cued_faithfully_behind_the_playout_delay():
+    rows = _cue_a_live_peer(burst_s=0.4)
+    corr, lag = _best_lag(rows)
+    assert corr >= 0.95, f"correlation {corr:.3f} at {lag:.3f} s"
+    assert 0.3 <= rows[-1, 2] <= 0.5  # the playout delay waits for the bursts
+
+
+def test_without_the_playout_buffer_the_same_bursty_peer_is_cued_as_a_staircase():
+    from cueing.params import DEFAULT_PARAMS
+
+    rows = _cue_a_live_peer(burst_s=0.4, params=DEFAULT_PARAMS.replace(playout_max_s=0.0))
+    corr, _ = _best_lag(rows)
+    assert corr < 0.9  # what the buffer is for
+
+
+def test_a_smooth_50_hz_peer_gets_at_most_25_ms_of_playout_delay():
+    rows = _cue_a_live_peer(burst_s=0.0, seconds=5.0)
+    settled = rows[rows[:, 0] >= rows[0, 0] + 2.0]
+    assert settled[:, 2].max() <= 0.025
+    corr, lag = _best_lag(rows, settle_s=2.0)
+    assert corr >= 0.99 and lag <= 0.02 + 0.025 + 0.02, f"correlation {corr:.3f} at {lag:.3f} s"  # one period + 25 ms + transport and tick

@@ -56,15 +56,16 @@ def test_a_bursty_link_waits_for_its_bursts_so_the_reference_moves_on_every_tick
     out = drive(DEFAULT_PARAMS, mode, times, bursty_arrivals(times, burst_s), 12.0)
     settled = [o for o in out if o[0] >= 6.0]
     delays = [d for _, d, _, _ in settled]
-    # the delay covers the burst's lateness less the tick grid's own, and is no more than that
-    assert burst_s - 1.0 / rate_hz - 2 * DT <= min(delays) <= max(delays) <= burst_s + DT
+    # the delay covers the burst's lateness (its 95th percentile: within a sample or two) less the
+    # tick grid's own, and is no more than that
+    assert burst_s - 2.0 / rate_hz - 2 * DT <= min(delays) <= max(delays) <= burst_s + DT
     ref_t = np.array([r for _, _, r, _ in settled])
     steps = np.diff(ref_t)
     assert steps.min() >= -1e-12  # source time never runs back
-    if mode == "hold":  # the source's own staircase (a tick or two of waiting at a burst's edge), never a burst's
-        assert steps.max() <= 1.0 / rate_hz + 2 * DT + 1e-9
-    else:  # moving on (nearly) every tick: at most a tick or two of waiting at a burst's edge
-        assert np.mean(steps > 0) >= 0.95 and steps.max() <= 3 * DT + 1e-9
+    # at a burst's edge a wait of a sample or two (the lateness beyond the 95th percentile), never a burst's
+    assert steps.max() <= 2.0 / rate_hz + 2 * DT + 1e-9
+    if mode != "hold":  # and otherwise moving on every tick (hold: the source's own staircase)
+        assert np.mean(steps > 0) >= 0.95
 
 
 def test_without_the_buffer_the_same_bursty_link_leaves_the_reference_standing_between_bursts():
@@ -94,9 +95,9 @@ def test_a_step_in_jitter_grows_the_delay_fast_and_shrinks_it_slowly():
     assert d[t < 4.0].max() == 0.0
     rate = np.diff(d) / DT
     assert rate.max() <= rs.PLAYOUT_GROW_PER_S + 1e-9  # never a jump (a jump back would replay cues)
-    grown = t[np.argmax(d >= 0.25)]
-    assert 4.0 < grown < 5.5  # about 0.25 s / 0.5 s/s after the first late burst
-    assert d[(t >= 10.0) & (t < 10.0 + params.playout_window_s)].min() >= 0.25  # the window still remembers
+    grown = t[np.argmax(d >= 0.2)]
+    assert 4.0 < grown < 5.0  # about 0.2 s / 0.5 s/s after the first late burst
+    assert d[(t >= 10.0) & (t < 10.0 + params.playout_window_s)].min() >= 0.2  # the window still remembers
     assert rate.min() >= -params.playout_shrink_per_s - 1e-9  # shrinking slowly
     assert d[t >= 12.5].max() < d[t >= 12.0].max()  # ...but shrinking
     assert d[-1] < 0.05
