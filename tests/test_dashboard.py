@@ -211,7 +211,7 @@ def test_a_busy_port_is_detected_and_said_and_the_dashboard_shows_the_run():
         assert len(dash.history) >= 10
         assert len(dash.plots.plots["fx"].data[0]) == len(dash.history)
         status = dash.status_text()
-        assert "**Loop**" in status and "synthetic" in status and "30 samples" in status
+        assert "**Loop**" in status and "synthetic" in status and "30 samples" in status and "playout delay 0 ms" in status
         for n in range(100, 400):  # the feed ends at 3 s: 0.5 s later the cab fades home
             rt.step(n)
         dash.refresh()
