@@ -320,6 +320,10 @@ def main() -> None:
                 print(RESAMPLER_HEADER)
                 for mode, r in resampler_comparison(noise, link, playout).items():
                     print(resampler_line(mode, r))
+    print(f"\nresampler over a bursty link (every {BURST_S:g} s), noise 0.1 m/s^2, linear, the playout buffer bounded by playout_max_s:")
+    print(RESAMPLER_HEADER)
+    for bound in (0.1, 0.2, 0.3):
+        print(resampler_line(f"max {bound:g} s", resampler_comparison(0.1, "bursty", True, modes=("linear",), playout_max_s=bound)["linear"]))
     if not args.skip_cue:
         x, el = cue_throughput(args.hours)
         print(f"\npolarstar cue on {args.hours:g} h of 30 Hz input (CSV in and out): {el:.1f} s = {x:.0f}x real time (target >= 300x)")

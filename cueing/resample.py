@@ -3,17 +3,32 @@
 A tick happens at loop time ``t_tick``; samples carry the source's clock. On each arrival the
 offset ``t_tick - t_source`` is observed; the resampler keeps its minimum (the least-delayed
 arrival), allowed to creep up by ``DRIFT_PER_S`` to follow clock drift. The source time a tick
-stands for is ``tau = t_tick - offset - delay``, and the reference is read there:
+stands for is ``tau = t_tick - offset - playout - delay``, and the reference is read there:
 
-- ``hold``: the latest sample. Delay: half a source period on average, plus arrival jitter
-  (a staircase: 33 ms steps at 30 Hz).
+- ``hold``: the latest sample at or before ``tau`` (``delay`` 0). Half a source period late on
+  average (a staircase: 33 ms steps at 30 Hz).
 - ``linear``: interpolation between the two samples around ``tau`` with ``delay`` = one source
   period (estimated from the timestamps): smooth, exactly one period late (33 ms at 30 Hz).
-- ``extrapolate``: the line through the last two samples, continued to ``tau`` (no delay), capped
-  at one period ahead: no lag on ramps, overshoot on steps and noise.
+- ``extrapolate``: interpolation inside the buffer, the line through the last two samples past
+  it (``delay`` 0), capped at one period ahead: no lag on ramps, overshoot on steps and noise.
 
-``python benchmarks/bench_core.py --skip-cue`` measures the cue error each gives; the default
-(``linear``) is the one with the smallest error there on noisy input (see docs/cueing.md).
+The playout buffer (``playout``): a link that delivers in bursts leaves the least-delayed
+arrival (a burst's newest sample) far ahead of the others, so between bursts a tick would read
+past the newest sample and the reference would stand still. The resampler keeps the observed
+offsets of the last ``playout_window_s`` and waits behind the least-delayed arrival by their
+``playout_quantile`` (how much later than the least-delayed one most samples come), less one tick
+and ``PLAYOUT_SLACK_S`` (a sample is seen at the tick after it arrives: the grid's own lateness,
+which every run has, offline ones included), at most ``playout_max_s``. The delay grows at
+``PLAYOUT_GROW_PER_S`` (the reference slows down, never runs back) and shrinks at
+``playout_shrink_per_s`` once the window has forgotten the late samples. What queued up while
+nothing came (the first arrival tick after a start, a silence longer than ``stale_timeout_s`` or
+a new epoch) is a backlog, not jitter, and is not counted. An offline run or a scripted flight
+delivers each sample at its own time: the delay stays exactly 0, and the readings are those of a
+resampler without the buffer, bit for bit (tested). It is pure state, deterministic given the
+arrival ticks: :func:`push` sets it, :func:`read` and :func:`playout_delay` are pure.
+
+``python benchmarks/bench_core.py --skip-cue`` measures delay, cue error and roughness of each
+mode over offline, smooth and bursty links, with and without the buffer (docs/cueing.md).
 
 Samples whose time does not advance (duplicates, time going backwards) are rejected and counted;
 a jump of more than ``RESYNC_GAP_S`` restarts the buffer (a new epoch, e.g. an autopilot reboot).
