@@ -86,17 +86,17 @@ class ResamplerState:
     last_arrival_tick_s: float | None = None
     rejected: int = 0
     resyncs: int = 0
-    # the playout buffer (module doc): observed offsets in the window, (arrival tick, t_tick - t_source)
-    observed: tuple[tuple[float, float], ...] = ()
+    # the playout buffer (module doc): the observed offsets t_tick - t_source in the window, and their arrival ticks
+    observed: tuple[float, ...] = ()
+    observed_ticks: tuple[float, ...] = ()
     playout_s: float = 0.0  # the playout delay at the last arrival
     playout_target_s: float = 0.0  # where it was heading then (the window's quantile, bounded)
     backlog_tick_s: float | None = None  # the first arrival tick after a silence: a backlog, not jitter
 
 
-def _quantile(values: list[float], q: float) -> float:
+def _quantile(values: tuple[float, ...], q: float) -> float:
     """The ``q`` quantile of ``values`` (the smallest value with at least a fraction ``q`` at or below it)."""
-    values.sort()
-    return values[max(0, math.ceil(q * len(values)) - 1)]
+    return sorted(values)[max(0, math.ceil(q * len(values)) - 1)]
 
 
 def playout_delay(state: ResamplerState, t_tick_s: float, params=None) -> float:
@@ -119,7 +119,7 @@ def push(state: ResamplerState, t_tick_s: float, row: MotionRow, params=None) ->
     offset = state.offset_s
     period = state.period_s
     resyncs = state.resyncs
-    observed_window = state.observed
+    observed_window, observed_ticks = state.observed, state.observed_ticks
     backlog = state.backlog_tick_s
     offset_reset = False
     if rows:
@@ -127,11 +127,11 @@ def push(state: ResamplerState, t_tick_s: float, row: MotionRow, params=None) ->
         if row.t_s <= last_t:
             if row.t_s < last_t - RESYNC_GAP_S:
                 # source clock restarted (reboot): new epoch
-                rows, offset, resyncs, observed_window, offset_reset = (), None, resyncs + 1, (), True
+                rows, offset, resyncs, observed_window, observed_ticks, offset_reset = (), None, resyncs + 1, (), (), True
             else:
                 return _replace(state, rejected=state.rejected + 1)
         elif row.t_s - last_t > RESYNC_GAP_S:
-            rows, offset, resyncs, observed_window, offset_reset = (), None, resyncs + 1, (), True
+            rows, offset, resyncs, observed_window, observed_ticks, offset_reset = (), None, resyncs + 1, (), (), True
         else:
             gap = row.t_s - last_t
             period = gap if len(rows) == 1 and state.period_s == DEFAULT_PERIOD_S else period + 0.1 * (gap - period)
@@ -147,11 +147,12 @@ def push(state: ResamplerState, t_tick_s: float, row: MotionRow, params=None) ->
         last = state.last_arrival_tick_s
         if last is None or t_tick_s - last > params.stale_timeout_s or offset_reset:
             backlog = t_tick_s  # what queued up while nothing came (a start, a stall) is not jitter
-        since = t_tick_s - params.playout_window_s
-        observed_window = tuple(o for o in observed_window if o[0] > since)
+        cut = bisect_right(observed_ticks, t_tick_s - params.playout_window_s)  # older than the window
+        if cut:
+            observed_window, observed_ticks = observed_window[cut:], observed_ticks[cut:]
         if t_tick_s != backlog:
-            observed_window += ((t_tick_s, observed),)
-        lateness = _quantile([o[1] for o in observed_window], params.playout_quantile) - offset if observed_window else 0.0
+            observed_window, observed_ticks = observed_window + (observed,), observed_ticks + (t_tick_s,)
+        lateness = _quantile(observed_window, params.playout_quantile) - offset if observed_window else 0.0
         # lateness within a tick and a millisecond is the tick grid's own (a sample is seen at the
         # tick after it arrives; offline runs see exactly that): no delay for it
         target = min(params.playout_max_s, max(0.0, lateness - params.dt_s - PLAYOUT_SLACK_S))
@@ -164,7 +165,7 @@ def push(state: ResamplerState, t_tick_s: float, row: MotionRow, params=None) ->
             rows = rows[start:]
     else:
         rows = rows[-4:]
-    return ResamplerState(rows, offset, period, t_tick_s, state.rejected, resyncs, observed_window, playout, target, backlog)
+    return ResamplerState(rows, offset, period, t_tick_s, state.rejected, resyncs, observed_window, observed_ticks, playout, target, backlog)
 
 
 def _replace(state: ResamplerState, **kw) -> ResamplerState:
