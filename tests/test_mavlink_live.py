@@ -270,7 +270,7 @@ with AutopilotPeer(port, kind="px4", motion=_surge_sines, burst_s=burst_s, max_l
 def _cue_a_live_peer(burst_s: float, seconds: float = 7.0, params=None):
     """A PX4-like peer in its own process (as PX4 SITL is) sending HIGHRES_IMU at 50 Hz (in bursts
     every ``burst_s`` if > 0), the 10 ms loop cueing it as it arrives. Per tick: the peer's boot
-    time at the tick, the reference's surge specific force, the playout delay."""
+    time at the tick, the reference's surge specific force, the playout delay; and the loop's stats."""
     import subprocess
     import sys
 
@@ -297,12 +297,12 @@ def _cue_a_live_peer(burst_s: float, seconds: float = 7.0, params=None):
             frame = pipeline.step((deadline_ns - t0_ns) / NS_PER_S, src.drain())
             rows.append((time.monotonic() - origin_s, frame.ref_specific_force_mps2[0], frame.playout_delay_s))
 
-        run_loop(clock, round(params.dt_s * NS_PER_S), tick, lambda k: clock.now_ns() - t0_ns >= seconds * NS_PER_S)
+        loop = run_loop(clock, round(params.dt_s * NS_PER_S), tick, lambda k: clock.now_ns() - t0_ns >= seconds * NS_PER_S)
     finally:
         src.close()
         peer.kill()
         peer.wait(5.0)
-    return np.array(rows)
+    return np.array(rows), loop
 
 
 def _best_lag(rows: np.ndarray, settle_s: float = 3.0) -> tuple[float, float]:
@@ -318,7 +318,7 @@ def _best_lag(rows: np.ndarray, settle_s: float = 3.0) -> tuple[float, float]:
 
 
 def test_a_px4_peer_sending_in_bursts_every_0_4_s_is_cued_faithfully_behind_the_playout_delay():
-    rows = _cue_a_live_peer(burst_s=0.4)
+    rows, _ = _cue_a_live_peer(burst_s=0.4)
     corr, lag = _best_lag(rows)
     assert corr >= 0.95, f"correlation {corr:.3f} at {lag:.3f} s"
     assert 0.3 <= rows[-1, 2] <= 0.5  # the playout delay waits for the bursts
@@ -327,14 +327,18 @@ def test_a_px4_peer_sending_in_bursts_every_0_4_s_is_cued_faithfully_behind_the_
 def test_without_the_playout_buffer_the_same_bursty_peer_is_cued_as_a_staircase():
     from cueing.params import DEFAULT_PARAMS
 
-    rows = _cue_a_live_peer(burst_s=0.4, params=DEFAULT_PARAMS.replace(playout_max_s=0.0))
+    rows, _ = _cue_a_live_peer(burst_s=0.4, params=DEFAULT_PARAMS.replace(playout_max_s=0.0))
     corr, _ = _best_lag(rows)
     assert corr < 0.9  # what the buffer is for
 
 
 def test_a_smooth_50_hz_peer_gets_at_most_25_ms_of_playout_delay():
-    rows = _cue_a_live_peer(burst_s=0.0, seconds=5.0)
+    rows, loop = _cue_a_live_peer(burst_s=0.0, seconds=5.0)
+    # a tick that starts late sees its samples late: the loop's own worst lateness (0 on an idle
+    # machine, tens of ms on a loaded one) is lateness the playout rightly answers
+    stalls_s = loop.jitter_max_ns / 1e9
     settled = rows[rows[:, 0] >= rows[0, 0] + 2.0]
-    assert settled[:, 2].max() <= 0.025
+    assert settled[:, 2].max() <= 0.025 + stalls_s, f"playout {settled[:, 2].max():.4f} s, loop's worst lateness {stalls_s:.4f} s"
     corr, lag = _best_lag(rows, settle_s=2.0)
-    assert corr >= 0.99 and lag <= 0.02 + 0.025 + 0.02, f"correlation {corr:.3f} at {lag:.3f} s"  # one period + 25 ms + transport and tick
+    # one period + 25 ms + transport and tick
+    assert corr >= 0.99 and lag <= 0.02 + 0.025 + 0.02 + stalls_s, f"correlation {corr:.3f} at {lag:.3f} s, loop's worst lateness {stalls_s:.4f} s"
