@@ -288,8 +288,11 @@ def test_generated_far_future_stamps_are_the_only_losses_and_never_a_clock_reset
     dec.feed(wire.heartbeat(MAV.MAV_AUTOPILOT_ARDUPILOTMEGA), 0.0)
     hit: dict[int, int] = {}
     for i, d in spikes:
-        # live, a first record cannot be taken back once delivered (see the offline test below)
-        if all(abs(i - j) >= 2 for j in hit) and (offline or i > 0):
+        # live, a first record cannot be taken back once delivered (see the offline test below); two
+        # spiked stamps that agree with each other (within 1 s) are not isolated outliers but a second
+        # time line, which the decoder may count as a duplicate instead: keep the spikes independent
+        far = lambda k, dk: 20_000 * k + dk  # noqa: E731
+        if all(abs(i - j) >= 2 and abs(far(i, d) - far(j, dj)) > 1_000_000 for j, dj in hit.items()) and (offline or i > 0):
             hit[i] = d
     msgs = []
     for k in range(200):
