@@ -128,16 +128,22 @@ class DriveParams:
 DEFAULT_DRIVE_PARAMS = DriveParams()
 
 
+_NAN = math.nan
+
+
 class DriveState(NamedTuple):
     """The stage's memory: motor angles and speeds (continuous, rad and rad/s), the last motor
     goals (their speeds are what the trackers follow), the last commanded tilt vector, the
     realised XYZ attitude with its rate (for backward differences), and whether the last tick
-    realised the command exactly."""
+    realised the command exactly.
+
+    ``goal_rad`` and ``tilt_cmd`` are NaN before the first tick (none yet: every field keeps one
+    type, so that the stage compiles, e.g. with numba in :mod:`cueing.evaluation.batch`)."""
 
     m_rad: Vec3 = (0.0, 0.0, 0.0)
     speed_radps: Vec3 = (0.0, 0.0, 0.0)
-    goal_rad: Vec3 | None = None
-    tilt_cmd: tuple[float, float] | None = None
+    goal_rad: Vec3 = (_NAN, _NAN, _NAN)
+    tilt_cmd: tuple[float, float] = (_NAN, _NAN)
     attitude_rad: Vec3 = (0.0, 0.0, 0.0)
     attitude_rate_radps: Vec3 = (0.0, 0.0, 0.0)
     exact: bool = False
@@ -266,11 +272,11 @@ def _rollout(params: DriveParams, x: float, v: float, t, tdot, lead_s: float, st
         goals.append(g)
         ref = g
     cost = 0.0
-    first = None
+    first = v
     for i in range(steps):
         v = track_moving(x, v, goals[i], goals[i + 1], V, A, T)
         x = x + v * T
-        if first is None:
+        if i == 0:
             first = v
         tx, ty = _predict(t, tdot, i * T, decay)
         e = tx * math.sin(x) - ty * math.cos(x)
@@ -283,23 +289,32 @@ def _azimuth_speed(params: DriveParams, state: DriveState, t, tdot) -> float:
     V = params.azimuth_share * params.speed_limit_radps[1]
     A = params.azimuth_share * params.accel_limit_radps2[1]
     naive = params.strategy == "aim"
-    leads = (0.0,) if naive else params.lead_candidates_s
+    leads = params.lead_candidates_s  # (strategy "aim" uses none of them: its one lead is aim_ahead_s)
     steps = max(1, round(params.horizon_s / params.dt_s))
     if params.park_below_rad > 0.0 and not naive:
-        far = _predict(t, tdot, steps * params.dt_s + max(leads), params.prediction_decay_s)
+        far = _predict(t, tdot, steps * params.dt_s + _largest(leads), params.prediction_decay_s)
         lim2 = params.park_below_rad * params.park_below_rad
         if t[0] * t[0] + t[1] * t[1] < lim2 and far[0] * far[0] + far[1] * far[1] < lim2:
             park = _nearest(math.pi / 4.0, x, math.pi / 2.0)
             return track_moving(x, v, park, park, V, A, params.dt_s)
     if naive:
         return _rollout(params, x, v, t, tdot, params.aim_ahead_s, 1, V, A)[0]
-    best_v, best_cost = None, math.inf
+    best_v, best_cost, first = 0.0, math.inf, True
     for lead in leads:
         v1, cost = _rollout(params, x, v, t, tdot, lead, steps, V, A)
         # a later lead must do clearly better (ties and rounding keep the earlier one)
-        if best_v is None or cost < best_cost * (1.0 - 1e-9) - 1e-18:
-            best_v, best_cost = v1, cost
+        if first or cost < best_cost * (1.0 - 1e-9) - 1e-18:
+            best_v, best_cost, first = v1, cost, False
     return best_v
+
+
+def _largest(values) -> float:
+    """``max`` of a non-empty tuple of floats (written out: compiled code takes it too)."""
+    m = values[0]
+    for x in values:
+        if x > m:
+            m = x
+    return m
 
 
 # --- the stage ---------------------------------------------------------------------------------
@@ -331,7 +346,7 @@ def step(
     the azimuth swings to it (modulo pi) at the limits of motors 2 and 3, motor 3 turning with it
     so the cab stays exactly level. None: the azimuth holds while the tilt is zero."""
     if not (math.isfinite(yaw) and math.isfinite(pitch) and math.isfinite(roll)):
-        raise ValueError(f"attitude must be finite, got {(yaw, pitch, roll)!r}")
+        raise ValueError("attitude (yaw, pitch, roll) must be finite")  # a constant message: numba compiles it
     T = params.dt_s
     Vs, As = params.speed_limit_radps, params.accel_limit_radps2
     cy, sy = _cos(yaw), _sin(yaw)
@@ -340,7 +355,9 @@ def step(
     r13 = cy * sp * cr + sy * sr
     r23 = sy * sp * cr - cy * sr
     t = (r13, r23)
-    tp = state.tilt_cmd if state.tilt_cmd is not None else t
+    tp = state.tilt_cmd
+    if tp is None or tp[0] != tp[0]:  # NaN (or None): no tilt yet
+        tp = t
     tdot = ((r13 - tp[0]) / T, (r23 - tp[1]) / T)
     p1, p2, p3 = state.m_rad
     v1o, v2o, v3o = state.speed_radps
@@ -383,7 +400,7 @@ def step(
     gamma = math.atan2(m21, m22)
     g3 = _nearest(a + beta, p3)
     g1 = _nearest(a + gamma, p1)
-    if state.goal_rad is None:
+    if state.goal_rad is None or state.goal_rad[0] != state.goal_rad[0]:  # NaN (or None): no goal yet
         q1, q3 = g1, g3
     else:
         q1, q3 = _nearest(state.goal_rad[0], g1), _nearest(state.goal_rad[2], g3)
@@ -423,7 +440,7 @@ def _exact(params, state, t, tdot, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rat
     if dd > 0.0:
         cross = abs(tx * dy - ty * dx)
         if cross > 0.0:
-            horizon = params.horizon_s + max(params.lead_candidates_s)
+            horizon = params.horizon_s + _largest(params.lead_candidates_s)
             s = -(tx * dx + ty * dy) / dd
             s = 0.0 if s < 0.0 else (horizon if s > horizon else s)
             cx, cyy = tx + dx * s, ty + dy * s

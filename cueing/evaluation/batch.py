@@ -48,17 +48,20 @@ from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
+from kinematics.drive_limits import DriveState
+from kinematics.drive_limits import step as drive_tick
 from kinematics.head import head_cues
 
 from .. import resample as rs
 from ..params import CueingParams
-from ..pipeline import design, simulate
+from ..pipeline import design, drive_params, simulate
 from ..resample import MotionRow
 from ..stages import (
     OnsetState,
     RotationalState,
     TiltState,
     awf,
+    azimuth_gate,
     kkt_step,
     limits_step,
     onset_step,
@@ -89,8 +92,10 @@ COVERED_FIELDS = frozenset(
         "rot_highpass_yaw_radps", "rot_angle_washout_radps", "tilt_scale", "onset_gain_kp",
         "onset_decay_ke", "onset_washout_radps", "onset_washout_damping", "onset_envelope_s",
         "stale_timeout_s", "awf_epsilon_rad",
-        # motor 2's speed limit shapes the motor angles only, never the cab's pose or the cues
-        "motor2_speed_limit_radps",
+        # the drive stage (kinematics.drive_limits, its limits from these two) and the azimuth gate
+        "motor_speed_limit_radps", "motor_accel_limit_radps2", "azimuth_gate_max_s",
+        # the rig's name is shown, never used in the numerics
+        "rig_name",
         # the MPC's own (algorithm = "mpc" always runs through simulate)
         "mpc_horizon_s", "mpc_preview_s", "mpc_moves", "mpc_weight_force", "mpc_weight_rate",
         "mpc_weight_angle", "mpc_weight_accel", "mpc_weight_jerk", "mpc_prediction_decay_s",
@@ -116,11 +121,13 @@ def evaluate_by_simulation(params: CueingParams, samples: Sequence[MotionSample]
 
 def score_by_simulation(params: CueingParams, samples: Sequence[MotionSample], *, t_start_s: float | None = None, t_end_s: float | None = None) -> tuple[np.ndarray, bool]:
     """:func:`evaluate_by_simulation`, and whether the run kept within the platform bounds
-    (:func:`bounds_held` of the frames' cab angles, rates and accelerations)."""
+    (:func:`bounds_held` of the frames' *commanded* cab angles, rates and accelerations, the
+    platform limiter's promise, as :mod:`cueing.evaluation.optimum` checks it; the cues are those
+    of the realised cab, the drives')."""
     _, frames = simulate(params, samples, t_start_s=t_start_s, t_end_s=t_end_s)
     cols = metrics.columns_from_frames(frames)
     e = metrics.normalised_rms_error(*(np.column_stack([cols[c] for c in names]) for names in (metrics.REF_F_COLUMNS, metrics.REF_OMEGA_COLUMNS, metrics.CAB_F_COLUMNS, metrics.CAB_OMEGA_COLUMNS)))
-    held = bounds_held(params, *(np.array([getattr(fr, name) for fr in frames]).reshape(-1, 3) for name in ("cab_rad", "cab_rate_radps", "cab_accel_radps2")))
+    held = bounds_held(params, *(np.array([getattr(fr, name) for fr in frames]).reshape(-1, 3) for name in ("cab_cmd_rad", "cab_cmd_rate_radps", "cab_cmd_accel_radps2")))
     return np.array([e[ax] for ax in AXES]), held
 
 
@@ -216,20 +223,26 @@ def _remember(cache: OrderedDict, size: int, key, make: Callable):
 # --- the loop: pipeline.step's wiring for a feed that is never stale -------------------------------
 
 
-def _run_flight(params, c, algorithm, ref, cab):
-    """Step the chain over the presented reference ``ref`` (n, 7); write the cues at the head per
-    tick into ``cab`` (n, 15: fx, fy, fz, p, q, r, then the cab's angles, rates and
-    accelerations, each yaw, pitch, roll). ``params``: the parameters' fields as a
-    NamedTuple (attribute access as on :class:`CueingParams`), ``c`` the designed washout
-    (:func:`cueing.pipeline.design`, Biquads as NamedTuples), ``algorithm`` 0 classical, 1 ROMA
-    damped onset, 2 ROMA paper onset. The same stages in the same order as
-    :func:`cueing.pipeline.step`'s not-stale branch (its motor angles and frame skipped)."""
+def _run_flight(params, c, drive, algorithm, ref, cab):
+    """Step the chain over the presented reference ``ref`` (n, 7); write per tick into ``cab``
+    (n, 24): the cues at the head (fx, fy, fz, p, q, r), the realised cab's angles, rates and
+    accelerations (what the motors give, each yaw, pitch, roll), then the commanded ones (the
+    platform limiter's). ``params``: the parameters' fields as a NamedTuple (attribute access as
+    on :class:`CueingParams`), ``c`` the designed washout (:func:`cueing.pipeline.design`,
+    Biquads as NamedTuples), ``drive`` the drive stage's parameters
+    (:func:`cueing.pipeline.drive_params`, as a NamedTuple when compiled), ``algorithm`` 0
+    classical, 1 ROMA damped onset, 2 ROMA paper onset. The same stages in the same order as
+    :func:`cueing.pipeline.step`'s not-stale branch, the azimuth gate and the drive stage
+    included (only the frame is skipped)."""
     angles = (0.0, 0.0, 0.0)
     rates = (0.0, 0.0, 0.0)
     prev_angles = (0.0, 0.0, 0.0)
     tilt = TiltState(0.0, 0.0, 0.0, 0.0)
     rotational = RotationalState(0.0, 0.0)
     onset = OnsetState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    nan = math.nan  # the drive stage before its first tick (pipeline.PipelineState's DriveState())
+    motors = DriveState((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (nan, nan, nan), (nan, nan), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), False)
+    gate_ticks = 0
     n = len(ref)
     if n == 0:
         return
@@ -239,6 +252,7 @@ def _run_flight(params, c, algorithm, ref, cab):
     for k in range(n):
         r = ref[k]
         row = MotionRow(r[0], r[1], r[2], r[3], r[4], r[5], r[6])
+        tilt0, rotational0, onset0 = tilt, rotational, onset
         washout, (hp_fx, hp_fy, lp_fx, lp_fy, hp_p, hp_q, hp_r) = washout_step(c, washout, row)
         tilt, (tilt_pitch, tilt_roll) = tilt_step(params, tilt, (lp_fx, lp_fy))
         rotational, (rot_pitch, rot_roll) = rotational_step(params, rotational, (hp_p, hp_q))
@@ -251,14 +265,21 @@ def _run_flight(params, c, algorithm, ref, cab):
             onset, onset_rad, weights = onset_step(params, onset, (hp_fx, hp_fy), angles, classical)
         targets, _ = kkt_step(params, angles, classical, onset_rad, weights)
         targets, awf_active = awf(params, angles, targets)
+        targets, aim, gate_ticks, held = azimuth_gate(params, angles, rates, targets, motors.m_rad[1], motors.speed_radps[1], gate_ticks)
         cab_angles, cab_rates, cab_accels, _ = limits_step(params, angles, rates, targets, awf_active)
-        f_cab, w_cab = head_cues(cab_angles, cab_rates, cab_accels, params.head_offset_m)
+        if held:  # the pitch and roll channels wait with the cab
+            tilt, rotational, onset = tilt0, rotational0, onset0
+        motors, out_drive = drive_tick(drive, motors, cab_angles[0], cab_angles[1], cab_angles[2], cab_rates, cab_accels, aim)
+        f_cab, w_cab = head_cues(out_drive.attitude_rad, out_drive.attitude_rate_radps, out_drive.attitude_accel_radps2, params.head_offset_m)
         out = cab[k]
         out[0], out[1], out[2] = f_cab
         out[3], out[4], out[5] = w_cab
-        out[6], out[7], out[8] = cab_angles
-        out[9], out[10], out[11] = cab_rates
-        out[12], out[13], out[14] = cab_accels
+        out[6], out[7], out[8] = out_drive.attitude_rad
+        out[9], out[10], out[11] = out_drive.attitude_rate_radps
+        out[12], out[13], out[14] = out_drive.attitude_accel_radps2
+        out[15], out[16], out[17] = cab_angles
+        out[18], out[19], out[20] = cab_rates
+        out[21], out[22], out[23] = cab_accels
         prev_angles, angles, rates = angles, cab_angles, cab_rates
 
 
@@ -334,12 +355,14 @@ class _Biquad(NamedTuple):
 _PARAMS_TUPLE: dict = {}
 
 
-def _params_tuple(params: CueingParams):
-    """The parameters as a NamedTuple with the same attribute names (what compiled code reads)."""
-    cls = _PARAMS_TUPLE.get("cls")
+def _params_tuple(params):
+    """A frozen dataclass's fields (the CueingParams, the drive stage's DriveParams) as a
+    NamedTuple with the same attribute names: what compiled code reads."""
+    kind = type(params)
+    cls = _PARAMS_TUPLE.get(kind)
     if cls is None:
-        cls = _PARAMS_TUPLE["cls"] = NamedTuple("CueingParamsTuple", [(f.name, type(getattr(params, f.name))) for f in fields(CueingParams)])
-    return cls(*(getattr(params, f.name) for f in fields(CueingParams)))
+        cls = _PARAMS_TUPLE[kind] = NamedTuple(kind.__name__ + "Tuple", [(f.name, type(getattr(params, f.name))) for f in fields(kind)])
+    return cls(*(getattr(params, f.name) for f in fields(kind)))
 
 
 def _coefficients_tuple(c):
@@ -360,9 +383,9 @@ def _algorithm_code(params: CueingParams) -> int:
 
 def cues_at_head(params: CueingParams, reference: Reference, *, compiled: bool | None = None) -> np.ndarray:
     """The cab's cues at the head and its motion per tick over a presented reference
-    (:func:`presented_reference`, not stale), as ``simulate`` gives them in its frames: (n, 15),
-    fx, fy, fz (m/s^2), p, q, r (rad/s), then the cab's angles, rates and accelerations (yaw,
-    pitch, roll each).
+    (:func:`presented_reference`, not stale), as ``simulate`` gives them in its frames: (n, 24),
+    fx, fy, fz (m/s^2), p, q, r (rad/s), then the realised cab's angles, rates and accelerations
+    (yaw, pitch, roll each: the frames' ``cab_*``), then the commanded ones (``cab_cmd_*``).
     ``compiled``: None = compiled when numba is installed; False = the plain-Python loop."""
     if not fast_path_covers(params):
         raise ValueError(f"the fast path does not cover these parameters (algorithm {params.algorithm!r})")
@@ -371,7 +394,7 @@ def cues_at_head(params: CueingParams, reference: Reference, *, compiled: bool |
     return _candidate(params, compiled).cues(reference)
 
 
-_COLUMNS = 15
+_COLUMNS = 24
 
 
 class _Candidate:
@@ -384,6 +407,7 @@ class _Candidate:
         self.compiled = compiled
         self.code = _algorithm_code(params)
         self.params, self.coefficients = params, design(params)
+        self.drive = drive_params(params.dt_s, params.motor_speed_limit_radps, params.motor_accel_limit_radps2)
         self.compiled_args: tuple | None = None
 
     def cues(self, reference: Reference) -> np.ndarray:
@@ -392,7 +416,7 @@ class _Candidate:
         loop = _compiled_loop() if self.compiled is not False else None
         if loop is not None:
             if self.compiled_args is None:
-                self.compiled_args = (_params_tuple(self.params), _coefficients_tuple(self.coefficients))
+                self.compiled_args = (_params_tuple(self.params), _coefficients_tuple(self.coefficients), _params_tuple(self.drive))
             try:
                 loop(*self.compiled_args, self.code, reference.rows, cab)
                 return cab
@@ -403,7 +427,7 @@ class _Candidate:
                 _FAST["loop"] = None
         rows = [MotionRow(*r) for r in reference.rows.tolist()]
         out = [[0.0] * _COLUMNS for _ in range(n)]
-        _run_flight(self.params, self.coefficients, self.code, rows, out)
+        _run_flight(self.params, self.coefficients, self.drive, self.code, rows, out)
         cab[:] = out
         return cab
 
@@ -411,7 +435,8 @@ class _Candidate:
 def _score(params: CueingParams, reference: Reference, cab: np.ndarray) -> tuple[np.ndarray, bool]:
     rows = reference.rows
     e = metrics.normalised_rms_error(rows[:, 1:4], rows[:, 4:7], cab[:, 0:3], cab[:, 3:6])
-    return np.array([e[ax] for ax in AXES]), bounds_held(params, cab[:, 6:9], cab[:, 9:12], cab[:, 12:15])
+    # the cues are the realised cab's; the bounds are the commanded pose's (the limiter's promise)
+    return np.array([e[ax] for ax in AXES]), bounds_held(params, cab[:, 15:18], cab[:, 18:21], cab[:, 21:24])
 
 
 _CANDIDATES: "OrderedDict[tuple, _Candidate]" = OrderedDict()
