@@ -39,6 +39,11 @@ PARAM_SETS = [
     CueingParams(algorithm="roma", onset_mode="paper", resampler="hold"),
     CueingParams(algorithm="roma", resampler="extrapolate", onset_gain_kp=40.0, pitch_bound_rad=math.radians(12), tilt_scale=1.0, sf_highpass_radps=1.0),
     CueingParams(algorithm="classical", dt_s=0.02, stale_timeout_s=0.1, roll_accel_bound_radps2=math.radians(40)),
+    # the drive stage off (the exact inverse), and the azimuth gate off with the drives on
+    CueingParams(algorithm="roma", motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0),
+    CueingParams(algorithm="classical", azimuth_gate_max_s=0.0),
+    # drives slow enough to leave the exact inverse often, the gate held longer
+    CueingParams(algorithm="roma", motor_speed_limit_radps=math.radians(60), motor_accel_limit_radps2=math.radians(300), azimuth_gate_max_s=1.5),
 ]
 
 
@@ -61,18 +66,43 @@ def test_the_bounds_check_is_that_of_simulate_runs(compiled):
     np.testing.assert_array_equal(got.bounds_held, np.array([[h for _, h in row] for row in expected]))
 
 
-@pytest.mark.parametrize("field, axis, excess", [("cab_rad", 1, 1e-8), ("cab_rate_radps", 0, 1e-8), ("cab_accel_radps2", 2, 1e-5)])
+@pytest.mark.parametrize("field, axis, excess", [("cab_cmd_rad", 1, 1e-8), ("cab_cmd_rate_radps", 0, 1e-8), ("cab_cmd_accel_radps2", 2, 1e-5)])
 def test_bounds_held_agrees_with_the_optimum_modules_check_on_a_run_that_breaks_a_bound(field, axis, excess):
+    # both check the commanded pose (the limiter's promise), not the realised one (the drives')
     p = PARAM_SETS[1]
     _, frames = simulate(p, FLIGHTS[0])
-    bound = {"cab_rad": p.angle_bounds_rad, "cab_rate_radps": p.rate_bounds_radps, "cab_accel_radps2": p.accel_bounds_radps2}[field][axis]
+    bound = {"cab_cmd_rad": p.angle_bounds_rad, "cab_cmd_rate_radps": p.rate_bounds_radps, "cab_cmd_accel_radps2": p.accel_bounds_radps2}[field][axis]
     for value, held in ((bound + excess, False), (-bound, True)):
         v = list(getattr(frames[5], field))
         v[axis] = value
         broken = [*frames[:5], dataclasses.replace(frames[5], **{field: tuple(v)}), *frames[6:]]
-        arrays = [np.array([getattr(fr, name) for fr in broken]) for name in ("cab_rad", "cab_rate_radps", "cab_accel_radps2")]
+        arrays = [np.array([getattr(fr, name) for fr in broken]) for name in ("cab_cmd_rad", "cab_cmd_rate_radps", "cab_cmd_accel_radps2")]
         assert batch.bounds_held(p, *arrays) is held
         assert _bounds_held(p, broken) is held
+
+
+@pytest.mark.parametrize("compiled", LOOPS)
+def test_the_fast_loop_gives_the_realised_cab_and_the_commanded_one_as_the_frames_do(compiled):
+    # slow drives: the realised cab leaves the commanded one, so a loop without the drive stage
+    # (or scoring the commanded cab) differs; the gate holds the cab level at the start of a turn
+    p = PARAM_SETS[-1]
+    realised_off = 0.0
+    for flight in FLIGHTS[:4]:
+        _, frames = simulate(p, flight)
+        cab = batch.cues_at_head(p, batch.presented_reference(p, flight), compiled=compiled)
+        want = np.array([[*fr.cab_specific_force_mps2, *fr.cab_omega_radps, *fr.cab_rad, *fr.cab_rate_radps, *fr.cab_accel_radps2, *fr.cab_cmd_rad, *fr.cab_cmd_rate_radps, *fr.cab_cmd_accel_radps2] for fr in frames])
+        np.testing.assert_array_equal(cab, want)
+        realised_off = max(realised_off, float(np.max(np.abs(want[:, 6:9] - want[:, 15:18]))))
+    assert realised_off > 1e-3  # the drives did shape these runs
+
+
+def test_the_drive_limits_and_the_azimuth_gate_change_the_scores_the_fast_loop_gives():
+    # each switch matters on these flights, so the equality tests above hold them on and off
+    base = CueingParams(algorithm="roma")
+    variants = [base, dataclasses.replace(base, motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0), dataclasses.replace(base, azimuth_gate_max_s=0.0)]
+    got = batch.evaluate(variants, FLIGHTS)
+    assert not np.array_equal(got[0], got[1]) and not np.array_equal(got[0], got[2])
+    np.testing.assert_array_equal(got, _expected(variants, FLIGHTS))
 
 
 def test_classical_and_roma_run_on_the_fast_loop_not_through_simulate(monkeypatch):
@@ -204,3 +234,39 @@ def test_without_numba_the_same_loop_runs_as_plain_python(monkeypatch):
     assert batch._FAST["loop"] is None
     with pytest.raises(RuntimeError, match="numba is not installed"):
         batch.evaluate(PARAM_SETS[:1], FLIGHTS[:1], compiled=True)
+
+
+def _hypot_pairs(n: int):
+    rng = np.random.default_rng(7)
+    x = rng.uniform(-1.0, 1.0, n)
+    y = np.concatenate([
+        rng.uniform(-1.0, 1.0, n // 4),
+        x[n // 4:n // 2] * (1.0 + rng.uniform(-1e-6, 1e-6, n // 4)),  # nearly equal legs
+        x[n // 2:3 * n // 4] * 10.0 ** rng.uniform(-10.0, 0.0, n // 4),  # one leg far shorter
+        np.ldexp(rng.uniform(0.5, 1.0, n - 3 * (n // 4)), rng.integers(-1074, 1000, n - 3 * (n // 4))),
+    ])
+    pairs = [(float(a), float(b)) for a, b in zip(x, y)]
+    return pairs + [(0.0, 0.0), (0.0, -3.0), (5e-324, 5e-324), (1e-310, 3e-310), (math.inf, 1.0), (1.0, math.nan), (3.0, 4.0)]
+
+
+def test_the_hypot_compiled_code_calls_rounds_as_pythons_math_hypot():
+    # numba's math.hypot is the C library's, an ulp off CPython's now and then: enough to make
+    # the drive stage's realised pitch differ from simulate in the last bit
+    pairs = _hypot_pairs(40_000)
+    got = [batch.hypot_rounded(a, b) for a, b in pairs]
+    want = [math.hypot(a, b) for a, b in pairs]
+    np.testing.assert_array_equal(np.array(got), np.array(want))
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_compiled_the_hypot_still_rounds_as_pythons_and_the_c_librarys_does_not_always():
+    import numba
+
+    pairs = _hypot_pairs(200_000)
+    a, b = np.array(pairs).T
+    ours = numba.njit(lambda a, b, f: np.array([f(a[i], b[i]) for i in range(len(a))]))
+    compiled = batch._compiled(batch.hypot_rounded, numba.njit, {})
+    want = np.array([math.hypot(x, y) for x, y in pairs])
+    np.testing.assert_array_equal(ours(a, b, compiled), want)
+    libm = numba.njit(lambda a, b: np.array([math.hypot(a[i], b[i]) for i in range(len(a))]))(a, b)
+    assert np.any(libm != want)  # else the swap would not be needed (and this test could not fail)

@@ -289,6 +289,64 @@ def _run_flight(params, c, drive, algorithm, ref, cab):
 _OWN_PACKAGES = ("cueing", "kinematics")
 
 
+_INF, _NAN = math.inf, math.nan
+_frexp, _ldexp, _sqrt = math.frexp, math.ldexp, math.sqrt
+_SPLIT = 134217729.0  # 2^27 + 1: Veltkamp's split of a double into two 26-bit halves
+
+
+def _two_prod(a: float, b: float) -> tuple[float, float]:
+    """``a * b`` as ``(p, e)`` with ``p + e`` exact (Dekker's product)."""
+    p = a * b
+    t = a * _SPLIT
+    ah = t - (t - a)
+    al = a - ah
+    t = b * _SPLIT
+    bh = t - (t - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+def hypot_rounded(x: float, y: float) -> float:
+    """``sqrt(x^2 + y^2)`` correctly rounded: what compiled code calls for ``math.hypot``.
+
+    CPython's ``math.hypot`` is its own (near) correctly rounded algorithm, not the C library's
+    ``hypot``, which numba calls and which is off by an ulp now and then: enough to make a compiled
+    run differ from ``simulate`` in the last bit (the drive stage's realised pitch). This one
+    squares exactly (Dekker), takes the root and corrects it by the exact residual to the nearer
+    double; ``tests/test_batch_eval.py`` holds it equal to ``math.hypot`` on random pairs."""
+    x, y = abs(x), abs(y)
+    if x < y:
+        x, y = y, x
+    if x == _INF:
+        return _INF
+    if x != x or y != y:
+        return _NAN
+    if y <= x * 2.0**-28:  # y^2 below half an ulp of x^2: the root rounds to x (y = 0, and 0 0, too)
+        return x
+    back = 1.0
+    if x < 2.0**-900:  # near the subnormals: scale up by a power of two (exact), and back at the end
+        x, y, back = x * 2.0**600, y * 2.0**600, 2.0**-600
+    _, e = _frexp(x)
+    scale = _ldexp(1.0, -e)
+    a, b = x * scale, y * scale  # exact; a in [0.5, 1)
+    a2, a2_lo = _two_prod(a, a)
+    b2, b2_lo = _two_prod(b, b)
+    s = a2 + b2
+    s_lo = ((a2 - s) + b2) + (a2_lo + b2_lo)  # the sum's own error (exact: a2 >= b2) and the tails
+    h = _sqrt(s)
+    h2, h2_lo = _two_prod(h, h)
+    residual = ((s - h2) - h2_lo) + s_lo  # s - h^2 (s - h2 is exact: they are a few ulps apart)
+    m, eh = _frexp(h)
+    up = _ldexp(1.0, eh - 53)  # the spacing above h, and below it (half that at a power of two)
+    down = 0.5 * up if m == 0.5 else up
+    d = residual / (2.0 * h)
+    if d > 0.5 * up:
+        h += up
+    elif d < -0.5 * down:
+        h -= down
+    return h / scale * back
+
+
 def _new_stub(cls, fields_tuple):  # pragma: no cover - replaced by its numba overload
     """Stands in, inside compiled code, for ``tuple.__new__(cls, fields)`` (the stages' ``_new``)."""
     raise NotImplementedError
@@ -306,12 +364,28 @@ def _compiled(func: Callable, jit: Callable, memo: dict) -> Callable:
         v = g.get(name)
         if v is tuple.__new__:
             g[name] = _new_stub
+        elif v is math.hypot:
+            g[name] = _compiled(hypot_rounded, jit, memo)
+        elif v is math:
+            g[name] = _math_for(jit, memo)
         elif isinstance(v, types.FunctionType) and v.__module__.split(".")[0] in _OWN_PACKAGES:
             g[name] = _compiled(v, jit, memo)
     copy = types.FunctionType(func.__code__, g, func.__name__, func.__defaults__, func.__closure__)
     copy.__qualname__ = func.__qualname__
     memo[func] = done = jit(copy)
     return done
+
+
+def _math_for(jit: Callable, memo: dict) -> types.ModuleType:
+    """The ``math`` module as compiled code sees it: the same, but ``hypot`` is
+    :func:`hypot_rounded` (CPython's rounding, not the C library's)."""
+    key = ("math", jit)
+    shim = memo.get(key)
+    if shim is None:
+        shim = memo[key] = types.ModuleType("math")
+        shim.__dict__.update(math.__dict__)
+        shim.hypot = _compiled(hypot_rounded, jit, memo)
+    return shim
 
 
 _FAST: dict = {}
