@@ -186,6 +186,8 @@ def stoppable_speed(distance: float, accel: float, dt_s: float) -> float:
         return distance / dt_s
     aT2 = accel * dt_s * dt_s
     n = math.floor((math.sqrt(1.0 + 8.0 * distance / aT2) - 1.0) / 2.0)
+    if n == 0:  # within one tick's reach (always so with no acceleration limit: inf * 0 is no speed)
+        return distance / dt_s
     return distance / (dt_s * (n + 1)) + 0.5 * accel * dt_s * n
 
 

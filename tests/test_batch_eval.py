@@ -96,6 +96,18 @@ def test_the_fast_loop_gives_the_realised_cab_and_the_commanded_one_as_the_frame
     assert realised_off > 1e-3  # the drives did shape these runs
 
 
+@pytest.mark.parametrize("compiled", LOOPS)
+def test_drives_with_a_speed_limit_and_no_acceleration_limit_score_as_simulate(compiled):
+    # motor_accel_limit_radps2 = 0 is no limit: every motor may reach its goal in one tick (it
+    # made the drive stage's braking speed inf * 0 = NaN, a crash, before)
+    p = CueingParams(algorithm="classical", dt_s=0.0625, motor_accel_limit_radps2=0.0)
+    flight = [MotionSample(t, (0.0, 1.0, -G_MPS2), (0.0, 0.0, 0.0)) for t in (0.0, 0.05)]
+    got = batch.evaluate_scores([p], [flight, FLIGHTS[0]], compiled=compiled)
+    expected = [batch.score_by_simulation(p, f) for f in (flight, FLIGHTS[0])]
+    np.testing.assert_array_equal(got.errors[0], np.array([e for e, _ in expected]))
+    assert np.all(np.isfinite(got.errors))
+
+
 def test_the_drive_limits_and_the_azimuth_gate_change_the_scores_the_fast_loop_gives():
     # each switch matters on these flights, so the equality tests above hold them on and off
     base = CueingParams(algorithm="roma")
