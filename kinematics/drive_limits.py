@@ -185,9 +185,15 @@ def stoppable_speed(distance: float, accel: float, dt_s: float) -> float:
     if distance <= 0.0:
         return distance / dt_s
     aT2 = accel * dt_s * dt_s
-    n = math.floor((math.sqrt(1.0 + 8.0 * distance / aT2) - 1.0) / 2.0)
-    if n == 0:  # within one tick's reach (always so with no acceleration limit: inf * 0 is no speed)
+    y = (math.sqrt(1.0 + 8.0 * distance / aT2) - 1.0) / 2.0
+    if y < 1.0:  # within one tick's reach (always so with no acceleration limit, where inf * 0 is NaN)
         return distance / dt_s
+    if y < 4503599627370496.0:  # 2^52
+        n = math.floor(y)
+    elif y == math.inf:  # braking at an acceleration next to nothing (a subnormal limit): the continuous rule
+        return math.sqrt(2.0 * accel * distance)
+    else:  # a float this large is a whole number (and numba's floor would overflow its int64)
+        n = y
     return distance / (dt_s * (n + 1)) + 0.5 * accel * dt_s * n
 
 
