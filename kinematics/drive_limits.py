@@ -300,7 +300,7 @@ def _azimuth_speed(params: DriveParams, state: DriveState, t, tdot) -> float:
     leads = params.lead_candidates_s  # (strategy "aim" uses none of them: its one lead is aim_ahead_s)
     steps = max(1, round(params.horizon_s / params.dt_s))
     if params.park_below_rad > 0.0 and not naive:
-        far = _predict(t, tdot, steps * params.dt_s + _largest(leads), params.prediction_decay_s)
+        far = _predict(t, tdot, steps * params.dt_s + max(leads), params.prediction_decay_s)
         lim2 = params.park_below_rad * params.park_below_rad
         if t[0] * t[0] + t[1] * t[1] < lim2 and far[0] * far[0] + far[1] * far[1] < lim2:
             park = _nearest(math.pi / 4.0, x, math.pi / 2.0)
@@ -314,15 +314,6 @@ def _azimuth_speed(params: DriveParams, state: DriveState, t, tdot) -> float:
         if first or cost < best_cost * (1.0 - 1e-9) - 1e-18:
             best_v, best_cost, first = v1, cost, False
     return best_v
-
-
-def _largest(values) -> float:
-    """``max`` of a non-empty tuple of floats (written out: compiled code takes it too)."""
-    m = values[0]
-    for x in values:
-        if x > m:
-            m = x
-    return m
 
 
 # --- the stage ---------------------------------------------------------------------------------
@@ -448,7 +439,7 @@ def _exact(params, state, t, tdot, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rat
     if dd > 0.0:
         cross = abs(tx * dy - ty * dx)
         if cross > 0.0:
-            horizon = params.horizon_s + _largest(params.lead_candidates_s)
+            horizon = params.horizon_s + max(params.lead_candidates_s)
             s = -(tx * dx + ty * dy) / dd
             s = 0.0 if s < 0.0 else (horizon if s > horizon else s)
             cx, cyy = tx + dx * s, ty + dy * s
