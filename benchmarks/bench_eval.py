@@ -10,7 +10,9 @@ pass is paid once per batch), "warm" is a tuning loop's steady state (new candid
 flights again), "per pair" the same with one candidate and one flight per call (a worker pool's
 tasks).
 The numba compile (once per process) is timed apart. ``--python``: the fast loop uncompiled.
-Target (the tune issue): at least 10x simulate per core, with equal outputs.
+Target (the tune issue): at least 10x simulate per core, with equal outputs. The candidates run
+the whole chain with its defaults: the drive stage (motor speed and acceleration limits) and the
+azimuth gate on; a line says whether every candidate ran on the fast loop.
 """
 
 from __future__ import annotations
@@ -75,6 +77,10 @@ def main(argv=None) -> int:
     cands = candidates(a.candidates)
     ticks = n_ticks(cands[0], flights) * len(cands)
     print(f"suite: {len(flights)} flights, {ticks // len(cands)} ticks each candidate; {len(cands)} candidates (roma, classical alternately)")
+    p0 = cands[0]
+    covered = all(batch.fast_path_covers(p) for p in cands)
+    print(f"chain: drive stage {p0.motor_speed_limit_radps * 57.29577951308232:.0f} deg/s, {p0.motor_accel_limit_radps2 * 57.29577951308232:.0f} deg/s^2, azimuth gate {p0.azimuth_gate_max_s} s; "
+          f"{'every candidate on the fast loop' if covered else 'NOT every candidate on the fast loop (some through simulate)'}")
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}  (cores: {os.cpu_count()})")
     compile_s = None
     if not a.python:

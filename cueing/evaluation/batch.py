@@ -4,34 +4,36 @@
 error at the head per cue axis (fx, fy, p, q, r), exactly what :mod:`cueing.evaluation.metrics`
 computes from :func:`cueing.pipeline.simulate`'s frames (:func:`evaluate_by_simulation` is that
 definition, and the fallback); :func:`evaluate_scores` adds whether each run kept within the
-platform bounds (:func:`bounds_held`). It is faster in three ways, none of which is a second copy
-of an equation:
+platform bounds (:func:`bounds_held` of the commanded pose, the limiter's promise; the cues are
+those of the realised cab, the drives'). It is faster in two ways, neither of which is a second
+copy of an equation:
 
 1. **The reference is presented once per flight.** The resampler does not depend on the
    cueing parameters except its mode, the tick and the stale timeout, so every candidate that
    shares them shares one pass of :func:`cueing.resample.push` / :func:`cueing.resample.read`
    (:func:`presented_reference`, cached by the flight's content across calls).
-2. **Only what the score needs is computed.** The motor angles (continuous inverse kinematics)
-   and the per-tick :class:`~cueing.types.CueFrame` feed no cue at the head and are skipped.
-3. **The stages are compiled.** With numba (a dependency of the package), the
+2. **The stages are compiled.** With numba (a dependency of the package), the
    per-tick loop and the very stage functions of :mod:`cueing.stages` (and the functions they
-   call in :mod:`cueing.limits`, :mod:`cueing.roma`, :mod:`cueing.filters` and
-   :func:`kinematics.head.head_cues`) are compiled from their own code: :func:`_compiled` copies
-   each function with its module globals, the functions it calls swapped for their compiled
-   copies, and hands that to ``numba.njit``. Without numba (not importable, or it fails to
-   compile: a warning says so) the same loop runs as plain Python, about 2x simulate.
+   call in :mod:`cueing.limits`, :mod:`cueing.roma`, :mod:`cueing.filters`,
+   :mod:`kinematics.drive_limits` and :func:`kinematics.head.head_cues`) are compiled from their
+   own code: :func:`_compiled` copies each function with its module globals, the functions it
+   calls swapped for their compiled copies (and ``math.hypot`` for :func:`hypot_rounded`, which
+   rounds as CPython's does), and hands that to ``numba.njit``. Without numba (not importable, or
+   it fails to compile: a warning says so) the same loop runs as plain Python. Only the per-tick
+   :class:`~cueing.types.CueFrame` is skipped; the motors are tracked (the azimuth gate and the
+   drive stage need them).
 
 The loop (:func:`_run_flight`) is :func:`cueing.pipeline.step`'s wiring of those stages for a
 feed that is never stale; everything it does not cover runs through ``simulate`` instead, so the
 result is always the same: ``algorithm = "mpc"``, a flight whose feed goes stale at any tick
 (a gap longer than ``stale_timeout_s``, or ticks before its first sample), and parameters with
-fields this module was not written for (a stage added to the chain, e.g. a drive-limit stage,
-is not silently skipped: see :data:`COVERED_FIELDS`). ``tests/test_batch_eval.py`` holds the two
+fields this module was not written for (a stage added to the chain is not silently skipped: see
+:data:`COVERED_FIELDS`). ``tests/test_batch_eval.py`` holds the two
 paths equal on random parameters and signals.
 
 The caches (presented references by flight content, prepared candidates by their parameters)
 are bounded and thread-safe; the compiled loop releases the GIL. numba compiles the loop once per
-process on first use (a few seconds); it is not cached on disk, since numba's cache would not
+process on first use (about 12 s of CPU with the drive stage); it is not cached on disk, since numba's cache would not
 notice a change in a callee's module.
 """
 
