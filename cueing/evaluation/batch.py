@@ -4,34 +4,36 @@
 error at the head per cue axis (fx, fy, p, q, r), exactly what :mod:`cueing.evaluation.metrics`
 computes from :func:`cueing.pipeline.simulate`'s frames (:func:`evaluate_by_simulation` is that
 definition, and the fallback); :func:`evaluate_scores` adds whether each run kept within the
-platform bounds (:func:`bounds_held`). It is faster in three ways, none of which is a second copy
-of an equation:
+platform bounds (:func:`bounds_held` of the commanded pose, the limiter's promise; the cues are
+those of the realised cab, the drives'). It is faster in two ways, neither of which is a second
+copy of an equation:
 
 1. **The reference is presented once per flight.** The resampler does not depend on the
    cueing parameters except its mode, the tick and the stale timeout, so every candidate that
    shares them shares one pass of :func:`cueing.resample.push` / :func:`cueing.resample.read`
    (:func:`presented_reference`, cached by the flight's content across calls).
-2. **Only what the score needs is computed.** The motor angles (continuous inverse kinematics)
-   and the per-tick :class:`~cueing.types.CueFrame` feed no cue at the head and are skipped.
-3. **The stages are compiled.** With numba (a dependency of the package), the
+2. **The stages are compiled.** With numba (a dependency of the package), the
    per-tick loop and the very stage functions of :mod:`cueing.stages` (and the functions they
-   call in :mod:`cueing.limits`, :mod:`cueing.roma`, :mod:`cueing.filters` and
-   :func:`kinematics.head.head_cues`) are compiled from their own code: :func:`_compiled` copies
-   each function with its module globals, the functions it calls swapped for their compiled
-   copies, and hands that to ``numba.njit``. Without numba (not importable, or it fails to
-   compile: a warning says so) the same loop runs as plain Python, about 2x simulate.
+   call in :mod:`cueing.limits`, :mod:`cueing.roma`, :mod:`cueing.filters`,
+   :mod:`kinematics.drive_limits` and :func:`kinematics.head.head_cues`) are compiled from their
+   own code: :func:`_compiled` copies each function with its module globals, the functions it
+   calls swapped for their compiled copies (and ``math.hypot`` for :func:`hypot_rounded`, which
+   rounds as CPython's does), and hands that to ``numba.njit``. Without numba (not importable, or
+   it fails to compile: a warning says so) the same loop runs as plain Python. Only the per-tick
+   :class:`~cueing.types.CueFrame` is skipped; the motors are tracked (the azimuth gate and the
+   drive stage need them).
 
 The loop (:func:`_run_flight`) is :func:`cueing.pipeline.step`'s wiring of those stages for a
 feed that is never stale; everything it does not cover runs through ``simulate`` instead, so the
 result is always the same: ``algorithm = "mpc"``, a flight whose feed goes stale at any tick
 (a gap longer than ``stale_timeout_s``, or ticks before its first sample), and parameters with
-fields this module was not written for (a stage added to the chain, e.g. a drive-limit stage,
-is not silently skipped: see :data:`COVERED_FIELDS`). ``tests/test_batch_eval.py`` holds the two
+fields this module was not written for (a stage added to the chain is not silently skipped: see
+:data:`COVERED_FIELDS`). ``tests/test_batch_eval.py`` holds the two
 paths equal on random parameters and signals.
 
 The caches (presented references by flight content, prepared candidates by their parameters)
 are bounded and thread-safe; the compiled loop releases the GIL. numba compiles the loop once per
-process on first use (a few seconds); it is not cached on disk, since numba's cache would not
+process on first use (about 12 s of CPU with the drive stage); it is not cached on disk, since numba's cache would not
 notice a change in a callee's module.
 """
 
@@ -48,17 +50,20 @@ from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
+from kinematics.drive_limits import DriveState
+from kinematics.drive_limits import step as drive_tick
 from kinematics.head import head_cues
 
 from .. import resample as rs
 from ..params import CueingParams
-from ..pipeline import design, simulate
+from ..pipeline import design, drive_params, simulate
 from ..resample import MotionRow
 from ..stages import (
     OnsetState,
     RotationalState,
     TiltState,
     awf,
+    azimuth_gate,
     kkt_step,
     limits_step,
     onset_step,
@@ -89,8 +94,10 @@ COVERED_FIELDS = frozenset(
         "rot_highpass_yaw_radps", "rot_angle_washout_radps", "tilt_scale", "onset_gain_kp",
         "onset_decay_ke", "onset_washout_radps", "onset_washout_damping", "onset_envelope_s",
         "stale_timeout_s", "awf_epsilon_rad",
-        # motor 2's speed limit shapes the motor angles only, never the cab's pose or the cues
-        "motor2_speed_limit_radps",
+        # the drive stage (kinematics.drive_limits, its limits from these two) and the azimuth gate
+        "motor_speed_limit_radps", "motor_accel_limit_radps2", "azimuth_gate_max_s",
+        # the rig's name is shown, never used in the numerics
+        "rig_name",
         # the MPC's own (algorithm = "mpc" always runs through simulate)
         "mpc_horizon_s", "mpc_preview_s", "mpc_moves", "mpc_weight_force", "mpc_weight_rate",
         "mpc_weight_angle", "mpc_weight_accel", "mpc_weight_jerk", "mpc_prediction_decay_s",
@@ -116,11 +123,13 @@ def evaluate_by_simulation(params: CueingParams, samples: Sequence[MotionSample]
 
 def score_by_simulation(params: CueingParams, samples: Sequence[MotionSample], *, t_start_s: float | None = None, t_end_s: float | None = None) -> tuple[np.ndarray, bool]:
     """:func:`evaluate_by_simulation`, and whether the run kept within the platform bounds
-    (:func:`bounds_held` of the frames' cab angles, rates and accelerations)."""
+    (:func:`bounds_held` of the frames' *commanded* cab angles, rates and accelerations, the
+    platform limiter's promise, as :mod:`cueing.evaluation.optimum` checks it; the cues are those
+    of the realised cab, the drives')."""
     _, frames = simulate(params, samples, t_start_s=t_start_s, t_end_s=t_end_s)
     cols = metrics.columns_from_frames(frames)
     e = metrics.normalised_rms_error(*(np.column_stack([cols[c] for c in names]) for names in (metrics.REF_F_COLUMNS, metrics.REF_OMEGA_COLUMNS, metrics.CAB_F_COLUMNS, metrics.CAB_OMEGA_COLUMNS)))
-    held = bounds_held(params, *(np.array([getattr(fr, name) for fr in frames]).reshape(-1, 3) for name in ("cab_rad", "cab_rate_radps", "cab_accel_radps2")))
+    held = bounds_held(params, *(np.array([getattr(fr, name) for fr in frames]).reshape(-1, 3) for name in ("cab_cmd_rad", "cab_cmd_rate_radps", "cab_cmd_accel_radps2")))
     return np.array([e[ax] for ax in AXES]), held
 
 
@@ -216,20 +225,26 @@ def _remember(cache: OrderedDict, size: int, key, make: Callable):
 # --- the loop: pipeline.step's wiring for a feed that is never stale -------------------------------
 
 
-def _run_flight(params, c, algorithm, ref, cab):
-    """Step the chain over the presented reference ``ref`` (n, 7); write the cues at the head per
-    tick into ``cab`` (n, 15: fx, fy, fz, p, q, r, then the cab's angles, rates and
-    accelerations, each yaw, pitch, roll). ``params``: the parameters' fields as a
-    NamedTuple (attribute access as on :class:`CueingParams`), ``c`` the designed washout
-    (:func:`cueing.pipeline.design`, Biquads as NamedTuples), ``algorithm`` 0 classical, 1 ROMA
-    damped onset, 2 ROMA paper onset. The same stages in the same order as
-    :func:`cueing.pipeline.step`'s not-stale branch (its motor angles and frame skipped)."""
+def _run_flight(params, c, drive, algorithm, ref, cab):
+    """Step the chain over the presented reference ``ref`` (n, 7); write per tick into ``cab``
+    (n, 24): the cues at the head (fx, fy, fz, p, q, r), the realised cab's angles, rates and
+    accelerations (what the motors give, each yaw, pitch, roll), then the commanded ones (the
+    platform limiter's). ``params``: the parameters' fields as a NamedTuple (attribute access as
+    on :class:`CueingParams`), ``c`` the designed washout (:func:`cueing.pipeline.design`,
+    Biquads as NamedTuples), ``drive`` the drive stage's parameters
+    (:func:`cueing.pipeline.drive_params`, as a NamedTuple when compiled), ``algorithm`` 0
+    classical, 1 ROMA damped onset, 2 ROMA paper onset. The same stages in the same order as
+    :func:`cueing.pipeline.step`'s not-stale branch, the azimuth gate and the drive stage
+    included (only the frame is skipped)."""
     angles = (0.0, 0.0, 0.0)
     rates = (0.0, 0.0, 0.0)
     prev_angles = (0.0, 0.0, 0.0)
     tilt = TiltState(0.0, 0.0, 0.0, 0.0)
     rotational = RotationalState(0.0, 0.0)
     onset = OnsetState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    nan = math.nan  # the drive stage before its first tick (pipeline.PipelineState's DriveState())
+    motors = DriveState((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (nan, nan, nan), (nan, nan), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), False)
+    gate_ticks = 0
     n = len(ref)
     if n == 0:
         return
@@ -239,6 +254,7 @@ def _run_flight(params, c, algorithm, ref, cab):
     for k in range(n):
         r = ref[k]
         row = MotionRow(r[0], r[1], r[2], r[3], r[4], r[5], r[6])
+        tilt0, rotational0, onset0 = tilt, rotational, onset
         washout, (hp_fx, hp_fy, lp_fx, lp_fy, hp_p, hp_q, hp_r) = washout_step(c, washout, row)
         tilt, (tilt_pitch, tilt_roll) = tilt_step(params, tilt, (lp_fx, lp_fy))
         rotational, (rot_pitch, rot_roll) = rotational_step(params, rotational, (hp_p, hp_q))
@@ -251,14 +267,21 @@ def _run_flight(params, c, algorithm, ref, cab):
             onset, onset_rad, weights = onset_step(params, onset, (hp_fx, hp_fy), angles, classical)
         targets, _ = kkt_step(params, angles, classical, onset_rad, weights)
         targets, awf_active = awf(params, angles, targets)
+        targets, aim, gate_ticks, held = azimuth_gate(params, angles, rates, targets, motors.m_rad[1], motors.speed_radps[1], gate_ticks)
         cab_angles, cab_rates, cab_accels, _ = limits_step(params, angles, rates, targets, awf_active)
-        f_cab, w_cab = head_cues(cab_angles, cab_rates, cab_accels, params.head_offset_m)
+        if held:  # the pitch and roll channels wait with the cab
+            tilt, rotational, onset = tilt0, rotational0, onset0
+        motors, out_drive = drive_tick(drive, motors, cab_angles[0], cab_angles[1], cab_angles[2], cab_rates, cab_accels, aim)
+        f_cab, w_cab = head_cues(out_drive.attitude_rad, out_drive.attitude_rate_radps, out_drive.attitude_accel_radps2, params.head_offset_m)
         out = cab[k]
         out[0], out[1], out[2] = f_cab
         out[3], out[4], out[5] = w_cab
-        out[6], out[7], out[8] = cab_angles
-        out[9], out[10], out[11] = cab_rates
-        out[12], out[13], out[14] = cab_accels
+        out[6], out[7], out[8] = out_drive.attitude_rad
+        out[9], out[10], out[11] = out_drive.attitude_rate_radps
+        out[12], out[13], out[14] = out_drive.attitude_accel_radps2
+        out[15], out[16], out[17] = cab_angles
+        out[18], out[19], out[20] = cab_rates
+        out[21], out[22], out[23] = cab_accels
         prev_angles, angles, rates = angles, cab_angles, cab_rates
 
 
@@ -266,6 +289,64 @@ def _run_flight(params, c, algorithm, ref, cab):
 
 #: modules whose functions are compiled along with the loop when it calls them
 _OWN_PACKAGES = ("cueing", "kinematics")
+
+
+_INF, _NAN = math.inf, math.nan
+_frexp, _ldexp, _sqrt = math.frexp, math.ldexp, math.sqrt
+_SPLIT = 134217729.0  # 2^27 + 1: Veltkamp's split of a double into two 26-bit halves
+
+
+def _two_prod(a: float, b: float) -> tuple[float, float]:
+    """``a * b`` as ``(p, e)`` with ``p + e`` exact (Dekker's product)."""
+    p = a * b
+    t = a * _SPLIT
+    ah = t - (t - a)
+    al = a - ah
+    t = b * _SPLIT
+    bh = t - (t - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+def hypot_rounded(x: float, y: float) -> float:
+    """``sqrt(x^2 + y^2)`` correctly rounded: what compiled code calls for ``math.hypot``.
+
+    CPython's ``math.hypot`` is its own (near) correctly rounded algorithm, not the C library's
+    ``hypot``, which numba calls and which is off by an ulp now and then: enough to make a compiled
+    run differ from ``simulate`` in the last bit (the drive stage's realised pitch). This one
+    squares exactly (Dekker), takes the root and corrects it by the exact residual to the nearer
+    double; ``tests/test_batch_eval.py`` holds it equal to ``math.hypot`` on random pairs."""
+    x, y = abs(x), abs(y)
+    if x < y:
+        x, y = y, x
+    if x == _INF:
+        return _INF
+    if x != x or y != y:
+        return _NAN
+    if y <= x * 2.0**-28:  # y^2 below half an ulp of x^2: the root rounds to x (y = 0, and 0 0, too)
+        return x
+    back = 1.0
+    if x < 2.0**-900:  # near the subnormals: scale up by a power of two (exact), and back at the end
+        x, y, back = x * 2.0**600, y * 2.0**600, 2.0**-600
+    _, e = _frexp(x)
+    scale = _ldexp(1.0, -e)
+    a, b = x * scale, y * scale  # exact; a in [0.5, 1)
+    a2, a2_lo = _two_prod(a, a)
+    b2, b2_lo = _two_prod(b, b)
+    s = a2 + b2
+    s_lo = ((a2 - s) + b2) + (a2_lo + b2_lo)  # the sum's own error (exact: a2 >= b2) and the tails
+    h = _sqrt(s)
+    h2, h2_lo = _two_prod(h, h)
+    residual = ((s - h2) - h2_lo) + s_lo  # s - h^2 (s - h2 is exact: they are a few ulps apart)
+    m, eh = _frexp(h)
+    up = _ldexp(1.0, eh - 53)  # the spacing above h, and below it (half that at a power of two)
+    down = 0.5 * up if m == 0.5 else up
+    d = residual / (2.0 * h)
+    if d > 0.5 * up:
+        h += up
+    elif d < -0.5 * down:
+        h -= down
+    return h / scale * back
 
 
 def _new_stub(cls, fields_tuple):  # pragma: no cover - replaced by its numba overload
@@ -285,12 +366,28 @@ def _compiled(func: Callable, jit: Callable, memo: dict) -> Callable:
         v = g.get(name)
         if v is tuple.__new__:
             g[name] = _new_stub
+        elif v is math.hypot:
+            g[name] = _compiled(hypot_rounded, jit, memo)
+        elif v is math:
+            g[name] = _math_for(jit, memo)
         elif isinstance(v, types.FunctionType) and v.__module__.split(".")[0] in _OWN_PACKAGES:
             g[name] = _compiled(v, jit, memo)
     copy = types.FunctionType(func.__code__, g, func.__name__, func.__defaults__, func.__closure__)
     copy.__qualname__ = func.__qualname__
     memo[func] = done = jit(copy)
     return done
+
+
+def _math_for(jit: Callable, memo: dict) -> types.ModuleType:
+    """The ``math`` module as compiled code sees it: the same, but ``hypot`` is
+    :func:`hypot_rounded` (CPython's rounding, not the C library's)."""
+    key = ("math", jit)
+    shim = memo.get(key)
+    if shim is None:
+        shim = memo[key] = types.ModuleType("math")
+        shim.__dict__.update(math.__dict__)
+        shim.hypot = _compiled(hypot_rounded, jit, memo)
+    return shim
 
 
 _FAST: dict = {}
@@ -334,12 +431,14 @@ class _Biquad(NamedTuple):
 _PARAMS_TUPLE: dict = {}
 
 
-def _params_tuple(params: CueingParams):
-    """The parameters as a NamedTuple with the same attribute names (what compiled code reads)."""
-    cls = _PARAMS_TUPLE.get("cls")
+def _params_tuple(params):
+    """A frozen dataclass's fields (the CueingParams, the drive stage's DriveParams) as a
+    NamedTuple with the same attribute names: what compiled code reads."""
+    kind = type(params)
+    cls = _PARAMS_TUPLE.get(kind)
     if cls is None:
-        cls = _PARAMS_TUPLE["cls"] = NamedTuple("CueingParamsTuple", [(f.name, type(getattr(params, f.name))) for f in fields(CueingParams)])
-    return cls(*(getattr(params, f.name) for f in fields(CueingParams)))
+        cls = _PARAMS_TUPLE[kind] = NamedTuple(kind.__name__ + "Tuple", [(f.name, type(getattr(params, f.name))) for f in fields(kind)])
+    return cls(*(getattr(params, f.name) for f in fields(kind)))
 
 
 def _coefficients_tuple(c):
@@ -360,9 +459,9 @@ def _algorithm_code(params: CueingParams) -> int:
 
 def cues_at_head(params: CueingParams, reference: Reference, *, compiled: bool | None = None) -> np.ndarray:
     """The cab's cues at the head and its motion per tick over a presented reference
-    (:func:`presented_reference`, not stale), as ``simulate`` gives them in its frames: (n, 15),
-    fx, fy, fz (m/s^2), p, q, r (rad/s), then the cab's angles, rates and accelerations (yaw,
-    pitch, roll each).
+    (:func:`presented_reference`, not stale), as ``simulate`` gives them in its frames: (n, 24),
+    fx, fy, fz (m/s^2), p, q, r (rad/s), then the realised cab's angles, rates and accelerations
+    (yaw, pitch, roll each: the frames' ``cab_*``), then the commanded ones (``cab_cmd_*``).
     ``compiled``: None = compiled when numba is installed; False = the plain-Python loop."""
     if not fast_path_covers(params):
         raise ValueError(f"the fast path does not cover these parameters (algorithm {params.algorithm!r})")
@@ -371,7 +470,7 @@ def cues_at_head(params: CueingParams, reference: Reference, *, compiled: bool |
     return _candidate(params, compiled).cues(reference)
 
 
-_COLUMNS = 15
+_COLUMNS = 24
 
 
 class _Candidate:
@@ -384,6 +483,7 @@ class _Candidate:
         self.compiled = compiled
         self.code = _algorithm_code(params)
         self.params, self.coefficients = params, design(params)
+        self.drive = drive_params(params.dt_s, params.motor_speed_limit_radps, params.motor_accel_limit_radps2)
         self.compiled_args: tuple | None = None
 
     def cues(self, reference: Reference) -> np.ndarray:
@@ -392,7 +492,7 @@ class _Candidate:
         loop = _compiled_loop() if self.compiled is not False else None
         if loop is not None:
             if self.compiled_args is None:
-                self.compiled_args = (_params_tuple(self.params), _coefficients_tuple(self.coefficients))
+                self.compiled_args = (_params_tuple(self.params), _coefficients_tuple(self.coefficients), _params_tuple(self.drive))
             try:
                 loop(*self.compiled_args, self.code, reference.rows, cab)
                 return cab
@@ -403,7 +503,7 @@ class _Candidate:
                 _FAST["loop"] = None
         rows = [MotionRow(*r) for r in reference.rows.tolist()]
         out = [[0.0] * _COLUMNS for _ in range(n)]
-        _run_flight(self.params, self.coefficients, self.code, rows, out)
+        _run_flight(self.params, self.coefficients, self.drive, self.code, rows, out)
         cab[:] = out
         return cab
 
@@ -411,7 +511,8 @@ class _Candidate:
 def _score(params: CueingParams, reference: Reference, cab: np.ndarray) -> tuple[np.ndarray, bool]:
     rows = reference.rows
     e = metrics.normalised_rms_error(rows[:, 1:4], rows[:, 4:7], cab[:, 0:3], cab[:, 3:6])
-    return np.array([e[ax] for ax in AXES]), bounds_held(params, cab[:, 6:9], cab[:, 9:12], cab[:, 12:15])
+    # the cues are the realised cab's; the bounds are the commanded pose's (the limiter's promise)
+    return np.array([e[ax] for ax in AXES]), bounds_held(params, cab[:, 15:18], cab[:, 18:21], cab[:, 21:24])
 
 
 _CANDIDATES: "OrderedDict[tuple, _Candidate]" = OrderedDict()
