@@ -185,6 +185,8 @@ def stoppable_speed(distance: float, accel: float, dt_s: float) -> float:
     if distance <= 0.0:
         return distance / dt_s
     aT2 = accel * dt_s * dt_s
+    if aT2 <= 0.0:  # an acceleration limit so small that a tick's worth underflows: the continuous rule
+        return math.sqrt(2.0 * accel * distance)
     y = (math.sqrt(1.0 + 8.0 * distance / aT2) - 1.0) / 2.0
     if y < 1.0:  # within one tick's reach (always so with no acceleration limit, where inf * 0 is NaN)
         return distance / dt_s

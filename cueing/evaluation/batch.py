@@ -94,6 +94,8 @@ COVERED_FIELDS = frozenset(
         "rot_highpass_yaw_radps", "rot_angle_washout_radps", "tilt_scale", "onset_gain_kp",
         "onset_decay_ke", "onset_washout_radps", "onset_washout_damping", "onset_envelope_s",
         "stale_timeout_s", "awf_epsilon_rad",
+        # the playout buffer (the resampler's own push/read take them: presented_reference)
+        "playout_max_s", "playout_window_s", "playout_quantile", "playout_shrink_per_s",
         # the drive stage (kinematics.drive_limits, its limits from these two) and the azimuth gate
         "motor_speed_limit_radps", "motor_accel_limit_radps2", "azimuth_gate_max_s",
         # the rig's name is shown, never used in the numerics
@@ -103,6 +105,8 @@ COVERED_FIELDS = frozenset(
         "mpc_weight_angle", "mpc_weight_accel", "mpc_weight_jerk", "mpc_prediction_decay_s",
         "mpc_rate_prediction_decay_s", "mpc_terminal_s", "mpc_trend_s", "mpc_trend_filter_s",
         "mpc_false_cue_mps2", "mpc_false_cue_s", "mpc_bound_margin", "mpc_max_iterations",
+        "mpc_preview_weight_rate", "mpc_guard_window_s", "mpc_guard_bias", "mpc_guard_margin",
+        "mpc_guard_floor", "mpc_guard_track_radps", "mpc_guard_blend_s",
     }
 )
 
@@ -160,7 +164,8 @@ def presented_reference(params: CueingParams, samples: Sequence[MotionSample], t
     grid and delivery (each sample at the first tick at or after its time) as
     :func:`cueing.pipeline.iter_ticks`, the same :func:`cueing.resample.push` and
     :func:`~cueing.resample.read`, and the same staleness rule as :func:`cueing.pipeline.step`.
-    Depends on ``params`` through ``resampler``, ``dt_s`` and ``stale_timeout_s`` only."""
+    Depends on ``params`` through ``resampler``, ``dt_s``, ``stale_timeout_s`` and the playout
+    buffer's ``playout_*`` fields (:data:`REFERENCE_FIELDS`) only."""
     n_samples = len(samples)
     if n_samples == 0 and t_start_s is None:
         return Reference(np.empty((0, 7)), False)
@@ -177,9 +182,9 @@ def presented_reference(params: CueingParams, samples: Sequence[MotionSample], t
     for k in range(n_ticks):
         t = (t0_ns + k * dt_ns) / 1e9
         while j < n_samples and samples[j].t_s <= t + 1e-9:
-            resampler = push(resampler, t, of(samples[j]))
+            resampler = push(resampler, t, of(samples[j]), params)
             j += 1
-        resampler, ref = read(resampler, t, mode)
+        resampler, ref = read(resampler, t, mode, params)
         last = resampler.last_arrival_tick_s
         if ref is None or last is None or (t - last) > timeout:
             return Reference(np.empty((0, 7)), True)
@@ -192,6 +197,9 @@ def _flight_digest(samples: Sequence[MotionSample]) -> bytes:
     return hashlib.blake2b(a.tobytes(), digest_size=16).digest() + len(samples).to_bytes(8, "little")
 
 
+#: the fields of the parameters the presented reference depends on (the cache key)
+REFERENCE_FIELDS = ("resampler", "dt_s", "stale_timeout_s", "playout_max_s", "playout_window_s", "playout_quantile", "playout_shrink_per_s")
+
 _REFERENCE_CACHE: "OrderedDict[tuple, Reference]" = OrderedDict()
 _REFERENCE_CACHE_SIZE = 256
 
@@ -199,7 +207,7 @@ _REFERENCE_CACHE_SIZE = 256
 def _reference(params: CueingParams, samples, digest: bytes, t_start_s, t_end_s) -> Reference:
     """:func:`presented_reference`, remembered by the flight's content (a tuning loop scores the
     same flights again and again)."""
-    key = (digest, params.resampler, params.dt_s, params.stale_timeout_s, t_start_s, t_end_s)
+    key = (digest, *(getattr(params, f) for f in REFERENCE_FIELDS), t_start_s, t_end_s)
     return _remember(_REFERENCE_CACHE, _REFERENCE_CACHE_SIZE, key, lambda: presented_reference(params, samples, t_start_s, t_end_s))
 
 
