@@ -68,6 +68,9 @@ def main() -> int:
     from cueing.params import DEFAULT_PARAMS
     from cueing.pipeline import Pipeline
 
+    # the chain is built (its filters designed, scipy.signal imported) before the peer starts, as a
+    # live run builds it before its source: otherwise the first tick drains a start-up backlog
+    pipeline = Pipeline(DEFAULT_PARAMS)
     src = MavlinkSource("udpin:127.0.0.1:0", rate_hz=args.rate)
     port = src.local_address[1]
     peer = subprocess.Popen(
@@ -89,7 +92,6 @@ def main() -> int:
         return out
 
     src._decoder.feed = feed_and_note  # instrumentation only: note when each sample was decoded
-    pipeline = Pipeline(DEFAULT_PARAMS)
     period_ns = round(DEFAULT_PARAMS.dt_s * NS_PER_S)
     used: dict[int, int] = {}  # sample time (us) -> motor command time (ns)
     playout_ms: list[float] = []  # the playout delay of every tick's frame
