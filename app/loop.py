@@ -248,11 +248,14 @@ def run_loop(
     should_stop: Callable[[int], bool],
     *,
     monitor: LoopMonitor | None = None,
+    idle: Callable[[int], None] | None = None,
 ) -> LoopStats:
     """Call ``tick(k, deadline_ns)`` on absolute deadlines ``t0 + n * period_ns`` until ``should_stop(k)``.
 
     ``k`` counts executed ticks; ``deadline_ns`` is the tick's slot on the grid (``t0`` is the
     clock's time at the call). Overruns skip whole periods (see the module docstring).
+    ``idle(slack_ns)``, when given, runs after each tick with the time left until the next deadline
+    (housekeeping that must not land inside a tick: :class:`SlackCollector`).
     """
     if period_ns <= 0:
         raise ValueError(f"period_ns must be > 0, got {period_ns!r}")
@@ -277,8 +280,78 @@ def run_loop(
             mon.overruns += 1
         k += 1
         mon.ticks = k
+        if idle is not None:
+            idle(next_deadline_ns - end_ns)
         clock.sleep_until_ns(next_deadline_ns)
     return mon.stats()
+
+
+class SlackCollector:
+    """Python's cyclic garbage collector run in the loop's slack, not wherever an allocation trips it.
+
+    Left to itself, the collector runs inside whatever allocates when a generation's count is
+    reached: measured on the loop thread of a live run with the dashboard, generation-1 passes of
+    1-2 ms several times a minute and now and then 10-30 ms, each a late tick. A run switches the
+    automatic collector off (:meth:`__enter__`) and calls this after every tick with the time left
+    until the next deadline: the youngest generation when at least ``young_slack_ns`` is left (tens
+    of microseconds), the middle one every ``middle_every`` ticks when ``middle_slack_ns`` is, and a
+    full pass every ``full_every`` ticks when ``full_slack_ns`` is, so cyclic garbage is still freed
+    in a long run (a full pass may cost one tick: about once in ten minutes by default). A tick
+    without the slack for its due pass leaves it to a later one. ``collect`` is ``gc.collect``
+    (tests pass a recorder)."""
+
+    def __init__(
+        self,
+        collect: Callable[[int], object],
+        *,
+        period_ns: int,
+        young_slack_ns: int = 3_000_000,
+        middle_every: int = 100,
+        middle_slack_ns: int = 5_000_000,
+        full_every: int = 60_000,
+        full_slack_ns: int = 8_000_000,
+    ) -> None:
+        if period_ns <= 0 or middle_every <= 0 or full_every <= 0:
+            raise ValueError("period_ns, middle_every and full_every must be > 0")
+        self._collect = collect
+        self.period_ns = int(period_ns)
+        self.young_slack_ns, self.middle_slack_ns, self.full_slack_ns = young_slack_ns, middle_slack_ns, full_slack_ns
+        self.middle_every, self.full_every = middle_every, full_every
+        self._since_middle = 0
+        self._since_full = 0
+        self.passes = [0, 0, 0]  # passes run, by generation
+        self._was_enabled: bool | None = None
+
+    def __call__(self, slack_ns: int) -> None:
+        self._since_middle += 1
+        self._since_full += 1
+        if self._since_full >= self.full_every and slack_ns >= self.full_slack_ns:
+            generation = 2
+        elif self._since_middle >= self.middle_every and slack_ns >= self.middle_slack_ns:
+            generation = 1
+        elif slack_ns >= self.young_slack_ns:
+            generation = 0
+        else:
+            return
+        self._collect(generation)
+        self.passes[generation] += 1
+        if generation >= 1:
+            self._since_middle = 0
+        if generation == 2:
+            self._since_full = 0
+
+    def __enter__(self) -> "SlackCollector":
+        import gc
+
+        self._was_enabled = gc.isenabled()
+        gc.disable()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import gc
+
+        if self._was_enabled:
+            gc.enable()
 
 
 # --------------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from cueing.types import CueFrame
 from .bus import SinkStatus, SourceFactory, SourceStatus
 from .dashboard import run_dashboard
 from .dashboard.process import DashboardProcess
-from .loop import NS_PER_S, Clock, LoopMonitor, LoopStats, MonotonicClock, run_loop
+from .loop import NS_PER_S, Clock, LoopMonitor, LoopStats, MonotonicClock, SlackCollector, run_loop
 from .motor_output import MotorUdpSink
 from .runtime import LiveRuntime, prepare_for
 from .sinks import OUTPUT_OPTIONS, Sink
@@ -360,8 +360,10 @@ def run_live(
         with _switch_interval(switch_interval_s), realtime(wanted_priority) as loop_priority:
             gc.freeze()  # everything built so far (modules, JSBSim, the dashboard bridge) leaves the GC's scans: shorter pauses
             failure: BaseException | None = None
+            collector = SlackCollector(gc.collect, period_ns=pacing.period_ns) if isinstance(clock, MonotonicClock) else None
             try:
-                run_loop(clock, pacing.period_ns, pacing.tick, pacing.should_stop, monitor=monitor)
+                with collector if collector is not None else contextlib.nullcontext():  # the collector in the ticks' slack
+                    run_loop(clock, pacing.period_ns, pacing.tick, pacing.should_stop, monitor=monitor, idle=collector)
             except KeyboardInterrupt:  # Ctrl-C: the run ends here, cleanly
                 pass
             except Exception as exc:  # the loop failed (a source, the pipeline): park, then raise it
