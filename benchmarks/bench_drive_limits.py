@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import ast
-import csv
 import math
 import sys
 import time
@@ -40,6 +39,8 @@ from cueing.evaluation.scenarios import BUILTIN, onset_suite  # noqa: E402
 from cueing.types import MotionSample  # noqa: E402
 from kinematics import drive_limits  # noqa: E402
 from kinematics.head import G_MPS2, head_cues_from_history  # noqa: E402
+
+from bench_mpc import fly_suite  # noqa: E402  (the cue CSVs' reference columns as samples: one reader for both benchmarks)
 
 D = math.degrees
 
@@ -65,29 +66,6 @@ def synthetic_suite(rate_hz: float = 30.0) -> dict[str, list[MotionSample]]:
         p[k : k + n], q[k : k + n], r[k : k + n] = rng.uniform(-1.5, 1.5, size=3)
         k += n
     out["saturating"] = _samples(t, fx, fy, g, p, q, r)
-    return out
-
-
-def fly_suite(fly_dir: Path) -> dict[str, list[MotionSample]]:
-    """The reference columns of cue CSVs (polarstar fly ... -o DIR/NAME.csv) as samples."""
-    out = {}
-    for path in sorted(fly_dir.glob("*.csv")):
-        with path.open() as fh:
-            rows = list(csv.DictReader(fh))
-        samples = []
-        for row in rows:
-            try:
-                samples.append(
-                    MotionSample(
-                        float(row["t"]),
-                        (float(row["ref_fx"]), float(row["ref_fy"]), float(row["ref_fz"])),
-                        (float(row["ref_p"]), float(row["ref_q"]), float(row["ref_r"])),
-                    )
-                )
-            except (KeyError, ValueError):
-                continue
-        if len(samples) > 100:
-            out[f"jsbsim:{path.stem}"] = samples
     return out
 
 
