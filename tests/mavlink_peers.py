@@ -68,6 +68,21 @@ def wait_for(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.
         time.sleep(poll_s)
 
 
+class Collector:
+    """Drains a source into a list, as the loop would."""
+
+    def __init__(self, src) -> None:
+        self.src = src
+        self.samples: list = []
+
+    def at_least(self, n: int, timeout_s: float = 8.0) -> bool:
+        def enough() -> bool:
+            self.samples += self.src.drain()
+            return len(self.samples) >= n
+
+        return wait_for(enough, timeout_s)
+
+
 def send_garbage(port: int, n: int, seed: int = 0, host: str = "127.0.0.1") -> None:
     """``n`` datagrams of random bytes (some starting with a MAVLink magic byte) to ``host:port``."""
     rng = random.Random(seed)

@@ -92,6 +92,27 @@ class _UrlCatcher:
         pass
 
 
+def _live_dashboard(duration_s: float):
+    """A live run of the manoeuvring aircraft with the dashboard, on its own thread: ``(catcher,
+    stop, result, thread)``; the URL reaches ``catcher``, ``stop`` ends the run, and ``result`` gets
+    its ``stats`` or the ``error`` it ended with (which also wakes a waiter on ``catcher.seen``)."""
+    catcher = _UrlCatcher()
+    stop = threading.Event()
+    result: dict = {}
+
+    def run() -> None:
+        try:
+            result["stats"] = run_live(lambda: IteratorSource(_manoeuvring_aircraft(), name="synthetic"), DEFAULT_PARAMS,
+                                       view=True, port=0, duration_s=duration_s, stop_event=stop, out=catcher)
+        except BaseException as exc:  # reported by the test
+            result["error"] = exc
+            catcher.seen.set()
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return catcher, stop, result, thread
+
+
 def _listening_addresses(port: int) -> list[str]:
     """Local addresses in LISTEN state on ``port`` (from /proc/net/tcp and tcp6)."""
     found = []
@@ -140,20 +161,7 @@ def _rendered(shot) -> dict[str, bool]:
 
 def test_the_dashboard_renders_the_rig_and_the_plots_and_listens_on_loopback_only(tmp_path):
     chromium = _need_chromium()
-    catcher = _UrlCatcher()
-    stop = threading.Event()
-    result: dict = {}
-
-    def run() -> None:
-        try:
-            result["stats"] = run_live(lambda: IteratorSource(_manoeuvring_aircraft(), name="synthetic"), DEFAULT_PARAMS,
-                                       view=True, port=0, duration_s=120.0, stop_event=stop, out=catcher)
-        except BaseException as exc:  # reported below
-            result["error"] = exc
-            catcher.seen.set()
-
-    thread = threading.Thread(target=run, daemon=True)
-    thread.start()
+    catcher, stop, result, thread = _live_dashboard(duration_s=120.0)
     try:
         assert catcher.seen.wait(30), "the dashboard did not start"
         assert "error" not in result, result.get("error")
@@ -273,20 +281,7 @@ def test_every_plot_group_draws_live_data_whatever_the_order_of_visits(tmp_path)
     chromium = _need_chromium()
     from playwright.sync_api import sync_playwright
 
-    catcher = _UrlCatcher()
-    stop = threading.Event()
-    result: dict = {}
-
-    def run() -> None:
-        try:
-            result["stats"] = run_live(lambda: IteratorSource(_manoeuvring_aircraft(), name="synthetic"), DEFAULT_PARAMS,
-                                       view=True, port=0, duration_s=240.0, stop_event=stop, out=catcher)
-        except BaseException as exc:  # reported below
-            result["error"] = exc
-            catcher.seen.set()
-
-    thread = threading.Thread(target=run, daemon=True)
-    thread.start()
+    catcher, stop, result, thread = _live_dashboard(duration_s=240.0)
     visits = ("Cues", "Cab", "Motors", "KKT", "Error", "Cues", "Cab", "KKT", "Error")
     report = []
     try:

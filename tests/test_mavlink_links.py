@@ -15,7 +15,7 @@ import pytest
 
 from aircraft.mavlink_link import DEFAULT_BAUD, LinkError, LinkPolicy, LinkSpec, check_serial_device, open_link, parse_link
 from aircraft.mavlink_source import MavlinkSource
-from mavlink_peers import AutopilotPeer, free_port, sustained_surge, wait_for
+from mavlink_peers import AutopilotPeer, Collector, free_port, sustained_surge, wait_for
 
 TIMEOUT_S = 8.0
 
@@ -159,19 +159,6 @@ def test_importing_the_parser_leaves_pymavlink_unloaded():
 
 
 # ------------------------------------------------------------------------------ links against peers
-class Collector:
-    def __init__(self, src: MavlinkSource) -> None:
-        self.src = src
-        self.samples: list = []
-
-    def at_least(self, n: int, timeout_s: float = TIMEOUT_S) -> bool:
-        def enough() -> bool:
-            self.samples += self.src.drain()
-            return len(self.samples) >= n
-
-        return wait_for(enough, timeout_s)
-
-
 def test_udpin_receives_from_an_autopilot_that_sends_to_it():
     with MavlinkSource("udpin:127.0.0.1:0", reassert_s=0.5) as src:
         with AutopilotPeer(src.local_address[1], kind="px4", motion=sustained_surge(2.0)):

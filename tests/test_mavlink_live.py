@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from aircraft.mavlink_source import MavlinkSource
-from mavlink_peers import MAV, AutopilotPeer, free_port, send_garbage, sustained_surge, wait_for
+from mavlink_peers import MAV, AutopilotPeer, Collector, free_port, send_garbage, sustained_surge, wait_for
 
 G0 = 9.80665
 TIMEOUT_S = 8.0
@@ -25,21 +25,6 @@ def source():
     src = MavlinkSource("udpin:127.0.0.1:0", reassert_s=0.5)
     yield src
     src.close()
-
-
-class Collector:
-    """Drains a source into a list, as the loop would."""
-
-    def __init__(self, src: MavlinkSource) -> None:
-        self.src = src
-        self.samples: list = []
-
-    def at_least(self, n: int, timeout_s: float = TIMEOUT_S) -> bool:
-        def enough() -> bool:
-            self.samples += self.src.drain()
-            return len(self.samples) >= n
-
-        return wait_for(enough, timeout_s)
 
 
 def test_a_px4_peer_streams_highres_imu_once_asked_at_50_hz_and_the_samples_are_what_it_sent(source):
