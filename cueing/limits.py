@@ -4,7 +4,7 @@ One axis, one tick. The commanded motion is a discrete double integrator on the 
 ``v1 = (x1 - x) / T`` and ``a = (v1 - v) / T``. Besides ``|x1| <= B``, ``|v1| <= V`` and
 ``|a| <= A``, the new state must be *stoppable*: braking at ``A`` from ``v1`` (speeds
 ``v1 - A T, v1 - 2 A T, ...``) must end inside the bound, i.e. ``v1 T + T sum_j (v1 - j A T)^+ <= B - x``;
-:func:`stoppable_speed` solves that exactly (about ``sqrt(2 A (B - |x|))`` far from the bound,
+:func:`stoppable_speed` (:func:`kinematics.drive_limits.stoppable_speed`, the drives' braking rule too) solves that exactly (about ``sqrt(2 A (B - |x|))`` far from the bound,
 and exactly the step onto the bound next to it). Braking at ``A`` keeps it true on the next tick,
 so it is recursively feasible. From a stoppable state this interval always meets the
 acceleration interval, so the bounds stay feasible; if it does not (a bound was lowered under
@@ -16,23 +16,14 @@ from __future__ import annotations
 
 import math
 
+from kinematics.drive_limits import stoppable_speed  # the one braking rule (the drives brake toward their goals with it)
+
 LIMIT_NONE = ""
 LIMIT_ANGLE = "angle"
 LIMIT_RATE = "rate"
 LIMIT_ACCEL = "accel"
 LIMIT_BRAKE = "brake"
 LIMIT_RECOVER = "recover"
-
-
-def stoppable_speed(distance_rad: float, accel_bound: float, dt_s: float) -> float:
-    """Largest speed ``v1`` toward a bound ``distance_rad`` away after which braking at
-    ``accel_bound`` (``v1 - A T, v1 - 2 A T, ...``) stops inside it: the exact discrete solution
-    of ``v1 T + T sum_j (v1 - j A T)^+ = distance`` (negative when already beyond the bound)."""
-    if distance_rad <= 0.0:
-        return distance_rad / dt_s
-    aT2 = accel_bound * dt_s * dt_s
-    n = math.floor((math.sqrt(1.0 + 8.0 * distance_rad / aT2) - 1.0) / 2.0)
-    return distance_rad / (dt_s * (n + 1)) + 0.5 * accel_bound * dt_s * n
 
 
 def limit_axis(target: float, x: float, v: float, angle_bound: float, rate_bound: float, accel_bound: float, dt_s: float) -> tuple[float, float, float, str]:

@@ -34,7 +34,7 @@ One tick, in order:
    along the azimuth the drive has reached) and ``gamma' = atan2(M21, M22)``.
 3. Every motor **tracks** its goal with :func:`track_moving`: the goal's own speed plus, toward
    it, at most the speed from which braking at the limit still stops on it (the exact discrete
-   :func:`cueing.limits.stoppable_speed` rule, here relative to the moving goal), then clipped to
+   :func:`stoppable_speed` rule (the platform limiter's too), here relative to the moving goal), then clipped to
    the acceleration interval ``v +- A T`` and the speed bound. From any state within the limits
    the next one is too, for any input; a goal that moves within the limits is followed exactly.
 
@@ -179,9 +179,11 @@ def initial_state(yaw: float = 0.0, pitch: float = 0.0, roll: float = 0.0) -> Dr
 
 
 def stoppable_speed(distance: float, accel: float, dt_s: float) -> float:
-    """Largest speed toward a point ``distance`` away from which braking at ``accel`` stops on it
-    (the exact discrete rule of :func:`cueing.limits.stoppable_speed`, restated here so that
-    ``kinematics`` imports nothing from ``cueing``)."""
+    """Largest speed ``v1`` toward a point ``distance`` away after which braking at ``accel``
+    (``v1 - A T, v1 - 2 A T, ...``) stops on it: the exact discrete solution of
+    ``v1 T + T sum_j (v1 - j A T)^+ = distance`` (negative when already beyond it). The one
+    implementation: the platform limiter (:mod:`cueing.limits`) brakes toward its bounds with it,
+    the drives toward their goals."""
     if distance <= 0.0:
         return distance / dt_s
     aT2 = accel * dt_s * dt_s
