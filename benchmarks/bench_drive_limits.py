@@ -111,6 +111,12 @@ def evaluate(frames_off, frames_on, params: CueingParams) -> dict:
     l = params.head_offset_m
     f0, w0 = head_cues_from_history(cmd[:, 0], cmd[:, 1], cmd[:, 2], dt, l)
     f1, w1 = head_cues_from_history(att[:, 0], att[:, 1], att[:, 2], dt, l)
+    # the drive's own false cue: the realised attitude's specific force at the head against the
+    # commanded attitude's, in the same run (largest |fx| or |fy| difference, and when)
+    cmd_on = np.array([fr.cab_cmd_rad for fr in frames_on])
+    fc, _ = head_cues_from_history(cmd_on[:, 0], cmd_on[:, 1], cmd_on[:, 2], dt, l)
+    jolt = np.max(np.abs(f1[:, :2] - fc[:, :2]), axis=1)
+    k_jolt = int(np.argmax(jolt))
     n_off = normalised_rms_error(ref_f, ref_w, f0, w0)
     n_on = normalised_rms_error(ref_f, ref_w, f1, w1)
     g_off, g_on = geometric_mean(n_off.values()), geometric_mean(n_on.values())
@@ -132,6 +138,8 @@ def evaluate(frames_off, frames_on, params: CueingParams) -> dict:
         "comb_on": c_on,
         "axes_off": n_off,
         "axes_on": n_on,
+        "jolt_mps2": float(jolt[k_jolt]),
+        "jolt_t_s": float(frames_on[k_jolt].t_s),
     }
 
 
@@ -161,6 +169,7 @@ def main(argv=None) -> int:
     print("| input | alg | max speed deg/s before -> after | max accel deg/s^2 before -> after | att err max / rms deg | cue geomean off -> on | rise | combined off -> on | rise |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     ratios, cratios, worst, any_over, ticks_us = [], [], 0.0, False, []
+    jolt = (0.0, "", "", 0.0)
     for name, samples in inputs.items():
         for alg in algs:
             # the chain with the drive limits off (the exact inverse) and on (what the motors realise)
@@ -174,6 +183,8 @@ def main(argv=None) -> int:
             cratios.append(r["comb_on"] / r["comb_off"])
             worst = max(worst, r["err_max"])
             any_over |= r["over"]
+            if r["jolt_mps2"] > jolt[0]:
+                jolt = (r["jolt_mps2"], name, alg, r["jolt_t_s"])
             print(
                 f"| {name} | {alg} | {r['v_before']:.0f} -> {r['v_after']:.0f} | {r['a_before']:.0f} -> {r['a_after']:.0f} | "
                 f"{r['err_max']:.2f} / {r['err_rms']:.3f} | {r['cue_off']:.3f} -> {r['cue_on']:.3f} | {100 * (ratios[-1] - 1):+.1f} % | "
@@ -181,13 +192,14 @@ def main(argv=None) -> int:
                 flush=True,
             )
             if args.axes:
-                print("    " + ", ".join(f"{k} {r['axes_off'][k]:.4f} -> {r['axes_on'][k]:.4f}" for k in r["axes_off"]))
+                print("    " + ", ".join(f"{k} {r['axes_off'][k]:.4f} -> {r['axes_on'][k]:.4f}" for k in r["axes_off"]) + f"; drive's false fx/fy at most {r['jolt_mps2']:.2f} m/s^2 (t = {r['jolt_t_s']:.2f} s)")
     gm = float(np.exp(np.mean(np.log(ratios))))
     cm = float(np.exp(np.mean(np.log(cratios))))
     print(
         f"\n{len(ratios)} runs: any motor above its limit: {'YES' if any_over else 'no'}; worst attitude error {worst:.2f} deg; "
         f"cue geomean ratio on/off: geometric mean {100 * (gm - 1):+.2f} %, worst {100 * (max(ratios) - 1):+.1f} %; "
         f"combined ratio: geometric mean {100 * (cm - 1):+.2f} %, worst {100 * (max(cratios) - 1):+.1f} %; "
+        f"the drive's largest false fx/fy at the head {jolt[0]:.1f} m/s^2 ({jolt[1]}, {jolt[2]}, t = {jolt[3]:.2f} s); "
         f"chain with limits on {np.mean(ticks_us):.0f} us/tick (offline simulate, machine under load)"
     )
     return 0

@@ -94,6 +94,13 @@ class DriveParams:
     #: nearest diagonal (45 deg off pitch and roll: half the swing to either); 0 = never park
     #: (the default: measured, parking helps sway onsets and hurts surge ones more)
     park_below_rad: float = 0.0
+    #: the azimuth heads for the line that captures most of the recent commanded tilt: the principal
+    #: axis of its second moment ``sum w t t^T``, weighted with this time constant (0: the tilt's
+    #: instantaneous direction)
+    line_window_s: float = 0.1
+    #: ... and of the tilt extrapolated with its present velocity over the next ``line_ahead_s``
+    #: (its second moment in closed form); both 0: the tilt's instantaneous direction
+    line_ahead_s: float = 0.2
 
     def __post_init__(self) -> None:
         if not (isinstance(self.dt_s, (int, float)) and math.isfinite(self.dt_s) and 0.0 < self.dt_s <= 1.0):
@@ -115,7 +122,7 @@ class DriveParams:
         if not leads or not all(math.isfinite(x) and x >= 0.0 for x in leads):
             raise ValueError(f"lead_candidates_s: must be non-negative times, got {self.lead_candidates_s!r}")
         object.__setattr__(self, "lead_candidates_s", leads)
-        for name in ("park_below_rad",):
+        for name in ("park_below_rad", "line_window_s", "line_ahead_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name}: must be >= 0, got {v!r}")
@@ -147,6 +154,8 @@ class DriveState(NamedTuple):
     attitude_rad: Vec3 = (0.0, 0.0, 0.0)
     attitude_rate_radps: Vec3 = (0.0, 0.0, 0.0)
     exact: bool = False
+    #: the commanded tilt's recent second moment (Sxx, Sxy, Syy), see ``DriveParams.line_window_s``
+    tilt_moment: Vec3 = (0.0, 0.0, 0.0)
 
 
 class DriveOutput(NamedTuple):
@@ -296,10 +305,38 @@ def _rollout(params: DriveParams, x: float, v: float, t, tdot, lead_s: float, st
     return first, cost
 
 
-def _azimuth_speed(params: DriveParams, state: DriveState, t, tdot) -> float:
+def _line(S, ref: float) -> float:
+    """The principal axis of the tilt's second moment ``S`` (the line capturing most of it), modulo
+    pi nearest ``ref``; ``ref`` itself when ``S`` has no preferred line."""
+    a, b = S[0] - S[2], 2.0 * S[1]
+    if a * a + b * b <= AZIMUTH_HOLD_TILT ** 4:
+        return ref
+    return _nearest(0.5 * math.atan2(b, a), ref, math.pi)
+
+
+def _moment(params: DriveParams, t, tdot, S):
+    """The second moment the azimuth's line is the principal axis of: the recent tilt's ``S``
+    plus the mean of ``p p^T`` over ``p(s) = t + s tdot``, ``s`` in ``[0, line_ahead_s]``."""
+    H = params.line_ahead_s
+    w1, w2 = 0.5 * H, H * H / 3.0
+    xx = t[0] * t[0] + 2.0 * w1 * t[0] * tdot[0] + w2 * tdot[0] * tdot[0]
+    xy = t[0] * t[1] + w1 * (t[0] * tdot[1] + t[1] * tdot[0]) + w2 * tdot[0] * tdot[1]
+    yy = t[1] * t[1] + 2.0 * w1 * t[1] * tdot[1] + w2 * tdot[1] * tdot[1]
+    if params.line_window_s > 0.0:
+        if H <= 0.0:
+            return S
+        return (xx + S[0], xy + S[1], yy + S[2])
+    return (xx, xy, yy)
+
+
+def _azimuth_speed(params: DriveParams, state: DriveState, t, tdot, S) -> float:
     x, v = state.m_rad[1], state.speed_radps[1]
     V = params.azimuth_share * params.speed_limit_radps[1]
     A = params.azimuth_share * params.accel_limit_radps2[1]
+    if params.line_window_s > 0.0 or params.line_ahead_s > 0.0:
+        T = params.dt_s
+        g0 = _line(_moment(params, (t[0] - tdot[0] * T, t[1] - tdot[1] * T), tdot, state.tilt_moment), x)
+        return track_moving(x, v, g0, _line(_moment(params, t, tdot, S), g0), V, A, T)
     naive = params.strategy == "aim"
     leads = params.lead_candidates_s  # (strategy "aim" uses none of them: its one lead is aim_ahead_s)
     steps = max(1, round(params.horizon_s / params.dt_s))
@@ -362,6 +399,12 @@ def step(
     if tp is None or tp[0] != tp[0]:  # NaN (or None): no tilt yet
         tp = t
     tdot = ((r13 - tp[0]) / T, (r23 - tp[1]) / T)
+    S0 = state.tilt_moment
+    if params.line_window_s > 0.0:
+        k = 1.0 - math.exp(-T / params.line_window_s)
+        S = (S0[0] + k * (r13 * r13 - S0[0]), S0[1] + k * (r13 * r23 - S0[1]), S0[2] + k * (r23 * r23 - S0[2]))
+    else:
+        S = S0
     p1, p2, p3 = state.m_rad
     v1o, v2o, v3o = state.speed_radps
 
@@ -375,7 +418,7 @@ def step(
         if goal != p2 or v2o != 0.0:
             swing = goal
     if swing is None:
-        fast = _exact(params, state, t, tdot, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rate_radps, accel_radps2)
+        fast = _exact(params, state, t, tdot, S, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rate_radps, accel_radps2)
         if fast is not None:
             return fast
     R = _xyz_matrix(yaw, pitch, roll)
@@ -384,7 +427,7 @@ def step(
     if swing is not None:
         v2 = track_moving(p2, v2o, swing, swing, min(Vs[1], Vs[2]), min(As[1], As[2]), T)
     else:
-        v2 = _azimuth_speed(params, state, t, tdot)
+        v2 = _azimuth_speed(params, state, t, tdot, S)
     a = p2 + v2 * T
 
     # 2. tilt and spin fitted to it: M = Rz(-a) R ~ Ry(beta) Rz(gamma)
@@ -428,11 +471,11 @@ def step(
     att_accel = ((rate[0] - w0[0]) / T, (rate[1] - w0[1]) / T, (rate[2] - w0[2]) / T)
 
     att = (ry, rp, r0 + _wrap(rr - r0))
-    new_state = _new(DriveState, (m, speed, (g1, a, g3), t, att, rate, False))
+    new_state = _new(DriveState, (m, speed, (g1, a, g3), t, att, rate, False, S))
     return new_state, _new(DriveOutput, (m, speed, accel, att, rate, att_accel, err, False))
 
 
-def _exact(params, state, t, tdot, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rate_radps, accel_radps2):
+def _exact(params, state, t, tdot, S, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rate_radps, accel_radps2):
     """The exact tick, or None when the drives cannot follow it (or soon will not)."""
     T = params.dt_s
     V1, V2, V3 = params.speed_limit_radps
@@ -485,7 +528,7 @@ def _exact(params, state, t, tdot, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rat
         rate = ((att[0] - y0) / T, (pitch - p0) / T, (att[2] - r0) / T)
         att_accel = ((rate[0] - w0[0]) / T, (rate[1] - w0[1]) / T, (rate[2] - w0[2]) / T)
     return (
-        _new(DriveState, (m, speed, m, t, att, rate, True)),
+        _new(DriveState, (m, speed, m, t, att, rate, True, S)),
         _new(DriveOutput, (m, speed, accel, att, rate, att_accel, 0.0, True)),
     )
 

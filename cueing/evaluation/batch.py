@@ -251,7 +251,7 @@ def _run_flight(params, c, drive, algorithm, ref, cab):
     rotational = RotationalState(0.0, 0.0)
     onset = OnsetState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     nan = math.nan  # the drive stage before its first tick (pipeline.PipelineState's DriveState())
-    motors = DriveState((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (nan, nan, nan), (nan, nan), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), False)
+    motors = DriveState((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (nan, nan, nan), (nan, nan), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), False, (0.0, 0.0, 0.0))
     gate_ticks = 0
     n = len(ref)
     if n == 0:
