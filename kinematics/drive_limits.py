@@ -94,13 +94,22 @@ class DriveParams:
     #: nearest diagonal (45 deg off pitch and roll: half the swing to either); 0 = never park
     #: (the default: measured, parking helps sway onsets and hurts surge ones more)
     park_below_rad: float = 0.0
-    #: the azimuth heads for the line that captures most of the recent commanded tilt: the principal
-    #: axis of its second moment ``sum w t t^T``, weighted with this time constant (0: the tilt's
-    #: instantaneous direction)
+    #: strategy "aim" off the exact path: the azimuth heads for the line that captures most of the
+    #: commanded tilt ``t`` around now, the principal axis of the second moment ``S + M``: ``S`` the
+    #: recent ``t t^T`` (exponentially weighted with this time constant; 0: none) ...
     line_window_s: float = 0.1
-    #: ... and of the tilt extrapolated with its present velocity over the next ``line_ahead_s``
-    #: (its second moment in closed form); both 0: the tilt's instantaneous direction
+    #: ... and ``M`` the mean of ``p p^T`` over the tilt extrapolated with its present velocity,
+    #: ``p(s) = t + s tdot`` for ``s`` in ``[0, line_ahead_s]`` (closed form). Both 0: the tilt's
+    #: instantaneous direction (and ``aim_ahead_s``), as before
     line_ahead_s: float = 0.2
+    #: the exact inverse is re-entered only when motor 2's speed changes by at most
+    #: ``entry_accel_radps2 / |t|`` per second there: a tilt ``|t|`` on an azimuth jerking at ``a``
+    #: moves sideways at ``|t| a``, a false tangential cue (inf: whenever the motors can follow)
+    entry_accel_radps2: float = 0.25
+    #: off the exact path the tilt ``beta' = m3 - m2`` tracks its goal with at most this share of
+    #: motor 3's acceleration relative to the azimuth (the tilt does not jolt onto its goal), motor 3
+    #: kept within its own limits; 0: motor 3 tracks its own goal ``m2 + beta'`` at its limits
+    tilt_accel_share: float = 0.3
 
     def __post_init__(self) -> None:
         if not (isinstance(self.dt_s, (int, float)) and math.isfinite(self.dt_s) and 0.0 < self.dt_s <= 1.0):
@@ -126,6 +135,10 @@ class DriveParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name}: must be >= 0, got {v!r}")
+        if not (self.entry_accel_radps2 > 0.0):  # inf allowed, nan refused
+            raise ValueError(f"entry_accel_radps2: must be > 0, got {self.entry_accel_radps2!r}")
+        if not (0.0 <= self.tilt_accel_share <= 1.0):
+            raise ValueError(f"tilt_accel_share: must be in [0, 1], got {self.tilt_accel_share!r}")
         for name in ("horizon_s", "prediction_decay_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
@@ -333,17 +346,19 @@ def _azimuth_speed(params: DriveParams, state: DriveState, t, tdot, S) -> float:
     x, v = state.m_rad[1], state.speed_radps[1]
     V = params.azimuth_share * params.speed_limit_radps[1]
     A = params.azimuth_share * params.accel_limit_radps2[1]
-    if params.line_window_s > 0.0 or params.line_ahead_s > 0.0:
+    naive = params.strategy == "aim"
+    if naive and (params.line_window_s > 0.0 or params.line_ahead_s > 0.0):
+        # the line capturing most of the tilt around now; its speed from the same line a tick ago
+        # (the tilt then, with the same velocity, and the window then)
         T = params.dt_s
         g0 = _line(_moment(params, (t[0] - tdot[0] * T, t[1] - tdot[1] * T), tdot, state.tilt_moment), x)
         return track_moving(x, v, g0, _line(_moment(params, t, tdot, S), g0), V, A, T)
-    naive = params.strategy == "aim"
     leads = params.lead_candidates_s  # (strategy "aim" uses none of them: its one lead is aim_ahead_s)
     steps = max(1, round(params.horizon_s / params.dt_s))
     if params.park_below_rad > 0.0 and not naive:
-        far = _predict(t, tdot, steps * params.dt_s + max(leads), params.prediction_decay_s)
+        ahead = _predict(t, tdot, steps * params.dt_s + max(leads), params.prediction_decay_s)
         lim2 = params.park_below_rad * params.park_below_rad
-        if t[0] * t[0] + t[1] * t[1] < lim2 and far[0] * far[0] + far[1] * far[1] < lim2:
+        if t[0] * t[0] + t[1] * t[1] < lim2 and ahead[0] * ahead[0] + ahead[1] * ahead[1] < lim2:
             park = _nearest(math.pi / 4.0, x, math.pi / 2.0)
             return track_moving(x, v, park, park, V, A, params.dt_s)
     if naive:
@@ -396,7 +411,8 @@ def step(
     r23 = sy * sp * cr - cy * sr
     t = (r13, r23)
     tp = state.tilt_cmd
-    if tp is None or tp[0] != tp[0]:  # NaN (or None): no tilt yet
+    first = tp is None or tp[0] != tp[0]  # NaN (or None): no tilt yet
+    if first:
         tp = t
     tdot = ((r13 - tp[0]) / T, (r23 - tp[1]) / T)
     S0 = state.tilt_moment
@@ -417,8 +433,9 @@ def step(
         goal = _nearest(aim_rad, p2, _PI)
         if goal != p2 or v2o != 0.0:
             swing = goal
+    far = _far_from_level(params, t, tdot)
     if swing is None:
-        fast = _exact(params, state, t, tdot, S, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rate_radps, accel_radps2)
+        fast = _exact(params, state, t, tdot, S, far, first, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rate_radps, accel_radps2)
         if fast is not None:
             return fast
     R = _xyz_matrix(yaw, pitch, roll)
@@ -453,7 +470,23 @@ def step(
 
     # 3. motors 1 and 3 follow their goals within their limits
     v1 = track_moving(p1, v1o, q1, g1, Vs[0], As[0], T)
-    v3 = track_moving(p3, v3o, q3, g3, Vs[2], As[2], T)
+    if params.tilt_accel_share > 0.0 and state.goal_rad[1] == state.goal_rad[1]:
+        # the tilt tracked relative to the azimuth (no jolt of the tilt closing on its goal), then
+        # motor 3 kept within its own limits
+        # (within what motor 3 has left beside the azimuth, either way it turns: mirrored commands
+        # give mirrored motions)
+        Vb = max(Vs[2] - abs(v2), 0.0)
+        Ab = min(params.tilt_accel_share * As[2], max(As[2] - abs(v2 - v2o) / T, 0.0))
+        vb = track_moving(p3 - p2, v3o - v2o, q3 - state.goal_rad[1], g3 - a, Vb, Ab, T)
+        v3 = v2 + vb
+        lo = max(v3o - As[2] * T, -Vs[2])
+        hi = min(v3o + As[2] * T, Vs[2])
+        if lo > hi:
+            v3 = v3o - As[2] * T if v3o > 0.0 else v3o + As[2] * T
+        else:
+            v3 = lo if v3 < lo else (hi if v3 > hi else v3)
+    else:
+        v3 = track_moving(p3, v3o, q3, g3, Vs[2], As[2], T)
     m = (p1 + v1 * T, a, p3 + v3 * T)
     speed = (v1, v2, v3)
     accel = ((v1 - v1o) / T, (v2 - v2o) / T, (v3 - v3o) / T)
@@ -475,11 +508,10 @@ def step(
     return new_state, _new(DriveOutput, (m, speed, accel, att, rate, att_accel, err, False))
 
 
-def _exact(params, state, t, tdot, S, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rate_radps, accel_radps2):
-    """The exact tick, or None when the drives cannot follow it (or soon will not)."""
-    T = params.dt_s
-    V1, V2, V3 = params.speed_limit_radps
-    A1, A2, A3 = params.accel_limit_radps2
+def _far_from_level(params: DriveParams, t, tdot) -> bool:
+    """Whether the tilt, extrapolated with its present velocity over the look-ahead, stays far
+    enough from level that the azimuth rate it asks for, ``|t x tdot| / d^2`` at its closest
+    approach ``d``, is below ``EXACT_AZIMUTH_SHARE`` of the azimuth's speed."""
     tx, ty = t
     dx, dy = tdot
     dd = dx * dx + dy * dy
@@ -491,8 +523,19 @@ def _exact(params, state, t, tdot, S, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, 
             s = 0.0 if s < 0.0 else (horizon if s > horizon else s)
             cx, cyy = tx + dx * s, ty + dy * s
             d2 = cx * cx + cyy * cyy
-            if cross >= EXACT_AZIMUTH_SHARE * params.azimuth_share * V2 * d2:
-                return None
+            if cross >= EXACT_AZIMUTH_SHARE * params.azimuth_share * params.speed_limit_radps[1] * d2:
+                return False
+    return True
+
+
+def _exact(params, state, t, tdot, S, far, first, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, rate_radps, accel_radps2):
+    """The exact tick, or None when the drives cannot follow it (or soon will not)."""
+    T = params.dt_s
+    V1, V2, V3 = params.speed_limit_radps
+    A1, A2, A3 = params.accel_limit_radps2
+    tx, ty = t
+    if not far:
+        return None
     p1, p2, p3 = state.m_rad
     o1, o2, o3 = state.speed_radps
     r31, r32, r33 = -sp, cp * sr, cp * cr
@@ -511,10 +554,19 @@ def _exact(params, state, t, tdot, S, cy, sy, cp, sp, cr, sr, yaw, pitch, roll, 
             e3 = _nearest(e2 + _atan2(s, r33), p3)
             e1 = _nearest(e2 + _atan2(r32, -r31), p1)
     v1, v2, v3 = (e1 - p1) / T, (e2 - p2) / T, (e3 - p3) / T
+    if not (state.exact or first) and abs(v2 - o2) * math.hypot(tx, ty) > params.entry_accel_radps2 * T:
+        # re-entering from the tracked path: not with a jerk of the azimuth (a sideways kick of the tilt)
+        return None
     if not (
         -V1 <= v1 <= V1 and -V2 <= v2 <= V2 and -V3 <= v3 <= V3
         and -A1 * T <= v1 - o1 <= A1 * T and -A2 * T <= v2 - o2 <= A2 * T and -A3 * T <= v3 - o3 <= A3 * T
     ):
+        return None
+    # motor 3 turns with the azimuth plus the tilt (m3 = m2 + beta'); on the mirrored command it
+    # turns against it (-m2 + beta'): taken only when both would be within motor 3's limits, so
+    # that mirrored commands leave the exact inverse on the same ticks
+    wb, wa = (v3 - v2) - (o3 - o2), v2 - o2
+    if not (abs(v3 - 2.0 * v2) <= V3 and abs(wb - wa) <= A3 * T):
         return None
     m = (e1, e2, e3)
     speed = (v1, v2, v3)

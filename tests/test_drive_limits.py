@@ -147,9 +147,9 @@ def test_passing_near_level_keeps_the_limits_with_an_error_about_the_miss():
     pitch = D(5) - D(10) * k
     roll = np.full_like(k, D(1))
     yaw = np.zeros_like(k)
-    pitch = np.concatenate([np.full(20, D(5)), pitch])
-    roll = np.concatenate([np.linspace(0.0, D(1), 20), roll])
-    yaw = np.concatenate([np.zeros(20), yaw])
+    pitch = np.concatenate([np.full(20, D(5)), pitch, np.full(60, pitch[-1])])  # then held
+    roll = np.concatenate([np.linspace(0.0, D(1), 20), roll, np.full(60, D(1))])
+    yaw = np.concatenate([np.zeros(20), yaw, np.zeros(60)])
     start = initial_state(0.0, D(5), 0.0)  # at rest on the first pose
     exact, exact_speed = continuous_inverse(yaw, pitch, roll, T, initial=MotorState(start.m_rad))
     assert np.max(np.abs(exact_speed[:, 1])) > V[1]
@@ -158,8 +158,8 @@ def test_passing_near_level_keeps_the_limits_with_an_error_about_the_miss():
     # holding the azimuth would leave the whole 1 deg miss at closest approach; turning it within
     # the limits leaves about that at worst and much less on average
     assert np.max(err) < 1.1 * D(1)
-    assert np.sqrt(np.mean(err**2)) < 0.4 * D(1)
-    assert err[-1] < 1e-9  # back on the commanded pose once past level
+    assert np.sqrt(np.mean(err[:170] ** 2)) < 0.4 * D(1)
+    assert np.all(err[-10:] < 1e-12)  # back on the commanded pose once the tilt rests past level
 
 
 def test_leaving_level_sideways_costs_little_attitude_and_ends_exact():
