@@ -464,20 +464,26 @@ def step(
     g3 = _nearest(a + beta, p3)
     g1 = _nearest(a + gamma, p1)
     if state.goal_rad is None or state.goal_rad[0] != state.goal_rad[0]:  # NaN (or None): no goal yet
-        q1, q3 = g1, g3
+        q1, q3, qb = g1, g3, g3 - a
     else:
         q1, q3 = _nearest(state.goal_rad[0], g1), _nearest(state.goal_rad[2], g3)
+        qb = q3 - state.goal_rad[1]  # the tilt's goal a tick ago
 
     # 3. motors 1 and 3 follow their goals within their limits
     v1 = track_moving(p1, v1o, q1, g1, Vs[0], As[0], T)
-    if params.tilt_accel_share > 0.0 and state.goal_rad[1] == state.goal_rad[1]:
+    if params.tilt_accel_share > 0.0:
         # the tilt tracked relative to the azimuth (no jolt of the tilt closing on its goal), then
         # motor 3 kept within its own limits
         # (within what motor 3 has left beside the azimuth, either way it turns: mirrored commands
         # give mirrored motions)
         Vb = max(Vs[2] - abs(v2), 0.0)
-        Ab = min(params.tilt_accel_share * As[2], max(As[2] - abs(v2 - v2o) / T, 0.0))
-        vb = track_moving(p3 - p2, v3o - v2o, q3 - state.goal_rad[1], g3 - a, Vb, Ab, T)
+        Ab = max(As[2] - abs(v2 - v2o) / T, 0.0)
+        vbo = v3o - v2o
+        vb = track_moving(p3 - p2, vbo, qb, g3 - a, Vb, min(params.tilt_accel_share * As[2], Ab), T)
+        lo = max(vbo - Ab * T, -Vb)
+        hi = min(vbo + Ab * T, Vb)
+        if lo <= hi:  # (braking from beyond Vb: the speed bound first)
+            vb = lo if vb < lo else (hi if vb > hi else vb)
         v3 = v2 + vb
         lo = max(v3o - As[2] * T, -Vs[2])
         hi = min(v3o + As[2] * T, Vs[2])

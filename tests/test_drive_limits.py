@@ -196,6 +196,78 @@ def test_a_tilt_heading_for_a_near_miss_of_level_leaves_the_exact_inverse_before
     assert k_leave is not None and k_leave < k_need
 
 
+def test_a_tilt_crossing_near_level_along_a_line_keeps_the_azimuth_on_that_line():
+    # pitch +5 -> -5 deg at 10 deg/s, missing level by 0.3 deg of roll: the tilt's direction
+    # turns half a turn, the line it moves along does not
+    k = np.arange(100) * T
+    pitch = np.concatenate([np.full(20, D(5)), D(5) - D(10) * k, np.full(40, D(-5))])
+    roll = np.full_like(pitch, D(0.3))
+    yaw = np.zeros_like(pitch)
+    start = initial_state(0.0, D(5), D(0.3))
+    chase = DriveParams(line_window_s=0.0, line_ahead_s=0.0)  # the instantaneous direction
+    m_line, _, _, att_line, err_line = run(P, yaw, pitch, roll, state=start)
+    m_chase, _, _, att_chase, err_chase = run(chase, yaw, pitch, roll, state=start)
+    _assert_within_limits(m_line, start.m_rad)
+    turn_line = np.max(np.abs(m_line[:, 1] - start.m_rad[1]))
+    turn_chase = np.max(np.abs(m_chase[:, 1] - start.m_rad[1]))
+    assert turn_chase > D(90) and turn_line < D(15)
+    # the roll the line drops is at most the miss; chasing the direction swings the tilt sideways
+    assert np.max(err_line) < D(0.35) < np.max(err_chase)
+    roll_rate_line = np.max(np.abs(np.diff(att_line[:, 2]))) / T
+    roll_rate_chase = np.max(np.abs(np.diff(att_chase[:, 2]))) / T
+    assert roll_rate_line < 0.6 * roll_rate_chase
+
+
+def _tilt(yaw, pitch, roll):
+    """|(r13, r23)| of XYZ angles: the sine of the tilt."""
+    r13 = np.cos(yaw) * np.sin(pitch) * np.cos(roll) + np.sin(yaw) * np.sin(roll)
+    r23 = np.sin(yaw) * np.sin(pitch) * np.cos(roll) - np.cos(yaw) * np.sin(roll)
+    return np.hypot(r13, r23)
+
+
+@settings(max_examples=40, deadline=None)
+@given(_axis, _axis, _axis)
+def test_the_exact_inverse_is_reentered_without_a_jerk_and_the_tilt_closes_without_a_jolt(sy, sp, sr):
+    yaw, pitch, roll = _attitudes(sy, sp, sr, 150)
+    st, exact, speeds = DriveState(), [], []
+    for i in range(yaw.size):
+        st, out = step(P, st, float(yaw[i]), float(pitch[i]), float(roll[i]))
+        exact.append(out.exact)
+        speeds.append(out.motor_speed_radps)
+    exact, v = np.array(exact), np.vstack([np.zeros(3), speeds])
+    dv = np.diff(v, axis=0)  # per tick
+    size = _tilt(yaw, pitch, roll)
+    entering = np.flatnonzero(exact[1:] & ~exact[:-1]) + 1
+    # re-entering, motor 2's speed jumps by at most entry_accel_radps2 / |t| per second
+    assert np.all(np.abs(dv[entering, 1]) * size[entering] <= P.entry_accel_radps2 * T * (1 + 1e-9) + 1e-15)
+    # off it, the tilt m3 - m2 changes its speed by at most its share of motor 3's acceleration
+    # (unless motor 3 is at its speed limit: the azimuth speeding up takes the tilt's share)
+    tracked = np.flatnonzero(~exact[1:] & (np.abs(v[2:, 2]) < V[2] * (1 - 1e-12))) + 1
+    assert np.all(np.abs(dv[tracked, 2] - dv[tracked, 1]) <= P.tilt_accel_share * A[2] * T * (1 + 1e-9))
+
+
+@settings(max_examples=30, deadline=None)
+@given(_axis, _axis, _axis)
+def test_a_mirrored_command_gives_the_mirrored_motors(sy, sp, sr):
+    # mirroring left for right (yaw and roll negated) mirrors the azimuth and the spin, and keeps
+    # the tilt beta' = m3 - m2: motor 3 turns with the azimuth on one, against it on the other,
+    # and the drive decides on both as on one
+    yaw, pitch, roll = _attitudes(sy, sp, sr, 150)
+    # (a small pitch keeps a pure roll off the exact perpendicular of the azimuth at home, where
+    # turning either way is a tie that the two runs may break alike)
+    pitch = pitch + D(0.5)
+    ma, va, _, _, err_a = run(P, yaw, pitch, roll)
+    mb, vb, _, _, err_b = run(P, -yaw, pitch, -roll)
+    # (up to motor 3 reaching its speed limit on one of them: the azimuth then takes motor 3's
+    # room on one side only)
+    at_limit = np.flatnonzero((np.abs(va[:, 2]) >= V[2] * (1 - 1e-12)) | (np.abs(vb[:, 2]) >= V[2] * (1 - 1e-12)))
+    n = at_limit[0] if at_limit.size else yaw.size
+    np.testing.assert_allclose(mb[:n, 0], -ma[:n, 0], atol=1e-9)
+    np.testing.assert_allclose(mb[:n, 1], -ma[:n, 1], atol=1e-9)
+    np.testing.assert_allclose(mb[:n, 2] - mb[:n, 1], ma[:n, 2] - ma[:n, 1], atol=1e-9)
+    np.testing.assert_allclose(err_b[:n], err_a[:n], atol=1e-9)
+
+
 def test_the_look_ahead_search_keeps_the_limits_too():
     k = np.arange(300) * T
     roll = D(6) * np.sin(3.0 * k)
