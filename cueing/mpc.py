@@ -78,6 +78,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinematics import G_MPS2
+from kinematics.drive_limits import track_moving
 from kinematics.head import head_cues
 
 from .limits import limit_axis
@@ -593,6 +594,84 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
         **({} if guard is None else dict(shadow=guard[0], yaw_rate_prev_radps=guard[1], error_cab=guard[2], error_classical=guard[3], blend=guard[4])),  # else it restarts from the cab
     )
     return new, (tgt_p, tgt_r), (sol_p.case, sol_r.case)
+
+
+def planned_tilt_direction(params: CueingParams, yaw_rad: float, angles, rates, mpc: MpcState | None) -> float | None:
+    """The world direction (rad, as :func:`cueing.stages.azimuth_gate` measures it) of the first
+    tilt the last plan leaves level with, or None (no plan, or it stays level over the horizon).
+
+    Integrates the plans of both axes from the cab's pitch and roll and their rates (the
+    limiter's double integrator); the direction is taken on the first planned tick whose tilt
+    exceeds ``PLAN_AIM_TILT_RAD``, at yaw ``yaw_rad``. Used while the cab rests at level, so the
+    azimuth swings onto the coming tilt's line before the tilt starts."""
+    if mpc is None or mpc.plan_pitch is None or mpc.plan_roll is None:
+        return None
+    T = params.dt_s
+    _, x_p, x_r = angles
+    _, v_p, v_r = rates
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    for a_p, a_r in zip(mpc.plan_pitch, mpc.plan_roll):
+        v_p += T * a_p
+        v_r += T * a_r
+        x_p += T * v_p
+        x_r += T * v_r
+        if math.hypot(x_p, x_r) > PLAN_AIM_TILT_RAD:
+            sp, cp, sr, cr = math.sin(x_p), math.cos(x_p), math.sin(x_r), math.cos(x_r)
+            return math.atan2(sy * sp * cr - cy * sr, cy * sp * cr + sy * sr)
+    return None
+
+
+def _tilt_vector(yaw: float, pitch: float, roll: float) -> tuple[float, float]:
+    """The cab's tilt in the world, ``(r13, r23)`` of ``R_world_cab`` (XYZ angles)."""
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    sr, cr = math.sin(roll), math.cos(roll)
+    return cy * sp * cr + sy * sr, sy * sp * cr - cy * sr
+
+
+def on_reachable_line(targets_rad, angles_rad, azimuth_rad: float, azimuth_speed_radps: float, speed_limit_radps: float, accel_limit_radps2: float, dt_s: float):
+    """The MPC's targets moved onto a tilt line the azimuth (motor 2) can reach this tick.
+
+    A polar-star cab tilts only along its azimuth's line (modulo pi); passing near level the
+    line of a tilt path turns as ``1 / tilt``, faster than the azimuth can. Here the azimuth is
+    tracked toward the target tilt's line (:func:`kinematics.drive_limits.track_moving`, the
+    previous command's line as the goal's last position, within ``speed_limit_radps`` and
+    ``accel_limit_radps2``); when it cannot reach that line this tick, the target tilt is
+    projected onto the line it does reach (signed: the tilt may pass through level). The drives
+    then realise the command (nearly) exactly, and the MPC, which replans from the command,
+    knows what the cab does. Far from level the line turns slowly and the targets are returned
+    unchanged. Yaw is kept."""
+    yaw, pitch, roll = targets_rad
+    tx, ty = _tilt_vector(yaw, pitch, roll)
+    if tx * tx + ty * ty <= 1e-18:
+        return targets_rad
+    goal = math.atan2(ty, tx)
+    goal += math.pi * round((azimuth_rad - goal) / math.pi)  # the line nearest the azimuth
+    px, py = _tilt_vector(*angles_rad)
+    if px * px + py * py <= 1e-18:  # leaving level: the azimuth gate holds the cab until the line is reached
+        return targets_rad
+    prev = math.atan2(py, px)
+    prev += math.pi * round((goal - prev) / math.pi)
+    v = track_moving(azimuth_rad, azimuth_speed_radps, prev, goal, speed_limit_radps, accel_limit_radps2, dt_s)
+    a = azimuth_rad + v * dt_s
+    if abs(a - goal) <= LINE_TOLERANCE_RAD:
+        return targets_rad
+    ca, sa = math.cos(a), math.sin(a)
+    s = tx * ca + ty * sa  # the tilt along the reached line
+    tx, ty = s * ca, s * sa
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    sr = sy * tx - cy * ty
+    roll = math.asin(max(-1.0, min(1.0, sr)))
+    pitch = math.asin(max(-1.0, min(1.0, (cy * tx + sy * ty) / math.cos(roll))))
+    return (yaw, pitch, roll)
+
+
+#: a target tilt line within this of the reachable azimuth is left as it is
+LINE_TOLERANCE_RAD = 1e-9
+
+
+#: the planned tilt (rad) whose direction the azimuth is aimed at while the cab rests level
+PLAN_AIM_TILT_RAD = 1e-9
 
 
 _PAIR_AXES = ((0, 3), (1, 2))  # pitch: (fx, q); roll: (fy, p)

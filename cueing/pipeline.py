@@ -132,6 +132,7 @@ def step(
     angles, rates = state.angles, state.rates
     washout, primed, tilt, rotational, onset, mpc = state.washout, state.washout_primed, state.tilt, state.rotational, state.onset, state.mpc
     cases = (1, 1, 1)
+    ahead = None  # the MPC's planned tilt direction, the drives' aim while the cab rests level
     if stale:  # fade home; forget the filters (they restart in steady state on the first sample back)
         if ref is None:
             ref = MotionRow(t_s, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
@@ -149,7 +150,7 @@ def step(
         rotational, (rot_pitch, rot_roll) = rotational_step(params, rotational, (hp_p, hp_q))
         classical = (ywf_step(params, angles[0], rates[0], hp_r), rot_pitch + tilt_pitch, rot_roll + tilt_roll)
         if params.algorithm == "mpc":
-            mpc, targets, cases = _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview)
+            mpc, targets, cases, ahead = _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview, state.motors)
         else:
             if params.algorithm != "roma":  # the classical washout: no onset term
                 onset_rad, weights = classical[1:], (0.0, 0.0)
@@ -159,7 +160,7 @@ def step(
                 onset, onset_rad, weights = onset_step(params, onset, (hp_fx, hp_fy), angles, classical)
             targets, cases = kkt_step(params, angles, classical, onset_rad, weights)
     targets, awf_active = awf(params, angles, targets)
-    targets, aim, gate_ticks, held = azimuth_gate(params, angles, rates, targets, state.motors.m_rad[1], state.motors.speed_radps[1], state.gate_ticks)
+    targets, aim, gate_ticks, held = azimuth_gate(params, angles, rates, targets, state.motors.m_rad[1], state.motors.speed_radps[1], state.gate_ticks, ahead)
     cab, cab_rates, cab_accels, limits = limits_step(params, angles, rates, targets, awf_active)
     if held:  # the pitch and roll channels wait with the cab (resuming, they start from rest: no catch-up jolt)
         limits = (limits[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)
@@ -211,11 +212,13 @@ def drive_step(params: CueingParams, state: DriveState, cab, cab_rates, cab_acce
     return drive_limits.step(dp, state, cab[0], cab[1], cab[2], cab_rates, cab_accels, aim_rad)
 
 
-def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, highpass_force, lowpass_force, preview):
+def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, highpass_force, lowpass_force, preview, motors=None):
     """Yaw by the KKT solution of its washout, pitch and roll by the receding-horizon optimum on
     the head's specific-force model (cueing/mpc.py, loaded only when selected; its state is
     opaque and immutable like every other here). ``preview``: samples not yet arrived, turned
-    into the reference the resampler will present at the coming ticks."""
+    into the reference the resampler will present at the coming ticks. Also returns the world
+    direction of the tilt the MPC plans next while the cab rests level (the azimuth gate's aim,
+    so the azimuth swings onto it before the tilt starts), else None."""
     from . import mpc as mpc_module
 
     yaw, case_y = kkt_yaw(params, angles, classical[0])
@@ -225,7 +228,18 @@ def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, hig
         future = rs.presented_ahead(resampler, t_s, params.dt_s, n, [MotionRow.of(s) for s in preview], params.resampler, params)
         known = mpc_module.preview_of_presented(ref, future)
     mpc, (pitch, roll), (case_p, case_r) = mpc_module.mpc_step(params, mpc, ref, angles, rates, classical[1:], highpass_force, lowpass_force, preview=known)
-    return mpc, (yaw, pitch, roll), (case_y, case_p, case_r)
+    targets = (yaw, pitch, roll)
+    if motors is not None and params.motor_speed_limit_radps > 0.0 and params.motor_accel_limit_radps2 > 0.0 and MPC_REACHABLE_LINE:
+        dp = drive_params(params.dt_s, params.motor_speed_limit_radps, params.motor_accel_limit_radps2)
+        share = dp.azimuth_share
+        targets = mpc_module.on_reachable_line(targets, angles, motors.m_rad[1], motors.speed_radps[1], share * min(dp.speed_limit_radps[1], dp.speed_limit_radps[2]), share * min(dp.accel_limit_radps2[1], dp.accel_limit_radps2[2]), params.dt_s)
+    ahead = None
+    if known is not None and angles[1] == 0.0 and angles[2] == 0.0 and rates[1] == 0.0 and rates[2] == 0.0:
+        ahead = mpc_module.planned_tilt_direction(params, yaw, angles, rates, mpc)
+    return mpc, targets, (case_y, case_p, case_r), ahead
+
+
+MPC_REACHABLE_LINE = True
 
 
 class Pipeline:

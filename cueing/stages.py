@@ -300,7 +300,7 @@ _LEVEL_EPS = 1e-12
 _AZIMUTH_ON_LINE_RAD = 1e-6
 
 
-def azimuth_gate(params: CueingParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, azimuth_rad: float, azimuth_speed_radps: float, held_ticks: int):
+def azimuth_gate(params: CueingParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, azimuth_rad: float, azimuth_speed_radps: float, held_ticks: int, ahead_rad: float | None = None):
     """The azimuth gate: from rest at level, tilt only along the azimuth (motor 2) line.
 
     A polar-star cab can only tilt along the line its azimuth motor points (modulo pi). Leaving
@@ -315,7 +315,11 @@ def azimuth_gate(params: CueingParams, angles_rad: Triple, rates_radps: Triple, 
     direction wandering faster than the azimuth can follow).
 
     Returns ``(targets, aim_rad or None, held_ticks, held)``; a no-op (None aim) when the drive
-    limits are off or ``azimuth_gate_max_s`` is 0."""
+    limits are off or ``azimuth_gate_max_s`` is 0.
+
+    ``ahead_rad`` (optional): the world direction of a tilt known to be coming (the previewing
+    MPC's plan); while the cab rests at level with a level target it is the drives' aim, so the
+    azimuth is on that line before the tilt starts."""
     if not (params.azimuth_gate_max_s > 0.0 and params.motor_speed_limit_radps > 0.0 and params.motor_accel_limit_radps2 > 0.0):
         return targets_rad, None, 0, False
     if abs(angles_rad[1]) > _LEVEL_EPS or abs(angles_rad[2]) > _LEVEL_EPS or abs(rates_radps[1]) > _LEVEL_EPS or abs(rates_radps[2]) > _LEVEL_EPS:
@@ -328,7 +332,7 @@ def azimuth_gate(params: CueingParams, angles_rad: Triple, rates_radps: Triple, 
     ty = sy * sp * cr - cy * sr
     size = math.hypot(tx, ty)
     if size <= 1e-9:
-        return targets_rad, None, 0, False
+        return targets_rad, ahead_rad, 0, False  # level target: aim at the coming tilt, if one is known
     off_line = abs(tx * math.sin(azimuth_rad) - ty * math.cos(azimuth_rad)) / size
     on_line = off_line <= math.sin(_AZIMUTH_ON_LINE_RAD) and abs(azimuth_speed_radps) <= _AZIMUTH_ON_LINE_RAD
     if on_line or held_ticks * params.dt_s >= params.azimuth_gate_max_s:
