@@ -199,15 +199,18 @@ class CueingParams:
     mpc_moves: int = 20
     mpc_weight_force: float = 1.0
     mpc_weight_rate: float = 10.0
-    mpc_weight_angle: float = 0.0
-    mpc_weight_accel: float = 0.0
-    mpc_weight_jerk: float = 0.01
+    # angle, accel, jerk, terminal and false-cue values from a `polarstar tune --algorithm mpc` run,
+    # kept because bench_mpc.py's own suite (a different one) scores better with them, causal and
+    # with preview (docs/mpc.md, "Defaults from the tune"); the tune's causal rate weight was not kept
+    mpc_weight_angle: float = 0.476
+    mpc_weight_accel: float = 0.061
+    mpc_weight_jerk: float = 0.161
     mpc_prediction_decay_s: float = 1e6
     mpc_rate_prediction_decay_s: float = 1e6
-    mpc_terminal_s: float = 0.0
+    mpc_terminal_s: float = 0.033
     mpc_trend_s: float = 0.0
     mpc_trend_filter_s: float = 0.1
-    mpc_false_cue_mps2: float = 0.17
+    mpc_false_cue_mps2: float = 0.903
     mpc_false_cue_s: float = 0.1
     mpc_bound_margin: float = 0.97
     mpc_max_iterations: int = 200  # an integer

@@ -229,7 +229,7 @@ def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, hig
         known = mpc_module.preview_of_presented(ref, future)
     mpc, (pitch, roll), (case_p, case_r) = mpc_module.mpc_step(params, mpc, ref, angles, rates, classical[1:], highpass_force, lowpass_force, preview=known)
     targets = (yaw, pitch, roll)
-    if motors is not None and params.motor_speed_limit_radps > 0.0 and params.motor_accel_limit_radps2 > 0.0 and MPC_REACHABLE_LINE:
+    if motors is not None and params.motor_speed_limit_radps > 0.0 and params.motor_accel_limit_radps2 > 0.0:
         dp = drive_params(params.dt_s, params.motor_speed_limit_radps, params.motor_accel_limit_radps2)
         share = dp.azimuth_share
         targets = mpc_module.on_reachable_line(targets, angles, motors.m_rad[1], motors.speed_radps[1], share * min(dp.speed_limit_radps[1], dp.speed_limit_radps[2]), share * min(dp.accel_limit_radps2[1], dp.accel_limit_radps2[2]), params.dt_s)
@@ -238,8 +238,6 @@ def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, hig
         ahead = mpc_module.planned_tilt_direction(params, yaw, angles, rates, mpc)
     return mpc, targets, (case_y, case_p, case_r), ahead
 
-
-MPC_REACHABLE_LINE = True
 
 
 class Pipeline:

@@ -22,7 +22,12 @@ from signals import samples_from_signals, signal_strategy
 D = math.radians
 # the optimiser itself: equal force and rate weights, no guard (the defaults add both for causal
 # ticks: tests/test_mpc_guard.py)
-P_MPC = CueingParams(algorithm="mpc", mpc_guard_window_s=0.0, mpc_weight_rate=1.0, mpc_preview_weight_rate=1.0)
+# the mechanisms' tests run at equal weights, no washout, effort or terminal weight and the tight
+# false-cue limit (the setting they were written for; the defaults are measured in docs/mpc.md)
+P_MPC = CueingParams(
+    algorithm="mpc", mpc_guard_window_s=0.0, mpc_weight_rate=1.0, mpc_preview_weight_rate=1.0,
+    mpc_weight_angle=0.0, mpc_weight_accel=0.0, mpc_weight_jerk=0.01, mpc_terminal_s=0.0, mpc_false_cue_mps2=0.17,
+)
 P_CLASSICAL = CueingParams(algorithm="classical")
 
 
@@ -46,7 +51,8 @@ def test_move_blocks_start_with_one_tick_and_cover_the_horizon():
 
 
 def test_the_qp_is_built_once_per_parameter_set():
-    assert mpc.axis_design(P_MPC, "pitch") is mpc.axis_design(CueingParams(algorithm="mpc", mpc_weight_rate=1.0), "pitch")
+    same = CueingParams(algorithm="mpc", mpc_weight_rate=1.0).replace(**{k: getattr(P_MPC, k) for k in ("mpc_weight_angle", "mpc_weight_accel", "mpc_weight_jerk", "mpc_terminal_s", "mpc_false_cue_mps2")})
+    assert mpc.axis_design(P_MPC, "pitch") is mpc.axis_design(same, "pitch")  # equal parameters, built apart
     other = mpc.axis_design(P_MPC.replace(mpc_weight_rate=2.0), "pitch")
     assert other is not mpc.axis_design(P_MPC, "pitch")
     assert np.all(np.linalg.eigvalsh(other.H) > 0)
