@@ -12,7 +12,7 @@ import pytest
 
 from app.cli import main
 from app.commands.common import params_from_args
-from app.commands.tune import evals_path, params_toml
+from app.commands.tune import Evaluator, evals_path, load_flights, params_toml
 from cueing.evaluation import tuning
 from cueing.evaluation.scenarios import onset_suite
 from cueing.params import _RANGES, CueingParams, ParamsError
@@ -135,9 +135,11 @@ def test_the_tuned_parameters_never_score_worse_than_the_start_on_the_fitting_se
     r = tuning.tune(base, fit, scored, evaluate_batch=lambda ps: tuning.evaluate_flights(ps, fit), optimiser=optimiser, budget=9, seed=1)
     assert len(r.evaluations) == 9 and r.best_score <= r.start_score
     # the reported scores are what the runs give, recomputed from scratch
-    for params, claimed in ((r.start, r.start_score), (r.best, r.best_score)):
-        errors = np.array([tuning.flight_errors(params, f.samples)[0] for f in fit])
-        assert float(tuning.objective(errors, scored)) == pytest.approx(claimed, rel=1e-12)
+    start_errors = np.array([tuning.flight_errors(r.start, f.samples)[0] for f in fit])
+    best_errors = np.array([tuning.flight_errors(r.best, f.samples)[0] for f in fit])
+    assert float(tuning.objective(start_errors, scored)) == pytest.approx(r.start_score, rel=1e-12)
+    assert float(tuning.objective(best_errors, scored)) == pytest.approx(r.best_compare_score, rel=1e-12)
+    assert float(tuning.guarded_objective(best_errors, scored, start_errors)) == pytest.approx(r.best_score, rel=1e-12)
     assert r.start == base
 
 
@@ -156,6 +158,36 @@ def test_the_objective_is_the_geometric_mean_of_the_scored_entries_only():
     m = np.array([[True, False, True, True, False]])
     assert tuning.objective(e, m)[0] == pytest.approx((4.0 * 1.0 * 9.0) ** (1 / 3))
     assert tuning.objective(np.zeros((1, 1, 5)), m)[0] == pytest.approx(1e-3)  # the metrics' floor
+
+
+def test_the_guard_refuses_a_score_bought_by_shrinking_one_axis_of_a_pair():
+    # a surge flight scoring fx and q: the start has fx 5, q 0.6; the candidate has a cab that
+    # barely tilts: q ten times smaller, fx twice as large. compare's geometric mean prefers it
+    m = np.array([[True, False, False, True, False]])
+    start = np.array([[5.0, 0.0, 0.0, 0.6, 0.0]])
+    shrunk = np.array([[10.0, 0.0, 0.0, 0.06, 0.0]])
+    assert tuning.objective(shrunk, m) < 0.5 * tuning.objective(start, m)
+    assert tuning.guarded_objective(shrunk, m, start) > 10 * tuning.objective(start, m)
+    assert tuning.guarded_objective(start, m, start) == pytest.approx(tuning.objective(start, m))
+    # within the tolerance, and for axes the flight does not score, the guard costs nothing
+    within = np.array([[5.0 * 1.19, 50.0, 0.0, 0.3, 0.0]])
+    assert tuning.guarded_objective(within, m, start) == pytest.approx(tuning.objective(within, m))
+    assert tuning.guarded_objective(within, m, start, tolerance=0.1) > tuning.objective(within, m)
+    assert tuning.guarded_objective(shrunk, m, start, tolerance=math.inf) == pytest.approx(tuning.objective(shrunk, m))
+
+
+def test_a_guarded_tune_keeps_every_fitting_axis_near_the_start_where_the_plain_one_trades():
+    fit = [tuning.Flight(n, "onset", tuple(s), False) for n, s in onset_suite().items() if n in ("surge-step", "sway-step")]
+    scored = _scored(fit)
+    base = CueingParams(algorithm="classical")
+    ev = lambda ps: tuning.evaluate_flights(ps, fit)  # noqa: E731
+    plain = tuning.tune(base, fit, scored, evaluate_batch=ev, budget=40, seed=0, tolerance=None)
+    guarded = tuning.tune(base, fit, scored, evaluate_batch=ev, budget=40, seed=0)
+    e0 = plain.evaluations[0].errors
+    worst = lambda r: float(np.max(np.where(scored, min(r.evaluations, key=lambda e: e.score).errors, 0.0) / np.where(scored, e0, 1.0)))  # noqa: E731
+    assert worst(plain) > 1.5  # the plain score buys its gain with one axis much worse
+    assert worst(guarded) <= 1.0 + tuning.AXIS_TOLERANCE + 1e-9
+    assert guarded.best_compare_score < guarded.start_score
 
 
 def test_the_split_holds_out_every_third_flight_by_name_and_keeps_the_builtin_marks():
@@ -214,6 +246,17 @@ def test_the_command_writes_a_config_and_resumes_from_its_evaluated_points(tmp_p
     assert "another tune" in capsys.readouterr().err
 
 
+def test_the_evaluators_progress_counts_the_finished_tasks_weights(flights_dir):
+    flights = load_flights([str(flights_dir)])
+    seen: list = []
+    with Evaluator(flights, workers=1) as ev:
+        got = ev.run(lambda p, i: i * 10, [(None, 0), (None, 0), (None, 0)], on_done=seen.append, weights=[8.0, 2.0, 30.0])
+        assert got == [0, 0, 0] and seen == [8.0, 10.0, 40.0]
+        seen.clear()
+        ev.run(lambda p, i: i, [(None, 0), (None, 0)], on_done=seen.append)
+        assert seen == [1.0, 2.0]  # unweighted: the count
+
+
 def test_a_tune_on_a_local_dask_cluster_equals_the_local_process_tune(tmp_path, flights_dir):
     distributed = pytest.importorskip("distributed")
     local = tmp_path / "local.toml"
@@ -231,5 +274,7 @@ def test_bad_tune_arguments_are_one_line(tmp_path, flights_dir, capsys):
     assert main(["tune", "--algorithm", "classical", "--flights", str(tmp_path / "nowhere"), "-o", str(out)]) == 2
     assert _tune_cli(flights_dir, out, "--evaluations", "0") == 2
     assert _tune_cli(flights_dir, out, "--workers", "0") == 2
+    assert _tune_cli(flights_dir, out, "--axis-tolerance", "-0.1") == 2
+    assert _tune_cli(flights_dir, out, "--axis-tolerance", "nan") == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 3 and all(line.startswith("polarstar tune: ") for line in err)
+    assert len(err) == 5 and all(line.startswith("polarstar tune: ") for line in err)

@@ -53,6 +53,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--optimiser", choices=tuning.OPTIMISERS, default="cma", help="optimiser (default cma: CMA-ES, chosen by measurement, docs/tune.md)")
     parser.add_argument("--evaluations", type=int, default=None, metavar="N", help="points to evaluate, the start included (default: 300 classical/roma, 60 mpc)")
     parser.add_argument("--seed", type=int, default=0, help="the optimiser's seed (default 0): the same seed gives the same tune")
+    parser.add_argument(
+        "--axis-tolerance", type=float, default=tuning.AXIS_TOLERANCE, metavar="F",
+        help=f"how much worse than the start any scored axis of a fitting flight may get before a candidate is penalised "
+             f"(default {tuning.AXIS_TOLERANCE:g} = 20 %%; inf: no guard, the plain score; docs/tune.md)",
+    )
     parser.add_argument("--restart", action="store_true", help="discard the evaluated points of an earlier tune (TUNED.toml.evals.jsonl) instead of replaying them")
     add_cluster_arguments(parser)
 
@@ -180,20 +185,32 @@ class Evaluator:
                 _init_worker(self.flights)
             self.where = f"{n} local process{'es' if n > 1 else ''}" if n > 1 else "this process"
 
-    def run(self, fn: Callable, tasks: Sequence[tuple[CueingParams, int]], on_done: Callable[[int], None] | None = None) -> list:
-        """``[fn(params, flights[i]) for params, i in tasks]``, in parallel."""
+    def run(self, fn: Callable, tasks: Sequence[tuple[CueingParams, int]], on_done: Callable[[float], None] | None = None,
+            weights: Sequence[float] | None = None) -> list:
+        """``[fn(params, flights[i]) for params, i in tasks]``, in parallel. ``on_done(w)`` after each
+        task with the summed ``weights`` of the tasks finished so far (default 1 each: their count),
+        so a progress bar weighted by the tasks' work stays honest whatever order they finish in."""
         if not tasks:
             return []
+        w = [1.0] * len(tasks) if weights is None else [float(x) for x in weights]
+        done_w = 0.0
+        if on_done is not None:
+            user_done = on_done
+
+            def on_done(k: int) -> None:  # noqa: F811  (k: the index of the task that finished)
+                nonlocal done_w
+                done_w += w[k]
+                user_done(done_w)
         if self._client is not None:
             from distributed import as_completed
 
             futures = [self._client.submit(fn, p, self._scattered[i], pure=False) for p, i in tasks]
             index = {f.key: k for k, f in enumerate(futures)}
             out: list = [None] * len(futures)
-            for n, fut in enumerate(as_completed(futures, loop=self._client.loop), 1):
+            for fut in as_completed(futures, loop=self._client.loop):
                 out[index[fut.key]] = fut.result()
                 if on_done:
-                    on_done(n)
+                    on_done(index[fut.key])
             return out
         if self._pool is not None:
             from concurrent.futures import as_completed as cf_completed
@@ -201,16 +218,16 @@ class Evaluator:
             futures = [self._pool.submit(fn, p, i) for p, i in tasks]
             index = {f: k for k, f in enumerate(futures)}
             out = [None] * len(futures)
-            for n, fut in enumerate(cf_completed(futures), 1):
+            for fut in cf_completed(futures):
                 out[index[fut]] = fut.result()
                 if on_done:
-                    on_done(n)
+                    on_done(index[fut])
             return out
         out = []
-        for n, (p, i) in enumerate(tasks, 1):
+        for k, (p, i) in enumerate(tasks):
             out.append(fn(p, i))
             if on_done:
-                on_done(n)
+                on_done(k)
         return out
 
     def close(self) -> None:
@@ -304,7 +321,7 @@ def flight_limits(evaluator: Evaluator, params: CueingParams, flights: Sequence[
     idx = {id(f): i for i, f in enumerate(evaluator.flights)}
     key = lambda f: f"{f.digest}:{params.dt_s!r}:{params.head_offset_m!r}:{params.angle_bounds_rad!r}:{params.rate_bounds_radps!r}:{params.accel_bounds_radps2!r}"  # noqa: E731
     todo = [f for f in flights if evals is None or key(f) not in evals.limits]
-    got = evaluator.run(_limit_task, [(params, idx[id(f)]) for f in todo], on_done=(lambda n: bar.to(n)) if bar else None)
+    got = evaluator.run(_limit_task, [(params, idx[id(f)]) for f in todo], on_done=bar.to if bar else None, weights=[f.duration_s for f in todo])
     out = {key(f): lim for f, lim in zip(todo, got)}
     if evals is not None:
         for f, lim in zip(todo, got):
@@ -347,7 +364,8 @@ def _pct(a: float, b: float) -> str:
     return f"{100.0 * (b - a) / a:+.1f} %" if a > 0 else "n/a"
 
 
-def report_markdown(result: tuning.TuneResult, flights, held_flags, start_rows, tuned_rows, limits, where: str, budget: int) -> tuple[str, dict]:
+def report_markdown(result: tuning.TuneResult, flights, held_flags, start_rows, tuned_rows, limits, where: str, budget: int,
+                    tolerance: float | None = tuning.AXIS_TOLERANCE) -> tuple[str, dict]:
     """The report: the held-out figure first, then per flight before / after / limit."""
     scored = np.array([lim.scored for lim in limits], dtype=bool)
     lim_err = np.array([lim.errors for lim in limits])
@@ -378,6 +396,9 @@ def report_markdown(result: tuning.TuneResult, flights, held_flags, start_rows, 
         "",
         f"- optimiser {result.optimiser}, seed {result.seed}, {len(result.evaluations)} points of {budget} "
         f"({result.replayed} replayed from the evaluated-points file), on {where}",
+        ("- objective: the score above on the fitting set, a candidate penalised for every scored axis of a fitting flight "
+         f"more than {100 * tolerance:g} % worse than at the start (--axis-tolerance)" if tolerance is not None else
+         "- objective: the score above on the fitting set, unguarded (--axis-tolerance inf)"),
         f"- fitting set: {', '.join(f.name for f, h in zip(flights, held_flags) if not h)}",
         f"- held out: {', '.join(f.name for f, h in zip(flights, held_flags) if h) or '(none)'}",
         f"- {preview_note(result.best)}",
@@ -401,11 +422,24 @@ def report_markdown(result: tuning.TuneResult, flights, held_flags, start_rows, 
         axes = ",".join(a for a, k in zip(tuning.AXES, m) if k)
         lines.append(f"| {fl.name} | {'held-out' if held_flags[j] else 'fit'} | {axes} | {s0:.3f} | {s1:.3f} | {_pct(s0, s1)} | {sl:.3f} | {s1 / sl:.2f} | {'yes' if ok else 'NO'} |")
         per_flight.append({"flight": fl.name, "held_out": bool(held_flags[j]), "start": s0, "tuned": s1, "limit": sl, "bounds_held": bool(ok)})
+    lines += ["", "## Per axis", "",
+              "Each scored axis alone: the geometric mean of its error over the flights that score it (a tune that shrinks one",
+              "axis at the others' expense shows here).", "",
+              "| axis | set | flights | start | tuned | change |", "| --- | --- | --- | --- | --- | --- |"]
+    per_axis = []
+    for k, a in enumerate(tuning.AXES):
+        for name, rows in (("held-out", held), ("fitting", ~held)):
+            m = scored[:, k] & rows
+            if not m.any():
+                continue
+            g0, g1 = (float(np.exp(np.log(np.maximum(e[m, k], tuning.metrics.GEOMEAN_FLOOR)).mean())) for e in (e0, e1))
+            lines.append(f"| {a} | {name} | {int(m.sum())} | {g0:.3f} | {g1:.3f} | {_pct(g0, g1)} |")
+            per_axis.append({"axis": a, "set": name, "start": g0, "tuned": g1})
     table = tuning.TUNABLES[result.algorithm]
     lines += ["", "## Parameters", "", "| parameter | start | tuned | range |", "| --- | --- | --- | --- |"]
     for t in table:
         lines.append(f"| {t.name} | {getattr(result.start, t.name):.6g} | {getattr(result.best, t.name):.6g} | [{t.lo:.4g}, {t.hi:.4g}]{' log' if t.log else ''} |")
-    summary = {"figures": fig, "flights": per_flight, "tuned": {t.name: getattr(result.best, t.name) for t in table}}
+    summary = {"figures": fig, "flights": per_flight, "axes": per_axis, "tuned": {t.name: getattr(result.best, t.name) for t in table}}
     return "\n".join(lines) + "\n", summary
 
 
@@ -424,6 +458,10 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError("--optimiser tpe needs Optuna: pip install 'polarstar[optuna]'") from None
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    tolerance = args.axis_tolerance
+    if not tolerance >= 0.0:  # also refuses nan
+        raise UsageError(f"--axis-tolerance must be a fraction >= 0 (inf: no guard), got {tolerance}")
+    tolerance = None if math.isinf(tolerance) else tolerance
     output = AtomicOutput(args.output, force=args.force, inputs=[args.config, *(args.flights or [])])
     report_out = AtomicOutput(report_path(args.output), force=True,  # the TOML's companion: written with it
                              inputs=[args.config, *(args.flights or [])])
@@ -436,22 +474,27 @@ def run(args: argparse.Namespace) -> int:
         "start": {k: v for k, v in base.to_dict().items()},
         "tunables": [[t.name, t.lo, t.hi, t.log] for t in tuning.TUNABLES[base.algorithm]],
         "fitting": [[f.name, f.digest] for f in fit],
+        "axis_tolerance": None if tolerance is None else tolerance,
     }
     evals = EvalsFile(evals_path(args.output), header, restart=args.restart)
     log.info("tune: %s on %d fitting and %d held-out flights; %s", base.algorithm, len(fit), len(held), preview_note(base))
     with Evaluator(ordered, workers=args.workers, scheduler=args.scheduler) as ev:
-        with Progress(args, total=len(ordered), desc="limits", unit="flights") as bar:
+        # the bars count flight seconds (a task's work is about its flight's length), so the ETA
+        # holds while a long flight's task is still running and the short ones are done
+        with Progress(args, total=sum(f.duration_s for f in ordered), desc="limits", unit="flight s") as bar:
             limits = flight_limits(ev, base, ordered, evals, bar)
         scored_fit = np.array([lim.scored for lim in limits[: len(fit)]], dtype=bool)
         if not scored_fit.any():
             raise UsageError("no fitting flight has a cue above a perception threshold: nothing to tune")
+        fit_s = sum(f.duration_s for f in fit)
         bar = Progress(args, total=budget, desc=f"tune {base.algorithm}", unit="evals")
         done = 0
 
         def evaluate_batch(params_list: list[CueingParams]) -> np.ndarray:
             # one task per fitting flight with every candidate: the evaluator shares the flight's
             # presented reference among them
-            got = ev.run(_evaluate_task, [(list(params_list), j) for j in range(len(fit))], on_done=lambda n: bar.to(done + n * len(params_list) / len(fit)))
+            got = ev.run(_evaluate_task, [(list(params_list), j) for j in range(len(fit))],
+                         on_done=lambda w: bar.to(done + len(params_list) * w / fit_s), weights=[f.duration_s for f in fit])
             return np.stack(got, axis=1)
 
         def on_evaluated(point: tuning.Evaluated, key: str) -> None:
@@ -463,21 +506,22 @@ def run(args: argparse.Namespace) -> int:
         try:
             result = tuning.tune(
                 base, fit, scored_fit, evaluate_batch=evaluate_batch, optimiser=args.optimiser,
-                budget=budget, seed=args.seed, cache=evals.points, on_evaluated=on_evaluated,
+                budget=budget, seed=args.seed, cache=evals.points, on_evaluated=on_evaluated, tolerance=tolerance,
             )
         except KeyboardInterrupt:
             bar.close()
             raise KeyboardInterrupt(f"{done} evaluated points kept in {evals.path}; rerun the same command to resume") from None
         bar.close()
-        log.info("tune: fitting score %.4f -> %.4f after %d points (%d replayed)", result.start_score, result.best_score, len(result.evaluations), result.replayed)
-        with Progress(args, total=2 * len(ordered), desc="report", unit="runs") as bar:
-            rows = ev.run(_errors_task, [(p, j) for p in (result.start, result.best) for j in range(len(ordered))], on_done=bar.to)
+        log.info("tune: fitting score %.4f -> %.4f after %d points (%d replayed)", result.start_score, result.best_compare_score, len(result.evaluations), result.replayed)
+        with Progress(args, total=2 * sum(f.duration_s for f in ordered), desc="report", unit="flight s") as bar:
+            rows = ev.run(_errors_task, [(p, j) for p in (result.start, result.best) for j in range(len(ordered))], on_done=bar.to,
+                          weights=[f.duration_s for _ in range(2) for f in ordered])
     start_rows, tuned_rows = rows[: len(ordered)], rows[len(ordered) :]
-    text, summary = report_markdown(result, ordered, [False] * len(fit) + [True] * len(held), start_rows, tuned_rows, limits, ev.where, budget)
+    text, summary = report_markdown(result, ordered, [False] * len(fit) + [True] * len(held), start_rows, tuned_rows, limits, ev.where, budget, tolerance)
     table = tuning.TUNABLES[base.algorithm]
     comment = [
         f"polarstar tune --algorithm {base.algorithm}: {args.optimiser}, seed {args.seed}, {len(result.evaluations)} points",
-        f"score on the fitting flights {result.start_score:.4f} -> {result.best_score:.4f}" + (
+        f"score on the fitting flights {result.start_score:.4f} -> {result.best_compare_score:.4f}" + (
             f"; held out {summary['figures']['held_out']['default']:.4f} -> {summary['figures']['held_out']['tuned']:.4f}" if summary["figures"]["held_out"] else ""),
         f"tuned with {preview_note(result.best)}",
     ]

@@ -133,6 +133,11 @@ class Flight:
     held_out: bool | None = None
 
     @property
+    def duration_s(self) -> float:
+        """The flight's length (what a run of it costs, roughly)."""
+        return float(self.samples[-1].t_s - self.samples[0].t_s) if self.samples else 0.0
+
+    @property
     def digest(self) -> str:
         """A hash of the samples (the evaluated-points file names the flights it was made on)."""
         h = hashlib.sha256()
@@ -249,6 +254,30 @@ def objective(errors: np.ndarray, scored: np.ndarray) -> np.ndarray:
     return np.exp((logs * m).sum(axis=(-2, -1)) / m.sum())
 
 
+#: how much worse than the start a scored axis of a fitting flight may get before the tune's
+#: objective penalises the candidate (relative; see :func:`guarded_objective`)
+AXIS_TOLERANCE = 0.2
+#: the penalty's steepness: the score is multiplied by exp(GUARD_WEIGHT x the summed excess, in log)
+GUARD_WEIGHT = 10.0
+
+
+def guarded_objective(errors: np.ndarray, scored: np.ndarray, start_errors: np.ndarray, *, tolerance: float = AXIS_TOLERANCE) -> np.ndarray:
+    """What a tune minimises: :func:`objective` (``compare``'s score), multiplied by a penalty for
+    every scored (flight, axis) entry worse than the start's by more than ``tolerance``.
+
+    The geometric mean over axes pays as much for shrinking one axis of a cue pair tenfold as for
+    halving both, so without the guard a tune buys a small rate error (a cab that barely tilts)
+    with a doubled specific-force error (docs/tune.md, "Score"). With it, a candidate scores only
+    what it gains without making any cue of any fitting flight worse: the penalty is
+    ``exp(GUARD_WEIGHT * sum(max(0, log(e / e_start) - log(1 + tolerance))))`` over the scored
+    entries (each raised to the metrics' floor first), 1 wherever no entry got worse."""
+    e = np.maximum(np.asarray(errors, dtype=float), metrics.GEOMEAN_FLOOR)
+    e0 = np.maximum(np.asarray(start_errors, dtype=float), metrics.GEOMEAN_FLOOR)
+    m = np.asarray(scored, dtype=bool)
+    excess = np.maximum(np.log(e) - np.log(e0) - math.log1p(tolerance), 0.0) * m
+    return objective(e, m) * np.exp(GUARD_WEIGHT * excess.sum(axis=(-2, -1)))
+
+
 # --- the optimisers ------------------------------------------------------------------------------
 
 #: the optimisers ``--optimiser`` takes (docs/tune.md compares them on this problem)
@@ -257,12 +286,14 @@ OPTIMISERS = ("cma", "tpe", "de", "random")
 
 @dataclass(frozen=True)
 class Evaluated:
-    """One evaluated point: its parameter values, its errors on the fitting flights, its score."""
+    """One evaluated point: its parameter values, its errors on the fitting flights, the score the
+    tune minimises (:func:`guarded_objective`) and ``compare``'s score (:func:`objective`)."""
 
     values: dict
     errors: np.ndarray
     score: float
     replayed: bool = False
+    compare_score: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -275,6 +306,11 @@ class TuneResult:
     start_score: float
     best_score: float
     evaluations: tuple[Evaluated, ...] = field(repr=False)
+
+    @property
+    def best_compare_score(self) -> float:
+        """``compare``'s score (:func:`objective`) of the best point on the fitting flights."""
+        return min(self.evaluations, key=lambda e: e.score).compare_score
 
     @property
     def replayed(self) -> int:
@@ -298,6 +334,7 @@ def tune(
     seed: int = 0,
     cache: Mapping[str, np.ndarray] | None = None,
     on_evaluated: Callable[[Evaluated, str], None] | None = None,
+    tolerance: float | None = AXIS_TOLERANCE,
 ) -> TuneResult:
     """Fit ``base.algorithm``'s :data:`TUNABLES` to ``fit_flights``.
 
@@ -306,6 +343,8 @@ def tune(
     optimiser's last batch may be cut short). ``cache``: point key -> errors of points already
     evaluated (replayed, not re-evaluated); ``on_evaluated(point, key)`` is called for every point
     in order, replayed ones included. Seeded: the same arguments give the same points and result.
+    ``tolerance``: the axis guard of :func:`guarded_objective` (relative to the start's errors);
+    ``None`` minimises the plain :func:`objective`.
     """
     if optimiser not in OPTIMISERS:
         raise ValueError(f"optimiser must be one of {', '.join(OPTIMISERS)}, got {optimiser!r}")
@@ -329,7 +368,10 @@ def tune(
         scores = []
         for k, p in zip(keys, params_list):
             e = cache[k]
-            ev = Evaluated(values_of(p, table), e, float(objective(e, scored)), replayed=k not in missing)
+            plain = float(objective(e, scored))
+            start_e = done[0].errors if done else e  # the start is the first point
+            score = plain if tolerance is None else float(guarded_objective(e, scored, start_e, tolerance=tolerance))
+            ev = Evaluated(values_of(p, table), e, score, replayed=k not in missing, compare_score=plain)
             done.append(ev)
             if on_evaluated is not None:
                 on_evaluated(ev, k)
