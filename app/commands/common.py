@@ -101,10 +101,12 @@ class Progress:
 
     ``to(done)`` moves it to ``done`` (of ``total``; sim seconds, algorithms...), ``close()`` ends
     it. Shown when ``--progress always``, or with ``auto`` (the default) when stderr is a terminal
-    and ``-q`` was not given; ``--progress never`` hides it.
+    and ``-q`` was not given; ``--progress never`` hides it. ``smoothing``: tqdm's (0: the ETA from
+    the mean rate since the start, for work that comes in even steps; 0.3, tqdm's default, follows
+    the recent rate).
     """
 
-    def __init__(self, args: argparse.Namespace | None, *, total: float | None, desc: str, unit: str = "s") -> None:
+    def __init__(self, args: argparse.Namespace | None, *, total: float | None, desc: str, unit: str = "s", smoothing: float = 0.3) -> None:
         import sys
 
         mode = getattr(args, "progress", "auto")
@@ -119,7 +121,7 @@ class Progress:
         fmt = None
         if total is not None:
             fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} " + unit + " [{elapsed}<{remaining}, {rate_fmt}]"
-        self._bar = tqdm(total=total, desc=desc, unit=f" {unit}", file=sys.stderr, dynamic_ncols=True, bar_format=fmt, leave=False, mininterval=0.25)
+        self._bar = tqdm(total=total, desc=desc, unit=f" {unit}", file=sys.stderr, dynamic_ncols=True, bar_format=fmt, leave=False, mininterval=0.25, smoothing=smoothing)
 
     @property
     def shown(self) -> bool:

@@ -487,7 +487,9 @@ def run(args: argparse.Namespace) -> int:
         if not scored_fit.any():
             raise UsageError("no fitting flight has a cue above a perception threshold: nothing to tune")
         fit_s = sum(f.duration_s for f in fit)
-        bar = Progress(args, total=budget, desc=f"tune {base.algorithm}", unit="evals")
+        # smoothing 0: the ETA from the mean rate since the start; every batch costs about the same
+        # (a batch's tasks finish unevenly, so the recent rate swings by a third under an MPC tune)
+        bar = Progress(args, total=budget, desc=f"tune {base.algorithm}", unit="evals", smoothing=0.0)
         done = 0
 
         def evaluate_batch(params_list: list[CueingParams]) -> np.ndarray:
