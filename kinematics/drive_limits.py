@@ -20,23 +20,36 @@ One tick, in order:
    Leaving the exact inverse *before* the drives cannot follow it is what keeps the azimuth ahead
    of a level pass (measured: it matters more than how the azimuth is then planned).
 1. **Azimuth (motor 2).** The tilt must lie on the line the azimuth points along; only the line
-   matters (``beta'`` may change sign: the mirrored branch), so the azimuth heads for the
-   commanded direction modulo pi, whichever is nearer. Strategy ``"aim"`` (default, closed
-   form) aims at the direction the tilt will have ``aim_ahead_s`` later (the tilt extrapolated
-   with its present velocity, fading over ``prediction_decay_s``). Strategy ``"search"`` (the
-   earlier look-ahead, about 1 ms per tick in CPython: out of the 10 ms loop's budget) rolls the
-   azimuth tracker out over ``horizon_s`` for each lead in ``lead_candidates_s`` and keeps the
-   lead whose rollout leaves the least squared tilt error ``sum |t x u_azimuth|^2``. The
-   azimuth may use ``azimuth_share`` of motor 2's speed and acceleration, leaving the rest to
-   motor 3, which must turn with it *plus* the tilt's change.
+   matters (``beta'`` may change sign: the mirrored branch). Strategy ``"aim"`` (default, closed
+   form) heads for the line that captures most of the commanded tilt around now: the principal
+   axis of its second moment, the last ``line_window_s`` (exponentially weighted) plus the next
+   ``line_ahead_s`` extrapolated with the present velocity. A tilt crossing near level along a
+   line keeps its line while its direction turns half a turn (chasing the direction, as before,
+   swung the small tilt sideways: a tilt ``b`` swung at azimuth rate ``w`` is a false rotation
+   ``b w`` and, accelerating, a tangential cue at the head); a small tilt wandering about level
+   weighs little in the moment. (``line_window_s = line_ahead_s = 0``: the direction the tilt will
+   have ``aim_ahead_s`` later, the earlier rule.) Strategy ``"search"`` (the earlier look-ahead,
+   about 1 ms per tick in CPython: out of the 10 ms loop's budget) rolls the azimuth tracker out
+   over ``horizon_s`` for each lead in ``lead_candidates_s`` and keeps the lead whose rollout
+   leaves the least squared tilt error ``sum |t x u_azimuth|^2``. The azimuth may use
+   ``azimuth_share`` of motor 2's speed and acceleration, leaving the rest to motor 3, which must
+   turn with it *plus* the tilt's change.
 2. **Tilt and spin (motors 3, 1)** are fitted to the azimuth reached: with ``M = Rz(-m2) R``,
    ``beta' = atan2(M13, M33)`` (the commanded tilt projected on the reached line: it only grows
-   along the azimuth the drive has reached) and ``gamma' = atan2(M21, M22)``.
+   along the azimuth the drive has reached) and ``gamma' = atan2(M21, M22)``. The tilt
+   ``beta' = m3 - m2`` is tracked relative to the azimuth, with ``tilt_accel_share`` of motor 3's
+   acceleration (it does not jolt onto its goal) and within what motor 3 has left beside the
+   azimuth *whichever way* it turns (``m3 = m2 + beta'`` on one mirror branch, ``-m2 + beta'`` on
+   the other): mirrored commands give mirrored motions. Motor 1 tracks ``m2 + gamma'``.
 3. Every motor **tracks** its goal with :func:`track_moving`: the goal's own speed plus, toward
    it, at most the speed from which braking at the limit still stops on it (the exact discrete
    :func:`stoppable_speed` rule (the platform limiter's too), here relative to the moving goal), then clipped to
    the acceleration interval ``v +- A T`` and the speed bound. From any state within the limits
    the next one is too, for any input; a goal that moves within the limits is followed exactly.
+
+The exact inverse (0.) is re-entered from the tracked path only when motor 2's speed changes by
+at most ``entry_accel_radps2 / |t|`` there (no sideways kick of the tilt), and only when motor 3
+would be within its limits on both mirror branches.
 
 The realised attitude is the forward kinematics of the motors; :class:`DriveOutput` gives it as
 XYZ angles with their backward-difference rates and accelerations (the form
