@@ -241,8 +241,10 @@ def test_the_exact_inverse_is_reentered_without_a_jerk_and_the_tilt_closes_witho
     # re-entering, motor 2's speed jumps by at most entry_accel_radps2 / |t| per second
     assert np.all(np.abs(dv[entering, 1]) * size[entering] <= P.entry_accel_radps2 * T * (1 + 1e-9) + 1e-15)
     # off it, the tilt m3 - m2 changes its speed by at most its share of motor 3's acceleration
-    # (unless motor 3 is at its speed limit: the azimuth speeding up takes the tilt's share)
-    tracked = np.flatnonzero(~exact[1:] & (np.abs(v[2:, 2]) < V[2] * (1 - 1e-12))) + 1
+    # (unless the tilt's speed is at what motor 3 has left beside the azimuth, |v3 - v2| + |v2| = V3:
+    # the azimuth speeding up then takes the tilt's room)
+    room = np.abs(v[2:, 2] - v[2:, 1]) + np.abs(v[2:, 1]) < V[2] * (1 - 1e-12)
+    tracked = np.flatnonzero(~exact[1:] & room) + 1
     assert np.all(np.abs(dv[tracked, 2] - dv[tracked, 1]) <= P.tilt_accel_share * A[2] * T * (1 + 1e-9))
 
 

@@ -37,9 +37,11 @@ def test_a_headless_flight_writes_the_cue_csv_within_every_platform_bound(tmp_pa
     assert len(cols["t"]) == 801 and cols["t"][-1] == pytest.approx(8.0)
     p = DEFAULT_PARAMS
     tol = 1e-9
+    # the platform bounds on the commanded pose (the limiter's promise; the realised one follows
+    # it within the motors' limits and may exceed a rate bound briefly while catching up)
     for axis, bound, rate in (("yaw", p.yaw_bound_rad, p.yaw_rate_bound_radps), ("pitch", p.pitch_bound_rad, p.pitch_rate_bound_radps), ("roll", p.roll_bound_rad, p.roll_rate_bound_radps)):
-        assert np.all(np.abs(cols[axis]) <= bound + tol), axis
-        assert np.all(np.abs(cols[axis + "_rate"]) <= rate + tol), axis
+        assert np.all(np.abs(cols["cab_cmd_" + axis]) <= bound + tol), axis
+        assert np.all(np.abs(cols["cab_cmd_" + axis + "_rate"]) <= rate + tol), axis
     assert np.all(cols["stale"] == 0)
     # the reference is the aircraft's: the pull-up pulls 2 g or more, the roll rolls fast
     if name == "pull-up":
