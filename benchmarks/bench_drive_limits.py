@@ -183,7 +183,7 @@ def main(argv=None) -> int:
             cratios.append(r["comb_on"] / r["comb_off"])
             worst = max(worst, r["err_max"])
             any_over |= r["over"]
-            if r["jolt_mps2"] > jolt[0]:
+            if r["jolt_mps2"] > jolt[0] or not jolt[1]:
                 jolt = (r["jolt_mps2"], name, alg, r["jolt_t_s"])
             print(
                 f"| {name} | {alg} | {r['v_before']:.0f} -> {r['v_after']:.0f} | {r['a_before']:.0f} -> {r['a_after']:.0f} | "
