@@ -221,7 +221,7 @@ class CueingParams:
     mpc_guard_window_s: float = 30.0
     mpc_guard_margin: float = 0.3
     mpc_guard_floor: float = 0.05
-    mpc_guard_track_radps: float = 6.0
+    mpc_guard_track_radps: float = 10.0
     mpc_guard_bias: float = 0.25
     mpc_guard_blend_s: float = 0.5
     # the rate weight on ticks handed the known future (mpc_weight_rate is the causal ticks')

@@ -90,3 +90,16 @@ def test_ticks_handed_the_future_solve_with_their_own_rate_weight():
     seen, causal = mpc.axis_design(p, "pitch", True), mpc.axis_design(p, "pitch", False)
     assert not np.allclose(seen.H, causal.H)
     assert seen is mpc.axis_design(p.replace(mpc_weight_rate=0.5), "pitch", False)  # the same QP, cached once
+
+
+def test_the_causal_mpc_is_no_worse_than_the_classical_washout_on_any_axis_of_the_onset_suite():
+    # the causal rule, with the drive limits on (the whole suite of bench_mpc.py --commands
+    # is measured in docs/mpc.md: 0 of 32 pairs worse, the closest random-surge-sway f_y at 0.999x)
+    for name, samples in onset_suite().items():
+        _, fr = simulate(CLASSICAL, samples)
+        e_cl = _errors_of_frames(fr)
+        _, fr = simulate(CAUSAL, samples)
+        assert_within_bounds(CAUSAL, fr)
+        e = _errors_of_frames(fr)
+        worse = [a for a in ("fx", "fy", "p", "q") if e_cl[a] > 0.05 and e[a] > e_cl[a]]
+        assert not worse, f"{name}: {[(a, e[a], e_cl[a]) for a in worse]}"
