@@ -133,6 +133,7 @@ def step(
     washout, primed, tilt, rotational, onset, mpc = state.washout, state.washout_primed, state.tilt, state.rotational, state.onset, state.mpc
     cases = (1, 1, 1)
     ahead = None  # the MPC's planned tilt direction, the drives' aim while the cab rests level
+    line = None  # the MPC's azimuth line (the drives' aim off their exact path: cueing.mpc.on_reachable_line)
     if stale:  # fade home; forget the filters (they restart in steady state on the first sample back)
         if ref is None:
             ref = MotionRow(t_s, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
@@ -150,7 +151,7 @@ def step(
         rotational, (rot_pitch, rot_roll) = rotational_step(params, rotational, (hp_p, hp_q))
         classical = (ywf_step(params, angles[0], rates[0], hp_r), rot_pitch + tilt_pitch, rot_roll + tilt_roll)
         if params.algorithm == "mpc":
-            mpc, targets, cases, ahead = _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview, state.motors)
+            mpc, targets, cases, ahead, line = _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, (hp_fx, hp_fy), (lp_fx, lp_fy), preview, state.motors)
         else:
             if params.algorithm != "roma":  # the classical washout: no onset term
                 onset_rad, weights = classical[1:], (0.0, 0.0)
@@ -165,7 +166,7 @@ def step(
     if held:  # the pitch and roll channels wait with the cab (resuming, they start from rest: no catch-up jolt)
         limits = (limits[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)
         tilt, rotational, onset = state.tilt, state.rotational, state.onset
-    motors, drive = drive_step(params, state.motors, cab, cab_rates, cab_accels, aim)
+    motors, drive = drive_step(params, state.motors, cab, cab_rates, cab_accels, aim if aim is not None else line)
     f_cab, w_cab = head_cues(drive.attitude_rad, drive.attitude_rate_radps, drive.attitude_accel_radps2, params.head_offset_m)
     new_state = _new(
         PipelineState,
@@ -231,12 +232,13 @@ def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, hig
     targets = (yaw, pitch, roll)
     if motors is not None and params.motor_speed_limit_radps > 0.0 and params.motor_accel_limit_radps2 > 0.0:
         dp = drive_params(params.dt_s, params.motor_speed_limit_radps, params.motor_accel_limit_radps2)
-        share = dp.azimuth_share
-        targets = mpc_module.on_reachable_line(targets, angles, motors.m_rad[1], motors.speed_radps[1], share * min(dp.speed_limit_radps[1], dp.speed_limit_radps[2]), share * min(dp.accel_limit_radps2[1], dp.accel_limit_radps2[2]), params.dt_s)
+        targets, line = mpc_module.on_reachable_line(targets, angles, motors.m_rad[1], motors.speed_radps[1], dp)
+    else:
+        line = None
     ahead = None
     if known is not None and angles[1] == 0.0 and angles[2] == 0.0 and rates[1] == 0.0 and rates[2] == 0.0:
         ahead = mpc_module.planned_tilt_direction(params, yaw, angles, rates, mpc)
-    return mpc, targets, (case_y, case_p, case_r), ahead
+    return mpc, targets, (case_y, case_p, case_r), ahead, line
 
 
 

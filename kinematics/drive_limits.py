@@ -385,6 +385,19 @@ def _azimuth_speed(params: DriveParams, state: DriveState, t, tdot, S) -> float:
     return best_v
 
 
+def planned_line_speed(params: DriveParams, x: float, v: float, tilt_prev, line_rad: float) -> float:
+    """Motor 2's speed toward a planner's tilt line ``line_rad`` (modulo pi, nearest the azimuth
+    ``x``), the previous command's line as the goal's last position, within ``azimuth_share`` of
+    the smaller of motors 2 and 3's limits (``tilt_prev``: the previous command's tilt vector, not
+    zero). One tracker for both sides: :func:`cueing.mpc.on_reachable_line` moves the command onto
+    the line it reaches, the stage moves motor 2 by it."""
+    goal = _nearest(line_rad, x, _PI)
+    prev = _nearest(math.atan2(tilt_prev[1], tilt_prev[0]), goal, _PI)
+    Vs, As = params.speed_limit_radps, params.accel_limit_radps2
+    share = params.azimuth_share
+    return track_moving(x, v, prev, goal, share * min(Vs[1], Vs[2]), share * min(As[1], As[2]), params.dt_s)
+
+
 # --- the stage ---------------------------------------------------------------------------------
 
 
@@ -412,7 +425,11 @@ def step(
     ``aim_rad``: while the commanded tilt is zero, the world direction of the tilt that is coming
     (the cueing holds the cab level until the azimuth is on that line: :func:`cueing.stages.azimuth_gate`);
     the azimuth swings to it (modulo pi) at the limits of motors 2 and 3, motor 3 turning with it
-    so the cab stays exactly level. None: the azimuth holds while the tilt is zero."""
+    so the cab stays exactly level. None: the azimuth holds while the tilt is zero. While the
+    commanded tilt is not zero, ``aim_rad`` is the line a planner moved the command onto (the
+    MPC: :func:`cueing.mpc.on_reachable_line`): off the exact path the azimuth then heads for it
+    with that planner's own tracker (the previous command's line as the goal's last position),
+    not for the tilt's principal line, so both reach the same line."""
     if not (math.isfinite(yaw) and math.isfinite(pitch) and math.isfinite(roll)):
         raise ValueError("attitude (yaw, pitch, roll) must be finite")  # a constant message: numba compiles it
     T = params.dt_s
@@ -456,6 +473,8 @@ def step(
     # 1. the azimuth (swinging at level: the limits motor 3 can follow too, so the tilt stays zero)
     if swing is not None:
         v2 = track_moving(p2, v2o, swing, swing, min(Vs[1], Vs[2]), min(As[1], As[2]), T)
+    elif aim_rad is not None and not first and tp[0] * tp[0] + tp[1] * tp[1] > 1e-18:
+        v2 = planned_line_speed(params, p2, v2o, tp, aim_rad)
     else:
         v2 = _azimuth_speed(params, state, t, tdot, S)
     a = p2 + v2 * T

@@ -10,10 +10,11 @@ from bounds import assert_within_bounds
 from cueing import mpc
 from cueing.evaluation.scenarios import onset_suite
 from cueing.params import DEFAULT_PARAMS
-from cueing.pipeline import simulate
+from cueing.pipeline import drive_params, simulate
 from cueing.stages import azimuth_gate
 
 T = DEFAULT_PARAMS.dt_s
+DRIVE = drive_params(T, 2 * math.pi, math.radians(3600.0))
 V, A = 0.9 * 2 * math.pi, 0.9 * math.radians(3600.0)  # the azimuth's share of motor 2's limits
 
 
@@ -26,7 +27,8 @@ def test_a_target_across_level_off_the_azimuth_line_is_projected_onto_the_line_t
     # a quarter turn of the line in one tick, beyond motor 2
     here = (0.0, math.radians(0.2), 0.0)
     target = (0.0, 0.0, math.radians(0.3))
-    out = mpc.on_reachable_line(target, here, 0.0, 0.0, V, A, T)
+    out, line_aim = mpc.on_reachable_line(target, here, 0.0, 0.0, DRIVE)
+    assert abs(line_aim) == pytest.approx(math.pi / 2)  # the target's line (either end is as near the azimuth), handed to the drives
     tx, ty = tilt(out)
     reached = A * T * T  # one tick from rest at the acceleration limit (toward the nearer end of the line)
     line = math.atan2(ty, tx)
@@ -47,18 +49,19 @@ def test_a_tilt_line_turning_within_the_azimuths_limits_leaves_the_targets_untou
     tx, ty = tilt(target)
     goal = math.atan2(ty, tx)
     goal += math.pi * round((az - goal) / math.pi)
-    out = mpc.on_reachable_line(target, here, az, (goal - az) / T, V, A, T)
-    assert out == target
+    out, line_aim = mpc.on_reachable_line(target, here, az, (goal - az) / T, DRIVE)
+    assert out == target and line_aim == pytest.approx(goal)
 
 
 def test_leaving_level_is_left_to_the_azimuth_gate():
     target = (0.0, 0.0, math.radians(0.3))
-    assert mpc.on_reachable_line(target, (0.0, 0.0, 0.0), 0.0, 0.0, V, A, T) == target
+    assert mpc.on_reachable_line(target, (0.0, 0.0, 0.0), 0.0, 0.0, DRIVE) == (target, None)
 
 
 def test_with_the_drive_limits_on_the_drives_realise_the_previewing_mpcs_command():
     # random surge and sway: the previewing MPC's tilt passes near level with its line turning;
-    # before the targets were put on a reachable line the realised attitude was up to 1.6 deg off
+    # before the targets were put on a reachable line the realised attitude was up to 1.6 deg off;
+    # with the line reached but the drives heading for a line of their own, 3 deg and a shaking cab
     params = DEFAULT_PARAMS.replace(algorithm="mpc", mpc_preview_s=1.0)
     _, frames = simulate(params, onset_suite()["random-surge-sway"])
     assert_within_bounds(params, frames)
