@@ -199,7 +199,8 @@ def test_the_split_holds_out_every_third_flight_by_name_and_keeps_the_builtin_ma
     fit, held = tuning.split_flights([mk("x", True), mk("y", False), mk("z", True)])
     assert [f.name for f in held] == ["x", "z"] and [f.name for f in fit] == ["y"]
     names = {f.name: f.held_out for f in tuning.builtin_flights(duration_scale=0.1)}
-    assert {n for n, h in names.items() if h} == set(tuning.BUILTIN_HELD_OUT)
+    assert {n for n, h in names.items() if h} == set(tuning.BUILTIN_HELD_OUT) == {"aerobatic", "random"}
+    assert names["turns"] is False  # the sustained cues are fitted: a tune that stops tilting pays for it
 
 
 # --- the command ---------------------------------------------------------------------------------

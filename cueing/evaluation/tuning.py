@@ -146,10 +146,10 @@ class Flight:
         return h.hexdigest()[:16]
 
 
-#: the built-in suite's held-out flights: the long flights that mix every kind of cue (a 120 s
-#: aerobatic flight, sustained coordinated turns, random flight); the fitting set is the
-#: onset-rich ones (the onset suite's steps and pulses, the manoeuvre suite's steps and pulses)
-BUILTIN_HELD_OUT = ("aerobatic", "turns", "random")
+#: the built-in suite's held-out flights: the two long ones that mix every kind of cue (the 120 s
+#: aerobatic flight, random flight); the fitting set holds every kind on its own (the onset
+#: suite, the manoeuvre suite's steps, pulses and sustained coordinated turns): docs/tune.md
+BUILTIN_HELD_OUT = ("aerobatic", "random")
 
 
 def builtin_flights(*, duration_scale: float = 1.0) -> list[Flight]:
