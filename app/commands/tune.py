@@ -474,7 +474,7 @@ def run(args: argparse.Namespace) -> int:
         "start": {k: v for k, v in base.to_dict().items()},
         "tunables": [[t.name, t.lo, t.hi, t.log] for t in tuning.TUNABLES[base.algorithm]],
         "fitting": [[f.name, f.digest] for f in fit],
-        "axis_tolerance": None if tolerance is None else tolerance,
+        "axis_tolerance": tolerance,
     }
     evals = EvalsFile(evals_path(args.output), header, restart=args.restart)
     log.info("tune: %s on %d fitting and %d held-out flights; %s", base.algorithm, len(fit), len(held), preview_note(base))
