@@ -74,13 +74,14 @@ def test_no_motor_ever_exceeds_its_speed_or_acceleration_limit(sy, sp, sr):
 
 @settings(max_examples=25, deadline=None)
 @given(
-    st.floats(D(5), D(25)),  # starting tilt
+    st.floats(D(10), D(25)),  # starting tilt (motor 3's swing below takes up to 5 deg off it)
     st.tuples(*(st.floats(-1.0, 1.0) for _ in range(3))),  # amplitudes (of the limit-safe size)
     st.tuples(*(st.floats(0.2, 3.0) for _ in range(3))),  # angular frequencies, rad/s
     st.floats(-math.pi, math.pi),  # starting azimuth
 )
 def test_a_command_the_drives_can_follow_is_followed_exactly(beta0, amps, omegas, alpha0):
-    # motor trajectories at a third of the limits, tilt kept between 5 and 25 deg (off the singularity)
+    # motor trajectories at a third of the limits, tilt kept between 5 and 30 deg (off the singularity:
+    # nearer level the look-ahead may rightly leave the exact inverse before the azimuth must run)
     n = 300
     k = np.arange(n + 1) * T
     m = np.empty((n + 1, 3))
