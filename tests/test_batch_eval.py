@@ -201,7 +201,7 @@ def random_params(draw):
 @st.composite
 def random_flight(draw):
     hz = draw(st.sampled_from((20.0, 30.0, 50.0, 100.0)))
-    n = draw(st.integers(2, int(3.0 * hz)))
+    n = draw(st.integers(int(0.2 * hz) + 2, int(3.0 * hz)))  # at least 0.2 s: a flight with a scored tick (a shorter one has no score to compare)
     jitter = draw(st.floats(0.0, 0.45))
     rng = np.random.default_rng(draw(st.integers(0, 2**16)))
     t = np.arange(n) / hz + jitter / hz * rng.uniform(-1.0, 1.0, n)
