@@ -609,15 +609,14 @@ def planned_tilt_direction(params: CueingParams, yaw_rad: float, angles, rates, 
     T = params.dt_s
     _, x_p, x_r = angles
     _, v_p, v_r = rates
-    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
     for a_p, a_r in zip(mpc.plan_pitch, mpc.plan_roll):
         v_p += T * a_p
         v_r += T * a_r
         x_p += T * v_p
         x_r += T * v_r
         if math.hypot(x_p, x_r) > PLAN_AIM_TILT_RAD:
-            sp, cp, sr, cr = math.sin(x_p), math.cos(x_p), math.sin(x_r), math.cos(x_r)
-            return math.atan2(sy * sp * cr - cy * sr, cy * sp * cr + sy * sr)
+            tx, ty = _tilt_vector(yaw_rad, x_p, x_r)
+            return math.atan2(ty, tx)
     return None
 
 

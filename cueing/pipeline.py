@@ -217,9 +217,11 @@ def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, hig
     """Yaw by the KKT solution of its washout, pitch and roll by the receding-horizon optimum on
     the head's specific-force model (cueing/mpc.py, loaded only when selected; its state is
     opaque and immutable like every other here). ``preview``: samples not yet arrived, turned
-    into the reference the resampler will present at the coming ticks. Also returns the world
-    direction of the tilt the MPC plans next while the cab rests level (the azimuth gate's aim,
-    so the azimuth swings onto it before the tilt starts), else None."""
+    into the reference the resampler will present at the coming ticks. Returns ``(mpc, targets,
+    cases, ahead, line)``: ``ahead`` the world direction of the tilt the MPC plans next while the
+    cab rests level (the azimuth gate's aim, so the azimuth swings onto it before the tilt
+    starts), else None; ``line`` the tilt line :func:`cueing.mpc.on_reachable_line` tracked the
+    azimuth toward (the drives' aim off their exact path), else None."""
     from . import mpc as mpc_module
 
     yaw, case_y = kkt_yaw(params, angles, classical[0])
@@ -239,7 +241,6 @@ def _mpc_targets(params, t_s, mpc, ref, resampler, angles, rates, classical, hig
     if known is not None and angles[1] == 0.0 and angles[2] == 0.0 and rates[1] == 0.0 and rates[2] == 0.0:
         ahead = mpc_module.planned_tilt_direction(params, yaw, angles, rates, mpc)
     return mpc, targets, (case_y, case_p, case_r), ahead, line
-
 
 
 class Pipeline:

@@ -432,7 +432,7 @@ def report_markdown(result: tuning.TuneResult, flights, held_flags, start_rows, 
             m = scored[:, k] & rows
             if not m.any():
                 continue
-            g0, g1 = (float(np.exp(np.log(np.maximum(e[m, k], tuning.metrics.GEOMEAN_FLOOR)).mean())) for e in (e0, e1))
+            g0, g1 = (tuning.metrics.geometric_mean(e[m, k]) for e in (e0, e1))
             lines.append(f"| {a} | {name} | {int(m.sum())} | {g0:.3f} | {g1:.3f} | {_pct(g0, g1)} |")
             per_axis.append({"axis": a, "set": name, "start": g0, "tuned": g1})
     table = tuning.TUNABLES[result.algorithm]
