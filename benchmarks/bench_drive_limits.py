@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import json
 import math
 import sys
 import time
@@ -166,6 +167,32 @@ def evaluate(frames_off, frames_on, params: CueingParams) -> dict:
     }
 
 
+def before_after(before: dict, after: dict) -> None:
+    """Each run's normalised errors at the head (limits on) in another version (``before``) and in
+    this one, per axis and combined in quadrature, with the rise; then the worst rise of a
+    run's combined error and how many axes rose by more than 5 %."""
+    print("\n| input | alg | " + " | ".join(f"{k} before -> after" for k in ("fx", "fy", "p", "q", "r")) + " | combined | rise |")
+    print("| --- | --- |" + " --- |" * 7)
+    rises, axes_over, axes = [], 0, 0
+    for key, new in after.items():
+        old = before.get(key)
+        if old is None:
+            continue
+        name, alg = key.split("|")
+        cells = []
+        for k in ("fx", "fy", "p", "q", "r"):
+            cells.append(f"{old[k]:.4f} -> {new[k]:.4f}")
+            axes += 1
+            axes_over += new[k] > 1.05 * old[k] + 1e-4
+        rise = new["combined"] / old["combined"] - 1.0
+        rises.append(rise)
+        print(f"| {name} | {alg} | " + " | ".join(cells) + f" | {old['combined']:.4f} -> {new['combined']:.4f} | {100 * rise:+.1f} % |")
+    if rises:
+        print(f"\n{len(rises)} runs against the other version: combined error rose at most {100 * max(rises):+.1f} %, "
+              f"geometric mean {100 * (float(np.exp(np.mean(np.log1p(rises)))) - 1):+.2f} %; "
+              f"{axes_over} of {axes} axes rose by more than 5 % (and 1e-4)")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="a few inputs, classical and roma only")
@@ -174,6 +201,8 @@ def main(argv=None) -> int:
     ap.add_argument("--algorithms", default=None, help="comma-separated (default: classical,roma,mpc; --quick: classical,roma)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="another CueingParams field for the limits-on run (a Python literal), repeatable")
     ap.add_argument("--axes", action="store_true", help="also print each run's five normalised errors, off -> on")
+    ap.add_argument("--save", type=Path, default=None, help="write each run's five normalised errors (limits on) to this JSON file")
+    ap.add_argument("--against", type=Path, default=None, help="a --save file of another version: print each run's errors before (that file) -> after (this run)")
     args = ap.parse_args(argv)
     algs = (args.algorithms or ("classical,roma" if args.quick else "classical,roma,mpc")).split(",")
     kw = {}
@@ -194,6 +223,7 @@ def main(argv=None) -> int:
     ratios, cratios, worst, any_over, ticks_us = [], [], 0.0, False, []
     shares = [0.0, 0.0, 0.0, 0, 0]
     jolt = (0.0, "", "", 0.0)
+    saved: dict[str, dict[str, float]] = {}
     for name, samples in inputs.items():
         for alg in algs:
             # the chain with the drive limits off (the exact inverse) and on (what the motors realise)
@@ -203,6 +233,7 @@ def main(argv=None) -> int:
             _, frames_on = simulate(p_on, samples)
             ticks_us.append((time.perf_counter() - t0) / len(frames_on) * 1e6)
             r = evaluate(frames_off, frames_on, p_on)
+            saved[f"{name}|{alg}"] = {**r["axes_on"], "combined": r["comb_on"]}
             ratios.append(r["cue_on"] / r["cue_off"])
             cratios.append(r["comb_on"] / r["comb_off"])
             worst = max(worst, r["err_max"])
@@ -218,6 +249,10 @@ def main(argv=None) -> int:
             )
             if args.axes:
                 print("    " + ", ".join(f"{k} {r['axes_off'][k]:.4f} -> {r['axes_on'][k]:.4f}" for k in r["axes_off"]) + f"; drive's false fx/fy at most {r['jolt_mps2']:.2f} m/s^2 (t = {r['jolt_t_s']:.2f} s)")
+    if args.save is not None:
+        args.save.write_text(json.dumps(saved, indent=1))
+    if args.against is not None:
+        before_after(json.loads(args.against.read_text()), saved)
     gm = float(np.exp(np.mean(np.log(ratios))))
     cm = float(np.exp(np.mean(np.log(cratios))))
     print(

@@ -32,12 +32,14 @@ function as one).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 from kinematics.drive_limits import DriveOutput, DriveState
 from kinematics.drive_limits import step as drive_step
 from kinematics.head import head_cues
 
+from .feasible import feasible_step
 from .stages import (
     LIMIT_AZIMUTH,
     OnsetState,
@@ -80,6 +82,7 @@ class ChainState(NamedTuple):
     prev_angles: Triple
     motors: DriveState
     gate_ticks: int
+    want_line_rad: float
 
 
 class TickOutput(NamedTuple):
@@ -99,7 +102,7 @@ def at_home(washout: WashoutState) -> ChainState:
     """The chain at its start: the cab at home and at rest, the drives before their first tick,
     the washout filters ``washout``."""
     zero = (0.0, 0.0, 0.0)
-    return ChainState(washout, TiltState(), RotationalState(), OnsetState(), zero, zero, zero, DriveState(), 0)
+    return ChainState(washout, TiltState(), RotationalState(), OnsetState(), zero, zero, zero, DriveState(), 0, math.nan)
 
 
 def algorithm_code(algorithm: str, onset_mode: str) -> int:
@@ -161,11 +164,11 @@ def command_step(params, drive, state: ChainState, washout, tilt, rotational, on
     angles, rates, motors = state.angles, state.rates, state.motors
     targets, awf_active = awf(params, angles, targets)
     targets, aim, gate_ticks, held = azimuth_gate(params, angles, rates, targets, motors.m_rad[1], motors.speed_radps[1], state.gate_ticks, ahead)
-    cab, cab_rates, cab_accels, limits = limits_step(params, angles, rates, targets, awf_active)
+    cab, cab_rates, cab_accels, limits, line, want = feasible_step(params, drive, angles, rates, targets, awf_active, motors, state.want_line_rad, held)
     if held:
         limits = (limits[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)
         tilt, rotational, onset = state.tilt, state.rotational, state.onset
     motors, drive_out = drive_step(drive, motors, cab[0], cab[1], cab[2], cab_rates, cab_accels, aim if aim is not None else line)
     f_cab, w_cab = head_cues(drive_out.attitude_rad, drive_out.attitude_rate_radps, drive_out.attitude_accel_radps2, params.head_offset_m)
-    new = _new(ChainState, (washout, tilt, rotational, onset, cab, cab_rates, angles, motors, gate_ticks))
+    new = _new(ChainState, (washout, tilt, rotational, onset, cab, cab_rates, angles, motors, gate_ticks, want))
     return new, _new(TickOutput, ((cab, cab_rates, cab_accels), drive_out, (f_cab, w_cab), cases, limits))

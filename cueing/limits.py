@@ -32,9 +32,10 @@ LIMIT_RECOVER = "recover"
 LIMIT_REPORT_FLOOR_RADPS = 1e-6
 
 
-def limit_axis(target: float, x: float, v: float, angle_bound: float, rate_bound: float, accel_bound: float, dt_s: float) -> tuple[float, float, float, str]:
-    """Next ``(x1, v1, a, limit)`` for a commanded ``target`` angle, from state ``(x, v)``."""
-    want = (target - x) / dt_s
+def speed_interval(x: float, v: float, angle_bound: float, rate_bound: float, accel_bound: float, dt_s: float) -> tuple[float, str, float, str]:
+    """The speeds ``v1`` the next tick may have from state ``(x, v)``: ``(lo, why_lo, hi, why_hi)``,
+    each end set by the rate bound, the acceleration bound or braking in time onto the angle
+    bound (``why_*`` names which). Empty (``lo > hi``) only from a state that is not stoppable."""
     acc_lo = v - accel_bound * dt_s
     acc_hi = v + accel_bound * dt_s
     # braking can only bind within the stopping distance of the fastest allowed speed (cheap test
@@ -53,6 +54,13 @@ def limit_axis(target: float, x: float, v: float, angle_bound: float, rate_bound
         lo, why_lo = acc_lo, LIMIT_ACCEL
     if brake_lo > lo:
         lo, why_lo = brake_lo, LIMIT_BRAKE
+    return lo, why_lo, hi, why_hi
+
+
+def limit_axis(target: float, x: float, v: float, angle_bound: float, rate_bound: float, accel_bound: float, dt_s: float) -> tuple[float, float, float, str]:
+    """Next ``(x1, v1, a, limit)`` for a commanded ``target`` angle, from state ``(x, v)``."""
+    want = (target - x) / dt_s
+    lo, why_lo, hi, why_hi = speed_interval(x, v, angle_bound, rate_bound, accel_bound, dt_s)
     if lo <= hi + 1e-12:  # (equal up to rounding when braking exactly at A)
         if hi < lo:
             hi = lo
@@ -66,10 +74,13 @@ def limit_axis(target: float, x: float, v: float, angle_bound: float, rate_bound
         # Infeasible (only after a bound change or from an outside state): brake at A toward
         # the safe side, never faster than the rate bound.
         why = LIMIT_RECOVER
-        if brake_hi < acc_lo:  # moving (or sitting) too far toward +B
-            v1 = max(acc_lo, -rate_bound)
+        vmax = rate_bound + accel_bound * dt_s
+        reach = vmax * vmax / (2.0 * accel_bound) + 2.0 * vmax * dt_s
+        brake_hi = stoppable_speed(angle_bound - x, accel_bound, dt_s) if angle_bound - x < reach else math.inf
+        if brake_hi < v - accel_bound * dt_s:  # moving (or sitting) too far toward +B
+            v1 = max(v - accel_bound * dt_s, -rate_bound)
         else:
-            v1 = min(acc_hi, rate_bound)
+            v1 = min(v + accel_bound * dt_s, rate_bound)
     x1 = x + v1 * dt_s
     if abs(x) <= angle_bound < abs(x1):
         # a last guard that the braking above makes unreachable (property-tested): never step

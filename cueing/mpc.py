@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinematics import G_MPS2
-from kinematics.drive_limits import DriveParams, planned_line_speed
+from kinematics.drive_limits import DriveParams
 from kinematics.head import head_cues
 from kinematics.polarstar import tilt_vector
 
@@ -349,50 +349,6 @@ def planned_tilt_direction(params: CueingParams, yaw_rad: float, angles, rates, 
             tx, ty = tilt_vector(yaw_rad, x_p, x_r)
             return math.atan2(ty, tx)
     return None
-
-
-def on_reachable_line(targets_rad, angles_rad, azimuth_rad: float, azimuth_speed_radps: float, drive: DriveParams):
-    """The MPC's targets moved onto a tilt line the azimuth (motor 2) can reach this tick.
-
-    A polar-star cab tilts only along its azimuth's line (modulo pi); passing near level the
-    line of a tilt path turns as ``1 / tilt``, faster than the azimuth can. Here the azimuth is
-    tracked toward the target tilt's line by the drive stage's own tracker
-    (:func:`kinematics.drive_limits.planned_line_speed`, within the drives' limits ``drive``); when it cannot reach that line this tick, the target tilt is
-    projected onto the line it does reach (signed: the tilt may pass through level). The drives
-    then realise the command (nearly) exactly, and the MPC, which replans from the command,
-    knows what the cab does. Far from level the line turns slowly and the targets are returned
-    unchanged. Yaw is kept.
-
-    Returns ``(targets, line_rad)``: ``line_rad`` is the target tilt's line the azimuth was tracked
-    toward (None while the cab or the target is level). The drive stage is handed it as its aim
-    (:func:`kinematics.drive_limits.step`), so off its exact path it moves the azimuth by this
-    same tracker and reaches the line the targets were moved onto: the planner and the drives
-    agree on the azimuth (with a drive rule of its own, e.g. the tilt's principal line, the two
-    disagreed every tick near level and the cab shook)."""
-    yaw, pitch, roll = targets_rad
-    tx, ty = tilt_vector(yaw, pitch, roll)
-    if tx * tx + ty * ty <= 1e-18:
-        return targets_rad, None
-    goal = math.atan2(ty, tx)
-    goal += math.pi * round((azimuth_rad - goal) / math.pi)  # the line nearest the azimuth
-    px, py = tilt_vector(*angles_rad)
-    if px * px + py * py <= 1e-18:  # leaving level: the azimuth gate holds the cab until the line is reached
-        return targets_rad, None
-    a = azimuth_rad + planned_line_speed(drive, azimuth_rad, azimuth_speed_radps, (px, py), goal) * drive.dt_s
-    if abs(a - goal) <= LINE_TOLERANCE_RAD:
-        return targets_rad, goal
-    ca, sa = math.cos(a), math.sin(a)
-    s = tx * ca + ty * sa  # the tilt along the reached line
-    tx, ty = s * ca, s * sa
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    sr = sy * tx - cy * ty
-    roll = math.asin(max(-1.0, min(1.0, sr)))
-    pitch = math.asin(max(-1.0, min(1.0, (cy * tx + sy * ty) / math.cos(roll))))
-    return (yaw, pitch, roll), goal
-
-
-#: a target tilt line within this of the reachable azimuth is left as it is
-LINE_TOLERANCE_RAD = 1e-9
 
 
 #: the planned tilt (rad) whose direction the azimuth is aimed at while the cab rests level

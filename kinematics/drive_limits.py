@@ -366,7 +366,7 @@ def step(
         goal = nearest_angle(aim_rad, p2, _PI)
         if goal != p2 or v2o != 0.0:
             swing = goal
-    if swing is None and _far_from_level(params, cmd):
+    if swing is None and (aim_rad is not None or _far_from_level(params, cmd)):  # a planner's line: the command is feasible
         fast = _exact(params, state, cmd, rate_radps, accel_radps2)
         if fast is not None:
             return fast

@@ -37,3 +37,18 @@ def assert_within_bounds(params, frames, *, rate_from_angles: bool = True) -> No
         np.testing.assert_allclose(np.diff(ang, axis=0) / params.dt_s, rate[1:], atol=1e-9)
     assert_motors_within_limits(params, frames)
     assert np.all(np.isfinite(np.array([f.cab_specific_force_mps2 + f.cab_omega_radps for f in frames])))
+
+
+def realised_excess(params, frames, start_rad=(0.0, 0.0, 0.0)):
+    """The REALISED cab (the ``cab_*`` columns, what the motors make) against the platform bounds,
+    from ``start_rad`` at rest: the largest share of its bound of every angle, XYZ rate (backward
+    difference of the realised angles) and acceleration (their second difference)."""
+    B = np.array(params.angle_bounds_rad)
+    V = np.array(params.rate_bounds_radps)
+    A = np.array(params.accel_bounds_radps2)
+    att = np.array([f.cab_rad for f in frames])
+    assert np.all(np.isfinite(att)), "realised pose not finite"
+    x = np.vstack([np.asarray(start_rad, dtype=float), att])
+    v = np.diff(x, axis=0) / params.dt_s
+    a = np.diff(np.vstack([np.zeros(3), v]), axis=0) / params.dt_s
+    return float(np.max(np.abs(att) / B)), float(np.max(np.abs(v) / V)), float(np.max(np.abs(a) / A))

@@ -354,12 +354,14 @@ def test_a_sway_onset_from_level_waits_for_the_azimuth_and_gives_no_false_surge(
     assert max(f.motor_attitude_error_rad for f in frames) < 1e-9
 
 
-def test_without_the_gate_the_same_onset_leaks_a_surge_along_the_swinging_line():
+def test_without_the_gate_the_same_onset_is_kept_on_the_swinging_line_and_leaks_a_surge():
     from cueing.params import DEFAULT_PARAMS
     from cueing.pipeline import simulate
 
     _, frames = simulate(DEFAULT_PARAMS.replace(algorithm="classical", azimuth_gate_max_s=0.0), _sway_step())
-    assert not any(f.limit_active[1] == "azimuth" for f in frames)
+    # the feasible-motion stage keeps the tilt on the line the azimuth reaches (cueing/feasible.py)
+    assert any(f.limit_active[1] == "azimuth" for f in frames)
+    assert max(f.motor_attitude_error_rad for f in frames) < 1e-9
     assert max(abs(f.cab_specific_force_mps2[0]) for f in frames) > 0.01
 
 

@@ -1,0 +1,171 @@
+"""The feasible-motion stage: the one place that owns the cab's bounds.
+
+Every algorithm proposes a cab attitude (its targets); this stage turns it into the commanded
+motion of the next tick, which
+
+1. keeps the platform's bounds on every axis: angle, XYZ rate, angular acceleration and braking
+   in time (:func:`cueing.limits.limit_axis`, per axis), and
+2. lies on a tilt line the azimuth (motor 2) reaches this tick within its speed and acceleration
+   limits, so that the drives (:func:`kinematics.drive_limits.step`) realise it exactly and the
+   motion the rig makes is the commanded one.
+
+A polar-star cab tilts only along the line its azimuth points (modulo pi). Far from level the
+line of a tilt path turns slowly and point 2 holds of itself. Near level it turns as
+``1 / tilt``: a tilt path passing close to level asks the azimuth for more than it can give.
+There the stage keeps the next tilt on the line the azimuth reaches (the reachable azimuth
+nearest the wanted one) and, on that line, as close to the platform limiter's choice as the
+per-axis box of next positions the cab's bounds allow. The tilt then turns no faster than the
+azimuth, with the cab's own rate and acceleration: it departs from the proposal smoothly, and
+returns to it the same way, with no catch-up.
+
+The azimuth's share: while the cab tilts, the azimuth may turn at most ``AZIMUTH_SPEED_SHARE``
+of motor 2's speed (motor 3 turns with it plus the tilt's own change, ``m3 = m2 + beta'``) and
+``AZIMUTH_ACCEL_SHARE`` of its acceleration. From rest at level the
+azimuth gate (:func:`cueing.stages.azimuth_gate`) holds the cab level until the azimuth is on the
+target's line.
+
+Pure numerics, floats, one tick at a time.
+"""
+
+from __future__ import annotations
+
+import math
+from kinematics.drive_limits import DriveParams, DriveState, track_moving
+
+from .limits import speed_interval
+from .stages import LIMIT_AZIMUTH, limits_step
+
+Triple = tuple[float, float, float]
+
+#: the azimuth's share of motor 2's speed while the cab tilts (motor 3 turns with the azimuth
+#: plus the tilt's own change)
+AZIMUTH_SPEED_SHARE = 0.3
+#: ... and of its acceleration
+AZIMUTH_ACCEL_SHARE = 0.8
+#: a limiter's tilt within this of the line the azimuth reaches is on it (rad)
+LINE_TOLERANCE_RAD = 1e-9
+#: a tilt (``|t| = sin beta'``) at most this is level: no line to keep
+LEVEL_TILT = 1e-9
+
+_HALF_PI = 0.5 * math.pi
+
+
+def body_tilt(pitch: float, roll: float) -> tuple[float, float]:
+    """The cab's tilt in the yawed frame, ``b = (sin p cos r, -sin r)``: the world tilt
+    (:func:`kinematics.polarstar.tilt_vector`) is ``Rz(yaw) b``."""
+    return math.sin(pitch) * math.cos(roll), -math.sin(roll)
+
+
+def _along_line(s: float, c: float, q: float) -> tuple[float, float]:
+    """Pitch and roll of the tilt ``s (c, q)`` in the yawed frame (``c, q`` the line's cosine and
+    sine, ``|s| < 1``)."""
+    sr = -s * q
+    roll = math.asin(max(-1.0, min(1.0, sr)))
+    pitch = math.asin(max(-1.0, min(1.0, s * c / math.cos(roll))))
+    return pitch, roll
+
+
+def _roll_span(q: float, sin_lo: float, sin_hi: float) -> tuple[float, float]:
+    """The ``s`` for which the roll of ``s (c, q)`` lies in ``[asin sin_lo, asin sin_hi]``
+    (``sin r = -s q``)."""
+    if q == 0.0:
+        return (-math.inf, math.inf) if sin_lo <= 0.0 <= sin_hi else (math.inf, -math.inf)
+    a, b = -sin_hi / q, -sin_lo / q
+    return (a, b) if a <= b else (b, a)
+
+
+def _pitch_span(c: float, q: float, sin_lo: float, sin_hi: float) -> tuple[float, float]:
+    """The ``s`` for which the pitch of ``s (c, q)`` lies in ``[asin sin_lo, asin sin_hi]``:
+    ``sin p = s c / sqrt(1 - s^2 q^2)``, monotone in ``s``, inverted in closed form."""
+    if c == 0.0:
+        return (-math.inf, math.inf) if sin_lo <= 0.0 <= sin_hi else (math.inf, -math.inf)
+    a = sin_lo / math.sqrt(c * c + sin_lo * sin_lo * q * q)
+    b = sin_hi / math.sqrt(c * c + sin_hi * sin_hi * q * q)
+    return (a, b) if c > 0.0 else (-b, -a)
+
+
+def _least_excess(p_lo: float, p_hi: float, r_lo: float, r_hi: float, wp: float, wr: float) -> float:
+    """Where the pitch span ``[p_lo, p_hi]`` and the roll span ``[r_lo, r_hi]`` of ``s`` do not
+    meet: the ``s`` between them at which pitch and roll leave their spans by the same angle
+    (an ``s`` step moves pitch by about ``wp`` and roll by ``wr`` of it)."""
+    if p_hi < r_lo:
+        a, b, wa, wb = p_hi, r_lo, wp, wr
+    else:
+        a, b, wa, wb = r_hi, p_lo, wr, wp
+    if not (math.isfinite(a) and math.isfinite(b)) or wa + wb <= 0.0:
+        return a if math.isfinite(a) else b
+    return (wa * a + wb * b) / (wa + wb)
+
+
+def reachable_azimuth(want_rad: float, want_prev_rad: float, azimuth_rad: float, azimuth_speed_radps: float, drive: DriveParams) -> float:
+    """The azimuth next tick, tracking the wanted line ``want_rad`` (already the line angle nearest
+    the azimuth; ``want_prev_rad`` where it was a tick ago, NaN: nowhere) within the azimuth's
+    shares of motors 2 and 3's speed and acceleration limits: the line's own speed plus, toward
+    it, at most the speed from which braking still stops on it
+    (:func:`kinematics.drive_limits.track_moving`), so a line the azimuth follows is followed
+    exactly and one it lags behind is caught up with no overshoot."""
+    V = AZIMUTH_SPEED_SHARE * min(drive.speed_limit_radps[1], drive.speed_limit_radps[2])
+    A = AZIMUTH_ACCEL_SHARE * min(drive.accel_limit_radps2[1], drive.accel_limit_radps2[2])
+    prev = want_rad if want_prev_rad != want_prev_rad else want_rad + wrap_half(want_prev_rad - want_rad)
+    return azimuth_rad + track_moving(azimuth_rad, azimuth_speed_radps, prev, want_rad, V, A, drive.dt_s) * drive.dt_s
+
+
+def wrap_half(angle_rad: float) -> float:
+    """``angle_rad`` modulo pi, in ``[-pi/2, pi/2)``: the difference of two lines."""
+    return angle_rad - math.pi * math.floor((angle_rad + _HALF_PI) / math.pi)
+
+
+def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, awf_active, motors: DriveState, want_prev_rad: float, held: bool):
+    """The next commanded cab motion for ``targets_rad`` from the cab at ``angles_rad`` moving at
+    ``rates_radps``, the azimuth at ``azimuth_rad`` turning at ``azimuth_speed_radps``; ``held``:
+    the azimuth gate holds the cab level this tick. Returns ``(angles, rates, accels,
+    limit_active, line_rad, want_rad)``: ``line_rad`` the tilt line the command lies on (None
+    while level), the drives' aim off their exact path; ``want_rad`` the line the limiter's tilt
+    wanted (NaN while level: the next tick's ``want_prev_rad``)."""
+    cab, cab_rates, cab_accels, why = limits_step(params, angles_rad, rates_radps, targets_rad, awf_active)
+    if held or not drive.speed_limit_radps[1] < math.inf:
+        return cab, cab_rates, cab_accels, why, None, math.nan
+    yaw1, p1, r1 = cab
+    bx, by = body_tilt(p1, r1)
+    if bx * bx + by * by <= LEVEL_TILT * LEVEL_TILT:
+        return cab, cab_rates, cab_accels, why, None, math.nan
+    # the world direction of the limiter's tilt, as the line nearest the azimuth
+    azimuth_rad, azimuth_speed_radps = motors.m_rad[1], motors.speed_radps[1]
+    want = azimuth_rad + wrap_half(yaw1 + math.atan2(by, bx) - azimuth_rad)
+    a1 = reachable_azimuth(want, want_prev_rad, azimuth_rad, azimuth_speed_radps, drive)
+    if abs(a1 - want) <= LINE_TOLERANCE_RAD:
+        return cab, cab_rates, cab_accels, why, want, want
+    angles, rates, accels, why = _on_line(params, angles_rad, rates_radps, cab, cab_rates, cab_accels, why, a1)
+    return angles, rates, accels, why, a1, want
+
+
+def _on_line(params, angles_rad: Triple, rates_radps: Triple, cab: Triple, cab_rates: Triple, cab_accels: Triple, why, line_rad: float):
+    """The command moved onto the world tilt line ``line_rad``: of its points within the box of
+    next positions the cab's bounds allow, the one nearest the limiter's choice ``cab``; where
+    the line misses the box, the point of the line between the two axes' spans (the least
+    excess over either)."""
+    p, dt = params, params.dt_s
+    yaw1, p1, r1 = cab
+    beta = line_rad - yaw1
+    c, q = math.cos(beta), math.sin(beta)
+    lo_p, _, hi_p, _ = speed_interval(angles_rad[1], rates_radps[1], p.pitch_bound_rad, p.pitch_rate_bound_radps, p.pitch_accel_bound_radps2, dt)
+    lo_r, _, hi_r, _ = speed_interval(angles_rad[2], rates_radps[2], p.roll_bound_rad, p.roll_rate_bound_radps, p.roll_accel_bound_radps2, dt)
+    if lo_p > hi_p:  # not stoppable (a bound lowered under the cab): the limiter's recovery
+        lo_p = hi_p = cab_rates[1]
+    if lo_r > hi_r:
+        lo_r = hi_r = cab_rates[2]
+    sp_lo, sp_hi = _pitch_span(c, q, math.sin(angles_rad[1] + lo_p * dt), math.sin(angles_rad[1] + hi_p * dt))
+    sr_lo, sr_hi = _roll_span(q, math.sin(angles_rad[2] + lo_r * dt), math.sin(angles_rad[2] + hi_r * dt))
+    lo, hi = max(sp_lo, sr_lo), min(sp_hi, sr_hi)
+    bx, by = body_tilt(p1, r1)
+    s = bx * c + by * q  # the limiter's tilt projected on the line
+    if lo <= hi:
+        s = lo if s < lo else (hi if s > hi else s)
+    else:  # the line misses the box: across the gap where pitch and roll leave their spans equally
+        s = _least_excess(sp_lo, sp_hi, sr_lo, sr_hi, abs(c), abs(q))
+    pitch, roll = _along_line(s, c, q)
+    v_p, v_r = (pitch - angles_rad[1]) / dt, (roll - angles_rad[2]) / dt
+    angles = (yaw1, pitch, roll)
+    rates = (cab_rates[0], v_p, v_r)
+    accels = (cab_accels[0], (v_p - rates_radps[1]) / dt, (v_r - rates_radps[2]) / dt)
+    return angles, rates, accels, (why[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)

@@ -1,0 +1,86 @@
+"""The feasible-motion stage (cueing/feasible.py): the command keeps the platform's bounds and
+lies on a tilt line the azimuth reaches, so the drives realise it exactly and the motion the rig
+makes keeps every bound."""
+
+import math
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bounds import assert_motors_within_limits, assert_within_bounds, realised_excess
+from cueing import feasible
+from cueing.params import DEFAULT_PARAMS
+from cueing.pipeline import drive_params, simulate
+from cueing.stages import limits_step
+from kinematics.drive_limits import DriveState
+from kinematics.polarstar import tilt_vector
+from signals import samples_from_signals, signal_strategy
+
+P = DEFAULT_PARAMS
+T = P.dt_s
+DRIVE = drive_params(P)
+NONE = (False, False, False)
+
+
+def motors_at(azimuth, speed=0.0):
+    return DriveState(m_rad=(0.0, azimuth, azimuth), speed_radps=(0.0, speed, speed))
+
+
+def test_a_tilt_whose_line_the_azimuth_reaches_is_the_platform_limiters_command():
+    # 5 deg of pitch, turning slowly toward roll; the azimuth on the line at rest
+    here, rates = (0.0, math.radians(5.0), 0.0), (0.0, 0.0, 0.0)
+    target = (0.0, math.radians(5.0), math.radians(0.01))
+    out = feasible.feasible_step(P, DRIVE, here, rates, target, NONE, motors_at(0.0), math.nan, False)
+    assert out[:4] == limits_step(P, here, rates, target, NONE)
+    tx, ty = tilt_vector(*out[0])
+    assert out[4] == pytest.approx(math.atan2(ty, tx))
+
+
+def test_a_tilt_across_level_off_the_azimuth_line_is_kept_on_the_line_the_azimuth_reaches():
+    # 0.2 deg nose-up along the azimuth (0 rad, at rest); the target 0.3 deg of roll: a quarter turn
+    # of the line, far beyond what motor 2 can do in a tick
+    here, rates = (0.0, math.radians(0.2), 0.0), (0.0, 0.0, 0.0)
+    target = (0.0, 0.0, math.radians(0.3))
+    angles, v, a, why, line, _ = feasible.feasible_step(P, DRIVE, here, rates, target, NONE, motors_at(0.0), math.nan, False)
+    reached = feasible.AZIMUTH_ACCEL_SHARE * DRIVE.accel_limit_radps2[1] * T * T  # one tick from rest
+    assert abs(line) == pytest.approx(reached, rel=1e-9)
+    tx, ty = tilt_vector(*angles)
+    assert abs(tx * math.sin(line) - ty * math.cos(line)) < 1e-15  # on the reached line
+    assert why[1:] == ("azimuth", "azimuth")
+    # within the platform's rate and acceleration bounds from rest
+    assert max(abs(a[1]), abs(a[2])) <= P.pitch_accel_bound_radps2 * (1 + 1e-9)
+
+
+def test_level_or_held_by_the_gate_the_command_is_the_platform_limiters():
+    level = (0.0, 0.0, 0.0)
+    target = (0.0, 0.0, math.radians(3.0))
+    held = feasible.feasible_step(P, DRIVE, level, level, level, NONE, motors_at(1.0), math.nan, True)
+    assert held[:4] == limits_step(P, level, level, level, NONE) and held[4] is None
+    off = drive_params(P.replace(motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0))
+    free = feasible.feasible_step(P, off, level, level, target, NONE, motors_at(1.0), math.nan, False)
+    assert free[:4] == limits_step(P, level, level, target, NONE)
+
+
+def test_the_azimuth_catches_up_with_a_line_it_lags_without_overshoot():
+    # the azimuth 0.5 rad behind a line that holds still: it closes in and stops on it
+    a, v = 0.0, 0.0
+    for _ in range(200):
+        a1 = feasible.reachable_azimuth(0.5, 0.5, a, v, DRIVE)
+        a, v = a1, (a1 - a) / T
+        assert a <= 0.5 + 1e-12
+    assert a == pytest.approx(0.5, abs=1e-9) and abs(v) < 1e-6
+
+
+signal = signal_strategy(step_amp=120.0, sine_amp=80.0, noise_amp=150.0)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(sigs=st.tuples(signal, signal, signal, signal, signal), algorithm=st.sampled_from(["classical", "roma", "mpc"]))
+def test_for_any_generated_flight_the_motion_the_rig_makes_keeps_the_bounds(sigs, algorithm):
+    params = P.replace(algorithm=algorithm)
+    _, frames = simulate(params, samples_from_signals(*sigs, n=150, hz=30.0))
+    assert_within_bounds(params, frames)  # the command
+    assert_motors_within_limits(params, frames)
+    angle, rate, accel = realised_excess(params, frames)
+    assert angle <= 1.0 + 1e-9 and rate <= 1.02 and accel <= 1.05, (angle, rate, accel)
