@@ -17,7 +17,8 @@ otherwise:
 4. AWF (``awf``, eqs. 55-58) against the software bounds;
 5. the azimuth gate (``azimuth_gate``): from rest at level, the cab tilts only once the azimuth
    is on the target tilt's line;
-6. platform limits (``limits_step``): angle, rate, acceleration, braking in time;
+6. the feasible motion (:func:`cueing.feasible.feasible_step`): the platform limits (angle,
+   rate, acceleration, braking in time) and the tilt on a line the azimuth reaches this tick;
 7. the drives (:func:`kinematics.drive_limits.step`): motor angles within every motor's speed and
    acceleration limit, and the attitude they realise;
 8. the cues at the pilot's head from the realised attitude (:func:`kinematics.head.head_cues`).
@@ -50,7 +51,6 @@ from .stages import (
     azimuth_gate,
     fade_step,
     kkt_step,
-    limits_step,
     onset_step,
     paper_onset,
     rotational_step,
@@ -83,6 +83,7 @@ class ChainState(NamedTuple):
     motors: DriveState
     gate_ticks: int
     want_line_rad: float
+    targets_prev: Triple
 
 
 class TickOutput(NamedTuple):
@@ -102,7 +103,7 @@ def at_home(washout: WashoutState) -> ChainState:
     """The chain at its start: the cab at home and at rest, the drives before their first tick,
     the washout filters ``washout``."""
     zero = (0.0, 0.0, 0.0)
-    return ChainState(washout, TiltState(), RotationalState(), OnsetState(), zero, zero, zero, DriveState(), 0, math.nan)
+    return ChainState(washout, TiltState(), RotationalState(), OnsetState(), zero, zero, zero, DriveState(), 0, math.nan, zero)
 
 
 def algorithm_code(algorithm: str, onset_mode: str) -> int:
@@ -156,7 +157,7 @@ def fade_tick(params, drive, state: ChainState, take_over: bool):
 
 
 def command_step(params, drive, state: ChainState, washout, tilt, rotational, onset, targets, cases, ahead, line):
-    """The chain from the targets on: AWF, the azimuth gate, the platform limits, the drives and
+    """The chain from the targets on: AWF, the azimuth gate, the feasible motion, the drives and
     the cues at the head. ``state``: the chain before this tick; ``washout`` ... ``onset``: the
     stages' states after it; ``ahead``, ``line``: the MPC's aims for the drives (None for
     others). While the gate holds the cab level the pitch and roll channels wait with it (their
@@ -164,11 +165,11 @@ def command_step(params, drive, state: ChainState, washout, tilt, rotational, on
     angles, rates, motors = state.angles, state.rates, state.motors
     targets, awf_active = awf(params, angles, targets)
     targets, aim, gate_ticks, held = azimuth_gate(params, angles, rates, targets, motors.m_rad[1], motors.speed_radps[1], state.gate_ticks, ahead)
-    cab, cab_rates, cab_accels, limits, line, want = feasible_step(params, drive, angles, rates, targets, awf_active, motors, state.want_line_rad, held)
+    cab, cab_rates, cab_accels, limits, line, want = feasible_step(params, drive, angles, rates, targets, awf_active, motors, state.want_line_rad, held, state.targets_prev)
     if held:
         limits = (limits[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)
         tilt, rotational, onset = state.tilt, state.rotational, state.onset
     motors, drive_out = drive_step(drive, motors, cab[0], cab[1], cab[2], cab_rates, cab_accels, aim if aim is not None else line)
     f_cab, w_cab = head_cues(drive_out.attitude_rad, drive_out.attitude_rate_radps, drive_out.attitude_accel_radps2, params.head_offset_m)
-    new = _new(ChainState, (washout, tilt, rotational, onset, cab, cab_rates, angles, motors, gate_ticks, want))
+    new = _new(ChainState, (washout, tilt, rotational, onset, cab, cab_rates, angles, motors, gate_ticks, want, targets))
     return new, _new(TickOutput, ((cab, cab_rates, cab_accels), drive_out, (f_cab, w_cab), cases, limits))

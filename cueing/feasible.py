@@ -3,6 +3,8 @@
 Every algorithm proposes a cab attitude (its targets); this stage turns it into the commanded
 motion of the next tick, which
 
+0. heads for the targets as a tracker: where the cab is behind them (held back by a bound or by
+   the azimuth) it closes in with the braking rule, without overshoot (:func:`tracked_target`);
 1. keeps the platform's bounds on every axis: angle, XYZ rate, angular acceleration and braking
    in time (:func:`cueing.limits.limit_axis`, per axis), and
 2. lies on a tilt line the azimuth (motor 2) reaches this tick within its speed and acceleration
@@ -24,13 +26,17 @@ of motor 2's speed (motor 3 turns with it plus the tilt's own change, ``m3 = m2 
 azimuth gate (:func:`cueing.stages.azimuth_gate`) holds the cab level until the azimuth is on the
 target's line.
 
+The stage's memory is the chain's (:class:`cueing.chain.ChainState`): the last targets and the
+line the azimuth tracked.
+
 Pure numerics, floats, one tick at a time.
 """
 
 from __future__ import annotations
 
 import math
-from kinematics.drive_limits import DriveParams, DriveState, track_moving
+
+from kinematics.drive_limits import DriveParams, DriveState, stoppable_speed, track_moving
 
 from .limits import speed_interval
 from .stages import LIMIT_AZIMUTH, limits_step
@@ -110,18 +116,68 @@ def reachable_azimuth(want_rad: float, want_prev_rad: float, azimuth_rad: float,
     return azimuth_rad + track_moving(azimuth_rad, azimuth_speed_radps, prev, want_rad, V, A, drive.dt_s) * drive.dt_s
 
 
+def azimuth_span(azimuth_rad: float, azimuth_speed_radps: float, drive: DriveParams) -> tuple[float, float]:
+    """The azimuths reachable next tick within the azimuth's shares of motors 2 and 3's limits."""
+    T = drive.dt_s
+    V = AZIMUTH_SPEED_SHARE * min(drive.speed_limit_radps[1], drive.speed_limit_radps[2])
+    A = AZIMUTH_ACCEL_SHARE * min(drive.accel_limit_radps2[1], drive.accel_limit_radps2[2]) * T
+    lo, hi = max(azimuth_speed_radps - A, -V), min(azimuth_speed_radps + A, V)
+    if lo > hi:  # faster than the share (a swing at level just ended): braking
+        lo = hi = azimuth_speed_radps - A if azimuth_speed_radps > 0.0 else azimuth_speed_radps + A
+    return azimuth_rad + lo * T, azimuth_rad + hi * T
+
+
+def _box_lines(yaw: float, line_rad: float, p_lo: float, p_hi: float, r_lo: float, r_hi: float) -> tuple[float, float]:
+    """The world tilt lines through the box of pitch ``[p_lo, p_hi]`` and roll ``[r_lo, r_hi]``
+    (at ``yaw``), as an interval of line angles next to ``line_rad``; everything when the box holds
+    level."""
+    if p_lo <= 0.0 <= p_hi and r_lo <= 0.0 <= r_hi:
+        return -math.inf, math.inf
+    lo, hi = math.inf, -math.inf
+    for pc in (p_lo, p_hi):
+        for rc in (r_lo, r_hi):
+            bx, by = body_tilt(pc, rc)
+            d = wrap_half(yaw + math.atan2(by, bx) - line_rad)
+            lo, hi = min(lo, d), max(hi, d)
+    return line_rad + lo, line_rad + hi
+
+
 def wrap_half(angle_rad: float) -> float:
     """``angle_rad`` modulo pi, in ``[-pi/2, pi/2)``: the difference of two lines."""
     return angle_rad - math.pi * math.floor((angle_rad + _HALF_PI) / math.pi)
 
 
-def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, awf_active, motors: DriveState, want_prev_rad: float, held: bool):
+def tracked_target(target: float, target_prev: float, x: float, v: float, accel_bound: float, dt_s: float) -> float:
+    """Where the cab heads this tick on one axis for a ``target`` that was at ``target_prev`` a
+    tick ago, from ``x`` moving at ``v``: the target's own step plus, toward it, at most the
+    speed from which braking at the acceleration bound still stops on it
+    (:func:`kinematics.drive_limits.track_moving`'s rule, without its clipping: the platform
+    limiter clips). On the target it is the target; behind it (held back by a bound or by the
+    azimuth) the cab closes in without overshoot instead of accelerating at the bound and
+    passing it."""
+    r = target_prev - x
+    if r == 0.0:
+        return target
+    closing = stoppable_speed(abs(r), accel_bound, dt_s)
+    return target_prev + (target - target_prev) - r + (closing if r > 0.0 else -closing) * dt_s
+
+
+def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, awf_active, motors: DriveState, want_prev_rad: float, held: bool, targets_prev: Triple = None):
     """The next commanded cab motion for ``targets_rad`` from the cab at ``angles_rad`` moving at
-    ``rates_radps``, the azimuth at ``azimuth_rad`` turning at ``azimuth_speed_radps``; ``held``:
-    the azimuth gate holds the cab level this tick. Returns ``(angles, rates, accels,
+    ``rates_radps``, the drives at ``motors`` (the azimuth is motor 2), ``want_prev_rad`` the line
+    the azimuth tracked a tick ago (NaN: none); ``held``: the azimuth gate holds the cab level
+    this tick; ``targets_prev`` the targets a tick ago (None:
+    no tracking, the platform limiter alone). Returns ``(angles, rates, accels,
     limit_active, line_rad, want_rad)``: ``line_rad`` the tilt line the command lies on (None
     while level), the drives' aim off their exact path; ``want_rad`` the line the limiter's tilt
     wanted (NaN while level: the next tick's ``want_prev_rad``)."""
+    if targets_prev is not None:
+        p, dt = params, params.dt_s
+        targets_rad = (
+            tracked_target(targets_rad[0], targets_prev[0], angles_rad[0], rates_radps[0], p.yaw_accel_bound_radps2, dt),
+            tracked_target(targets_rad[1], targets_prev[1], angles_rad[1], rates_radps[1], p.pitch_accel_bound_radps2, dt),
+            tracked_target(targets_rad[2], targets_prev[2], angles_rad[2], rates_radps[2], p.roll_accel_bound_radps2, dt),
+        )
     cab, cab_rates, cab_accels, why = limits_step(params, angles_rad, rates_radps, targets_rad, awf_active)
     if held or not drive.speed_limit_radps[1] < math.inf:
         return cab, cab_rates, cab_accels, why, None, math.nan
@@ -135,27 +191,33 @@ def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: T
     a1 = reachable_azimuth(want, want_prev_rad, azimuth_rad, azimuth_speed_radps, drive)
     if abs(a1 - want) <= LINE_TOLERANCE_RAD:
         return cab, cab_rates, cab_accels, why, want, want
-    angles, rates, accels, why = _on_line(params, angles_rad, rates_radps, cab, cab_rates, cab_accels, why, a1)
+    angles, rates, accels, why, a1 = _on_line(params, drive, motors, angles_rad, rates_radps, cab, cab_rates, cab_accels, why, a1)
     return angles, rates, accels, why, a1, want
 
 
-def _on_line(params, angles_rad: Triple, rates_radps: Triple, cab: Triple, cab_rates: Triple, cab_accels: Triple, why, line_rad: float):
+def _on_line(params, drive: DriveParams, motors: DriveState, angles_rad: Triple, rates_radps: Triple, cab: Triple, cab_rates: Triple, cab_accels: Triple, why, line_rad: float):
     """The command moved onto the world tilt line ``line_rad``: of its points within the box of
-    next positions the cab's bounds allow, the one nearest the limiter's choice ``cab``; where
-    the line misses the box, the point of the line between the two axes' spans (the least
-    excess over either)."""
+    next positions the cab's bounds allow, the one nearest the limiter's choice ``cab``. Where
+    the line misses the box, the reachable line nearest it; where every reachable line misses
+    it, the point of the line between the two axes' spans (the least excess over either).
+    Returns ``(angles, rates, accels, limit_active, line_rad)``."""
     p, dt = params, params.dt_s
     yaw1, p1, r1 = cab
-    beta = line_rad - yaw1
-    c, q = math.cos(beta), math.sin(beta)
     lo_p, _, hi_p, _ = speed_interval(angles_rad[1], rates_radps[1], p.pitch_bound_rad, p.pitch_rate_bound_radps, p.pitch_accel_bound_radps2, dt)
     lo_r, _, hi_r, _ = speed_interval(angles_rad[2], rates_radps[2], p.roll_bound_rad, p.roll_rate_bound_radps, p.roll_accel_bound_radps2, dt)
     if lo_p > hi_p:  # not stoppable (a bound lowered under the cab): the limiter's recovery
         lo_p = hi_p = cab_rates[1]
     if lo_r > hi_r:
         lo_r = hi_r = cab_rates[2]
-    sp_lo, sp_hi = _pitch_span(c, q, math.sin(angles_rad[1] + lo_p * dt), math.sin(angles_rad[1] + hi_p * dt))
-    sr_lo, sr_hi = _roll_span(q, math.sin(angles_rad[2] + lo_r * dt), math.sin(angles_rad[2] + hi_r * dt))
+    box = (angles_rad[1] + lo_p * dt, angles_rad[1] + hi_p * dt, angles_rad[2] + lo_r * dt, angles_rad[2] + hi_r * dt)
+    c, q, sp_lo, sp_hi, sr_lo, sr_hi = _spans(yaw1, line_rad, box)
+    if max(sp_lo, sr_lo) > min(sp_hi, sr_hi):  # the line misses the box: the reachable line nearest it
+        b_lo, b_hi = _box_lines(yaw1, line_rad, *box)
+        a_lo, a_hi = azimuth_span(motors.m_rad[1], motors.speed_radps[1], drive)
+        lo, hi = max(a_lo, b_lo), min(a_hi, b_hi)
+        aim = 0.5 * (b_lo + b_hi)
+        line_rad = (a_lo if aim < a_lo else a_hi) if lo > hi else (lo if aim < lo else (hi if aim > hi else aim))
+        c, q, sp_lo, sp_hi, sr_lo, sr_hi = _spans(yaw1, line_rad, box)
     lo, hi = max(sp_lo, sr_lo), min(sp_hi, sr_hi)
     bx, by = body_tilt(p1, r1)
     s = bx * c + by * q  # the limiter's tilt projected on the line
@@ -168,4 +230,14 @@ def _on_line(params, angles_rad: Triple, rates_radps: Triple, cab: Triple, cab_r
     angles = (yaw1, pitch, roll)
     rates = (cab_rates[0], v_p, v_r)
     accels = (cab_accels[0], (v_p - rates_radps[1]) / dt, (v_r - rates_radps[2]) / dt)
-    return angles, rates, accels, (why[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)
+    return angles, rates, accels, (why[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH), line_rad
+
+
+def _spans(yaw: float, line_rad: float, box):
+    """The line's cosine and sine in the yawed frame and the spans of ``s`` (the tilt along it)
+    over which its pitch and its roll stay within the box ``(p_lo, p_hi, r_lo, r_hi)``."""
+    beta = line_rad - yaw
+    c, q = math.cos(beta), math.sin(beta)
+    sp_lo, sp_hi = _pitch_span(c, q, math.sin(box[0]), math.sin(box[1]))
+    sr_lo, sr_hi = _roll_span(q, math.sin(box[2]), math.sin(box[3]))
+    return c, q, sp_lo, sp_hi, sr_lo, sr_hi

@@ -15,7 +15,7 @@ presents the reference at the tick, then :func:`cueing.chain.tick` runs the chai
 4. AWF (``awf``, eqs. 55-58) against the software bounds;
 5. the azimuth gate (``azimuth_gate``): from rest at level, the pitch and roll targets are held
    level until the azimuth is on the target tilt's line;
-6. platform limits (``limits_step``): angle, rate, acceleration, braking in time;
+6. the feasible motion (:func:`cueing.feasible.feasible_step`): platform limits and a reachable tilt line;
 7. the drives (:func:`kinematics.drive_limits.step`): motor angles within every motor's speed and
    acceleration limit (the exact continuous inverse whenever the drives can follow it) and the
    attitude they realise;
@@ -193,8 +193,7 @@ def mpc_targets(params: CueingParams, context: MpcContext, state: ChainState, re
     present at the coming ticks. Returns ``(context, onset, targets, cases, ahead, line)``:
     ``ahead`` the world direction of the tilt the MPC plans next while the cab rests level (the
     azimuth gate's aim, so the azimuth swings onto it before the tilt starts), else None;
-    ``line`` the tilt line :func:`cueing.mpc.on_reachable_line` tracked the azimuth toward (the
-    drives' aim off their exact path), else None."""
+    ``line`` None (the feasible-motion stage, :mod:`cueing.feasible`, gives the drives their line)."""
     from . import mpc as mpc_module
 
     t_s, mpc, resampler, preview = context

@@ -303,7 +303,7 @@ def planned_line_speed(params: DriveParams, x: float, v: float, tilt_prev, line_
     """Motor 2's speed toward a planner's tilt line ``line_rad`` (modulo pi, nearest the azimuth
     ``x``), the previous command's line as the goal's last position, within ``azimuth_share`` of
     the smaller of motors 2 and 3's limits (``tilt_prev``: the previous command's tilt vector, not
-    zero). One tracker for both sides: :func:`cueing.mpc.on_reachable_line` moves the command onto
+    zero). One tracker for both sides: :func:`cueing.feasible.feasible_step` moves the command onto
     the line it reaches, the stage moves motor 2 by it."""
     goal = nearest_angle(line_rad, x, _PI)
     prev = nearest_angle(math.atan2(tilt_prev[1], tilt_prev[0]), goal, _PI)
@@ -351,7 +351,7 @@ def step(
     the azimuth swings to it (modulo pi) at the limits of motors 2 and 3, motor 3 turning with it
     so the cab stays exactly level. None: the azimuth holds while the tilt is zero. While the
     commanded tilt is not zero, ``aim_rad`` is the line a planner moved the command onto (the
-    MPC: :func:`cueing.mpc.on_reachable_line`): off the exact path the azimuth then heads for it
+    feasible-motion stage: :func:`cueing.feasible.feasible_step`): off the exact path the azimuth then heads for it
     with that planner's own tracker (the previous command's line as the goal's last position),
     not for the tilt's principal line, so both reach the same line."""
     if not (math.isfinite(yaw) and math.isfinite(pitch) and math.isfinite(roll)):

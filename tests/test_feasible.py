@@ -84,3 +84,20 @@ def test_for_any_generated_flight_the_motion_the_rig_makes_keeps_the_bounds(sigs
     assert_motors_within_limits(params, frames)
     angle, rate, accel = realised_excess(params, frames)
     assert angle <= 1.0 + 1e-9 and rate <= 1.02 and accel <= 1.05, (angle, rate, accel)
+
+
+def test_a_target_step_is_reached_without_overshoot_where_the_bare_limiter_passes_it():
+    # 10 deg of pitch from rest (classical targets can jump, e.g. when the gate opens): the bare
+    # limiter accelerates at the bound and passes the target by about V^2 / 2A; the stage brakes
+    step = (0.0, math.radians(10.0), 0.0)
+    drive = drive_params(P.replace(motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0))
+    x, v, prev = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    bare_x, bare_v = x, v
+    top, bare_top = 0.0, 0.0
+    for _ in range(300):
+        x, v, _, _, _, _ = feasible.feasible_step(P, drive, x, v, step, NONE, DriveState(), math.nan, False, prev)
+        prev = step
+        bare_x, bare_v, _, _ = limits_step(P, bare_x, bare_v, step, NONE)
+        top, bare_top = max(top, x[1]), max(bare_top, bare_x[1])
+    assert top <= step[1] + 1e-12 and x[1] == pytest.approx(step[1], abs=1e-9)
+    assert bare_top > step[1] + math.radians(2.0)
