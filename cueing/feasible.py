@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 
 from kinematics.drive_limits import DriveParams, DriveState, stoppable_speed, track_moving
+from kinematics.polarstar import tilt_vector
 
 from .limits import speed_interval
 from .stages import LIMIT_AZIMUTH, limits_step
@@ -50,10 +51,23 @@ AZIMUTH_SPEED_SHARE = 0.3
 AZIMUTH_ACCEL_SHARE = 0.8
 #: a limiter's tilt within this of the line the azimuth reaches is on it (rad)
 LINE_TOLERANCE_RAD = 1e-9
+#: the gate's swing runs at the motors' limits for a held tilt this far off the azimuth's line
+SWING_FULL_TILT_RAD = math.radians(1.0)
 #: a tilt (``|t| = sin beta'``) at most this is level: no line to keep
 LEVEL_TILT = 1e-9
 
 _HALF_PI = 0.5 * math.pi
+
+
+def swing_speed(drive: DriveParams, targets_rad: Triple, azimuth_rad: float) -> float:
+    """How fast the azimuth swings at level to the line of a tilt the azimuth gate holds: the
+    pre-positioning speed, and faster, up to the motors' limits, the more of the tilt lies off
+    the azimuth's line (the whole limit from ``SWING_FULL_TILT_RAD`` off the line on). A tilt
+    too small to feel leaves the motors nearly still."""
+    tx, ty = tilt_vector(*targets_rad)
+    off = abs(tx * math.sin(azimuth_rad) - ty * math.cos(azimuth_rad))
+    full = min(drive.speed_limit_radps[1], drive.speed_limit_radps[2])
+    return max(drive.preposition_speed_radps, min(full, full * off / SWING_FULL_TILT_RAD))
 
 
 def body_tilt(pitch: float, roll: float) -> tuple[float, float]:
@@ -199,7 +213,8 @@ def _on_line(params, drive: DriveParams, motors: DriveState, angles_rad: Triple,
     """The command moved onto the world tilt line ``line_rad``: of its points within the box of
     next positions the cab's bounds allow, the one nearest the limiter's choice ``cab``. Where
     the line misses the box, the reachable line nearest it; where every reachable line misses
-    it, the point of the line between the two axes' spans (the least excess over either).
+    it, the point of the line where pitch and roll leave their spans by the same angle, within
+    the angle bounds (the drives follow the line; the rate or acceleration bound gives a little).
     Returns ``(angles, rates, accels, limit_active, line_rad)``."""
     p, dt = params, params.dt_s
     yaw1, p1, r1 = cab
@@ -223,9 +238,15 @@ def _on_line(params, drive: DriveParams, motors: DriveState, angles_rad: Triple,
     s = bx * c + by * q  # the limiter's tilt projected on the line
     if lo <= hi:
         s = lo if s < lo else (hi if s > hi else s)
-    else:  # the line misses the box: across the gap where pitch and roll leave their spans equally
+        pitch, roll = _along_line(s, c, q)
+    else:  # every reachable line misses the box: on the line where pitch and roll leave their
+        # spans by the same angle, within the angle bounds
         s = _least_excess(sp_lo, sp_hi, sr_lo, sr_hi, abs(c), abs(q))
-    pitch, roll = _along_line(s, c, q)
+        bp_lo, bp_hi = _pitch_span(c, q, -math.sin(p.pitch_bound_rad), math.sin(p.pitch_bound_rad))
+        br_lo, br_hi = _roll_span(q, -math.sin(p.roll_bound_rad), math.sin(p.roll_bound_rad))
+        lo, hi = max(bp_lo, br_lo), min(bp_hi, br_hi)
+        s = lo if s < lo else (hi if s > hi else s)
+        pitch, roll = _along_line(s, c, q)
     v_p, v_r = (pitch - angles_rad[1]) / dt, (roll - angles_rad[2]) / dt
     angles = (yaw1, pitch, roll)
     rates = (cab_rates[0], v_p, v_r)

@@ -85,6 +85,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "drive_line_ahead_s": (0.0, 2.0),
     "drive_entry_accel_radps2": (0.01, 100.0),
     "drive_tilt_accel_share": (0.0, 1.0),
+    "drive_preposition_speed_radps": (0.01, 100.0),
     # receding-horizon cueing (cueing/mpc.py, docs/mpc.md)
     "mpc_horizon_s": (0.2, 3.0),
     "mpc_preview_s": (0.0, 3.0),
@@ -204,6 +205,10 @@ class CueingParams:
     drive_line_ahead_s: float = 0.2
     drive_entry_accel_radps2: float = 0.25
     drive_tilt_accel_share: float = 0.3
+    # at level the azimuth turns toward a tilt known to be coming at most this fast (pre-positioning),
+    # and toward a tilt the gate holds at least this fast: faster, up to the motors' limits, the
+    # more of that tilt lies off its line (the motors stay still for a tilt too small to matter)
+    drive_preposition_speed_radps: float = _D(45)
     # the rig's name (the TOML [rig] table's ``name``; shown, never used in the numerics)
     rig_name: str = "polar-star"
     # --- mpc (docs/mpc.md): horizon, move blocks, cost weights (per tick, in perception-threshold
@@ -336,6 +341,7 @@ DRIVE_FIELDS = (
     "drive_line_ahead_s",
     "drive_entry_accel_radps2",
     "drive_tilt_accel_share",
+    "drive_preposition_speed_radps",
 )
 
 #: what the TOML ``[rig]`` table may set: the hardware (name, head offset, the cab's angle, rate and

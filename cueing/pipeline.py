@@ -160,17 +160,19 @@ def drive_params(params: CueingParams) -> DriveParams:
     return _drive_params(
         p.dt_s, p.motor_speed_limit_radps, p.motor_accel_limit_radps2, p.drive_azimuth_share, p.drive_lookahead_s,
         p.drive_line_window_s, p.drive_line_ahead_s, p.drive_entry_accel_radps2, p.drive_tilt_accel_share,
+        p.drive_preposition_speed_radps,
     )
 
 
 @functools.lru_cache(maxsize=16)
-def _drive_params(dt_s, speed_limit_radps, accel_limit_radps2, azimuth_share, lookahead_s, line_window_s, line_ahead_s, entry_accel_radps2, tilt_accel_share) -> DriveParams:
+def _drive_params(dt_s, speed_limit_radps, accel_limit_radps2, azimuth_share, lookahead_s, line_window_s, line_ahead_s, entry_accel_radps2, tilt_accel_share, preposition_speed_radps) -> DriveParams:
     v = speed_limit_radps if speed_limit_radps > 0.0 else math.inf
     a = accel_limit_radps2 if accel_limit_radps2 > 0.0 else math.inf
     return DriveParams(
         dt_s=dt_s, speed_limit_radps=(v, v, v), accel_limit_radps2=(a, a, a), azimuth_share=azimuth_share,
         lookahead_s=lookahead_s, line_window_s=line_window_s, line_ahead_s=line_ahead_s,
         entry_accel_radps2=entry_accel_radps2, tilt_accel_share=tilt_accel_share,
+        preposition_speed_radps=preposition_speed_radps,
     )
 
 

@@ -120,6 +120,9 @@ class DriveParams:
     #: motor 3's acceleration relative to the azimuth (the tilt does not jolt onto its goal), motor 3
     #: kept within its own limits; 0: motor 3 tracks its own goal ``m2 + beta'`` at its limits
     tilt_accel_share: float = 0.3
+    #: the azimuth's speed turning at level toward a tilt known to be coming (pre-positioning: the
+    #: cab level and asked for nothing yet), and at least while the azimuth gate holds a tilt
+    preposition_speed_radps: float = math.radians(45.0)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.dt_s, (int, float)) and math.isfinite(self.dt_s) and 0.0 < self.dt_s <= 1.0):
@@ -143,6 +146,8 @@ class DriveParams:
             raise ValueError(f"entry_accel_radps2: must be > 0, got {self.entry_accel_radps2!r}")
         if not (0.0 <= self.tilt_accel_share <= 1.0):
             raise ValueError(f"tilt_accel_share: must be in [0, 1], got {self.tilt_accel_share!r}")
+        if not (self.preposition_speed_radps > 0.0):  # inf allowed (the motors' limits), nan refused
+            raise ValueError(f"preposition_speed_radps: must be > 0, got {self.preposition_speed_radps!r}")
 
 
 DEFAULT_DRIVE_PARAMS = DriveParams()
@@ -312,7 +317,7 @@ def planned_line_speed(params: DriveParams, x: float, v: float, tilt_prev, line_
     return track_moving(x, v, prev, goal, share * min(Vs[1], Vs[2]), share * min(As[1], As[2]), params.dt_s)
 
 
-def _azimuth_speed(params: DriveParams, state: DriveState, cmd: Command, swing, aim_rad) -> float:
+def _azimuth_speed(params: DriveParams, state: DriveState, cmd: Command, swing, aim_rad, swing_speed_radps: float) -> float:
     """Motor 2's speed off the exact path: swinging at level to ``swing`` (at the limits motor 3
     can follow too, so the tilt stays zero), toward a planner's line ``aim_rad``, or toward the
     tilt's principal line."""
@@ -320,7 +325,7 @@ def _azimuth_speed(params: DriveParams, state: DriveState, cmd: Command, swing, 
     Vs, As = params.speed_limit_radps, params.accel_limit_radps2
     tp = state.tilt_cmd
     if swing is not None:
-        return track_moving(p2, v2o, swing, swing, min(Vs[1], Vs[2]), min(As[1], As[2]), params.dt_s)
+        return track_moving(p2, v2o, swing, swing, min(Vs[1], Vs[2], swing_speed_radps), min(As[1], As[2]), params.dt_s)
     if aim_rad is not None and not cmd.first and tp[0] * tp[0] + tp[1] * tp[1] > 1e-18:
         return planned_line_speed(params, p2, v2o, tp, aim_rad)
     return _principal_line_speed(params, state, cmd)
@@ -338,6 +343,7 @@ def step(
     rate_radps: Vec3 | None = None,
     accel_radps2: Vec3 | None = None,
     aim_rad: float | None = None,
+    swing_speed_radps: float = math.inf,
 ) -> tuple[DriveState, DriveOutput]:
     """One tick: motor angles for the commanded attitude ``(yaw, pitch, roll)`` (XYZ angles, rad)
     within every motor's speed and acceleration limit, and the attitude they realise.
@@ -349,7 +355,8 @@ def step(
     ``aim_rad``: while the commanded tilt is zero, the world direction of the tilt that is coming
     (the cueing holds the cab level until the azimuth is on that line: :func:`cueing.stages.azimuth_gate`);
     the azimuth swings to it (modulo pi) at the limits of motors 2 and 3, motor 3 turning with it
-    so the cab stays exactly level. None: the azimuth holds while the tilt is zero. While the
+    so the cab stays exactly level, at most at ``swing_speed_radps``. None: the azimuth holds while
+    the tilt is zero. While the
     commanded tilt is not zero, ``aim_rad`` is the line a planner moved the command onto (the
     feasible-motion stage: :func:`cueing.feasible.feasible_step`): off the exact path the azimuth then heads for it
     with that planner's own tracker (the previous command's line as the goal's last position),
@@ -370,7 +377,7 @@ def step(
         fast = _exact(params, state, cmd, rate_radps, accel_radps2)
         if fast is not None:
             return fast
-    v2 = _azimuth_speed(params, state, cmd, swing, aim_rad)
+    v2 = _azimuth_speed(params, state, cmd, swing, aim_rad, swing_speed_radps)
     a = p2 + v2 * T
     goals = _fitted_goals(state, cmd.R, a)
     v1 = track_moving(p1, v1o, goals.q1, goals.g1, params.speed_limit_radps[0], params.accel_limit_radps2[0], T)

@@ -402,6 +402,7 @@ def test_every_drive_parameter_is_set_from_the_rig_table_and_reaches_the_chains_
         "drive_line_ahead_s": 0.4,
         "drive_entry_accel_degps2": 30.0,  # the degree alias of drive_entry_accel_radps2
         "drive_tilt_accel_share": 0.0,
+        "drive_preposition_speed_degps": 30.0,  # a degree alias
     }
     cfg = tmp_path / "rig.toml"
     cfg.write_text("dt_s = 0.02\n[rig]\nmotor_speed_limit_degps = 300\nmotor_accel_limit_degps2 = 2000\n" + "".join(f"{k} = {v}\n" for k, v in given.items()))
@@ -412,6 +413,7 @@ def test_every_drive_parameter_is_set_from_the_rig_table_and_reaches_the_chains_
     assert loaded.speed_limit_radps == (D(300),) * 3 and loaded.accel_limit_radps2 == (D(2000),) * 3
     assert (loaded.azimuth_share, loaded.lookahead_s, loaded.line_window_s, loaded.line_ahead_s) == (0.5, 0.3, 0.0, 0.4)
     assert loaded.entry_accel_radps2 == pytest.approx(D(30.0)) and loaded.tilt_accel_share == 0.0
+    assert loaded.preposition_speed_radps == pytest.approx(D(30.0))
     assert drive_params(DEFAULT_PARAMS) == DriveParams()  # the chain's defaults are the stage's
 
 
