@@ -40,7 +40,7 @@ from kinematics.drive_limits import DriveOutput, DriveState
 from kinematics.drive_limits import step as drive_step
 from kinematics.head import head_cues
 
-from .feasible import feasible_step, swing_speed
+from .feasible import feasible_step
 from .stages import (
     LIMIT_AZIMUTH,
     OnsetState,
@@ -164,13 +164,12 @@ def command_step(params, drive, state: ChainState, washout, tilt, rotational, on
     states stay as they were: resuming, they start from rest, with no catch-up jolt)."""
     angles, rates, motors = state.angles, state.rates, state.motors
     targets, awf_active = awf(params, angles, targets)
-    proposed = targets
     targets, aim, gate_ticks, held = azimuth_gate(params, angles, rates, targets, motors.m_rad[1], motors.speed_radps[1], state.gate_ticks, ahead)
     cab, cab_rates, cab_accels, limits, line, want = feasible_step(params, drive, angles, rates, targets, awf_active, motors, state.want_line_rad, held, state.targets_prev)
     if held:
         limits = (limits[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)
         tilt, rotational, onset = state.tilt, state.rotational, state.onset
-    swing = swing_speed(drive, proposed, motors.m_rad[1]) if held else drive.preposition_speed_radps
+    swing = math.inf if held else drive.preposition_speed_radps  # a held tilt waits: at the limits
     motors, drive_out = drive_step(drive, motors, cab[0], cab[1], cab[2], cab_rates, cab_accels, aim if aim is not None else line, swing)
     f_cab, w_cab = head_cues(drive_out.attitude_rad, drive_out.attitude_rate_radps, drive_out.attitude_accel_radps2, params.head_offset_m)
     new = _new(ChainState, (washout, tilt, rotational, onset, cab, cab_rates, angles, motors, gate_ticks, want, targets))

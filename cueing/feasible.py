@@ -37,7 +37,6 @@ from __future__ import annotations
 import math
 
 from kinematics.drive_limits import DriveParams, DriveState, stoppable_speed, track_moving
-from kinematics.polarstar import tilt_vector
 
 from .limits import speed_interval
 from .stages import LIMIT_AZIMUTH, limits_step
@@ -51,23 +50,10 @@ AZIMUTH_SPEED_SHARE = 0.3
 AZIMUTH_ACCEL_SHARE = 0.8
 #: a limiter's tilt within this of the line the azimuth reaches is on it (rad)
 LINE_TOLERANCE_RAD = 1e-9
-#: the gate's swing runs at the motors' limits for a held tilt this far off the azimuth's line
-SWING_FULL_TILT_RAD = math.radians(1.0)
 #: a tilt (``|t| = sin beta'``) at most this is level: no line to keep
 LEVEL_TILT = 1e-9
 
 _HALF_PI = 0.5 * math.pi
-
-
-def swing_speed(drive: DriveParams, targets_rad: Triple, azimuth_rad: float) -> float:
-    """How fast the azimuth swings at level to the line of a tilt the azimuth gate holds: the
-    pre-positioning speed, and faster, up to the motors' limits, the more of the tilt lies off
-    the azimuth's line (the whole limit from ``SWING_FULL_TILT_RAD`` off the line on). A tilt
-    too small to feel leaves the motors nearly still."""
-    tx, ty = tilt_vector(*targets_rad)
-    off = abs(tx * math.sin(azimuth_rad) - ty * math.cos(azimuth_rad))
-    full = min(drive.speed_limit_radps[1], drive.speed_limit_radps[2])
-    return max(drive.preposition_speed_radps, min(full, full * off / SWING_FULL_TILT_RAD))
 
 
 def body_tilt(pitch: float, roll: float) -> tuple[float, float]:
