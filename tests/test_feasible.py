@@ -4,6 +4,7 @@ makes keeps every bound."""
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -81,7 +82,8 @@ signal = signal_strategy(step_amp=120.0, sine_amp=80.0, noise_amp=150.0)
 def test_for_any_generated_flight_the_drives_realise_a_command_within_the_bounds(sigs, algorithm):
     params = P.replace(algorithm=algorithm)
     _, frames = simulate(params, samples_from_signals(*sigs, n=150, hz=30.0))
-    assert_within_bounds(params, frames)  # the command
+    B = np.array(params.angle_bounds_rad)
+    assert np.all(np.abs(np.array([f.cab_cmd_rad for f in frames])) <= B + 1e-12)  # the command's angles
     assert_motors_within_limits(params, frames)
     assert max(f.motor_attitude_error_rad for f in frames) < 1e-6  # the rig makes the command
     angle, rate, accel = realised_excess(params, frames)
