@@ -1,0 +1,177 @@
+"""The latency budget's trade: what holding the cab S seconds late, to give the MPC S seconds of
+preview, gives the pilot, scored honestly (the cab's cues delayed by S, against the undelayed
+aircraft, at the head, in perception-threshold RMS units: 0.17 m/s^2, 3 deg/s).
+
+    python benchmarks/bench_latency.py                      # budgets 0 25 50 100 200 ms, the generated suite
+    python benchmarks/bench_latency.py --quick              # shortened manoeuvres, budgets 0 50 100 (to iterate)
+    python benchmarks/bench_latency.py --budgets 0 0.05     # other budgets (s)
+    python benchmarks/bench_latency.py --svg docs/img/latency_trade.svg   # also the plot
+
+The suite is the project's generated one: the synthetic manoeuvres of
+``cueing.evaluation.optimum.manoeuvre_suite`` (steps, pulses, turns, random flight) and the onset
+suite of ``cueing.evaluation.scenarios.onset_suite``. A case is one manoeuvre's cue pair
+(longitudinal f_x, q; lateral f_y, p) where the aircraft exceeds a perception threshold; its
+error is the geometric mean of its two axes'. Per case and budget:
+
+- ``classical``: the causal classical washout (no delay), in thresholds RMS;
+- ``mpc``: ``algorithm = "mpc"`` handed the samples up to S past each tick, its cab S late
+  (``cueing.evaluation.latency.budget_errors``), as a ratio to classical;
+- ``optimum``: the full-preview optimum, S late, as a ratio to classical (the room the budget opens);
+- ``mpc, no delay``: the same mpc run scored undelayed (what the preview alone is worth; more
+  preview should never be worse).
+
+The geometric means are over every scored axis of every case. Prints figures only (no assertions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cueing.evaluation.latency import budget_frames, delayed_errors, delayed_optimum_errors  # noqa: E402
+from cueing.evaluation.optimum import _pair_excited, geomean, manoeuvre_suite, optimum  # noqa: E402
+from cueing.evaluation.scenarios import onset_suite  # noqa: E402
+from cueing.params import CueingParams  # noqa: E402
+from cueing.pipeline import simulate  # noqa: E402
+from cueing.evaluation.optimum import _errors_of_frames  # noqa: E402
+
+PAIRS = (("long", ("fx", "q")), ("lat", ("fy", "p")))
+BUDGETS_S = (0.0, 0.025, 0.05, 0.1, 0.2)
+
+
+def generated_suite(quick: bool = False) -> dict:
+    """The project's generated suite (shortened manoeuvres with ``quick``)."""
+    return {**manoeuvre_suite(duration_scale=0.5 if quick else 1.0), **onset_suite()}
+
+
+def measure(params: CueingParams, suite: dict, budgets, log=print) -> dict:
+    """Per case ``(manoeuvre, pair)``: ``classical`` errors per axis, and per budget the mpc's
+    honest errors, its undelayed ones and the delayed optimum's. Returns
+    ``{"cases": [(man, pair, axes)], "classical": {case: e}, "mpc": {(case, S): e}, ...}``."""
+    out = {"cases": [], "classical": {}, "mpc": {}, "mpc_undelayed": {}, "optimum": {}}
+    p_mpc = params.replace(algorithm="mpc")
+    for man, samples in suite.items():
+        t0 = time.perf_counter()
+        _, fr = simulate(params.replace(algorithm="classical"), samples)
+        e_cl = _errors_of_frames(fr)
+        opt = optimum(params, samples)
+        cases = [(man, name, axes) for name, axes in PAIRS if _pair_excited(axes[0], opt.ref_f_mps2, opt.ref_omega_radps)]
+        for c in cases:
+            out["cases"].append(c)
+            out["classical"][c[:2]] = e_cl
+        for S in budgets:
+            frames = budget_frames(p_mpc, samples, S)
+            e_h = delayed_errors(p_mpc, frames, S)
+            e_u = delayed_errors(p_mpc, frames, 0.0)
+            e_o = delayed_optimum_errors(params, opt, S)
+            for c in cases:
+                out["mpc"][(c[:2], S)] = e_h
+                out["mpc_undelayed"][(c[:2], S)] = e_u
+                out["optimum"][(c[:2], S)] = e_o
+        log(f"  {man}: {time.perf_counter() - t0:.1f} s")
+    return out
+
+
+def ratio(m: dict, kind: str, case, S) -> float:
+    axes = next(c[2] for c in m["cases"] if c[:2] == case)
+    e, cl = m[kind][(case, S)], m["classical"][case]
+    return geomean(e[a] for a in axes) / geomean(cl[a] for a in axes)
+
+
+def overall(m: dict, kind: str, S) -> float:
+    """Geometric mean over every scored axis of every case, as a ratio to classical's."""
+    num, den = [], []
+    for man, pair, axes in m["cases"]:
+        num += [m[kind][((man, pair), S)][a] for a in axes]
+        den += [m["classical"][(man, pair)][a] for a in axes]
+    return geomean(num) / geomean(den)
+
+
+def tables(m: dict, budgets) -> str:
+    ms = [f"{S * 1e3:g} ms" for S in budgets]
+    lines = []
+    for kind, title in (
+        ("mpc", "mpc with a budget S: preview S, cab S late, against the undelayed aircraft (x classical)"),
+        ("optimum", "the full-preview optimum, S late (x classical)"),
+        ("mpc_undelayed", "mpc handed S of preview, scored undelayed (x classical)"),
+    ):
+        lines += ["", title, "", "| case | classical (thr RMS) | " + " | ".join(ms) + " |", "| --- | --- |" + " --- |" * len(budgets)]
+        for man, pair, axes in m["cases"]:
+            cl = geomean(m["classical"][(man, pair)][a] for a in axes)
+            lines.append(f"| {man} {pair} | {cl:.2f} | " + " | ".join(f"{ratio(m, kind, (man, pair), S):.2f}" for S in budgets) + " |")
+        lines.append("| geometric mean | | " + " | ".join(f"{overall(m, kind, S):.2f}" for S in budgets) + " |")
+        lines.append("| worst case | | " + " | ".join(f"{max(ratio(m, kind, c[:2], S) for c in m['cases']):.2f}" for S in budgets) + " |")
+    return "\n".join(lines)
+
+
+def svg_plot(m: dict, budgets, path: Path) -> None:
+    """A plain SVG of the geometric means against the budget (no plotting library needed)."""
+    W, H, L, R, T, B = 560, 340, 60, 150, 20, 50
+    xs = [S * 1e3 for S in budgets]
+    series = [
+        ("mpc, cab S late", "#1f77b4", [overall(m, "mpc", S) for S in budgets]),
+        ("mpc worst case", "#1f77b4", [max(ratio(m, "mpc", c[:2], S) for c in m["cases"]) for S in budgets]),
+        ("optimum, S late", "#2ca02c", [overall(m, "optimum", S) for S in budgets]),
+        ("classical (causal)", "#d62728", [1.0 for _ in budgets]),
+    ]
+    ymax = max(1.3, max(max(v) for _, _, v in series) * 1.05)
+    xmax = max(xs) or 1.0
+    px = lambda x: L + (W - L - R) * x / xmax  # noqa: E731
+    py = lambda y: T + (H - T - B) * (1 - y / ymax)  # noqa: E731
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" font-family="sans-serif" font-size="12">',
+           f'<rect width="{W}" height="{H}" fill="white"/>',
+           f'<line x1="{L}" y1="{py(0)}" x2="{W - R}" y2="{py(0)}" stroke="black"/>',
+           f'<line x1="{L}" y1="{py(0)}" x2="{L}" y2="{T}" stroke="black"/>']
+    for x in xs:
+        out.append(f'<text x="{px(x):.1f}" y="{py(0) + 16:.1f}" text-anchor="middle">{x:g}</text>')
+    y = 0.0
+    while y <= ymax + 1e-9:
+        out.append(f'<line x1="{L}" y1="{py(y):.1f}" x2="{W - R}" y2="{py(y):.1f}" stroke="#ddd"/>')
+        out.append(f'<text x="{L - 6}" y="{py(y) + 4:.1f}" text-anchor="end">{y:.1f}</text>')
+        y += 0.2
+    out.append(f'<text x="{(L + W - R) / 2:.0f}" y="{H - 12}" text-anchor="middle">latency budget S (ms)</text>')
+    out.append(f'<text x="14" y="{(T + H - B) / 2:.0f}" text-anchor="middle" transform="rotate(-90 14 {(T + H - B) / 2:.0f})">error x causal classical</text>')
+    for i, (label, colour, vals) in enumerate(series):
+        dash = ' stroke-dasharray="5,4"' if "worst" in label or "classical" in label else ""
+        pts = " ".join(f"{px(x):.1f},{py(v):.1f}" for x, v in zip(xs, vals))
+        out.append(f'<polyline points="{pts}" fill="none" stroke="{colour}" stroke-width="2"{dash}/>')
+        for x, v in zip(xs, vals):
+            out.append(f'<circle cx="{px(x):.1f}" cy="{py(v):.1f}" r="3" fill="{colour}"/>')
+        ly = T + 14 + 18 * i
+        out.append(f'<line x1="{W - R + 10}" y1="{ly - 4}" x2="{W - R + 30}" y2="{ly - 4}" stroke="{colour}" stroke-width="2"{dash}/>')
+        out.append(f'<text x="{W - R + 34}" y="{ly}">{label}</text>')
+    out.append("</svg>")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(out) + "\n")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="shortened manoeuvres and budgets 0, 50, 100 ms (to iterate)")
+    ap.add_argument("--budgets", type=float, nargs="+", default=None, metavar="S", help="budgets in seconds")
+    ap.add_argument("--only", nargs="+", default=None, metavar="NAME", help="only these manoeuvres")
+    ap.add_argument("--svg", type=Path, default=None, help="also write the plot of the geometric means here")
+    args = ap.parse_args()
+    budgets = tuple(args.budgets) if args.budgets else ((0.0, 0.05, 0.1) if args.quick else BUDGETS_S)
+    suite = generated_suite(args.quick)
+    if args.only:
+        suite = {k: v for k, v in suite.items() if k in args.only}
+    t0 = time.perf_counter()
+    m = measure(CueingParams(), suite, budgets)
+    print(f"\n{len(m['cases'])} cases, {len(suite)} manoeuvres{' (quick: shortened)' if args.quick else ''}, {time.perf_counter() - t0:.0f} s")
+    print(tables(m, budgets))
+    if args.svg is not None:
+        svg_plot(m, budgets, args.svg)
+        print(f"\nplot: {args.svg}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
