@@ -13,7 +13,11 @@ problem in ``benchmarks/bench_mpc.py``; see ``docs/mpc.md``.
 Causal ticks (no preview) run a guard (``mpc_guard_window_s``, :func:`_guard_step`): the classical
 washout's own cab runs alongside, and per tilt axis the command blends from the MPC's toward a pull
 onto that cab where the MPC's recent cue errors come near the classical washout's; at blend 0 the
-cab moves exactly as the classical washout's. Ticks handed the future use ``mpc_preview_weight_rate``.
+cab moves exactly as the classical washout's. Ticks handed the future use ``mpc_preview_weight_rate``;
+ticks handed less than :data:`PREVIEW_FULL_S` of it (a live link's latency budget) are partly
+causal (:func:`preview_fraction`): their rate weight lies between the two, and the guard runs
+with its hold on the command loosened in proportion, so a few ticks of preview never switch the
+MPC onto the full-preview tuning, which a short look ahead cannot support.
 
 If a solve fails (infeasible start, e.g. the cab was left outside ``x_max`` by another algorithm,
 or the iteration budget ``mpc_max_iterations`` runs out), the tick follows the tail of the last good
@@ -295,15 +299,16 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
     if preview is not None:
         pfx, pfy, pp, pq = (np.asarray(v, dtype=float) for v in preview)
         pv_p, pv_r = (pfx, pq), (-pfy, pp)
-    seen = preview is not None
+    seen = preview_fraction(params, None if preview is None else len(preview[0]) - 1)
     sol_p = solve_axis(axis_design(params, "pitch", seen), s_pitch, st.sense_pitch, st.plan_pitch, iters, pv_p)
     sol_r = solve_axis(axis_design(params, "roll", seen), s_roll, st.sense_roll, st.plan_roll, iters, pv_r)
     _, pitch, roll = angles
     acc_p, acc_r = sol_p.accel_radps2, sol_r.accel_radps2
     guard = None
-    if params.mpc_guard_window_s > 0.0 and not seen:  # causal ticks only
+    if params.mpc_guard_window_s > 0.0 and seen < 1.0:  # causal and short-preview ticks
         guard = _guard_step(params, st, ref_now, angles, rates, a_prev, b)
         (w_p, w_r), (cl_p, cl_r) = guard[4], guard[5]
+        w_p, w_r = 1.0 - (1.0 - w_p) * (1.0 - seen), 1.0 - (1.0 - w_r) * (1.0 - seen)
         acc_p = cl_p + w_p * (acc_p - cl_p)
         acc_r = cl_r + w_r * (acc_r - cl_r)
     tgt_p = pitch + T * (vp + T * acc_p)
@@ -325,6 +330,27 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
         **({} if guard is None else dict(shadow=guard[0], yaw_rate_prev_radps=guard[1], error_cab=guard[2], error_classical=guard[3], blend=guard[4])),  # else it restarts from the cab
     )
     return new, (tgt_p, tgt_r), (sol_p.case, sol_r.case)
+
+
+#: the preview fraction is rounded to this many steps (so a run uses a few QP designs, not one per length)
+PREVIEW_FRACTION_STEPS = 8
+
+#: a tick handed less than this much of the future (s) is treated as partly causal: its rate weight
+#: lies between the causal and the preview one, and the guard runs, its hold on the command
+#: loosened in proportion (docs/mpc.md)
+PREVIEW_FULL_S = 0.5
+
+
+def preview_fraction(params: CueingParams, ticks_known: int | None) -> float:
+    """How much of a full preview (:data:`PREVIEW_FULL_S`) a tick handed ``ticks_known`` ticks of
+    the future has, 0..1, rounded to :data:`PREVIEW_FRACTION_STEPS` steps (0 for None: a causal tick)."""
+    if ticks_known is None:
+        return 0.0
+    full = PREVIEW_FULL_S
+    if full <= 0.0:
+        return 1.0
+    f = min(1.0, max(0.0, ticks_known * params.dt_s / full))
+    return round(f * PREVIEW_FRACTION_STEPS) / PREVIEW_FRACTION_STEPS
 
 
 def planned_tilt_direction(params: CueingParams, yaw_rad: float, angles, rates, mpc: MpcState | None) -> float | None:
@@ -464,8 +490,10 @@ def prepare(params: CueingParams) -> None:
     The first tick after a parameter change otherwise pays for it (about 10 ms here, a missed
     deadline or two in the live loop): call this where new parameters are accepted, off the 10 ms
     path (e.g. before handing them to the loop). Idempotent and cheap when already cached."""
+    top = preview_fraction(params, int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))) if params.mpc_preview_s > 0.0 else 0.0
+    fractions = sorted({k / PREVIEW_FRACTION_STEPS for k in range(PREVIEW_FRACTION_STEPS + 1) if k / PREVIEW_FRACTION_STEPS <= top} | {top})
     for axis in AXES:
-        for seen in (False, True) if params.mpc_preview_s > 0.0 else (False,):
+        for seen in fractions:
             _backend(axis_design(params, axis, seen))
 
 

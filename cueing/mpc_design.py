@@ -276,9 +276,25 @@ def _constraint_rows(T: float, lengths: tuple[int, ...], Sv: np.ndarray, Sx: np.
     return G, C, hi0
 
 
-def axis_design(params: CueingParams, axis: str, preview: bool = False) -> AxisDesign:
-    """The (cached) QP design of ``axis`` ("pitch" or "roll") for ``params``; ``preview``: for a
-    tick handed the known future (its rate weight is ``mpc_preview_weight_rate``)."""
+def preview_rate_weight(params: CueingParams, fraction: float) -> float:
+    """The rate weight of a tick handed ``fraction`` (0..1) of a full preview: geometric between
+    the causal ``mpc_weight_rate`` (0) and ``mpc_preview_weight_rate`` (1) (linear when either is 0)."""
+    f = min(1.0, max(0.0, fraction))
+    w0, w1 = params.mpc_weight_rate, params.mpc_preview_weight_rate
+    if f <= 0.0:
+        return w0
+    if f >= 1.0:
+        return w1
+    if w0 > 0.0 and w1 > 0.0:
+        return w0 * (w1 / w0) ** f
+    return w0 + f * (w1 - w0)
+
+
+def axis_design(params: CueingParams, axis: str, preview: bool | float = False) -> AxisDesign:
+    """The (cached) QP design of ``axis`` ("pitch" or "roll") for ``params``; ``preview``: how much
+    of the known future the tick is handed, as a fraction 0..1 of a full preview (False = 0: a
+    causal tick, rate weight ``mpc_weight_rate``; True = 1: rate weight ``mpc_preview_weight_rate``;
+    between, :func:`preview_rate_weight`)."""
     if axis == "pitch":
         B, V, A = params.pitch_bound_rad, params.pitch_rate_bound_radps, params.pitch_accel_bound_radps2
     elif axis == "roll":
@@ -296,7 +312,7 @@ def axis_design(params: CueingParams, axis: str, preview: bool = False) -> AxisD
         params.mpc_horizon_s,
         int(params.mpc_moves),
         params.mpc_weight_force,
-        params.mpc_preview_weight_rate if preview else params.mpc_weight_rate,
+        preview_rate_weight(params, float(preview)),
         params.mpc_weight_angle,
         params.mpc_weight_accel,
         params.mpc_weight_jerk,

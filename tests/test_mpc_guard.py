@@ -62,12 +62,15 @@ def test_the_guarded_causal_mpc_has_less_error_than_the_classical_washout_on_ran
     assert math.prod(ratios) ** 0.25 < 0.95
 
 
-def test_ticks_handed_the_future_do_not_run_the_guard():
+def test_ticks_handed_a_full_preview_do_not_run_the_guard():
     samples = onset_suite()["surge-pulse-1s"]
     seen = DEFAULT_PARAMS.replace(algorithm="mpc", mpc_preview_s=1.0)
     _, a = simulate(seen, samples)
     _, b = simulate(seen.replace(mpc_guard_window_s=0.0), samples)
-    assert a[:-1] == b[:-1]  # the last tick has nothing ahead: it is causal, and the guard starts
+    # the last ticks see less than mpc.PREVIEW_FULL_S ahead: they are partly causal, and the guard starts
+    n_short = int(mpc.PREVIEW_FULL_S / seen.dt_s) + 5
+    assert a[:-n_short] == b[:-n_short]
+    assert a[-1] != b[-1]
 
 
 def test_the_guard_state_reports_its_blend_weights_and_both_cabs_errors():
