@@ -35,7 +35,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cueing.evaluation.latency import budget_frames, delayed_errors, delayed_optimum_errors  # noqa: E402
+from cueing.evaluation.latency import budget_frames, delayed_errors, delayed_optimum_errors, undelayed_errors  # noqa: E402
 from cueing.evaluation.optimum import _pair_excited, geomean, manoeuvre_suite, optimum  # noqa: E402
 from cueing.evaluation.scenarios import onset_suite  # noqa: E402
 from cueing.params import CueingParams  # noqa: E402
@@ -69,7 +69,7 @@ def measure(params: CueingParams, suite: dict, budgets, log=print) -> dict:
         for S in budgets:
             frames = budget_frames(p_mpc, samples, S)
             e_h = delayed_errors(p_mpc, frames, S)
-            e_u = delayed_errors(p_mpc, frames, 0.0)
+            e_u = undelayed_errors(p_mpc, frames, S)
             e_o = delayed_optimum_errors(params, opt, S)
             for c in cases:
                 out["mpc"][(c[:2], S)] = e_h

@@ -6,7 +6,7 @@ proportion), so a few ticks of preview no longer switch the MPC onto its full-pr
 import pytest
 
 from cueing import mpc
-from cueing.evaluation.latency import budget_frames, delayed_errors
+from cueing.evaluation.latency import budget_frames, undelayed_errors
 from cueing.evaluation.optimum import geomean
 from cueing.evaluation.scenarios import onset_suite
 from cueing.mpc_design import preview_rate_weight
@@ -22,7 +22,7 @@ def test_more_preview_is_never_worse_on_generated_onsets(name, axes):
     # scored undelayed: what the preview alone is worth (with 50 ms the 0.3 s pulse was 1.84x the causal run's error)
     scores = []
     for s in PREVIEWS_S:
-        e = delayed_errors(MPC, budget_frames(MPC, SUITE[name], s), 0.0)
+        e = undelayed_errors(MPC, budget_frames(MPC, SUITE[name], s), s)
         scores.append(geomean(e[a] for a in axes))
     for shorter, longer, s in zip(scores, scores[1:], PREVIEWS_S[1:]):
         assert longer <= shorter * 1.005, (name, s, scores)

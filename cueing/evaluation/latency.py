@@ -14,77 +14,88 @@ delayed the same way: the room a budget of ``S`` opens for any algorithm.
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
 
 from . import metrics
+from .. import latency
 from ..params import CueingParams
 from ..pipeline import design, initial_state, step
 from ..types import MotionSample
 
 
 def budget_ticks(params: CueingParams, budget_s: float) -> int:
-    """The budget as a whole number of ticks (the cab is this many ticks late)."""
-    return int(round(max(0.0, budget_s) / params.dt_s))
+    """The budget in ticks: a sample is released at the first tick at least ``budget_s`` after
+    its arrival, so the cab is this many ticks late."""
+    return max(0, math.ceil(max(0.0, budget_s) / params.dt_s - 1e-6))
 
 
 def budget_frames(params: CueingParams, samples: Sequence[MotionSample], budget_s: float) -> list:
-    """The pipeline's frames when each tick is handed, as its preview, the samples whose source
-    time lies at most ``budget_s`` past the tick (what a live link with that budget holds; none at
-    0, the causal run). ``params.mpc_preview_s`` is set to the budget; ticks run every ``dt_s``
-    from the first sample's time to the last's, each sample delivered at the first tick at or
-    after its time (as :func:`cueing.pipeline.iter_ticks`)."""
+    """The pipeline's frames as a live link with a latency budget runs it: each sample arrives at
+    the first tick at or after its time (as :func:`cueing.pipeline.iter_ticks` delivers it), is
+    held ``budget_s`` (:mod:`cueing.latency`, the live runtime's own stage) and handed to the MPC
+    as preview meanwhile; ``params.mpc_preview_s`` is set to the budget. Ticks run every ``dt_s``
+    from the first sample's time to the last's plus the budget. The frames' reference is the
+    delayed one the chain cued (:func:`delayed_errors` scores against the undelayed one)."""
     p = params.replace(mpc_preview_s=max(0.0, float(budget_s)))
     samples = list(samples)
     if not samples:
         return []
     coeffs = design(p)
     st = initial_state(p)
+    hold = latency.HoldState()
     dt = p.dt_s
     t0 = samples[0].t_s
-    n = int(np.floor((samples[-1].t_s - t0) / dt + 1e-9)) + 1
+    n = int(math.floor((samples[-1].t_s - t0) / dt + 1e-9)) + 1 + budget_ticks(p, budget_s)
     t0_ns, dt_ns = round(t0 * 1e9), round(dt * 1e9)
     frames = []
-    i = j_end = 0
-    look = p.mpc_preview_s
+    i = 0
     for k in range(n):
         t = (t0_ns + k * dt_ns) / 1e9
         j = i
         while j < len(samples) and samples[j].t_s <= t + 1e-9:
             j += 1
-        preview: Sequence[MotionSample] = ()
-        if look > 0.0:
-            j_end = max(j_end, j)
-            while j_end < len(samples) and samples[j_end].t_s <= t + look + 1e-9:
-                j_end += 1
-            preview = samples[j:j_end]
-        st, frame = step(p, st, t, samples[i:j], coeffs, preview)
+        hold, (released, preview) = latency.step(p.mpc_preview_s, hold, t, samples[i:j])
+        st, frame = step(p, st, t, released, coeffs, preview)
         i = j
         frames.append(frame)
     return frames
 
 
-def _delayed(x: np.ndarray, d: int) -> np.ndarray:
-    """``x`` (n, 3) ``d`` rows late, the cab at rest (zero cues on the scored axes) before."""
-    if d <= 0:
-        return x
-    out = np.zeros_like(x)
-    out[d:] = x[: x.shape[0] - d]
-    return out
-
-
 def delayed_cue_errors(ref_f_mps2, ref_omega_radps, cab_f_mps2, cab_omega_radps, delay_ticks: int) -> dict[str, float]:
     """Threshold-normalised RMS errors per cue axis of a cab ``delay_ticks`` late against the
-    undelayed reference (all arrays (n, 3), one row per tick)."""
-    return metrics.normalised_rms_error(ref_f_mps2, ref_omega_radps, _delayed(np.asarray(cab_f_mps2), delay_ticks), _delayed(np.asarray(cab_omega_radps), delay_ticks))
+    undelayed reference (all arrays (n, 3), one row per tick of the reference; the cab at rest,
+    zero cues on the scored axes, before its first row)."""
+    d = max(0, int(delay_ticks))
+    cab_f, cab_w = np.asarray(cab_f_mps2), np.asarray(cab_omega_radps)
+    if d:
+        pad = np.zeros((d, 3))
+        cab_f, cab_w = np.vstack([pad, cab_f[: cab_f.shape[0] - d]]), np.vstack([pad, cab_w[: cab_w.shape[0] - d]])
+    return metrics.normalised_rms_error(ref_f_mps2, ref_omega_radps, cab_f, cab_w)
 
 
 def delayed_errors(params: CueingParams, frames, budget_s: float) -> dict[str, float]:
-    """:func:`delayed_cue_errors` of a run's frames, the cab late by the budget."""
+    """The honest errors of :func:`budget_frames`' frames: the cab at each tick against the
+    reference the aircraft had then (the frames' own, ``budget_s`` earlier in the record), over
+    the record's ticks (the last ``budget_s`` of frames only complete the cab's late part)."""
     cols = metrics.columns_from_frames(frames)
     st = lambda names: np.column_stack([cols[c] for c in names])  # noqa: E731
-    return delayed_cue_errors(st(metrics.REF_F_COLUMNS), st(metrics.REF_OMEGA_COLUMNS), st(metrics.CAB_F_COLUMNS), st(metrics.CAB_OMEGA_COLUMNS), budget_ticks(params, budget_s))
+    d = budget_ticks(params, budget_s)
+    n = len(frames) - d
+    ref_f, ref_w = st(metrics.REF_F_COLUMNS)[:n], st(metrics.REF_OMEGA_COLUMNS)[:n]
+    cab_f, cab_w = st(metrics.CAB_F_COLUMNS)[d:], st(metrics.CAB_OMEGA_COLUMNS)[d:]
+    return metrics.normalised_rms_error(ref_f, ref_w, cab_f, cab_w)
+
+
+def undelayed_errors(params: CueingParams, frames, budget_s: float) -> dict[str, float]:
+    """The errors of :func:`budget_frames`' frames against the reference they cued (the delay not
+    counted: what the preview alone is worth), over the ticks after the first ``budget_s``."""
+    cols = metrics.columns_from_frames(frames)
+    d = budget_ticks(params, budget_s)
+    st = lambda names: np.column_stack([cols[c] for c in names])[d:]  # noqa: E731
+    return metrics.normalised_rms_error(st(metrics.REF_F_COLUMNS), st(metrics.REF_OMEGA_COLUMNS), st(metrics.CAB_F_COLUMNS), st(metrics.CAB_OMEGA_COLUMNS))
 
 
 def budget_errors(params: CueingParams, samples: Sequence[MotionSample], budget_s: float) -> dict[str, float]:

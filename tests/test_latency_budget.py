@@ -1,0 +1,57 @@
+"""The latency budget (cueing/latency.py): a live link's samples held S before the chain takes
+them, the held ones its preview; offline (cueing/evaluation/latency.py) the same stage, so the
+cab is exactly S late."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cueing import latency
+from cueing.evaluation.latency import budget_frames, budget_ticks, delayed_errors, undelayed_errors
+from cueing.evaluation.scenarios import onset_suite
+from cueing.params import DEFAULT_PARAMS
+from cueing.types import MotionSample
+
+G = (0.0, 0.0, -9.80665)
+W = (0.0, 0.0, 0.0)
+
+
+def sample(t):
+    return MotionSample(t, G, W)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.integers(0, 3), min_size=1, max_size=60), st.sampled_from([0.0, 0.025, 0.05, 0.1]))
+def test_each_sample_is_released_once_in_order_a_budget_after_its_arrival(per_tick, budget_s):
+    state, t_next = latency.HoldState(), 0.0
+    released, arrival = [], {}
+    for k, n in enumerate(per_tick + [0] * 20):
+        t = k * 0.01
+        arrived = [sample(t_next + i * 1e-3) for i in range(n)]
+        t_next += n * 1e-3
+        for s in arrived:
+            arrival[s.t_s] = t
+        state, (out, preview) = latency.step(budget_s, state, t, arrived)
+        for s in out:
+            assert t - arrival[s.t_s] >= budget_s - 1e-9 and t - arrival[s.t_s] < budget_s + 0.01 - 1e-9
+        assert all(t - arrival[s.t_s] < budget_s - 1e-9 for s in preview)
+        released += out
+    assert [s.t_s for s in released] == sorted(arrival)
+
+
+def test_a_zero_budget_releases_every_sample_on_arrival():
+    state, (out, preview) = latency.step(0.0, latency.HoldState(), 1.0, [sample(0.99), sample(1.0)])
+    assert len(out) == 2 and preview == () and state == latency.HoldState()
+
+
+def test_the_offline_budget_run_is_the_causal_run_exactly_the_budget_late():
+    p = DEFAULT_PARAMS.replace(algorithm="classical")
+    s = onset_suite()["surge-pulse-0.3s"]
+    a, b = budget_frames(p, s, 0.0), budget_frames(p, s, 0.05)
+    d = budget_ticks(p, 0.05)
+    assert d == 5 and len(b) == len(a) + d
+    ref = lambda fr: np.array([f.ref_specific_force_mps2 for f in fr])  # noqa: E731
+    cab = lambda fr: np.array([f.cab_specific_force_mps2 for f in fr])  # noqa: E731
+    assert np.allclose(ref(b)[d:], ref(a), atol=1e-12) and np.allclose(cab(b)[d:], cab(a), atol=1e-12)  # classical ignores the preview
+    assert abs(undelayed_errors(p, b, 0.05)["fx"] - undelayed_errors(p, a, 0.0)["fx"]) < 1e-9
+    assert delayed_errors(p, b, 0.05)["fx"] > 1.2 * delayed_errors(p, a, 0.0)["fx"]  # 50 ms late costs a 0.3 s pulse
