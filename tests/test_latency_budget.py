@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cueing import latency
-from cueing.evaluation.latency import budget_frames, budget_ticks, delayed_errors, undelayed_errors
+from cueing.evaluation.latency import budget_frames, budget_ticks, delayed_cue_errors, delayed_errors, undelayed_errors
 from cueing.evaluation.scenarios import onset_suite
 from cueing.params import DEFAULT_PARAMS
 from cueing.types import MotionSample
@@ -54,4 +54,8 @@ def test_the_offline_budget_run_is_the_causal_run_exactly_the_budget_late():
     cab = lambda fr: np.array([f.cab_specific_force_mps2 for f in fr])  # noqa: E731
     assert np.allclose(ref(b)[d:], ref(a), atol=1e-12) and np.allclose(cab(b)[d:], cab(a), atol=1e-12)  # classical ignores the preview
     assert abs(undelayed_errors(p, b, 0.05)["fx"] - undelayed_errors(p, a, 0.0)["fx"]) < 1e-9
-    assert delayed_errors(p, b, 0.05)["fx"] > 1.2 * delayed_errors(p, a, 0.0)["fx"]  # 50 ms late costs a 0.3 s pulse
+    # scored late: the causal run's cab shifted by the budget against its own reference
+    w = lambda fr, attr: np.array([getattr(f, attr) for f in fr])  # noqa: E731
+    shifted = delayed_cue_errors(ref(a), w(a, "ref_omega_radps"), cab(a), w(a, "cab_omega_radps"), d)
+    late = delayed_errors(p, b, 0.05)
+    assert all(abs(late[k] - shifted[k]) < 1e-9 for k in ("fx", "fy", "p", "q")) and late["fx"] != undelayed_errors(p, b, 0.05)["fx"]

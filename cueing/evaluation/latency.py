@@ -78,14 +78,15 @@ def delayed_cue_errors(ref_f_mps2, ref_omega_radps, cab_f_mps2, cab_omega_radps,
 
 def delayed_errors(params: CueingParams, frames, budget_s: float) -> dict[str, float]:
     """The honest errors of :func:`budget_frames`' frames: the cab at each tick against the
-    reference the aircraft had then (the frames' own, ``budget_s`` earlier in the record), over
-    the record's ticks (the last ``budget_s`` of frames only complete the cab's late part)."""
+    reference the aircraft had then (the frames' reference is the cued, delayed one: the
+    aircraft's at a tick is the frames' ``budget_s`` later in the record), over the record's
+    ticks (the cab at home while the first samples are held)."""
     cols = metrics.columns_from_frames(frames)
     st = lambda names: np.column_stack([cols[c] for c in names])  # noqa: E731
     d = budget_ticks(params, budget_s)
     n = len(frames) - d
-    ref_f, ref_w = st(metrics.REF_F_COLUMNS)[:n], st(metrics.REF_OMEGA_COLUMNS)[:n]
-    cab_f, cab_w = st(metrics.CAB_F_COLUMNS)[d:], st(metrics.CAB_OMEGA_COLUMNS)[d:]
+    ref_f, ref_w = st(metrics.REF_F_COLUMNS)[d:], st(metrics.REF_OMEGA_COLUMNS)[d:]
+    cab_f, cab_w = st(metrics.CAB_F_COLUMNS)[:n], st(metrics.CAB_OMEGA_COLUMNS)[:n]
     return metrics.normalised_rms_error(ref_f, ref_w, cab_f, cab_w)
 
 
