@@ -232,6 +232,7 @@ class RuntimeStatus:
     last_error: str
     outputs: tuple[SinkStatus, ...] = ()
     sources_refused: int = 0  # source switches the link policy refused
+    latency_s: float = 0.0  # the latency budget in use: the cab runs this late behind a live link
 
 
 # --------------------------------------------------------------------------------------------

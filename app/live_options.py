@@ -7,6 +7,13 @@ from __future__ import annotations
 
 from app.rig.options import OUTPUT_OPTIONS
 
+#: the latency budget of a live link when neither ``--latency-budget`` nor the config's
+#: ``latency_budget_s`` names one (s; docs/mpc.md, "The latency budget")
+DEFAULT_LATENCY_BUDGET_S = 0.0
+
+#: the largest latency budget the options take (s)
+MAX_LATENCY_BUDGET_S = 1.0
+
 #: the loop thread's SCHED_FIFO priority when none is named (``rt_priority="auto"``, the default of
 #: the live commands); the dashboard bridge runs one below it
 AUTO_RT_PRIORITY = 50
@@ -32,6 +39,28 @@ def add_live_arguments(parser) -> None:
                         help="folder the dashboard's recordings go to, by plain file name, never overwriting (default: the current one)")
     parser.add_argument("--log-dir", metavar="DIR", default=None,
                         help="folder whose logs the dashboard may replay (default: none, and the dashboard has no log field)")
+
+
+def add_latency_argument(parser) -> None:
+    """``--latency-budget S`` (live links: connect, and fly's dashboard switches to one)."""
+    parser.add_argument(
+        "--latency-budget", type=float, default=None, metavar="S",
+        help=f"hold a live link's samples S seconds and give them to --algorithm mpc as its preview; the cab is then S late "
+        f"(default: the config's latency_budget_s, else {DEFAULT_LATENCY_BUDGET_S:g}; 0 = causal; at most {MAX_LATENCY_BUDGET_S:g}). "
+        "A scripted flight or a replay keeps its whole known future (--preview)",
+    )
+
+
+def latency_budget(option: float | None, config_value: float | None) -> float:
+    """The run's latency budget (s): ``--latency-budget``, else the config's ``latency_budget_s``,
+    else :data:`DEFAULT_LATENCY_BUDGET_S`. ValueError (naming the source) outside 0..MAX."""
+    for what, v in (("--latency-budget", option), ("latency_budget_s", config_value)):
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0.0 <= v <= MAX_LATENCY_BUDGET_S):
+            raise ValueError(f"{what} must be a number of seconds in [0, {MAX_LATENCY_BUDGET_S:g}] (0 = causal), got {v!r}")
+        return float(v)
+    return DEFAULT_LATENCY_BUDGET_S
 
 
 def parse_rt_priority(value: int | str | None) -> int | str | None:

@@ -300,6 +300,9 @@ class RunConfig:
       ``log_dir``: the folder whose logs the dashboard may replay (None: the replay field is absent).
     - ``park_timeout_s``: the bound on the parking phase (default: :func:`park_bound_s`, at most
       :data:`PARK_TIMEOUT_S`).
+    - ``latency_budget_s``: a live link's samples are held this long and handed to the MPC as its
+      preview; the cab then runs this late (:class:`~app.runtime.LiveRuntime`, docs/mpc.md). A
+      source that knows its future (a scripted flight, a replay) is never held. 0: causal.
     """
 
     view: bool = True
@@ -319,6 +322,7 @@ class RunConfig:
     record_dir: str | Path = "."
     log_dir: str | Path | None = None
     park_timeout_s: float | None = None
+    latency_budget_s: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "outputs", tuple(self.outputs))
@@ -399,6 +403,7 @@ def _open_runtime(stack: contextlib.ExitStack, source_factory: SourceFactory, pa
     return stack.enter_context(contextlib.closing(LiveRuntime(
         source_factory, params, source_label=config.source_label, outputs=outputs, record_csv=config.record_csv,
         link_policy=config.link_policy, record_dir=config.record_dir, log_dir=config.log_dir,
+        latency_budget_s=config.latency_budget_s,
     )))
 
 

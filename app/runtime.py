@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from aircraft.mavlink.link import LinkPolicy
+from cueing import latency
 from cueing.params import CueingParams
 from cueing.pipeline import Pipeline, preview_window_s
 from cueing.stages import tilt_from_cab
@@ -55,12 +56,14 @@ from .bus import (
     UpdateParams,
     recording_path,
 )
+from .live_options import MAX_LATENCY_BUDGET_S
 from .loop import NS_PER_S
 from .recording import CsvRecorder
 from .rig.output import RigOutput
 from .sources import DrainedSource, LogReplay, Source, as_source
 
 log = logging.getLogger(__name__)
+
 
 
 @dataclass(frozen=True)
@@ -103,10 +106,17 @@ class LiveRuntime:
         link_policy: LinkPolicy | None = None,
         record_dir: str | Path = ".",
         log_dir: str | Path | None = None,
+        latency_budget_s: float = 0.0,
     ) -> None:
         """``record_dir``: where the dashboard's recordings go (by file name only); ``log_dir``: the
         folder the dashboard may replay logs from (None: none). ``record_csv``, from the command
-        line, is any path."""
+        line, is any path. ``latency_budget_s``: a live link's samples are held this long and handed
+        to the MPC as its preview (:mod:`cueing.latency`; the cab is then this late); a source that
+        knows its future (a scripted flight, a replay) is never held."""
+        if not (latency_budget_s >= 0.0 and latency_budget_s <= MAX_LATENCY_BUDGET_S):
+            raise ValueError(f"the latency budget must be in [0, {MAX_LATENCY_BUDGET_S:g}] s, got {latency_budget_s!r}")
+        self.latency_budget_s = float(latency_budget_s)
+        self._hold = latency.HoldState()
         self.record_dir = Path(record_dir)
         self.log_dir = Path(log_dir) if log_dir is not None else None
         self.link_policy = link_policy if link_policy is not None else LinkPolicy()  # dashboard switches: loopback listen only
@@ -268,6 +278,7 @@ class LiveRuntime:
         bounds."""
         old = self.pipeline.state.chain
         self.pipeline.reset()
+        self._hold = latency.HoldState()
         if self.outputs and any(old.angles + old.rates):
             fresh = self.pipeline.state
             kept = fresh.chain._replace(angles=old.angles, rates=old.rates, prev_angles=old.prev_angles, motors=old.motors, tilt=tilt_from_cab(old.angles, old.rates))
@@ -326,12 +337,30 @@ class LiveRuntime:
         t_s = self.t_s
         samples = self.source.poll(t_s)
         look = preview_window_s(self.pipeline.params)
-        ahead = getattr(self.source, "ahead", None) if look > 0.0 else None  # a live link has none: causal
-        return t_s, samples, (ahead(t_s, look) if ahead is not None else ())
+        ahead = getattr(self.source, "ahead", None) if look > 0.0 else None  # a live link has none
+        if ahead is not None:
+            return t_s, samples, ahead(t_s, look)
+        budget = self.latency_s
+        if budget <= 0.0 and not self._hold.held:
+            return t_s, samples, ()  # causal
+        self._hold, (released, held) = latency.step(budget, self._hold, t_s, samples)
+        return t_s, released, held
+
+    @property
+    def latency_s(self) -> float:
+        """How late the cab runs behind a live link (s): the latency budget while the MPC (with a
+        preview, ``mpc_preview_s > 0``) cues a source that does not know its future, else 0."""
+        p = self.pipeline.params
+        if self.latency_budget_s <= 0.0 or p.algorithm != "mpc" or p.mpc_preview_s <= 0.0 or hasattr(self.source, "ahead"):
+            return 0.0
+        return self.latency_budget_s
 
     def _update(self, t_s: float, samples: Sequence, preview: Sequence) -> CueFrame:
         """One step of the cueing chain."""
         frame = self.pipeline.step(t_s, samples, preview)
+        held_s = self.latency_s
+        if held_s > 0.0:  # the frame says how late the cab is: the playout buffer's delay plus the hold
+            frame = dataclasses.replace(frame, playout_delay_s=frame.playout_delay_s + held_s)
         self.last_frame = frame
         self.frames += 1
         return frame
@@ -419,6 +448,7 @@ class LiveRuntime:
             last_error=self.last_error,
             sources_refused=self.sources_refused,
             outputs=outputs,
+            latency_s=self.latency_s,
         )
 
     def close(self) -> None:

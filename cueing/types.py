@@ -109,7 +109,8 @@ class CueFrame:
     aircraft: MotionSample | None = None
     #: angle (rad) between the pose the motors realise (``cab_rad``) and the commanded one
     motor_attitude_error_rad: float = 0.0
-    #: the resampler's playout delay (s): how long reading waits behind the least-delayed arrival for a bursty link
+    #: the resampler's playout delay (s): how long reading waits behind the least-delayed arrival for a bursty link;
+    #: a live run with a latency budget adds the budget (the cab is that much later: app.runtime.LiveRuntime)
     playout_delay_s: float = 0.0
     cab_cmd_rad: Vec3 | None = None
     cab_cmd_rate_radps: Vec3 | None = None

@@ -3,6 +3,7 @@ them, the held ones its preview; offline (cueing/evaluation/latency.py) the same
 cab is exactly S late."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -59,3 +60,91 @@ def test_the_offline_budget_run_is_the_causal_run_exactly_the_budget_late():
     shifted = delayed_cue_errors(ref(a), w(a, "ref_omega_radps"), cab(a), w(a, "cab_omega_radps"), d)
     late = delayed_errors(p, b, 0.05)
     assert all(abs(late[k] - shifted[k]) < 1e-9 for k in ("fx", "fy", "p", "q")) and late["fx"] != undelayed_errors(p, b, 0.05)["fx"]
+
+
+class _Link:
+    """A receiver (the MAVLink source's face): the k-th drain hands the samples of tick k."""
+
+    def __init__(self, samples, dt_s):
+        self.samples, self.dt_s, self.k, self.i = samples, dt_s, 0, 0
+
+    def drain(self):
+        t = self.k * self.dt_s
+        self.k += 1
+        j = self.i
+        while j < len(self.samples) and self.samples[j].t_s <= t + 1e-9:
+            j += 1
+        out, self.i = self.samples[self.i:j], j
+        return out
+
+    def close(self):
+        pass
+
+
+def test_a_live_link_with_a_budget_cues_as_the_offline_budget_run_and_says_the_cab_is_that_late():
+    from app.runtime import LiveRuntime
+    from app.sources import DrainedSource
+
+    p = DEFAULT_PARAMS.replace(algorithm="mpc", mpc_preview_s=0.05)
+    s = onset_suite()["surge-pulse-0.3s"][:90]
+    offline = budget_frames(p, s, 0.05)
+    rt = LiveRuntime(lambda: DrainedSource(_Link(s, p.dt_s)), p, latency_budget_s=0.05)
+    try:
+        live = [rt.step(n) for n in range(len(offline))]
+        assert rt.status().latency_s == 0.05
+    finally:
+        rt.close()
+    assert all(f.playout_delay_s == 0.05 for f in live)
+    assert [f.cab_rad for f in live] == [f.cab_rad for f in offline]
+    assert [f.ref_specific_force_mps2 for f in live] == [f.ref_specific_force_mps2 for f in offline]
+
+
+def test_a_source_that_knows_its_future_is_never_held():
+    from app.runtime import LiveRuntime
+
+    p = DEFAULT_PARAMS.replace(algorithm="mpc", mpc_preview_s=0.5)
+    s = onset_suite()["surge-pulse-0.3s"][:30]
+    rt = LiveRuntime(lambda: iter(s), p, latency_budget_s=0.05)  # a replay: IteratorSource.ahead
+    try:
+        frames = [rt.step(n) for n in range(40)]
+        assert rt.latency_s == 0.0
+    finally:
+        rt.close()
+    assert all(f.playout_delay_s == 0.0 for f in frames) and not frames[0].stale
+
+
+def test_a_budget_outside_its_range_is_refused():
+    from app.live_options import latency_budget
+
+    assert latency_budget(None, None) >= 0.0 and latency_budget(None, 0.05) == 0.05 and latency_budget(0.02, 0.05) == 0.02
+    for bad in (-0.01, 1.5, float("nan"), "0.1", True):
+        with pytest.raises(ValueError, match="latency"):
+            latency_budget(bad, None)
+
+
+def test_connect_refuses_a_budget_out_of_range_with_one_line_before_listening(capsys):
+    from app.cli import main
+
+    assert main(["connect", "udpin:127.0.0.1:0", "--latency-budget", "2", "--no-view", "--duration", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--latency-budget must be" in err
+
+
+def test_connect_with_the_configs_budget_records_the_cab_that_late(tmp_path, capsys):
+    import csv
+
+    from app.cli import main
+    from mavlink_peers import AutopilotPeer, free_port
+
+    cfg = tmp_path / "live.toml"
+    cfg.write_text('algorithm = "mpc"\nlatency_budget_s = 0.05\n')
+    out = tmp_path / "cues.csv"
+    port = free_port()
+    with AutopilotPeer(port, kind="px4", transport="udpin"):
+        rc = main(["connect", f"udpout:127.0.0.1:{port}", "--config", str(cfg), "--no-view", "--duration", "1.5", "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "latency budget 50 ms" in err
+    with out.open() as fh:
+        delays = {float(r["playout_delay"]) for r in csv.DictReader(fh)}
+    assert min(delays) >= 0.05 - 1e-9

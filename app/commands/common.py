@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 from pathlib import Path
 
 from app.errors import UsageError
 from cueing.params import ALGORITHMS, DEFAULT_PARAMS, CueingParams, ParamsError, load_params, params_from_mapping
 
+log = logging.getLogger(__name__)
 
 #: seconds of the known future an offline run (and a scripted flight or a log replay, which know
 #: theirs) hands the MPC by default: the value that measured best (docs/mpc.md)
@@ -100,13 +102,42 @@ def load_config(path: str | Path, base: CueingParams) -> CueingParams:
         with Path(path).open("rb") as fh:
             rest, tables = output_tables(tomllib.load(fh))
     except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
-        tables = {}
-    if not tables:
+        rest, tables = {}, {}
+    run_only = rest.pop(LATENCY_BUDGET_KEY, None) is not None
+    if not tables and not run_only:
         return load_params(path, base)  # its own messages for a missing or invalid file
     try:
         return params_from_mapping(rest, base)
     except ParamsError as exc:
         raise ParamsError(f"{path}: {exc}") from None
+
+
+#: the config key of the live links' latency budget (a run's setting, not a cueing parameter)
+LATENCY_BUDGET_KEY = "latency_budget_s"
+
+
+def config_latency_budget(path: str | Path | None) -> float | None:
+    """The config file's ``latency_budget_s`` (None: no file, or no such key; the file's other
+    problems are :func:`load_config`'s to report)."""
+    import tomllib
+
+    if not path:
+        return None
+    try:
+        with Path(path).open("rb") as fh:
+            return tomllib.load(fh).get(LATENCY_BUDGET_KEY)
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
+        return None
+
+
+def live_latency_budget(args: argparse.Namespace) -> float:
+    """The run's latency budget from ``--latency-budget`` and the config (UsageError, one line, when bad)."""
+    from app.live_options import latency_budget
+
+    try:
+        return latency_budget(getattr(args, "latency_budget", None), config_latency_budget(getattr(args, "config", None)))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def preview_note(params: CueingParams) -> str:
@@ -250,11 +281,17 @@ def run_link(args: argparse.Namespace, sources: LinkSources, label: str, on_fram
     started = time.monotonic()
     try:
         live, params = live_options(args), params_from_args(args)
+        budget = live_latency_budget(args)
+        if budget > 0.0 and params.algorithm == "mpc":  # the held samples are the MPC's preview
+            params = params.replace(mpc_preview_s=budget)
+            log.info("latency budget %g ms: the cab runs %g ms behind the link, the MPC sees that far ahead", budget * 1e3, budget * 1e3)
+        elif budget > 0.0:
+            log.info("latency budget %g ms not used: %s is causal by construction (the cab is not delayed)", budget * 1e3, params.algorithm)
         output = AtomicOutput(args.output, force=getattr(args, "force", False), inputs=[getattr(args, "config", None)]) if args.output else None
         with output if output is not None else contextlib.nullcontext():
             try:
                 config = dataclasses.replace(live, view=not args.no_view, duration_s=args.duration, record_csv=output.path if output is not None else None,
-                                             source_label=label, stop_when_finished=False)
+                                             source_label=label, stop_when_finished=False, latency_budget_s=budget)
                 stats = run_live(sources.factory, params, config, on_frame=on_frame)
             except ValueError as exc:  # a bad --host or --motor-udp
                 raise UsageError(str(exc)) from None

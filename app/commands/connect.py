@@ -19,7 +19,7 @@ import argparse
 import logging
 import math
 
-from app.commands.common import LinkSources, add_cueing_arguments, add_force_argument, params_from_args, run_link
+from app.commands.common import LinkSources, add_cueing_arguments, add_force_argument, live_latency_budget, params_from_args, run_link
 from app.errors import UsageError
 
 log = logging.getLogger(__name__)
@@ -49,10 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reassert", type=float, metavar="S", default=5.0, help="re-send the stream requests every S seconds (default 5)")
     parser.add_argument("--sysid", type=int, metavar="N", default=None, help="follow the autopilot with this MAVLink system id (default: the first heard)")
     parser.add_argument("--compid", type=int, metavar="N", default=None, help="... and this component id (default: that of its first HEARTBEAT)")
-    add_cueing_arguments(parser, preview_default_s=None)  # a live link: causal
-    from app.live_options import add_live_arguments
+    add_cueing_arguments(parser, preview_default_s=None)  # a live link: no future, but what the latency budget holds
+    from app.live_options import add_latency_argument, add_live_arguments
 
     add_live_arguments(parser)
+    add_latency_argument(parser)
 
 
 def _check_numbers(args: argparse.Namespace) -> None:
@@ -101,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
     from aircraft.mavlink.stats import format_stats
 
     _check_numbers(args)
+    live_latency_budget(args)  # a bad value is one line before anything opens
     from aircraft.simlinks import SimLinkError, parse_sim_link
 
     try:

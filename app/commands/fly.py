@@ -18,7 +18,7 @@ import math
 import time
 from typing import Callable
 
-from app.commands.common import Progress, add_cueing_arguments, add_force_argument, live_options, params_from_args, preview_note, write_run_sidecar
+from app.commands.common import Progress, add_cueing_arguments, add_force_argument, live_latency_budget, live_options, params_from_args, preview_note, write_run_sidecar
 from app.errors import UsageError
 from app.output_files import AtomicOutput
 
@@ -48,9 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stay", action="store_true", help="with the dashboard and --duration: keep the dashboard open after the flight (until Ctrl-C)")
     parser.add_argument("--rate-hz", type=float, default=30.0, help="source sample rate in Hz (JSBSim itself runs at 120 Hz; default 30)")
     add_cueing_arguments(parser)
-    from app.live_options import add_live_arguments
+    from app.live_options import add_latency_argument, add_live_arguments
 
     add_live_arguments(parser)
+    add_latency_argument(parser)  # for a MAVLink link the dashboard switches to: the flight itself keeps its whole future
 
 
 def list_manoeuvres() -> str:
@@ -215,7 +216,7 @@ def fly_live(factory: Callable, params, args: argparse.Namespace, output: Atomic
     with output if output is not None else contextlib.nullcontext():
         try:
             config = dataclasses.replace(live, view=not args.no_view, record_csv=output.path if output is not None else None, source_label=label,
-                                         stop_when_finished=ends_with_flight(args))
+                                         stop_when_finished=ends_with_flight(args), latency_budget_s=live_latency_budget(args))
             stats = run_live(factory, params, config, on_frame=summary.add)
         except ValueError as exc:  # a bad --host or --motor-udp
             raise UsageError(str(exc)) from None
@@ -230,6 +231,7 @@ def run(args: argparse.Namespace) -> int:
         print(list_manoeuvres())
         return 0
     params = params_from_args(args)
+    live_latency_budget(args)  # a bad value is one line, whatever the mode
     from app.run import device_flags
 
     live = not args.no_view or bool(device_flags(args))  # a device output always runs in real time

@@ -463,6 +463,7 @@ class Dashboard:
             f"**Source** {st.source_label or src.name} · {src.rate_hz:.1f} Hz · {src.samples} samples · {src.rejected} rejected{finished}{stale}"
             + (f" · {src.detail}" if src.detail else "")
             + (f" · playout delay {rt.bus.latest[1].playout_delay_s * 1e3:.0f} ms" if rt.bus.latest is not None else "")
+            + (f" · latency budget {st.latency_s * 1e3:.0f} ms: **cab {st.latency_s * 1e3:.0f} ms late**, that much preview" if getattr(st, "latency_s", 0.0) else "")
             + (f" · {st.sources_refused} source switches refused" if getattr(st, "sources_refused", 0) else ""),
             f"**Run** t = {st.t_s:.2f} s · {st.params.algorithm}" + (" · **PAUSED**" if st.paused else "")
             + (f" · recording {st.recording} ({st.csv_rows} rows)" if st.recording else "")
