@@ -148,3 +148,21 @@ def test_connect_with_the_configs_budget_records_the_cab_that_late(tmp_path, cap
     with out.open() as fh:
         delays = {float(r["playout_delay"]) for r in csv.DictReader(fh)}
     assert min(delays) >= 0.05 - 1e-9
+
+
+def test_the_tune_scores_a_budget_as_the_benchmark_does_and_its_toml_carries_the_budget(tmp_path):
+    from app.commands.common import config_latency_budget, load_config
+    from app.commands.tune_run import params_toml
+    from cueing.evaluation import tuning
+    from cueing.evaluation.latency import budget_errors
+
+    p = DEFAULT_PARAMS.replace(algorithm="mpc")
+    s = onset_suite()["surge-pulse-0.3s"]
+    e, held = tuning.flight_errors(p, s, 0.05)
+    assert held and list(e) == [budget_errors(p, s, 0.05)[a] for a in tuning.AXES]
+    batch = tuning.evaluate_flights([p], [tuning.Flight("pulse", "onset", tuple(s))], 0.05)
+    assert batch.shape == (1, 1, 5) and list(batch[0, 0]) == list(e)
+    assert tuning.flight_limit(p, s, 0.05).errors[0] > tuning.flight_limit(p, s).errors[0]  # the optimum, late, is worse
+    path = tmp_path / "tuned.toml"
+    path.write_text(params_toml(p.replace(mpc_weight_angle=0.5), ["mpc_weight_angle"], ["a comment"], 0.05))
+    assert config_latency_budget(path) == 0.05 and load_config(path, DEFAULT_PARAMS).mpc_weight_angle == 0.5

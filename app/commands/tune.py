@@ -64,6 +64,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"how much worse than the start any scored axis of a fitting flight may get before a candidate is penalised "
              f"(default {DEFAULT_AXIS_TOLERANCE:g} = 20 %%; inf: no guard, the plain score; docs/tune.md)",
     )
+    parser.add_argument(
+        "--latency-budget", type=float, default=None, metavar="S",
+        help="tune for a live link with this latency budget (connect --latency-budget S): every run holds its samples S seconds, "
+             "gives them to the MPC as its preview and is scored with its cab S late against the undelayed aircraft; "
+             "the TOML then carries latency_budget_s (default: none, the offline --preview)",
+    )
     parser.add_argument("--restart", action="store_true", help="discard the evaluated points of an earlier tune (TUNED.toml.evals.jsonl) instead of replaying them")
     add_cluster_arguments(parser)
 

@@ -11,6 +11,7 @@ See docs/tune.md.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import math
@@ -20,7 +21,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from app.commands.common import Progress, params_from_args, preview_note
+from app.commands.common import LATENCY_BUDGET_KEY, Progress, params_from_args, preview_note
 from app.errors import UsageError
 from app.output_files import AtomicOutput, check_not_input
 from cueing.evaluation import tuning
@@ -112,17 +113,17 @@ def _flight(ref):
     return _FLIGHTS[ref] if isinstance(ref, int) else ref
 
 
-def _errors_task(params: CueingParams, flight) -> tuple[np.ndarray, bool]:
-    return tuning.flight_errors(params, _flight(flight).samples)
+def _errors_task(params: CueingParams, flight, budget_s: float = 0.0) -> tuple[np.ndarray, bool]:
+    return tuning.flight_errors(params, _flight(flight).samples, budget_s)
 
 
-def _evaluate_task(params_list: list[CueingParams], flight) -> np.ndarray:
+def _evaluate_task(params_list: list[CueingParams], flight, budget_s: float = 0.0) -> np.ndarray:
     """The candidates' errors on one flight, (candidates, 5): one call of the batch evaluator."""
-    return tuning.evaluate_flights(params_list, [_flight(flight)])[:, 0]
+    return tuning.evaluate_flights(params_list, [_flight(flight)], budget_s)[:, 0]
 
 
-def _limit_task(params: CueingParams, flight) -> tuning.FlightLimit:
-    return tuning.flight_limit(params, _flight(flight).samples)
+def _limit_task(params: CueingParams, flight, budget_s: float = 0.0) -> tuning.FlightLimit:
+    return tuning.flight_limit(params, _flight(flight).samples, budget_s)
 
 
 def _scored_task(params: CueingParams, flight) -> tuple[bool, ...]:
@@ -293,12 +294,15 @@ class EvalsFile:
         self._write_lines([{"limit": digest, "errors": list(limit.errors), "scored": list(limit.scored)}])
 
 
-def flight_limits(evaluator: Evaluator, params: CueingParams, flights: Sequence[tuning.Flight], evals: EvalsFile | None = None, bar: Progress | None = None) -> list[tuning.FlightLimit]:
-    """Each flight's physical limit and scored axes, computed once (kept in ``evals``)."""
+def flight_limits(evaluator: Evaluator, params: CueingParams, flights: Sequence[tuning.Flight], evals: EvalsFile | None = None, bar: Progress | None = None,
+                  budget_s: float = 0.0) -> list[tuning.FlightLimit]:
+    """Each flight's physical limit (late by the latency budget ``budget_s``) and scored axes,
+    computed once (kept in ``evals``)."""
     idx = {id(f): i for i, f in enumerate(evaluator.flights)}
-    key = lambda f: f"{f.digest}:{params.dt_s!r}:{params.head_offset_m!r}:{params.angle_bounds_rad!r}:{params.rate_bounds_radps!r}:{params.accel_bounds_radps2!r}"  # noqa: E731
+    late = f":late {budget_s!r}" if budget_s > 0.0 else ""
+    key = lambda f: f"{f.digest}:{params.dt_s!r}:{params.head_offset_m!r}:{params.angle_bounds_rad!r}:{params.rate_bounds_radps!r}:{params.accel_bounds_radps2!r}{late}"  # noqa: E731
     todo = [f for f in flights if evals is None or key(f) not in evals.limits]
-    got = evaluator.run(_limit_task, [(params, idx[id(f)]) for f in todo], on_done=bar.to if bar else None, weights=[f.duration_s for f in todo])
+    got = evaluator.run(functools.partial(_limit_task, budget_s=budget_s), [(params, idx[id(f)]) for f in todo], on_done=bar.to if bar else None, weights=[f.duration_s for f in todo])
     out = {key(f): lim for f, lim in zip(todo, got)}
     if evals is not None:
         for f, lim in zip(todo, got):
@@ -320,7 +324,7 @@ def _toml_value(v) -> str:
     return repr(float(v))
 
 
-def params_toml(params: CueingParams, tuned: Sequence[str], comment: Sequence[str] = ()) -> str:
+def params_toml(params: CueingParams, tuned: Sequence[str], comment: Sequence[str] = (), latency_budget_s: float = 0.0) -> str:
     """The keys ``--config`` reads: the algorithm, the tuned parameters, and every other field that
     differs from the defaults (the rig the tune ran on), so the file stands on its own. The MPC
     preview is left out: it belongs to the command (a live link takes none), not to the rig."""
@@ -331,6 +335,8 @@ def params_toml(params: CueingParams, tuned: Sequence[str], comment: Sequence[st
     rest = [n for n in d if n not in tuned and n not in ("algorithm", "mpc_preview_s") and d[n] != base[n]]
     if rest:
         lines += ["", "# from the starting config"] + [f"{n} = {_toml_value(d[n])}" for n in rest]
+    if latency_budget_s > 0.0:  # tuned for a live link's budget: connect --config takes it
+        lines += ["", "# the live links' latency budget the parameters were tuned for (s)", f"{LATENCY_BUDGET_KEY} = {_toml_value(latency_budget_s)}"]
     return "\n".join(lines) + "\n"
 
 
@@ -355,7 +361,7 @@ def _set_table(fig: dict, has_limit: bool) -> list[str]:
 
 
 def report_markdown(result: tuning.TuneResult, flights, held_flags, start_rows, tuned_rows, limits, where: str, budget: int,
-                    tolerance: float | None = tuning.AXIS_TOLERANCE) -> tuple[str, dict]:
+                    tolerance: float | None = tuning.AXIS_TOLERANCE, latency_budget_s: float = 0.0) -> tuple[str, dict]:
     """The report: the held-out figure first, then per flight before / after / limit."""
     scored = np.array([lim.scored for lim in limits], dtype=bool)
     has_limit = all(lim.errors is not None for lim in limits)  # --quick computes none
@@ -393,7 +399,9 @@ def report_markdown(result: tuning.TuneResult, flights, held_flags, start_rows, 
          "- objective: the score above on the fitting set, unguarded (--axis-tolerance inf)"),
         f"- fitting set: {', '.join(f.name for f, h in zip(flights, held_flags) if not h)}",
         f"- held out: {', '.join(f.name for f, h in zip(flights, held_flags) if h) or '(none)'}",
-        f"- {preview_note(result.best)}",
+        f"- {preview_note(result.best)}" if latency_budget_s <= 0.0 else
+        f"- latency budget {latency_budget_s:g} s: every run held that long (a live link's budget, its preview the held samples) "
+        "and scored with its cab that late against the undelayed aircraft, the limit too",
         "",
     ]
     set_rows = _set_table(fig, has_limit)
@@ -461,23 +469,37 @@ def _budget_and_tolerance(args: argparse.Namespace, base: CueingParams, quick=No
     return budget, None if math.isinf(tolerance) else tolerance
 
 
-def _write_results(args: argparse.Namespace, base: CueingParams, result: tuning.TuneResult, summary: dict, output: AtomicOutput) -> None:
+def _latency_budget(args: argparse.Namespace, base: CueingParams) -> float:
+    """``--latency-budget`` (0: none; UsageError, one line, outside 0..1 s)."""
+    from app.live_options import latency_budget
+
+    if getattr(args, "latency_budget", None) is None:
+        return 0.0
+    try:
+        return latency_budget(args.latency_budget, None)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _write_results(args: argparse.Namespace, base: CueingParams, result: tuning.TuneResult, summary: dict, output: AtomicOutput, latency_budget_s: float = 0.0) -> None:
     """The tuned parameters' TOML, with a comment saying how they were tuned and what they score."""
     table = tuning.TUNABLES[base.algorithm]
     comment = [
         f"polarstar tune --algorithm {base.algorithm}: {args.optimiser}, seed {args.seed}, {len(result.evaluations)} points",
         f"score on the fitting flights {result.start_score:.4f} -> {result.best_compare_score:.4f}" + (
             f"; held out {summary['figures']['held_out']['default']:.4f} -> {summary['figures']['held_out']['tuned']:.4f}" if summary["figures"]["held_out"] else ""),
-        f"tuned with {preview_note(result.best)}",
+        f"tuned with {preview_note(result.best)}" if latency_budget_s <= 0.0 else
+        f"tuned for a live link's latency budget of {latency_budget_s:g} s (scored with the cab that late, against the undelayed aircraft)",
     ]
     with output:
-        output.path.write_text(params_toml(result.best, [t.name for t in table], comment), encoding="utf-8")
+        output.path.write_text(params_toml(result.best, [t.name for t in table], comment, latency_budget_s), encoding="utf-8")
 
 
 def run(args: argparse.Namespace, quick=None) -> int:
     """``polarstar tune``: the tune, its TOML and its report. ``quick``: ``app.commands.tune.QUICK``
     for ``--quick`` (fewer points, shorter flights, no physical-limit stage), else None."""
     base = params_from_args(args)
+    late_s = _latency_budget(args, base)
     budget, tolerance = _budget_and_tolerance(args, base, quick)
     output = AtomicOutput(args.output, force=args.force, inputs=[args.config, *(args.flights or [])])
     report_out = AtomicOutput(report_path(args.output), force=True,  # the TOML's companion: written with it
@@ -495,9 +517,11 @@ def run(args: argparse.Namespace, quick=None) -> int:
         "tunables": [[t.name, t.lo, t.hi, t.log] for t in tuning.TUNABLES[base.algorithm]],
         "fitting": [[f.name, f.digest] for f in fit],
         "axis_tolerance": tolerance,
+        **({"latency_budget_s": late_s} if late_s > 0.0 else {}),
     }
     evals = EvalsFile(evals_path(args.output), header, restart=args.restart)
-    log.info("tune: %s on %d fitting and %d held-out flights; %s", base.algorithm, len(fit), len(held), preview_note(base))
+    log.info("tune: %s on %d fitting and %d held-out flights; %s", base.algorithm, len(fit), len(held),
+             preview_note(base) if late_s <= 0.0 else f"latency budget {late_s:g} s (scored with the cab that late)")
     with Evaluator(ordered, workers=args.workers, scheduler=args.scheduler) as ev:
         # the bars count flight seconds (a task's work is about its flight's length), so the ETA
         # holds while a long flight's task is still running and the short ones are done
@@ -507,7 +531,7 @@ def run(args: argparse.Namespace, quick=None) -> int:
             limits = [tuning.FlightLimit(None, tuple(sc)) for sc in scored_rows]
         else:
             with Progress(args, total=sum(f.duration_s for f in ordered), desc="limits", unit="flight s") as bar:
-                limits = flight_limits(ev, base, ordered, evals, bar)
+                limits = flight_limits(ev, base, ordered, evals, bar, late_s)
         scored_fit = np.array([lim.scored for lim in limits[: len(fit)]], dtype=bool)
         if not scored_fit.any():
             raise UsageError("no fitting flight has a cue above a perception threshold: nothing to tune")
@@ -520,7 +544,7 @@ def run(args: argparse.Namespace, quick=None) -> int:
         def evaluate_batch(params_list: list[CueingParams]) -> np.ndarray:
             # one task per fitting flight with every candidate: the evaluator shares the flight's
             # presented reference among them
-            got = ev.run(_evaluate_task, [(list(params_list), j) for j in range(len(fit))],
+            got = ev.run(functools.partial(_evaluate_task, budget_s=late_s), [(list(params_list), j) for j in range(len(fit))],
                          on_done=lambda w: bar.to(done + len(params_list) * w / fit_s), weights=[f.duration_s for f in fit])
             return np.stack(got, axis=1)
 
@@ -541,11 +565,11 @@ def run(args: argparse.Namespace, quick=None) -> int:
         bar.close()
         log.info("tune: fitting score %.4f -> %.4f after %d points (%d replayed)", result.start_score, result.best_compare_score, len(result.evaluations), result.replayed)
         with Progress(args, total=2 * sum(f.duration_s for f in ordered), desc="report", unit="flight s") as bar:
-            rows = ev.run(_errors_task, [(p, j) for p in (result.start, result.best) for j in range(len(ordered))], on_done=bar.to,
+            rows = ev.run(functools.partial(_errors_task, budget_s=late_s), [(p, j) for p in (result.start, result.best) for j in range(len(ordered))], on_done=bar.to,
                           weights=[f.duration_s for _ in range(2) for f in ordered])
     start_rows, tuned_rows = rows[: len(ordered)], rows[len(ordered) :]
-    text, summary = report_markdown(result, ordered, [False] * len(fit) + [True] * len(held), start_rows, tuned_rows, limits, ev.where, budget, tolerance)
-    _write_results(args, base, result, summary, output)
+    text, summary = report_markdown(result, ordered, [False] * len(fit) + [True] * len(held), start_rows, tuned_rows, limits, ev.where, budget, tolerance, late_s)
+    _write_results(args, base, result, summary, output, late_s)
     with report_out:
         report_out.path.write_text(text, encoding="utf-8")
     print("\n".join(summary["terminal"]))  # the summary; the whole report is in the file

@@ -182,9 +182,17 @@ def split_flights(flights: Sequence[Flight]) -> tuple[list[Flight], list[Flight]
     return fit, held
 
 
-def flight_errors(params: CueingParams, samples: Sequence[MotionSample]) -> tuple[np.ndarray, bool]:
+def flight_errors(params: CueingParams, samples: Sequence[MotionSample], budget_s: float = 0.0) -> tuple[np.ndarray, bool]:
     """One run: threshold-normalised RMS error per axis (fx, fy, p, q, r) and whether every
-    platform bound (angle, rate, acceleration) held on every tick."""
+    platform bound (angle, rate, acceleration) held on every tick. ``budget_s`` > 0: the run of a
+    live link with that latency budget, scored honestly (:func:`cueing.evaluation.latency.budget_frames`,
+    the cab late by the budget against the undelayed aircraft)."""
+    if budget_s > 0.0:
+        from .latency import budget_frames, delayed_errors
+
+        frames = budget_frames(params, samples, budget_s)
+        e = delayed_errors(params, frames, budget_s)
+        return np.array([e[a] for a in AXES]), _bounds_held(params, frames)
     _, frames = simulate(params, samples)
     e = _errors_of_frames(frames)
     return np.array([e[a] for a in AXES]), _bounds_held(params, frames)
@@ -206,8 +214,11 @@ except ImportError:
     evaluate = _evaluate_fallback
 
 
-def evaluate_flights(params_list: Sequence[CueingParams], flights: Sequence[Flight]) -> np.ndarray:
-    """:func:`evaluate` on :class:`Flight` objects: (candidates, flights, 5)."""
+def evaluate_flights(params_list: Sequence[CueingParams], flights: Sequence[Flight], budget_s: float = 0.0) -> np.ndarray:
+    """:func:`evaluate` on :class:`Flight` objects: (candidates, flights, 5); with a latency
+    budget, :func:`flight_errors`' honest score of each run."""
+    if budget_s > 0.0:
+        return np.array([[flight_errors(p, f.samples, budget_s)[0] for f in flights] for p in params_list], dtype=float).reshape(len(params_list), len(flights), len(AXES))
     return np.asarray(evaluate(list(params_list), [f.samples for f in flights]), dtype=float)
 
 
@@ -233,11 +244,14 @@ def scored_axes(params: CueingParams, samples: Sequence[MotionSample]) -> tuple[
     return _scored_of_reference(rf, rw)
 
 
-def flight_limit(params: CueingParams, samples: Sequence[MotionSample]) -> FlightLimit:
-    """The full-preview optimum on the rig of ``params`` (cueing/evaluation/optimum.py) and, from
-    the same resampled reference, which axes the flight scores (``compare``'s rule)."""
+def flight_limit(params: CueingParams, samples: Sequence[MotionSample], budget_s: float = 0.0) -> FlightLimit:
+    """The full-preview optimum on the rig of ``params`` (cueing/evaluation/optimum.py), late by
+    the latency budget ``budget_s`` (0: not late), and, from the same resampled reference, which
+    axes the flight scores (``compare``'s rule)."""
+    from .latency import delayed_optimum_errors
+
     opt = optimum(params, samples)
-    e = metrics.normalised_rms_error(opt.ref_f_mps2, opt.ref_omega_radps, opt.cab_f_mps2, opt.cab_omega_radps)
+    e = delayed_optimum_errors(params, opt, budget_s)
     return FlightLimit(tuple(float(e[a]) for a in AXES), _scored_of_reference(opt.ref_f_mps2, opt.ref_omega_radps))
 
 
