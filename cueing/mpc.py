@@ -308,7 +308,8 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
     if params.mpc_guard_window_s > 0.0 and seen < 1.0:  # causal and short-preview ticks
         guard = _guard_step(params, st, ref_now, angles, rates, a_prev, b)
         (w_p, w_r), (cl_p, cl_r) = guard[4], guard[5]
-        w_p, w_r = 1.0 - (1.0 - w_p) * (1.0 - seen), 1.0 - (1.0 - w_r) * (1.0 - seen)
+        if seen > 0.0:  # a short preview loosens the guard's hold in proportion
+            w_p, w_r = 1.0 - (1.0 - w_p) * (1.0 - seen), 1.0 - (1.0 - w_r) * (1.0 - seen)
         acc_p = cl_p + w_p * (acc_p - cl_p)
         acc_r = cl_r + w_r * (acc_r - cl_r)
     tgt_p = pitch + T * (vp + T * acc_p)
