@@ -6,6 +6,7 @@ aircraft, at the head, in perception-threshold RMS units: 0.17 m/s^2, 3 deg/s).
     python benchmarks/bench_latency.py --quick              # shortened manoeuvres, budgets 0 50 100 (to iterate)
     python benchmarks/bench_latency.py --budgets 0 0.05     # other budgets (s)
     python benchmarks/bench_latency.py --svg docs/img/latency_trade.svg   # also the plot
+    python benchmarks/bench_latency.py --jobs               # also classical, roma, causal mpc, mpc with 1 s preview
 
 The suite is the project's generated one: the synthetic manoeuvres of
 ``cueing.evaluation.optimum.manoeuvre_suite`` (steps, pulses, turns, random flight) and the onset
@@ -152,12 +153,43 @@ def svg_plot(m: dict, budgets, path: Path) -> None:
     path.write_text("\n".join(out) + "\n")
 
 
+def jobs_table(params: CueingParams, suite: dict, m: dict, preview_s: float = 1.0) -> str:
+    """Each job's candidates, scored as :func:`measure` scores (x the causal classical washout,
+    geometric mean and worst case over the cases of ``m``): live links (causal: classical, roma,
+    mpc; the mpc with a budget is the trade above) and logs / scripted flights (the whole future
+    known: the mpc handed ``preview_s`` of it; classical and roma cannot use it)."""
+    runs = {
+        "classical (causal)": params.replace(algorithm="classical"),
+        "roma (causal)": params.replace(algorithm="roma"),
+        "mpc, causal": params.replace(algorithm="mpc", mpc_preview_s=0.0),
+        f"mpc, {preview_s:g} s preview (logs, scripted)": params.replace(algorithm="mpc", mpc_preview_s=preview_s),
+    }
+    errs = {}
+    for name, p in runs.items():
+        for man, samples in suite.items():
+            _, fr = simulate(p, samples)
+            errs[(name, man)] = _errors_of_frames(fr)
+    lines = ["", "each job's candidates, undelayed (x classical)", "", "| run | geometric mean | worst case | cases worse than classical |", "| --- | --- | --- | --- |"]
+    for name in runs:
+        num, den, worst, n_worse = [], [], 0.0, 0
+        for man, pair, axes in m["cases"]:
+            e, cl = errs[(name, man)], m["classical"][(man, pair)]
+            num += [e[a] for a in axes]
+            den += [cl[a] for a in axes]
+            r = geomean(e[a] for a in axes) / geomean(cl[a] for a in axes)
+            worst = max(worst, r)
+            n_worse += r > 1.0 + 1e-9
+        lines.append(f"| {name} | {geomean(num) / geomean(den):.2f} | {worst:.2f} | {n_worse} of {len(m['cases'])} |")
+    return "\n".join(lines)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shortened manoeuvres and budgets 0, 50, 100 ms (to iterate)")
     ap.add_argument("--budgets", type=float, nargs="+", default=None, metavar="S", help="budgets in seconds")
     ap.add_argument("--only", nargs="+", default=None, metavar="NAME", help="only these manoeuvres")
     ap.add_argument("--svg", type=Path, default=None, help="also write the plot of the geometric means here")
+    ap.add_argument("--jobs", action="store_true", help="also each job's candidates: classical, roma, causal mpc, mpc with 1 s of preview")
     args = ap.parse_args()
     budgets = tuple(args.budgets) if args.budgets else ((0.0, 0.05, 0.1) if args.quick else BUDGETS_S)
     suite = generated_suite(args.quick)
@@ -167,6 +199,8 @@ def main() -> int:
     m = measure(CueingParams(), suite, budgets)
     print(f"\n{len(m['cases'])} cases, {len(suite)} manoeuvres{' (quick: shortened)' if args.quick else ''}, {time.perf_counter() - t0:.0f} s")
     print(tables(m, budgets))
+    if args.jobs:
+        print(jobs_table(CueingParams(), suite, m))
     if args.svg is not None:
         svg_plot(m, budgets, args.svg)
         print(f"\nplot: {args.svg}")
