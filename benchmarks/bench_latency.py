@@ -7,6 +7,7 @@ aircraft, at the head, in perception-threshold RMS units: 0.17 m/s^2, 3 deg/s).
     python benchmarks/bench_latency.py --budgets 0 0.05     # other budgets (s)
     python benchmarks/bench_latency.py --svg docs/img/latency_trade.svg   # also the plot
     python benchmarks/bench_latency.py --jobs               # also classical, roma, causal mpc, mpc with 1 s preview
+    python benchmarks/bench_latency.py --independent        # on generated flights the project does not tune on
 
 The suite is the project's generated one: the synthetic manoeuvres of
 ``cueing.evaluation.optimum.manoeuvre_suite`` (steps, pulses, turns, random flight) and the onset
@@ -41,6 +42,7 @@ from cueing.evaluation.optimum import _pair_excited, geomean, manoeuvre_suite, o
 from cueing.evaluation.scenarios import onset_suite  # noqa: E402
 from cueing.params import CueingParams  # noqa: E402
 from cueing.pipeline import simulate  # noqa: E402
+from cueing.types import MotionSample  # noqa: E402
 from cueing.evaluation.optimum import _errors_of_frames  # noqa: E402
 
 PAIRS = (("long", ("fx", "q")), ("lat", ("fy", "p")))
@@ -50,6 +52,23 @@ BUDGETS_S = (0.0, 0.025, 0.05, 0.1, 0.2)
 def generated_suite(quick: bool = False) -> dict:
     """The project's generated suite (shortened manoeuvres with ``quick``)."""
     return {**manoeuvre_suite(duration_scale=0.5 if quick else 1.0), **onset_suite()}
+
+
+def _scaled(samples, k: float) -> list:
+    """The flight with its surge, sway and body rates scaled by ``k`` (gravity kept)."""
+    return [MotionSample(s.t_s, (k * s.specific_force_body_mps2[0], k * s.specific_force_body_mps2[1], s.specific_force_body_mps2[2]),
+                         tuple(k * w for w in s.omega_body_radps)) for s in samples]
+
+
+def independent_suite() -> dict:
+    """Generated flights the project does not tune on: random flight with other seeds, and the
+    onset suite's steps and pulses at 0.6x and 1.4x their amplitude."""
+    out = {f"random-seed{seed}": manoeuvre_suite(seed=seed, duration_scale=0.5)["random"] for seed in (101, 202)}
+    onset = onset_suite()
+    for name in ("surge-step", "surge-pulse-0.3s", "surge-pulse-1s", "sway-step", "sway-pulse-0.3s"):
+        for k in (0.6, 1.4):
+            out[f"{name}-x{k:g}"] = _scaled(onset[name], k)
+    return out
 
 
 def measure(params: CueingParams, suite: dict, budgets, log=print) -> dict:
@@ -188,11 +207,13 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="shortened manoeuvres and budgets 0, 50, 100 ms (to iterate)")
     ap.add_argument("--budgets", type=float, nargs="+", default=None, metavar="S", help="budgets in seconds")
     ap.add_argument("--only", nargs="+", default=None, metavar="NAME", help="only these manoeuvres")
+    ap.add_argument("--independent", action="store_true", help="the flights the project does not tune on instead (random flight of other seeds, "
+                    "the onset steps and pulses at 0.6x and 1.4x)")
     ap.add_argument("--svg", type=Path, default=None, help="also write the plot of the geometric means here")
     ap.add_argument("--jobs", action="store_true", help="also each job's candidates: classical, roma, causal mpc, mpc with 1 s of preview")
     args = ap.parse_args()
     budgets = tuple(args.budgets) if args.budgets else ((0.0, 0.05, 0.1) if args.quick else BUDGETS_S)
-    suite = generated_suite(args.quick)
+    suite = independent_suite() if args.independent else generated_suite(args.quick)
     if args.only:
         suite = {k: v for k, v in suite.items() if k in args.only}
     t0 = time.perf_counter()
