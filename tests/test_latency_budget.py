@@ -166,3 +166,17 @@ def test_the_tune_scores_a_budget_as_the_benchmark_does_and_its_toml_carries_the
     path = tmp_path / "tuned.toml"
     path.write_text(params_toml(p.replace(mpc_weight_angle=0.5), ["mpc_weight_angle"], ["a comment"], 0.05))
     assert config_latency_budget(path) == 0.05 and load_config(path, DEFAULT_PARAMS).mpc_weight_angle == 0.5
+
+
+def test_a_tune_for_a_budget_does_not_resume_from_the_points_of_one_without(tmp_path):
+    from app.commands.tune_run import EvalsFile
+    from app.errors import UsageError
+
+    path = tmp_path / "t.toml.evals.jsonl"
+    EvalsFile(path, {"algorithm": "mpc"}, restart=False)
+    EvalsFile(path, {"algorithm": "mpc"}, restart=False)  # the same tune resumes
+    with pytest.raises(UsageError, match="latency_budget_s differs"):
+        EvalsFile(path, {"algorithm": "mpc", "latency_budget_s": 0.05}, restart=False)
+    EvalsFile(path, {"algorithm": "mpc", "latency_budget_s": 0.05}, restart=True)
+    with pytest.raises(UsageError, match="latency_budget_s differs"):
+        EvalsFile(path, {"algorithm": "mpc"}, restart=False)

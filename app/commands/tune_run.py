@@ -264,8 +264,8 @@ class EvalsFile:
         if not rows or "header" not in rows[0]:
             raise UsageError(f"{self.path}: not an evaluated-points file of polarstar tune (--restart discards it)")
         old = rows[0]["header"]
-        for k in header:
-            if old.get(k) != header[k]:
+        for k in {**old, **header}:  # a key only one of them has (a latency budget) differs too
+            if old.get(k) != header.get(k):
                 raise UsageError(f"{self.path}: made by another tune ({k} differs); --restart discards it, or choose another -o")
         if torn:  # rewrite without it, so the points appended next start on a line of their own
             self._write_lines(rows, mode="w")
