@@ -117,8 +117,9 @@ def kkt_targets(params, algorithm: int, state: ChainState, row, highpass_force, 
     """The targets stage of the classical washout and ROMA: the onset targets ``c`` and weights
     ``W`` (none for the classical washout; the damped onset or the paper's), then the KKT
     solution per axis. The shape of every targets stage: ``(context, onset, targets, cases,
-    ahead, line)``; here the context is the algorithm code and ``ahead`` and ``line`` (the MPC's
-    aims for the drives) are None."""
+    ahead, track)``; here the context is the algorithm code, ``ahead`` (the MPC's aim for the
+    drives) None, and ``track`` True: the targets are a path the cab closes on without overshoot
+    where it is behind (:func:`cueing.feasible.tracked_target`)."""
     onset = state.onset
     if algorithm == CLASSICAL:  # the classical washout: no onset term
         onset_rad, weights = (classical[1], classical[2]), (0.0, 0.0)
@@ -127,7 +128,7 @@ def kkt_targets(params, algorithm: int, state: ChainState, row, highpass_force, 
     else:
         onset, onset_rad, weights = onset_step(params, onset, highpass_force, state.angles, classical)
     targets, cases = kkt_step(params, state.angles, classical, onset_rad, weights)
-    return algorithm, onset, targets, cases, None, None
+    return algorithm, onset, targets, cases, None, True
 
 
 def tick(params, c, drive, state: ChainState, row, targets_stage, context):
@@ -141,8 +142,8 @@ def tick(params, c, drive, state: ChainState, row, targets_stage, context):
     tilt, (tilt_pitch, tilt_roll) = tilt_step(params, state.tilt, (lp_fx, lp_fy))
     rotational, (rot_pitch, rot_roll) = rotational_step(params, state.rotational, (hp_p, hp_q))
     classical = (ywf_step(params, angles[0], rates[0], hp_r), rot_pitch + tilt_pitch, rot_roll + tilt_roll)
-    context, onset, targets, cases, ahead, line = targets_stage(params, context, state, row, (hp_fx, hp_fy), (lp_fx, lp_fy), classical)
-    state, out = command_step(params, drive, state, washout, tilt, rotational, onset, targets, cases, ahead, line)
+    context, onset, targets, cases, ahead, track = targets_stage(params, context, state, row, (hp_fx, hp_fy), (lp_fx, lp_fy), classical)
+    state, out = command_step(params, drive, state, washout, tilt, rotational, onset, targets, cases, ahead, track)
     return context, state, out
 
 
@@ -153,19 +154,20 @@ def fade_tick(params, drive, state: ChainState, take_over: bool):
     steady state when samples return). Returns ``(state, output)``."""
     tilt = tilt_from_cab(state.angles, state.rates) if take_over else state.tilt
     tilt, targets = fade_step(params, tilt, state.angles, state.rates)
-    return command_step(params, drive, state, state.washout, tilt, RotationalState(), OnsetState(), targets, (1, 1, 1), None, None)
+    return command_step(params, drive, state, state.washout, tilt, RotationalState(), OnsetState(), targets, (1, 1, 1), None, False)
 
 
-def command_step(params, drive, state: ChainState, washout, tilt, rotational, onset, targets, cases, ahead, line):
+def command_step(params, drive, state: ChainState, washout, tilt, rotational, onset, targets, cases, ahead, track):
     """The chain from the targets on: AWF, the azimuth gate, the feasible motion, the drives and
     the cues at the head. ``state``: the chain before this tick; ``washout`` ... ``onset``: the
-    stages' states after it; ``ahead``, ``line``: the MPC's aims for the drives (None for
-    others). While the gate holds the cab level the pitch and roll channels wait with it (their
+    stages' states after it; ``ahead``: the MPC's aim for the drives (None for others);
+    ``track``: the targets are a path to close on (the KKT stages; the MPC's and the fade's are
+    next positions already). While the gate holds the cab level the pitch and roll channels wait with it (their
     states stay as they were: resuming, they start from rest, with no catch-up jolt)."""
     angles, rates, motors = state.angles, state.rates, state.motors
     targets, awf_active = awf(params, angles, targets)
     targets, aim, gate_ticks, held = azimuth_gate(params, angles, rates, targets, motors.m_rad[1], motors.speed_radps[1], state.gate_ticks, ahead)
-    cab, cab_rates, cab_accels, limits, line, want = feasible_step(params, drive, angles, rates, targets, awf_active, motors, state.want_line_rad, held, state.targets_prev)
+    cab, cab_rates, cab_accels, limits, line, want = feasible_step(params, drive, angles, rates, targets, awf_active, motors, state.want_line_rad, held, state.targets_prev, track)
     if held:
         limits = (limits[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)
         tilt, rotational, onset = state.tilt, state.rotational, state.onset

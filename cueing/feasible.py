@@ -162,16 +162,16 @@ def tracked_target(target: float, target_prev: float, x: float, v: float, accel_
     return target_prev + (target - target_prev) - r + (closing if r > 0.0 else -closing) * dt_s
 
 
-def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, awf_active, motors: DriveState, want_prev_rad: float, held: bool, targets_prev: Triple = None):
+def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, awf_active, motors: DriveState, want_prev_rad: float, held: bool, targets_prev: Triple = (0.0, 0.0, 0.0), track: bool = False):
     """The next commanded cab motion for ``targets_rad`` from the cab at ``angles_rad`` moving at
     ``rates_radps``, the drives at ``motors`` (the azimuth is motor 2), ``want_prev_rad`` the line
     the azimuth tracked a tick ago (NaN: none); ``held``: the azimuth gate holds the cab level
-    this tick; ``targets_prev`` the targets a tick ago (None:
-    no tracking, the platform limiter alone). Returns ``(angles, rates, accels,
+    this tick; ``targets_prev`` the targets a tick ago and
+    ``track`` whether to close on them as a path (else the platform limiter alone). Returns ``(angles, rates, accels,
     limit_active, line_rad, want_rad)``: ``line_rad`` the tilt line the command lies on (None
     while level), the drives' aim off their exact path; ``want_rad`` the line the limiter's tilt
     wanted (NaN while level: the next tick's ``want_prev_rad``)."""
-    if targets_prev is not None:
+    if track:
         p, dt = params, params.dt_s
         targets_rad = (
             tracked_target(targets_rad[0], targets_prev[0], angles_rad[0], rates_radps[0], p.yaw_accel_bound_radps2, dt),
@@ -192,7 +192,9 @@ def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: T
     if abs(a1 - want) <= LINE_TOLERANCE_RAD:
         return cab, cab_rates, cab_accels, why, want, want
     angles, rates, accels, why, a1 = _on_line(params, drive, motors, angles_rad, rates_radps, cab, cab_rates, cab_accels, why, a1)
-    return angles, rates, accels, why, a1, want
+    # the line's next step is measured from the line the command is on: the tilt moved onto it
+    # is not the wanted line moving (counted as its speed, the azimuth would chase its own wake)
+    return angles, rates, accels, why, a1, a1
 
 
 def _on_line(params, drive: DriveParams, motors: DriveState, angles_rad: Triple, rates_radps: Triple, cab: Triple, cab_rates: Triple, cab_accels: Triple, why, line_rad: float):

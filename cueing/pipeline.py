@@ -190,12 +190,12 @@ def mpc_targets(params: CueingParams, context: MpcContext, state: ChainState, re
     """The MPC's targets stage (the shape of :func:`cueing.chain.kkt_targets`): yaw by the KKT
     solution of its washout, pitch and roll by the receding-horizon optimum on the head's
     specific-force model (cueing/mpc.py, loaded only when selected; its state is opaque and
-    immutable like every other here), moved onto a tilt line the azimuth can reach. The
+    immutable like every other here). The
     context's ``preview`` (samples not yet arrived) becomes the reference the resampler will
-    present at the coming ticks. Returns ``(context, onset, targets, cases, ahead, line)``:
+    present at the coming ticks. Returns ``(context, onset, targets, cases, ahead, track)``:
     ``ahead`` the world direction of the tilt the MPC plans next while the cab rests level (the
     azimuth gate's aim, so the azimuth swings onto it before the tilt starts), else None;
-    ``line`` None (the feasible-motion stage, :mod:`cueing.feasible`, gives the drives their line)."""
+    ``track`` False (the MPC's targets are its next positions, not a path to close on)."""
     from . import mpc as mpc_module
 
     t_s, mpc, resampler, preview = context
@@ -208,11 +208,10 @@ def mpc_targets(params: CueingParams, context: MpcContext, state: ChainState, re
         known = mpc_module.preview_of_presented(ref, future)
     mpc, (pitch, roll), (case_p, case_r) = mpc_module.mpc_step(params, mpc, ref, angles, rates, classical[1:], highpass_force, lowpass_force, preview=known)
     targets = (yaw, pitch, roll)
-    line = None
     ahead = None
     if known is not None and angles[1] == 0.0 and angles[2] == 0.0 and rates[1] == 0.0 and rates[2] == 0.0:
         ahead = mpc_module.planned_tilt_direction(params, yaw, angles, rates, mpc)
-    return _new(MpcContext, (t_s, mpc, resampler, preview)), state.onset, targets, (case_y, case_p, case_r), ahead, line
+    return _new(MpcContext, (t_s, mpc, resampler, preview)), state.onset, targets, (case_y, case_p, case_r), ahead, False
 
 
 class Pipeline:

@@ -82,7 +82,7 @@ COVERED_FIELDS = frozenset(
         # the drive stage (kinematics.drive_limits, its limits from these two) and the azimuth gate
         "motor_speed_limit_radps", "motor_accel_limit_radps2", "azimuth_gate_max_s",
         "drive_azimuth_share", "drive_lookahead_s", "drive_line_window_s", "drive_line_ahead_s",
-        "drive_entry_accel_radps2", "drive_tilt_accel_share",
+        "drive_entry_accel_radps2", "drive_tilt_accel_share", "drive_preposition_speed_radps",
         # the rig's name is shown, never used in the numerics
         "rig_name",
         # the MPC's own (algorithm = "mpc" always runs through simulate)
