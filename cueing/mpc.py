@@ -176,8 +176,10 @@ def solve_axis(
     inside = abs(x0) <= d.angle_bound
     if inside and prev_plan is not None and len(prev_plan) > 1:
         a = prev_plan[1]
-        if abs(v0 + T * a) <= d.rate_bound and abs(x0 + T * (v0 + T * a)) <= d.angle_bound:
-            tail = tuple(prev_plan[1:]) + (_brake_accel(v0, A, T),)
+        # (the tail runs out into NaN: an acceleration worked out now for a tick far ahead would
+        # be stale when its tick came, so past the plan the limiter brakes from the state then)
+        if a == a and abs(v0 + T * a) <= d.rate_bound and abs(x0 + T * (v0 + T * a)) <= d.angle_bound:
+            tail = tuple(prev_plan[1:]) + (math.nan,)
             return AxisSolution(False, "fallback-plan", float(a), 1, int(iters), tail, blank)
     target = min(max(x0, -d.angle_bound), d.angle_bound)
     x1, v1, _a, _why = limit_axis(target, x0, v0, d.angle_bound, d.rate_bound, A, T)
@@ -196,10 +198,6 @@ def _fill(x, n: int) -> np.ndarray:
     if x.size == 0:
         raise ValueError("a preview needs at least the current tick's value")
     return x if x.size == n else np.concatenate([x, np.full(n - x.size, x[-1])])
-
-
-def _brake_accel(v0: float, A: float, T: float) -> float:
-    return -math.copysign(min(A, abs(v0) / T), v0) if v0 else 0.0
 
 
 # --- the pipeline stage -------------------------------------------------------------------------
@@ -368,6 +366,8 @@ def planned_tilt_direction(params: CueingParams, yaw_rad: float, angles, rates, 
     _, x_p, x_r = angles
     _, v_p, v_r = rates
     for a_p, a_r in zip(mpc.plan_pitch, mpc.plan_roll):
+        if a_p != a_p or a_r != a_r:  # past a fallen-back plan's end
+            return None
         v_p += T * a_p
         v_r += T * a_r
         x_p += T * v_p

@@ -173,19 +173,17 @@ def test_stale_source_resets_the_mpc_and_fades_home():
 
 def test_a_failing_solver_falls_back_safely_and_is_counted(monkeypatch):
     samples = samples_of(fx=lambda t: 3.0 if t > 0.5 else 0.0, fy=lambda t: -2.0 * math.sin(2 * t), seconds=4)
-    # the fallback alone: with the guard on, the guard's classical shadow takes the cab over
-    p = P_MPC.replace(mpc_guard_window_s=0.0)
-    st_ok, _ = simulate(p, samples[:45])  # a good plan first, then the solver breaks
+    st_ok, _ = simulate(P_MPC, samples[:45])  # a good plan first, then the solver breaks
     n_ticks_ok = st_ok.ticks
 
     def broken(self, f, bu, bl, sense, iter_limit):
         return np.full(self.n, np.nan), -1, iter_limit, np.zeros(self.m)
 
     monkeypatch.setattr(mpc._DaqpAxis, "solve", broken)
-    st_, frames = simulate(p, samples[45:], state=st_ok, t_start_s=(n_ticks_ok * p.dt_s))
+    st_, frames = simulate(P_MPC, samples[45:], state=st_ok, t_start_s=(n_ticks_ok * P_MPC.dt_s))
     assert st_.mpc.fallbacks == 2 * len(frames) == sum(st_.mpc.fallbacks_by_axis)
     assert st_.mpc.last_status[0].startswith("fallback")
-    assert_bounds_hold(p, frames)
+    assert_bounds_hold(P_MPC, frames)
     # with no plan left the fallback brakes: the cab comes to rest, it does not run away
     assert abs(frames[-1].cab_cmd_rate_radps[1]) < 1e-9 and abs(frames[-1].cab_cmd_rate_radps[2]) < 1e-9
 
