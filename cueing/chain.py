@@ -167,7 +167,7 @@ def command_step(params, drive, state: ChainState, washout, tilt, rotational, on
     angles, rates, motors = state.angles, state.rates, state.motors
     targets, awf_active = awf(params, angles, targets)
     targets, aim, gate_ticks, held = azimuth_gate(params, angles, rates, targets, motors.m_rad[1], motors.speed_radps[1], state.gate_ticks, ahead)
-    cab, cab_rates, cab_accels, limits, line, want = feasible_step(params, drive, angles, rates, targets, awf_active, motors, state.want_line_rad, held, state.targets_prev, track)
+    cab, cab_rates, cab_accels, limits, line, want = feasible_step(params, drive, angles, rates, targets, awf_active, motors, state.want_line_rad, held, state.targets_prev, track, cases)
     if held:
         limits = (limits[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)
         tilt, rotational, onset = state.tilt, state.rotational, state.onset

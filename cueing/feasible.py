@@ -39,6 +39,7 @@ import math
 from kinematics.drive_limits import DriveParams, DriveState, stoppable_speed, track_moving
 
 from .limits import speed_interval
+from .roma import CASE_RATE_BOUND
 from .stages import LIMIT_AZIMUTH, limits_step
 
 Triple = tuple[float, float, float]
@@ -48,6 +49,9 @@ Triple = tuple[float, float, float]
 AZIMUTH_SPEED_SHARE = 0.3
 #: ... and of its acceleration
 AZIMUTH_ACCEL_SHARE = 0.8
+#: where no reachable line meets the box the cab's bounds allow, the acceleration bound gives up
+#: to this factor (the rate bound and braking onto the angle bounds hold)
+GAP_ACCEL_FACTOR = 2.0
 #: a limiter's tilt within this of the line the azimuth reaches is on it (rad)
 LINE_TOLERANCE_RAD = 1e-9
 #: a tilt (``|t| = sin beta'``) at most this is level: no line to keep
@@ -162,7 +166,7 @@ def tracked_target(target: float, target_prev: float, x: float, v: float, accel_
     return target_prev + (target - target_prev) - r + (closing if r > 0.0 else -closing) * dt_s
 
 
-def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, awf_active, motors: DriveState, want_prev_rad: float, held: bool, targets_prev: Triple = (0.0, 0.0, 0.0), track: bool = False):
+def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, awf_active, motors: DriveState, want_prev_rad: float, held: bool, targets_prev: Triple = (0.0, 0.0, 0.0), track: bool = False, cases: tuple[int, int, int] = (1, 1, 1)):
     """The next commanded cab motion for ``targets_rad`` from the cab at ``angles_rad`` moving at
     ``rates_radps``, the drives at ``motors`` (the azimuth is motor 2), ``want_prev_rad`` the line
     the azimuth tracked a tick ago (NaN: none); ``held``: the azimuth gate holds the cab level
@@ -171,13 +175,16 @@ def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: T
     limit_active, line_rad, want_rad)``: ``line_rad`` the tilt line the command lies on (None
     while level), the drives' aim off their exact path; ``want_rad`` the line the limiter's tilt
     wanted (NaN while level: the next tick's ``want_prev_rad``)."""
-    if track:
+    if track:  # per axis, where the target is a goal (KKT case 1 or 2; case 3 is the rate bound's next position)
         p, dt = params, params.dt_s
-        targets_rad = (
-            tracked_target(targets_rad[0], targets_prev[0], angles_rad[0], rates_radps[0], p.yaw_accel_bound_radps2, dt),
-            tracked_target(targets_rad[1], targets_prev[1], angles_rad[1], rates_radps[1], p.pitch_accel_bound_radps2, dt),
-            tracked_target(targets_rad[2], targets_prev[2], angles_rad[2], rates_radps[2], p.roll_accel_bound_radps2, dt),
-        )
+        y, pt, r = targets_rad
+        if cases[0] != CASE_RATE_BOUND:
+            y = tracked_target(y, targets_prev[0], angles_rad[0], rates_radps[0], p.yaw_accel_bound_radps2, dt)
+        if cases[1] != CASE_RATE_BOUND:
+            pt = tracked_target(pt, targets_prev[1], angles_rad[1], rates_radps[1], p.pitch_accel_bound_radps2, dt)
+        if cases[2] != CASE_RATE_BOUND:
+            r = tracked_target(r, targets_prev[2], angles_rad[2], rates_radps[2], p.roll_accel_bound_radps2, dt)
+        targets_rad = (y, pt, r)
     cab, cab_rates, cab_accels, why = limits_step(params, angles_rad, rates_radps, targets_rad, awf_active)
     if held or not drive.speed_limit_radps[1] < math.inf:
         return cab, cab_rates, cab_accels, why, None, math.nan
@@ -202,7 +209,8 @@ def _on_line(params, drive: DriveParams, motors: DriveState, angles_rad: Triple,
     next positions the cab's bounds allow, the one nearest the limiter's choice ``cab``. Where
     the line misses the box, the reachable line nearest it; where every reachable line misses
     it, the point of the line where pitch and roll leave their spans by the same angle, within
-    the angle bounds (the drives follow the line; the rate or acceleration bound gives a little).
+    the angle bounds: the drives follow it, and the rate or acceleration bound gives a little on
+    that tick.
     Returns ``(angles, rates, accels, limit_active, line_rad)``."""
     p, dt = params, params.dt_s
     yaw1, p1, r1 = cab
@@ -227,9 +235,20 @@ def _on_line(params, drive: DriveParams, motors: DriveState, angles_rad: Triple,
     if lo <= hi:
         s = lo if s < lo else (hi if s > hi else s)
         pitch, roll = _along_line(s, c, q)
-    else:  # every reachable line misses the box: on the line where pitch and roll leave their
-        # spans by the same angle, within the angle bounds
-        s = _least_excess(sp_lo, sp_hi, sr_lo, sr_hi, abs(c), abs(q))
+    else:  # every reachable line misses the box: on the line (the drives follow it exactly; off
+        # it they could not, and a drive thrown off its exact path is the jolt this stage is for),
+        # in the box with the acceleration bound widened GAP_ACCEL_FACTOR times (the rate bound and
+        # braking onto the angle bounds kept), else where pitch and roll leave it by the same angle
+        wide = (
+            _wide_span(angles_rad[1], rates_radps[1], p.pitch_bound_rad, p.pitch_rate_bound_radps, p.pitch_accel_bound_radps2, dt, cab_rates[1])
+            + _wide_span(angles_rad[2], rates_radps[2], p.roll_bound_rad, p.roll_rate_bound_radps, p.roll_accel_bound_radps2, dt, cab_rates[2])
+        )
+        c, q, sp_lo, sp_hi, sr_lo, sr_hi = _spans(yaw1, line_rad, wide)
+        lo, hi = max(sp_lo, sr_lo), min(sp_hi, sr_hi)
+        if lo <= hi:
+            s = lo if s < lo else (hi if s > hi else s)
+        else:
+            s = _least_excess(sp_lo, sp_hi, sr_lo, sr_hi, abs(c), abs(q))
         bp_lo, bp_hi = _pitch_span(c, q, -math.sin(p.pitch_bound_rad), math.sin(p.pitch_bound_rad))
         br_lo, br_hi = _roll_span(q, -math.sin(p.roll_bound_rad), math.sin(p.roll_bound_rad))
         lo, hi = max(bp_lo, br_lo), min(bp_hi, br_hi)
@@ -240,6 +259,20 @@ def _on_line(params, drive: DriveParams, motors: DriveState, angles_rad: Triple,
     rates = (cab_rates[0], v_p, v_r)
     accels = (cab_accels[0], (v_p - rates_radps[1]) / dt, (v_r - rates_radps[2]) / dt)
     return angles, rates, accels, (why[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH), line_rad
+
+
+def _wide_span(x: float, v: float, angle_bound: float, rate_bound: float, accel_bound: float, dt_s: float, fallback: float) -> tuple[float, float]:
+    """The next angles of one axis with its acceleration bound widened ``GAP_ACCEL_FACTOR`` times,
+    its rate bound and braking in time onto its angle bound kept (``fallback`` the limiter's speed
+    where even that is empty)."""
+    a = GAP_ACCEL_FACTOR * accel_bound * dt_s
+    lo, hi = max(v - a, -rate_bound), min(v + a, rate_bound)
+    if angle_bound - x < math.inf:
+        lo = max(lo, -stoppable_speed(angle_bound + x, accel_bound, dt_s))
+        hi = min(hi, stoppable_speed(angle_bound - x, accel_bound, dt_s))
+    if lo > hi:
+        lo = hi = fallback
+    return x + lo * dt_s, x + hi * dt_s
 
 
 def _spans(yaw: float, line_rad: float, box):

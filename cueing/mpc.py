@@ -43,6 +43,7 @@ from kinematics.polarstar import tilt_vector
 from .limits import limit_axis
 from .mpc_design import FORCE_UNIT_MPS2, RATE_UNIT_RADPS, AxisDesign, axis_design, block_lengths  # noqa: F401 (the MPC's API)
 from .params import CueingParams
+from .feasible import reachable_azimuth, tracked_target
 from .stages import awf, kkt_step, limits_step
 
 #: daqp sense flags: active inequality, at its lower bound
@@ -232,6 +233,7 @@ class MpcState:
     # pitch, roll, their rates and last accelerations), the last yaw rate, the windowed squared
     # cue errors (fx, fy, p, q) of the real cab and of the shadow, and the blend weights (pitch, roll)
     shadow: tuple[float, float, float, float, float, float] | None = None
+    shadow_targets: tuple[float, float] | None = None  # the shadow's last (pitch, roll) targets
     yaw_rate_prev_radps: float = 0.0
     error_cab: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     error_classical: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
@@ -326,7 +328,7 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
         fallbacks_by_axis=fb,
         max_iterations=max(st.max_iterations, sol_p.iterations, sol_r.iterations),
         last_status=(sol_p.status, sol_r.status),
-        **({} if guard is None else dict(shadow=guard[0], yaw_rate_prev_radps=guard[1], error_cab=guard[2], error_classical=guard[3], blend=guard[4])),  # else it restarts from the cab
+        **({} if guard is None else dict(shadow=guard[0], yaw_rate_prev_radps=guard[1], error_cab=guard[2], error_classical=guard[3], blend=guard[4], shadow_targets=guard[6])),  # else it restarts from the cab
     )
     return new, (tgt_p, tgt_r), (sol_p.case, sol_r.case)
 
@@ -378,6 +380,45 @@ def planned_tilt_direction(params: CueingParams, yaw_rad: float, angles, rates, 
     return None
 
 
+def on_reachable_line(targets_rad, angles_rad, azimuth_rad: float, azimuth_speed_radps: float, drive: DriveParams):
+    """The MPC's targets moved onto a tilt line the azimuth (motor 2) can reach this tick.
+
+    The MPC plans its next position; the feasible-motion stage (:mod:`cueing.feasible`) then keeps
+    every command on a line the azimuth reaches. Moving the MPC's own target there first, with the
+    same tracker (:func:`cueing.feasible.reachable_azimuth`, the previous command's line as the
+    line's last position), keeps its plan and its command together: the MPC replans from the
+    command and knows what the cab does. When the azimuth cannot reach the target's line this
+    tick, the target tilt is projected (signed: the tilt may pass through level) onto the line it
+    does reach. Far from level the targets are returned unchanged; yaw is kept.
+
+    Returns ``(targets, line_rad)``: ``line_rad`` the target tilt's line (None while the cab or
+    the target is level)."""
+    yaw, pitch, roll = targets_rad
+    tx, ty = tilt_vector(yaw, pitch, roll)
+    if tx * tx + ty * ty <= 1e-18:
+        return targets_rad, None
+    goal = math.atan2(ty, tx)
+    goal += math.pi * round((azimuth_rad - goal) / math.pi)  # the line nearest the azimuth
+    px, py = tilt_vector(*angles_rad)
+    if px * px + py * py <= 1e-18:  # leaving level: the azimuth gate holds the cab until the line is reached
+        return targets_rad, None
+    a = reachable_azimuth(goal, math.atan2(py, px), azimuth_rad, azimuth_speed_radps, drive)  # the feasible stage's own tracker
+    if abs(a - goal) <= LINE_TOLERANCE_RAD:
+        return targets_rad, goal
+    ca, sa = math.cos(a), math.sin(a)
+    s = tx * ca + ty * sa  # the tilt along the reached line
+    tx, ty = s * ca, s * sa
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    sr = sy * tx - cy * ty
+    roll = math.asin(max(-1.0, min(1.0, sr)))
+    pitch = math.asin(max(-1.0, min(1.0, (cy * tx + sy * ty) / math.cos(roll))))
+    return (yaw, pitch, roll), goal
+
+
+#: a target tilt line within this of the reachable azimuth is left as it is
+LINE_TOLERANCE_RAD = 1e-9
+
+
 #: the planned tilt (rad) whose direction the azimuth is aimed at while the cab rests level
 PLAN_AIM_TILT_RAD = 1e-9
 
@@ -401,7 +442,8 @@ def _guard_step(params: CueingParams, st: MpcState, ref_now, angles, rates, a_pr
     acceleration plus a critically damped pull (``mpc_guard_track_radps``) of the cab onto the
     shadow: at ``w = 0`` a cab on the shadow moves exactly as the classical washout's.
 
-    Returns ``(shadow, yaw_rate, error_cab, error_classical, blend, (a_track_pitch, a_track_roll))``."""
+    Returns ``(shadow, yaw_rate, error_cab, error_classical, blend, (a_track_pitch, a_track_roll),
+    shadow_targets)``."""
     T, l = params.dt_s, params.head_offset_m
     yaw, pitch, roll = angles
     dyaw, dpitch, droll = rates
@@ -434,11 +476,18 @@ def _guard_step(params: CueingParams, st: MpcState, ref_now, angles, rates, a_pr
     at = (yaw, shadow[0], shadow[1])
     targets, _ = kkt_step(P, at, (yaw, b[0], b[1]), (b[0], b[1]), (0.0, 0.0))
     targets, awf_active = awf(P, at, targets)
+    aimed = (targets[1], targets[2])
+    if st.shadow is not None and st.shadow_targets is not None:  # closing on them as the chain does
+        targets = (
+            targets[0],
+            tracked_target(targets[1], st.shadow_targets[0], shadow[0], shadow[2], P.pitch_accel_bound_radps2, T),
+            tracked_target(targets[2], st.shadow_targets[1], shadow[1], shadow[3], P.roll_accel_bound_radps2, T),
+        )
     (_, x_p, x_r), (_, v_p, v_r), (_, a_p, a_r), _ = limits_step(P, at, (dyaw, shadow[2], shadow[3]), targets, awf_active)
     wn = P.mpc_guard_track_radps
     track = (a_p + wn * wn * (shadow[0] - pitch) + 2.0 * wn * (shadow[2] - dpitch), a_r + wn * wn * (shadow[1] - roll) + 2.0 * wn * (shadow[3] - droll))
     shadow = (x_p, x_r, v_p, v_r, a_p, a_r)
-    return shadow, dyaw, e_cab, e_cl, blend, track
+    return shadow, dyaw, e_cab, e_cl, blend, track, aimed
 
 
 def prepare(params: CueingParams) -> None:

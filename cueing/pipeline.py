@@ -208,6 +208,8 @@ def mpc_targets(params: CueingParams, context: MpcContext, state: ChainState, re
         known = mpc_module.preview_of_presented(ref, future)
     mpc, (pitch, roll), (case_p, case_r) = mpc_module.mpc_step(params, mpc, ref, angles, rates, classical[1:], highpass_force, lowpass_force, preview=known)
     targets = (yaw, pitch, roll)
+    if params.motor_speed_limit_radps > 0.0 and params.motor_accel_limit_radps2 > 0.0:
+        targets, _ = mpc_module.on_reachable_line(targets, angles, motors.m_rad[1], motors.speed_radps[1], drive_params(params))
     ahead = None
     if known is not None and angles[1] == 0.0 and angles[2] == 0.0 and rates[1] == 0.0 and rates[2] == 0.0:
         ahead = mpc_module.planned_tilt_direction(params, yaw, angles, rates, mpc)

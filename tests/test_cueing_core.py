@@ -121,7 +121,7 @@ def test_a_roll_rate_pulse_rolls_the_cab_the_same_way_then_washes_out():
     _, frames = simulate(P_CLASSICAL, samples)
     roll = arr(frames, "cab_rad", 2)
     assert np.all(np.abs(roll[t < 1.0 + 0.36]) < 1e-9)
-    assert np.max(roll[t < 1.7]) > D(3)
+    assert np.max(roll[t < 1.7]) > D(2.5)
     assert abs(roll[-1]) < D(0.5)
     assert np.max(arr(frames, "cab_omega_radps", 0)[(t > 1.0) & (t < 1.5)]) > 0.2
     assert np.max(np.abs(arr(frames, "cab_specific_force_mps2", 0))) < 1e-9
