@@ -103,7 +103,7 @@ def at_home(washout: WashoutState) -> ChainState:
     """The chain at its start: the cab at home and at rest, the drives before their first tick,
     the washout filters ``washout``."""
     zero = (0.0, 0.0, 0.0)
-    return ChainState(washout, TiltState(), RotationalState(), OnsetState(), zero, zero, zero, DriveState(), 0, math.nan, zero)
+    return ChainState(washout, TiltState(), RotationalState(), OnsetState(), zero, zero, zero, DriveState(), 0, math.inf, zero)
 
 
 def algorithm_code(algorithm: str, onset_mode: str) -> int:

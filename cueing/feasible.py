@@ -109,14 +109,14 @@ def _least_excess(p_lo: float, p_hi: float, r_lo: float, r_hi: float, wp: float,
 
 def reachable_azimuth(want_rad: float, want_prev_rad: float, azimuth_rad: float, azimuth_speed_radps: float, drive: DriveParams) -> float:
     """The azimuth next tick, tracking the wanted line ``want_rad`` (already the line angle nearest
-    the azimuth; ``want_prev_rad`` where it was a tick ago, NaN: nowhere) within the azimuth's
+    the azimuth; ``want_prev_rad`` where it was a tick ago, inf: nowhere) within the azimuth's
     shares of motors 2 and 3's speed and acceleration limits: the line's own speed plus, toward
     it, at most the speed from which braking still stops on it
     (:func:`kinematics.drive_limits.track_moving`), so a line the azimuth follows is followed
     exactly and one it lags behind is caught up with no overshoot."""
     V = AZIMUTH_SPEED_SHARE * min(drive.speed_limit_radps[1], drive.speed_limit_radps[2])
     A = AZIMUTH_ACCEL_SHARE * min(drive.accel_limit_radps2[1], drive.accel_limit_radps2[2])
-    prev = want_rad if want_prev_rad != want_prev_rad else want_rad + wrap_half(want_prev_rad - want_rad)
+    prev = want_rad if not math.isfinite(want_prev_rad) else want_rad + wrap_half(want_prev_rad - want_rad)
     return azimuth_rad + track_moving(azimuth_rad, azimuth_speed_radps, prev, want_rad, V, A, drive.dt_s) * drive.dt_s
 
 
@@ -169,12 +169,12 @@ def tracked_target(target: float, target_prev: float, x: float, v: float, accel_
 def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, awf_active, motors: DriveState, want_prev_rad: float, held: bool, targets_prev: Triple = (0.0, 0.0, 0.0), track: bool = False, cases: tuple[int, int, int] = (1, 1, 1)):
     """The next commanded cab motion for ``targets_rad`` from the cab at ``angles_rad`` moving at
     ``rates_radps``, the drives at ``motors`` (the azimuth is motor 2), ``want_prev_rad`` the line
-    the azimuth tracked a tick ago (NaN: none); ``held``: the azimuth gate holds the cab level
+    the azimuth tracked a tick ago (inf: none); ``held``: the azimuth gate holds the cab level
     this tick; ``targets_prev`` the targets a tick ago and
     ``track`` whether to close on them as a path (else the platform limiter alone). Returns ``(angles, rates, accels,
     limit_active, line_rad, want_rad)``: ``line_rad`` the tilt line the command lies on (None
     while level), the drives' aim off their exact path; ``want_rad`` the line the limiter's tilt
-    wanted (NaN while level: the next tick's ``want_prev_rad``)."""
+    wanted (inf while level: the next tick's ``want_prev_rad``; not NaN, so that states compare equal)."""
     if track:  # per axis, where the target is a goal (KKT case 1 or 2; case 3 is the rate bound's next position)
         p, dt = params, params.dt_s
         y, pt, r = targets_rad
@@ -187,11 +187,11 @@ def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: T
         targets_rad = (y, pt, r)
     cab, cab_rates, cab_accels, why = limits_step(params, angles_rad, rates_radps, targets_rad, awf_active)
     if held or not drive.speed_limit_radps[1] < math.inf:
-        return cab, cab_rates, cab_accels, why, None, math.nan
+        return cab, cab_rates, cab_accels, why, None, math.inf
     yaw1, p1, r1 = cab
     bx, by = body_tilt(p1, r1)
     if bx * bx + by * by <= LEVEL_TILT * LEVEL_TILT:
-        return cab, cab_rates, cab_accels, why, None, math.nan
+        return cab, cab_rates, cab_accels, why, None, math.inf
     # the world direction of the limiter's tilt, as the line nearest the azimuth
     azimuth_rad, azimuth_speed_radps = motors.m_rad[1], motors.speed_radps[1]
     want = azimuth_rad + wrap_half(yaw1 + math.atan2(by, bx) - azimuth_rad)

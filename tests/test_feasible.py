@@ -33,7 +33,7 @@ def test_a_tilt_whose_line_the_azimuth_reaches_is_the_platform_limiters_command(
     # 5 deg of pitch, turning slowly toward roll; the azimuth on the line at rest
     here, rates = (0.0, math.radians(5.0), 0.0), (0.0, 0.0, 0.0)
     target = (0.0, math.radians(5.0), math.radians(0.01))
-    out = feasible.feasible_step(P, DRIVE, here, rates, target, NONE, motors_at(0.0), math.nan, False)
+    out = feasible.feasible_step(P, DRIVE, here, rates, target, NONE, motors_at(0.0), math.inf, False)
     assert out[:4] == limits_step(P, here, rates, target, NONE)
     tx, ty = tilt_vector(*out[0])
     assert out[4] == pytest.approx(math.atan2(ty, tx))
@@ -44,7 +44,7 @@ def test_a_tilt_across_level_off_the_azimuth_line_is_kept_on_the_line_the_azimut
     # of the line, far beyond what motor 2 can do in a tick
     here, rates = (0.0, math.radians(0.2), 0.0), (0.0, 0.0, 0.0)
     target = (0.0, 0.0, math.radians(0.3))
-    angles, v, a, why, line, _ = feasible.feasible_step(P, DRIVE, here, rates, target, NONE, motors_at(0.0), math.nan, False)
+    angles, v, a, why, line, _ = feasible.feasible_step(P, DRIVE, here, rates, target, NONE, motors_at(0.0), math.inf, False)
     reached = feasible.AZIMUTH_ACCEL_SHARE * DRIVE.accel_limit_radps2[1] * T * T  # one tick from rest
     assert abs(line) == pytest.approx(reached, rel=1e-9)
     tx, ty = tilt_vector(*angles)
@@ -57,10 +57,10 @@ def test_a_tilt_across_level_off_the_azimuth_line_is_kept_on_the_line_the_azimut
 def test_level_or_held_by_the_gate_the_command_is_the_platform_limiters():
     level = (0.0, 0.0, 0.0)
     target = (0.0, 0.0, math.radians(3.0))
-    held = feasible.feasible_step(P, DRIVE, level, level, level, NONE, motors_at(1.0), math.nan, True)
+    held = feasible.feasible_step(P, DRIVE, level, level, level, NONE, motors_at(1.0), math.inf, True)
     assert held[:4] == limits_step(P, level, level, level, NONE) and held[4] is None
     off = drive_params(P.replace(motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0))
-    free = feasible.feasible_step(P, off, level, level, target, NONE, motors_at(1.0), math.nan, False)
+    free = feasible.feasible_step(P, off, level, level, target, NONE, motors_at(1.0), math.inf, False)
     assert free[:4] == limits_step(P, level, level, target, NONE)
 
 
@@ -112,7 +112,7 @@ def test_a_target_step_is_reached_without_overshoot_where_the_bare_limiter_passe
     bare_x, bare_v = x, v
     top, bare_top = 0.0, 0.0
     for _ in range(300):
-        x, v, _, _, _, _ = feasible.feasible_step(P, drive, x, v, step, NONE, DriveState(), math.nan, False, prev, True)
+        x, v, _, _, _, _ = feasible.feasible_step(P, drive, x, v, step, NONE, DriveState(), math.inf, False, prev, True)
         prev = step
         bare_x, bare_v, _, _ = limits_step(P, bare_x, bare_v, step, NONE)
         top, bare_top = max(top, x[1]), max(bare_top, bare_x[1])
