@@ -16,9 +16,9 @@ copy of an equation:
    per-tick loop and the very stage functions of :mod:`cueing.stages` (and the functions they
    call in :mod:`cueing.limits`, :mod:`cueing.roma`, :mod:`cueing.filters`,
    :mod:`kinematics.drive_limits` and :func:`kinematics.head.head_cues`) are compiled from their
-   own code: :func:`_compiled` copies each function with its module globals, the functions it
-   calls swapped for their compiled copies (and ``math.hypot`` for :func:`hypot_rounded`, which
-   rounds as CPython's does), and hands that to ``numba.njit``. Without numba (not importable, or
+   own code (:mod:`cueing.compiled`: each function copied with its module globals, the functions it
+   calls swapped for their compiled copies, ``math.hypot`` for ``hypot_rounded``, which
+   rounds as CPython's does, and handed to ``numba.njit``). Without numba (not importable, or
    it fails to compile: a warning says so) the same loop runs as plain Python. Only the per-tick
    :class:`~cueing.types.CueFrame` is skipped; the motors are tracked (the azimuth gate and the
    drive stage need them).
@@ -33,9 +33,10 @@ fields this module was not written for (a stage added to the chain is not silent
 paths equal on random parameters and signals, ``tests/test_chain.py`` tick by tick.
 
 The caches (presented references by flight content, prepared candidates by their parameters)
-are bounded and thread-safe; the compiled loop releases the GIL. numba compiles the loop once per
-process on first use (about 12 s of CPU with the drive stage); it is not cached on disk, since numba's cache would not
-notice a change in a callee's module.
+are bounded and thread-safe; the compiled loop releases the GIL. numba compiles the loop on first
+use (about 12 s of CPU with the drive stage) and keeps it on disk (:func:`cueing.compiled.cache_dir`, a folder
+named by the source of every module compiled along, so that a change in any of them compiles
+afresh): a later process loads it in well under a second.
 """
 
 from __future__ import annotations
@@ -43,7 +44,6 @@ from __future__ import annotations
 import hashlib
 import math
 import threading
-import types
 import warnings
 from collections import OrderedDict
 from dataclasses import fields
@@ -53,6 +53,7 @@ import numpy as np
 
 from .. import resample as rs
 from ..chain import ChainState, algorithm_code, at_home, kkt_targets, tick
+from ..compiled import _compiled, cache_dir, coefficients_tuple, compile_chain_function, hypot_rounded, params_tuple  # noqa: F401  (re-exported)
 from ..params import CueingParams
 from ..pipeline import design, drive_params, simulate
 from ..resample import MotionRow
@@ -250,171 +251,17 @@ def _start(c, ref: np.ndarray) -> ChainState:
     return at_home(washout_steady_state(c, MotionRow(*ref[0].tolist())))
 
 
-# --- compiling the stages from their own code --------------------------------------------------------
-
-#: modules whose functions are compiled along with the loop when it calls them
-_OWN_PACKAGES = ("cueing", "kinematics")
-
-
-_INF, _NAN = math.inf, math.nan
-_frexp, _ldexp, _sqrt = math.frexp, math.ldexp, math.sqrt
-_SPLIT = 134217729.0  # 2^27 + 1: Veltkamp's split of a double into two 26-bit halves
-
-
-def _two_prod(a: float, b: float) -> tuple[float, float]:
-    """``a * b`` as ``(p, e)`` with ``p + e`` exact (Dekker's product)."""
-    p = a * b
-    t = a * _SPLIT
-    ah = t - (t - a)
-    al = a - ah
-    t = b * _SPLIT
-    bh = t - (t - b)
-    bl = b - bh
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
-
-
-def hypot_rounded(x: float, y: float) -> float:
-    """``sqrt(x^2 + y^2)`` correctly rounded: what compiled code calls for ``math.hypot``.
-
-    CPython's ``math.hypot`` is its own (near) correctly rounded algorithm, not the C library's
-    ``hypot``, which numba calls and which is off by an ulp now and then: enough to make a compiled
-    run differ from ``simulate`` in the last bit (the drive stage's realised pitch). This one
-    squares exactly (Dekker), takes the root and corrects it by the exact residual to the nearer
-    double; ``tests/test_batch_eval.py`` holds it equal to ``math.hypot`` on random pairs."""
-    x, y = abs(x), abs(y)
-    if x < y:
-        x, y = y, x
-    if x == _INF:
-        return _INF
-    if x != x or y != y:
-        return _NAN
-    if y <= x * 2.0**-28:  # y^2 below half an ulp of x^2: the root rounds to x (y = 0, and 0 0, too)
-        return x
-    back = 1.0
-    if x < 2.0**-900:  # near the subnormals: scale up by a power of two (exact), and back at the end
-        x, y, back = x * 2.0**600, y * 2.0**600, 2.0**-600
-    _, e = _frexp(x)
-    scale = _ldexp(1.0, -e)
-    a, b = x * scale, y * scale  # exact; a in [0.5, 1)
-    a2, a2_lo = _two_prod(a, a)
-    b2, b2_lo = _two_prod(b, b)
-    s = a2 + b2
-    s_lo = ((a2 - s) + b2) + (a2_lo + b2_lo)  # the sum's own error (exact: a2 >= b2) and the tails
-    h = _sqrt(s)
-    h2, h2_lo = _two_prod(h, h)
-    residual = ((s - h2) - h2_lo) + s_lo  # s - h^2 (s - h2 is exact: they are a few ulps apart)
-    m, eh = _frexp(h)
-    up = _ldexp(1.0, eh - 53)  # the spacing above h, and below it (half that at a power of two)
-    down = 0.5 * up if m == 0.5 else up
-    d = residual / (2.0 * h)
-    if d > 0.5 * up:
-        h += up
-    elif d < -0.5 * down:
-        h -= down
-    return h / scale * back
-
-
-def _new_stub(cls, fields_tuple):  # pragma: no cover - replaced by its numba overload
-    """Stands in, inside compiled code, for ``tuple.__new__(cls, fields)`` (the stages' ``_new``)."""
-    raise NotImplementedError
-
-
-#: modules whose functions are inlined into their callers when compiled (``inline_jit``): the
-#: chain's composition (cueing.chain), whose state and outputs, passed between calls that numba
-#: does not inline, cost half as much time again as the stages themselves
-_INLINED_MODULES = ("cueing.chain",)
-
-
-def _compiled(func: Callable, jit: Callable, memo: dict, inline_jit: Callable | None = None) -> Callable:
-    """``jit`` of a copy of ``func`` whose module globals have each function of this package that
-    it calls swapped for its own compiled copy (recursively), and ``tuple.__new__`` (the stages'
-    fast NamedTuple constructor) for a compiled one: the same code, compiled."""
-    done = memo.get(func)
-    if done is not None:
-        return done
-    g = dict(func.__globals__)
-    for name in func.__code__.co_names:
-        v = g.get(name)
-        if v is tuple.__new__:
-            g[name] = _new_stub
-        elif v is math.hypot:
-            g[name] = _compiled(hypot_rounded, jit, memo)
-        elif v is math:
-            g[name] = _math_for(jit, memo)
-        elif isinstance(v, types.FunctionType) and v.__module__.split(".")[0] in _OWN_PACKAGES:
-            g[name] = _compiled(v, jit, memo, inline_jit)
-    copy = types.FunctionType(func.__code__, g, func.__name__, func.__defaults__, func.__closure__)
-    copy.__qualname__ = func.__qualname__
-    memo[func] = done = (inline_jit if inline_jit is not None and func.__module__ in _INLINED_MODULES else jit)(copy)
-    return done
-
-
-def _math_for(jit: Callable, memo: dict) -> types.ModuleType:
-    """The ``math`` module as compiled code sees it: the same, but ``hypot`` is
-    :func:`hypot_rounded` (CPython's rounding, not the C library's)."""
-    key = ("math", jit)
-    shim = memo.get(key)
-    if shim is None:
-        shim = memo[key] = types.ModuleType("math")
-        shim.__dict__.update(math.__dict__)
-        shim.hypot = _compiled(hypot_rounded, jit, memo)
-    return shim
-
+# --- the compiled loop -------------------------------------------------------------------------------
 
 _FAST: dict = {}
 
 
 def _compiled_loop() -> Callable | None:
-    """The compiled :func:`_run_flight` (numba, compiled once per process on first use), or None
-    when numba is not installed."""
+    """The compiled :func:`_run_flight` (numba: compiled on first use, or loaded from the disk
+    cache), or None when numba is not installed."""
     if "loop" not in _FAST:
-        try:
-            import numba
-            from numba.extending import overload
-        except ImportError:
-            _FAST["loop"] = None
-            return None
-
-        if not getattr(_new_stub, "_overloaded", False):
-
-            @overload(_new_stub)
-            def _new_overload(cls, fields_tuple):
-                def impl(cls, fields_tuple):
-                    return cls(*fields_tuple)
-
-                return impl
-
-            _new_stub._overloaded = True  # once per process (numba keeps the registration)
-
-        # nogil: threads of one process (a Dask worker's) run the loop side by side
-        _FAST["loop"] = _compiled(_run_flight, numba.njit(nogil=True), {}, numba.njit(nogil=True, inline="always"))
+        _FAST["loop"] = compile_chain_function(_run_flight)
     return _FAST["loop"]
-
-
-class _Biquad(NamedTuple):
-    b0: float
-    b1: float
-    b2: float
-    a1: float
-    a2: float
-
-
-_PARAMS_TUPLE: dict = {}
-
-
-def _params_tuple(params):
-    """A frozen dataclass's fields (the CueingParams, the drive stage's DriveParams) as a
-    NamedTuple with the same attribute names: what compiled code reads."""
-    kind = type(params)
-    cls = _PARAMS_TUPLE.get(kind)
-    if cls is None:
-        cls = _PARAMS_TUPLE[kind] = NamedTuple(kind.__name__ + "Tuple", [(f.name, type(getattr(params, f.name))) for f in fields(kind)])
-    return cls(*(getattr(params, f.name) for f in fields(kind)))
-
-
-def _coefficients_tuple(c):
-    """The designed washout (:func:`cueing.pipeline.design`) with its Biquads as NamedTuples."""
-    return type(c)(*(_Biquad(b.b0, b.b1, b.b2, b.a1, b.a2) for b in c))
 
 
 def fast_path_covers(params: CueingParams) -> bool:
@@ -459,7 +306,7 @@ class _Candidate:
         loop = _compiled_loop() if self.compiled is not False else None
         if loop is not None:
             if self.compiled_args is None:
-                self.compiled_args = (_params_tuple(self.params), _coefficients_tuple(self.coefficients), _params_tuple(self.drive))
+                self.compiled_args = (params_tuple(self.params), coefficients_tuple(self.coefficients), params_tuple(self.drive))
             try:
                 loop(*self.compiled_args, self.code, reference.rows, _start(self.coefficients, reference.rows), cab)
                 return cab

@@ -1,0 +1,226 @@
+"""The chain's own functions compiled by numba, from their own code (no second copy of an
+equation): what the batch evaluator (:mod:`cueing.evaluation.batch`) and the offline runs
+(:mod:`cueing.offline`) run.
+
+:func:`compile_chain_function` hands numba a loop over :func:`cueing.chain.tick` with every
+function of ``cueing`` and ``kinematics`` it calls swapped for its compiled copy
+(:func:`_compiled`: each function copied with its module globals, ``math.hypot`` swapped for
+:func:`hypot_rounded`, which rounds as CPython's does, ``tuple.__new__`` for a compiled
+constructor), cached on disk (:func:`cache_dir`). :func:`params_tuple` and
+:func:`coefficients_tuple` give the parameters as the NamedTuples compiled code reads.
+numba is imported only here, and only when a loop is compiled.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import types
+from dataclasses import fields
+from typing import Callable, NamedTuple
+
+#: modules whose functions are compiled along with the loop when it calls them
+_OWN_PACKAGES = ("cueing", "kinematics")
+
+
+_INF, _NAN = math.inf, math.nan
+_frexp, _ldexp, _sqrt = math.frexp, math.ldexp, math.sqrt
+_SPLIT = 134217729.0  # 2^27 + 1: Veltkamp's split of a double into two 26-bit halves
+
+
+def _two_prod(a: float, b: float) -> tuple[float, float]:
+    """``a * b`` as ``(p, e)`` with ``p + e`` exact (Dekker's product)."""
+    p = a * b
+    t = a * _SPLIT
+    ah = t - (t - a)
+    al = a - ah
+    t = b * _SPLIT
+    bh = t - (t - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+def hypot_rounded(x: float, y: float) -> float:
+    """``sqrt(x^2 + y^2)`` correctly rounded: what compiled code calls for ``math.hypot``.
+
+    CPython's ``math.hypot`` is its own (near) correctly rounded algorithm, not the C library's
+    ``hypot``, which numba calls and which is off by an ulp now and then: enough to make a compiled
+    run differ from ``simulate`` in the last bit (the drive stage's realised pitch). This one
+    squares exactly (Dekker), takes the root and corrects it by the exact residual to the nearer
+    double; ``tests/test_batch_eval.py`` holds it equal to ``math.hypot`` on random pairs."""
+    x, y = abs(x), abs(y)
+    if x < y:
+        x, y = y, x
+    if x == _INF:
+        return _INF
+    if x != x or y != y:
+        return _NAN
+    if y <= x * 2.0**-28:  # y^2 below half an ulp of x^2: the root rounds to x (y = 0, and 0 0, too)
+        return x
+    back = 1.0
+    if x < 2.0**-900:  # near the subnormals: scale up by a power of two (exact), and back at the end
+        x, y, back = x * 2.0**600, y * 2.0**600, 2.0**-600
+    _, e = _frexp(x)
+    scale = _ldexp(1.0, -e)
+    a, b = x * scale, y * scale  # exact; a in [0.5, 1)
+    a2, a2_lo = _two_prod(a, a)
+    b2, b2_lo = _two_prod(b, b)
+    s = a2 + b2
+    s_lo = ((a2 - s) + b2) + (a2_lo + b2_lo)  # the sum's own error (exact: a2 >= b2) and the tails
+    h = _sqrt(s)
+    h2, h2_lo = _two_prod(h, h)
+    residual = ((s - h2) - h2_lo) + s_lo  # s - h^2 (s - h2 is exact: they are a few ulps apart)
+    m, eh = _frexp(h)
+    up = _ldexp(1.0, eh - 53)  # the spacing above h, and below it (half that at a power of two)
+    down = 0.5 * up if m == 0.5 else up
+    d = residual / (2.0 * h)
+    if d > 0.5 * up:
+        h += up
+    elif d < -0.5 * down:
+        h -= down
+    return h / scale * back
+
+
+def _new_stub(cls, fields_tuple):  # pragma: no cover - replaced by its numba overload
+    """Stands in, inside compiled code, for ``tuple.__new__(cls, fields)`` (the stages' ``_new``)."""
+    raise NotImplementedError
+
+
+#: modules whose functions are inlined into their callers when compiled (``inline_jit``): the
+#: chain's composition (cueing.chain), whose state and outputs, passed between calls that numba
+#: does not inline, cost half as much time again as the stages themselves
+_INLINED_MODULES = ("cueing.chain",)
+
+
+def _compiled(func: Callable, jit: Callable, memo: dict, inline_jit: Callable | None = None) -> Callable:
+    """``jit`` of a copy of ``func`` whose module globals have each function of this package that
+    it calls swapped for its own compiled copy (recursively), and ``tuple.__new__`` (the stages'
+    fast NamedTuple constructor) for a compiled one: the same code, compiled."""
+    done = memo.get(func)
+    if done is not None:
+        return done
+    g = dict(func.__globals__)
+    for name in func.__code__.co_names:
+        v = g.get(name)
+        if v is tuple.__new__:
+            g[name] = _new_stub
+        elif v is math.hypot:
+            g[name] = _compiled(hypot_rounded, jit, memo)
+        elif v is math:
+            g[name] = _math_for(jit, memo)
+        elif isinstance(v, types.FunctionType) and v.__module__.split(".")[0] in _OWN_PACKAGES:
+            g[name] = _compiled(v, jit, memo, inline_jit)
+    copy = types.FunctionType(func.__code__, g, func.__name__, func.__defaults__, func.__closure__)
+    copy.__qualname__ = func.__qualname__
+    memo[func] = done = (inline_jit if inline_jit is not None and func.__module__ in _INLINED_MODULES else jit)(copy)
+    return done
+
+
+def _math_for(jit: Callable, memo: dict) -> types.ModuleType:
+    """The ``math`` module as compiled code sees it: the same, but ``hypot`` is
+    :func:`hypot_rounded` (CPython's rounding, not the C library's)."""
+    key = ("math", jit)
+    shim = memo.get(key)
+    if shim is None:
+        shim = memo[key] = types.ModuleType("math")
+        shim.__dict__.update(math.__dict__)
+        shim.hypot = _compiled(hypot_rounded, jit, memo)
+    return shim
+
+
+_CACHE: dict = {}
+
+
+def cache_dir() -> str | None:
+    """Where numba keeps the compiled chain on disk between runs, or None (no cache: every process
+    compiles afresh). The folder is named by a digest of the source of every module of
+    :data:`_OWN_PACKAGES` (numba's own cache checks only the compiled function's file, not its
+    callees'), under ``NUMBA_CACHE_DIR`` if set, else the user's cache folder
+    (``$XDG_CACHE_HOME/polarstar/numba``, ``~/.cache/...``). ``POLARSTAR_NUMBA_CACHE=0``: none."""
+    if "cache_dir" in _CACHE:
+        return _CACHE["cache_dir"]
+    import importlib
+    import os
+    from pathlib import Path
+
+    path = None
+    if os.environ.get("POLARSTAR_NUMBA_CACHE", "1") != "0":
+        h = hashlib.blake2b(digest_size=8)
+        for package in _OWN_PACKAGES:
+            root = Path(importlib.import_module(package).__file__).parent
+            for f in sorted(root.rglob("*.py")):
+                h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes())
+        base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "polarstar", "numba")
+        candidate = os.path.join(base, h.hexdigest())
+        try:
+            os.makedirs(candidate, exist_ok=True)
+            if os.access(candidate, os.W_OK):
+                path = candidate
+        except OSError:
+            pass
+    _CACHE["cache_dir"] = path
+    return path
+
+
+def compile_chain_function(func: Callable) -> Callable | None:
+    """``func`` (a loop over :func:`cueing.chain.tick`, in this package) compiled by numba with
+    every function of this package it calls (:func:`_compiled`), nogil, cached on disk in
+    :func:`cache_dir` (a later process loads it in a fraction of a second); None when numba is not
+    installed. Compiling happens at the first call (numba's errors surface there)."""
+    try:
+        import numba
+        from numba.extending import overload
+    except ImportError:
+        return None
+
+    if not getattr(_new_stub, "_overloaded", False):
+
+        @overload(_new_stub)
+        def _new_overload(cls, fields_tuple):
+            def impl(cls, fields_tuple):
+                return cls(*fields_tuple)
+
+            return impl
+
+        _new_stub._overloaded = True  # once per process (numba keeps the registration)
+
+    where = cache_dir()
+    memo = _CACHE.setdefault("memo", {})  # one compiled copy of each callee, shared by the loops
+    saved = numba.config.CACHE_DIR
+    try:  # numba picks a function's cache folder when it is decorated
+        if where is not None:
+            numba.config.CACHE_DIR = where
+        # nogil: threads of one process (a Dask worker's) run the loop side by side
+        return _compiled(func, numba.njit(nogil=True, cache=where is not None), memo, numba.njit(nogil=True, inline="always", cache=where is not None))
+    finally:
+        numba.config.CACHE_DIR = saved
+
+
+class _Biquad(NamedTuple):
+    b0: float
+    b1: float
+    b2: float
+    a1: float
+    a2: float
+
+
+_PARAMS_TUPLE: dict = {}
+
+
+def params_tuple(params):
+    """A frozen dataclass's fields (the CueingParams, the drive stage's DriveParams) as a
+    NamedTuple with the same attribute names: what compiled code reads."""
+    kind = type(params)
+    cls = _PARAMS_TUPLE.get(kind)
+    if cls is None:
+        cls = _PARAMS_TUPLE[kind] = NamedTuple(kind.__name__ + "Tuple", [(f.name, type(getattr(params, f.name))) for f in fields(kind)])
+        cls.__module__, cls.__qualname__ = __name__, cls.__name__
+        globals()[cls.__name__] = cls  # importable by name: numba's disk cache pickles the types of the arguments
+    return cls(*(getattr(params, f.name) for f in fields(kind)))
+
+
+def coefficients_tuple(c):
+    """The designed washout (:func:`cueing.pipeline.design`) with its Biquads as NamedTuples."""
+    return type(c)(*(_Biquad(b.b0, b.b1, b.b2, b.a1, b.a2) for b in c))
+
+
