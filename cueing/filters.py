@@ -1,7 +1,9 @@
-"""Washout filter design (scipy.signal, once per parameter change) and stepping (per tick).
+"""Washout filter design (once per parameter change) and stepping (per tick).
 
 Design is kept apart from running: :func:`design_highpass2` etc. turn cut-offs into discrete
-coefficients with the bilinear transform (pre-warped at the cut-off); :func:`biquad_step` is the
+coefficients with the bilinear transform (pre-warped at the cut-off; :func:`bilinear`, the
+algorithm of ``scipy.signal.bilinear``, in numpy alone: the chain needs no scipy at run time, and
+``tests/test_cueing_core.py`` holds the two equal); :func:`biquad_step` is the
 10 ms path, a transposed direct form II on floats with explicit state ``(z1, z2)``, in the
 ``zi -> zf`` style of ``scipy.signal.lfilter`` (and tested against it).
 """
@@ -12,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# scipy.signal is imported where a filter is designed, not here: it costs ~0.5 s, and the command
-# line's --help (and any import of the chain) should not pay it before a filter is needed.
+# scipy.signal is imported only by biquad_filter (the batch form): it costs 1-2 s and ~40 MB, which
+# a run of the chain need not pay.
 
 
 @dataclass(frozen=True, slots=True)
@@ -31,11 +33,29 @@ class Biquad:
         return np.array([self.b0, self.b1, self.b2]), np.array([1.0, self.a1, self.a2])
 
 
-def _from_analog(num, den, dt_s: float, warp_radps: float) -> Biquad:
-    from scipy import signal
+def bilinear(num, den, fs: float) -> tuple[np.ndarray, np.ndarray]:
+    """The bilinear transform of the analogue ``num(s) / den(s)`` (highest power first) at sample
+    rate ``fs``: the discrete ``(b, a)`` normalised to ``a[0] = 1``, as ``scipy.signal.bilinear``
+    (the same operations: ``s = 2 fs (z - 1) / (z + 1)`` with the factor ``2 fs`` split between
+    ``(z + 1)`` and ``(z - 1)``, numpy's polynomials, then ``scipy.signal.normalize``)."""
+    b, a = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f"), np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
+    fac = np.sqrt(float(fs) * 2)
+    zp1 = np.polynomial.Polynomial((+1, 1)) / fac
+    zm1 = np.polynomial.Polynomial((-1, 1)) * fac
+    n = max(len(a), len(b)) - 1
+    numerator = sum(b_ * zp1 ** (n - q) * zm1 ** q for q, b_ in enumerate(b[::-1]))
+    denominator = sum(a_ * zp1 ** (n - p) * zm1 ** p for p, a_ in enumerate(a[::-1]))
+    bz, az = numerator.coef[::-1].copy(), np.trim_zeros(denominator.coef[::-1].copy(), "f")
+    bz, az = bz / az[0], az / az[0]
+    lead = 0  # scipy.signal.normalize trims the numerator's leading (near-)zeros, keeping one
+    while lead < bz.size - 1 and abs(bz[lead]) <= 1e-14:
+        lead += 1
+    return bz[lead:], az
 
+
+def _from_analog(num, den, dt_s: float, warp_radps: float) -> Biquad:
     fs = 1.0 / dt_s
-    b, a = signal.bilinear(num, den, fs=fs) if warp_radps <= 0 else _bilinear_warped(num, den, fs, warp_radps)
+    b, a = bilinear(num, den, fs) if warp_radps <= 0 else _bilinear_warped(num, den, fs, warp_radps)
     b = np.atleast_1d(np.asarray(b, dtype=float))
     a = np.atleast_1d(np.asarray(a, dtype=float))
     b = np.concatenate([b, np.zeros(3 - b.size)]) / a[0]
@@ -44,13 +64,11 @@ def _from_analog(num, den, dt_s: float, warp_radps: float) -> Biquad:
 
 
 def _bilinear_warped(num, den, fs: float, warp_radps: float):
-    from scipy import signal
-
     # Pre-warp so the discrete response matches the analogue one exactly at warp_radps.
     nyq_radps = np.pi * fs
     w = min(warp_radps, 0.9 * nyq_radps)
     fs_w = w / (2.0 * np.tan(w / (2.0 * fs)))
-    return signal.bilinear(num, den, fs=fs_w)
+    return bilinear(num, den, fs_w)
 
 
 def design_highpass2(omega_radps: float, damping: float, dt_s: float) -> Biquad:

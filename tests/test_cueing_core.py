@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
-from cueing.filters import biquad_filter, biquad_steady_state, biquad_step, design_highpass1, design_highpass2, design_lowpass2
+from cueing.filters import bilinear, biquad_filter, biquad_steady_state, biquad_step, design_highpass1, design_highpass2, design_lowpass2
 from cueing.limits import limit_axis
 from cueing.params import CueingParams
 from cueing.pipeline import Pipeline, simulate
@@ -50,6 +50,16 @@ def test_stepping_a_filter_sample_by_sample_equals_scipy_lfilter(design):
         ys.append(y)
     np.testing.assert_allclose(ys, y_batch, atol=1e-12)
     assert z == pytest.approx(zf)
+
+
+@settings(max_examples=300, deadline=None)
+@given(w=st.floats(1e-2, 1e2), zeta=st.floats(0.1, 2.0), fs=st.floats(1.0, 1e3), order=st.sampled_from(("hp2", "lp2", "hp1")))
+def test_the_bilinear_transform_is_scipys_bit_for_bit(w, zeta, fs, order):
+    num, den = {"hp2": ([1.0, 0.0, 0.0], [1.0, 2 * zeta * w, w * w]), "lp2": ([w * w], [1.0, 2 * zeta * w, w * w]), "hp1": ([1.0, 0.0], [1.0, w])}[order]
+    b, a = bilinear(num, den, fs)
+    b_scipy, a_scipy = signal.bilinear(num, den, fs=fs)
+    np.testing.assert_array_equal(b, np.atleast_1d(b_scipy))
+    np.testing.assert_array_equal(a, a_scipy)
 
 
 def test_filters_have_the_designed_response_at_the_cutoff():
