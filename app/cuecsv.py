@@ -29,9 +29,89 @@ def format_values(v: tuple) -> str:
     return f"{','.join(map(repr, v[:n]))},{v[n]},{v[n + 1]},{v[n + 2]},{v[n + 3]},{v[n + 4]},{v[n + 5]!r},{v[n + 6]!r}\n"
 
 
+def _awkward(v) -> bool:
+    """A float whose ``repr`` msgspec writes otherwise (below 1e-4 or from 1e16 in magnitude: repr's
+    exponent notation, not NaN or an infinity)."""
+    return type(v) is float and (v != v or (v != 0.0 and not 1e-4 <= abs(v) < 1e16))
+
+
+def _fast_encoder():
+    """msgspec's JSON encoder when it writes every number of a set of awkward ones as ``repr``
+    does (else None: :func:`format_rows` formats with ``repr``). Its numbers are the shortest
+    digits that read back, as ``repr``'s, in the same notation for magnitudes from 1e-4 to 1e16;
+    the others (:func:`_awkward`) are handed to it as their ``repr``."""
+    try:
+        import msgspec
+    except ImportError:
+        return None
+    encode = msgspec.json.Encoder().encode
+    probe = [0.0, -0.0, 1.0, 0.1, 1e-4, 9.99e-5, 1e-5, 1.5e-5, 1e-6, 2.5e-7, 5e-324, 1e-310, 1e15, 1e16, 1.2345678901234567e17,
+             9999999999999998.0, 1.7976931348623157e308, -123.456, 1 / 3, 2.0 ** 52, 2.0 ** 53 + 2, 0.000123, 12, -7, 0, "", "rate"]
+    try:
+        if _encode_rows(encode, [[repr(v) if _awkward(v) else v for v in probe]]) != ",".join(map(str, probe)) + "\n":
+            return None
+    except Exception:  # a msgspec release that does not take these
+        return None
+    return encode
+
+
+def _encode_rows(encode, rows: list) -> str | None:
+    """``rows`` (floats in msgspec's range, ints, plain strings) as CSV lines through msgspec
+    (``encode``), or None when a value was not one of those (a name with a quote or a backslash)."""
+    b = encode(rows)
+    if b"\\" in b or b"null" in b or b"true" in b or b"false" in b:
+        return None
+    return b[2:-2].replace(b"],[", b"\n").replace(b'"', b"").decode() + "\n"
+
+
+_ENCODE = _fast_encoder()
+
+
+def format_rows(rows: list) -> str:
+    """CSV lines of many :func:`row_values` (lists or tuples), the same text as
+    :func:`format_values` of each, made in one block (msgspec's number formatting, about six
+    times faster than ``repr``, where it is installed and agrees)."""
+    if not rows:
+        return ""
+    if _ENCODE is not None:
+        try:
+            text = _encode_rows(_ENCODE, [[repr(v) if _awkward(v) else v for v in r] for r in rows])
+        except (TypeError, ValueError, OverflowError):  # a value msgspec does not take
+            text = None
+        if text is not None:
+            return text
+    return "".join(map(format_values, rows))
+
+
+def format_table(values: np.ndarray, numbers: np.ndarray) -> str:
+    """CSV lines of a table of :func:`row_values` (``values``: an (n, columns) object array) whose
+    numbers are also in ``numbers`` (the same shape, floats; anything at the text columns): the
+    text of :func:`format_rows`, with the awkward numbers found by numpy."""
+    if values.shape[0] == 0:
+        return ""
+    if _ENCODE is not None:
+        with np.errstate(invalid="ignore"):
+            a = np.abs(numbers)
+            awkward = ~((a >= 1e-4) & (a < 1e16)) & (numbers != 0.0)
+        awkward[:, _TEXT_AT] = False
+        if awkward.any():
+            values = values.copy()
+            values[awkward] = [repr(v) for v in values[awkward].tolist()]
+        try:
+            text = _encode_rows(_ENCODE, values.tolist())
+        except (TypeError, ValueError, OverflowError):
+            text = None
+        if text is not None:
+            return text
+    return "".join(map(format_values, values.tolist()))
+
+
+_TEXT_AT = [i for i, c in enumerate(OUTPUT_COLUMNS) if c in TEXT_COLUMNS]
+
+
 def format_row(f: CueFrame) -> str:
     """One CSV line of a frame."""
-    return format_values(row_values(f))
+    return format_rows([row_values(f)])
 
 
 class FrameCsvWriter:
@@ -57,6 +137,14 @@ class FrameCsvWriter:
     def write_many(self, frames: Iterable[CueFrame]) -> None:
         for f in frames:
             self.write(f)
+
+    def write_block(self, block) -> None:
+        """A :class:`cueing.offline.Block` of ticks, formatted as one (:func:`format_rows`)."""
+        try:
+            self._fh.write(_format_block(block))
+        except OSError as exc:
+            raise CueCsvError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
+        self.rows += len(block.t)
 
     def close(self) -> None:
         if not self._fh.closed:
@@ -157,6 +245,21 @@ class ParallelFrameCsvWriter:
             self._send(self._batch)
             self._batch = []
 
+    def write_block(self, block) -> None:
+        """A :class:`cueing.offline.Block` of ticks: its arrays go to the writer, which builds the
+        rows (:func:`cueing.offline.table`) and formats them."""
+        if self._inline is not None:
+            self._inline.write_block(block)
+            self.rows += len(block.t)
+            return
+        if self._batch:
+            self._send(self._batch)
+            self._batch = []
+        if self._conn.poll():
+            self._fail(self._conn.recv())
+        self._send(block._replace(latest=[]))  # the arrays only (the samples are not written)
+        self.rows += len(block.t)
+
     def _fail(self, error: str) -> None:
         self._conn.close()
         self._proc.join(timeout=30)
@@ -186,6 +289,12 @@ class ParallelFrameCsvWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _format_block(block) -> str:
+    from cueing.offline import table_arrays
+
+    return format_table(*table_arrays(block))
 
 
 def _die_with_parent(parent_pid: int) -> None:
@@ -221,7 +330,7 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
                 batch = conn.recv()
                 if batch is None:
                     break
-                fh.write("".join(map(format_values, batch)))
+                fh.write(format_rows(batch) if isinstance(batch, list) else _format_block(batch))
     except EOFError:  # the parent died: what was written stays, as a partial file
         os._exit(1)
     except Exception as exc:  # disk full (OSError), a garbled pipe
