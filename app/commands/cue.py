@@ -1,7 +1,9 @@
 """``polarstar cue IN.csv -o OUT.csv``: run the cueing offline on a cue CSV, as fast as possible.
 
 The input is streamed: rows are read, cued and handed to the writer as they come, so memory stays
-bounded whatever the file's length (``benchmarks/bench_memory.py``). The output is written as
+bounded whatever the file's length (``benchmarks/bench_memory.py``). Classical and ROMA run on the
+compiled chain in blocks of ticks (:mod:`cueing.offline`: the same numbers as the live path), the
+MPC tick by tick through :func:`cueing.pipeline.iter_ticks`. The output is written as
 ``OUT.csv.partial`` and renamed into place when the run ends (``app/output_files.py``); Ctrl-C or
 SIGTERM stops the run, flushes what was cued, keeps it as the partial file and prints the summary.
 """
@@ -38,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     from aircraft.cue_csv import CueCsvError, CueCsvStream
     from app.cuecsv import ParallelFrameCsvWriter
-    from cueing.pipeline import initial_state, iter_ticks
+    from cueing import offline
+    from cueing.pipeline import initial_state
 
     output = AtomicOutput(args.output, force=getattr(args, "force", False), inputs=[args.input, getattr(args, "config", None)])
     try:
@@ -49,33 +52,28 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     started = time.perf_counter()
     t0 = first.t_s
-    state = initial_state(params)
-    n_ticks = 0
-    peak = [0.0, 0.0, 0.0]
     interrupted = False
+    fast = offline.covers(params)
+    run = offline.run_blocks(params, itertools.chain((first,), samples)) if fast else None
+    tally = _Tally(initial_state(params), t0)
     with output:
         try:
             writer = ParallelFrameCsvWriter(output.path)
         except CueCsvError as exc:
             raise UsageError(str(exc)) from None
         with writer, Progress(args, total=1.0, desc="cue", unit="s sim") as bar:
+
+            def progress(done_s: float) -> None:  # the total sim time, estimated from the share of the file read
+                share = stream.bytes_read / stream.size_bytes if stream.size_bytes else 0.0
+                if share > 0:
+                    bar.set_total(max(done_s / share, done_s))
+                bar.to(done_s)
+
             try:
-                for state, frame in iter_ticks(params, itertools.chain((first,), samples), state):
-                    writer.write(frame)
-                    n_ticks += 1
-                    if n_ticks % 100 == 0 and bar.shown:  # the total sim time, estimated from the share of the file read
-                        done_s = frame.t_s - t0
-                        share = stream.bytes_read / stream.size_bytes if stream.size_bytes else 0.0
-                        if share > 0:
-                            bar.set_total(max(done_s / share, done_s))
-                        bar.to(done_s)
-                    y, p, r = frame.cab_rad
-                    if y > peak[0] or -y > peak[0]:
-                        peak[0] = abs(y)
-                    if p > peak[1] or -p > peak[1]:
-                        peak[1] = abs(p)
-                    if r > peak[2] or -r > peak[2]:
-                        peak[2] = abs(r)
+                if fast:  # the compiled chain, in blocks of ticks (cueing/offline.py)
+                    tally.blocks(run, writer, progress if bar.shown else None)
+                else:
+                    tally.frames(params, itertools.chain((first,), samples), writer, progress if bar.shown else None)
             except CueCsvError as exc:
                 if "cannot write" in str(exc):
                     raise
@@ -88,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
         write_run_sidecar(args.output, params)
     elapsed = time.perf_counter() - started
     span = stream.last_t_s - t0
-    log.info("%s: %s; %d rejected by the resampler", args.input, stream.summary(), state.resampler.rejected)
+    n_ticks, peak = tally.ticks, tally.peak
+    log.info("%s: %s; %d rejected by the resampler", args.input, stream.summary(), tally.state.resampler.rejected)
     log.info("%s: %s", params.algorithm, preview_note(params))
     dest = f"{output.partial} (interrupted: partial output)" if interrupted else args.output
     log.info(
@@ -98,3 +97,41 @@ def run(args: argparse.Namespace) -> int:
     if interrupted:
         raise KeyboardInterrupt(output.kept().lstrip("; "))
     return 0
+
+
+
+class _Tally:
+    """What a run has done so far (kept when it is interrupted): the pipeline's last state, the
+    ticks written, the peak |yaw|, |pitch|, |roll| of the realised cab."""
+
+    def __init__(self, state, t0_s: float):
+        self.state, self.t0_s, self.ticks, self.peak = state, t0_s, 0, [0.0, 0.0, 0.0]
+
+    def blocks(self, run, writer, progress) -> None:
+        """The compiled chain's blocks (:func:`cueing.offline.run_blocks`) to the writer."""
+        import numpy as np
+
+        for block in run:
+            writer.write_block(block)
+            self.state, self.ticks = run.state, self.ticks + len(block.t)
+            self.peak = [max(p, float(a)) for p, a in zip(self.peak, np.abs(block.chain[:, 0:3]).max(axis=0))]
+            if progress is not None:
+                progress(float(block.t[-1]) - self.t0_s)
+
+    def frames(self, params, samples, writer, progress) -> None:
+        """:func:`cueing.pipeline.iter_ticks` frame by frame to the writer (the MPC)."""
+        from cueing.pipeline import iter_ticks
+
+        peak = self.peak
+        for self.state, frame in iter_ticks(params, samples, self.state):
+            writer.write(frame)
+            self.ticks += 1
+            if self.ticks % 100 == 0 and progress is not None:
+                progress(frame.t_s - self.t0_s)
+            y, p, r = frame.cab_rad
+            if y > peak[0] or -y > peak[0]:
+                peak[0] = abs(y)
+            if p > peak[1] or -p > peak[1]:
+                peak[1] = abs(p)
+            if r > peak[2] or -r > peak[2]:
+                peak[2] = abs(r)

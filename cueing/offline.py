@@ -1,0 +1,427 @@
+"""Offline runs on the compiled chain: ``polarstar cue``, ``compare``, ``replay --speed 0`` and
+headless ``fly`` give the frames :func:`cueing.pipeline.iter_ticks` gives, in blocks of columns.
+
+:func:`run_blocks` delivers the samples tick by tick as :func:`~cueing.pipeline.iter_ticks` does,
+runs the resampler (:func:`cueing.resample.push` / :func:`~cueing.resample.read`) and the
+staleness rule of :func:`cueing.pipeline.step` in Python, and the chain itself,
+:func:`cueing.chain.tick` with :func:`~cueing.chain.kkt_targets`, compiled over each stretch of
+live ticks (:func:`_run_ticks`, numba through :func:`cueing.compiled.compile_chain_function`,
+the same compiled stages as the batch evaluator, cached on disk); a stale tick runs
+:func:`cueing.chain.fade_tick` in Python. Without numba (or when it fails to compile: a warning
+says so) the same loop runs as plain Python, with the same numbers. ``algorithm = "mpc"`` does not
+compile: :func:`covers` says which parameters run here, the others go through ``iter_ticks``.
+
+A :class:`Block` holds a stretch of ticks as arrays; :func:`frames` turns one into
+:class:`~cueing.types.CueFrame` s, :func:`table` into the cue CSV's columns
+(:data:`cueing.columns.OUTPUT_COLUMNS`). ``tests/test_offline.py`` holds them equal to
+``iter_ticks``' frames.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Iterable, Iterator, NamedTuple, Sequence
+
+import numpy as np
+
+from kinematics import G_MPS2
+
+from . import resample as rs
+from .chain import ChainState, algorithm_code, fade_tick, kkt_targets, tick
+from .columns import FRAME_FIELDS, OUTPUT_COLUMNS
+from .limits import LIMIT_ACCEL, LIMIT_ANGLE, LIMIT_BRAKE, LIMIT_NONE, LIMIT_RATE, LIMIT_RECOVER
+from .params import CueingParams
+from .pipeline import PipelineState, design, drive_params, initial_state, preview_window_s
+from .resample import MotionRow
+from .stages import LIMIT_AWF, LIMIT_AZIMUTH, washout_steady_state
+from .types import CueFrame, MotionSample
+
+_new = tuple.__new__
+
+#: the limit names a tick can report, by code (the compiled loop writes codes; -1: a name not here)
+LIMIT_NAMES = (LIMIT_NONE, LIMIT_ANGLE, LIMIT_RATE, LIMIT_ACCEL, LIMIT_BRAKE, LIMIT_RECOVER, LIMIT_AWF, LIMIT_AZIMUTH)
+
+#: the chain's columns per tick in :attr:`Block.chain`: (field of the frame, first column)
+CHAIN_FIELDS = (
+    ("cab_rad", 0), ("motors_rad", 3), ("cab_specific_force_mps2", 6), ("cab_omega_radps", 9), ("kkt_case", 12),
+    ("cab_rate_radps", 15), ("cab_accel_radps2", 18), ("motor_speed_radps", 21), ("cab_cmd_rad", 24),
+    ("cab_cmd_rate_radps", 27), ("cab_cmd_accel_radps2", 30), ("motor_attitude_error_rad", 33),
+)
+_N_CHAIN = 34
+
+#: the ticks of one block (a bounded memory whatever the input's length)
+BLOCK_TICKS = 4096
+
+
+class Block(NamedTuple):
+    """A stretch of ticks as columns: ``t`` (n,), ``ref`` (n, 6: fx fy fz p q r as presented),
+    ``chain`` (n, 34: :data:`CHAIN_FIELDS`), ``limits`` (n, 3: codes into :data:`LIMIT_NAMES`),
+    ``stale`` (n,), ``rejected`` (n,), ``playout`` (n,), ``latest`` (the latest source sample at
+    each tick, a list)."""
+
+    t: np.ndarray
+    ref: np.ndarray
+    chain: np.ndarray
+    limits: np.ndarray
+    stale: np.ndarray
+    rejected: np.ndarray
+    playout: np.ndarray
+    latest: list
+
+
+def covers(params: CueingParams) -> bool:
+    """Whether :func:`run_blocks` runs ``params`` (classical and ROMA; the MPC does not compile)."""
+    return params.algorithm != "mpc" and preview_window_s(params) == 0.0
+
+
+# --- the loop that is compiled ----------------------------------------------------------------------
+
+
+def _limit_code(name) -> int:
+    for i in range(len(LIMIT_NAMES)):
+        if LIMIT_NAMES[i] == name:
+            return i
+    return -1
+
+
+def _store(out, limits, o) -> None:
+    """One tick's :class:`~cueing.chain.TickOutput` into its row of the chain's columns."""
+    drive, (cmd, cmd_rates, cmd_accels), (f_cab, w_cab) = o.drive, o.command, o.cues
+    out[0], out[1], out[2] = drive.attitude_rad
+    out[3], out[4], out[5] = drive.motors_rad
+    out[6], out[7], out[8] = f_cab
+    out[9], out[10], out[11] = w_cab
+    out[12], out[13], out[14] = o.kkt_case
+    out[15], out[16], out[17] = drive.attitude_rate_radps
+    out[18], out[19], out[20] = drive.attitude_accel_radps2
+    out[21], out[22], out[23] = drive.motor_speed_radps
+    out[24], out[25], out[26] = cmd
+    out[27], out[28], out[29] = cmd_rates
+    out[30], out[31], out[32] = cmd_accels
+    out[33] = drive.attitude_error_rad
+    limits[0] = _limit_code(o.limit_active[0])
+    limits[1] = _limit_code(o.limit_active[1])
+    limits[2] = _limit_code(o.limit_active[2])
+
+
+def _run_ticks(params, c, drive, algorithm, ref, state, out, limits):
+    """:func:`cueing.chain.tick` with :func:`~cueing.chain.kkt_targets` (what
+    :func:`cueing.pipeline.step` runs on a live feed) over the presented reference ``ref`` (n, 7:
+    MotionRow's fields) from ``state``; writes each tick's outputs into ``out[k]`` and
+    ``limits[k]`` (:func:`_store`); returns the chain's state after the last tick."""
+    for k in range(len(ref)):
+        r = ref[k]
+        row = MotionRow(r[0], r[1], r[2], r[3], r[4], r[5], r[6])
+        algorithm, state, o = tick(params, c, drive, state, row, kkt_targets, algorithm)
+        _store(out[k], limits[k], o)
+    return state
+
+
+_LOOP: dict = {}
+
+
+def _compiled_loop():
+    if "loop" not in _LOOP:
+        from .compiled import compile_chain_function
+
+        _LOOP["loop"] = compile_chain_function(_run_ticks)
+    return _LOOP["loop"]
+
+
+class _Chain:
+    """One run's chain: the parameters ready for the compiled loop (or the plain-Python one)."""
+
+    def __init__(self, params: CueingParams, compiled: bool | None):
+        from .compiled import coefficients_tuple, params_tuple
+
+        self.params, self.coefficients, self.drive = params, design(params), drive_params(params)
+        self.code = algorithm_code(params.algorithm, params.onset_mode)
+        self.loop = _compiled_loop() if compiled is not False else None
+        if compiled and self.loop is None:
+            raise RuntimeError("numba is not installed: the compiled loop is not available")
+        if self.loop is not None:
+            self.args = (params_tuple(params), coefficients_tuple(self.coefficients), params_tuple(self.drive))
+
+    def run(self, ref: np.ndarray, state: ChainState, out: np.ndarray, limits: np.ndarray) -> ChainState:
+        if self.loop is not None:
+            try:
+                return _as_chain_state(self.loop(*self.args, self.code, ref, state, out, limits))
+            except Exception as exc:  # numba's compile errors (a numba release that cannot type a stage)
+                if type(exc).__module__.split(".")[0] != "numba":
+                    raise
+                warnings.warn(f"the compiled chain failed to compile ({type(exc).__name__}); running it as plain Python", RuntimeWarning, stacklevel=2)
+                self.loop = _LOOP["loop"] = None
+        rows = [_new(MotionRow, r) for r in ref.tolist()]
+        return _run_ticks(self.params, self.coefficients, self.drive, self.code, rows, state, out, limits)
+
+
+def _as_chain_state(state) -> ChainState:
+    """The compiled loop's state back as the chain's own types (numba returns them so already;
+    this guards against a release that returns plain tuples)."""
+    return state if type(state) is ChainState else ChainState(*state)
+
+
+# --- the run ----------------------------------------------------------------------------------------
+
+
+class _Feed:
+    """The samples as :func:`cueing.pipeline.iter_ticks` delivers them (its preview window 0): the
+    same tick grid from ``t_start_s`` (default: the first sample), the same end (``t_end_s``, else
+    the last sample's tick), each sample at the first tick at or after its time; a lazy input is
+    read only as far as a tick needs, and what was delivered is dropped."""
+
+    def __init__(self, samples, t_start_s: float | None, t_end_s: float | None, dt_s: float):
+        self._it = iter(samples)
+        self._buf: list[MotionSample] = []
+        self._base = 0  # index (in the whole input) of _buf[0]
+        self._done = False
+        self._last_t: float | None = None
+        self._i = 0  # the next sample to deliver
+        self.empty = not self._have(0) and t_start_s is None
+        if self.empty:
+            return
+        self.t0 = t0 = self._buf[0].t_s if t_start_s is None else t_start_s
+        self._dt = dt_s
+        if t_end_s is not None:
+            self._n_fixed: int | None = self._n_ticks(t_end_s)
+        elif isinstance(samples, Sequence):
+            self._n_fixed = self._n_ticks(samples[-1].t_s if len(samples) else t0)
+        else:
+            self._n_fixed = None
+        self._t0_ns, self._dt_ns = round(t0 * 1e9), round(dt_s * 1e9)
+
+    def _n_ticks(self, t_end: float) -> int:  # as tick_times counts them
+        return int(math.floor((t_end - self.t0) / self._dt + 1e-9)) + 1
+
+    def _have(self, idx: int) -> bool:
+        """Read up to sample ``idx``; False when the input ends before it."""
+        buf = self._buf
+        while not self._done and self._base + len(buf) <= idx:
+            try:
+                s = next(self._it)
+            except StopIteration:
+                self._done = True
+                break
+            buf.append(s)
+            self._last_t = s.t_s
+        return idx < self._base + len(buf)
+
+    def tick(self, k: int) -> tuple[float, list[MotionSample]] | None:
+        """Tick ``k``'s time and the samples delivered at it; None when the run has ended."""
+        t = (self._t0_ns + k * self._dt_ns) / 1e9
+        if self._n_fixed is None:  # read past this tick; the tick is run iff the last sample read is not before it
+            while not self._done and (self._last_t is None or self._last_t <= t + 1e-9 or k >= self._n_ticks(self._last_t)):
+                self._have(self._base + len(self._buf))
+            if k >= self._n_ticks(self._last_t if self._last_t is not None else self.t0):
+                return None
+        elif k >= self._n_fixed:
+            return None
+        i = j = self._i
+        base, buf = self._base, self._buf
+        while (j - base < len(buf) or self._have(j)) and buf[j - base].t_s <= t + 1e-9:
+            j += 1
+        due = buf[i - base:j - base]
+        self._i = j
+        if j - base >= 4096:  # drop what was delivered
+            del buf[:j - base]
+            self._base = j
+        return t, due
+
+
+class _Buffers:
+    def __init__(self, n: int):
+        self.t = np.empty(n)
+        self.ref = np.empty((n, 7))  # MotionRow's fields (the time too: the chain reads it)
+        self.chain = np.empty((n, _N_CHAIN))
+        self.limits = np.empty((n, 3), dtype=np.int64)
+        self.stale = np.zeros(n, dtype=bool)
+        self.rejected = np.empty(n, dtype=np.int64)
+        self.playout = np.empty(n)
+        self.latest: list = []
+
+    def block(self, n: int) -> Block:
+        return Block(self.t[:n].copy(), self.ref[:n, 1:].copy(), self.chain[:n].copy(), self.limits[:n].copy(),
+                     self.stale[:n].copy(), self.rejected[:n].copy(), self.playout[:n].copy(), self.latest[:n])
+
+
+def _check_limits(limits: np.ndarray) -> None:
+    if limits.size and int(limits.min()) < 0:
+        raise ValueError("the chain reported a limit name cueing.offline.LIMIT_NAMES does not know")
+
+
+class Run:
+    """:func:`run_blocks`' result: iterate (once) for the blocks; ``state`` is the pipeline's
+    state after the last tick of the last block (as ``iter_ticks``' last), ``ticks`` how many
+    ticks the blocks hold.
+
+    Per tick, :func:`cueing.pipeline.step` without the chain: the resampler, the staleness
+    rule; the live ticks' references wait in the block's buffer until a stale tick or the block's
+    end runs the chain over them (:meth:`_flush`); a stale tick runs ``fade_tick`` at once."""
+
+    def __init__(self, params: CueingParams, samples, state: PipelineState | None, t_start_s, t_end_s, block_ticks: int, compiled):
+        self.params = params
+        self._feed = _Feed(samples, t_start_s, t_end_s, params.dt_s)
+        self._chain = _Chain(params, compiled)
+        st = state or initial_state(params)
+        self.state: PipelineState = st
+        self.ticks = 0
+        self.t0_s = None if self._feed.empty else self._feed.t0  # the first tick's time
+        self._resampler, self._primed, self._chain_state, self._stale, self._latest = st.resampler, st.washout_primed, st.chain, st.stale, st.latest
+        self._buf = _Buffers(block_ticks)
+        self._n = self._live_from = 0  # ticks in the block; the first of its live ticks not yet run
+
+    def __iter__(self) -> Iterator[Block]:
+        if self._feed.empty:
+            return
+        k, size, feed = 0, self._buf.t.shape[0], self._feed
+        while (due := feed.tick(k)) is not None:
+            self._tick(*due)
+            k += 1
+            if self._n == size:
+                yield self._block()
+        if self._n:
+            yield self._block()
+
+    def _tick(self, t: float, due: list[MotionSample]) -> None:
+        params, buf, n = self.params, self._buf, self._n
+        resampler, latest = self._resampler, self._latest
+        for s in due:
+            before = resampler.rejected
+            resampler = rs.push(resampler, t, MotionRow.of(s), params)
+            if resampler.rejected == before:
+                latest = s
+        resampler, ref = rs.read(resampler, t, params.resampler, params)
+        last_arrival = resampler.last_arrival_tick_s
+        stale = ref is None or last_arrival is None or (t - last_arrival) > params.stale_timeout_s
+        self._resampler, self._latest = resampler, latest
+        buf.t[n] = t
+        buf.rejected[n] = resampler.rejected
+        buf.playout[n] = rs.playout_delay(resampler, t, params)
+        buf.latest.append(latest)
+        buf.stale[n] = stale
+        if stale:  # fade home; the filters restart in steady state on the first sample back
+            self._flush()
+            buf.ref[n] = ref if ref is not None else MotionRow(t, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
+            self._chain_state, out = fade_tick(params, self._chain.drive, self._chain_state, not self._stale)
+            _store(buf.chain[n], buf.limits[n], out)
+            _check_limits(buf.limits[n])
+            self._primed = False
+            self._live_from = n + 1
+        else:
+            if not self._primed:
+                self._chain_state, self._primed = self._chain_state._replace(washout=washout_steady_state(self._chain.coefficients, ref)), True
+            buf.ref[n] = ref
+        self._stale = stale
+        self._n = n + 1
+
+    def _flush(self) -> None:
+        """The chain over the block's live ticks not yet run."""
+        a, b, buf = self._live_from, self._n, self._buf
+        if b > a:
+            self._chain_state = self._chain.run(buf.ref[a:b], self._chain_state, buf.chain[a:b], buf.limits[a:b])
+            _check_limits(buf.limits[a:b])
+        self._live_from = b
+
+    def _block(self) -> Block:
+        self._flush()
+        n, st = self._n, self.state
+        self.ticks += n
+        self.state = _new(PipelineState, (self._resampler, self._primed, self._chain_state, None, self._stale, self._latest, st.ticks + n))
+        block = self._buf.block(n)
+        self._buf.latest = []
+        self._n = self._live_from = 0
+        return block
+
+
+def run_blocks(
+    params: CueingParams,
+    samples: Iterable[MotionSample],
+    state: PipelineState | None = None,
+    t_start_s: float | None = None,
+    t_end_s: float | None = None,
+    *,
+    block_ticks: int = BLOCK_TICKS,
+    compiled: bool | None = None,
+) -> Run:
+    """The run :func:`cueing.pipeline.iter_ticks` makes of these arguments (the same ticks, the same
+    numbers), as :class:`Block` s of at most ``block_ticks`` ticks. ``samples`` may be a lazy
+    iterable (read as far as a tick needs). ``compiled``: None = the compiled chain when numba is
+    installed, False = plain Python. Only for :func:`covers`' parameters."""
+    if not covers(params):
+        raise ValueError(f"the compiled chain does not run {params.algorithm!r}: use cueing.pipeline.iter_ticks")
+    return Run(params, samples, state, t_start_s, t_end_s, block_ticks, compiled)
+
+
+# --- what a block gives -------------------------------------------------------------------------------
+
+
+def frames(block: Block) -> list[CueFrame]:
+    """The block's ticks as the frames ``iter_ticks`` gives (CueFrame objects)."""
+    ch = block.chain.tolist()
+    ref = block.ref.tolist()
+    names = LIMIT_NAMES
+    out = []
+    for k, (t, r, c, lim, stale, rej, play, latest) in enumerate(zip(block.t.tolist(), ref, ch, block.limits.tolist(), block.stale.tolist(),
+                                                                   block.rejected.tolist(), block.playout.tolist(), block.latest)):
+        out.append(CueFrame(
+            t_s=t,
+            ref_specific_force_mps2=(r[0], r[1], r[2]),
+            ref_omega_radps=(r[3], r[4], r[5]),
+            cab_rad=(c[0], c[1], c[2]),
+            cab_rate_radps=(c[15], c[16], c[17]),
+            cab_accel_radps2=(c[18], c[19], c[20]),
+            motors_rad=(c[3], c[4], c[5]),
+            motor_speed_radps=(c[21], c[22], c[23]),
+            cab_specific_force_mps2=(c[6], c[7], c[8]),
+            cab_omega_radps=(c[9], c[10], c[11]),
+            kkt_case=(int(c[12]), int(c[13]), int(c[14])),
+            limit_active=(names[lim[0]], names[lim[1]], names[lim[2]]),
+            stale=stale,
+            rejected_samples=rej,
+            aircraft=latest,
+            motor_attitude_error_rad=c[33],
+            cab_cmd_rad=(c[24], c[25], c[26]),
+            cab_cmd_rate_radps=(c[27], c[28], c[29]),
+            cab_cmd_accel_radps2=(c[30], c[31], c[32]),
+            playout_delay_s=play,
+        ))
+    return out
+
+
+def _field_columns(block: Block) -> dict[str, np.ndarray]:
+    """Each frame field's values over the block: (n,) or (n, 3) arrays (limit names: an object array)."""
+    cols: dict[str, np.ndarray] = {"t_s": block.t, "ref_specific_force_mps2": block.ref[:, 0:3], "ref_omega_radps": block.ref[:, 3:6]}
+    for name, first in CHAIN_FIELDS:
+        cols[name] = block.chain[:, first] if name == "motor_attitude_error_rad" else block.chain[:, first:first + 3]
+    cols["kkt_case"] = cols["kkt_case"].astype(np.int64)
+    cols["limit_active"] = np.array(LIMIT_NAMES, dtype=object)[block.limits]
+    cols["stale"] = block.stale.astype(np.int64)
+    cols["rejected_samples"] = block.rejected
+    cols["playout_delay_s"] = block.playout
+    return cols
+
+
+def table_arrays(block: Block) -> tuple[np.ndarray, np.ndarray]:
+    """The block's rows of the cue CSV (:data:`cueing.columns.OUTPUT_COLUMNS`, as
+    :func:`cueing.columns.frame_values` gives them: floats, the KKT cases, ``stale`` and
+    ``rejected`` as ints, the limit names as strings) as an (n, columns) object array, built
+    column by column, and the same numbers as floats (0 at the limit names)."""
+    cols = _field_columns(block)
+    n = block.t.shape[0]
+    obj = np.empty((n, len(OUTPUT_COLUMNS)), dtype=object)
+    numbers = np.zeros((n, len(OUTPUT_COLUMNS)))
+    at = 0
+    for name, names in FRAME_FIELDS:
+        width = len(names)
+        v = cols[name].reshape(n, width)
+        obj[:, at:at + width] = v  # numpy's floats and ints become Python's
+        if v.dtype != object:
+            numbers[:, at:at + width] = v
+        at += width
+    return obj, numbers
+
+
+def table(block: Block) -> list[list]:
+    """:func:`table_arrays`' rows, as lists."""
+    return table_arrays(block)[0].tolist()
