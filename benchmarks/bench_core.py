@@ -2,6 +2,7 @@
 throughput on one hour of 30 Hz input, the resampler comparison, peak memory.
 
     python benchmarks/bench_core.py [--hours 1.0] [--skip-cue]
+    python benchmarks/bench_core.py --cue-only [--hours 0.1] [--cue-algorithms classical,roma,mpc]
     python benchmarks/bench_core.py --against DIR   # this tree's chain against another checkout's
 
 ``--against`` imports another checkout's ``cueing`` and ``kinematics`` beside this tree's (e.g.
@@ -9,7 +10,12 @@ throughput on one hour of 30 Hz input, the resampler comparison, peak memory.
 blocks of ticks over the same flight, so both see the same load on a shared machine; ten such
 processes, alternating which checkout is imported first, and the median of their differences.
 
-Targets (issues 3 and 7): whole chain <= 50 us per tick (median), cue >= 300x real time.
+The cue figures run ``polarstar cue`` on generated input, then a plain csv-module yardstick (read
+the same input, write as many rows of as many float columns) in the same run, and print the
+ratio of the two with the load average beside it.
+
+Targets (issues 3, 7 and 28): whole chain <= 20 us per tick (median); ``cue`` of one hour at most
+the yardstick's time, and >= 2000x real time on an idle machine (classical, roma).
 """
 
 from __future__ import annotations
@@ -280,30 +286,74 @@ def resampler_line(mode: str, r: dict) -> str:
     )
 
 
-def cue_throughput(hours: float):
+def write_cue_input(path: Path, hours: float) -> None:
+    """``hours`` of 30 Hz cue CSV input (t p q r fx fy fz): slow sines and noise."""
     n = int(hours * 3600 * 30)
+    t = np.arange(n) / 30.0
+    rng = np.random.default_rng(0)
+    with path.open("w") as fh:
+        fh.write("t,p,q,r,fx,fy,fz\n")
+        cols = [t, 0.2 * np.sin(0.3 * t), 0.1 * np.sin(0.17 * t), 0.05 * np.sin(0.05 * t), 2 * np.sin(0.11 * t) + 0.3 * rng.normal(size=n), np.sin(0.07 * t), -G + 0.2 * rng.normal(size=n)]
+        for row in zip(*cols):
+            fh.write(",".join(repr(float(v)) for v in row) + "\n")
+
+
+def csv_yardstick(src: Path, dst: Path, rows: int, columns: int) -> float:
+    """Seconds a plain Python ``csv``-module job takes: read ``src`` (every field as a float), then
+    write ``rows`` rows of ``columns`` floats (varied, full-precision values) to ``dst``."""
+    import csv
+
+    a = time.perf_counter()
+    with src.open(newline="") as fh:
+        reader = csv.reader(fh)
+        next(reader)
+        data = [[float(v) for v in row] for row in reader]
+    values = [float(v) for v in np.random.default_rng(1).normal(size=columns)]
+    with dst.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        for k in range(rows):
+            x = data[k % len(data)][1]
+            writer.writerow([v * x for v in values])
+    return time.perf_counter() - a
+
+
+def cue_throughput(hours: float, algorithms=("classical", "roma")) -> list[tuple[str, float, float, float, float]]:
+    """``polarstar cue`` on ``hours`` of 30 Hz input, and the csv yardstick (:func:`csv_yardstick`,
+    as many rows and columns as the cue output) in the same run, after each algorithm. Per
+    algorithm: (name, x real time, seconds, yardstick seconds, load average)."""
+    from app.cli import main
+    from cueing.columns import OUTPUT_COLUMNS
+
+    out = []
     with tempfile.TemporaryDirectory() as d:
         src = Path(d) / "in.csv"
-        t = np.arange(n) / 30.0
-        rng = np.random.default_rng(0)
-        with src.open("w") as fh:
-            fh.write("t,p,q,r,fx,fy,fz\n")
-            cols = [t, 0.2 * np.sin(0.3 * t), 0.1 * np.sin(0.17 * t), 0.05 * np.sin(0.05 * t), 2 * np.sin(0.11 * t) + 0.3 * rng.normal(size=n), np.sin(0.07 * t), -G + 0.2 * rng.normal(size=n)]
-            for row in zip(*cols):
-                fh.write(",".join(repr(float(v)) for v in row) + "\n")
-        from app.cli import main
+        write_cue_input(src, hours)
+        for alg in algorithms:
+            dst = Path(d) / f"out-{alg}.csv"
+            a = time.perf_counter()
+            rc = main(["cue", str(src), "-o", str(dst), "--algorithm", alg, "-q"])
+            el = time.perf_counter() - a
+            assert rc == 0
+            with dst.open() as fh:
+                n_rows = sum(1 for _ in fh) - 1
+            yard = csv_yardstick(src, Path(d) / "yardstick.csv", n_rows, len(OUTPUT_COLUMNS))
+            out.append((alg, hours * 3600 / el, el, yard, os.getloadavg()[0]))
+    return out
 
-        a = time.perf_counter()
-        rc = main(["cue", str(src), "-o", str(Path(d) / "out.csv")])
-        el = time.perf_counter() - a
-        assert rc == 0
-    return hours * 3600 / el, el
+
+def cue_figures(args) -> None:
+    print(f"\npolarstar cue on {args.hours:g} h of 30 Hz input (CSV in and out), against a plain csv-module yardstick in the same run "
+          "(read the input, write as many rows of as many float columns); targets: at most the yardstick's time, >= 2000x real time idle")
+    for alg, x, el, yard, load in cue_throughput(args.hours, ("classical", "roma") if not args.cue_algorithms else tuple(args.cue_algorithms.split(","))):
+        print(f"  {alg:9s} {el:6.2f} s = {x:5.0f}x real time; yardstick {yard:6.2f} s; ratio {el / yard:.2f} of the yardstick   (load average {load:.2f})")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--skip-cue", action="store_true")
+    ap.add_argument("--cue-only", action="store_true", help="only the polarstar cue figures (and the yardstick)")
+    ap.add_argument("--cue-algorithms", default="", metavar="A,B", help="the algorithms of the cue figures (default classical,roma)")
     ap.add_argument("--against", metavar="DIR", help="time this tree's chain against the checkout in DIR (one process, alternating), and stop")
     args = ap.parse_args()
     if args.against:
@@ -311,7 +361,10 @@ def main() -> None:
         for alg, (this, other, difference) in chain_cost_against(args.against).items():
             print(f"  whole chain, {alg:9s} (aerobatic)  this {this:7.2f}  other {other:7.2f}  difference (median of 10 processes) {difference:+.2f}")
         return
-    print(f"machine: {os.cpu_count()} cores, python {sys.version.split()[0]}")
+    print(f"machine: {os.cpu_count()} cores, python {sys.version.split()[0]}, load average {os.getloadavg()[0]:.2f}")
+    if args.cue_only:
+        cue_figures(args)
+        return
     print("\nper-tick cost of each stage (us): median, p99")
     for name, (med, p99) in stage_costs().items():
         print(f"  {name:32s} {med:7.2f} {p99:7.2f}")
@@ -338,8 +391,7 @@ def main() -> None:
     for bound in (0.1, 0.2, 0.3):
         print(resampler_line(f"max {bound:g} s", resampler_comparison(0.1, "bursty", True, modes=("linear",), playout_max_s=bound)["linear"]))
     if not args.skip_cue:
-        x, el = cue_throughput(args.hours)
-        print(f"\npolarstar cue on {args.hours:g} h of 30 Hz input (CSV in and out): {el:.1f} s = {x:.0f}x real time (target >= 300x)")
+        cue_figures(args)
     print(f"\npeak memory (max RSS): {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
 
 
