@@ -12,7 +12,7 @@ import numpy as np
 
 from cueing.filters import biquad_filter, design_highpass2
 from cueing.params import CueingParams
-from cueing.pipeline import simulate
+from cueing.offline import simulate
 from cueing.types import CueFrame, MotionSample
 from cueing.evaluation import markdown as md
 
@@ -36,6 +36,8 @@ class Run:
 
 
 def run_algorithms(samples: Sequence[MotionSample], params_by_name: Mapping[str, CueingParams]) -> list[Run]:
+    """Each algorithm's run: :func:`cueing.pipeline.simulate`'s frames, on the compiled chain where
+    it runs the algorithm (:func:`cueing.offline.simulate`)."""
     return [Run(name, p, simulate(p, samples)[1]) for name, p in params_by_name.items()]
 
 

@@ -52,6 +52,9 @@ _N_CHAIN = 34
 
 #: the ticks of one block (a bounded memory whatever the input's length)
 BLOCK_TICKS = 4096
+#: from how many ticks on the compiled chain pays for loading it (about a second with numba's
+#: cache warm; the plain-Python loop runs some 5x slower per tick)
+COMPILE_MIN_TICKS = 12_000
 
 
 class Block(NamedTuple):
@@ -68,6 +71,13 @@ class Block(NamedTuple):
     rejected: np.ndarray
     playout: np.ndarray
     latest: list
+
+
+def compiled_for(n_ticks: float) -> bool | None:
+    """``run_blocks``' ``compiled`` for a run of about ``n_ticks`` ticks: None (compiled where
+    numba is installed) from :data:`COMPILE_MIN_TICKS` on, else False (plain Python: no numba
+    to load). Both give the same numbers."""
+    return None if n_ticks >= COMPILE_MIN_TICKS else False
 
 
 def covers(params: CueingParams) -> bool:
@@ -171,7 +181,8 @@ class _Feed:
     the last sample's tick), each sample at the first tick at or after its time; a lazy input is
     read only as far as a tick needs, and what was delivered is dropped."""
 
-    def __init__(self, samples, t_start_s: float | None, t_end_s: float | None, dt_s: float):
+    def __init__(self, samples, t_start_s: float | None, t_end_s: float | None, dt_s: float, n_ticks: int | None = None, arrival_offset_s: float = 0.0):
+        self._offset = arrival_offset_s  # a sample arrives at its time less this (a replay's run time)
         self._it = iter(samples)
         self._buf: list[MotionSample] = []
         self._base = 0  # index (in the whole input) of _buf[0]
@@ -183,8 +194,10 @@ class _Feed:
             return
         self.t0 = t0 = self._buf[0].t_s if t_start_s is None else t_start_s
         self._dt = dt_s
-        if t_end_s is not None:
-            self._n_fixed: int | None = self._n_ticks(t_end_s)
+        if n_ticks is not None:
+            self._n_fixed: int | None = n_ticks
+        elif t_end_s is not None:
+            self._n_fixed = self._n_ticks(t_end_s)
         elif isinstance(samples, Sequence):
             self._n_fixed = self._n_ticks(samples[-1].t_s if len(samples) else t0)
         else:
@@ -218,8 +231,8 @@ class _Feed:
         elif k >= self._n_fixed:
             return None
         i = j = self._i
-        base, buf = self._base, self._buf
-        while (j - base < len(buf) or self._have(j)) and buf[j - base].t_s <= t + 1e-9:
+        base, buf, offset = self._base, self._buf, self._offset
+        while (j - base < len(buf) or self._have(j)) and (buf[j - base].t_s - offset if offset else buf[j - base].t_s) <= t + 1e-9:
             j += 1
         due = buf[i - base:j - base]
         self._i = j
@@ -259,9 +272,9 @@ class Run:
     rule; the live ticks' references wait in the block's buffer until a stale tick or the block's
     end runs the chain over them (:meth:`_flush`); a stale tick runs ``fade_tick`` at once."""
 
-    def __init__(self, params: CueingParams, samples, state: PipelineState | None, t_start_s, t_end_s, block_ticks: int, compiled):
+    def __init__(self, params: CueingParams, samples, state: PipelineState | None, t_start_s, t_end_s, block_ticks: int, compiled, n_ticks=None, arrival_offset_s=0.0):
         self.params = params
-        self._feed = _Feed(samples, t_start_s, t_end_s, params.dt_s)
+        self._feed = _Feed(samples, t_start_s, t_end_s, params.dt_s, n_ticks, arrival_offset_s)
         self._chain = _Chain(params, compiled)
         st = state or initial_state(params)
         self.state: PipelineState = st
@@ -343,14 +356,36 @@ def run_blocks(
     *,
     block_ticks: int = BLOCK_TICKS,
     compiled: bool | None = None,
+    n_ticks: int | None = None,
+    arrival_offset_s: float = 0.0,
 ) -> Run:
     """The run :func:`cueing.pipeline.iter_ticks` makes of these arguments (the same ticks, the same
     numbers), as :class:`Block` s of at most ``block_ticks`` ticks. ``samples`` may be a lazy
     iterable (read as far as a tick needs). ``compiled``: None = the compiled chain when numba is
-    installed, False = plain Python. Only for :func:`covers`' parameters."""
+    installed, False = plain Python. ``n_ticks``: run exactly this many ticks from ``t_start_s``
+    (a headless flight's count; the feed goes stale when the samples end before).
+    ``arrival_offset_s``: each sample is delivered at the first tick at or after its time less
+    this (a log replayed from run time 0, stamped with its own clock). Only for :func:`covers`'
+    parameters."""
     if not covers(params):
         raise ValueError(f"the compiled chain does not run {params.algorithm!r}: use cueing.pipeline.iter_ticks")
-    return Run(params, samples, state, t_start_s, t_end_s, block_ticks, compiled)
+    return Run(params, samples, state, t_start_s, t_end_s, block_ticks, compiled, n_ticks, arrival_offset_s)
+
+
+def simulate(params: CueingParams, samples: Sequence[MotionSample], **kw) -> tuple[PipelineState, list[CueFrame]]:
+    """:func:`cueing.pipeline.simulate`'s result (the same keywords), on the compiled chain where
+    it runs these parameters (:func:`covers`), else through ``simulate`` itself."""
+    if not covers(params):
+        from .pipeline import simulate as simulate_live
+
+        return simulate_live(params, samples, **kw)
+    samples = list(samples)
+    span_s = (samples[-1].t_s - samples[0].t_s) if samples else 0.0
+    run = run_blocks(params, samples, kw.get("state"), kw.get("t_start_s"), kw.get("t_end_s"), compiled=compiled_for(span_s / params.dt_s))
+    out: list[CueFrame] = []
+    for block in run:
+        out += frames(block)
+    return run.state, out
 
 
 # --- what a block gives -------------------------------------------------------------------------------

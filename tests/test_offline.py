@@ -206,3 +206,51 @@ def test_polarstar_cue_writes_the_same_file_on_the_compiled_path_and_the_live_on
             assert main(["cue", str(src), "-o", str(slow), "--algorithm", algorithm, "-q"]) == 0
         assert fast.read_bytes() == slow.read_bytes()
         assert b",1,0," in fast.read_bytes()  # the stale stretch is there (stale 1, rejected 0)
+
+
+# --- the commands' offline paths ------------------------------------------------------------------------
+
+COMPILED_OR_NOT = [pytest.param(0, id="compiled", marks=pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")), pytest.param(10**9, id="python")]
+
+
+@pytest.mark.parametrize("min_ticks", COMPILED_OR_NOT)
+@pytest.mark.parametrize("shift_s", [0.0, 12.345, 1e6 + 0.1234567])
+def test_replay_on_the_compiled_chain_gives_the_live_runtimes_frames(min_ticks, shift_s, monkeypatch):
+    import dataclasses
+
+    from app.commands.replay import replay_blocks, replay_offline
+
+    monkeypatch.setattr(offline, "COMPILE_MIN_TICKS", min_ticks)
+    flight = samples_from_signals(("sine", 3.0, 2.0), ("step", 2.0, 0.5), ("sine", 1.0, 3.0), ("noise", 1.0, 4), ("sine", 2.0, 0.7), 300, 30.0)
+    flight = [dataclasses.replace(s, t_s=s.t_s + shift_s) for s in _with_gaps(flight, [(4.0, 1.2)])]
+    params = PARAMS["roma"]
+    want: list = []
+    replay_offline(flight, params, want.append)
+    got: list = []
+    assert replay_blocks(flight, params, lambda block: got.extend(offline.frames(block))) == len(want)
+    assert_same_frames(got, want)
+
+
+@pytest.mark.jsbsim
+@pytest.mark.parametrize("min_ticks", COMPILED_OR_NOT)
+def test_a_headless_flight_on_the_compiled_chain_gives_fly_headless_frames(min_ticks, monkeypatch):
+    from aircraft.manoeuvres import make_manoeuvre_source
+    from app.commands.fly import fly_headless, fly_headless_blocks
+
+    monkeypatch.setattr(offline, "COMPILE_MIN_TICKS", min_ticks)
+    want: list = []
+    with make_manoeuvre_source("pull-up", duration_s=3.0) as src:
+        fly_headless(src, PARAMS["classical"], on_frame=want.append)
+    got: list = []
+    with make_manoeuvre_source("pull-up", duration_s=3.0) as src:
+        assert fly_headless_blocks(src, PARAMS["classical"], on_block=lambda block: got.extend(offline.frames(block))) == len(want)
+    assert_same_frames(got, want)
+
+
+def test_compares_simulate_is_simulate_for_every_algorithm():
+    flight = samples_from_signals(("sine", 3.0, 2.0), ("step", 2.0, 0.5), ("sine", 1.0, 3.0), ("noise", 1.0, 4), ("sine", 2.0, 0.7), 60, 30.0)
+    for params in (*PARAMS.values(), CueingParams(algorithm="mpc", mpc_preview_s=0.0, mpc_horizon_s=0.5, mpc_moves=10)):
+        state, want = simulate(params, flight)
+        got_state, got = offline.simulate(params, flight)
+        assert_same_frames(got, want)
+        assert got_state.chain == state.chain

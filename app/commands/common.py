@@ -262,3 +262,24 @@ def run_link(args: argparse.Namespace, sources: LinkSources, label: str, on_fram
         for src in sources.opened:
             src.close()
     return stats, time.monotonic() - started
+
+
+class RunSink:
+    """Where a headless run's ticks go: a summary (``add(frame)``, ``add_block(block)``) and the
+    cue CSV writer, if any (``write``, ``write_block``); ``ticks`` counts them. :meth:`frame` takes
+    the live path's frames, :meth:`block` the compiled chain's blocks (:mod:`cueing.offline`)."""
+
+    def __init__(self, summary, writer=None) -> None:
+        self.summary, self.writer, self.ticks = summary, writer, 0
+
+    def frame(self, f) -> None:
+        self.ticks += 1
+        self.summary.add(f)
+        if self.writer is not None:
+            self.writer.write(f)
+
+    def block(self, block) -> None:
+        self.ticks += len(block.t)
+        self.summary.add_block(block)
+        if self.writer is not None:
+            self.writer.write_block(block)

@@ -54,7 +54,9 @@ def run(args: argparse.Namespace) -> int:
     t0 = first.t_s
     interrupted = False
     fast = offline.covers(params)
-    run = offline.run_blocks(params, itertools.chain((first,), samples)) if fast else None
+    # the compiled chain pays for loading it from about two minutes of input (~100 bytes a row at 30 Hz)
+    expected_ticks = stream.size_bytes / 100.0 * (1.0 / 30.0) / params.dt_s
+    run = offline.run_blocks(params, itertools.chain((first,), samples), compiled=offline.compiled_for(expected_ticks)) if fast else None
     tally = _Tally(initial_state(params), t0)
     with output:
         try:

@@ -18,7 +18,7 @@ import math
 import time
 from typing import Callable
 
-from app.commands.common import Progress, add_cueing_arguments, add_force_argument, live_options, params_from_args, preview_note, write_run_sidecar
+from app.commands.common import Progress, RunSink, add_cueing_arguments, add_force_argument, live_options, params_from_args, preview_note, write_run_sidecar
 from app.errors import UsageError
 from app.output_files import AtomicOutput
 
@@ -129,6 +129,18 @@ class _Summary:
         if f.stale:
             self.stale += 1
 
+    def add_block(self, block) -> None:
+        """:meth:`add` of every tick of a :class:`cueing.offline.Block`, from its columns."""
+        import numpy as np
+
+        ch, ref = np.abs(block.chain), np.abs(block.ref)
+        self.ticks += len(block.t)
+        for peaks, cols in ((self.cab, ch[:, 0:3]), (self.rate, ch[:, 15:18]), (self.accel, ch[:, 18:21]), (self.motor_speed, ch[:, 21:24]),
+                            (self.ref_f, ref[:, 0:3]), (self.ref_w, ref[:, 3:6])):
+            peaks[:] = [max(p, float(c)) for p, c in zip(peaks, cols.max(axis=0))]
+        self.limited += int(np.count_nonzero((block.limits != 0).any(axis=1)))  # code 0: no limit ("")
+        self.stale += int(np.count_nonzero(block.stale))
+
     def lines(self) -> list[str]:
         p, d = self.params, math.degrees
         axes = ("yaw", "pitch", "roll")
@@ -191,6 +203,31 @@ def fly_headless(source, params, *, on_frame: Callable | None = None, progress: 
     return state, k
 
 
+def fly_headless_blocks(source, params, *, on_block: Callable, progress: Callable[[float, float | None], None] | None = None) -> int:
+    """:func:`fly_headless` on the compiled chain (:func:`cueing.offline.run_blocks`): the same
+    ticks and frames, handed over as blocks of columns. For a source with a duration and
+    parameters the compiled chain runs (:func:`cueing.offline.covers`); returns the ticks run."""
+    from cueing import offline
+
+    dt_ns, t_end = round(params.dt_s * 1e9), source.duration_s
+    n_ticks = int(t_end * 1e9 // dt_ns) + 2  # fly_headless' count: every k with k dt <= t_end + 1e-9
+    while n_ticks > 0 and (n_ticks - 1) * dt_ns / 1e9 > t_end + 1e-9:
+        n_ticks -= 1
+
+    def samples():
+        t = 0.0
+        while not source.finished:
+            t += 0.5
+            yield from source.advance_to(t)
+
+    run = offline.run_blocks(params, samples(), t_start_s=0.0, n_ticks=n_ticks, compiled=offline.compiled_for(n_ticks))
+    for block in run:
+        on_block(block)
+        if progress is not None:
+            progress(float(block.t[-1]), t_end)
+    return run.ticks
+
+
 def ends_with_flight(args: argparse.Namespace) -> bool | None:
     """Whether a live run ends when the flight does: with ``--duration`` unless ``--stay``; without
     it, the run's default (yes without the dashboard, no with it: the dashboard offers to fly again)."""
@@ -240,6 +277,8 @@ def run(args: argparse.Namespace) -> int:
     if live:
         return fly_live(factory, params, args, output)
 
+    from cueing import offline
+
     source = factory()
     summary = _Summary(params)
     started = time.perf_counter()
@@ -255,7 +294,6 @@ def run(args: argparse.Namespace) -> int:
         if args.output:
             write_run_sidecar(args.output, params)
     interrupted = False
-    n_ticks = 0
     with contextlib.ExitStack() as stack:
         stack.callback(source.close)
         stack.callback(bar.close)
@@ -265,21 +303,18 @@ def run(args: argparse.Namespace) -> int:
 
             stack.enter_context(output)
             writer = stack.enter_context(FrameCsvWriter(output.path))
-
-        def on_frame(f) -> None:
-            nonlocal n_ticks
-            n_ticks += 1
-            summary.add(f)
-            if writer is not None:
-                writer.write(f)
-
+        sink = RunSink(summary, writer)
         try:
-            state, n_ticks = fly_headless(source, params, on_frame=on_frame, progress=progress)
+            if source.duration_s is not None and offline.covers(params):  # the compiled chain, in blocks
+                fly_headless_blocks(source, params, on_block=sink.block, progress=progress)
+            else:
+                fly_headless(source, params, on_frame=sink.frame, progress=progress)
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM: flush, keep the partial file, summarise
             interrupted = True
             if output is not None:
                 output.abandon()
     elapsed = time.perf_counter() - started
+    n_ticks = sink.ticks
     span = (n_ticks - 1) * params.dt_s
     rate = span / elapsed if elapsed > 0 else float("inf")
     out = f" -> {args.output}" if args.output and not interrupted else ""

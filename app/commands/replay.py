@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from app.commands.common import Progress, input_path, add_cueing_arguments, add_force_argument, live_options, params_from_args, preview_note, write_run_sidecar
+from app.commands.common import Progress, RunSink, input_path, add_cueing_arguments, add_force_argument, live_options, params_from_args, preview_note, write_run_sidecar
 from app.errors import UsageError
 from app.output_files import AtomicOutput
 
@@ -66,19 +66,47 @@ def replay_offline(samples, params, on_frame: Callable, progress: Callable[[floa
     return n
 
 
+def replay_blocks(samples, params, on_block: Callable, progress: Callable[[float], None] | None = None) -> int:
+    """:func:`replay_offline` on the compiled chain (:func:`cueing.offline.run_blocks`), for a
+    non-empty list of samples and parameters it runs (:func:`cueing.offline.covers`): the same
+    ticks (run time from 0, each sample delivered at its time less the first's, to the tick that
+    delivers the last) and frames, handed over as blocks of columns; returns the ticks."""
+    from cueing import offline
+
+    dt_ns, last_run_t = round(params.dt_s * 1e9), samples[-1].t_s - samples[0].t_s
+    k = max(0, int(last_run_t * 1e9 // dt_ns) - 1)
+    while k * dt_ns / 1e9 + 1e-9 < last_run_t:  # the first tick at or after the last sample's run time
+        k += 1
+    run = offline.run_blocks(params, samples, t_start_s=0.0, n_ticks=k + 1, arrival_offset_s=samples[0].t_s, compiled=offline.compiled_for(k + 1))
+    for block in run:
+        on_block(block)
+        if progress is not None:
+            progress(float(block.t[-1]))
+    return run.ticks
+
+
 class _Peaks:
     def __init__(self) -> None:
         self.peak = [0.0, 0.0, 0.0]
         self.stale = 0
         self.ticks = 0
 
-    def __call__(self, frame) -> None:
+    def add_block(self, block) -> None:
+        import numpy as np
+
+        self.ticks += len(block.t)
+        self.stale += int(np.count_nonzero(block.stale))
+        self.peak = [max(p, float(a)) for p, a in zip(self.peak, np.abs(block.chain[:, 0:3]).max(axis=0))]
+
+    def add(self, frame) -> None:
         self.ticks += 1
         self.stale += bool(frame.stale)
         for a in range(3):
             v = abs(frame.cab_rad[a])
             if v > self.peak[a]:
                 self.peak[a] = v
+
+    __call__ = add
 
 
 def run(args: argparse.Namespace, *, clock=None) -> int:
@@ -120,21 +148,17 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
         if output is not None:
             stack.enter_context(output)
         if speed == 0:
-            writer = None
-            if output is not None:
-                from app.cuecsv import FrameCsvWriter
+            from app.cuecsv import FrameCsvWriter
+            from cueing import offline
 
-                writer = stack.enter_context(FrameCsvWriter(output.path))
-
-            def on_frame(frame) -> None:
-                peaks(frame)
-                if writer is not None:
-                    writer.write(frame)
-
+            sink = RunSink(peaks, stack.enter_context(FrameCsvWriter(output.path)) if output is not None else None)
             span_s = flight.samples[-1].t_s - flight.samples[0].t_s if flight.samples else 0.0
             try:
                 with Progress(args, total=span_s, desc="replay", unit="s log") as bar:
-                    replay_offline(flight.samples, params, on_frame, progress=bar.to)
+                    if flight.samples and offline.covers(params):  # the compiled chain, in blocks
+                        replay_blocks(flight.samples, params, sink.block, progress=bar.to)
+                    else:
+                        replay_offline(flight.samples, params, sink.frame, progress=bar.to)
             except KeyboardInterrupt:  # Ctrl-C or SIGTERM: flush, keep the partial file, summarise
                 interrupted = True
                 if output is not None:
