@@ -224,10 +224,12 @@ class _Feed:
         """Tick ``k``'s time and the samples delivered at it; None when the run has ended."""
         t = (self._t0_ns + k * self._dt_ns) / 1e9
         if self._n_fixed is None:  # read past this tick; the tick is run iff the last sample read is not before it
-            while not self._done and (self._last_t is None or self._last_t <= t + 1e-9 or k >= self._n_ticks(self._last_t)):
-                self._have(self._base + len(self._buf))
-            if k >= self._n_ticks(self._last_t if self._last_t is not None else self.t0):
-                return None
+            if self._done or self._last_t is None or self._last_t <= t + 1e-9 or k >= self._n_ticks(self._last_t):
+                while not self._done and (self._last_t is None or self._last_t <= t + 1e-9 or k >= self._n_ticks(self._last_t)):
+                    self._have(self._base + len(self._buf))
+                if k >= self._n_ticks(self._last_t if self._last_t is not None else self.t0):
+                    return None
+            # else: the last sample read is past this tick and its tick count is beyond k (the tick runs)
         elif k >= self._n_fixed:
             return None
         i = j = self._i
