@@ -52,9 +52,9 @@ _N_CHAIN = 34
 
 #: the ticks of one block (a bounded memory whatever the input's length)
 BLOCK_TICKS = 4096
-#: from how many ticks on the compiled chain pays for loading it (about a second with numba's
+#: from how many ticks on the compiled chain pays for loading it (1-1.5 s with numba's
 #: cache warm; the plain-Python loop runs some 5x slower per tick)
-COMPILE_MIN_TICKS = 12_000
+COMPILE_MIN_TICKS = 24_000
 
 
 class Block(NamedTuple):
