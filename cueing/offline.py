@@ -245,19 +245,26 @@ class _Feed:
 
 
 class _Buffers:
+    """A block's ticks as they are run: the per-tick values in lists (cheaper to append than numpy
+    items to set), the chain's outputs in arrays the compiled loop writes."""
+
     def __init__(self, n: int):
-        self.t = np.empty(n)
-        self.ref = np.empty((n, 7))  # MotionRow's fields (the time too: the chain reads it)
         self.chain = np.empty((n, _N_CHAIN))
         self.limits = np.empty((n, 3), dtype=np.int64)
-        self.stale = np.zeros(n, dtype=bool)
-        self.rejected = np.empty(n, dtype=np.int64)
-        self.playout = np.empty(n)
+        self.clear()
+
+    def clear(self) -> None:
+        self.t: list[float] = []
+        self.ref: list[tuple] = []  # MotionRow's fields (the time too: the chain reads it)
+        self.stale: list[bool] = []
+        self.rejected: list[int] = []
+        self.playout: list[float] = []
         self.latest: list = []
 
     def block(self, n: int) -> Block:
-        return Block(self.t[:n].copy(), self.ref[:n, 1:].copy(), self.chain[:n].copy(), self.limits[:n].copy(),
-                     self.stale[:n].copy(), self.rejected[:n].copy(), self.playout[:n].copy(), self.latest[:n])
+        ref = np.array(self.ref, dtype=float).reshape(n, 7)
+        return Block(np.array(self.t, dtype=float), ref[:, 1:], self.chain[:n].copy(), self.limits[:n].copy(),
+                     np.array(self.stale, dtype=bool), np.array(self.rejected, dtype=np.int64), np.array(self.playout, dtype=float), self.latest)
 
 
 def _check_limits(limits: np.ndarray) -> None:
@@ -289,7 +296,7 @@ class Run:
     def __iter__(self) -> Iterator[Block]:
         if self._feed.empty:
             return
-        k, size, feed = 0, self._buf.t.shape[0], self._feed
+        k, size, feed = 0, self._buf.chain.shape[0], self._feed
         while (due := feed.tick(k)) is not None:
             self._tick(*due)
             k += 1
@@ -310,14 +317,14 @@ class Run:
         last_arrival = resampler.last_arrival_tick_s
         stale = ref is None or last_arrival is None or (t - last_arrival) > params.stale_timeout_s
         self._resampler, self._latest = resampler, latest
-        buf.t[n] = t
-        buf.rejected[n] = resampler.rejected
-        buf.playout[n] = rs.playout_delay(resampler, t, params)
+        buf.t.append(t)
+        buf.rejected.append(resampler.rejected)
+        buf.playout.append(resampler.playout_s if resampler.playout_s == resampler.playout_target_s else rs.playout_delay(resampler, t, params))
         buf.latest.append(latest)
-        buf.stale[n] = stale
+        buf.stale.append(stale)
         if stale:  # fade home; the filters restart in steady state on the first sample back
             self._flush()
-            buf.ref[n] = ref if ref is not None else MotionRow(t, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
+            buf.ref.append(ref if ref is not None else MotionRow(t, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0))
             self._chain_state, out = fade_tick(params, self._chain.drive, self._chain_state, not self._stale)
             _store(buf.chain[n], buf.limits[n], out)
             _check_limits(buf.limits[n])
@@ -326,7 +333,7 @@ class Run:
         else:
             if not self._primed:
                 self._chain_state, self._primed = self._chain_state._replace(washout=washout_steady_state(self._chain.coefficients, ref)), True
-            buf.ref[n] = ref
+            buf.ref.append(ref)
         self._stale = stale
         self._n = n + 1
 
@@ -334,7 +341,7 @@ class Run:
         """The chain over the block's live ticks not yet run."""
         a, b, buf = self._live_from, self._n, self._buf
         if b > a:
-            self._chain_state = self._chain.run(buf.ref[a:b], self._chain_state, buf.chain[a:b], buf.limits[a:b])
+            self._chain_state = self._chain.run(np.array(buf.ref[a:b], dtype=float), self._chain_state, buf.chain[a:b], buf.limits[a:b])
             _check_limits(buf.limits[a:b])
         self._live_from = b
 
@@ -344,7 +351,7 @@ class Run:
         self.ticks += n
         self.state = _new(PipelineState, (self._resampler, self._primed, self._chain_state, None, self._stale, self._latest, st.ticks + n))
         block = self._buf.block(n)
-        self._buf.latest = []
+        self._buf.clear()
         self._n = self._live_from = 0
         return block
 
