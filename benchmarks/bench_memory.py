@@ -2,12 +2,17 @@
 
     python benchmarks/bench_memory.py                      # 10^5 and 10^6 rows
     python benchmarks/bench_memory.py --rows 1e5,1e6,1e7   # and 10^7 (~290 MB of disk, minutes)
+    python benchmarks/bench_memory.py --live 30            # the live loop and the dashboard, 30 s
 
 Each size is a fresh cue CSV in a temporary folder (deleted afterwards), rows at ``--rate-hz``
 (default 1000: an IMU log; 10^7 rows are 10^6 ticks). ``polarstar cue`` runs in its own process;
 the figure is the peak, sampled every 50 ms, of the resident memory of that process plus its
 children (the forked CSV writer), and the kernel's peak for the largest single process (wait4).
 The target: 10^7 rows below 300 MB, and no growth with the length.
+
+``--live S``: ``polarstar fly steady-turn`` with the dashboard for S seconds (no browser, normal
+priority); the peak resident memory of the loop's process and of the dashboard's, each on its
+own (target: at most 150 MB each).
 """
 
 from __future__ import annotations
@@ -79,11 +84,35 @@ def measure(inp: Path, out: Path) -> dict:
     return {"tree_mb": peak_kb / 1024, "maxrss_mb": usage.ru_maxrss / 1024, "s": time.perf_counter() - started}
 
 
+LIVE_LIMIT_MB = 150.0
+
+
+def measure_live(seconds: float) -> dict:
+    """A live run with the dashboard: the peak RSS (MB) of the loop's process and of its largest
+    child (the dashboard's process), each sampled every 50 ms."""
+    cmd = [sys.executable, "-m", "app", "-q", "fly", "steady-turn", "--duration", str(seconds), "--port", "0", "--rt-priority", "0"]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL)
+    peaks: dict[int, int] = {}
+    while p.poll() is None:
+        for q in _tree(p.pid):
+            peaks[q] = max(peaks.get(q, 0), _rss_kb(q))
+        time.sleep(0.05)
+    children = [kb for q, kb in peaks.items() if q != p.pid]
+    return {"loop_mb": peaks.get(p.pid, 0) / 1024, "dashboard_mb": max(children, default=0) / 1024, "exit": p.returncode}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--live", type=float, default=None, metavar="S", help="measure the live loop and the dashboard for S seconds instead")
     ap.add_argument("--rows", default="1e5,1e6", help="comma-separated row counts (default 1e5,1e6; add 1e7 for the target)")
     ap.add_argument("--rate-hz", type=float, default=1000.0, help="input rows per second of flight (default 1000)")
     args = ap.parse_args()
+    if args.live is not None:
+        r = measure_live(args.live)
+        ok = r["exit"] == 0 and max(r["loop_mb"], r["dashboard_mb"]) <= LIVE_LIMIT_MB
+        print(f"live fly steady-turn with the dashboard, {args.live:g} s: loop process {r['loop_mb']:.0f} MB, dashboard process {r['dashboard_mb']:.0f} MB "
+              f"(target <= {LIVE_LIMIT_MB:.0f} MB each: {'yes' if ok else 'NO'}); load average {os.getloadavg()[0]:.2f}")
+        return 0 if ok else 1
     sizes = [int(float(x)) for x in args.rows.split(",") if x.strip()]
     print("| rows | input MB | ticks | peak RSS, cue + writer (MB) | kernel peak, one process (MB) | s |")
     print("| ---: | ---: | ---: | ---: | ---: | ---: |")
