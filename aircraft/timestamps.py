@@ -121,10 +121,14 @@ class Verdict:
         return self.reason in ACCEPTED
 
 
+_ACCEPTED = Verdict(ACCEPT)  # the common verdict, shared (it is immutable)
+
+
 def _bump(counts: tuple[tuple[str, int], ...], reason: str, by: int = 1) -> tuple[tuple[str, int], ...]:
-    d = dict(counts)
-    d[reason] = d.get(reason, 0) + by
-    return tuple(sorted(d.items()))
+    for i, (r, n) in enumerate(counts):  # a reason seen before: its count, in place (the order stays sorted)
+        if r == reason:
+            return counts[:i] + ((r, n + by),) + counts[i + 1:]
+    return tuple(sorted(counts + ((reason, by),)))
 
 
 def jump_bound_s(params: ClockParams, state: ClockState) -> float:
@@ -153,11 +157,10 @@ def step(params: ClockParams, state: ClockState, t_src_s: float) -> tuple[ClockS
         return replace(state, counts=_bump(state.counts, DUPLICATE)), Verdict(DUPLICATE)
     if 0 < d <= bound:
         period = d if state.period_s is None else state.period_s + (d - state.period_s) / min(state.n, 50)
-        if state.n + 1 < params.confirm_n:  # a young line does not yet outweigh a candidate
-            new = replace(state, last_s=t, n=state.n + 1, period_s=period, counts=_bump(state.counts, ACCEPT))
-        else:
-            new = replace(state, last_s=t, n=state.n + 1, period_s=period, cands=(), counts=_bump(state.counts, ACCEPT))
-        return new, Verdict(ACCEPT)
+        # a young line does not yet outweigh a candidate
+        cands = state.cands if state.n + 1 < params.confirm_n else ()
+        return ClockState(t, state.n + 1, period, cands, _bump(state.counts, ACCEPT)), _ACCEPTED
+
     if -params.reorder_s <= d < 0:
         return replace(state, counts=_bump(state.counts, REORDERED)), Verdict(REORDERED)
     # off the time line: a candidate of its own

@@ -18,6 +18,11 @@ MAX_ABS_RATE_RADPS = 50.0  # ~2900 deg/s
 
 
 def _vec3(name: str, v, limit: float | None) -> Vec3:
+    if type(v) is tuple and len(v) == 3:  # three floats within the limit (a source's usual sample): as they are
+        x, y, z = v
+        if type(x) is float and type(y) is float and type(z) is float and x - x == 0.0 and y - y == 0.0 and z - z == 0.0:  # finite
+            if limit is None or (-limit <= x <= limit and -limit <= y <= limit and -limit <= z <= limit):
+                return v
     try:
         x, y, z = (float(c) for c in v)
     except (TypeError, ValueError) as exc:
