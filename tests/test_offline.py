@@ -30,6 +30,8 @@ except ImportError:
     HAVE_NUMBA = False
 
 LOOPS = [pytest.param(None, id="compiled", marks=pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")), pytest.param(False, id="python")]
+#: offline.COMPILE_MIN_TICKS for a command's run: always compiled, never
+COMPILED_OR_NOT = [pytest.param(0, id="compiled", marks=pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")), pytest.param(10**9, id="python")]
 PARAMS = {
     "classical": CueingParams(algorithm="classical"),
     "roma": CueingParams(algorithm="roma"),
@@ -190,8 +192,11 @@ def test_block_formatting_of_awkward_floats_and_of_random_bit_patterns_is_repr()
         assert format_rows(rows) == "".join(map(format_values, rows))
 
 
-def test_polarstar_cue_writes_the_same_file_on_the_compiled_path_and_the_live_one(tmp_path, monkeypatch):
+@pytest.mark.parametrize("min_ticks", COMPILED_OR_NOT)
+def test_polarstar_cue_writes_the_same_file_on_the_compiled_path_and_the_live_one(min_ticks, tmp_path, monkeypatch):
     from app.cli import main
+
+    monkeypatch.setattr(offline, "COMPILE_MIN_TICKS", min_ticks)
 
     src = tmp_path / "in.csv"
     t = np.arange(0.0, 40.0, 1 / 30.0)
@@ -209,9 +214,6 @@ def test_polarstar_cue_writes_the_same_file_on_the_compiled_path_and_the_live_on
 
 
 # --- the commands' offline paths ------------------------------------------------------------------------
-
-COMPILED_OR_NOT = [pytest.param(0, id="compiled", marks=pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")), pytest.param(10**9, id="python")]
-
 
 @pytest.mark.parametrize("min_ticks", COMPILED_OR_NOT)
 @pytest.mark.parametrize("shift_s", [0.0, 12.345, 1e6 + 0.1234567])

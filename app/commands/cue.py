@@ -48,15 +48,14 @@ def run(args: argparse.Namespace) -> int:
         stream = CueCsvStream(args.input)
         samples = iter(stream)
         first = next(samples)  # a file without one usable row fails here, before any output
+        head = [first, *itertools.islice(samples, 999)]  # the rate and the bytes a row: how many ticks to expect
     except CueCsvError as exc:
         raise UsageError(str(exc)) from None
     started = time.perf_counter()
     t0 = first.t_s
     interrupted = False
     fast = offline.covers(params)
-    # the compiled chain pays for loading it from about two minutes of input (~100 bytes a row at 30 Hz)
-    expected_ticks = stream.size_bytes / 100.0 * (1.0 / 30.0) / params.dt_s
-    run = offline.run_blocks(params, itertools.chain((first,), samples), compiled=offline.compiled_for(expected_ticks)) if fast else None
+    run = offline.run_blocks(params, itertools.chain(head, samples), compiled=offline.compiled_for(_expected_ticks(stream, head, params.dt_s))) if fast else None
     tally = _Tally(initial_state(params), t0)
     with output:
         try:
@@ -75,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
                 if fast:  # the compiled chain, in blocks of ticks (cueing/offline.py)
                     tally.blocks(run, writer, progress if bar.shown else None)
                 else:
-                    tally.frames(params, itertools.chain((first,), samples), writer, progress if bar.shown else None)
+                    tally.frames(params, itertools.chain(head, samples), writer, progress if bar.shown else None)
             except CueCsvError as exc:
                 if "cannot write" in str(exc):
                     raise
@@ -100,6 +99,16 @@ def run(args: argparse.Namespace) -> int:
         raise KeyboardInterrupt(output.kept().lstrip("; "))
     return 0
 
+
+
+def _expected_ticks(stream, head: list, dt_s: float) -> float:
+    """About how many ticks the input makes: its rows (the file's size over the bytes a row read
+    so far) at the rate of its first samples, over the tick."""
+    if len(head) < 2 or head[-1].t_s <= head[0].t_s or not stream.rows_read:
+        return 0.0
+    rate_hz = (len(head) - 1) / (head[-1].t_s - head[0].t_s)
+    rows = stream.size_bytes / max(stream.bytes_read / stream.rows_read, 1.0)
+    return rows / rate_hz / dt_s
 
 
 class _Tally:
