@@ -45,6 +45,7 @@ from ..bus import (
 )
 from ..loop import LoopMonitor, WaitClock, run_loop
 from ..sources import LogReplay
+from .drives import drives_text
 from .plots import PlotHistory, PlotPanel, limits_in_words
 from .scene import SceneView
 from .status import StatusInputs, rows_html, status_rows
@@ -466,6 +467,7 @@ class Dashboard:
             + (f" · latency budget {st.latency_s * 1e3:.0f} ms: **cab {st.latency_s * 1e3:.0f} ms late**, that much preview" if getattr(st, "latency_s", 0.0) else "")
             + (f" · {st.sources_refused} source switches refused" if getattr(st, "sources_refused", 0) else ""),
             f"**Run** t = {st.t_s:.2f} s · {st.params.algorithm}" + (" · **PAUSED**" if st.paused else "")
+            + (drives_text(rt.bus.latest[1]) if rt.bus.latest is not None else "")
             + (f" · recording {st.recording} ({st.csv_rows} rows)" if st.recording else "")
             + "".join(f" · {o.name} {o.detail}, {o.written} sent, {o.errors} errors" for o in st.outputs),
             f"**View** {self.refresh_hz():.1f} Hz refresh" + (f" · {self.refresh_errors} refresh errors ({self.last_refresh_error})" if self.refresh_errors else ""),

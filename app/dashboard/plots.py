@@ -145,7 +145,8 @@ MOTORS_IN_WORDS = (
 
 #: what limited an axis (``CueFrame.limit_active``), in words
 LIMIT_WORDS = {"angle": "at its angle bound", "rate": "at its speed bound", "accel": "at its acceleration bound",
-               "brake": "braking to stay inside its bound", "awf": "held by the anti-windup filter"}
+               "brake": "braking to stay inside its bound", "awf": "held by the anti-windup filter",
+               "azimuth": "kept on the tilt line the azimuth motor reaches", "recover": "coming back inside its bound"}
 
 
 def limits_in_words(limit_active: tuple[str, str, str]) -> str:
