@@ -32,7 +32,7 @@ from .chain import ChainState, algorithm_code, fade_tick, kkt_targets, tick
 from .columns import FRAME_FIELDS, OUTPUT_COLUMNS
 from .limits import LIMIT_ACCEL, LIMIT_ANGLE, LIMIT_BRAKE, LIMIT_NONE, LIMIT_RATE, LIMIT_RECOVER
 from .params import CueingParams
-from .pipeline import PipelineState, design, drive_params, initial_state, preview_window_s
+from .pipeline import PipelineState, design, drive_params, feed_step, initial_state, preview_window_s
 from .resample import MotionRow
 from .stages import LIMIT_AWF, LIMIT_AZIMUTH, washout_steady_state
 from .types import CueFrame, MotionSample
@@ -307,15 +307,7 @@ class Run:
 
     def _tick(self, t: float, due: list[MotionSample]) -> None:
         params, buf, n = self.params, self._buf, self._n
-        resampler, latest = self._resampler, self._latest
-        for s in due:
-            before = resampler.rejected
-            resampler = rs.push(resampler, t, MotionRow.of(s), params)
-            if resampler.rejected == before:
-                latest = s
-        resampler, ref = rs.read(resampler, t, params.resampler, params)
-        last_arrival = resampler.last_arrival_tick_s
-        stale = ref is None or last_arrival is None or (t - last_arrival) > params.stale_timeout_s
+        resampler, latest, ref, stale = feed_step(params, self._resampler, self._latest, t, due)
         self._resampler, self._latest = resampler, latest
         buf.t.append(t)
         buf.rejected.append(resampler.rejected)

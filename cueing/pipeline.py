@@ -81,6 +81,22 @@ def initial_state(params: CueingParams | None = None) -> PipelineState:
     return PipelineState()
 
 
+def feed_step(params: CueingParams, resampler, latest, t_s: float, samples):
+    """The feed's part of a tick at loop time ``t_s``: the samples that arrived pushed into the
+    resampler (``latest`` the last one it took), then its reference for this tick, and whether the
+    feed is stale (no reference, or none arrived within ``stale_timeout_s``). Returns
+    ``(resampler, latest, ref, stale)``; :func:`step` and :mod:`cueing.offline` both run it."""
+    for s in samples:
+        before = resampler.rejected
+        resampler = rs.push(resampler, t_s, MotionRow.of(s), params)
+        if resampler.rejected == before:
+            latest = s
+    resampler, ref = rs.read(resampler, t_s, params.resampler, params)
+    last_arrival = resampler.last_arrival_tick_s
+    stale = ref is None or last_arrival is None or (t_s - last_arrival) > params.stale_timeout_s
+    return resampler, latest, ref, stale
+
+
 def step(
     params: CueingParams,
     state: PipelineState,
@@ -95,15 +111,7 @@ def step(
 
     ``preview``: samples that have *not* arrived yet (an offline run knows them), used only by
     ``algorithm = "mpc"`` with ``mpc_preview_s > 0`` as the future of its reference."""
-    resampler, latest = state.resampler, state.latest
-    for s in samples:
-        before = resampler.rejected
-        resampler = rs.push(resampler, t_s, MotionRow.of(s), params)
-        if resampler.rejected == before:
-            latest = s
-    resampler, ref = rs.read(resampler, t_s, params.resampler, params)
-    last_arrival = resampler.last_arrival_tick_s
-    stale = ref is None or last_arrival is None or (t_s - last_arrival) > params.stale_timeout_s
+    resampler, latest, ref, stale = feed_step(params, state.resampler, state.latest, t_s, samples)
     chain = state.chain
     drive = drive_params(params)
     mpc, primed = state.mpc, state.washout_primed
