@@ -117,9 +117,9 @@ def kkt_targets(params, algorithm: int, state: ChainState, row, highpass_force, 
     """The targets stage of the classical washout and ROMA: the onset targets ``c`` and weights
     ``W`` (none for the classical washout; the damped onset or the paper's), then the KKT
     solution per axis. The shape of every targets stage: ``(context, onset, targets, cases,
-    ahead, track)``; here the context is the algorithm code, ``ahead`` (the MPC's aim for the
-    drives) None, and ``track`` True: the targets are a path the cab closes on without overshoot
-    where it is behind (:func:`cueing.feasible.tracked_target`)."""
+    ahead, goals)``; here the context is the algorithm code, ``ahead`` (the MPC's aim for the
+    drives) None, and ``goals`` where the targets head (:func:`kkt_goals`): the cab closes on
+    them without overshoot where it is behind (:func:`cueing.feasible.tracked_target`)."""
     onset = state.onset
     if algorithm == CLASSICAL:  # the classical washout: no onset term
         onset_rad, weights = (classical[1], classical[2]), (0.0, 0.0)
@@ -128,7 +128,23 @@ def kkt_targets(params, algorithm: int, state: ChainState, row, highpass_force, 
     else:
         onset, onset_rad, weights = onset_step(params, onset, highpass_force, state.angles, classical)
     targets, cases = kkt_step(params, state.angles, classical, onset_rad, weights)
-    return algorithm, onset, targets, cases, None, True
+    return algorithm, onset, targets, cases, None, kkt_goals(params, classical, onset_rad, weights)
+
+
+def kkt_goals(params, classical, onset_rad, weights) -> Triple:
+    """Where the KKT solution heads per axis: its optimum without the one-tick rate bound,
+    ``(b + W c) / (1 + W)`` within the angle bound (yaw: the classical target). On ticks the
+    rate bound does not bind it is the KKT solution itself; where it binds (case 3, the solution
+    only a rate step ahead of the cab) it is the goal the cab closes on."""
+    p = params
+    uy = classical[0]
+    up = (classical[1] + weights[0] * onset_rad[0]) / (1.0 + weights[0])
+    ur = (classical[2] + weights[1] * onset_rad[1]) / (1.0 + weights[1])
+    return (
+        min(max(uy, -p.yaw_bound_rad), p.yaw_bound_rad),
+        min(max(up, -p.pitch_bound_rad), p.pitch_bound_rad),
+        min(max(ur, -p.roll_bound_rad), p.roll_bound_rad),
+    )
 
 
 def tick(params, c, drive, state: ChainState, row, targets_stage, context):
@@ -142,8 +158,8 @@ def tick(params, c, drive, state: ChainState, row, targets_stage, context):
     tilt, (tilt_pitch, tilt_roll) = tilt_step(params, state.tilt, (lp_fx, lp_fy))
     rotational, (rot_pitch, rot_roll) = rotational_step(params, state.rotational, (hp_p, hp_q))
     classical = (ywf_step(params, angles[0], rates[0], hp_r), rot_pitch + tilt_pitch, rot_roll + tilt_roll)
-    context, onset, targets, cases, ahead, track = targets_stage(params, context, state, row, (hp_fx, hp_fy), (lp_fx, lp_fy), classical)
-    state, out = command_step(params, drive, state, washout, tilt, rotational, onset, targets, cases, ahead, track)
+    context, onset, targets, cases, ahead, goals = targets_stage(params, context, state, row, (hp_fx, hp_fy), (lp_fx, lp_fy), classical)
+    state, out = command_step(params, drive, state, washout, tilt, rotational, onset, targets, cases, ahead, goals)
     return context, state, out
 
 
@@ -154,25 +170,32 @@ def fade_tick(params, drive, state: ChainState, take_over: bool):
     steady state when samples return). Returns ``(state, output)``."""
     tilt = tilt_from_cab(state.angles, state.rates) if take_over else state.tilt
     tilt, targets = fade_step(params, tilt, state.angles, state.rates)
-    return command_step(params, drive, state, state.washout, tilt, RotationalState(), OnsetState(), targets, (1, 1, 1), None, False)
+    return command_step(params, drive, state, state.washout, tilt, RotationalState(), OnsetState(), targets, (1, 1, 1), None, None)
 
 
-def command_step(params, drive, state: ChainState, washout, tilt, rotational, onset, targets, cases, ahead, track):
+def command_step(params, drive, state: ChainState, washout, tilt, rotational, onset, targets, cases, ahead, goals):
     """The chain from the targets on: AWF, the azimuth gate, the feasible motion, the drives and
     the cues at the head. ``state``: the chain before this tick; ``washout`` ... ``onset``: the
     stages' states after it; ``ahead``: the MPC's aim for the drives (None for others);
-    ``track``: the targets are a path to close on (the KKT stages; the MPC's and the fade's are
-    next positions already). While the gate holds the cab level the pitch and roll channels wait with it (their
+    ``goals``: where the targets head (:func:`kkt_goals`; None for the MPC and the fade, whose
+    targets are next positions already): the cab closes on them without overshoot. While the gate holds the cab level the pitch and roll channels wait with it (their
     states stay as they were: resuming, they start from rest, with no catch-up jolt)."""
     angles, rates, motors = state.angles, state.rates, state.motors
     targets, awf_active = awf(params, angles, targets)
     targets, aim, gate_ticks, held = azimuth_gate(params, angles, rates, targets, motors.m_rad[1], motors.speed_radps[1], state.gate_ticks, ahead)
-    cab, cab_rates, cab_accels, limits, line, want = feasible_step(params, drive, angles, rates, targets, awf_active, motors, state.want_line_rad, held, state.targets_prev, track, cases)
+    track = goals is not None
+    if track:  # the goals through the same AWF and gate as the targets
+        goals = awf(params, angles, goals)[0]
+        if held:
+            goals = (goals[0], 0.0, 0.0)
+    else:
+        goals = targets
+    cab, cab_rates, cab_accels, limits, line, want = feasible_step(params, drive, angles, rates, targets, awf_active, motors, state.want_line_rad, held, state.targets_prev, track, goals)
     if held:
         limits = (limits[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)
         tilt, rotational, onset = state.tilt, state.rotational, state.onset
     swing = math.inf if held else drive.preposition_speed_radps  # a held tilt waits: at the limits
     motors, drive_out = drive_step(drive, motors, cab[0], cab[1], cab[2], cab_rates, cab_accels, aim if aim is not None else line, swing)
     f_cab, w_cab = head_cues(drive_out.attitude_rad, drive_out.attitude_rate_radps, drive_out.attitude_accel_radps2, params.head_offset_m)
-    new = _new(ChainState, (washout, tilt, rotational, onset, cab, cab_rates, angles, motors, gate_ticks, want, targets))
+    new = _new(ChainState, (washout, tilt, rotational, onset, cab, cab_rates, angles, motors, gate_ticks, want, goals))
     return new, _new(TickOutput, ((cab, cab_rates, cab_accels), drive_out, (f_cab, w_cab), cases, limits))

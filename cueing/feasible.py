@@ -39,7 +39,6 @@ import math
 from kinematics.drive_limits import DriveParams, DriveState, stoppable_speed, track_moving
 
 from .limits import speed_interval
-from .roma import CASE_RATE_BOUND
 from .stages import LIMIT_AZIMUTH, limits_step
 
 Triple = tuple[float, float, float]
@@ -52,6 +51,9 @@ AZIMUTH_ACCEL_SHARE = 0.8
 #: where no reachable line meets the box the cab's bounds allow, the acceleration bound gives up
 #: to this factor (the rate bound and braking onto the angle bounds hold)
 GAP_ACCEL_FACTOR = 2.0
+#: the share of the cab's acceleration bound with which it closes on a target it is behind (the
+#: catch-up is felt at the head: gently, and the target's own motion is followed in full)
+CLOSING_SHARE = 0.25
 #: a limiter's tilt within this of the line the azimuth reaches is on it (rad)
 LINE_TOLERANCE_RAD = 1e-9
 #: a tilt (``|t| = sin beta'``) at most this is level: no line to keep
@@ -154,37 +156,41 @@ def wrap_half(angle_rad: float) -> float:
 def tracked_target(target: float, target_prev: float, x: float, v: float, accel_bound: float, dt_s: float) -> float:
     """Where the cab heads this tick on one axis for a ``target`` that was at ``target_prev`` a
     tick ago, from ``x`` moving at ``v``: the target's own step plus, toward it, at most the
-    speed from which braking at the acceleration bound still stops on it
-    (:func:`kinematics.drive_limits.track_moving`'s rule, without its clipping: the platform
-    limiter clips). On the target it is the target; behind it (held back by a bound or by the
+    speed from which braking at ``CLOSING_SHARE`` of the acceleration bound still stops on it
+    (:func:`kinematics.drive_limits.track_moving`'s rule), that closing speed changing by at
+    most as much a tick (the platform limiter then clips to the bounds). On the target it is the target; behind it (held back by a bound or by the
     azimuth) the cab closes in without overshoot instead of accelerating at the bound and
     passing it."""
     r = target_prev - x
     if r == 0.0:
         return target
-    closing = stoppable_speed(abs(r), accel_bound, dt_s)
-    return target_prev + (target - target_prev) - r + (closing if r > 0.0 else -closing) * dt_s
+    a = CLOSING_SHARE * accel_bound
+    w = (target - target_prev) / dt_s  # the target's own speed
+    closing = stoppable_speed(abs(r), a, dt_s)
+    want = w + (closing if r > 0.0 else -closing)
+    # the closing part changes by at most a T a tick (the target's own motion is followed in full)
+    reach = abs(v - w) + a * dt_s
+    want = w - reach if want < w - reach else (w + reach if want > w + reach else want)
+    return x + want * dt_s
 
 
-def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, awf_active, motors: DriveState, want_prev_rad: float, held: bool, targets_prev: Triple = (0.0, 0.0, 0.0), track: bool = False, cases: tuple[int, int, int] = (1, 1, 1)):
+def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, awf_active, motors: DriveState, want_prev_rad: float, held: bool, targets_prev: Triple = (0.0, 0.0, 0.0), track: bool = False, goals: Triple = (0.0, 0.0, 0.0)):
     """The next commanded cab motion for ``targets_rad`` from the cab at ``angles_rad`` moving at
     ``rates_radps``, the drives at ``motors`` (the azimuth is motor 2), ``want_prev_rad`` the line
     the azimuth tracked a tick ago (inf: none); ``held``: the azimuth gate holds the cab level
-    this tick; ``targets_prev`` the targets a tick ago and
-    ``track`` whether to close on them as a path (else the platform limiter alone). Returns ``(angles, rates, accels,
+    this tick; ``goals`` where the targets head and
+    ``targets_prev`` the goals a tick ago; ``track``: close on the goals as on a path (else the
+    platform limiter alone, on the targets). Returns ``(angles, rates, accels,
     limit_active, line_rad, want_rad)``: ``line_rad`` the tilt line the command lies on (None
     while level), the drives' aim off their exact path; ``want_rad`` the line the limiter's tilt
     wanted (inf while level: the next tick's ``want_prev_rad``; not NaN, so that states compare equal)."""
-    if track:  # per axis, where the target is a goal (KKT case 1 or 2; case 3 is the rate bound's next position)
+    if track:  # the cab closes on the goals as on a path: no overshoot where it is behind
         p, dt = params, params.dt_s
-        y, pt, r = targets_rad
-        if cases[0] != CASE_RATE_BOUND:
-            y = tracked_target(y, targets_prev[0], angles_rad[0], rates_radps[0], p.yaw_accel_bound_radps2, dt)
-        if cases[1] != CASE_RATE_BOUND:
-            pt = tracked_target(pt, targets_prev[1], angles_rad[1], rates_radps[1], p.pitch_accel_bound_radps2, dt)
-        if cases[2] != CASE_RATE_BOUND:
-            r = tracked_target(r, targets_prev[2], angles_rad[2], rates_radps[2], p.roll_accel_bound_radps2, dt)
-        targets_rad = (y, pt, r)
+        targets_rad = (
+            tracked_target(goals[0], targets_prev[0], angles_rad[0], rates_radps[0], p.yaw_accel_bound_radps2, dt),
+            tracked_target(goals[1], targets_prev[1], angles_rad[1], rates_radps[1], p.pitch_accel_bound_radps2, dt),
+            tracked_target(goals[2], targets_prev[2], angles_rad[2], rates_radps[2], p.roll_accel_bound_radps2, dt),
+        )
     cab, cab_rates, cab_accels, why = limits_step(params, angles_rad, rates_radps, targets_rad, awf_active)
     if held or not drive.speed_limit_radps[1] < math.inf:
         return cab, cab_rates, cab_accels, why, None, math.inf

@@ -200,10 +200,10 @@ def mpc_targets(params: CueingParams, context: MpcContext, state: ChainState, re
     specific-force model (cueing/mpc.py, loaded only when selected; its state is opaque and
     immutable like every other here). The
     context's ``preview`` (samples not yet arrived) becomes the reference the resampler will
-    present at the coming ticks. Returns ``(context, onset, targets, cases, ahead, track)``:
+    present at the coming ticks. Returns ``(context, onset, targets, cases, ahead, goals)``:
     ``ahead`` the world direction of the tilt the MPC plans next while the cab rests level (the
     azimuth gate's aim, so the azimuth swings onto it before the tilt starts), else None;
-    ``track`` False (the MPC's targets are its next positions, not a path to close on)."""
+    ``goals`` None (the MPC's targets are its next positions, not a path to close on)."""
     from . import mpc as mpc_module
 
     t_s, mpc, resampler, preview = context
@@ -221,7 +221,7 @@ def mpc_targets(params: CueingParams, context: MpcContext, state: ChainState, re
     ahead = None
     if known is not None and angles[1] == 0.0 and angles[2] == 0.0 and rates[1] == 0.0 and rates[2] == 0.0:
         ahead = mpc_module.planned_tilt_direction(params, yaw, angles, rates, mpc)
-    return _new(MpcContext, (t_s, mpc, resampler, preview)), state.onset, targets, (case_y, case_p, case_r), ahead, False
+    return _new(MpcContext, (t_s, mpc, resampler, preview)), state.onset, targets, (case_y, case_p, case_r), ahead, None
 
 
 class Pipeline:

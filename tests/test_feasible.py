@@ -112,7 +112,7 @@ def test_a_target_step_is_reached_without_overshoot_where_the_bare_limiter_passe
     bare_x, bare_v = x, v
     top, bare_top = 0.0, 0.0
     for _ in range(300):
-        x, v, _, _, _, _ = feasible.feasible_step(P, drive, x, v, step, NONE, DriveState(), math.inf, False, prev, True)
+        x, v, _, _, _, _ = feasible.feasible_step(P, drive, x, v, step, NONE, DriveState(), math.inf, False, prev, True, step)
         prev = step
         bare_x, bare_v, _, _ = limits_step(P, bare_x, bare_v, step, NONE)
         top, bare_top = max(top, x[1]), max(bare_top, bare_x[1])
