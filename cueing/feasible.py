@@ -226,6 +226,8 @@ def _on_line(params, drive: DriveParams, motors: DriveState, angles_rad: Triple,
         lo_p = hi_p = cab_rates[1]
     if lo_r > hi_r:
         lo_r = hi_r = cab_rates[2]
+    lo_p, hi_p = _no_further_out(angles_rad[1], rates_radps[1], lo_p, hi_p, p.software_bound_fraction * p.pitch_bound_rad)
+    lo_r, hi_r = _no_further_out(angles_rad[2], rates_radps[2], lo_r, hi_r, p.software_bound_fraction * p.roll_bound_rad)
     box = (angles_rad[1] + lo_p * dt, angles_rad[1] + hi_p * dt, angles_rad[2] + lo_r * dt, angles_rad[2] + hi_r * dt)
     c, q, sp_lo, sp_hi, sr_lo, sr_hi = _spans(yaw1, line_rad, box)
     if max(sp_lo, sr_lo) > min(sp_hi, sr_hi):  # the line misses the box: the reachable line nearest it
@@ -246,8 +248,8 @@ def _on_line(params, drive: DriveParams, motors: DriveState, angles_rad: Triple,
         # in the box with the acceleration bound widened GAP_ACCEL_FACTOR times (the rate bound and
         # braking onto the angle bounds kept), else where pitch and roll leave it by the same angle
         wide = (
-            _wide_span(angles_rad[1], rates_radps[1], p.pitch_bound_rad, p.pitch_rate_bound_radps, p.pitch_accel_bound_radps2, dt, cab_rates[1])
-            + _wide_span(angles_rad[2], rates_radps[2], p.roll_bound_rad, p.roll_rate_bound_radps, p.roll_accel_bound_radps2, dt, cab_rates[2])
+            _wide_span(angles_rad[1], rates_radps[1], p.pitch_bound_rad, p.pitch_rate_bound_radps, p.pitch_accel_bound_radps2, dt, cab_rates[1], p.software_bound_fraction * p.pitch_bound_rad)
+            + _wide_span(angles_rad[2], rates_radps[2], p.roll_bound_rad, p.roll_rate_bound_radps, p.roll_accel_bound_radps2, dt, cab_rates[2], p.software_bound_fraction * p.roll_bound_rad)
         )
         c, q, sp_lo, sp_hi, sr_lo, sr_hi = _spans(yaw1, line_rad, wide)
         lo, hi = max(sp_lo, sr_lo), min(sp_hi, sr_hi)
@@ -267,7 +269,18 @@ def _on_line(params, drive: DriveParams, motors: DriveState, angles_rad: Triple,
     return angles, rates, accels, (why[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH), line_rad
 
 
-def _wide_span(x: float, v: float, angle_bound: float, rate_bound: float, accel_bound: float, dt_s: float, fallback: float) -> tuple[float, float]:
+def _no_further_out(x: float, v: float, lo: float, hi: float, soft_bound: float) -> tuple[float, float]:
+    """The speed interval ``[lo, hi]`` of an axis beyond its software bound (the AWF's) with no
+    outward acceleration left in it: moving the command along a line must not push an axis
+    further out faster than it already goes (the AWF allows braking only)."""
+    if x > soft_bound:
+        hi = max(lo, min(hi, v if v > 0.0 else 0.0))
+    elif x < -soft_bound:
+        lo = min(hi, max(lo, v if v < 0.0 else 0.0))
+    return lo, hi
+
+
+def _wide_span(x: float, v: float, angle_bound: float, rate_bound: float, accel_bound: float, dt_s: float, fallback: float, soft_bound: float) -> tuple[float, float]:
     """The next angles of one axis with its acceleration bound widened ``GAP_ACCEL_FACTOR`` times,
     its rate bound and braking in time onto its angle bound kept (``fallback`` the limiter's speed
     where even that is empty)."""
@@ -278,6 +291,7 @@ def _wide_span(x: float, v: float, angle_bound: float, rate_bound: float, accel_
         hi = min(hi, stoppable_speed(angle_bound - x, accel_bound, dt_s))
     if lo > hi:
         lo = hi = fallback
+    lo, hi = _no_further_out(x, v, lo, hi, soft_bound)
     return x + lo * dt_s, x + hi * dt_s
 
 
