@@ -43,7 +43,7 @@ from kinematics.polarstar import tilt_vector
 from .limits import limit_axis
 from .mpc_design import FORCE_UNIT_MPS2, RATE_UNIT_RADPS, AxisDesign, axis_design, block_lengths  # noqa: F401 (the MPC's API)
 from .params import CueingParams
-from .feasible import reachable_azimuth, tracked_target
+from .feasible import LINE_TOLERANCE_RAD, reachable_azimuth, tracked_target
 from .stages import awf, kkt_step, limits_step
 
 #: daqp sense flags: active inequality, at its lower bound
@@ -414,9 +414,6 @@ def on_reachable_line(targets_rad, angles_rad, azimuth_rad: float, azimuth_speed
     pitch = math.asin(max(-1.0, min(1.0, (cy * tx + sy * ty) / math.cos(roll))))
     return (yaw, pitch, roll), goal
 
-
-#: a target tilt line within this of the reachable azimuth is left as it is
-LINE_TOLERANCE_RAD = 1e-9
 
 
 #: the planned tilt (rad) whose direction the azimuth is aimed at while the cab rests level

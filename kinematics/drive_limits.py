@@ -308,8 +308,9 @@ def planned_line_speed(params: DriveParams, x: float, v: float, tilt_prev, line_
     """Motor 2's speed toward a planner's tilt line ``line_rad`` (modulo pi, nearest the azimuth
     ``x``), the previous command's line as the goal's last position, within ``azimuth_share`` of
     the smaller of motors 2 and 3's limits (``tilt_prev``: the previous command's tilt vector, not
-    zero). One tracker for both sides: :func:`cueing.feasible.feasible_step` moves the command onto
-    the line it reaches, the stage moves motor 2 by it."""
+    zero). Used off the exact path only: the command is put on a reachable line upstream
+    (:func:`cueing.feasible.feasible_step`, with its own, slower tracker), so the stage reaches
+    here only where the motors could not follow that command."""
     goal = nearest_angle(line_rad, x, _PI)
     prev = nearest_angle(math.atan2(tilt_prev[1], tilt_prev[0]), goal, _PI)
     Vs, As = params.speed_limit_radps, params.accel_limit_radps2
