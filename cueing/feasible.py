@@ -45,7 +45,7 @@ Triple = tuple[float, float, float]
 
 #: the azimuth's share of motor 2's speed while the cab tilts (motor 3 turns with the azimuth
 #: plus the tilt's own change)
-AZIMUTH_SPEED_SHARE = 0.3
+AZIMUTH_SPEED_SHARE = 0.2
 #: ... and of its acceleration
 AZIMUTH_ACCEL_SHARE = 0.8
 #: where no reachable line meets the box the cab's bounds allow, the acceleration bound gives up
@@ -53,7 +53,10 @@ AZIMUTH_ACCEL_SHARE = 0.8
 GAP_ACCEL_FACTOR = 2.0
 #: the share of the cab's acceleration bound with which it closes on a target it is behind (the
 #: catch-up is felt at the head: gently, and the target's own motion is followed in full)
-CLOSING_SHARE = 0.25
+CLOSING_SHARE = 0.05
+#: near the target the closing speed is the distance over this (a linear, smooth approach: no
+#: deadbeat step that the next tick's constraints undo, which would chatter at the head)
+CLOSING_TIME_S = 0.2
 #: a limiter's tilt within this of the line the azimuth reaches is on it (rad)
 LINE_TOLERANCE_RAD = 1e-9
 #: a tilt (``|t| = sin beta'``) at most this is level: no line to keep
@@ -166,7 +169,7 @@ def tracked_target(target: float, target_prev: float, x: float, v: float, accel_
         return target
     a = CLOSING_SHARE * accel_bound
     w = (target - target_prev) / dt_s  # the target's own speed
-    closing = stoppable_speed(abs(r), a, dt_s)
+    closing = min(stoppable_speed(abs(r), a, dt_s), abs(r) / CLOSING_TIME_S)
     want = w + (closing if r > 0.0 else -closing)
     # the closing part changes by at most a T a tick (the target's own motion is followed in full)
     reach = abs(v - w) + a * dt_s

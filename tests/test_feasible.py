@@ -111,7 +111,7 @@ def test_a_target_step_is_reached_without_overshoot_where_the_bare_limiter_passe
     x, v, prev = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     bare_x, bare_v = x, v
     top, bare_top = 0.0, 0.0
-    for _ in range(300):
+    for _ in range(800):
         x, v, _, _, _, _ = feasible.feasible_step(P, drive, x, v, step, NONE, DriveState(), math.inf, False, prev, True, step)
         prev = step
         bare_x, bare_v, _, _ = limits_step(P, bare_x, bare_v, step, NONE)
