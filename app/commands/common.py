@@ -15,6 +15,11 @@ log = logging.getLogger(__name__)
 #: seconds of the known future an offline run (and a scripted flight or a log replay, which know
 #: theirs) hands the MPC by default: the value that measured best (docs/mpc.md)
 DEFAULT_PREVIEW_S = 1.0
+#: the algorithm a command runs when neither ``--algorithm`` nor the config names one: the MPC,
+#: the best measured for every job (scripted flights and logs with their preview, live links
+#: causal; README "Which algorithm"). The library's own default (``CueingParams``) stays ROMA,
+#: the paper's method.
+DEFAULT_ALGORITHM = "mpc"
 
 
 def add_cueing_arguments(parser: argparse.ArgumentParser, *, preview_default_s: float | None = DEFAULT_PREVIEW_S) -> None:
@@ -22,7 +27,7 @@ def add_cueing_arguments(parser: argparse.ArgumentParser, *, preview_default_s: 
 
     ``preview_default_s``: the command's default preview (``None``: a live link, which knows no
     future: only ``--preview 0`` is accepted)."""
-    parser.add_argument("--algorithm", choices=ALGORITHMS, default=None, help="cueing algorithm (default: the config's, else roma)")
+    parser.add_argument("--algorithm", choices=ALGORITHMS, default=None, help=f"cueing algorithm (default: the config's, else {DEFAULT_ALGORITHM})")
     parser.add_argument("--config", metavar="FILE", default=None, help="TOML file of cueing parameters (see docs/cueing.md)")
     add_preview_argument(parser, preview_default_s)
 
@@ -71,7 +76,7 @@ def params_from_args(args: argparse.Namespace) -> CueingParams:
         raise UsageError(f"--preview must be >= 0 seconds (0 = causal), got {preview!r}")
     if default_s is None and preview:
         raise UsageError(f"--preview {preview:g}: a live link knows no future; only --preview 0 is accepted here")
-    base = DEFAULT_PARAMS.replace(mpc_preview_s=default_s or 0.0)
+    base = DEFAULT_PARAMS.replace(algorithm=DEFAULT_ALGORITHM, mpc_preview_s=default_s or 0.0)
     try:
         params = load_config(args.config, base) if getattr(args, "config", None) else base
         if default_s is None and params.mpc_preview_s > 0.0:
