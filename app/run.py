@@ -303,6 +303,10 @@ class RunConfig:
     - ``latency_budget_s``: a live link's samples are held this long and handed to the MPC as its
       preview; the cab then runs this late (:class:`~app.runtime.LiveRuntime`, docs/mpc.md). A
       source that knows its future (a scripted flight, a replay) is never held. 0: causal.
+    - ``compiled_chain``: the classical washout and ROMA run on the chain's compiled copy (the same
+      numbers, a fraction of the time per tick) once numba has it cached; the first run compiles
+      it in a background process and runs the plain-Python chain meanwhile
+      (:class:`~app.runtime.LiveRuntime`). False: always the plain-Python chain.
     """
 
     view: bool = True
@@ -323,6 +327,7 @@ class RunConfig:
     log_dir: str | Path | None = None
     park_timeout_s: float | None = None
     latency_budget_s: float = 0.0
+    compiled_chain: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "outputs", tuple(self.outputs))
@@ -403,7 +408,7 @@ def _open_runtime(stack: contextlib.ExitStack, source_factory: SourceFactory, pa
     return stack.enter_context(contextlib.closing(LiveRuntime(
         source_factory, params, source_label=config.source_label, outputs=outputs, record_csv=config.record_csv,
         link_policy=config.link_policy, record_dir=config.record_dir, log_dir=config.log_dir,
-        latency_budget_s=config.latency_budget_s,
+        latency_budget_s=config.latency_budget_s, compiled_chain=config.compiled_chain,
     )))
 
 

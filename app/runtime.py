@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import subprocess
+import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -87,6 +89,48 @@ def prepare_for(params: CueingParams, changes: dict | None = None) -> None:
         prepare(candidate)
 
 
+def live_pipeline(params: CueingParams) -> Pipeline:
+    """The pipeline of a live run: :class:`cueing.live.LivePipeline` on the compiled chain when it
+    is cached (loaded now, before the loop starts), else on the plain-Python chain, with the
+    compile started in the background (:func:`compile_chain_in_background`)."""
+    from cueing import live
+
+    chain = live.load()
+    if chain is None:
+        compile_chain_in_background()
+    return live.LivePipeline(params, chain=chain)
+
+
+#: what the background compile runs: at the lowest priority (SCHED_IDLE where the OS has it),
+#: so a live loop on the same cores never waits for it
+_COMPILE_CODE = """
+import os
+try:
+    os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+except (AttributeError, OSError):
+    pass
+os.setpriority(os.PRIO_PROCESS, 0, 19)
+from cueing.live import compile_ahead
+compile_ahead()
+"""
+
+
+def compile_chain_in_background() -> subprocess.Popen | None:
+    """Start a process that compiles the live chain into numba's cache (:func:`cueing.live.compile_ahead`,
+    20-40 s of CPU at the lowest priority), unless numba or its cache is missing or one is under
+    way. It outlives the run if need be; the next live run loads what it compiled."""
+    import importlib.util
+
+    from cueing import live
+    from cueing.compiled import cache_dir
+
+    if importlib.util.find_spec("numba") is None or cache_dir() is None or live.ready() or live.compiling():
+        return None
+    log.info("compiling the cueing chain for the live loop in the background; this run uses the plain-Python chain")
+    return subprocess.Popen([sys.executable, "-c", _COMPILE_CODE], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True, close_fds=True)
+
+
 class LiveRuntime:
     """Owns the source, the pipeline and the CSV recorder; :meth:`step` runs one tick (loop thread only).
 
@@ -107,12 +151,17 @@ class LiveRuntime:
         record_dir: str | Path = ".",
         log_dir: str | Path | None = None,
         latency_budget_s: float = 0.0,
+        compiled_chain: bool = False,
     ) -> None:
         """``record_dir``: where the dashboard's recordings go (by file name only); ``log_dir``: the
         folder the dashboard may replay logs from (None: none). ``record_csv``, from the command
         line, is any path. ``latency_budget_s``: a live link's samples are held this long and handed
         to the MPC as its preview (:mod:`cueing.latency`; the cab is then this late); a source that
-        knows its future (a scripted flight, a replay) is never held."""
+        knows its future (a scripted flight, a replay) is never held. ``compiled_chain``: run the
+        live ticks of the classical washout and ROMA on the chain's compiled copy
+        (:class:`cueing.live.LivePipeline`, the same numbers) when numba has it cached, loaded
+        here (1-2 s); when it is not cached yet, this run goes on the plain-Python chain and a
+        process of its own compiles it for the next (:func:`compile_chain_in_background`)."""
         if not (latency_budget_s >= 0.0 and latency_budget_s <= MAX_LATENCY_BUDGET_S):
             raise ValueError(f"the latency budget must be in [0, {MAX_LATENCY_BUDGET_S:g}] s, got {latency_budget_s!r}")
         self.latency_budget_s = float(latency_budget_s)
@@ -122,7 +171,7 @@ class LiveRuntime:
         self.link_policy = link_policy if link_policy is not None else LinkPolicy()  # dashboard switches: loopback listen only
         self.sources_refused = 0
         self.params = params
-        self.pipeline = Pipeline(params)
+        self.pipeline = live_pipeline(params) if compiled_chain else Pipeline(params)
         self.mailbox: Mailbox = Mailbox()
         self.bus = bus if bus is not None else FrameBus()
         self.outputs: tuple[RigOutput, ...] = tuple(outputs)

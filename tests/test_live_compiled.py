@@ -1,0 +1,212 @@
+"""The live loop's compiled chain (cueing/live.py) gives the frames of the plain-Python pipeline
+(cueing.pipeline.Pipeline, tick by tick), within 1e-12, on generated flights with stale stretches,
+with parameters changed and the state read and replaced mid-run; the MPC and parameters the
+compiled tick is not loaded for run the Python chain. The chain's state goes into its array form
+and back unchanged. A live runtime without the cached chain runs the Python chain and starts one
+background compile."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from app import runtime as runtime_module
+from app.runtime import LiveRuntime
+from app.sources import IteratorSource
+from cueing import live
+from cueing.chain import ChainState, at_home
+from cueing.evaluation.scenarios import aerobatic
+from cueing.params import CueingParams
+from cueing.pipeline import Pipeline
+from cueing.stages import WashoutState
+from test_offline import assert_same_frames, flights
+
+try:
+    import numba  # noqa: F401
+
+    HAVE_NUMBA = True
+except ImportError:
+    HAVE_NUMBA = False
+
+needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+
+PARAMS = {
+    "classical": CueingParams(algorithm="classical"),
+    "roma": CueingParams(algorithm="roma"),
+    "roma-paper": CueingParams(algorithm="roma", onset_mode="paper"),
+}
+
+
+@pytest.fixture(scope="module")
+def chain():
+    """The compiled live tick (compiled into numba's cache the first time: 20-40 s)."""
+    if not HAVE_NUMBA:
+        pytest.skip("numba not installed")
+    got = live.load(compile=True)
+    if got is None:
+        pytest.skip("numba's cache is off (POLARSTAR_NUMBA_CACHE=0)")
+    return got
+
+
+def _glue() -> dict:
+    """The generated module's functions as plain Python."""
+    namespace: dict = {"__name__": "glue"}
+    exec(compile(live.glue_source(), "<glue>", "exec"), namespace)
+    return namespace
+
+
+def _fill(template, draw):
+    """A value of ``template``'s shape, each float, int and bool drawn."""
+    if isinstance(template, tuple):
+        parts = [_fill(v, draw) for v in template]
+        return tuple(parts) if type(template) is tuple else type(template)(*parts)
+    if isinstance(template, bool):
+        return draw(st.booleans())
+    if isinstance(template, int):
+        return draw(st.integers(-(2**52), 2**52))
+    return draw(st.floats(allow_nan=False))
+
+
+@st.composite
+def chain_states(draw):
+    return _fill(at_home(WashoutState()), draw)
+
+
+@given(state=chain_states())
+def test_the_chain_state_comes_back_from_its_array_unchanged(state):
+    glue = _glue()
+    buf = [0.0] * glue["STATE_SIZE"]
+    glue["pack"](state, buf)
+    back = glue["unpack"](buf)
+    assert back == state
+    assert type(back) is ChainState
+    assert [type(v) for v in back] == [type(v) for v in state]
+    assert type(back.motors.exact) is bool and type(back.gate_ticks) is int
+
+
+def test_the_state_array_holds_every_field_of_the_chain_state():
+    glue = _glue()
+    buf = [None] * glue["STATE_SIZE"]
+    glue["pack"](at_home(WashoutState()), buf)
+    assert None not in buf
+
+
+def _python_and_live(params, samples, chain, changes=None, swap_at=None):
+    """Frames of Pipeline and LivePipeline stepped side by side over ``samples`` (each delivered at
+    the first tick at or after its time); ``changes`` applied to both at the middle tick;
+    ``swap_at``: at that tick each pipeline's state is read and set back (as a runtime's
+    re-engage does)."""
+    python, compiled = Pipeline(params), live.LivePipeline(params, chain=chain)
+    t0, dt = samples[0].t_s, params.dt_s
+    n = int((samples[-1].t_s - t0) / dt) + 1
+    got, want = [], []
+    i = 0
+    for k in range(n):
+        t = t0 + k * dt
+        j = i
+        while j < len(samples) and samples[j].t_s <= t + 1e-9:
+            j += 1
+        if changes is not None and k == n // 2:
+            python.set_params(params.replace(**changes))
+            compiled.set_params(params.replace(**changes))
+        if swap_at is not None and k == swap_at:
+            python.state = python.state
+            compiled.state = compiled.state
+        want.append(python.step(t, samples[i:j]))
+        got.append(compiled.step(t, samples[i:j]))
+        i = j
+    return got, want, compiled, python
+
+
+@pytest.mark.parametrize("name", sorted(PARAMS))
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(samples=flights())
+def test_the_live_compiled_chain_gives_the_python_pipelines_frames(chain, name, samples):
+    got, want, compiled, python = _python_and_live(PARAMS[name], samples, chain)
+    assert compiled.compiled
+    assert_same_frames(got, want)
+    assert compiled.state.chain == python.state.chain
+
+
+@pytest.mark.parametrize("name", sorted(PARAMS))
+def test_the_live_compiled_chain_gives_the_python_frames_over_a_whole_flight(chain, name):
+    got, want, compiled, python = _python_and_live(PARAMS[name], aerobatic(), chain)
+    assert_same_frames(got, want)
+    assert compiled.state == python.state
+
+
+def test_parameters_changed_and_the_state_replaced_mid_run_keep_the_frames_equal(chain):
+    flight = [s for s in aerobatic() if not 40.0 <= s.t_s < 41.0]  # a stale second: the fade, then re-engaging
+    got, want, compiled, python = _python_and_live(PARAMS["roma"], flight, chain, changes={"algorithm": "classical", "tilt_rate_limit_radps": 0.05}, swap_at=3000)
+    assert compiled.compiled
+    assert_same_frames(got, want)
+    assert compiled.state == python.state
+
+
+def test_the_mpc_runs_the_python_chain_in_the_live_pipeline(chain):
+    params = CueingParams(algorithm="mpc")
+    flight = [s for s in aerobatic() if s.t_s < 5.0]
+    got, want, compiled, _ = _python_and_live(params, flight, chain)
+    assert not compiled.compiled
+    assert got == want
+
+
+class _NothingLoaded:
+    """A dispatcher with no compiled overload (as for parameters of other types than the loaded one)."""
+
+    overloads: dict = {}
+
+    def typeof_pyval(self, value):
+        return type(value)
+
+    def __call__(self, *args):
+        pytest.fail("the live pipeline compiled on the loop's path")
+
+
+def test_parameters_the_compiled_tick_is_not_loaded_for_run_the_python_chain(chain):
+    params = PARAMS["roma"]
+    flight = [s for s in aerobatic() if s.t_s < 3.0]
+    got, want, compiled, _ = _python_and_live(params, flight, live.LiveChain(_NothingLoaded(), chain.glue))
+    assert not compiled.compiled
+    assert got == want
+
+
+def test_without_a_compiled_chain_the_live_pipeline_is_the_python_pipeline():
+    params = PARAMS["roma"]
+    flight = [s for s in aerobatic() if s.t_s < 3.0]
+    got, want, compiled, _ = _python_and_live(params, flight, None)
+    assert not compiled.compiled
+    assert got == want
+
+
+def test_a_runtime_without_the_cached_chain_runs_python_and_compiles_it_in_the_background(monkeypatch):
+    started = []
+    monkeypatch.setattr(live, "load", lambda compile=False: None)
+    monkeypatch.setattr(runtime_module, "compile_chain_in_background", lambda: started.append(True))
+    rt = LiveRuntime(lambda: IteratorSource(aerobatic()[:30], name="synthetic"), PARAMS["roma"], compiled_chain=True)
+    try:
+        assert isinstance(rt.pipeline, live.LivePipeline) and not rt.pipeline.compiled
+        assert started == [True]
+        assert rt.step(0) is not None
+    finally:
+        rt.close()
+
+
+def test_a_runtime_with_the_cached_chain_runs_it(chain, monkeypatch):
+    monkeypatch.setattr(runtime_module, "compile_chain_in_background", lambda: pytest.fail("nothing to compile"))
+    rt = LiveRuntime(lambda: IteratorSource(aerobatic()[:30], name="synthetic"), PARAMS["roma"], compiled_chain=True)
+    try:
+        assert rt.pipeline.compiled
+        frames = [rt.step(n) for n in range(50)]
+        assert all(f is not None for f in frames)
+    finally:
+        rt.close()
+
+
+def test_a_runtime_by_default_runs_the_python_pipeline():
+    rt = LiveRuntime(lambda: IteratorSource(aerobatic()[:30], name="synthetic"), PARAMS["roma"])
+    try:
+        assert type(rt.pipeline) is Pipeline
+    finally:
+        rt.close()
