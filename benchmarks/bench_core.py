@@ -1,7 +1,9 @@
-"""Cueing core figures: per-tick cost of each stage and of the whole chain, `polarstar cue`
-throughput on one hour of 30 Hz input, the resampler comparison, peak memory.
+"""Cueing core figures: per-tick cost of each stage and of the whole chain, the live loop's
+per-tick cost, `polarstar cue` throughput on one hour of 30 Hz input, the resampler comparison,
+peak memory.
 
     python benchmarks/bench_core.py [--hours 1.0] [--skip-cue]
+    python benchmarks/bench_core.py --live-only     # only the live loop's per-tick figures
     python benchmarks/bench_core.py --cue-only [--hours 0.1] [--cue-algorithms classical,roma,mpc]
     python benchmarks/bench_core.py --against DIR   # this tree's chain against another checkout's
 
@@ -14,8 +16,16 @@ The cue figures run ``polarstar cue`` on generated input, then a plain csv-modul
 the same input, write as many rows of as many float columns) in the same run, and print the
 ratio of the two with the load average beside it.
 
-Targets (issues 3, 7 and 28): whole chain <= 20 us per tick (median); ``cue`` of one hour at most
-the yardstick's time, and >= 2000x real time on an idle machine (classical, roma).
+The live-loop figures time ``LivePipeline.step`` (what the live loop runs each tick: the feed,
+the chain compiled where numba has it, the frame; cueing/live.py) and the plain-Python
+``Pipeline.step`` over the same flight in alternating blocks of ticks, so both see the same load,
+with the machine's floor beside them: the load average and a yardstick (a fixed pure-Python
+workload, :func:`yardstick_us`) timed the same way in the same run. A figure under load scales
+with the yardstick.
+
+Targets (issues 3, 7 and 28): the live loop's tick <= 20 us (classical, roma), <= 60 us (mpc),
+median on an idle machine; ``cue`` of one hour at most the yardstick's time, and >= 2000x real
+time on an idle machine (classical, roma).
 """
 
 from __future__ import annotations
@@ -80,6 +90,75 @@ def chain_cost(params, samples):
         costs.append(pc() - a)
     c = np.array(costs) / 1000.0
     return float(np.median(c)), float(np.percentile(c, 99))
+
+
+def yardstick_us(n: int = 20000) -> float:
+    """Median time (us) of a fixed pure-Python workload of about a live tick's Python part (a
+    hundred float operations and a frozen dataclass of tuples), timed as the ticks are: the
+    machine's floor for the live-loop figures."""
+    import math
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True, slots=True)
+    class Row:
+        a: tuple
+        b: tuple
+        c: float
+
+    def work():
+        x = 0.1
+        for k in range(25):
+            x = math.sqrt(x * x + 0.5 * k) - 0.25 * x
+        return Row((x, x, x), (k, k, k), x)
+
+    return timed(work, n)[0]
+
+
+def live_cost(params, samples, chain, block: int = 100) -> dict[str, tuple[float, float]]:
+    """Median and p99 (us) of one tick of the live loop's pipeline (``LivePipeline`` on ``chain``)
+    and of the plain-Python ``Pipeline``, stepped over ``samples`` in alternating blocks of
+    ``block`` ticks (the same load on both). Their frames are checked equal."""
+    from cueing.live import LivePipeline
+    from cueing.pipeline import Pipeline
+
+    pipes = {"live": LivePipeline(params, chain=chain), "python": Pipeline(params)}
+    costs: dict[str, list[int]] = {k: [] for k in pipes}
+    t0 = samples[0].t_s
+    n_ticks = int((samples[-1].t_s - t0) / params.dt_s)
+    index = {k: 0 for k in pipes}
+    last = {}
+    pc = time.perf_counter_ns
+    order = ["live", "python"]
+    for start in range(0, n_ticks, block):
+        order.reverse()
+        for k in order:
+            pipe, cc, i = pipes[k], costs[k], index[k]
+            for tick in range(start, min(start + block, n_ticks)):
+                t = t0 + tick * params.dt_s
+                batch, i = arrived(samples, i, t)
+                a = pc()
+                frame = pipe.step(t, batch)
+                cc.append(pc() - a)
+            index[k], last[k] = i, frame
+        assert last["live"] == last["python"], "the live pipeline's frames differ from the Python pipeline's"
+    return {k: (float(np.median(v)) / 1000.0, float(np.percentile(v, 99)) / 1000.0) for k, v in costs.items()}
+
+
+def live_figures() -> None:
+    """The live loop's per-tick figures: classical, roma and mpc on the aerobatic flight."""
+    from cueing import live
+
+    a = time.perf_counter()
+    chain = live.load(compile=True)
+    print(f"\nthe live loop's tick (LivePipeline.step: feed, chain, frame), aerobatic flight (us): median, p99; "
+          f"the plain-Python pipeline beside it (alternating blocks); compiled chain {'loaded' if chain is not None else 'NOT available'} in {time.perf_counter() - a:.1f} s")
+    print(f"  machine floor: load average {os.getloadavg()[0]:.2f}, yardstick {yardstick_us():.2f} us")
+    flight = aerobatic()
+    for alg, target in (("classical", 20), ("roma", 20), ("mpc", 60)):
+        res = live_cost(DEFAULT_PARAMS.replace(algorithm=alg), flight, chain)
+        (med, p99), (py_med, py_p99) = res["live"], res["python"]
+        print(f"  live loop tick, {alg:9s} {med:7.2f} {p99:7.2f}   plain Python {py_med:7.2f} {py_p99:7.2f}   target <= {target} us median (idle)")
+    print(f"  machine floor after: load average {os.getloadavg()[0]:.2f}, yardstick {yardstick_us():.2f} us")
 
 
 def _chain_pair_cost(first_tree: str, second_tree: str, block: int = 100) -> dict[str, dict[str, float]]:
@@ -354,6 +433,7 @@ def main() -> None:
     ap.add_argument("--skip-cue", action="store_true")
     ap.add_argument("--cue-only", action="store_true", help="only the polarstar cue figures (and the yardstick)")
     ap.add_argument("--cue-algorithms", default="", metavar="A,B", help="the algorithms of the cue figures (default classical,roma)")
+    ap.add_argument("--live-only", action="store_true", help="only the live loop's per-tick figures")
     ap.add_argument("--against", metavar="DIR", help="time this tree's chain against the checkout in DIR (one process, alternating), and stop")
     args = ap.parse_args()
     if args.against:
@@ -365,6 +445,9 @@ def main() -> None:
     if args.cue_only:
         cue_figures(args)
         return
+    if args.live_only:
+        live_figures()
+        return
     print("\nper-tick cost of each stage (us): median, p99")
     for name, (med, p99) in stage_costs().items():
         print(f"  {name:32s} {med:7.2f} {p99:7.2f}")
@@ -374,6 +457,7 @@ def main() -> None:
         print(f"  whole chain, {alg:9s} (aerobatic)  {med:7.2f} {p99:7.2f}   target <= 50 us median")
         med, p99 = chain_cost(DEFAULT_PARAMS.replace(algorithm=alg, motor_speed_limit_radps=0.0, motor_accel_limit_radps2=0.0), flight)
         print(f"    the same, drive limits off       {med:7.2f} {p99:7.2f}")
+    live_figures()
     for noise in (0.0, 0.1, 0.3):
         print(f"\nresampler, offline (30 Hz source, 0-4 ms timestamp jitter, onset-rich signal, noise {noise} m/s^2 RMS):")
         print(RESAMPLER_HEADER)

@@ -23,6 +23,7 @@ live run goes on the plain-Python chain).
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import os
 import sys
@@ -395,31 +396,26 @@ class LivePipeline(Pipeline):
         return _frame_of(p, t_s, ref, resampler, ticker.out.tolist(), ticker.limits.tolist(), latest)
 
 
+#: CueFrame's fields in the order :func:`_frame_of` gives them (positionally, when they are the class's
+_FRAME_ORDER = (
+    "t_s", "ref_specific_force_mps2", "ref_omega_radps", "cab_rad", "cab_rate_radps", "cab_accel_radps2", "motors_rad",
+    "motor_speed_radps", "cab_specific_force_mps2", "cab_omega_radps", "kkt_case", "limit_active", "stale", "rejected_samples",
+    "aircraft", "motor_attitude_error_rad", "playout_delay_s", "cab_cmd_rad", "cab_cmd_rate_radps", "cab_cmd_accel_radps2",
+)
+_POSITIONAL = _FRAME_ORDER == tuple(f.name for f in dataclasses.fields(CueFrame))
+
+
 def _frame_of(params: CueingParams, t_s: float, ref: MotionRow, resampler, c: list, lim: list, latest) -> CueFrame:
     """The frame :func:`cueing.pipeline._frame` makes of a live tick, from the compiled tick's
     outputs (:func:`cueing.offline._store`'s columns ``c`` and limit codes ``lim``)."""
     names = LIMIT_NAMES
     if lim[0] < 0 or lim[1] < 0 or lim[2] < 0:
         raise ValueError("the chain reported a limit name cueing.offline.LIMIT_NAMES does not know")
-    return CueFrame(
-        t_s=t_s,
-        ref_specific_force_mps2=(ref.fx_mps2, ref.fy_mps2, ref.fz_mps2),
-        ref_omega_radps=(ref.p_radps, ref.q_radps, ref.r_radps),
-        cab_rad=(c[0], c[1], c[2]),
-        cab_rate_radps=(c[15], c[16], c[17]),
-        cab_accel_radps2=(c[18], c[19], c[20]),
-        motors_rad=(c[3], c[4], c[5]),
-        motor_speed_radps=(c[21], c[22], c[23]),
-        cab_specific_force_mps2=(c[6], c[7], c[8]),
-        cab_omega_radps=(c[9], c[10], c[11]),
-        kkt_case=(int(c[12]), int(c[13]), int(c[14])),
-        limit_active=(names[lim[0]], names[lim[1]], names[lim[2]]),
-        stale=False,
-        rejected_samples=resampler.rejected,
-        aircraft=latest,
-        motor_attitude_error_rad=c[33],
-        cab_cmd_rad=(c[24], c[25], c[26]),
-        cab_cmd_rate_radps=(c[27], c[28], c[29]),
-        cab_cmd_accel_radps2=(c[30], c[31], c[32]),
-        playout_delay_s=rs.playout_delay(resampler, t_s, params),
+    values = (
+        t_s, (ref.fx_mps2, ref.fy_mps2, ref.fz_mps2), (ref.p_radps, ref.q_radps, ref.r_radps), (c[0], c[1], c[2]),
+        (c[15], c[16], c[17]), (c[18], c[19], c[20]), (c[3], c[4], c[5]), (c[21], c[22], c[23]), (c[6], c[7], c[8]),
+        (c[9], c[10], c[11]), (int(c[12]), int(c[13]), int(c[14])), (names[lim[0]], names[lim[1]], names[lim[2]]), False,
+        resampler.rejected, latest, c[33], rs.playout_delay(resampler, t_s, params), (c[24], c[25], c[26]),
+        (c[27], c[28], c[29]), (c[30], c[31], c[32]),
     )
+    return CueFrame(*values) if _POSITIONAL else CueFrame(**dict(zip(_FRAME_ORDER, values)))
