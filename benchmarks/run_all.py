@@ -107,6 +107,11 @@ def main() -> int:
         p99 = find(rf"whole chain, {alg}\s+\(aerobatic\)\s+[\d.]+\s+([\d.]+)", core)
         add(f"whole chain per tick, {alg} (median)", med, "us", "<= 50 us", lambda v: v <= 50)
         add(f"whole chain per tick, {alg} (p99)", p99, "us")
+    add("live loop: machine floor, yardstick (a fixed pure-Python workload)", find(r"machine floor: load average [\d.]+, yardstick ([\d.]+) us", core), "us")
+    for alg, target in (("classical", 20), ("roma", 20), ("mpc", 60)):
+        med = find(rf"live loop tick, {alg}\s+([\d.]+)", core)
+        add(f"live loop tick, {alg} (median)", med, "us", f"<= {target} us", lambda v, t=target: v <= t)
+        add(f"live loop tick, {alg} (p99)", find(rf"live loop tick, {alg}\s+[\d.]+\s+([\d.]+)", core), "us")
     add("polarstar cue, one hour of 30 Hz input", find(r"= (\d+)x real time \(target", core), "x real time", ">= 300x", lambda v: v >= 300)
     js = outputs.get("bench_jsbsim.py", "")
     add("JSBSim alone (c172x)", find(r"JSBSim alone.*?(\d+)x real time", js), "x real time")
