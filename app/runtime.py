@@ -95,7 +95,11 @@ def live_pipeline(params: CueingParams) -> Pipeline:
     compile started in the background (:func:`compile_chain_in_background`)."""
     from cueing import live
 
-    chain = live.load()
+    try:
+        chain = live.load()
+    except Exception as exc:  # noqa: BLE001 - a chain numba cannot load (or a state it cannot hold): run Python
+        log.warning("the compiled cueing chain did not load (%s: %s); this run uses the plain-Python chain", type(exc).__name__, exc)
+        return live.LivePipeline(params)
     if chain is None:
         compile_chain_in_background()
     return live.LivePipeline(params, chain=chain)

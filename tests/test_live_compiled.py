@@ -193,6 +193,20 @@ def test_a_runtime_without_the_cached_chain_runs_python_and_compiles_it_in_the_b
         rt.close()
 
 
+def test_a_runtime_whose_compiled_chain_fails_to_load_runs_python(monkeypatch):
+    def broken(compile=False):
+        raise TypeError("the chain's state holds a NoneType")
+
+    monkeypatch.setattr(live, "load", broken)
+    monkeypatch.setattr(runtime_module, "compile_chain_in_background", lambda: pytest.fail("nothing to compile"))
+    rt = LiveRuntime(lambda: IteratorSource(aerobatic()[:30], name="synthetic"), PARAMS["roma"], compiled_chain=True)
+    try:
+        assert not rt.pipeline.compiled
+        assert rt.step(0) is not None
+    finally:
+        rt.close()
+
+
 def test_a_runtime_with_the_cached_chain_runs_it(chain, monkeypatch):
     monkeypatch.setattr(runtime_module, "compile_chain_in_background", lambda: pytest.fail("nothing to compile"))
     rt = LiveRuntime(lambda: IteratorSource(aerobatic()[:30], name="synthetic"), PARAMS["roma"], compiled_chain=True)
