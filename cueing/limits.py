@@ -72,15 +72,20 @@ def limit_axis(target: float, x: float, v: float, angle_bound: float, rate_bound
             v1, why = want, LIMIT_NONE
     else:
         # Infeasible (only after a bound change or from an outside state): brake at A toward
-        # the safe side, never faster than the rate bound.
+        # the safe side, never faster than the rate bound; the same either way (an axis faster
+        # than its rate bound slows down at A, whichever way it turns).
         why = LIMIT_RECOVER
-        vmax = rate_bound + accel_bound * dt_s
+        aT = accel_bound * dt_s
+        vmax = rate_bound + aT
         reach = vmax * vmax / (2.0 * accel_bound) + 2.0 * vmax * dt_s
         brake_hi = stoppable_speed(angle_bound - x, accel_bound, dt_s) if angle_bound - x < reach else math.inf
-        if brake_hi < v - accel_bound * dt_s:  # moving (or sitting) too far toward +B
-            v1 = max(v - accel_bound * dt_s, -rate_bound)
-        else:
-            v1 = min(v + accel_bound * dt_s, rate_bound)
+        brake_lo = -stoppable_speed(angle_bound + x, accel_bound, dt_s) if angle_bound + x < reach else -math.inf
+        if brake_hi < v - aT:  # moving (or sitting) too far toward +B
+            v1 = max(v - aT, -rate_bound)
+        elif brake_lo > v + aT:  # ... toward -B
+            v1 = min(v + aT, rate_bound)
+        else:  # faster than the rate bound only: toward it at A
+            v1 = max(v - aT, min(v + aT, max(-rate_bound, min(rate_bound, v))))
     x1 = x + v1 * dt_s
     if abs(x) <= angle_bound < abs(x1):
         # a last guard that the braking above makes unreachable (property-tested): never step

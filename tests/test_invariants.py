@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from cueing.params import DEFAULT_PARAMS
 from cueing.pipeline import Pipeline, simulate, tick_times
 from cueing.types import MotionSample
+from cueing.limits import limit_axis
 from kinematics import G_MPS2
 from bounds import assert_within_bounds
 
@@ -203,3 +204,19 @@ def test_a_feed_that_stops_brings_the_cab_home_and_says_why():
     fading = tt > 10.6
     assert np.max(np.abs(rate[fading, 1:])) <= params.tilt_rate_limit_radps + 1e-9
     assert np.max(np.abs(rate[fading, 0])) <= params.yaw_indifference_radps + 1e-9
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    target=st.floats(-1.0, 1.0), x=st.floats(-0.6, 0.6), v=st.floats(-3.0, 3.0),
+    rate=st.floats(0.01, 2.0), accel=st.floats(0.1, 10.0),
+)
+def test_the_platform_limiter_is_the_same_either_way_even_from_beyond_its_rate_bound(target, x, v, rate, accel):
+    # mirrored input, mirrored output: also from a state faster than the rate bound (a bound
+    # lowered under the cab, a tilt channel's shrinking share), which slows down at A either way
+    dt = 0.01
+    x1, v1, a1, why = limit_axis(target, x, v, 0.5, rate, accel, dt)
+    y1, w1, b1, why_b = limit_axis(-target, -x, -v, 0.5, rate, accel, dt)
+    assert (y1, w1, b1, why_b) == (-x1, -v1, -a1, why)
+    if abs(v) > rate + accel * dt and abs(x) < 0.3:  # far from the angle bound: only the rate bound
+        assert abs(v1 - v) <= accel * dt * (1 + 1e-12)
