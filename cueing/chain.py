@@ -49,6 +49,7 @@ from .stages import (
     WashoutState,
     awf,
     azimuth_gate,
+    reference_felt,
     fade_step,
     kkt_step,
     onset_step,
@@ -159,7 +160,7 @@ def tick(params, c, drive, state: ChainState, row, targets_stage, context):
     rotational, (rot_pitch, rot_roll) = rotational_step(params, state.rotational, (hp_p, hp_q))
     classical = (ywf_step(params, angles[0], rates[0], hp_r), rot_pitch + tilt_pitch, rot_roll + tilt_roll)
     context, onset, targets, cases, ahead, goals = targets_stage(params, context, state, row, (hp_fx, hp_fy), (lp_fx, lp_fy), classical)
-    state, out = command_step(params, drive, state, washout, tilt, rotational, onset, targets, cases, ahead, goals)
+    state, out = command_step(params, drive, state, washout, tilt, rotational, onset, targets, cases, ahead, goals, reference_felt(row))
     return context, state, out
 
 
@@ -173,7 +174,7 @@ def fade_tick(params, drive, state: ChainState, take_over: bool):
     return command_step(params, drive, state, state.washout, tilt, RotationalState(), OnsetState(), targets, (1, 1, 1), None, None)
 
 
-def command_step(params, drive, state: ChainState, washout, tilt, rotational, onset, targets, cases, ahead, goals):
+def command_step(params, drive, state: ChainState, washout, tilt, rotational, onset, targets, cases, ahead, goals, felt: bool = True):
     """The chain from the targets on: AWF, the azimuth gate, the feasible motion, the drives and
     the cues at the head. ``state``: the chain before this tick; ``washout`` ... ``onset``: the
     stages' states after it; ``ahead``: the MPC's aim for the drives (None for others);
@@ -194,7 +195,9 @@ def command_step(params, drive, state: ChainState, washout, tilt, rotational, on
     if held:
         limits = (limits[0], LIMIT_AZIMUTH, LIMIT_AZIMUTH)
         tilt, rotational, onset = state.tilt, state.rotational, state.onset
-    swing = math.inf if held else drive.preposition_speed_radps  # a held tilt waits: at the limits
+    # a held tilt the pilot would feel waits at the motors' limits; one too small to feel, at the
+    # pre-positioning speed (the motors stay nearly still when the cab need not move)
+    swing = math.inf if held and felt else drive.preposition_speed_radps
     motors, drive_out = drive_step(drive, motors, cab[0], cab[1], cab[2], cab_rates, cab_accels, aim if aim is not None else line, swing)
     f_cab, w_cab = head_cues(drive_out.attitude_rad, drive_out.attitude_rate_radps, drive_out.attitude_accel_radps2, params.head_offset_m)
     new = _new(ChainState, (washout, tilt, rotational, onset, cab, cab_rates, angles, motors, gate_ticks, want, goals))

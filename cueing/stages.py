@@ -34,6 +34,7 @@ from kinematics.polarstar import tilt_vector
 from .filters import Biquad, biquad_steady_state, biquad_step
 from .limits import LIMIT_NONE, limit_axis, track_axis
 from .params import CueingParams
+from .thresholds import PITCH_RATE_THRESHOLD_RADPS, ROLL_RATE_THRESHOLD_RADPS, SPECIFIC_FORCE_THRESHOLD_MPS2
 from .resample import MotionRow
 from .roma import adaptive_weight, paper_onset_pitch, paper_onset_roll, solve_axis_scalar
 
@@ -136,8 +137,14 @@ def tilt_step(params: CueingParams, state: TiltState, lowpass_force_mps2: Pair) 
     want_pitch = math.asin(sin_max if sin_pitch > sin_max else (-sin_max if sin_pitch < -sin_max else sin_pitch))
     want_roll = -math.asin(sin_max if sin_roll > sin_max else (-sin_max if sin_roll < -sin_max else sin_roll))
     rate, accel, dt = params.tilt_rate_limit_radps, params.tilt_accel_limit_radps2, params.dt_s
-    pitch, pitch_rate, _, _ = track_axis(want_pitch, state.pitch_rad, state.pitch_rate_radps, bound, rate, accel, dt)
-    roll, roll_rate, _, _ = track_axis(want_roll, state.roll_rad, state.roll_rate_radps, bound, rate, accel, dt)
+    # the axis with less way to go moves in proportion (both arrive together): the tilt heads
+    # straight for its goal and keeps its direction, so the azimuth need not chase a direction
+    # the limits alone made up
+    dp, dr = abs(want_pitch - state.pitch_rad), abs(want_roll - state.roll_rad)
+    far = max(dp, dr)
+    kp, kr = (dp / far, dr / far) if far > 0.0 else (1.0, 1.0)
+    pitch, pitch_rate, _, _ = track_axis(want_pitch, state.pitch_rad, state.pitch_rate_radps, bound, max(kp, 1e-3) * rate, max(kp, 1e-3) * accel, dt)
+    roll, roll_rate, _, _ = track_axis(want_roll, state.roll_rad, state.roll_rate_radps, bound, max(kr, 1e-3) * rate, max(kr, 1e-3) * accel, dt)
     return _new(TiltState, (pitch, roll, pitch_rate, roll_rate)), (pitch, roll)
 
 
@@ -291,6 +298,14 @@ LIMIT_AZIMUTH = "azimuth"
 _LEVEL_EPS = 1e-12
 #: the azimuth counts as on the target tilt's line within this angle (rad)
 _AZIMUTH_ON_LINE_RAD = 1e-6
+#: ... or where the target tilt's part off that line is at most this (``sin``, rad; 0.1 deg: a
+#: gravity cue of a tenth of the specific force threshold): the tilt leaves along the azimuth's
+#: line, that part left out (the feasible stage then turns the line), and the azimuth does not
+#: chase the direction of a tilt that is mostly on its line already (a runway's jitter in roll)
+_GATE_FREE_TILT = math.sin(math.radians(0.1))
+#: ... and its direction within atan(0.5), 27 deg, of the line: a tilt that asks for another
+#: axis (a sway from level on the pitch line) still waits for the azimuth's swing
+_GATE_FREE_SLOPE = 0.5
 
 
 def azimuth_gate(params: CueingParams, angles_rad: Triple, rates_radps: Triple, targets_rad: Triple, azimuth_rad: float, azimuth_speed_radps: float, held_ticks: int, ahead_rad: float | None = None):
@@ -322,11 +337,26 @@ def azimuth_gate(params: CueingParams, angles_rad: Triple, rates_radps: Triple, 
     size = math.hypot(tx, ty)
     if size <= 1e-9:
         return targets_rad, ahead_rad, 0, False  # level target: aim at the coming tilt, if one is known
-    off_line = abs(tx * math.sin(azimuth_rad) - ty * math.cos(azimuth_rad)) / size
-    on_line = off_line <= math.sin(_AZIMUTH_ON_LINE_RAD) and abs(azimuth_speed_radps) <= _AZIMUTH_ON_LINE_RAD
+    off = abs(tx * math.sin(azimuth_rad) - ty * math.cos(azimuth_rad))  # the tilt off the line
+    along = abs(tx * math.cos(azimuth_rad) + ty * math.sin(azimuth_rad))
+    near = off <= _GATE_FREE_TILT and off <= _GATE_FREE_SLOPE * along  # mostly on the line
+    on_line = (off <= size * math.sin(_AZIMUTH_ON_LINE_RAD) or near) and abs(azimuth_speed_radps) <= _AZIMUTH_ON_LINE_RAD
     if on_line or held_ticks * params.dt_s >= params.azimuth_gate_max_s:
         return targets_rad, None, 0, False
     return (yaw, 0.0, 0.0), math.atan2(ty, tx), held_ticks + 1, True
+
+
+def reference_felt(row) -> bool:
+    """Whether the aircraft's cue that a tilt of the cab would carry is one the pilot feels: a
+    specific force in surge or sway, or a roll or pitch rate, at or above its perception
+    threshold (:mod:`cueing.thresholds`). Below them all the cab need not hurry: the azimuth
+    gate swings the azimuth at the pre-positioning speed, not at the motors' limits."""
+    return (
+        abs(row.fx_mps2) >= SPECIFIC_FORCE_THRESHOLD_MPS2
+        or abs(row.fy_mps2) >= SPECIFIC_FORCE_THRESHOLD_MPS2
+        or abs(row.p_radps) >= ROLL_RATE_THRESHOLD_RADPS
+        or abs(row.q_radps) >= PITCH_RATE_THRESHOLD_RADPS
+    )
 
 
 def tilt_from_cab(angles_rad: Triple, rates_radps: Triple) -> TiltState:

@@ -316,3 +316,20 @@ def test_a_cab_yawing_with_the_aircraft_passes_through_home_without_a_stop():
     for k in crossings:
         assert abs(rate[k + 1]) > 0.05  # still moving right through zero, no stop
         assert np.sign(rate[k + 1]) == np.sign(rate[k])
+
+
+@pytest.mark.parametrize("fx, fy", [(1.0, 0.5), (-0.3, 1.2), (0.8, -0.8)])
+def test_tilt_coordination_heads_straight_for_its_goal(fx, fy):
+    # from rest toward a sustained surge and sway: the tilt keeps its direction all the way (the
+    # axis with less way to go moves in proportion), so its line needs no turning of the azimuth
+    from cueing.stages import TiltState, tilt_step
+
+    params = CueingParams()
+    state, path = TiltState(), []
+    for _ in range(1500):
+        state, (pitch, roll) = tilt_step(params, state, (fx, fy))
+        path.append((pitch, roll))
+    goal_p, goal_r = path[-1]
+    assert goal_p == pytest.approx(math.asin(params.tilt_scale * fx / G_MPS2), rel=1e-6)
+    for pitch, roll in path[1:]:
+        assert pitch * goal_r == pytest.approx(roll * goal_p, abs=1e-3 * abs(goal_p * goal_r))  # on the line (to 0.03 deg)

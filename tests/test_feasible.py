@@ -118,3 +118,44 @@ def test_a_target_step_is_reached_without_overshoot_where_the_bare_limiter_passe
         top, bare_top = max(top, x[1]), max(bare_top, bare_x[1])
     assert top <= step[1] + 1e-12 and x[1] == pytest.approx(step[1], abs=1e-9)
     assert bare_top > step[1] + math.radians(2.0)
+
+
+def _steady(fx, fy, seconds=3.0, hz=30.0):
+    from cueing.types import MotionSample
+    from kinematics import G_MPS2
+
+    return [MotionSample(k / hz, (fx, fy, -G_MPS2), (0.0, 0.0, 0.0)) for k in range(int(seconds * hz))]
+
+
+def _level(frames):
+    return [abs(f.cab_rad[1]) < 1e-9 and abs(f.cab_rad[2]) < 1e-9 for f in frames]
+
+
+@pytest.mark.parametrize("algorithm", ["classical", "roma", "mpc"])
+def test_a_tilt_too_small_to_feel_leaves_the_motors_nearly_still_while_the_cab_is_level(algorithm):
+    # a trim below the specific force threshold, off the azimuth's line: the azimuth turns toward
+    # it no faster than the pre-positioning speed while the cab waits at level
+    frames = simulate(P.replace(algorithm=algorithm), _steady(0.10, 0.08))[1]
+    level = _level(frames)
+    assert any(not lv for lv in level)  # the cab does tilt, in the end
+    fastest = max(abs(f.motor_speed_radps[1]) for f, lv in zip(frames, level) if lv)
+    assert fastest <= DRIVE.preposition_speed_radps + 1e-9
+
+
+def test_a_felt_tilt_off_the_line_gets_the_azimuths_fast_swing():
+    # a sway step from level: the gate holds the cab level while the azimuth swings a quarter
+    # turn at the motors' limits, far faster than pre-positioning
+    frames = simulate(P.replace(algorithm="classical"), _steady(0.0, 1.5))[1]
+    level = _level(frames)
+    fastest = max(abs(f.motor_speed_radps[1]) for f, lv in zip(frames, level) if lv)
+    assert fastest > 4.0 * DRIVE.preposition_speed_radps
+    first = next(f for f in frames if not (abs(f.cab_rad[2]) < 1e-9))
+    assert abs(first.cab_rad[1]) < 1e-9  # and the cab leaves level in roll alone
+
+
+@pytest.mark.parametrize("algorithm", ["classical", "roma"])
+def test_a_tilt_mostly_on_the_azimuths_line_leaves_level_at_once_with_no_swing(algorithm):
+    # a takeoff's surge with a little sway (within the gate's free tilt): no waiting at level
+    frames = simulate(P.replace(algorithm=algorithm), _steady(1.6, -0.01))[1]
+    assert not any(_level(frames)[3:])
+    assert max(abs(f.motor_speed_radps[1]) for f in frames[:30]) < DRIVE.preposition_speed_radps
