@@ -32,7 +32,11 @@ their geometric mean:
   :data:`TAU_S` (the rest held): the predictor;
 - ``future p, q, H``: the recorded future p and q (the rest held): what a perfect rate predictor
   could give; ``future p, q below 5 Hz``: their changes low-passed (zero phase, 5 Hz), the part of
-  the future an autopilot's target could plausibly know.
+  the future an autopilot's target could plausibly know;
+- ``future, all, H``: the recorded future, every value (an offline run's preview): the room.
+
+Every preview reaches as far as an offline run's (``cueing.pipeline.preview_window_s``, on the
+recorded samples' times), so the MPC weighs every variant's ticks alike.
 
 ``--simulated`` (clearly simulated): the generated suite of ``benchmarks/bench_latency.py`` with a
 target that is the reference's own p and q :data:`SIM_LEAD_S` ahead (the lead measured on the PX4
@@ -229,6 +233,14 @@ def preview(samples: Sequence[MotionSample], j: int, t_s: float, reach_s: float,
     return out
 
 
+def recorded(samples: Sequence[MotionSample], j: int, t_s: float, reach_s: float) -> Sequence[MotionSample]:
+    """The recorded samples up to ``reach_s`` past the tick, all values known (an offline run)."""
+    m = j
+    while m < len(samples) and samples[m].t_s <= t_s + reach_s + 1e-9:
+        m += 1
+    return samples[j:m]
+
+
 def predictors(samples: Sequence[MotionSample], target_pq: np.ndarray, smooth_hz: float | None = None) -> dict[str, Callable | None]:
     """The preview's p, q per variant: ``held`` (None), ``target`` (:func:`approach` toward the
     latest target ``target_pq[latest]``), ``future p, q`` (the recorded ones) and, with
@@ -264,6 +276,7 @@ def ulog_runs(params: CueingParams, horizons_s: Sequence[float], log=print) -> l
         ph = p.replace(mpc_preview_s=H)
         reach = preview_window_s(ph)
         runs += [(f"{kind}, {H * 1e3:g} ms", ph, lambda j, t, f=f, r=reach: preview(samples, j, t, r, f)) for kind, f in kinds.items()]
+        runs.append((f"future, all, {H * 1e3:g} ms", ph, lambda j, t, r=reach: recorded(samples, j, t, r)))
     out = []
     for name, pr, pv in runs:
         t0 = time.perf_counter()
@@ -285,7 +298,7 @@ def simulated_table(params: CueingParams, horizons_s: Sequence[float], quick: bo
 
     suite = generated_suite(quick)
     p = params.replace(algorithm="mpc")
-    kinds = ("held", "target", "future p, q")
+    kinds = ("held", "target", "future p, q", "future, all")
     names = ["mpc causal"] + [f"{kind}, {H * 1e3:g} ms" for H in horizons_s for kind in kinds]
     errs: dict[tuple[str, str], dict] = {}
     cases = []
@@ -307,7 +320,10 @@ def simulated_table(params: CueingParams, horizons_s: Sequence[float], quick: bo
             ph = p.replace(mpc_preview_s=H)
             reach = preview_window_s(ph)
             for kind in kinds:
-                pv = lambda j, t, s=samples, r=reach, f=fns[kind]: preview(s, j, t, r, f)  # noqa: E731
+                if kind == "future, all":
+                    pv = lambda j, t, s=samples, r=reach: recorded(s, j, t, r)  # noqa: E731
+                else:
+                    pv = lambda j, t, s=samples, r=reach, f=fns[kind]: preview(s, j, t, r, f)  # noqa: E731
                 errs[(f"{kind}, {H * 1e3:g} ms", man)] = _errors_of_frames(causal_frames(ph, samples, pv))
         log(f"  {man}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     lines = ["| run | geometric mean (x classical) | worst case |", "| --- | --- | --- |"]
