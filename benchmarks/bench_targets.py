@@ -35,7 +35,9 @@ their geometric mean:
   the future an autopilot's target could plausibly know;
 - ``future, all, H``: the recorded future, every value (an offline run's preview): the room.
 
-Every preview reaches as far as an offline run's (``cueing.pipeline.preview_window_s``, on the
+A target earns its place as a predictor only where ``target`` beats ``held`` at the same ``H``
+(the same length of preview, so the same weighting of the MPC's ticks); ``future p, q`` bounds
+what any rate predictor could give. Every preview reaches as far as an offline run's (``cueing.pipeline.preview_window_s``, on the
 recorded samples' times), so the MPC weighs every variant's ticks alike.
 
 ``--simulated`` (clearly simulated): the generated suite of ``benchmarks/bench_latency.py`` with a
@@ -163,7 +165,8 @@ def ulog_lead_lines(u: dict, window_s: tuple[float, float] = ULOG_WINDOW_S) -> l
             ahead, now, tgt = meas[h_ms:, i], meas[:-h_ms, i], latest[:-h_ms, i]
             pred = approach(now, tgt, h_ms * 1e-3)
             cells.append(f"{np.sqrt(np.mean((ahead - now) ** 2)):.3f} / {np.sqrt(np.mean((ahead - pred) ** 2)):.3f}")
-        lines.append(f"| {name} | {latest[:, i].std():.3f} / {meas[:, i].std():.3f} | {L * 1e3:.0f} ms | {c:.2f} | {c0:.2f} | " + " | ".join(cells) + " |")
+        at = f"{L * 1e3:.0f} ms" + (" (the search's edge: none)" if L >= 0.3 - 1e-9 else "")
+        lines.append(f"| {name} | {latest[:, i].std():.3f} / {meas[:, i].std():.3f} | {at} | {c:.2f} | {c0:.2f} | " + " | ".join(cells) + " |")
     return lines
 
 
