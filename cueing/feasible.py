@@ -171,9 +171,12 @@ def tracked_target(target: float, target_prev: float, x: float, v: float, accel_
     w = (target - target_prev) / dt_s  # the target's own speed
     closing = min(stoppable_speed(abs(r), a, dt_s), abs(r) / CLOSING_TIME_S)
     want = w + (closing if r > 0.0 else -closing)
-    # the closing part changes by at most a T a tick (the target's own motion is followed in full)
-    reach = abs(v - w) + a * dt_s
-    want = w - reach if want < w - reach else (w + reach if want > w + reach else want)
+    # the closing part grows by at most a T a tick, and turns round through zero no faster (the
+    # target's own motion is followed in full): allowed to reverse at once, it chattered against
+    # a constraint that pushes the cab the other way (the reachable line), tick by tick
+    c = v - w
+    lo, hi = w + min(c, 0.0) - a * dt_s, w + max(c, 0.0) + a * dt_s
+    want = lo if want < lo else (hi if want > hi else want)
     return x + want * dt_s
 
 
