@@ -7,6 +7,7 @@ import math
 import socket
 import threading
 
+import numpy as np
 import pytest
 
 from app.bus import SetPaused, SinkStatus, StopRun, TickInfo
@@ -62,6 +63,17 @@ def _run(n_ticks=None, *, sinks=(), samples=None, on_frame=None, stop_event=None
     return stats, clock
 
 
+def _assert_realised_within_bounds(frames, start: int, stop: int) -> None:
+    """The motion the rig makes from ``frames[start]`` to ``frames[stop - 1]``: the realised angles'
+    XYZ rates within 1.02x and their second differences within 1.05x the cab's bounds."""
+    x = np.array([f.cab_rad for f in frames])
+    v = np.diff(x, axis=0) / P.dt_s
+    a = np.diff(v, axis=0) / P.dt_s
+    lo = max(start, 2)
+    assert np.all(np.abs(v[lo - 1 : stop - 1]) <= 1.02 * np.array(RATE_BOUNDS))
+    assert np.all(np.abs(a[lo - 2 : stop - 2]) <= 1.05 * np.array(ACCEL_BOUNDS))
+
+
 def _assert_parked_within_limits(rec: Recorder, clock: FakeClock):
     parking = [(i, f) for i, f in rec.ticks if i.parking]
     assert parking, "no parking phase"
@@ -75,6 +87,7 @@ def _assert_parked_within_limits(rec: Recorder, clock: FakeClock):
     for f in frames[first:]:
         assert all(abs(w) <= b * (1 + 1e-9) for w, b in zip(f.cab_cmd_rate_radps, RATE_BOUNDS))
         assert all(abs(a) <= b * (1 + 1e-9) for a, b in zip(f.cab_cmd_accel_radps2, ACCEL_BOUNDS))
+    _assert_realised_within_bounds(frames, first, len(frames))  # and the motion the motors make
     # paced by the loop: one tick per 10 ms slot of the fake clock, no tick faster than real time
     t_ns = [i.t_ns for i, _ in rec.ticks[first:]]
     assert all(b - a == PERIOD_NS for a, b in zip(t_ns, t_ns[1:]))
@@ -193,6 +206,7 @@ def test_every_run_engages_from_home_and_a_re_engage_after_a_stale_feed_is_rampe
     for f in frames[:back + 150]:
         assert all(abs(w) <= b * (1 + 1e-9) for w, b in zip(f.cab_cmd_rate_radps, RATE_BOUNDS))
         assert all(abs(a) <= b * (1 + 1e-9) for a, b in zip(f.cab_cmd_accel_radps2, ACCEL_BOUNDS))
+    _assert_realised_within_bounds(frames, 0, back + 150)  # the motion the motors make, from home
     assert max(abs(a) for a in frames[back + 150].cab_rad) > math.radians(1.0)  # and it did cue again
 
 
