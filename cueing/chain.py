@@ -184,7 +184,7 @@ def command_step(params, drive, state: ChainState, washout, tilt, rotational, on
     targets, awf_active = awf(params, angles, targets)
     targets, aim, gate_ticks, held = azimuth_gate(params, angles, rates, targets, motors.m_rad[1], motors.speed_radps[1], state.gate_ticks, ahead)
     track = goals is not None
-    if track:  # the goals through the same AWF and gate as the targets
+    if goals is not None:  # the goals through the same AWF and gate as the targets (compiled: no branch for a stage with none)
         goals = awf(params, angles, goals)[0]
         if held:
             goals = (goals[0], 0.0, 0.0)

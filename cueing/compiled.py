@@ -13,6 +13,7 @@ numba is imported only here, and only when a loop is compiled.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import math
 import types
@@ -86,13 +87,28 @@ def _new_stub(cls, fields_tuple):  # pragma: no cover - replaced by its numba ov
     raise NotImplementedError
 
 
+_C3 = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
+
+
+def call_c3(address: int, a: int, b: int, c: int) -> None:
+    """Call the C function ``void f(void *, void *, void *)`` at ``address`` with three addresses
+    (ints); compiled code calls it directly (:func:`_call_c3_stub`'s overload), with the address
+    read at run time, so the compiled code caches."""
+    _C3(address)(a, b, c)
+
+
+def _call_c3_stub(address, a, b, c):  # pragma: no cover - replaced by its numba overload
+    """Stands in, inside compiled code, for :func:`call_c3`."""
+    raise NotImplementedError
+
+
 #: modules whose functions are inlined into their callers when compiled (``inline_jit``): the
 #: chain's composition (cueing.chain), whose state and outputs, passed between calls that numba
 #: does not inline, cost half as much time again as the stages themselves
 _INLINED_MODULES = ("cueing.chain",)
 
 
-def _compiled(func: Callable, jit: Callable, memo: dict, inline_jit: Callable | None = None) -> Callable:
+def _compiled(func: Callable, jit: Callable, memo: dict, inline_jit: Callable | None = None, apart: tuple[str, ...] = ()) -> Callable:
     """``jit`` of a copy of ``func`` whose module globals have each function of this package that
     it calls swapped for its own compiled copy (recursively), and ``tuple.__new__`` (the stages'
     fast NamedTuple constructor) for a compiled one: the same code, compiled."""
@@ -104,15 +120,18 @@ def _compiled(func: Callable, jit: Callable, memo: dict, inline_jit: Callable | 
         v = g.get(name)
         if v is tuple.__new__:
             g[name] = _new_stub
+        elif v is call_c3:
+            g[name] = _call_c3_stub
         elif v is math.hypot:
             g[name] = _compiled(hypot_rounded, jit, memo)
         elif v is math:
             g[name] = _math_for(jit, memo)
         elif isinstance(v, types.FunctionType) and v.__module__.split(".")[0] in _OWN_PACKAGES:
-            g[name] = _compiled(v, jit, memo, inline_jit)
+            g[name] = _compiled(v, jit, memo, inline_jit, apart)
     copy = types.FunctionType(func.__code__, g, func.__name__, func.__defaults__, func.__closure__)
     copy.__qualname__ = func.__qualname__
-    memo[func] = done = (inline_jit if inline_jit is not None and func.__module__ in _INLINED_MODULES else jit)(copy)
+    inline = inline_jit is not None and func.__module__ in _INLINED_MODULES and func.__name__ not in apart
+    memo[func] = done = (inline_jit if inline else jit)(copy)
     return done
 
 
@@ -162,11 +181,13 @@ def cache_dir() -> str | None:
     return path
 
 
-def compile_chain_function(func: Callable) -> Callable | None:
+def compile_chain_function(func: Callable, apart: tuple[str, ...] = ()) -> Callable | None:
     """``func`` (a loop over :func:`cueing.chain.tick`, in this package) compiled by numba with
     every function of this package it calls (:func:`_compiled`), nogil, cached on disk in
     :func:`cache_dir` (a later process loads it in a fraction of a second); None when numba is not
-    installed. Compiling happens at the first call (numba's errors surface there)."""
+    installed. Compiling happens at the first call (numba's errors surface there). ``apart``: names
+    of the chain's functions (:data:`_INLINED_MODULES`) compiled on their own, not inlined: there a
+    stage's None output (the MPC's ``goals``) is an argument, and numba drops the branches that test it."""
     try:
         import numba
         from numba.extending import overload
@@ -183,17 +204,43 @@ def compile_chain_function(func: Callable) -> Callable | None:
             return impl
 
         _new_stub._overloaded = True  # once per process (numba keeps the registration)
+        _overload_call_c3()
 
     where = cache_dir()
-    memo = _CACHE.setdefault("memo", {})  # one compiled copy of each callee, shared by the loops
+    memo = _CACHE.setdefault(("memo", apart), {})  # one compiled copy of each callee, shared by the loops
     saved = numba.config.CACHE_DIR
     try:  # numba picks a function's cache folder when it is decorated
         if where is not None:
             numba.config.CACHE_DIR = where
         # nogil: threads of one process (a Dask worker's) run the loop side by side
-        return _compiled(func, numba.njit(nogil=True, cache=where is not None), memo, numba.njit(nogil=True, inline="always", cache=where is not None))
+        jit = numba.njit(nogil=True, cache=where is not None)
+        return _compiled(func, jit, memo, numba.njit(nogil=True, inline="always", cache=where is not None), apart)
     finally:
         numba.config.CACHE_DIR = saved
+
+
+def _overload_call_c3() -> None:
+    """:func:`_call_c3_stub` as a direct call of the address (an int64) with three pointers."""
+    from llvmlite import ir
+    from numba import types
+    from numba.extending import intrinsic, overload
+
+    @intrinsic
+    def _call(typingctx, address, a, b, c):
+        def codegen(context, builder, signature, args):
+            p = ir.IntType(8).as_pointer()
+            fn = builder.inttoptr(args[0], ir.FunctionType(ir.VoidType(), [p, p, p]).as_pointer())
+            builder.call(fn, [builder.inttoptr(x, p) for x in args[1:]])
+            return context.get_dummy_value()
+
+        return types.void(types.int64, types.int64, types.int64, types.int64), codegen
+
+    @overload(_call_c3_stub)
+    def _call_c3_overload(address, a, b, c):
+        def impl(address, a, b, c):
+            _call(address, a, b, c)
+
+        return impl
 
 
 class _Biquad(NamedTuple):

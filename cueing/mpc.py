@@ -32,6 +32,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -266,11 +267,20 @@ def _update_trends(params: CueingParams, st: "MpcState", ref) -> tuple[tuple[flo
     now = (ref.fx_mps2, ref.fy_mps2, ref.p_radps, ref.q_radps)
     if st.ref_prev is None or params.mpc_trend_s <= 0.0:
         return now, (0.0, 0.0, 0.0, 0.0)
+    return now, trend_step(params, now, st.ref_prev, st.trends)
+
+
+def trend_step(params: CueingParams, now, ref_prev, trends) -> tuple[float, float, float, float]:
+    """The trends (:func:`_update_trends`) after a tick whose reference is ``now`` (f_x, f_y, p,
+    q), ``ref_prev`` the last tick's."""
     T = params.dt_s
-    tau = params.mpc_trend_filter_s
-    k = T / (tau + T)
-    trends = tuple(d + k * ((x - xp) / T - d) for x, xp, d in zip(now, st.ref_prev, st.trends))
-    return now, trends
+    k = T / (params.mpc_trend_filter_s + T)
+    return (
+        trends[0] + k * ((now[0] - ref_prev[0]) / T - trends[0]),
+        trends[1] + k * ((now[1] - ref_prev[1]) / T - trends[1]),
+        trends[2] + k * ((now[2] - ref_prev[2]) / T - trends[2]),
+        trends[3] + k * ((now[3] - ref_prev[3]) / T - trends[3]),
+    )
 
 
 def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, hp_f, lp_f, preview=None):
@@ -420,7 +430,6 @@ def on_reachable_line(targets_rad, angles_rad, azimuth_rad: float, azimuth_speed
 PLAN_AIM_TILT_RAD = 1e-9
 
 
-_PAIR_AXES = ((0, 3), (1, 2))  # pitch: (fx, q); roll: (fy, p)
 _UNITS = (FORCE_UNIT_MPS2, FORCE_UNIT_MPS2, RATE_UNIT_RADPS, RATE_UNIT_RADPS)
 
 
@@ -441,32 +450,80 @@ def _guard_step(params: CueingParams, st: MpcState, ref_now, angles, rates, a_pr
 
     Returns ``(shadow, yaw_rate, error_cab, error_classical, blend, (a_track_pitch, a_track_roll),
     shadow_targets)``."""
+    zero4 = (0.0, 0.0, 0.0, 0.0)
+    memory = GuardMemory(
+        (0.0,) * 6 if st.shadow is None else st.shadow,
+        (0.0, 0.0) if st.shadow_targets is None else st.shadow_targets,
+        st.yaw_rate_prev_radps,
+        zero4 if st.ref_prev is None else st.ref_prev,
+        st.error_cab,
+        st.error_classical,
+        st.blend,
+    )
+    return guard_step(params, memory, st.shadow is not None, st.ref_prev is not None, st.shadow_targets is not None, angles, rates, a_prev, b)
+
+
+class GuardMemory(NamedTuple):
+    """What the guard (:func:`guard_step`) keeps between ticks, as :class:`MpcState` holds it:
+    the shadow cab (pitch, roll, their rates and last accelerations), its last targets, the last
+    yaw rate, the last reference (f_x, f_y, p, q), the windowed squared cue errors of the cab and
+    of the shadow, and the blend weights (pitch, roll)."""
+
+    shadow: tuple[float, float, float, float, float, float]
+    shadow_targets: tuple[float, float]
+    yaw_rate_prev_radps: float
+    ref_prev: tuple[float, float, float, float]
+    error_cab: tuple[float, float, float, float]
+    error_classical: tuple[float, float, float, float]
+    blend: tuple[float, float]
+
+
+def _windowed(keep: float, T: float, e, cue, ref):
+    """The windowed squared cue errors ``e`` (f_x, f_y, p, q) after a tick of cues ``cue``
+    against the reference ``ref``, in threshold units."""
+    u = _UNITS
+    return (
+        keep * e[0] + T * ((cue[0] - ref[0]) / u[0]) ** 2,
+        keep * e[1] + T * ((cue[1] - ref[1]) / u[1]) ** 2,
+        keep * e[2] + T * ((cue[2] - ref[2]) / u[2]) ** 2,
+        keep * e[3] + T * ((cue[3] - ref[3]) / u[3]) ** 2,
+    )
+
+
+def _blend_wanted(params: CueingParams, e_cab, e_cl, i: int, j: int) -> float:
+    """The guard's wanted blend weight of the tilt axis whose cues are ``i`` and ``j``."""
+    floor = params.mpc_guard_floor
+    ratio = min((e_cl[i] + floor) / (e_cab[i] + floor), (e_cl[j] + floor) / (e_cab[j] + floor))
+    return min(1.0, max(0.0, params.mpc_guard_bias + (ratio - 1.0) / params.mpc_guard_margin))
+
+
+def guard_step(params: CueingParams, memory: GuardMemory, running: bool, have_ref: bool, have_targets: bool, angles, rates, a_prev, b):
+    """:func:`_guard_step` on the guard's memory: ``running`` the guard ran last tick (else it
+    starts from the cab, and ``memory`` is not read), ``have_ref`` its ``ref_prev`` is a tick's
+    reference, ``have_targets`` its ``shadow_targets`` are the shadow's last targets."""
     T, l = params.dt_s, params.head_offset_m
     yaw, pitch, roll = angles
     dyaw, dpitch, droll = rates
-    if st.shadow is None:
+    zero4 = (0.0, 0.0, 0.0, 0.0)
+    if not running:
         shadow = (pitch, roll, dpitch, droll, 0.0, 0.0)
-        e_cab, e_cl = (0.0,) * 4, (0.0,) * 4
+        e_cab, e_cl = zero4, zero4
         yaw_acc = 0.0
     else:
-        shadow, e_cab, e_cl = st.shadow, st.error_cab, st.error_classical
-        yaw_acc = (dyaw - st.yaw_rate_prev_radps) / T
-        if st.ref_prev is not None:  # the last tick's cues of both cabs against its reference
+        shadow, e_cab, e_cl = memory.shadow, memory.error_cab, memory.error_classical
+        yaw_acc = (dyaw - memory.yaw_rate_prev_radps) / T
+        if have_ref:  # the last tick's cues of both cabs against its reference
             keep = math.exp(-T / params.mpc_guard_window_s)
             (fx, fy, _), (p, q, _) = head_cues(angles, rates, (yaw_acc, a_prev[0], a_prev[1]), l)
             (sfx, sfy, _), (sp, sq, _) = head_cues((yaw, shadow[0], shadow[1]), (dyaw, shadow[2], shadow[3]), (yaw_acc, shadow[4], shadow[5]), l)
-            rfx, rfy, rp, rq = st.ref_prev
-            e_cab = tuple(keep * e + T * ((c - r) / u) ** 2 for e, c, r, u in zip(e_cab, (fx, fy, p, q), (rfx, rfy, rp, rq), _UNITS))
-            e_cl = tuple(keep * e + T * ((c - r) / u) ** 2 for e, c, r, u in zip(e_cl, (sfx, sfy, sp, sq), (rfx, rfy, rp, rq), _UNITS))
-    floor, margin = params.mpc_guard_floor, params.mpc_guard_margin
-    want = tuple(
-        min(1.0, max(0.0, params.mpc_guard_bias + (min((e_cl[i] + floor) / (e_cab[i] + floor) for i in pair) - 1.0) / margin)) for pair in _PAIR_AXES
-    )
+            e_cab = _windowed(keep, T, e_cab, (fx, fy, p, q), memory.ref_prev)
+            e_cl = _windowed(keep, T, e_cl, (sfx, sfy, sp, sq), memory.ref_prev)
+    want_p, want_r = _blend_wanted(params, e_cab, e_cl, 0, 3), _blend_wanted(params, e_cab, e_cl, 1, 2)  # pitch: (fx, q); roll: (fy, p)
     # the weights move at most T / mpc_guard_blend_s per tick (no jolt when they change), from 1
     # (the MPC's own command) when the guard starts, e.g. where a known future runs out
     step = T / params.mpc_guard_blend_s
-    prev = (1.0, 1.0) if st.shadow is None else st.blend
-    blend = tuple(w0 + min(step, max(-step, w - w0)) for w0, w in zip(prev, want))
+    prev = memory.blend if running else (1.0, 1.0)
+    blend = (prev[0] + min(step, max(-step, want_p - prev[0])), prev[1] + min(step, max(-step, want_r - prev[1])))
     # the shadow's next tick: the classical chain's own stages on its cab (the KKT step with W = 0,
     # the AWF, the platform limits; yaw is the real cab's)
     P = params
@@ -474,11 +531,11 @@ def _guard_step(params: CueingParams, st: MpcState, ref_now, angles, rates, a_pr
     targets, _ = kkt_step(P, at, (yaw, b[0], b[1]), (b[0], b[1]), (0.0, 0.0))
     targets, awf_active = awf(P, at, targets)
     aimed = (targets[1], targets[2])
-    if st.shadow is not None and st.shadow_targets is not None:  # closing on them as the chain does
+    if running and have_targets:  # closing on them as the chain does
         targets = (
             targets[0],
-            tracked_target(targets[1], st.shadow_targets[0], shadow[0], shadow[2], P.pitch_accel_bound_radps2, T),
-            tracked_target(targets[2], st.shadow_targets[1], shadow[1], shadow[3], P.roll_accel_bound_radps2, T),
+            tracked_target(targets[1], memory.shadow_targets[0], shadow[0], shadow[2], P.pitch_accel_bound_radps2, T),
+            tracked_target(targets[2], memory.shadow_targets[1], shadow[1], shadow[3], P.roll_accel_bound_radps2, T),
         )
     (_, x_p, x_r), (_, v_p, v_r), (_, a_p, a_r), _ = limits_step(P, at, (dyaw, shadow[2], shadow[3]), targets, awf_active)
     wn = P.mpc_guard_track_radps
