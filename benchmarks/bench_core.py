@@ -43,6 +43,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cueing import resample as rs  # noqa: E402
+from cueing.columns import frame_values  # noqa: E402
 from cueing.limits import limit_axis  # noqa: E402
 from cueing.params import DEFAULT_PARAMS  # noqa: E402
 from cueing.pipeline import design, initial_state, simulate, step  # noqa: E402
@@ -140,7 +141,11 @@ def live_cost(params, samples, chain, block: int = 100) -> dict[str, tuple[float
                 frame = pipe.step(t, batch)
                 cc.append(pc() - a)
             index[k], last[k] = i, frame
-        assert last["live"] == last["python"], "the live pipeline's frames differ from the Python pipeline's"
+        if params.algorithm == "mpc":  # its compiled tick agrees within 1e-9, not to the bit (tests/test_live_compiled.py)
+            a, b = (np.array([v for v in frame_values(last[k]) if isinstance(v, float)]) for k in ("live", "python"))
+            assert np.allclose(a, b, rtol=0, atol=1e-9), "the live pipeline's frames differ from the Python pipeline's"
+        else:
+            assert last["live"] == last["python"], "the live pipeline's frames differ from the Python pipeline's"
     return {k: (float(np.median(v)) / 1000.0, float(np.percentile(v, 99)) / 1000.0) for k, v in costs.items()}
 
 

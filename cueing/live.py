@@ -4,8 +4,10 @@
 within 1e-12: ``tests/test_live_compiled.py``) whose live ticks of the classical washout and ROMA
 run :func:`cueing.chain.tick` with :func:`~cueing.chain.kkt_targets` compiled by numba
 (:func:`cueing.compiled.compile_chain_function`, cached on disk: the same compiled stages as the
-offline runs). Everything else is :func:`cueing.pipeline.step`'s own code in Python: the feed
-(resampler, staleness), the fade home on a stale feed, the MPC.
+offline runs), and its causal MPC ticks with :func:`cueing.mpc_arrays.mpc_array_targets` (the MPC's
+designs and state in the arrays of :class:`cueing.mpc_arrays.MpcArrays`). Everything else is
+:func:`cueing.pipeline.step`'s own code in Python: the feed (resampler, staleness), the fade home
+on a stale feed, the MPC handed a preview or without the arrays (another daqp release).
 
 Between ticks the chain's state stays in a float array, the form the compiled tick reads and
 writes (:func:`load` generates the code that turns a :class:`~cueing.chain.ChainState` into the
@@ -414,9 +416,9 @@ class _Ticker:
 
 
 class LivePipeline(Pipeline):
-    """:class:`cueing.pipeline.Pipeline` whose live classical and ROMA ticks run on ``chain`` (the
-    compiled tick, :func:`load`); without one (None), for the MPC, or for parameters the compiled
-    tick is not loaded for, it is ``Pipeline`` itself."""
+    """:class:`cueing.pipeline.Pipeline` whose live ticks run on ``chain`` (the compiled ticks,
+    :func:`load`); without one (None), for the MPC with a preview or without its arrays, or for
+    parameters the compiled tick is not loaded for, it is ``Pipeline`` itself."""
 
     def __init__(self, params: CueingParams, state: PipelineState | None = None, chain: LiveChain | None = None):
         self._chain = chain

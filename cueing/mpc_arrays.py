@@ -347,7 +347,7 @@ def _solve_axis(floats, ints, words, ax: int, s, iter_limit: int):
     for i in range(m):
         ints[work + i] = ints[kept + i] if have_sense else 0
     limited = False
-    exitflag, iters = 0, iter_limit
+    iters = iter_limit
     if false_cue_blocks > 0:
         # the force error this tick if the cab coasts: the tangential cue may not oppose it
         e0 = s[4] - (G_MPS2 * (s[0] + dt * s[1]) + s[2])
@@ -384,22 +384,27 @@ def _solve_axis(floats, ints, words, ax: int, s, iter_limit: int):
         else:
             case = 1
         return True, 1, floats[plan], case, iters
-    # fallback (cueing.mpc.solve_axis): the tail of the last good plan, else the limiter's brake
     for i in range(m):
         ints[kept + i] = 0
-    x0, v0 = s[0], s[1]
-    A, T = accel_bound, dt
-    if abs(x0) <= angle_bound and floats[mem + _HAS_PLAN + ax] != 0.0 and N > 1:
+    status, a = _fallback(floats, mem + _HAS_PLAN + ax, plan, N, s[0], s[1], angle_bound, rate_bound, accel_bound, dt)
+    return False, status, a, 1, iters
+
+
+def _fallback(floats, has_plan: int, plan: int, N: int, x0: float, v0: float, angle_bound: float, rate_bound: float, accel_bound: float, T: float):
+    """:func:`cueing.mpc.solve_axis`'s fallback on the arrays: the tail of the last good plan (at
+    ``plan``, kept when ``floats[has_plan]``), else the limiter's brake. Returns ``(status code,
+    acceleration)``."""
+    if abs(x0) <= angle_bound and floats[has_plan] != 0.0 and N > 1:
         a = floats[plan + 1]
         if a == a and abs(v0 + T * a) <= rate_bound and abs(x0 + T * (v0 + T * a)) <= angle_bound:
             for k in range(N - 1):
                 floats[plan + k] = floats[plan + k + 1]
             floats[plan + N - 1] = math.nan
-            return False, 2, a, 1, iters
+            return 2, a
     target = min(max(x0, -angle_bound), angle_bound)
-    x1, v1, _a, _why = limit_axis(target, x0, v0, angle_bound, rate_bound, A, T)
-    floats[mem + _HAS_PLAN + ax] = 0.0
-    return False, 3, (v1 - v0) / T, 1, iters
+    x1, v1, _a, _why = limit_axis(target, x0, v0, angle_bound, rate_bound, accel_bound, T)
+    floats[has_plan] = 0.0
+    return 3, (v1 - v0) / T
 
 
 def _finite(floats, start: int, n: int) -> bool:

@@ -1,12 +1,14 @@
 """The live loop's compiled chain (cueing/live.py) gives the frames of the plain-Python pipeline
 (cueing.pipeline.Pipeline, tick by tick), within 1e-12, on generated flights with stale stretches,
-with parameters changed and the state read and replaced mid-run; the MPC and parameters the
+with parameters changed and the state read and replaced mid-run; the MPC's causal ticks within
+1e-9 (its compiled tick, cueing/mpc_arrays.py); the MPC with a preview and parameters the
 compiled tick is not loaded for run the Python chain. The chain's state goes into its array form
 and back unchanged. A live runtime without the cached chain runs the Python chain and starts one
 background compile."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -16,11 +18,12 @@ from app.runtime import LiveRuntime
 from app.sources import IteratorSource
 from cueing import live
 from cueing.chain import ChainState, at_home
+from cueing.columns import frame_values
 from cueing.evaluation.scenarios import aerobatic
 from cueing.params import CueingParams
 from cueing.pipeline import Pipeline
 from cueing.stages import WashoutState
-from test_offline import assert_same_frames, flights
+from test_offline import _numbers, assert_same_frames, flights
 
 try:
     import numba  # noqa: F401
@@ -144,12 +147,46 @@ def test_parameters_changed_and_the_state_replaced_mid_run_keep_the_frames_equal
     assert compiled.state == python.state
 
 
-def test_the_mpc_runs_the_python_chain_in_the_live_pipeline(chain):
-    params = CueingParams(algorithm="mpc")
-    flight = [s for s in aerobatic() if s.t_s < 5.0]
+#: the MPC's compiled tick sums its QP's linear term in another order than numpy's product: its
+#: frames agree with the Python pipeline's within this (the golden runs' tolerance), not to the bit
+MPC_TOL = 1e-9
+
+
+def _assert_close_frames(got, want, tol) -> None:
+    assert len(got) == len(want)
+    a = np.array([_numbers(frame_values(f)) for f in got]).reshape(len(got), -1)
+    b = np.array([_numbers(frame_values(f)) for f in want]).reshape(len(want), -1)
+    np.testing.assert_allclose(a, b, rtol=0, atol=tol)
+    assert [f.limit_active for f in got] == [f.limit_active for f in want]
+    assert [(f.stale, f.rejected_samples, f.kkt_case, f.aircraft) for f in got] == [(f.stale, f.rejected_samples, f.kkt_case, f.aircraft) for f in want]
+
+
+def test_the_mpc_runs_compiled_in_the_live_pipeline_with_the_python_frames(chain):
+    flight = [s for s in aerobatic() if not 40.0 <= s.t_s < 41.0]  # a stale second: the fade, then the MPC afresh
+    got, want, compiled, python = _python_and_live(CueingParams(algorithm="mpc"), flight, chain, swap_at=3000)
+    assert compiled.compiled
+    _assert_close_frames(got, want, MPC_TOL)
+    mine, theirs = compiled.state.mpc, python.state.mpc
+    assert (mine.solves, mine.fallbacks_by_axis, mine.max_iterations, mine.last_status) == (theirs.solves, theirs.fallbacks_by_axis, theirs.max_iterations, theirs.last_status)
+    assert (mine.sense_pitch, mine.sense_roll) == (theirs.sense_pitch, theirs.sense_roll)
+    np.testing.assert_allclose(mine.plan_pitch + mine.shadow + mine.blend, theirs.plan_pitch + theirs.shadow + theirs.blend, rtol=0, atol=MPC_TOL)
+
+
+def test_the_mpc_with_a_preview_runs_the_python_chain_in_the_live_pipeline(chain):
+    params = CueingParams(algorithm="mpc", mpc_preview_s=0.5)
+    flight = [s for s in aerobatic() if s.t_s < 3.0]
     got, want, compiled, _ = _python_and_live(params, flight, chain)
     assert not compiled.compiled
     assert got == want
+
+
+def test_switching_to_and_from_the_mpc_mid_run_keeps_the_frames_close(chain):
+    flight = [s for s in aerobatic() if s.t_s < 20.0]
+    got, want, compiled, _ = _python_and_live(PARAMS["roma"], flight, chain, changes={"algorithm": "mpc"})
+    assert compiled.compiled
+    _assert_close_frames(got, want, MPC_TOL)
+    got, want, compiled, _ = _python_and_live(CueingParams(algorithm="mpc"), flight, chain, changes={"algorithm": "classical"})
+    _assert_close_frames(got, want, MPC_TOL)
 
 
 class _NothingLoaded:

@@ -1,0 +1,73 @@
+"""The MPC's tick on arrays (cueing/mpc_arrays.py), run as plain Python, gives the Python MPC
+stage's targets and cases tick by tick; its state goes into the arrays and back unchanged; a DAQP
+release whose structures it does not know is refused."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cueing import mpc_arrays
+from cueing import pipeline as pl
+from cueing.evaluation.scenarios import aerobatic
+from cueing.params import CueingParams
+
+PARAMS = CueingParams(algorithm="mpc")
+
+
+def _run(seconds: float, stage=None):
+    """Pipeline states over the aerobatic flight's first ``seconds``; ``stage`` wraps the MPC's."""
+    flight = [s for s in aerobatic() if s.t_s < seconds]
+    st, c = pl.initial_state(PARAMS), pl.design(PARAMS)
+    t0, i, states = flight[0].t_s, 0, []
+    for k in range(int((flight[-1].t_s - t0) / PARAMS.dt_s)):
+        t = t0 + k * PARAMS.dt_s
+        j = i
+        while j < len(flight) and flight[j].t_s <= t:
+            j += 1
+        st, _ = pl.step(PARAMS, st, t, flight[i:j], c)
+        i = j
+        states.append(st)
+    return states
+
+
+def test_the_array_tick_gives_the_python_stages_targets_and_cases(monkeypatch):
+    arrays = mpc_arrays.arrays_for(PARAMS)
+    python_stage = pl.mpc_targets
+    seen = []
+
+    def both(params, context, state, ref, highpass, lowpass, classical):
+        want = python_stage(params, context, state, ref, highpass, lowpass, classical)
+        if context.mpc is None:
+            mpc_arrays.put_state(arrays, None)
+        got = mpc_arrays.mpc_array_targets(params, (*arrays, pl.drive_params(params)), state, ref, highpass, lowpass, classical)
+        seen.append((got[2], want[2], got[3], want[3]))
+        return want
+
+    monkeypatch.setattr(pl, "mpc_targets", both)
+    states = _run(8.0)
+    assert len(seen) > 500
+    np.testing.assert_allclose([s[0] for s in seen], [s[1] for s in seen], rtol=0, atol=1e-12)
+    assert [s[2] for s in seen] == [s[3] for s in seen]
+    mine, theirs = mpc_arrays.get_state(arrays), states[-1].mpc
+    assert (mine.solves, mine.fallbacks_by_axis, mine.max_iterations, mine.last_status, mine.sense_pitch, mine.sense_roll) == (
+        theirs.solves, theirs.fallbacks_by_axis, theirs.max_iterations, theirs.last_status, theirs.sense_pitch, theirs.sense_roll)
+
+
+def test_the_mpc_state_comes_back_from_the_arrays_unchanged():
+    arrays = mpc_arrays.arrays_for(PARAMS)
+    states = [s.mpc for s in _run(3.0) if s.mpc is not None]
+    for st in (states[0], states[len(states) // 2], states[-1]):
+        mpc_arrays.put_state(arrays, st)
+        assert mpc_arrays.get_state(arrays) == st
+    for first in (None, states[-1].__class__()):  # the MPC's first tick (mpc_step takes None for a blank state)
+        mpc_arrays.put_state(arrays, first)
+        assert mpc_arrays.get_state(arrays) is None
+
+
+def test_a_daqp_release_of_unknown_structures_is_refused(monkeypatch):
+    from importlib import metadata
+
+    monkeypatch.setattr(metadata, "version", lambda name: "0.0.1")
+    with pytest.raises(LookupError):
+        mpc_arrays.arrays_for(PARAMS)
