@@ -80,9 +80,12 @@ def limit_axis(target: float, x: float, v: float, angle_bound: float, rate_bound
         reach = vmax * vmax / (2.0 * accel_bound) + 2.0 * vmax * dt_s
         brake_hi = stoppable_speed(angle_bound - x, accel_bound, dt_s) if angle_bound - x < reach else math.inf
         brake_lo = -stoppable_speed(angle_bound + x, accel_bound, dt_s) if angle_bound + x < reach else -math.inf
-        if brake_hi < v - aT:  # moving (or sitting) too far toward +B
+        toward_hi, toward_lo = brake_hi < v - aT, brake_lo > v + aT
+        if toward_hi and toward_lo:  # outside one bound and too fast for the other: slow down at A
+            v1 = max(v - aT, -rate_bound) if v > 0.0 else min(v + aT, rate_bound)
+        elif toward_hi:  # moving (or sitting) too far toward +B
             v1 = max(v - aT, -rate_bound)
-        elif brake_lo > v + aT:  # ... toward -B
+        elif toward_lo:  # ... toward -B
             v1 = min(v + aT, rate_bound)
         else:  # faster than the rate bound only: toward it at A
             v1 = max(v - aT, min(v + aT, max(-rate_bound, min(rate_bound, v))))

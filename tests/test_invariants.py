@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from cueing.params import DEFAULT_PARAMS
@@ -207,6 +207,8 @@ def test_a_feed_that_stops_brings_the_cab_home_and_says_why():
 
 
 @settings(max_examples=300, deadline=None)
+@example(target=0.0, x=-0.5625, v=1.0, rate=1.0, accel=0.25)  # outside -B, too fast for +B
+@example(target=0.3, x=0.0, v=2.5, rate=1.0, accel=1.0)  # faster than the rate bound only
 @given(
     target=st.floats(-1.0, 1.0), x=st.floats(-0.6, 0.6), v=st.floats(-3.0, 3.0),
     rate=st.floats(0.01, 2.0), accel=st.floats(0.1, 10.0),
