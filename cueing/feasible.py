@@ -3,8 +3,10 @@
 Every algorithm proposes a cab attitude (its targets); this stage turns it into the commanded
 motion of the next tick, which
 
-0. heads for the targets as a tracker: where the cab is behind them (held back by a bound or by
-   the azimuth) it closes in with the braking rule, without overshoot (:func:`tracked_target`);
+0. heads for the pitch and roll targets as a tracker: where the cab is behind them (held back by
+   a bound or by the azimuth) it closes in with the braking rule, without overshoot
+   (:func:`tracked_target`); yaw, which no line holds back and whose return home (the AWF's) is
+   a rate rule, goes to the limiter as it is;
 1. keeps the platform's bounds on every axis: angle, XYZ rate, angular acceleration and braking
    in time (:func:`cueing.limits.limit_axis`, per axis), and
 2. lies on a tilt line the azimuth (motor 2) reaches this tick within its speed and acceleration
@@ -193,7 +195,7 @@ def feasible_step(params, drive: DriveParams, angles_rad: Triple, rates_radps: T
     if track:  # the cab closes on the goals as on a path: no overshoot where it is behind
         p, dt = params, params.dt_s
         targets_rad = (
-            tracked_target(goals[0], targets_prev[0], angles_rad[0], rates_radps[0], p.yaw_accel_bound_radps2, dt),
+            targets_rad[0],  # yaw: the limiter alone (the AWF's return home is a rate rule; no line holds yaw back)
             tracked_target(goals[1], targets_prev[1], angles_rad[1], rates_radps[1], p.pitch_accel_bound_radps2, dt),
             tracked_target(goals[2], targets_prev[2], angles_rad[2], rates_radps[2], p.roll_accel_bound_radps2, dt),
         )
