@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import subprocess
 import sys
 import threading
@@ -91,12 +92,12 @@ def prepare_for(params: CueingParams, changes: dict | None = None) -> None:
 
 def live_pipeline(params: CueingParams) -> Pipeline:
     """The pipeline of a live run: :class:`cueing.live.LivePipeline` on the compiled chain when it
-    is cached (loaded now, before the loop starts), else on the plain-Python chain, with the
+    is cached (the tick of ``params``' algorithm loaded now, before the loop starts), else on the plain-Python chain, with the
     compile started in the background (:func:`compile_chain_in_background`)."""
     from cueing import live
 
     try:
-        chain = live.load()
+        chain = live.load(params)
     except Exception as exc:  # noqa: BLE001 - a chain numba cannot load (or a state it cannot hold): run Python
         log.warning("the compiled cueing chain did not load (%s: %s); this run uses the plain-Python chain", type(exc).__name__, exc)
         return live.LivePipeline(params)
@@ -176,6 +177,9 @@ class LiveRuntime:
         self.sources_refused = 0
         self.params = params
         self.pipeline = live_pipeline(params) if compiled_chain else Pipeline(params)
+        self._kinds_loading: set[bool] = set()  # the compiled ticks loaded, or loading, mid-run (by "is the MPC")
+        self._compiled_tick_loaded = False  # set by the loading thread, taken up by the loop's
+        self._tick_loader: threading.Thread | None = None
         self.mailbox: Mailbox = Mailbox()
         self.bus = bus if bus is not None else FrameBus()
         self.outputs: tuple[RigOutput, ...] = tuple(outputs)
@@ -266,6 +270,7 @@ class LiveRuntime:
                 return
             self.params = cmd.params
             self.pipeline.set_params(cmd.params)
+            self._load_compiled_tick()
         elif isinstance(cmd, UpdateParams):
             if "dt_s" in cmd.changes and cmd.changes["dt_s"] != self.params.dt_s:
                 self._set_error("parameters not changed: dt_s cannot change during a run (the loop's period)")
@@ -277,6 +282,7 @@ class LiveRuntime:
                 return
             self.params = new
             self.pipeline.set_params(new)
+            self._load_compiled_tick()
         elif isinstance(cmd, SetPaused):
             if self.paused and not cmd.paused and isinstance(self.source, DrainedSource):
                 self._re_engage()  # a live feed kept running during the pause: the filters restart
@@ -408,8 +414,42 @@ class LiveRuntime:
             return 0.0
         return self.latency_budget_s
 
+    def _load_compiled_tick(self) -> None:
+        """When the present parameters' compiled tick is not loaded (the algorithm changed to one
+        the run did not begin with), load it from numba's cache on a thread of its own
+        (:func:`cueing.live.warm`, 0.5-1 s, once per tick kind); the ticks go on in Python (the
+        same numbers) and take it up at the first tick after (:meth:`_update`)."""
+        pipe = self.pipeline
+        chain = getattr(pipe, "chain", None)
+        kind = self.params.algorithm == "mpc"
+        if chain is None or kind in self._kinds_loading or pipe.compiled:
+            return
+        self._kinds_loading.add(kind)
+        params = self.params
+
+        def work() -> None:
+            try:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # not the loop thread's SCHED_FIFO
+            except (AttributeError, OSError):
+                pass
+            from cueing import live
+
+            try:
+                loaded = live.warm(chain, params)
+            except Exception as exc:  # noqa: BLE001 - the run goes on in Python
+                log.warning("the compiled cueing tick did not load (%s: %s); the run goes on in Python", type(exc).__name__, exc)
+                loaded = False
+            if loaded:
+                self._compiled_tick_loaded = True
+
+        self._tick_loader = threading.Thread(target=work, name="polarstar-tick-load", daemon=True)
+        self._tick_loader.start()
+
     def _update(self, t_s: float, samples: Sequence, preview: Sequence) -> CueFrame:
         """One step of the cueing chain."""
+        if self._compiled_tick_loaded:  # loaded on another thread (_load_compiled_tick): from this tick on
+            self._compiled_tick_loaded = False
+            self.pipeline.retry_compiled()
         frame = self.pipeline.step(t_s, samples, preview)
         held_s = self.latency_s
         if held_s > 0.0:  # the frame says how late the cab is: the playout buffer's delay plus the hold

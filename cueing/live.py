@@ -16,11 +16,14 @@ some ten times the tick (numba types each argument and builds every NamedTuple b
 object), arrays cost well under a microsecond. ``LivePipeline.state`` gives the state as the
 Python path has it (read from the array on demand).
 
-Compiling the chain takes 20-40 s of CPU, loading it from numba's disk cache 1-2 s: the live loop
-never does either on its 10 ms path. :func:`load` with ``compile=False`` gives the compiled chain
-only when it is in the cache (:func:`ready`), ``None`` otherwise; :func:`compile_ahead` compiles it
-into the cache (what ``app.runtime`` runs in a process of its own, at low priority, while the first
-live run goes on the plain-Python chain).
+Compiling the chain takes 20-40 s of CPU, loading a tick from numba's disk cache 0.5-1 s: the
+live loop never does either on its 10 ms path. :func:`load` with ``compile=False`` gives the
+compiled chain only when it is in the cache (:func:`ready`), ``None`` otherwise, with only the
+tick of the run's algorithm loaded (each tick loaded costs resident memory); :func:`warm` loads
+the other on a thread of the caller's (``app.runtime`` does when the algorithm changes mid-run,
+the ticks going on in Python meanwhile, then :meth:`LivePipeline.retry_compiled`).
+:func:`compile_ahead` compiles both into the cache (what ``app.runtime`` runs in a process of its
+own, at low priority, while the first live run goes on the plain-Python chain).
 """
 
 from __future__ import annotations
@@ -250,44 +253,84 @@ class LiveChain(NamedTuple):
     mpc_tick: object = None
 
 
-def load(compile: bool = False) -> LiveChain | None:
-    """The compiled live tick, loaded from numba's cache (1-2 s), or with ``compile`` compiled into
-    it when it is not there (20-40 s of CPU). None when numba is not installed, the cache is off
-    (``POLARSTAR_NUMBA_CACHE=0``) or, without ``compile``, the tick is not cached (:func:`ready`)."""
-    if "chain" in _LOADED:
-        return _LOADED["chain"]
-    where = cache_dir()
-    if where is None:
-        return None
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return None
-    if not compile and not ready():
-        return None
-    glue = _glue_module(where)
-    dispatcher = compile_chain_function(glue.live_tick)
-    chain = LiveChain(dispatcher, glue, compile_chain_function(glue.live_mpc_tick, apart=("command_step",)))
-    _warm(chain)
+def load(params: CueingParams | None = None, compile: bool = False) -> LiveChain | None:
+    """The compiled live ticks, with the one ``params`` run (the classical washout's and ROMA's, or
+    the causal MPC's; None: the default parameters') loaded from numba's cache (0.5-1 s), or with
+    ``compile`` both compiled into it when they are not there (20-40 s of CPU). None when numba is
+    not installed, the cache is off (``POLARSTAR_NUMBA_CACHE=0``) or, without ``compile``, the
+    ticks are not cached (:func:`ready`). The other tick loads when it is needed (:func:`warm`)."""
+    chain = _LOADED.get("chain")
+    if chain is None:
+        where = cache_dir()
+        if where is None:
+            return None
+        try:
+            import numba  # noqa: F401
+        except ImportError:
+            return None
+        if not compile and not ready():
+            return None
+        glue = _glue_module(where)
+        chain = LiveChain(compile_chain_function(glue.live_tick), glue, compile_chain_function(glue.live_mpc_tick, apart=("command_step",)))
     if compile:
+        from .params import DEFAULT_PARAMS
+
+        for algorithm in ("roma", "mpc"):
+            warm(chain, DEFAULT_PARAMS.replace(algorithm=algorithm), compile=True)
+        where = cache_dir()
         tmp = os.path.join(where, f"{READY_FILE}.{os.getpid()}.tmp")
         with open(tmp, "w", encoding="utf-8") as f:
             f.write(_versions())
         os.replace(tmp, os.path.join(where, READY_FILE))
+    else:
+        warm(chain, params, cache_only=False)
     _LOADED["chain"] = chain
     return chain
 
 
-def _warm(chain: LiveChain) -> None:
-    """The ticks of the default parameters, the MPC's too: numba loads them (or compiles them)
-    for their types."""
+def warm(chain: LiveChain, params: CueingParams | None, compile: bool = False, cache_only: bool = True) -> bool:
+    """Load into ``chain`` the compiled tick that ``params`` run (for the default parameters'
+    types, the ones :func:`compile_ahead` caches), from numba's cache without the lowering
+    registries a compile needs (:func:`_load_cached`); with ``compile``, compiled when it is not
+    cached; without ``cache_only``, through numba's own loading when that fails. A thread other
+    than the loop's may run it (0.5-1 s, most of it outside the GIL) while the loop goes on.
+    True when the tick is loaded; False when ``params`` have no compiled tick (the MPC with a
+    preview or without its arrays) or it is not in the cache."""
     from .params import DEFAULT_PARAMS
 
-    _Ticker(chain, DEFAULT_PARAMS.replace(algorithm="roma"), load=True)
+    algorithm = "mpc" if params is not None and params.algorithm == "mpc" else "roma"
+    if params is not None and algorithm == "mpc" and params.mpc_preview_s > 0.0:
+        return False
+    how = "compile" if compile else "cache" if cache_only else "load"
     try:
-        _Ticker(chain, DEFAULT_PARAMS.replace(algorithm="mpc", mpc_preview_s=0.0), load=True)
-    except LookupError:  # the MPC's arrays are not available (cueing.mpc_arrays.arrays_for): it runs in Python
-        pass
+        _Ticker(chain, DEFAULT_PARAMS.replace(algorithm=algorithm, mpc_preview_s=0.0), load=how)
+    except LookupError:  # not cached (cache_only), or the MPC's arrays are not available (cueing.mpc_arrays.arrays_for)
+        return False
+    return True
+
+
+def _load_cached(dispatcher, sig: tuple) -> bool:
+    """Load ``dispatcher``'s code for the argument types ``sig`` from numba's disk cache as numba's
+    own loading does, but without first installing its lowering registries (some 200 modules,
+    scipy.linalg among them, and ~30 MB that only a compile uses): the same machine code. False
+    when it is not cached, or this numba's internals differ."""
+    try:
+        from numba.core.compiler_lock import global_compiler_lock
+        from numba.core.runtime import rtsys
+
+        with global_compiler_lock:
+            if sig in dispatcher.overloads:
+                return True
+            ctx = dispatcher.targetctx
+            rtsys.initialize(ctx)  # the runtime the compiled code's array arguments use
+            cres = dispatcher._cache._load_overload(sig, ctx)
+            if cres is None:
+                return False
+            ctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
+            dispatcher.add_overload(cres)
+            return True
+    except (ImportError, AttributeError, TypeError):
+        return False
 
 
 #: the file, in the same folder, that says a :func:`compile_ahead` is under way (it holds its pid)
@@ -348,10 +391,11 @@ class _Ticker:
     """The compiled tick for one set of parameters: the arrays it reads and writes (the state, the
     parameters, the outputs), and numba's entry point for these argument types, found once here
     (the dispatcher's own typing of the arguments on every call would cost more than the tick).
-    LookupError: the tick is not loaded for these types; ``load``: load it, or compile it (never
-    on the loop's path)."""
+    LookupError: the tick is not loaded for these types. ``load`` (never on the loop's path):
+    ``"cache"`` loads it from numba's cache (:func:`_load_cached`), ``"load"`` by numba's own
+    loading when that fails, ``"compile"`` compiles it too when it is not cached."""
 
-    def __init__(self, chain: LiveChain, params: CueingParams, load: bool = False, mpc=None):
+    def __init__(self, chain: LiveChain, params: CueingParams, load: str = "", mpc=None):
         glue = self.glue = chain.glue
         p, c, d = params_tuple(params), coefficients_tuple(design(params)), params_tuple(drive_params(params))
         self.params, self.coefficients, self.drive = np.zeros(glue.PARAMS_SIZE), np.zeros(glue.COEFFICIENTS_SIZE), np.zeros(glue.DRIVE_SIZE)
@@ -379,9 +423,9 @@ class _Ticker:
             head = (self.params, self.strings, self.coefficients, self.drive, self.algorithm)
         self._head = head
         sig = tuple(dispatcher.typeof_pyval(a) for a in (*head, row, self.state, self.out, self.limits))
-        if load and sig not in dispatcher.overloads:
+        if load and sig not in dispatcher.overloads and not _load_cached(dispatcher, sig) and load != "cache":
             self.put(at_home(WashoutState()), None)
-            dispatcher(*head, row, self.state, self.out, self.limits)
+            dispatcher(*head, row, self.state, self.out, self.limits)  # numba's own loading, or its compile
         self.put(at_home(WashoutState()), None)
         found = dispatcher.overloads.get(sig)
         if found is None:
@@ -427,6 +471,11 @@ class LivePipeline(Pipeline):
         super().__init__(params, state)
 
     @property
+    def chain(self) -> LiveChain | None:
+        """The compiled ticks this pipeline runs on (None: none)."""
+        return self._chain
+
+    @property
     def compiled(self) -> bool:
         """Whether the live ticks of the present parameters run compiled."""
         return self._ticker_for_params() is not False
@@ -445,6 +494,13 @@ class LivePipeline(Pipeline):
         self._python_chain()
         super().set_params(params)
         self._ticker = None
+
+    def retry_compiled(self) -> None:
+        """Look again, at the next tick, for the present parameters' compiled tick (after
+        :func:`warm` loaded it on another thread; until then the ticks ran on the Python chain,
+        the same numbers)."""
+        if self._ticker is False:
+            self._ticker = None
 
     def _ticker_for_params(self):
         ticker = self._ticker

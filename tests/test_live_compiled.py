@@ -219,7 +219,7 @@ def test_without_a_compiled_chain_the_live_pipeline_is_the_python_pipeline():
 
 def test_a_runtime_without_the_cached_chain_runs_python_and_compiles_it_in_the_background(monkeypatch):
     started = []
-    monkeypatch.setattr(live, "load", lambda compile=False: None)
+    monkeypatch.setattr(live, "load", lambda params=None, compile=False: None)
     monkeypatch.setattr(runtime_module, "compile_chain_in_background", lambda: started.append(True))
     rt = LiveRuntime(lambda: IteratorSource(aerobatic()[:30], name="synthetic"), PARAMS["roma"], compiled_chain=True)
     try:
@@ -231,7 +231,7 @@ def test_a_runtime_without_the_cached_chain_runs_python_and_compiles_it_in_the_b
 
 
 def test_a_runtime_whose_compiled_chain_fails_to_load_runs_python(monkeypatch):
-    def broken(compile=False):
+    def broken(params=None, compile=False):
         raise TypeError("the chain's state holds a NoneType")
 
     monkeypatch.setattr(live, "load", broken)
@@ -261,3 +261,76 @@ def test_a_runtime_by_default_runs_the_python_pipeline():
         assert type(rt.pipeline) is Pipeline
     finally:
         rt.close()
+
+
+class _Gate:
+    """A dispatcher whose overloads appear when ``open`` (a tick that another thread loads)."""
+
+    def __init__(self, dispatcher):
+        self.dispatcher, self.open = dispatcher, False
+
+    @property
+    def overloads(self):
+        return self.dispatcher.overloads if self.open else {}
+
+    def typeof_pyval(self, value):
+        return self.dispatcher.typeof_pyval(value)
+
+    def __call__(self, *args):
+        pytest.fail("the live pipeline compiled on the loop's path")
+
+
+def test_a_runtime_switched_to_another_algorithm_runs_python_until_its_tick_loads_off_the_loop(chain, monkeypatch):
+    import threading
+
+    from app.bus import UpdateParams
+
+    gate = _Gate(chain.mpc_tick)
+    release, asked = threading.Event(), []
+
+    def warm(chain_, params):
+        asked.append((threading.current_thread().name, params.algorithm))
+        release.wait(10.0)
+        gate.open = True
+        return True
+
+    monkeypatch.setattr(live, "load", lambda params=None, compile=False: live.LiveChain(chain.tick, chain.glue, gate))
+    monkeypatch.setattr(live, "warm", warm)
+    flight = aerobatic()[:3000]
+    rt = LiveRuntime(lambda: IteratorSource(flight, name="synthetic"), PARAMS["roma"], compiled_chain=True)
+    python = LiveRuntime(lambda: IteratorSource(flight, name="synthetic"), PARAMS["roma"])
+    try:
+        assert rt.pipeline.compiled
+        got, want = [], []
+        for n in range(300):
+            if n == 100:
+                rt.post(UpdateParams({"algorithm": "mpc"}))
+                python.post(UpdateParams({"algorithm": "mpc"}))
+            if n == 150:
+                assert asked == [("polarstar-tick-load", "mpc")]
+                assert not rt.pipeline.compiled  # the MPC's tick is loading: its ticks run in Python
+                release.set()
+                rt._tick_loader.join(10.0)
+            got.append(rt.step(n))
+            want.append(python.step(n))
+        assert rt.pipeline.compiled
+        _assert_close_frames([f for f in got if f is not None], [f for f in want if f is not None], MPC_TOL)
+    finally:
+        rt.close()
+        python.close()
+
+
+def test_a_live_run_loads_only_its_algorithms_tick_without_numbas_compiler_registries(chain):
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from cueing import live\n"
+        "from cueing.params import CueingParams\n"
+        "c = live.load(CueingParams(algorithm='mpc'))\n"
+        "print(len(c.tick.overloads), len(c.mpc_tick.overloads), 'scipy.linalg' in sys.modules)\n"
+        "print(live.warm(c, CueingParams(algorithm='classical')), len(c.tick.overloads))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120).stdout.split()
+    assert out == ["0", "1", "False", "True", "1"]
