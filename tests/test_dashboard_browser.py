@@ -392,15 +392,17 @@ def test_a_rig_owner_flies_the_default_run_and_clicks_through_every_tab_and_cont
     chromium = _need_chromium()
     from playwright.sync_api import sync_playwright
 
+    from app.commands.common import DEFAULT_ALGORITHM, DEFAULT_PREVIEW_S
     from app.commands.fly import make_source_factory
     from app.dashboard.plots import MOTOR_NAMES
 
     factory = make_source_factory(None, live_view=True)  # what `polarstar fly` flies
+    params = DEFAULT_PARAMS.replace(algorithm=DEFAULT_ALGORITHM, mpc_preview_s=DEFAULT_PREVIEW_S)  # as it runs it
     catcher, stop, result = _UrlCatcher(), threading.Event(), {}
 
     def run() -> None:
         try:
-            result["stats"] = run_live(factory, DEFAULT_PARAMS, RunConfig(view=True, port=0, record_dir=tmp_path, source_label=factory().description),
+            result["stats"] = run_live(factory, params, RunConfig(view=True, port=0, record_dir=tmp_path, source_label=factory().description),
                                        stop_event=stop, out=catcher)
         except BaseException as exc:  # reported by the test
             result["error"] = exc
@@ -428,7 +430,7 @@ def test_a_rig_owner_flies_the_default_run_and_clicks_through_every_tab_and_cont
                     charts = page.evaluate(_CHARTS_JS, [[list(c) for c in _SERIES_RGB], None])
                     return charts
 
-                for group in ("Error", "Cab", "Motors", "Limits", "Cues"):
+                def visit(group: str) -> None:
                     _click(page, group)
                     _, wrong, waited = _wait_for(lambda: look(group), lambda charts: _drawing(charts, _GROUP_TITLES[group]), deadline_s=3 * DEADLINE_S)
                     assert not wrong, f"{group} after {waited:.0f} s: {'; '.join(wrong)}"
@@ -442,6 +444,9 @@ def test_a_rig_owner_flies_the_default_run_and_clicks_through_every_tab_and_cont
                     if group == "Error":
                         assert any("e f_x" in legend for legend in legends), legends
                         _wait_text(page, "RMS over the window")
+
+                for group in ("Error", "Cab", "Motors", "Cues"):  # ("Limits": ROMA's, offered below)
+                    visit(group)
                 _wait_text(page, "plots: Cues")
                 page.wait_for_timeout(1500)  # a fresh window drawn before the picture
                 page.screenshot(path=str(shot))
@@ -459,12 +464,16 @@ def test_a_rig_owner_flies_the_default_run_and_clicks_through_every_tab_and_cont
                 boxes = [b for b in page.evaluate(_NUMBER_BOXES_JS) if re.fullmatch(r"-?[0-9]+\.[0-9]+", b)]
                 long = [b for b in boxes if len(b.split(".")[-1]) > 3]
                 assert boxes and not long, f"number boxes with more digits than their unit needs: {long or boxes}"
+                assert not page.evaluate(_FIND_JS, ["button", "Limits"])  # not for the MPC
+                current = params.algorithm
                 for algorithm, limits in (("classical", False), ("roma", True)):
-                    _click(page, "classical" if limits else "roma", "input, [role=combobox]")  # the algorithm box shows the current one
+                    _click(page, current, "input, [role=combobox]")  # the algorithm box shows the current one
                     _click(page, algorithm, "[role=option], option")
+                    current = algorithm
                     _, wrong, _ = _wait_for(lambda: page.evaluate(_FIND_JS, ["button", "Limits"]) == limits,
                                             lambda ok: [] if ok else [f"Limits offered: {not limits} for {algorithm}"])
                     assert not wrong, wrong
+                visit("Limits")  # ROMA's KKT cases, drawing live
 
                 _click(page, "Start recording")
                 _wait_for(lambda: (tmp_path / "polarstar-record.csv").exists(), lambda ok: [] if ok else ["no recording"])
