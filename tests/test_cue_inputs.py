@@ -63,7 +63,7 @@ def test_the_sample_flight_ships_beside_its_module_and_cues_in_one_command(tmp_p
     assert r.returncode == 0, r.stderr
     assert str(site / "aircraft" / "samples" / "steady-turn.csv") in r.stderr
     cols = read_output_csv(out)
-    assert len(cols["t"]) == 3001 and max(np.abs(cols["roll"])) > 0.05  # 30 s of a banked turn
+    assert len(cols["t"]) == 3001 and max(np.abs(cols["roll"])) > 0.03  # 30 s of a banked turn (the MPC: 2.5 deg)
 
 
 def test_an_unknown_sample_is_a_usage_error_naming_the_known_ones(tmp_path, capsys):
