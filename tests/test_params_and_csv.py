@@ -71,7 +71,7 @@ def test_cue_output_floats_read_back_exactly(tmp_path):
     rows = ["t,p,q,r,fx,fy,fz"] + [f"{k / 30},{0.1 * math.sin(k / 9)},0,0,{math.sin(k / 7)},0,-9.80665" for k in range(90)]
     src = write(tmp_path / "in.csv", "\n".join(rows) + "\n")
     out = tmp_path / "out.csv"
-    assert main(["cue", str(src), "-o", str(out)]) == 0
+    assert main(["cue", str(src), "-o", str(out), "--algorithm", "roma"]) == 0  # the parameters simulate() runs
     from cueing.pipeline import simulate
 
     _, frames = simulate(DEFAULT_PARAMS, read_cue_csv(src).samples)
