@@ -13,7 +13,8 @@ problem in ``benchmarks/bench_mpc.py``; see ``docs/mpc.md``.
 Causal ticks (no preview) run a guard (``mpc_guard_window_s``, :func:`_guard_step`): the classical
 washout's own cab runs alongside, and per tilt axis the command blends from the MPC's toward a pull
 onto that cab where the MPC's recent cue errors come near the classical washout's; at blend 0 the
-cab moves exactly as the classical washout's. Ticks handed the future use ``mpc_preview_weight_rate``;
+cab moves exactly as the classical washout's, and the command keeps at least
+``mpc_guard_least_blend`` of the MPC's own. Ticks handed the future use ``mpc_preview_weight_rate``;
 ticks handed less than :data:`PREVIEW_FULL_S` of it (a live link's latency budget) are partly
 causal (:func:`preview_fraction`): their rate weight lies between the two, and the guard runs
 with its hold on the command loosened in proportion, so a few ticks of preview never switch the
@@ -308,8 +309,9 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
     if params.mpc_guard_window_s > 0.0 and seen < 1.0:  # causal and short-preview ticks
         guard = _guard_step(params, st, ref_now, angles, rates, a_prev, b)
         (w_p, w_r), (cl_p, cl_r) = guard[4], guard[5]
-        if seen > 0.0:  # a short preview loosens the guard's hold in proportion
-            w_p, w_r = 1.0 - (1.0 - w_p) * (1.0 - seen), 1.0 - (1.0 - w_r) * (1.0 - seen)
+        loose = max(seen, params.mpc_guard_least_blend)  # a short preview loosens the hold in proportion
+        if loose > 0.0:
+            w_p, w_r = 1.0 - (1.0 - w_p) * (1.0 - loose), 1.0 - (1.0 - w_r) * (1.0 - loose)
         acc_p = cl_p + w_p * (acc_p - cl_p)
         acc_r = cl_r + w_r * (acc_r - cl_r)
     tgt_p = pitch + T * (vp + T * acc_p)

@@ -110,6 +110,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "mpc_guard_track_radps": (0.1, 20.0),
     "mpc_guard_bias": (0.0, 1.0),
     "mpc_guard_blend_s": (0.01, 100.0),
+    "mpc_guard_least_blend": (0.0, 1.0),
     "mpc_preview_weight_rate": (0.0, 1e3),
 }
 
@@ -252,6 +253,11 @@ class CueingParams:
     mpc_guard_track_radps: float = 10.0
     mpc_guard_bias: float = 0.25
     mpc_guard_blend_s: float = 0.5
+    # the least share of the MPC's own command the guard keeps on causal ticks: its blend weight w
+    # is loosened to 1 - (1 - w)(1 - least) (a tick with a short preview: by its preview fraction
+    # where that is more); 0.5 is the most that keeps the causal MPC no worse than the classical
+    # washout on every axis of the onset suite (docs/mpc.md, "Causal: the guard")
+    mpc_guard_least_blend: float = 0.5
     # the rate weight on ticks handed the known future (mpc_weight_rate is the causal ticks')
     mpc_preview_weight_rate: float = 0.4
 
