@@ -23,10 +23,11 @@ def cab(frames):
 
 
 def test_with_no_blend_toward_the_mpc_the_guarded_cab_moves_exactly_as_the_classical_washout():
-    # bias 0 and equal errors: the blend weight is 0, so the cab follows the classical washout's own
-    # cab (zero correction is the classical result), however hard the MPC would push
+    # bias 0, equal errors and no least blend: the blend weight is 0, so the cab follows the
+    # classical washout's own cab (zero correction is the classical result), however hard the MPC
+    # would push
     samples = onset_suite()["surge-step"]
-    p = CAUSAL.replace(mpc_guard_bias=0.0, mpc_guard_margin=10.0)
+    p = CAUSAL.replace(mpc_guard_bias=0.0, mpc_guard_margin=10.0, mpc_guard_least_blend=0.0)
     _, guarded = simulate(p, samples)
     _, classical = simulate(CLASSICAL, samples)
     np.testing.assert_allclose(cab(guarded), cab(classical), atol=1e-9)
@@ -37,9 +38,10 @@ def test_with_no_blend_toward_the_mpc_the_guarded_cab_moves_exactly_as_the_class
 def test_the_guard_blends_back_toward_the_classical_washout_where_the_mpc_does_worse():
     # with equal force and rate weights the unguarded causal MPC is worse than classical on the
     # random surge/sway record (its hold prediction of a noisy reference: q 1.6x); the guard keeps
-    # it within a few per cent on every axis
+    # it within a few per cent on every axis with its whole hold (no least blend: a least blend of
+    # 0.5 leaves this mistuned MPC 1.11x on one axis)
     samples = onset_suite()["random-surge-sway"]
-    p = CAUSAL.replace(mpc_weight_rate=1.0)
+    p = CAUSAL.replace(mpc_weight_rate=1.0, mpc_guard_least_blend=0.0)
     _, fr = simulate(CLASSICAL, samples)
     e_cl = _errors_of_frames(fr)
     _, fr = simulate(p.replace(mpc_guard_window_s=0.0), samples)
@@ -108,3 +110,38 @@ def test_the_causal_mpc_is_no_worse_than_the_classical_washout_on_any_axis_of_th
         e = _errors_of_frames(fr)
         worse = [a for a in ("fx", "fy", "p", "q") if e_cl[a] > 0.05 and e[a] > 1.03 * e_cl[a]]
         assert not worse, f"{name}: {[(a, e[a], e_cl[a]) for a in worse]}"
+
+
+def test_the_least_blend_moves_the_guarded_cab_from_the_classical_washouts_to_the_free_mpcs():
+    # the blend weight the guard wants is 0 here (as above): least blend 0 is the classical
+    # washout's cab, 1 the unguarded MPC's, and the cab departs further from classical as it grows
+    samples = onset_suite()["surge-step"]
+    p = CAUSAL.replace(mpc_guard_bias=0.0, mpc_guard_margin=10.0)
+    classical = cab(simulate(CLASSICAL, samples)[1])
+    free = cab(simulate(p.replace(mpc_guard_window_s=0.0), samples)[1])
+    apart = [np.max(np.abs(cab(simulate(p.replace(mpc_guard_least_blend=w), samples)[1]) - classical)) for w in (0.0, 0.25, 0.5, 1.0)]
+    assert apart[0] < 1e-9
+    assert apart[0] < apart[1] < apart[2] < apart[3]
+    assert apart[3] == pytest.approx(np.max(np.abs(free - classical)), abs=1e-9)
+
+
+def test_the_causal_mpc_beats_the_classical_washout_on_the_recorded_px4_flight():
+    # the airborne part of a real PX4 log, delivered sample by sample as a live link delivers it
+    # (no preview): with the guard's least blend the causal MPC is below classical (0.973x measured,
+    # geometric mean over f_x, f_y, p, q); with the guard's whole hold it is 1.17x
+    from pathlib import Path
+
+    from aircraft.logs import read_ulog, time_window
+
+    log = Path(__file__).parent / "data" / "px4_quad_real_battery_brownout.ulg"
+    samples = list(time_window(read_ulog(log), 5.0, 67.0).samples)
+
+    def score(p):
+        _, fr = simulate(p, samples)
+        assert_within_bounds(p, fr)
+        e = _errors_of_frames(fr)
+        return math.prod(e[a] for a in ("fx", "fy", "p", "q")) ** 0.25
+
+    classical = score(CLASSICAL)
+    assert score(CAUSAL) < 0.99 * classical
+    assert score(CAUSAL.replace(mpc_guard_least_blend=0.0)) > 1.05 * classical
