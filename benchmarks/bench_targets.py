@@ -40,6 +40,16 @@ A target earns its place as a predictor only where ``target`` beats ``held`` at 
 what any rate predictor could give. Every preview reaches as far as an offline run's (``cueing.pipeline.preview_window_s``, on the
 recorded samples' times), so the MPC weighs every variant's ticks alike.
 
+``--causal-trade``: what the held preview's gain is made of, and the causal MPC's
+``mpc_guard_least_blend`` (the least share of its own command the guard keeps; the held preview of
+``H`` loosens the guard by the preview fraction ``H / 0.5 s``, in eighths, the same way) at 0, 1/8, 1/4,
+3/8, 1/2, 3/4 and 1 (as a held preview of 0, 50, 100, 200, 250, 375 and 500 ms loosens it), beside
+the held previews of 100 and 200 ms (``mpc_guard_least_blend = 0``), and a held preview's rate weight
+alone: on the tuning data (the generated suite of ``benchmarks/bench_latency.py``, x classical, and
+the tlog, threshold RMS against the recorded aircraft) and the check data (bench_latency's
+``--independent`` flights, x classical, and the ULog's airborne part). Every MPC run is causal, the
+cab not delayed; the held previews reach as an offline run's would.
+
 ``--simulated`` (clearly simulated): the generated suite of ``benchmarks/bench_latency.py`` with a
 target that is the reference's own p and q :data:`SIM_LEAD_S` ahead (the lead measured on the PX4
 log), scored as bench_latency scores (the cue pairs where the aircraft exceeds a threshold, x the
@@ -61,9 +71,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from aircraft.logs import read_ulog, time_window  # noqa: E402
+from aircraft.logs import read_log, read_ulog, time_window  # noqa: E402
 from cueing.evaluation import metrics  # noqa: E402
 from cueing.evaluation.optimum import _errors_of_frames, _pair_excited, geomean  # noqa: E402
+from cueing.mpc_design import preview_rate_weight  # noqa: E402
 from cueing.params import CueingParams  # noqa: E402
 from cueing.pipeline import design, initial_state, preview_window_s, step  # noqa: E402
 from cueing.types import MotionSample  # noqa: E402
@@ -341,14 +352,106 @@ def simulated_table(params: CueingParams, horizons_s: Sequence[float], quick: bo
     return [f"{len(cases)} cases on {len(suite)} manoeuvres{' (quick: shortened)' if quick else ''}", ""] + lines
 
 
+#: the causal trade's guard settings (``mpc_guard_least_blend``): a held preview of 0, 50, 100, 200,
+#: 250, 375 and 500 ms loosens the guard by these
+LEAST_BLENDS = (0.0, 0.125, 0.25, 0.375, 0.5, 0.75, 1.0)
+
+
+def causal_variants(params: CueingParams) -> dict[str, tuple[CueingParams, float]]:
+    """The causal trade's runs: ``name -> (params, held preview s)`` (0: no preview)."""
+    p = params.replace(algorithm="mpc", mpc_preview_s=0.0)
+    out = {f"least blend {L:g}" + (" (before)" if L == 0.0 else ""): (p.replace(mpc_guard_least_blend=L), 0.0) for L in LEAST_BLENDS}
+    for H in (0.1, 0.2):
+        out[f"held {H * 1e3:g} ms, least blend 0"] = (p.replace(mpc_guard_least_blend=0.0), H)
+    fraction = preview_fraction_of(p, 0.2)
+    out["the 200 ms held preview's rate weight alone"] = (p.replace(mpc_guard_least_blend=0.0, mpc_weight_rate=preview_rate_weight(p, fraction)), 0.0)
+    return out
+
+
+def preview_fraction_of(params: CueingParams, held_s: float) -> float:
+    from cueing.mpc import preview_fraction
+
+    return preview_fraction(params, int(round(held_s / params.dt_s)))
+
+
+def held_frames(params: CueingParams, samples: Sequence[MotionSample], held_s: float) -> list:
+    """:func:`causal_frames` with no preview (``held_s`` 0), or a held preview of ``held_s``."""
+    if held_s <= 0.0:
+        return causal_frames(params, samples)
+    ph = params.replace(mpc_preview_s=held_s)
+    reach = preview_window_s(ph)
+    return causal_frames(ph, samples, lambda j, t: preview(samples, j, t, reach, None))
+
+
+def suite_ratios(params: CueingParams, suite: dict, variants: dict, log=print) -> dict[str, tuple[float, float]]:
+    """Per variant: (geometric mean over every scored axis of every case, worst case), x the causal
+    classical washout (as ``benchmarks/bench_latency.py`` scores)."""
+    cases, errs = [], {}
+    for man, samples in suite.items():
+        t0 = time.perf_counter()
+        samples = list(samples)
+        fr = causal_frames(params.replace(algorithm="classical"), samples)
+        cols = metrics.columns_from_frames(fr)
+        ref_f = np.column_stack([cols[c] for c in metrics.REF_F_COLUMNS])
+        ref_w = np.column_stack([cols[c] for c in metrics.REF_OMEGA_COLUMNS])
+        cases += [(man, axes) for _, axes in PAIRS if _pair_excited(axes[0], ref_f, ref_w)]
+        errs[("classical", man)] = _errors_of_frames(fr)
+        for name, (p, held_s) in variants.items():
+            errs[(name, man)] = _errors_of_frames(held_frames(p, samples, held_s))
+        log(f"  {man}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    out = {}
+    for name in variants:
+        num, den, worst = [], [], 0.0
+        for man, axes in cases:
+            e, cl = errs[(name, man)], errs[("classical", man)]
+            num += [e[a] for a in axes]
+            den += [cl[a] for a in axes]
+            worst = max(worst, geomean(e[a] for a in axes) / geomean(cl[a] for a in axes))
+        out[name] = (geomean(num) / geomean(den), worst)
+    return out
+
+
+def log_errors(params: CueingParams, samples: Sequence[MotionSample], variants: dict, log=print) -> dict[str, float]:
+    """Per variant (and ``classical``): the geometric mean over f_x, f_y, p, q of the cue errors
+    against the recorded aircraft (:func:`errors_against`)."""
+    out = {"classical": geomean(errors_against(causal_frames(params.replace(algorithm="classical"), samples), samples)[a] for a in AXES)}
+    for name, (p, held_s) in variants.items():
+        t0 = time.perf_counter()
+        out[name] = geomean(errors_against(held_frames(p, samples, held_s), samples)[a] for a in AXES)
+        log(f"  {name}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return out
+
+
+def causal_trade_lines(params: CueingParams, quick: bool) -> list[str]:
+    from bench_latency import generated_suite, independent_suite
+
+    variants = causal_variants(params)
+    tune_suite = suite_ratios(params, generated_suite(quick), variants)
+    check_suite = suite_ratios(params, independent_suite(), variants)
+    tlog = log_errors(params, list(read_log(TLOG).samples), variants)
+    ulog = log_errors(params, list(time_window(read_ulog(ULOG), *ULOG_WINDOW_S).samples), variants)
+    lines = ["| run | tuning: generated suite, x classical (worst case) | tuning: tlog | check: independent flights, x classical (worst case) | check: PX4 ULog |",
+             "| --- | --- | --- | --- | --- |",
+             f"| classical | 1 | {tlog['classical']:.3f} | 1 | {ulog['classical']:.3f} |"]
+    for name in variants:
+        (g, w), (gi, wi) = tune_suite[name], check_suite[name]
+        lines.append(f"| {name} | {g:.3f} ({w:.3f}) | {tlog[name]:.3f} | {gi:.3f} ({wi:.3f}) | {ulog[name]:.3f} |")
+    return lines
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--horizons", type=float, nargs="+", default=None, metavar="S", help=f"preview lengths in seconds (default {' '.join(map(str, HORIZONS_S))})")
     ap.add_argument("--simulated", action="store_true", help="also the generated suite with a simulated target (the reference's p, q 50 ms ahead)")
-    ap.add_argument("--quick", action="store_true", help="with --simulated: the shortened manoeuvres")
+    ap.add_argument("--quick", action="store_true", help="with --simulated or --causal-trade: the shortened manoeuvres")
+    ap.add_argument("--causal-trade", action="store_true", help="only the causal MPC's trade of mpc_guard_least_blend against held previews (about 10 minutes)")
     args = ap.parse_args()
     horizons = tuple(args.horizons) if args.horizons else HORIZONS_S
     params = CueingParams()
+    if args.causal_trade:
+        print(f"the causal MPC, the guard's least blend and held previews (threshold RMS; mpc_guard_least_blend default {params.mpc_guard_least_blend:g}):")
+        print("\n".join([""] + causal_trade_lines(params, args.quick)))
+        return 0
     tl = tlog_targets()
     print(f"{TLOG.name}: " + ", ".join(f"{k} {v}" for k, v in tl["counts"].items()))
     print("\n".join(["", "NAV_CONTROLLER_OUTPUT (nav_roll, nav_pitch) against ATTITUDE:", ""] + tlog_lead_lines(tl)))
