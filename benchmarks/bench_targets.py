@@ -4,6 +4,7 @@ fly, as a short preview on a causal link (the cab not delayed), lower the cue er
     python benchmarks/bench_targets.py                 # the recorded streams (about 2 minutes)
     python benchmarks/bench_targets.py --simulated     # also the generated suite, a simulated target
     python benchmarks/bench_targets.py --horizons 0.1  # other preview lengths (s)
+    python benchmarks/bench_targets.py --causal-trade  # only the causal MPC's guard trade (about 10 minutes)
 
 What the recorded streams hold:
 
@@ -360,7 +361,7 @@ LEAST_BLENDS = (0.0, 0.125, 0.25, 0.375, 0.5, 0.75, 1.0)
 def causal_variants(params: CueingParams) -> dict[str, tuple[CueingParams, float]]:
     """The causal trade's runs: ``name -> (params, held preview s)`` (0: no preview)."""
     p = params.replace(algorithm="mpc", mpc_preview_s=0.0)
-    out = {f"least blend {L:g}" + (" (before)" if L == 0.0 else ""): (p.replace(mpc_guard_least_blend=L), 0.0) for L in LEAST_BLENDS}
+    out = {f"least blend {L:g}" + (" (the guard's whole hold)" if L == 0.0 else ""): (p.replace(mpc_guard_least_blend=L), 0.0) for L in LEAST_BLENDS}
     for H in (0.1, 0.2):
         out[f"held {H * 1e3:g} ms, least blend 0"] = (p.replace(mpc_guard_least_blend=0.0), H)
     fraction = preview_fraction_of(p, 0.2)
