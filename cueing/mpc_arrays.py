@@ -287,8 +287,12 @@ def _mpc_tick(params, floats, ints, words, ref, angles, rates, b, lp_f):
             (floats[mem + _BLEND], floats[mem + _BLEND + 1]),
         )
         shadow, yaw_rate, e_cab, e_cl, blend, track, aimed = guard_step(params, memory, running, have_ref, floats[mem + _HAS_TARGETS] != 0.0, angles, rates, a_prev, b)
-        acc_p = track[0] + blend[0] * (acc_p - track[0])
-        acc_r = track[1] + blend[1] * (acc_r - track[1])
+        least = params.mpc_guard_least_blend  # at least this much of the MPC's own (cueing.mpc.mpc_step)
+        w_p, w_r = blend
+        if least > 0.0:
+            w_p, w_r = 1.0 - (1.0 - w_p) * (1.0 - least), 1.0 - (1.0 - w_r) * (1.0 - least)
+        acc_p = track[0] + w_p * (acc_p - track[0])
+        acc_r = track[1] + w_r * (acc_r - track[1])
         floats[mem + _HAS_SHADOW] = 1.0
         for k in range(6):
             floats[mem + _SHADOW + k] = shadow[k]
