@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from app.cli import main
@@ -58,18 +59,33 @@ def _args(log: Path, out: Path, speed: float) -> argparse.Namespace:
     )
 
 
-def test_a_paced_replay_at_speed_1_gives_the_same_frames_as_as_fast_as_possible(tmp_path, capsys):
+@pytest.mark.parametrize("algorithm", ["roma", "classical", "mpc"])
+def test_a_paced_replay_at_speed_1_gives_the_same_frames_as_as_fast_as_possible(tmp_path, capsys, algorithm):
     from app.commands import replay
+    from app.cuecsv import read_output_csv
     from app.loop import FakeClock
 
     p = tmp_path / "f.bin"
     write_dataflash_bin(p, old_format=True, n=60, dt_s=0.033, fx=1.0)
     fast, paced = tmp_path / "fast.csv", tmp_path / "paced.csv"
-    assert replay.run(_args(p, fast, 0.0)) == 0
+    args_fast, args_paced = _args(p, fast, 0.0), _args(p, paced, 1.0)
+    args_fast.algorithm = args_paced.algorithm = algorithm
+    assert replay.run(args_fast) == 0
     clock = FakeClock()
-    assert replay.run(_args(p, paced, 1.0), clock=clock) == 0
-    assert fast.read_text() == paced.read_text()  # bit for bit
+    assert replay.run(args_paced, clock=clock) == 0
     assert clock.t_ns >= 1.9e9  # the fake clock was paced through the log's ~2 s
+    if algorithm != "mpc":
+        assert fast.read_text() == paced.read_text()  # bit for bit
+        return
+    # the MPC's live ticks sum in another order (cueing/mpc_arrays.py): the same within 1e-12
+    a, b = read_output_csv(fast), read_output_csv(paced)
+    assert list(a) == list(b) and len(a["t"]) == len(b["t"])
+    for name in a:
+        x, y = np.asarray(a[name]), np.asarray(b[name])
+        if x.dtype.kind == "f":
+            assert np.max(np.abs(x - y)) <= 1e-12, name
+        else:
+            assert np.array_equal(x, y), name
 
 
 def test_speed_2_plays_the_log_in_half_the_ticks(tmp_path):
