@@ -32,18 +32,25 @@ LIMIT_RECOVER = "recover"
 LIMIT_REPORT_FLOOR_RADPS = 1e-6
 
 
-def speed_interval(x: float, v: float, angle_bound: float, rate_bound: float, accel_bound: float, dt_s: float) -> tuple[float, str, float, str]:
-    """The speeds ``v1`` the next tick may have from state ``(x, v)``: ``(lo, why_lo, hi, why_hi)``,
-    each end set by the rate bound, the acceleration bound or braking in time onto the angle
-    bound (``why_*`` names which). Empty (``lo > hi``) only from a state that is not stoppable."""
-    acc_lo = v - accel_bound * dt_s
-    acc_hi = v + accel_bound * dt_s
+def _braking(x: float, angle_bound: float, rate_bound: float, accel_bound: float, dt_s: float) -> tuple[float, float]:
+    """The speeds ``(lo, hi)`` from which braking at the acceleration bound still stops on the
+    angle bounds ``-angle_bound`` and ``+angle_bound`` (-inf, inf where that is out of reach)."""
     # braking can only bind within the stopping distance of the fastest allowed speed (cheap test
     # first: the square root is needed near a bound only)
     vmax = rate_bound + accel_bound * dt_s
     reach = vmax * vmax / (2.0 * accel_bound) + 2.0 * vmax * dt_s
     brake_hi = stoppable_speed(angle_bound - x, accel_bound, dt_s) if angle_bound - x < reach else math.inf
     brake_lo = -stoppable_speed(angle_bound + x, accel_bound, dt_s) if angle_bound + x < reach else -math.inf
+    return brake_lo, brake_hi
+
+
+def speed_interval(x: float, v: float, angle_bound: float, rate_bound: float, accel_bound: float, dt_s: float) -> tuple[float, str, float, str]:
+    """The speeds ``v1`` the next tick may have from state ``(x, v)``: ``(lo, why_lo, hi, why_hi)``,
+    each end set by the rate bound, the acceleration bound or braking in time onto the angle
+    bound (``why_*`` names which). Empty (``lo > hi``) only from a state that is not stoppable."""
+    acc_lo = v - accel_bound * dt_s
+    acc_hi = v + accel_bound * dt_s
+    brake_lo, brake_hi = _braking(x, angle_bound, rate_bound, accel_bound, dt_s)
     hi, why_hi = rate_bound, LIMIT_RATE
     if acc_hi < hi:
         hi, why_hi = acc_hi, LIMIT_ACCEL
@@ -76,10 +83,7 @@ def limit_axis(target: float, x: float, v: float, angle_bound: float, rate_bound
         # than its rate bound slows down at A, whichever way it turns).
         why = LIMIT_RECOVER
         aT = accel_bound * dt_s
-        vmax = rate_bound + aT
-        reach = vmax * vmax / (2.0 * accel_bound) + 2.0 * vmax * dt_s
-        brake_hi = stoppable_speed(angle_bound - x, accel_bound, dt_s) if angle_bound - x < reach else math.inf
-        brake_lo = -stoppable_speed(angle_bound + x, accel_bound, dt_s) if angle_bound + x < reach else -math.inf
+        brake_lo, brake_hi = _braking(x, angle_bound, rate_bound, accel_bound, dt_s)
         toward_hi, toward_lo = brake_hi < v - aT, brake_lo > v + aT
         if toward_hi and toward_lo:  # outside one bound and too fast for the other: slow down at A
             v1 = max(v - aT, -rate_bound) if v > 0.0 else min(v + aT, rate_bound)
