@@ -18,12 +18,11 @@ from app.runtime import LiveRuntime
 from app.sources import IteratorSource
 from cueing import live
 from cueing.chain import ChainState, at_home
-from cueing.columns import frame_values
 from cueing.evaluation.scenarios import aerobatic
 from cueing.params import CueingParams
 from cueing.pipeline import Pipeline
 from cueing.stages import WashoutState
-from test_offline import _numbers, assert_same_frames, flights
+from test_offline import assert_same_frames, flights
 
 try:
     import numba  # noqa: F401
@@ -152,20 +151,11 @@ def test_parameters_changed_and_the_state_replaced_mid_run_keep_the_frames_equal
 MPC_TOL = 1e-9
 
 
-def _assert_close_frames(got, want, tol) -> None:
-    assert len(got) == len(want)
-    a = np.array([_numbers(frame_values(f)) for f in got]).reshape(len(got), -1)
-    b = np.array([_numbers(frame_values(f)) for f in want]).reshape(len(want), -1)
-    np.testing.assert_allclose(a, b, rtol=0, atol=tol)
-    assert [f.limit_active for f in got] == [f.limit_active for f in want]
-    assert [(f.stale, f.rejected_samples, f.kkt_case, f.aircraft) for f in got] == [(f.stale, f.rejected_samples, f.kkt_case, f.aircraft) for f in want]
-
-
 def test_the_mpc_runs_compiled_in_the_live_pipeline_with_the_python_frames(chain):
     flight = [s for s in aerobatic() if not 40.0 <= s.t_s < 41.0]  # a stale second: the fade, then the MPC afresh
     got, want, compiled, python = _python_and_live(CueingParams(algorithm="mpc"), flight, chain, swap_at=3000)
     assert compiled.compiled
-    _assert_close_frames(got, want, MPC_TOL)
+    assert_same_frames(got, want, MPC_TOL)
     mine, theirs = compiled.state.mpc, python.state.mpc
     assert (mine.solves, mine.fallbacks_by_axis, mine.max_iterations, mine.last_status) == (theirs.solves, theirs.fallbacks_by_axis, theirs.max_iterations, theirs.last_status)
     assert (mine.sense_pitch, mine.sense_roll) == (theirs.sense_pitch, theirs.sense_roll)
@@ -184,9 +174,9 @@ def test_switching_to_and_from_the_mpc_mid_run_keeps_the_frames_close(chain):
     flight = [s for s in aerobatic() if s.t_s < 20.0]
     got, want, compiled, _ = _python_and_live(PARAMS["roma"], flight, chain, changes={"algorithm": "mpc"})
     assert compiled.compiled
-    _assert_close_frames(got, want, MPC_TOL)
+    assert_same_frames(got, want, MPC_TOL)
     got, want, compiled, _ = _python_and_live(CueingParams(algorithm="mpc"), flight, chain, changes={"algorithm": "classical"})
-    _assert_close_frames(got, want, MPC_TOL)
+    assert_same_frames(got, want, MPC_TOL)
 
 
 class _NothingLoaded:
@@ -314,7 +304,7 @@ def test_a_runtime_switched_to_another_algorithm_runs_python_until_its_tick_load
             got.append(rt.step(n))
             want.append(python.step(n))
         assert rt.pipeline.compiled
-        _assert_close_frames([f for f in got if f is not None], [f for f in want if f is not None], MPC_TOL)
+        assert_same_frames([f for f in got if f is not None], [f for f in want if f is not None], MPC_TOL)
     finally:
         rt.close()
         python.close()

@@ -44,13 +44,13 @@ def _numbers(values) -> list[float]:
     return [float(v) for c, v in zip(OUTPUT_COLUMNS, values) if c not in TEXT_COLUMNS]
 
 
-def assert_same_frames(got, want) -> None:
-    """The same ticks, the numbers within 1e-12 (they are equal: the compiled stages round as
-    Python does), the limit names, flags and counters equal."""
+def assert_same_frames(got, want, tol: float = TOL) -> None:
+    """The same ticks, the numbers within ``tol`` (1e-12: they are equal, the compiled stages
+    round as Python does), the limit names, flags and counters equal."""
     assert len(got) == len(want)
     a = np.array([_numbers(frame_values(f)) for f in got]).reshape(len(got), -1)
     b = np.array([_numbers(frame_values(f)) for f in want]).reshape(len(want), -1)
-    np.testing.assert_allclose(a, b, rtol=0, atol=TOL)
+    np.testing.assert_allclose(a, b, rtol=0, atol=tol)
     assert [f.limit_active for f in got] == [f.limit_active for f in want]
     assert [(f.stale, f.rejected_samples, f.kkt_case, f.aircraft) for f in got] == [(f.stale, f.rejected_samples, f.kkt_case, f.aircraft) for f in want]
 
