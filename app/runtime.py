@@ -122,7 +122,7 @@ compile_ahead()
 
 def compile_chain_in_background() -> subprocess.Popen | None:
     """Start a process that compiles the live chain into numba's cache (:func:`cueing.live.compile_ahead`,
-    20-40 s of CPU at the lowest priority), unless numba or its cache is missing or one is under
+    about 50 s of CPU at the lowest priority), unless numba or its cache is missing or one is under
     way. It outlives the run if need be; the next live run loads what it compiled."""
     import importlib.util
 
@@ -163,7 +163,7 @@ class LiveRuntime:
         line, is any path. ``latency_budget_s``: a live link's samples are held this long and handed
         to the MPC as its preview (:mod:`cueing.latency`; the cab is then this late); a source that
         knows its future (a scripted flight, a replay) is never held. ``compiled_chain``: run the
-        live ticks of the classical washout and ROMA on the chain's compiled copy
+        causal live ticks (the classical washout, ROMA, the causal MPC) on the chain's compiled copy
         (:class:`cueing.live.LivePipeline`, the same numbers) when numba has it cached, loaded
         here (1-2 s); when it is not cached yet, this run goes on the plain-Python chain and a
         process of its own compiles it for the next (:func:`compile_chain_in_background`)."""

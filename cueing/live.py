@@ -16,7 +16,7 @@ some ten times the tick (numba types each argument and builds every NamedTuple b
 object), arrays cost well under a microsecond. ``LivePipeline.state`` gives the state as the
 Python path has it (read from the array on demand).
 
-Compiling the chain takes 20-40 s of CPU, loading a tick from numba's disk cache 0.5-1 s: the
+Compiling the chain takes about 50 s of CPU, loading a tick from numba's disk cache 0.5-1 s: the
 live loop never does either on its 10 ms path. :func:`load` with ``compile=False`` gives the
 compiled chain only when it is in the cache (:func:`ready`), ``None`` otherwise, with only the
 tick of the run's algorithm loaded (each tick loaded costs resident memory); :func:`warm` loads
@@ -256,7 +256,7 @@ class LiveChain(NamedTuple):
 def load(params: CueingParams | None = None, compile: bool = False) -> LiveChain | None:
     """The compiled live ticks, with the one ``params`` run (the classical washout's and ROMA's, or
     the causal MPC's; None: the default parameters') loaded from numba's cache (0.5-1 s), or with
-    ``compile`` both compiled into it when they are not there (20-40 s of CPU). None when numba is
+    ``compile`` both compiled into it when they are not there (about 50 s of CPU). None when numba is
     not installed, the cache is off (``POLARSTAR_NUMBA_CACHE=0``) or, without ``compile``, the
     ticks are not cached (:func:`ready`). The other tick loads when it is needed (:func:`warm`)."""
     chain = _LOADED.get("chain")
