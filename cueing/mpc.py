@@ -240,6 +240,9 @@ class MpcState:
     error_cab: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     error_classical: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     blend: tuple[float, float] = (1.0, 1.0)
+    # the preview's reference as this tick predicted it for the coming ones
+    # (cueing.resample.presented_ahead_step: the next tick reuses what still holds), else None
+    ahead: object = None
 
 
 def initial_mpc_state() -> MpcState:
@@ -284,7 +287,7 @@ def trend_step(params: CueingParams, now, ref_prev, trends) -> tuple[float, floa
     )
 
 
-def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, hp_f, lp_f, preview=None):
+def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, hp_f, lp_f, preview=None, ahead=None):
     """One tick: next pitch and roll target angles (rad) and their cases (1..3).
 
     ``ref``: the resampled aircraft reference, a :class:`~cueing.resample.MotionRow`; ``angles``, ``rates`` the
@@ -293,7 +296,8 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
     low-passed part is where the prediction decays to.
     ``preview``: optionally the known future reference ``(fx, fy, p, q)``, four sequences of one
     value per tick starting with this tick's (from a log replay or a scripted flight that runs
-    ahead); it replaces the stated prediction as far as it reaches.
+    ahead); it replaces the stated prediction as far as it reaches. ``ahead``: kept in the new
+    state as it is (the preview's memo, :attr:`MpcState.ahead`).
     Returns ``(state, (target_pitch, target_roll), (case_pitch, case_roll))``.
     """
     st = mpc if mpc is not None else MpcState()
@@ -340,6 +344,7 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
         fallbacks_by_axis=fb,
         max_iterations=max(st.max_iterations, sol_p.iterations, sol_r.iterations),
         last_status=(sol_p.status, sol_r.status),
+        ahead=ahead,
         **({} if guard is None else dict(shadow=guard[0], yaw_rate_prev_radps=guard[1], error_cab=guard[2], error_classical=guard[3], blend=guard[4], shadow_targets=guard[6])),  # else it restarts from the cab
     )
     return new, (tgt_p, tgt_r), (sol_p.case, sol_r.case)
@@ -590,5 +595,5 @@ def preview_of_presented(ref, presented) -> tuple[np.ndarray, np.ndarray, np.nda
     known ahead."""
     if not presented:
         return None
-    rows = (ref, *presented)
-    return tuple(np.array([getattr(r, f) for r in rows]) for f in ("fx_mps2", "fy_mps2", "p_radps", "q_radps"))  # type: ignore[return-value]
+    a = np.array((ref, *presented), dtype=float)  # rows of (t, fx, fy, fz, p, q, r)
+    return a[:, 1], a[:, 2], a[:, 4], a[:, 5]

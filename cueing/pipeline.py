@@ -212,9 +212,11 @@ def mpc_targets(params: CueingParams, context: MpcContext, state: ChainState, re
     known = None
     if preview and params.mpc_preview_s > 0.0:  # the reference the resampler will present, tick by tick
         n = int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))
-        future = rs.presented_ahead(resampler, t_s, params.dt_s, n, [MotionRow.of(s) for s in preview], params.resampler, params)
+        memo, future = rs.presented_ahead_step(mpc.ahead if mpc is not None else None, resampler, t_s, params.dt_s, n, [MotionRow.of(s) for s in preview], params.resampler, params)
         known = mpc_module.preview_of_presented(ref, future)
-    mpc, (pitch, roll), (case_p, case_r) = mpc_module.mpc_step(params, mpc, ref, angles, rates, classical[1:], highpass_force, lowpass_force, preview=known)
+    else:
+        memo = None
+    mpc, (pitch, roll), (case_p, case_r) = mpc_module.mpc_step(params, mpc, ref, angles, rates, classical[1:], highpass_force, lowpass_force, preview=known, ahead=memo)
     targets = (yaw, pitch, roll)
     if params.motor_speed_limit_radps > 0.0 and params.motor_accel_limit_radps2 > 0.0:
         targets, _ = mpc_module.on_reachable_line(targets, angles, motors.m_rad[1], motors.speed_radps[1], drive_params(params))

@@ -254,24 +254,78 @@ def _lerp(a: MotionRow, b: MotionRow, tau: float) -> MotionRow:
     )
 
 
+class AheadMemo(NamedTuple):
+    """What :func:`presented_ahead_step` predicted at one tick, for the next tick to reuse:
+    the tick (``t_ns``, the grid step ``dt_ns``), the parameters and mode it read with, and per
+    predicted tick ``k = 1..`` the resampler's state after it (``states``), its reading
+    (``rows``) and how many known rows had arrived by then (``arrived``), of ``consumed`` (the
+    known rows pushed, in order)."""
+
+    t_ns: int
+    dt_ns: int
+    params: object
+    mode: str
+    states: tuple
+    rows: tuple
+    arrived: tuple
+    consumed: tuple
+
+
 def presented_ahead(
     state: ResamplerState, t_tick_s: float, dt_s: float, n_ticks: int, future: "list[MotionRow] | tuple[MotionRow, ...]", mode: str, params=None
 ) -> list[MotionRow]:
     """The reference this resampler will present at the next ``n_ticks`` ticks (``t_tick_s + k
-    dt_s``, k = 1..), given rows known ahead of their arrival (``future``, in time order: a log or a
-    scripted flight knows them). Each row is taken to arrive at the first tick at or after its
-    source time plus the current offset (on time, so a playout delay can only shrink); the readings are this module's own :func:`push` and
+    dt_s``, k = 1.., on the nanosecond grid of the tick), given rows known ahead of their arrival
+    (``future``, in time order: a log or a scripted flight knows them). Each row is taken to
+    arrive at the first tick at or after its source time plus the current offset (on time, so a
+    playout delay can only shrink); the readings are this module's own :func:`push` and
     :func:`read` on a copy of the state, so they are exactly what the chain will see if the rows
     arrive so. Stops at the tick a row beyond ``future`` could have arrived by (the last known
-    row's arrival), so nothing is extrapolated; may return fewer than ``n_ticks`` rows."""
+    row's arrival), so nothing is extrapolated; may return fewer than ``n_ticks`` rows.
+    :func:`presented_ahead_step` gives the same rows, reusing the last tick's prediction."""
+    return presented_ahead_step(None, state, t_tick_s, dt_s, n_ticks, future, mode, params)[1]
+
+
+def presented_ahead_step(
+    memo: AheadMemo | None, state: ResamplerState, t_tick_s: float, dt_s: float, n_ticks: int, future, mode: str, params=None
+) -> tuple[AheadMemo | None, list[MotionRow]]:
+    """:func:`presented_ahead` as a stage: ``memo`` is what it returned at the tick before (None:
+    nothing to reuse). Where this tick's state is the one the last tick predicted for it, and the
+    rows it took to arrive at each later tick arrive then by this tick's offset too, those
+    predictions are this tick's own (the same pure :func:`push` and :func:`read` of the same state
+    at the same tick times): they are kept, and only the ticks beyond them are run. Returns
+    ``(memo, rows)``; the rows are exactly :func:`presented_ahead`'s."""
     if state.offset_s is None or not future:
-        return []
+        return None, []
     offset = state.offset_s
     last_arrival = future[-1].t_s + offset
-    out: list[MotionRow] = []
-    st, i, n = state, 0, len(future)
-    for k in range(1, n_ticks + 1):
-        t = t_tick_s + k * dt_s
+    t_ns, dt_ns = round(t_tick_s * 1e9), round(dt_s * 1e9)
+    n = len(future)
+    states: list[ResamplerState] = []
+    rows: list[MotionRow] = []
+    arrived: list[int] = []
+    st, i, k = state, 0, 1
+    if memo is not None and memo.t_ns + memo.dt_ns == t_ns and memo.dt_ns == dt_ns and memo.params is params and memo.mode == mode and memo.states and memo.states[0] == state:
+        first = memo.arrived[0]  # the rows the last tick took to arrive by now (they have: the states agree)
+        later = memo.consumed[first:]
+        if tuple(future[:len(later)]) == later:
+            for j in range(1, min(len(memo.states), n_ticks + 1)):  # the last tick's prediction j + 1 is this one's j
+                t = (t_ns + j * dt_ns) / 1e9
+                if t > last_arrival + 1e-9:
+                    break
+                while i < n and future[i].t_s + offset <= t + 1e-9:
+                    i += 1
+                if i != memo.arrived[j] - first:  # a row arrives at another tick by this offset
+                    i = arrived[-1] if arrived else 0
+                    break
+                states.append(memo.states[j])
+                rows.append(memo.rows[j])
+                arrived.append(i)
+            k = len(rows) + 1
+            if rows:
+                st = states[-1]
+    for k in range(k, n_ticks + 1):
+        t = (t_ns + k * dt_ns) / 1e9
         if t > last_arrival + 1e-9:
             break
         while i < n and future[i].t_s + offset <= t + 1e-9:
@@ -280,5 +334,8 @@ def presented_ahead(
         _, row = read(st, t, mode, params)
         if row is None:
             break
-        out.append(row)
-    return out
+        states.append(st)
+        rows.append(row)
+        arrived.append(i)
+    consumed = tuple(future[:arrived[-1]]) if arrived else ()
+    return AheadMemo(t_ns, dt_ns, params, mode, tuple(states), tuple(rows), tuple(arrived), consumed), rows
