@@ -44,7 +44,7 @@ from .chain import ChainState, TickOutput, algorithm_code, at_home, fade_tick, k
 from .filters import design_highpass1, design_highpass2, design_lowpass2
 from .params import CueingParams
 from .resample import MotionRow
-from .stages import WashoutCoefficients, WashoutState, kkt_yaw, washout_steady_state
+from .stages import WashoutCoefficients, WashoutState, at_level, kkt_yaw, washout_steady_state
 from .types import CueFrame, MotionSample
 
 _new = tuple.__new__  # a NamedTuple from its fields, without the keyword-handling __new__
@@ -221,7 +221,7 @@ def mpc_targets(params: CueingParams, context: MpcContext, state: ChainState, re
     if params.motor_speed_limit_radps > 0.0 and params.motor_accel_limit_radps2 > 0.0:
         targets, _ = mpc_module.on_reachable_line(targets, angles, motors.m_rad[1], motors.speed_radps[1], drive_params(params))
     ahead = None
-    if known is not None and angles[1] == 0.0 and angles[2] == 0.0 and rates[1] == 0.0 and rates[2] == 0.0:
+    if known is not None and at_level(angles, rates):
         ahead = mpc_module.planned_tilt_direction(params, yaw, angles, rates, mpc)
     return _new(MpcContext, (t_s, mpc, resampler, preview)), state.onset, targets, (case_y, case_p, case_r), ahead, None
 

@@ -330,7 +330,7 @@ def azimuth_gate(params: CueingParams, angles_rad: Triple, rates_radps: Triple, 
     azimuth is on that line before the tilt starts."""
     if not (params.azimuth_gate_max_s > 0.0 and params.motor_speed_limit_radps > 0.0 and params.motor_accel_limit_radps2 > 0.0):
         return targets_rad, None, 0, False
-    if abs(angles_rad[1]) > _LEVEL_EPS or abs(angles_rad[2]) > _LEVEL_EPS or abs(rates_radps[1]) > _LEVEL_EPS or abs(rates_radps[2]) > _LEVEL_EPS:
+    if not at_level(angles_rad, rates_radps):
         return targets_rad, None, 0, False
     yaw, pitch, roll = targets_rad
     tx, ty = tilt_vector(yaw, pitch, roll)  # the target tilt's world direction (r13, r23)
@@ -344,6 +344,12 @@ def azimuth_gate(params: CueingParams, angles_rad: Triple, rates_radps: Triple, 
     if on_line or held_ticks * params.dt_s >= params.azimuth_gate_max_s:
         return targets_rad, None, 0, False
     return (yaw, 0.0, 0.0), math.atan2(ty, tx), held_ticks + 1, True
+
+
+def at_level(angles_rad: Triple, rates_radps: Triple) -> bool:
+    """Whether the commanded cab rests at level: pitch, roll and their rates all within
+    ``_LEVEL_EPS`` of zero (a tilt left over as rounding, 1e-19 rad, is level too)."""
+    return abs(angles_rad[1]) <= _LEVEL_EPS and abs(angles_rad[2]) <= _LEVEL_EPS and abs(rates_radps[1]) <= _LEVEL_EPS and abs(rates_radps[2]) <= _LEVEL_EPS
 
 
 def reference_felt(row) -> bool:
