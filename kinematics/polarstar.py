@@ -223,11 +223,13 @@ def tilt_vector(yaw: float, pitch: float, roll: float) -> tuple[float, float]:
 def closest_azimuth_rate(t, tdot, horizon_s: float) -> tuple[float, float]:
     """The azimuth rate a tilt ``t`` moving at ``tdot`` asks for at its closest approach to level
     within ``horizon_s`` (extrapolated with that velocity): ``|t x tdot| / d^2``, returned as the
-    pair ``(|t x tdot|, d^2)`` (``d`` may be 0); ``(0, 0)`` for a tilt not turning."""
+    pair ``(|t x tdot|, d^2)`` (``d`` may be 0); ``(0, 0)`` for a tilt not turning, and for one
+    within ``AZIMUTH_HOLD_TILT_RAD`` of level (the inverse holds the azimuth there: a rounding
+    residue of 1e-19 rad points nowhere, as level itself does not)."""
     tx, ty = t
     dx, dy = tdot
     dd = dx * dx + dy * dy
-    if dd > 0.0:
+    if dd > 0.0 and tx * tx + ty * ty > AZIMUTH_HOLD_TILT_RAD * AZIMUTH_HOLD_TILT_RAD:
         cross = abs(tx * dy - ty * dx)
         if cross > 0.0:
             s = -(tx * dx + ty * dy) / dd

@@ -427,3 +427,19 @@ def test_without_limits_the_drive_stage_is_the_continuous_inverse(sy, sp, sr):
     motors, _, _, _, err = run(unlimited, yaw, pitch, roll)
     exact, _ = continuous_inverse(yaw, pitch, roll, T)
     np.testing.assert_array_equal(motors, exact)
+
+
+def test_a_rounding_residue_of_tilt_moves_the_drives_as_level_does():
+    # a tilt closing on level off the azimuth's line, then level: once exactly, once with a
+    # residue of 3e-19 rad of roll (what a sum of rounding errors leaves); the inverse holds the
+    # azimuth within AZIMUTH_HOLD_TILT_RAD of level, so the two runs give the same motors
+    k = np.arange(60)
+    pitch = np.concatenate([D(0.5) * 0.8 ** k, np.zeros(30)])
+    roll = np.concatenate([D(-0.7) * 0.8 ** k, np.zeros(30)])
+    yaw = np.zeros_like(pitch)
+    residue = roll.copy()
+    residue[60] = -3.15e-19
+    start = initial_state(0.0, float(pitch[0]), float(roll[0]))
+    level = run(P, yaw, pitch, roll, state=start)
+    nearly = run(P, yaw, pitch, residue, state=start)
+    assert np.max(np.abs(level[0] - nearly[0])) < 1e-12 and np.max(np.abs(level[1] - nearly[1])) < 1e-9
