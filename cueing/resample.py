@@ -277,8 +277,10 @@ def presented_ahead(
     """The reference this resampler will present at the next ``n_ticks`` ticks (``t_tick_s + k
     dt_s``, k = 1.., on the nanosecond grid of the tick), given rows known ahead of their arrival
     (``future``, in time order: a log or a scripted flight knows them). Each row is taken to
-    arrive at the first tick at or after its source time plus the current offset (on time, so a
-    playout delay can only shrink); the readings are this module's own :func:`push` and
+    arrive at the first tick at or after its source time plus the least offset known: the
+    state's, or the least lateness of the playout window where that is smaller (the state's
+    creeps up between arrivals to follow clock drift, and would take a row due on a tick to
+    come a tick late). The rows are so on time, and a playout delay can only shrink; the readings are this module's own :func:`push` and
     :func:`read` on a copy of the state, so they are exactly what the chain will see if the rows
     arrive so. Stops at the tick a row beyond ``future`` could have arrived by (the last known
     row's arrival), so nothing is extrapolated; may return fewer than ``n_ticks`` rows.
@@ -297,7 +299,7 @@ def presented_ahead_step(
     ``(memo, rows)``; the rows are exactly :func:`presented_ahead`'s."""
     if state.offset_s is None or not future:
         return None, []
-    offset = state.offset_s
+    offset = min(state.offset_s, min(state.observed)) if state.observed else state.offset_s
     last_arrival = future[-1].t_s + offset
     t_ns, dt_ns = round(t_tick_s * 1e9), round(dt_s * 1e9)
     n = len(future)

@@ -57,9 +57,9 @@ def test_the_reused_prediction_is_exactly_the_direct_one_on_jittered_streams(per
 
 
 def test_an_offline_stream_reuses_the_last_ticks_prediction():
-    # 30 Hz, each row delivered at its own time: most ticks run one new predicted tick, not 100.
-    # A row on a tick is mispredicted by the offset's drift allowance (it is taken to arrive a tick
-    # late), so every third row's tick predicts afresh: at most a fifth of the ticks
+    # 30 Hz, each row delivered at its own time: a tick runs one new predicted tick, not 100 (with
+    # the offset's drift allowance a row due on a tick was taken to come a tick late: every tenth
+    # tick predicted afresh)
     rows = _rows([j / 30.0 for j in range(1, 200)])
     fresh_ticks = ticks = 0
     memo_before = None
@@ -69,4 +69,4 @@ def test_an_offline_stream_reuses_the_last_ticks_prediction():
             fresh_ticks += memo.states[0] is not memo_before.states[1]
             ticks += 1
         memo_before = memo
-    assert ticks > 400 and fresh_ticks <= ticks / 5
+    assert ticks > 400 and fresh_ticks <= ticks / 100
