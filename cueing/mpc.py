@@ -373,18 +373,26 @@ def preview_fraction(params: CueingParams, ticks_known: int | None) -> float:
 
 def planned_tilt_direction(params: CueingParams, yaw_rad: float, angles, rates, mpc: MpcState | None) -> float | None:
     """The world direction (rad, as :func:`cueing.stages.azimuth_gate` measures it) of the first
-    tilt the last plan leaves level with, or None (no plan, or it stays level over the horizon).
-
-    Integrates the plans of both axes from the cab's pitch and roll and their rates (the
-    limiter's double integrator); the direction is taken on the first planned tick whose tilt
-    exceeds ``PLAN_AIM_TILT_RAD``, at yaw ``yaw_rad``. Used while the cab rests at level, so the
+    tilt the last plan leaves level with, or None (no plan, or it stays level over the horizon):
+    :func:`plan_tilt_direction` of ``mpc``'s plans. Used while the cab rests at level, so the
     azimuth swings onto the coming tilt's line before the tilt starts."""
     if mpc is None or mpc.plan_pitch is None or mpc.plan_roll is None:
         return None
-    T = params.dt_s
+    return plan_tilt_direction(params.dt_s, yaw_rad, angles, rates, mpc.plan_pitch, mpc.plan_roll)
+
+
+def plan_tilt_direction(dt_s: float, yaw_rad: float, angles, rates, plan_pitch, plan_roll) -> float | None:
+    """The world direction of the first tilt the plans (accelerations per tick, pitch and roll)
+    leave level with, or None (they stay level over the horizon, or run out into NaN first).
+
+    Integrates both plans from the cab's pitch and roll and their rates (the limiter's double
+    integrator); the direction is taken on the first planned tick whose tilt exceeds
+    ``PLAN_AIM_TILT_RAD``, at yaw ``yaw_rad``."""
+    T = dt_s
     _, x_p, x_r = angles
     _, v_p, v_r = rates
-    for a_p, a_r in zip(mpc.plan_pitch, mpc.plan_roll):
+    for k in range(min(len(plan_pitch), len(plan_roll))):
+        a_p, a_r = plan_pitch[k], plan_roll[k]
         if a_p != a_p or a_r != a_r:  # past a fallen-back plan's end
             return None
         v_p += T * a_p
