@@ -209,13 +209,7 @@ def mpc_targets(params: CueingParams, context: MpcContext, state: ChainState, re
     t_s, mpc, resampler, preview = context
     angles, rates, motors = state.angles, state.rates, state.motors
     yaw, case_y = kkt_yaw(params, angles, classical[0])
-    known = None
-    if preview and params.mpc_preview_s > 0.0:  # the reference the resampler will present, tick by tick
-        n = int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))
-        memo, future = rs.presented_ahead_step(mpc.ahead if mpc is not None else None, resampler, t_s, params.dt_s, n, [MotionRow.of(s) for s in preview], params.resampler, params)
-        known = mpc_module.preview_of_presented(ref, future)
-    else:
-        memo = None
+    memo, known = mpc_preview(params, mpc.ahead if mpc is not None else None, resampler, t_s, ref, preview)
     mpc, (pitch, roll), (case_p, case_r) = mpc_module.mpc_step(params, mpc, ref, angles, rates, classical[1:], highpass_force, lowpass_force, preview=known, ahead=memo)
     targets = (yaw, pitch, roll)
     if params.motor_speed_limit_radps > 0.0 and params.motor_accel_limit_radps2 > 0.0:
@@ -224,6 +218,22 @@ def mpc_targets(params: CueingParams, context: MpcContext, state: ChainState, re
     if known is not None and angles[1] == 0.0 and angles[2] == 0.0 and rates[1] == 0.0 and rates[2] == 0.0:
         ahead = mpc_module.planned_tilt_direction(params, yaw, angles, rates, mpc)
     return _new(MpcContext, (t_s, mpc, resampler, preview)), state.onset, targets, (case_y, case_p, case_r), ahead, None
+
+
+def mpc_preview(params: CueingParams, memo, resampler: rs.ResamplerState, t_s: float, ref: MotionRow, preview: Sequence[MotionSample]):
+    """The MPC's preview at the tick ``t_s``: the reference the resampler will present at the
+    coming ticks (:func:`cueing.resample.presented_ahead_step`, ``memo`` the last tick's
+    prediction, :attr:`cueing.mpc.MpcState.ahead`), from the samples not yet arrived
+    (``preview``), as :func:`cueing.mpc.mpc_step` takes it (:func:`cueing.mpc.preview_of_presented`).
+    Returns ``(memo, known)``: this tick's prediction and the preview, both None when the tick
+    knows nothing ahead (no samples, or ``mpc_preview_s`` 0)."""
+    if not (preview and params.mpc_preview_s > 0.0):
+        return None, None
+    from . import mpc as mpc_module
+
+    n = int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))
+    memo, future = rs.presented_ahead_step(memo, resampler, t_s, params.dt_s, n, [MotionRow.of(s) for s in preview], params.resampler, params)
+    return memo, mpc_module.preview_of_presented(ref, future)
 
 
 class Pipeline:
