@@ -359,6 +359,12 @@ PREVIEW_FRACTION_STEPS = 8
 PREVIEW_FULL_S = 0.5
 
 
+def preview_ticks(params: CueingParams) -> int:
+    """How many ticks after the current one a tick's preview reaches at most: ``mpc_preview_s``,
+    within the horizon (0: none)."""
+    return int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))
+
+
 def preview_fraction(params: CueingParams, ticks_known: int | None) -> float:
     """How much of a full preview (:data:`PREVIEW_FULL_S`) a tick handed ``ticks_known`` ticks of
     the future has, 0..1, rounded to :data:`PREVIEW_FRACTION_STEPS` steps (0 for None: a causal tick)."""
@@ -565,7 +571,7 @@ def prepare(params: CueingParams) -> None:
     The first tick after a parameter change otherwise pays for it (about 10 ms here, a missed
     deadline or two in the live loop): call this where new parameters are accepted, off the 10 ms
     path (e.g. before handing them to the loop). Idempotent and cheap when already cached."""
-    top = preview_fraction(params, int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))) if params.mpc_preview_s > 0.0 else 0.0
+    top = preview_fraction(params, preview_ticks(params)) if params.mpc_preview_s > 0.0 else 0.0
     fractions = sorted({k / PREVIEW_FRACTION_STEPS for k in range(PREVIEW_FRACTION_STEPS + 1) if k / PREVIEW_FRACTION_STEPS <= top} | {top})
     for axis in AXES:
         for seen in fractions:

@@ -231,7 +231,7 @@ def mpc_preview(params: CueingParams, memo, resampler: rs.ResamplerState, t_s: f
         return None, None
     from . import mpc as mpc_module
 
-    n = int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))
+    n = mpc_module.preview_ticks(params)
     memo, future = rs.presented_ahead_step(memo, resampler, t_s, params.dt_s, n, [MotionRow.of(s) for s in preview], params.resampler, params)
     return memo, mpc_module.preview_of_presented(ref, future)
 
