@@ -31,6 +31,7 @@ bounds whatever the solver does.
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -609,5 +610,6 @@ def preview_of_presented(ref, presented) -> tuple[np.ndarray, np.ndarray, np.nda
     known ahead."""
     if not presented:
         return None
-    a = np.array((ref, *presented), dtype=float)  # rows of (t, fx, fy, fz, p, q, r)
+    n, width = len(presented) + 1, len(ref)
+    a = np.fromiter(itertools.chain(ref, *presented), dtype=float, count=width * n).reshape(n, width)  # rows of (t, fx, fy, fz, p, q, r)
     return a[:, 1], a[:, 2], a[:, 4], a[:, 5]
