@@ -1,13 +1,20 @@
-"""The MPC's causal tick on arrays: the targets stage the live loop's compiled chain runs for
+"""The MPC's tick on arrays: the targets stage the live loop's compiled chain runs for
 ``algorithm = "mpc"`` (:mod:`cueing.live`).
 
-:func:`mpc_array_targets` is :func:`cueing.pipeline.mpc_targets` for a tick handed no preview (every
-live tick): the same QPs (:mod:`cueing.mpc_design`), solved by the same DAQP routine, the same
-guard (:func:`cueing.mpc.guard_step`), the same move onto the reachable line
-(:func:`cueing.mpc.on_reachable_line`), with its designs, memory and solver data in three flat
+:func:`mpc_array_targets` is :func:`cueing.pipeline.mpc_targets` on arrays: the same QPs
+(:mod:`cueing.mpc_design`), solved by the same DAQP routine, the same guard
+(:func:`cueing.mpc.guard_step`, loosened on ticks handed a short preview), the same move onto the
+reachable line (:func:`cueing.mpc.on_reachable_line`) and the same aim for the azimuth gate
+(:func:`cueing.mpc.plan_tilt_direction`), with its designs, memory and solver data in three flat
 arrays (:class:`MpcArrays`) that numba-compiled code reads and writes: the MPC's state as a
 :class:`~cueing.mpc.MpcState` and its designs as NamedTuples of arrays cost more to hand across
 numba's boundary than the tick itself.
+
+A tick's preview (the reference the resampler will present at the coming ticks,
+:func:`cueing.pipeline.mpc_preview`) is formed in Python and written into the arrays before the
+tick (:func:`put_preview`); the arrays hold the designs of every preview fraction the parameters
+can hand a tick (:func:`cueing.mpc.preview_fraction`: up to
+:data:`~cueing.mpc.PREVIEW_FRACTION_STEPS` + 1 per axis), laid out once per parameter set.
 
 The QPs are solved by DAQP's own C routine ``daqp_quadprog``, called at its address (the
 ``daqp`` extension exports it; :func:`cueing.compiled.call_c3`, compiled to a direct call), with the problem
@@ -30,7 +37,7 @@ from kinematics import G_MPS2
 
 from .compiled import call_c3
 from .limits import limit_axis
-from .mpc import AXES, GuardMemory, MpcState, axis_parameter_vectors, guard_step, on_reachable_line, trend_step
+from .mpc import AXES, PREVIEW_FRACTION_STEPS, GuardMemory, MpcState, axis_parameter_vectors, guard_step, on_reachable_line, plan_tilt_direction, preview_fraction, preview_ticks, trend_step
 from .mpc_design import AxisDesign, axis_design
 from .params import CueingParams
 from .stages import kkt_yaw
@@ -44,6 +51,7 @@ STATUSES = ("", "solved", "fallback-plan", "fallback-brake")
 
 _NP = 10  # entries of an axis's parameter vector (cueing.mpc_design)
 _SCALARS = 8  # an axis's scalars: accel, angle and rate bounds, dt, false-cue accel and blocks, first rows
+_HEADER = 8  # n, N, r, m, the last preview step laid out (K), then unused
 
 # the memory's entries (after both axes' blocks)
 _HAS_PLAN, _HAS_SENSE, _HAS_RATES, _RATES, _HAS_REF, _REF, _TRENDS, _SOLVES = 0, 2, 4, 5, 7, 8, 12, 16
@@ -70,12 +78,10 @@ class MpcArrays(NamedTuple):
 
 def _offsets(n: int, N: int, r: int, base: int = 0):
     """Offsets in ``floats`` of an axis's block starting at ``base`` (``n`` moves, ``N`` ticks,
-    ``r`` constraint rows): H, F, G, C, bu0, expand, scalars, f, bu, bl, bu (false cue), bl (false
+    ``r`` constraint rows): G, C, bu0, expand, scalars, f, bu, bl, bu (false cue), bl (false
     cue), x, lam, plan, and the block's end."""
     m = n + r
-    H = base
-    F = H + n * n
-    G = F + n * _NP
+    G = base
     C = G + r * n
     bu0 = C + 2 * r
     E = bu0 + m
@@ -88,7 +94,29 @@ def _offsets(n: int, N: int, r: int, base: int = 0):
     x = blf + m
     lam = x + n
     plan = lam + m
-    return H, F, G, C, bu0, E, sc, f, bu, bl, buf, blf, x, lam, plan, plan + N
+    return G, C, bu0, E, sc, f, bu, bl, buf, blf, x, lam, plan, plan + N
+
+
+def _layout(n: int, N: int, r: int):
+    """Offsets in ``floats`` after the header: the axes' blocks (each ``size`` long), the memory,
+    the preview (its count of ticks known, 0: none, its step of :func:`~cueing.mpc.preview_fraction`,
+    then fx, fy, p and q over the horizon) and the designs (:func:`_design_offsets`, each
+    ``design_size`` long). Returns ``(size, memory, preview, designs, design_size)``."""
+    size = _offsets(n, N, r)[-1]
+    mem = _HEADER + 2 * size
+    pv = mem + _MEMORY
+    designs = pv + 2 + 4 * N
+    return size, mem, pv, designs, n * n + n * _NP + 2 * n * N
+
+
+def _design_offsets(n: int, N: int, designs: int, design_size: int, step: int, ax: int):
+    """Offsets of the design of preview step ``step`` (its fraction ``step /
+    PREVIEW_FRACTION_STEPS``) of axis ``ax``: H, F, and the gradient maps of the previewed force
+    and rate (:class:`~cueing.mpc_design.AxisDesign`'s ``G_force``, ``G_rate``)."""
+    H = designs + (2 * step + ax) * design_size
+    F = H + n * n
+    Gf = F + n * _NP
+    return H, F, Gf, Gf + n * N
 
 
 def _dims(floats):
@@ -141,33 +169,53 @@ def _address(a: np.ndarray, offset: int) -> int:
     return a.ctypes.data + offset * a.itemsize
 
 
+#: the word of the problem structure that holds the Hessian's address
+_H_WORD = _Problem.H.offset // 8
+
+
 # --- the arrays of a parameter set ----------------------------------------------------------------------------
 
 
+def preview_steps(params: CueingParams) -> int:
+    """The highest preview step (:func:`~cueing.mpc.preview_fraction` times
+    :data:`~cueing.mpc.PREVIEW_FRACTION_STEPS`) a tick of ``params`` can be handed: the designs
+    the arrays hold are steps 0 (causal) to this."""
+    if params.mpc_preview_s <= 0.0:
+        return 0
+    return int(round(preview_fraction(params, preview_ticks(params)) * PREVIEW_FRACTION_STEPS))
+
+
 def arrays_for(params: CueingParams, state: MpcState | None = None) -> MpcArrays:
-    """The arrays of ``params``' causal designs (both axes), holding ``state`` (None: the MPC's
-    first tick). LookupError when the DAQP release is not :data:`DAQP_VERSION`, or its C routine
-    does not give ``daqp.solve``'s result."""
+    """The arrays of ``params``' designs (both axes, every preview step of :func:`preview_steps`),
+    holding ``state`` (None: the MPC's first tick). LookupError when the DAQP release is not
+    :data:`DAQP_VERSION`, or its C routine does not give ``daqp.solve``'s result."""
     lib = _daqp_library()
-    designs = [axis_design(params, axis, 0.0) for axis in AXES]
-    d0 = designs[0]
+    K = preview_steps(params)
+    designs = [[axis_design(params, axis, k / PREVIEW_FRACTION_STEPS) for axis in AXES] for k in range(K + 1)]
+    d0 = designs[0][0]
     n, N, r = d0.H.shape[0], d0.n_ticks, d0.n_rows
-    if any((d.H.shape[0], d.n_ticks, d.n_rows) != (n, N, r) for d in designs):
+    if any((d.H.shape[0], d.n_ticks, d.n_rows) != (n, N, r) for ds in designs for d in ds):
         raise LookupError("the axes' QPs differ in shape")
+    if any(not _same_constraints(d, designs[0][ax]) for ds in designs[1:] for ax, d in enumerate(ds)):
+        raise LookupError("the preview's designs differ in more than their costs")
     m = n + r
-    size = _offsets(n, N, r)[-1]
-    floats = np.zeros(4 + 2 * size + _MEMORY)
-    floats[:4] = (n, N, r, m)
+    size, _mem, _pv, at, dsize = _layout(n, N, r)
+    floats = np.zeros(at + 2 * (K + 1) * dsize)
+    floats[:5] = (n, N, r, m, K)
     ints = np.zeros(4 * m, dtype=np.int32)
     words = np.zeros(_LIVE + _AXIS_STRUCTS, dtype=np.int64)
     words[0] = ctypes.cast(lib.daqp_quadprog, ctypes.c_void_p).value
     settings = _Settings()
     lib.daqp_default_settings(ctypes.byref(settings))
     settings.iter_limit = int(params.mpc_max_iterations)
-    for ax, d in enumerate(designs):
-        off = _offsets(n, N, r, 4 + ax * size)
+    for k, ds in enumerate(designs):
+        for ax, d in enumerate(ds):
+            _put_cost(floats, _design_offsets(n, N, at, dsize, k, ax), d)
+    for ax, d in enumerate(designs[0]):
+        off = _offsets(n, N, r, _HEADER + ax * size)
         _put_design(floats, off, d)
-        H, _F, G, _C, _bu0, _E, _sc, f, bu, bl, buf, blf, x, lam, _plan, _ = off
+        G, _C, _bu0, _E, _sc, f, bu, bl, buf, blf, x, lam, _plan, _ = off
+        H = _design_offsets(n, N, at, dsize, 0, ax)[0]  # each solve sets its design's (_daqp)
         sense = _address(ints, ax * 2 * m + m)  # the solver's copy of the active set
         plain = _Problem(n, m, m - r, _address(floats, H), _address(floats, f), _address(floats, G), _address(floats, bu), _address(floats, bl), sense, None, 0, 0)
         false_cue = _Problem(n, m, m - r, _address(floats, H), _address(floats, f), _address(floats, G), _address(floats, buf), _address(floats, blf), sense, None, 0, 0)
@@ -178,16 +226,30 @@ def arrays_for(params: CueingParams, state: MpcState | None = None) -> MpcArrays
         words[w + 2 * _PROBLEM : w + 2 * _PROBLEM + _SETTINGS] = _words(settings)
         words[w + 2 * _PROBLEM + _SETTINGS : w + _AXIS_STRUCTS] = _words(result)
     arrays = MpcArrays(floats, ints, words)
-    _check(arrays, designs[0], int(params.mpc_max_iterations))
+    _check(arrays, int(params.mpc_max_iterations))
     put_state(arrays, state)
     return arrays
 
 
-def _put_design(floats: np.ndarray, off, d: AxisDesign) -> None:
-    H, F, G, C, bu0, E, sc = off[:7]
-    n, N, r = d.H.shape[0], d.n_ticks, d.n_rows
+def _same_constraints(a: AxisDesign, b: AxisDesign) -> bool:
+    """Whether two designs differ in their costs only (the preview's designs differ in the rate weight)."""
+    same = all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("G", "C", "hi0", "expand"))
+    keys = ("accel_bound", "angle_bound", "rate_bound", "dt_s", "false_cue_accel", "false_cue_blocks", "row_angle_first", "row_rate_first")
+    return same and all(getattr(a, k) == getattr(b, k) for k in keys)
+
+
+def _put_cost(floats: np.ndarray, off, d: AxisDesign) -> None:
+    H, F, Gf, Gr = off
+    n, N = d.H.shape[0], d.n_ticks
     floats[H : H + n * n] = np.ascontiguousarray(d.H).ravel()
     floats[F : F + n * _NP] = np.ascontiguousarray(d.F).ravel()
+    floats[Gf : Gf + n * N] = np.ascontiguousarray(d.G_force).ravel()
+    floats[Gr : Gr + n * N] = np.ascontiguousarray(d.G_rate).ravel()
+
+
+def _put_design(floats: np.ndarray, off, d: AxisDesign) -> None:
+    G, C, bu0, E, sc = off[:5]
+    n, N, r = d.H.shape[0], d.n_ticks, d.n_rows
     floats[G : G + r * n] = np.ascontiguousarray(d.G).ravel()
     floats[C : C + 2 * r] = np.ascontiguousarray(d.C).ravel()
     floats[bu0 : bu0 + n + r] = np.concatenate([np.full(n, d.accel_bound), d.hi0])
@@ -195,20 +257,22 @@ def _put_design(floats: np.ndarray, off, d: AxisDesign) -> None:
     floats[sc : sc + _SCALARS] = (d.accel_bound, d.angle_bound, d.rate_bound, d.dt_s, d.false_cue_accel, d.false_cue_blocks, d.row_angle_first, d.row_rate_first)
 
 
-def _check(arrays: MpcArrays, d: AxisDesign, iter_limit: int) -> None:
+def _check(arrays: MpcArrays, iter_limit: int) -> None:
     """One solve through the C routine against ``daqp.solve`` (LookupError when they differ)."""
     import daqp
 
     floats, ints, words = arrays
     n, N, r = _dims(floats)
     m = n + r
-    H, _F, G, _C, bu0, _E, _sc, f, bu, bl, _buf, _blf, x, lam = _offsets(n, N, r, 4)[:14]
+    _size, _mem, _pv, at, dsize = _layout(n, N, r)
+    H = _design_offsets(n, N, at, dsize, 0, 0)[0]
+    G, _C, bu0, _E, _sc, f, bu, bl, _buf, _blf, x, lam = _offsets(n, N, r, _HEADER)[:12]
     rng = np.random.default_rng(1)
     floats[f : f + n] = rng.normal(size=n) * 10.0
     floats[bu : bu + m] = floats[bu0 : bu0 + m]
     floats[bl : bl + m] = -floats[bu0 : bu0 + m]
     ints[m : 2 * m] = 0
-    exitflag, iters = _daqp(floats, ints, words, 0, False)
+    exitflag, iters = _daqp(floats, ints, words, 0, False, H)
     want_x, _fval, want_flag, info = daqp.solve(floats[H : H + n * n].reshape(n, n), floats[f : f + n].copy(), floats[G : G + r * n].reshape(r, n),
                                                 floats[bu : bu + m].copy(), floats[bl : bl + m].copy(), np.zeros(m, dtype=np.int32), iter_limit=iter_limit)
     same = exitflag == want_flag and iters == info["iterations"] and np.array_equal(floats[x : x + n], want_x) and np.array_equal(floats[lam : lam + m], info["lam"])
@@ -217,14 +281,16 @@ def _check(arrays: MpcArrays, d: AxisDesign, iter_limit: int) -> None:
         raise LookupError("daqp's C routine does not give daqp.solve's result: its structures are not the ones laid out here")
 
 
-def _daqp(floats, ints, words, ax: int, false_cue: bool):
-    """One DAQP solve of axis ``ax`` on its work buffers (the false-cue bounds with ``false_cue``):
-    the structures' images copied to where the call is made, then ``daqp_quadprog``. Returns
-    ``(exitflag, iterations)``; x and lam are in the axis's buffers."""
+def _daqp(floats, ints, words, ax: int, false_cue: bool, H: int):
+    """One DAQP solve of axis ``ax`` on its work buffers (the false-cue bounds with ``false_cue``)
+    with the Hessian at ``H`` in ``floats`` (the tick's design): the structures' images copied to
+    where the call is made, then ``daqp_quadprog``. Returns ``(exitflag, iterations)``; x and lam
+    are in the axis's buffers."""
     w = 1 + ax * _AXIS_STRUCTS
     src = w + _PROBLEM if false_cue else w
     for k in range(_PROBLEM):
         words[_LIVE + k] = words[src + k]
+    words[_LIVE + _H_WORD] = np.int64(floats.ctypes.data) + 8 * H
     for k in range(_SETTINGS + _RESULT):
         words[_LIVE + _PROBLEM + k] = words[w + 2 * _PROBLEM + k]
     base = np.int64(words.ctypes.data)
@@ -239,9 +305,10 @@ def _daqp(floats, ints, words, ax: int, false_cue: bool):
 
 
 def mpc_array_targets(params, context, state, ref, highpass_force, lowpass_force, classical):
-    """:func:`cueing.pipeline.mpc_targets` for a tick handed no preview, on the arrays: the
-    targets stage of :func:`cueing.chain.tick` (``context``: the :class:`MpcArrays`' three arrays
-    and the drives' parameters). Returns ``(context, onset, targets, cases, ahead, goals)``."""
+    """:func:`cueing.pipeline.mpc_targets` on the arrays, the tick's preview the one
+    :func:`put_preview` wrote into them: the targets stage of :func:`cueing.chain.tick`
+    (``context``: the :class:`MpcArrays`' three arrays and the drives' parameters). Returns
+    ``(context, onset, targets, cases, ahead, goals)``."""
     floats, ints, words, drive = context
     angles, rates, motors = state.angles, state.rates, state.motors
     yaw, case_y = kkt_yaw(params, angles, classical[0])
@@ -249,15 +316,22 @@ def mpc_array_targets(params, context, state, ref, highpass_force, lowpass_force
     targets = (yaw, pitch, roll)
     if params.motor_speed_limit_radps > 0.0 and params.motor_accel_limit_radps2 > 0.0:
         targets = on_reachable_line(targets, angles, motors.m_rad[1], motors.speed_radps[1], drive)[0]
-    return context, state.onset, targets, (case_y, case_p, case_r), None, None
+    ahead = None
+    n, N, r = _dims(floats)
+    size, mem, pv, _at, _dsize = _layout(n, N, r)
+    if floats[pv] > 0.0 and angles[1] == 0.0 and angles[2] == 0.0 and rates[1] == 0.0 and rates[2] == 0.0:
+        if floats[mem + _HAS_PLAN] != 0.0 and floats[mem + _HAS_PLAN + 1] != 0.0:  # cueing.mpc.planned_tilt_direction
+            p_pitch = _offsets(n, N, r, _HEADER)[12]
+            p_roll = _offsets(n, N, r, _HEADER + size)[12]
+            ahead = plan_tilt_direction(params.dt_s, yaw, angles, rates, floats[p_pitch : p_pitch + N], floats[p_roll : p_roll + N])
+    return context, state.onset, targets, (case_y, case_p, case_r), ahead, None
 
 
 def _mpc_tick(params, floats, ints, words, ref, angles, rates, b, lp_f):
-    """:func:`cueing.mpc.mpc_step` with no preview on the arrays (the memory updated in place):
+    """:func:`cueing.mpc.mpc_step` on the arrays (the memory updated in place):
     ``(target_pitch, target_roll, case_pitch, case_roll)``."""
     n, N, r = _dims(floats)
-    size = _offsets(n, N, r)[-1]
-    mem = 4 + 2 * size
+    _size, mem, pv, _at, _dsize = _layout(n, N, r)
     T = params.dt_s
     vp, vr = rates[1], rates[2]
     if floats[mem + _HAS_RATES] != 0.0:
@@ -272,11 +346,14 @@ def _mpc_tick(params, floats, ints, words, ref, angles, rates, b, lp_f):
         trends = trend_step(params, ref_now, ref_prev, (floats[mem + _TRENDS], floats[mem + _TRENDS + 1], floats[mem + _TRENDS + 2], floats[mem + _TRENDS + 3]))
     s_pitch, s_roll = axis_parameter_vectors(params, ref, angles, rates, a_prev, lp_f, trends)
     iters = int(params.mpc_max_iterations)
-    ok_p, status_p, acc_p, case_p, it_p = _solve_axis(floats, ints, words, 0, s_pitch, iters)
-    ok_r, status_r, acc_r, case_r, it_r = _solve_axis(floats, ints, words, 1, s_roll, iters)
+    ticks = int(floats[pv])
+    step = int(floats[pv + 1]) if ticks > 0 else 0
+    seen = step / PREVIEW_FRACTION_STEPS if ticks > 0 else 0.0  # cueing.mpc.preview_fraction
+    fx, fy, p, q = pv + 2, pv + 2 + N, pv + 2 + 2 * N, pv + 2 + 3 * N
+    ok_p, status_p, acc_p, case_p, it_p = _solve_axis(floats, ints, words, 0, s_pitch, iters, step, ticks, fx, 1.0, q)
+    ok_r, status_r, acc_r, case_r, it_r = _solve_axis(floats, ints, words, 1, s_roll, iters, step, ticks, fy, -1.0, p)
     _, pitch, roll = angles
-    running = floats[mem + _HAS_SHADOW] != 0.0
-    if params.mpc_guard_window_s > 0.0:
+    if params.mpc_guard_window_s > 0.0 and seen < 1.0:  # causal and short-preview ticks
         memory = GuardMemory(
             (floats[mem + _SHADOW], floats[mem + _SHADOW + 1], floats[mem + _SHADOW + 2], floats[mem + _SHADOW + 3], floats[mem + _SHADOW + 4], floats[mem + _SHADOW + 5]),
             (floats[mem + _TARGETS], floats[mem + _TARGETS + 1]),
@@ -286,11 +363,12 @@ def _mpc_tick(params, floats, ints, words, ref, angles, rates, b, lp_f):
             (floats[mem + _ERR_CL], floats[mem + _ERR_CL + 1], floats[mem + _ERR_CL + 2], floats[mem + _ERR_CL + 3]),
             (floats[mem + _BLEND], floats[mem + _BLEND + 1]),
         )
+        running = floats[mem + _HAS_SHADOW] != 0.0
         shadow, yaw_rate, e_cab, e_cl, blend, track, aimed = guard_step(params, memory, running, have_ref, floats[mem + _HAS_TARGETS] != 0.0, angles, rates, a_prev, b)
-        least = params.mpc_guard_least_blend  # at least this much of the MPC's own (cueing.mpc.mpc_step)
+        loose = max(seen, params.mpc_guard_least_blend)  # a short preview loosens the hold in proportion (cueing.mpc.mpc_step)
         w_p, w_r = blend
-        if least > 0.0:
-            w_p, w_r = 1.0 - (1.0 - w_p) * (1.0 - least), 1.0 - (1.0 - w_r) * (1.0 - least)
+        if loose > 0.0:
+            w_p, w_r = 1.0 - (1.0 - w_p) * (1.0 - loose), 1.0 - (1.0 - w_r) * (1.0 - loose)
         acc_p = track[0] + w_p * (acc_p - track[0])
         acc_r = track[1] + w_r * (acc_r - track[1])
         floats[mem + _HAS_SHADOW] = 1.0
@@ -323,22 +401,38 @@ def _mpc_tick(params, floats, ints, words, ref, angles, rates, b, lp_f):
     return tgt_p, tgt_r, case_p, case_r
 
 
-def _solve_axis(floats, ints, words, ax: int, s, iter_limit: int):
-    """:func:`cueing.mpc.solve_axis` with no preview on axis ``ax``'s arrays (its plan and active
-    set updated in place): ``(ok, status code, acceleration, case, iterations)``."""
-    n, N, r = _dims(floats)
-    m = n + r
-    size = _offsets(n, N, r)[-1]
-    _H, F, _G, C, bu0, E, sc, f, bu, bl, buf, blf, x, lam, plan, _ = _offsets(n, N, r, 4 + ax * size)
-    accel_bound, angle_bound, rate_bound, dt = floats[sc], floats[sc + 1], floats[sc + 2], floats[sc + 3]
-    false_cue_accel, false_cue_blocks = floats[sc + 4], int(floats[sc + 5])
-    row_angle_first, row_rate_first = int(floats[sc + 6]), int(floats[sc + 7])
-    mem = 4 + 2 * size
+def _linear_term(floats, f: int, n: int, N: int, F: int, s, ticks: int, Gf: int, Gr: int, force: int, sign: float, rate: int) -> None:
+    """The QP's linear term into ``floats[f:f+n]`` (:func:`cueing.mpc.solve_axis`): ``F s``, or
+    with a preview of ``ticks`` ticks (0: none) ``F s`` without the stated prediction plus the
+    gradient maps (at ``Gf``, ``Gr``) on the previewed force (at ``force``, times ``sign``: roll's
+    is negated) and rate (at ``rate``)."""
+    previewed = ticks > 0
+    last = min(ticks, N) - 1  # the preview's last tick, held beyond (cueing.mpc._fill)
     for i in range(n):
         acc = 0.0
         for j in range(_NP):
-            acc += floats[F + i * _NP + j] * s[j]
+            if not (previewed and (j == 4 or j == 5 or j == 6 or j == 8 or j == 9)):  # cueing.mpc._without_reference
+                acc += floats[F + i * _NP + j] * s[j]
+        if previewed:
+            for k in range(N):
+                t = min(k, last)
+                acc += floats[Gf + i * N + k] * (sign * floats[force + t]) + floats[Gr + i * N + k] * floats[rate + t]
         floats[f + i] = acc
+
+
+def _solve_axis(floats, ints, words, ax: int, s, iter_limit: int, step: int, ticks: int, force: int, sign: float, rate: int):
+    """:func:`cueing.mpc.solve_axis` on axis ``ax``'s arrays with the design of preview step
+    ``step`` (its plan and active set updated in place), the preview of ``ticks`` ticks (0: none)
+    at ``force`` (times ``sign``) and ``rate``: ``(ok, status code, acceleration, case, iterations)``."""
+    n, N, r = _dims(floats)
+    m = n + r
+    size, mem, _pv, at, dsize = _layout(n, N, r)
+    _G, C, bu0, E, sc, f, bu, bl, buf, blf, x, lam, plan, _ = _offsets(n, N, r, _HEADER + ax * size)
+    H, F, Gf, Gr = _design_offsets(n, N, at, dsize, step, ax)
+    accel_bound, angle_bound, rate_bound, dt = floats[sc], floats[sc + 1], floats[sc + 2], floats[sc + 3]
+    false_cue_accel, false_cue_blocks = floats[sc + 4], int(floats[sc + 5])
+    row_angle_first, row_rate_first = int(floats[sc + 6]), int(floats[sc + 7])
+    _linear_term(floats, f, n, N, F, s, ticks, Gf, Gr, force, sign, rate)
     for i in range(n):
         floats[bu + i] = floats[bu0 + i]
         floats[bl + i] = -floats[bu0 + i]
@@ -364,11 +458,11 @@ def _solve_axis(floats, ints, words, ax: int, s, iter_limit: int):
                     floats[buf + i] = min(floats[buf + i], false_cue_accel)
                 else:
                     floats[blf + i] = max(floats[blf + i], -false_cue_accel)
-            exitflag, iters = _daqp(floats, ints, words, ax, True)
+            exitflag, iters = _daqp(floats, ints, words, ax, True, H)
             limited = exitflag >= 1 and _finite(floats, x, n)
     ok = limited
     if not limited:  # no limit, or it cannot be met with the bounds: the plain problem
-        exitflag, iters = _daqp(floats, ints, words, ax, False)
+        exitflag, iters = _daqp(floats, ints, words, ax, False, H)
         ok = exitflag >= 1 and _finite(floats, x, n)
     floats[mem + _HAS_SENSE + ax] = 1.0
     if ok:
@@ -422,18 +516,43 @@ def _finite(floats, start: int, n: int) -> bool:
 # --- the state in and out of the arrays ---------------------------------------------------------------------
 
 
+def put_preview(arrays: MpcArrays, params: CueingParams, preview) -> None:
+    """The tick's preview into the arrays: ``preview`` as :func:`cueing.mpc.mpc_step` takes it
+    (``(fx, fy, p, q)``, one value per tick from this one on, e.g.
+    :func:`cueing.pipeline.mpc_preview`'s), or None (a causal tick); the tick holds it at its
+    last value beyond its end (:func:`_linear_term`), as :func:`cueing.mpc.solve_axis` does.
+    ValueError for a preview longer than the arrays' designs reach (:func:`preview_steps`)."""
+    floats = arrays.floats
+    n, N, r = _dims(floats)
+    pv = _layout(n, N, r)[2]
+    if preview is None:
+        floats[pv] = 0.0
+        return
+    ticks = len(preview[0])
+    if ticks == 0:
+        raise ValueError("a preview needs at least the current tick's value")
+    step = int(round(preview_fraction(params, ticks - 1) * PREVIEW_FRACTION_STEPS))
+    if step > int(floats[4]):
+        raise ValueError(f"a preview of {ticks} ticks needs the design of preview step {step}; the arrays hold steps up to {int(floats[4])}")
+    floats[pv], floats[pv + 1] = ticks, step
+    k = min(ticks, N)
+    at = pv + 2
+    for column in preview:
+        floats[at : at + k] = column if k == ticks else column[:k]
+        at += N
+
+
 def put_state(arrays: MpcArrays, st: MpcState | None) -> None:
     """``st`` (None: the MPC's first tick) into the arrays' memory, plans and active sets."""
     floats, ints, _ = arrays
     n, N, r = _dims(floats)
     m = n + r
-    off = _offsets(n, N, r)
-    mem = 4 + 2 * off[-1]
+    size, mem = _layout(n, N, r)[:2]
     floats[mem : mem + _MEMORY] = 0.0
     ints[:] = 0
     st = st if st is not None else MpcState()
     for ax, (plan, sense) in enumerate(((st.plan_pitch, st.sense_pitch), (st.plan_roll, st.sense_roll))):
-        p = 4 + ax * off[-1] + off[14]
+        p = _offsets(n, N, r, _HEADER + ax * size)[12]
         if plan is not None:
             floats[mem + _HAS_PLAN + ax] = 1.0
             floats[p : p + N] = plan
@@ -468,14 +587,13 @@ def get_state(arrays: MpcArrays) -> MpcState | None:
     floats, ints, _ = arrays
     n, N, r = _dims(floats)
     m = n + r
-    off = _offsets(n, N, r)
-    mem = 4 + 2 * off[-1]
+    size, mem = _layout(n, N, r)[:2]
     v = floats[mem : mem + _MEMORY].tolist()
     if v[_SOLVES] == 0.0 and v[_HAS_RATES] == 0.0:
         return None
     plans, senses = [], []
     for ax in range(2):
-        p = 4 + ax * off[-1] + off[14]
+        p = _offsets(n, N, r, _HEADER + ax * size)[12]
         plans.append(tuple(floats[p : p + N].tolist()) if v[_HAS_PLAN + ax] else None)
         senses.append(tuple(ints[ax * 2 * m : ax * 2 * m + m].tolist()) if v[_HAS_SENSE + ax] else None)
     fb = (int(v[_FALLBACKS]), int(v[_FALLBACKS + 1]))
