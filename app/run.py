@@ -303,10 +303,10 @@ class RunConfig:
     - ``latency_budget_s``: a live link's samples are held this long and handed to the MPC as its
       preview; the cab then runs this late (:class:`~app.runtime.LiveRuntime`, docs/mpc.md). A
       source that knows its future (a scripted flight, a replay) is never held. 0: causal.
-    - ``compiled_chain``: the causal ticks (the classical washout, ROMA and the causal MPC) run on
-      the chain's compiled copy (the same numbers, a fraction of the time per tick) once numba has
-      it cached; the first run compiles it in a background process and runs the plain-Python
-      chain meanwhile (:class:`~app.runtime.LiveRuntime`). False: always the plain-Python chain.
+    - ``compiled_chain``: the ticks of the classical washout, ROMA and the MPC (causal or handed a
+      preview) run on the chain's compiled copy (the same numbers, a fraction of the time per
+      tick) once numba has it cached; the first run compiles it in a background process and runs
+      the plain-Python chain meanwhile (:class:`~app.runtime.LiveRuntime`). False: always the plain-Python chain.
     """
 
     view: bool = True

@@ -163,10 +163,11 @@ class LiveRuntime:
         line, is any path. ``latency_budget_s``: a live link's samples are held this long and handed
         to the MPC as its preview (:mod:`cueing.latency`; the cab is then this late); a source that
         knows its future (a scripted flight, a replay) is never held. ``compiled_chain``: run the
-        causal live ticks (the classical washout, ROMA, the causal MPC) on the chain's compiled copy
-        (:class:`cueing.live.LivePipeline`, the same numbers) when numba has it cached, loaded
-        here (1-2 s); when it is not cached yet, this run goes on the plain-Python chain and a
-        process of its own compiles it for the next (:func:`compile_chain_in_background`)."""
+        live ticks (the classical washout, ROMA, the MPC with its preview or without) on the
+        chain's compiled copy (:class:`cueing.live.LivePipeline`, the same numbers) when numba
+        has it cached, loaded here (1-2 s); when it is not cached yet, this run goes on the
+        plain-Python chain and a process of its own compiles it for the next
+        (:func:`compile_chain_in_background`)."""
         if not (latency_budget_s >= 0.0 and latency_budget_s <= MAX_LATENCY_BUDGET_S):
             raise ValueError(f"the latency budget must be in [0, {MAX_LATENCY_BUDGET_S:g}] s, got {latency_budget_s!r}")
         self.latency_budget_s = float(latency_budget_s)

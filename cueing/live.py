@@ -4,10 +4,12 @@
 within 1e-12: ``tests/test_live_compiled.py``) whose live ticks of the classical washout and ROMA
 run :func:`cueing.chain.tick` with :func:`~cueing.chain.kkt_targets` compiled by numba
 (:func:`cueing.compiled.compile_chain_function`, cached on disk: the same compiled stages as the
-offline runs), and its causal MPC ticks with :func:`cueing.mpc_arrays.mpc_array_targets` (the MPC's
+offline runs), and its MPC ticks with :func:`cueing.mpc_arrays.mpc_array_targets` (the MPC's
 designs and state in the arrays of :class:`cueing.mpc_arrays.MpcArrays`). Everything else is
-:func:`cueing.pipeline.step`'s own code in Python: the feed (resampler, staleness), the fade home
-on a stale feed, the MPC handed a preview or without the arrays (another daqp release).
+:func:`cueing.pipeline.step`'s own code in Python: the feed (resampler, staleness), the MPC's
+preview (:func:`cueing.pipeline.mpc_preview`, written into the arrays before the tick; its memo
+of the last tick's prediction kept beside them), the fade home on a stale feed, the MPC without
+the arrays (another daqp release).
 
 Between ticks the chain's state stays in a float array, the form the compiled tick reads and
 writes (:func:`load` generates the code that turns a :class:`~cueing.chain.ChainState` into the
@@ -43,7 +45,7 @@ from .chain import ChainState, algorithm_code, at_home, fade_tick
 from .compiled import cache_dir, coefficients_tuple, compile_chain_function, params_tuple
 from .offline import LIMIT_NAMES
 from .params import CueingParams
-from .pipeline import Pipeline, PipelineState, _frame, design, drive_params, feed_step, step
+from .pipeline import Pipeline, PipelineState, _frame, design, drive_params, feed_step, mpc_preview, step
 from .resample import MotionRow
 from .stages import WashoutState, washout_steady_state
 from .types import CueFrame, MotionSample
@@ -255,7 +257,7 @@ class LiveChain(NamedTuple):
 
 def load(params: CueingParams | None = None, compile: bool = False) -> LiveChain | None:
     """The compiled live ticks, with the one ``params`` run (the classical washout's and ROMA's, or
-    the causal MPC's; None: the default parameters') loaded from numba's cache (0.5-1 s), or with
+    the MPC's; None: the default parameters') loaded from numba's cache (0.5-1 s), or with
     ``compile`` both compiled into it when they are not there (about 50 s of CPU). None when numba is
     not installed, the cache is off (``POLARSTAR_NUMBA_CACHE=0``) or, without ``compile``, the
     ticks are not cached (:func:`ready`). The other tick loads when it is needed (:func:`warm`)."""
@@ -294,13 +296,12 @@ def warm(chain: LiveChain, params: CueingParams | None, compile: bool = False, c
     registries a compile needs (:func:`_load_cached`); with ``compile``, compiled when it is not
     cached; without ``cache_only``, through numba's own loading when that fails. A thread other
     than the loop's may run it (0.5-1 s, most of it outside the GIL) while the loop goes on.
-    True when the tick is loaded; False when ``params`` have no compiled tick (the MPC with a
-    preview or without its arrays) or it is not in the cache."""
+    True when the tick is loaded; False when ``params`` have no compiled tick (the MPC without
+    its arrays) or it is not in the cache. (The MPC's tick is the same with a preview or without:
+    its arrays hold the preview.)"""
     from .params import DEFAULT_PARAMS
 
     algorithm = "mpc" if params is not None and params.algorithm == "mpc" else "roma"
-    if params is not None and algorithm == "mpc" and params.mpc_preview_s > 0.0:
-        return False
     how = "compile" if compile else "cache" if cache_only else "load"
     try:
         _Ticker(chain, DEFAULT_PARAMS.replace(algorithm=algorithm, mpc_preview_s=0.0), load=how)
@@ -409,10 +410,11 @@ class _Ticker:
         self.out = np.zeros(_N_OUT)
         self.limits = np.zeros(3, dtype=np.int64)
         self.mpc = None  # the MPC's arrays (cueing.mpc_arrays), for algorithm = "mpc"
+        self.memo = None  # the MPC's preview memo (cueing.mpc.MpcState.ahead): Python data, beside the arrays
         row = MotionRow(0.0, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
         if params.algorithm == "mpc":
-            if chain.mpc_tick is None or params.mpc_preview_s > 0.0:  # a preview: the Python MPC
-                raise LookupError("the MPC's compiled live tick runs causal ticks only")
+            if chain.mpc_tick is None:
+                raise LookupError("no compiled MPC tick")
             from . import mpc_arrays
 
             self.mpc = mpc_arrays.arrays_for(params)
@@ -441,6 +443,7 @@ class _Ticker:
             from . import mpc_arrays
 
             mpc_arrays.put_state(self.mpc, mpc)
+            self.memo = mpc.ahead if mpc is not None else None
 
     def get(self) -> ChainState:
         """The chain's state from the array."""
@@ -452,7 +455,16 @@ class _Ticker:
             return mpc
         from . import mpc_arrays
 
-        return mpc_arrays.get_state(self.mpc)
+        st = mpc_arrays.get_state(self.mpc)
+        return st if st is None or self.memo is None else dataclasses.replace(st, ahead=self.memo)
+
+    def preview(self, params: CueingParams, resampler, t_s: float, ref: MotionRow, preview: Sequence[MotionSample]) -> None:
+        """The MPC's preview of the tick at ``t_s`` (:func:`cueing.pipeline.mpc_preview`, from
+        the samples not yet arrived) into its arrays, its memo kept for the next tick."""
+        from . import mpc_arrays
+
+        self.memo, known = mpc_preview(params, self.memo, resampler, t_s, ref, preview)
+        mpc_arrays.put_preview(self.mpc, params, known)
 
     def run(self, row: MotionRow) -> None:
         """One tick on the arrays: the outputs in ``out`` and ``limits``."""
@@ -461,7 +473,7 @@ class _Ticker:
 
 class LivePipeline(Pipeline):
     """:class:`cueing.pipeline.Pipeline` whose live ticks run on ``chain`` (the compiled ticks,
-    :func:`load`); without one (None), for the MPC with a preview or without its arrays, or for
+    :func:`load`); without one (None), for the MPC without its arrays, or for
     parameters the compiled tick is not loaded for, it is ``Pipeline`` itself."""
 
     def __init__(self, params: CueingParams, state: PipelineState | None = None, chain: LiveChain | None = None):
@@ -542,6 +554,8 @@ class LivePipeline(Pipeline):
                 chain, primed = chain._replace(washout=washout_steady_state(self._coefficients, ref)), True
             ticker.put(chain, st.mpc)
             self._in_array = True
+        if ticker.mpc is not None:
+            ticker.preview(p, resampler, t_s, ref, preview)
         ticker.run(ref)
         self._st = _new(PipelineState, (resampler, primed, st.chain, st.mpc, stale, latest, st.ticks + 1))
         return _frame_of(p, t_s, ref, resampler, ticker.out.tolist(), ticker.limits.tolist(), latest)

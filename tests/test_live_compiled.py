@@ -1,8 +1,8 @@
 """The live loop's compiled chain (cueing/live.py) gives the frames of the plain-Python pipeline
 (cueing.pipeline.Pipeline, tick by tick), within 1e-12, on generated flights with stale stretches,
-with parameters changed and the state read and replaced mid-run; the MPC's causal ticks within
-1e-9 (its compiled tick, cueing/mpc_arrays.py); the MPC with a preview and parameters the
-compiled tick is not loaded for run the Python chain. The chain's state goes into its array form
+with parameters changed and the state read and replaced mid-run; the MPC's ticks within 1e-9
+(its compiled tick, cueing/mpc_arrays.py), causal or handed a preview; parameters the compiled
+tick is not loaded for run the Python chain. The chain's state goes into its array form
 and back unchanged. A live runtime without the cached chain runs the Python chain and starts one
 background compile."""
 
@@ -20,7 +20,7 @@ from cueing import live
 from cueing.chain import ChainState, at_home
 from cueing.evaluation.scenarios import aerobatic
 from cueing.params import CueingParams
-from cueing.pipeline import Pipeline
+from cueing.pipeline import Pipeline, preview_window_s
 from cueing.stages import WashoutState
 from test_offline import assert_same_frames, flights
 
@@ -96,9 +96,10 @@ def test_the_state_array_holds_every_field_of_the_chain_state():
 
 def _python_and_live(params, samples, chain, changes=None, swap_at=None):
     """Frames of Pipeline and LivePipeline stepped side by side over ``samples`` (each delivered at
-    the first tick at or after its time); ``changes`` applied to both at the middle tick;
-    ``swap_at``: at that tick each pipeline's state is read and set back (as a runtime's
-    re-engage does)."""
+    the first tick at or after its time, the later ones within the MPC's preview window handed to
+    it as its preview, as a scripted flight's runtime hands them); ``changes`` applied to both at
+    the middle tick; ``swap_at``: at that tick each pipeline's state is read and set back (as a
+    runtime's re-engage does)."""
     python, compiled = Pipeline(params), live.LivePipeline(params, chain=chain)
     t0, dt = samples[0].t_s, params.dt_s
     n = int((samples[-1].t_s - t0) / dt) + 1
@@ -115,8 +116,11 @@ def _python_and_live(params, samples, chain, changes=None, swap_at=None):
         if swap_at is not None and k == swap_at:
             python.state = python.state
             compiled.state = compiled.state
-        want.append(python.step(t, samples[i:j]))
-        got.append(compiled.step(t, samples[i:j]))
+        look, ahead = preview_window_s(python.params), j
+        while look > 0.0 and ahead < len(samples) and samples[ahead].t_s <= t + look:
+            ahead += 1
+        want.append(python.step(t, samples[i:j], samples[j:ahead]))
+        got.append(compiled.step(t, samples[i:j], samples[j:ahead]))
         i = j
     return got, want, compiled, python
 
@@ -151,23 +155,73 @@ def test_parameters_changed_and_the_state_replaced_mid_run_keep_the_frames_equal
 MPC_TOL = 1e-9
 
 
+def _assert_same_mpc_states(mine, theirs):
+    assert (mine.solves, mine.fallbacks_by_axis, mine.max_iterations, mine.last_status) == (theirs.solves, theirs.fallbacks_by_axis, theirs.max_iterations, theirs.last_status)
+    assert (mine.sense_pitch, mine.sense_roll) == (theirs.sense_pitch, theirs.sense_roll)
+    assert (mine.shadow is None) == (theirs.shadow is None)
+    if mine.shadow is not None:
+        np.testing.assert_allclose(mine.shadow, theirs.shadow, rtol=0, atol=MPC_TOL)
+    np.testing.assert_allclose(mine.plan_pitch + mine.plan_roll + mine.blend, theirs.plan_pitch + theirs.plan_roll + theirs.blend, rtol=0, atol=MPC_TOL)
+    assert mine.ahead == theirs.ahead  # the preview's memo, Python data beside the arrays
+
+
 def test_the_mpc_runs_compiled_in_the_live_pipeline_with_the_python_frames(chain):
     flight = [s for s in aerobatic() if not 40.0 <= s.t_s < 41.0]  # a stale second: the fade, then the MPC afresh
     got, want, compiled, python = _python_and_live(CueingParams(algorithm="mpc"), flight, chain, swap_at=3000)
     assert compiled.compiled
     assert_same_frames(got, want, MPC_TOL)
+    _assert_same_mpc_states(compiled.state.mpc, python.state.mpc)
+
+
+@pytest.mark.parametrize("preview_s", [0.05, 0.3, 1.0])
+def test_the_mpc_handed_a_preview_runs_compiled_in_the_live_pipeline_with_the_python_frames(chain, preview_s):
+    flight = [s for s in aerobatic() if not 40.0 <= s.t_s < 41.0]  # a stale second: the fade, then the MPC and its preview afresh
+    got, want, compiled, python = _python_and_live(CueingParams(algorithm="mpc", mpc_preview_s=preview_s), flight, chain, swap_at=3000)
+    assert compiled.compiled
+    assert_same_frames(got, want, MPC_TOL)
+    _assert_same_mpc_states(compiled.state.mpc, python.state.mpc)
+
+
+def test_the_previews_memo_is_kept_beside_the_arrays_and_read_back_with_the_state(chain):
+    params = CueingParams(algorithm="mpc", mpc_preview_s=1.0)
+    flight = aerobatic()
+    python, compiled = Pipeline(params), live.LivePipeline(params, chain=chain)
+    look, t0, i = preview_window_s(params), flight[0].t_s, 0
+    for k in range(300):  # 3 s of the flight, its next second handed as the preview
+        t = t0 + k * params.dt_s
+        j = i
+        while flight[j].t_s <= t + 1e-9:
+            j += 1
+        ahead = [s for s in flight[j : j + 100] if s.t_s <= t + look]
+        python.step(t, flight[i:j], ahead)
+        compiled.step(t, flight[i:j], ahead)
+        i = j
+    assert compiled.compiled
     mine, theirs = compiled.state.mpc, python.state.mpc
-    assert (mine.solves, mine.fallbacks_by_axis, mine.max_iterations, mine.last_status) == (theirs.solves, theirs.fallbacks_by_axis, theirs.max_iterations, theirs.last_status)
-    assert (mine.sense_pitch, mine.sense_roll) == (theirs.sense_pitch, theirs.sense_roll)
-    np.testing.assert_allclose(mine.plan_pitch + mine.shadow + mine.blend, theirs.plan_pitch + theirs.shadow + theirs.blend, rtol=0, atol=MPC_TOL)
+    assert mine.ahead is not None and mine.ahead == theirs.ahead
+    compiled.state = compiled.state  # put back into the arrays, the memo beside them
+    assert compiled.state.mpc.ahead == theirs.ahead
 
 
-def test_the_mpc_with_a_preview_runs_the_python_chain_in_the_live_pipeline(chain):
-    params = CueingParams(algorithm="mpc", mpc_preview_s=0.5)
-    flight = [s for s in aerobatic() if s.t_s < 3.0]
-    got, want, compiled, _ = _python_and_live(params, flight, chain)
-    assert not compiled.compiled
-    assert got == want
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(samples=flights())
+def test_the_previewing_mpc_gives_the_python_frames_on_generated_flights(chain, samples):
+    got, want, compiled, _ = _python_and_live(CueingParams(algorithm="mpc", mpc_preview_s=1.0), samples, chain)
+    assert compiled.compiled
+    assert_same_frames(got, want, MPC_TOL)
+
+
+def test_the_previews_length_and_the_mpc_changed_mid_run_keep_the_frames_equal(chain):
+    flight = [s for s in aerobatic() if s.t_s < 30.0]
+    params = CueingParams(algorithm="mpc", mpc_preview_s=1.0)
+    for changes in ({"mpc_preview_s": 0.3}, {"mpc_preview_s": 0.0}, {"mpc_preview_s": 0.05, "mpc_weight_rate": 2.0}):
+        got, want, compiled, python = _python_and_live(params, flight, chain, changes=changes)
+        assert compiled.compiled
+        assert_same_frames(got, want, MPC_TOL)
+        _assert_same_mpc_states(compiled.state.mpc, python.state.mpc)
+    got, want, compiled, _ = _python_and_live(params.replace(mpc_preview_s=0.0), flight, chain, changes={"mpc_preview_s": 1.0})
+    assert compiled.compiled
+    assert_same_frames(got, want, MPC_TOL)
 
 
 def test_switching_to_and_from_the_mpc_mid_run_keeps_the_frames_close(chain):
@@ -176,6 +230,9 @@ def test_switching_to_and_from_the_mpc_mid_run_keeps_the_frames_close(chain):
     assert compiled.compiled
     assert_same_frames(got, want, MPC_TOL)
     got, want, compiled, _ = _python_and_live(CueingParams(algorithm="mpc"), flight, chain, changes={"algorithm": "classical"})
+    assert_same_frames(got, want, MPC_TOL)
+    got, want, compiled, _ = _python_and_live(PARAMS["roma"], flight, chain, changes={"algorithm": "mpc", "mpc_preview_s": 1.0})
+    assert compiled.compiled
     assert_same_frames(got, want, MPC_TOL)
 
 
