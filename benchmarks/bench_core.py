@@ -118,9 +118,11 @@ def yardstick_us(n: int = 20000) -> float:
 def live_cost(params, samples, chain, block: int = 100) -> dict[str, tuple[float, float]]:
     """Median and p99 (us) of one tick of the live loop's pipeline (``LivePipeline`` on ``chain``)
     and of the plain-Python ``Pipeline``, stepped over ``samples`` in alternating blocks of
-    ``block`` ticks (the same load on both). Their frames are checked equal."""
+    ``block`` ticks (the same load on both); the MPC with ``mpc_preview_s > 0`` is handed the
+    samples of its preview window ahead of each tick, as a scripted flight's runtime hands them.
+    Their frames are checked equal."""
     from cueing.live import LivePipeline
-    from cueing.pipeline import Pipeline
+    from cueing.pipeline import Pipeline, preview_window_s
 
     pipes = {"live": LivePipeline(params, chain=chain), "python": Pipeline(params)}
     costs: dict[str, list[int]] = {k: [] for k in pipes}
@@ -130,6 +132,7 @@ def live_cost(params, samples, chain, block: int = 100) -> dict[str, tuple[float
     last = {}
     pc = time.perf_counter_ns
     order = ["live", "python"]
+    look = preview_window_s(params)
     for start in range(0, n_ticks, block):
         order.reverse()
         for k in order:
@@ -137,8 +140,9 @@ def live_cost(params, samples, chain, block: int = 100) -> dict[str, tuple[float
             for tick in range(start, min(start + block, n_ticks)):
                 t = t0 + tick * params.dt_s
                 batch, i = arrived(samples, i, t)
+                ahead = samples[i : arrived(samples, i, t + look)[1]] if look > 0.0 else ()
                 a = pc()
-                frame = pipe.step(t, batch)
+                frame = pipe.step(t, batch, ahead)
                 cc.append(pc() - a)
             index[k], last[k] = i, frame
         if params.algorithm == "mpc":  # its compiled tick agrees within 1e-9, not to the bit (tests/test_live_compiled.py)
@@ -150,7 +154,8 @@ def live_cost(params, samples, chain, block: int = 100) -> dict[str, tuple[float
 
 
 def live_figures() -> None:
-    """The live loop's per-tick figures: classical, roma and mpc on the aerobatic flight."""
+    """The live loop's per-tick figures: classical, roma, the causal mpc and the mpc with 1 s of
+    preview on the aerobatic flight."""
     from cueing import live
 
     a = time.perf_counter()
@@ -159,10 +164,11 @@ def live_figures() -> None:
           f"the plain-Python pipeline beside it (alternating blocks); compiled chain {'loaded' if chain is not None else 'NOT available'} in {time.perf_counter() - a:.1f} s")
     print(f"  machine floor: load average {os.getloadavg()[0]:.2f}, yardstick {yardstick_us():.2f} us")
     flight = aerobatic()
-    for alg, target in (("classical", 20), ("roma", 20), ("mpc", 60)):
-        res = live_cost(DEFAULT_PARAMS.replace(algorithm=alg), flight, chain)
+    for alg, preview_s, target in (("classical", 0.0, 20), ("roma", 0.0, 20), ("mpc", 0.0, 60), ("mpc", 1.0, 60)):
+        res = live_cost(DEFAULT_PARAMS.replace(algorithm=alg, mpc_preview_s=preview_s), flight, chain)
         (med, p99), (py_med, py_p99) = res["live"], res["python"]
-        print(f"  live loop tick, {alg:9s} {med:7.2f} {p99:7.2f}   plain Python {py_med:7.2f} {py_p99:7.2f}   target <= {target} us median (idle)")
+        name = f"{alg} {preview_s:g} s" if preview_s > 0.0 else alg
+        print(f"  live loop tick, {name:9s} {med:7.2f} {p99:7.2f}   plain Python {py_med:7.2f} {py_p99:7.2f}   target <= {target} us median (idle)")
     print(f"  machine floor after: load average {os.getloadavg()[0]:.2f}, yardstick {yardstick_us():.2f} us")
 
 
