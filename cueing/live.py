@@ -411,6 +411,7 @@ class _Ticker:
         self.limits = np.zeros(3, dtype=np.int64)
         self.mpc = None  # the MPC's arrays (cueing.mpc_arrays), for algorithm = "mpc"
         self.memo = None  # the MPC's preview memo (cueing.mpc.MpcState.ahead): Python data, beside the arrays
+        self.previewed = False  # whether the MPC's arrays hold a preview (else the last tick was causal)
         row = MotionRow(0.0, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
         if params.algorithm == "mpc":
             if chain.mpc_tick is None:
@@ -461,10 +462,12 @@ class _Ticker:
     def preview(self, params: CueingParams, resampler, t_s: float, ref: MotionRow, preview: Sequence[MotionSample]) -> None:
         """The MPC's preview of the tick at ``t_s`` (:func:`cueing.pipeline.mpc_preview`, from
         the samples not yet arrived) into its arrays, its memo kept for the next tick."""
-        from . import mpc_arrays
-
         self.memo, known = mpc_preview(params, self.memo, resampler, t_s, ref, preview)
-        mpc_arrays.put_preview(self.mpc, params, known)
+        if known is not None or self.previewed:  # (a causal tick after a causal one: nothing to write)
+            from . import mpc_arrays
+
+            mpc_arrays.put_preview(self.mpc, params, known)
+            self.previewed = known is not None
 
     def run(self, row: MotionRow) -> None:
         """One tick on the arrays: the outputs in ``out`` and ``limits``."""
