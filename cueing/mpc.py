@@ -31,6 +31,7 @@ bounds whatever the solver does.
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -359,6 +360,12 @@ PREVIEW_FRACTION_STEPS = 8
 PREVIEW_FULL_S = 0.5
 
 
+def preview_ticks(params: CueingParams) -> int:
+    """How many ticks after the current one a tick's preview reaches at most: ``mpc_preview_s``,
+    within the horizon (0: none)."""
+    return int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))
+
+
 def preview_fraction(params: CueingParams, ticks_known: int | None) -> float:
     """How much of a full preview (:data:`PREVIEW_FULL_S`) a tick handed ``ticks_known`` ticks of
     the future has, 0..1, rounded to :data:`PREVIEW_FRACTION_STEPS` steps (0 for None: a causal tick)."""
@@ -373,18 +380,26 @@ def preview_fraction(params: CueingParams, ticks_known: int | None) -> float:
 
 def planned_tilt_direction(params: CueingParams, yaw_rad: float, angles, rates, mpc: MpcState | None) -> float | None:
     """The world direction (rad, as :func:`cueing.stages.azimuth_gate` measures it) of the first
-    tilt the last plan leaves level with, or None (no plan, or it stays level over the horizon).
-
-    Integrates the plans of both axes from the cab's pitch and roll and their rates (the
-    limiter's double integrator); the direction is taken on the first planned tick whose tilt
-    exceeds ``PLAN_AIM_TILT_RAD``, at yaw ``yaw_rad``. Used while the cab rests at level, so the
+    tilt the last plan leaves level with, or None (no plan, or it stays level over the horizon):
+    :func:`plan_tilt_direction` of ``mpc``'s plans. Used while the cab rests at level, so the
     azimuth swings onto the coming tilt's line before the tilt starts."""
     if mpc is None or mpc.plan_pitch is None or mpc.plan_roll is None:
         return None
-    T = params.dt_s
+    return plan_tilt_direction(params.dt_s, yaw_rad, angles, rates, mpc.plan_pitch, mpc.plan_roll)
+
+
+def plan_tilt_direction(dt_s: float, yaw_rad: float, angles, rates, plan_pitch, plan_roll) -> float | None:
+    """The world direction of the first tilt the plans (accelerations per tick, pitch and roll)
+    leave level with, or None (they stay level over the horizon, or run out into NaN first).
+
+    Integrates both plans from the cab's pitch and roll and their rates (the limiter's double
+    integrator); the direction is taken on the first planned tick whose tilt exceeds
+    ``PLAN_AIM_TILT_RAD``, at yaw ``yaw_rad``."""
+    T = dt_s
     _, x_p, x_r = angles
     _, v_p, v_r = rates
-    for a_p, a_r in zip(mpc.plan_pitch, mpc.plan_roll):
+    for k in range(min(len(plan_pitch), len(plan_roll))):
+        a_p, a_r = plan_pitch[k], plan_roll[k]
         if a_p != a_p or a_r != a_r:  # past a fallen-back plan's end
             return None
         v_p += T * a_p
@@ -557,7 +572,7 @@ def prepare(params: CueingParams) -> None:
     The first tick after a parameter change otherwise pays for it (about 10 ms here, a missed
     deadline or two in the live loop): call this where new parameters are accepted, off the 10 ms
     path (e.g. before handing them to the loop). Idempotent and cheap when already cached."""
-    top = preview_fraction(params, int(round(min(params.mpc_preview_s, params.mpc_horizon_s) / params.dt_s))) if params.mpc_preview_s > 0.0 else 0.0
+    top = preview_fraction(params, preview_ticks(params)) if params.mpc_preview_s > 0.0 else 0.0
     fractions = sorted({k / PREVIEW_FRACTION_STEPS for k in range(PREVIEW_FRACTION_STEPS + 1) if k / PREVIEW_FRACTION_STEPS <= top} | {top})
     for axis in AXES:
         for seen in fractions:
@@ -595,5 +610,6 @@ def preview_of_presented(ref, presented) -> tuple[np.ndarray, np.ndarray, np.nda
     known ahead."""
     if not presented:
         return None
-    a = np.array((ref, *presented), dtype=float)  # rows of (t, fx, fy, fz, p, q, r)
+    n, width = len(presented) + 1, len(ref)
+    a = np.fromiter(itertools.chain(ref, *presented), dtype=float, count=width * n).reshape(n, width)  # rows of (t, fx, fy, fz, p, q, r)
     return a[:, 1], a[:, 2], a[:, 4], a[:, 5]
