@@ -40,7 +40,7 @@ from .limits import limit_axis
 from .mpc import AXES, PREVIEW_FRACTION_STEPS, GuardMemory, MpcState, axis_parameter_vectors, guard_step, on_reachable_line, plan_tilt_direction, preview_fraction, preview_ticks, trend_step
 from .mpc_design import AxisDesign, axis_design
 from .params import CueingParams
-from .stages import kkt_yaw
+from .stages import at_level, kkt_yaw
 from .thresholds import FORCE_UNIT_MPS2
 
 #: the DAQP release whose C structures :func:`_structures` lays out
@@ -319,7 +319,7 @@ def mpc_array_targets(params, context, state, ref, highpass_force, lowpass_force
     ahead = None
     n, N, r = _dims(floats)
     size, mem, pv, _at, _dsize = _layout(n, N, r)
-    if floats[pv] > 0.0 and angles[1] == 0.0 and angles[2] == 0.0 and rates[1] == 0.0 and rates[2] == 0.0:
+    if floats[pv] > 0.0 and at_level(angles, rates):  # as cueing.pipeline.mpc_targets
         if floats[mem + _HAS_PLAN] != 0.0 and floats[mem + _HAS_PLAN + 1] != 0.0:  # cueing.mpc.planned_tilt_direction
             p_pitch = _offsets(n, N, r, _HEADER)[12]
             p_roll = _offsets(n, N, r, _HEADER + size)[12]
