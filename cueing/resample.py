@@ -256,15 +256,20 @@ def _lerp(a: MotionRow, b: MotionRow, tau: float) -> MotionRow:
 
 class AheadMemo(NamedTuple):
     """What :func:`presented_ahead_step` predicted at one tick, for the next tick to reuse:
-    the tick (``t_ns``, the grid step ``dt_ns``), the parameters and mode it read with, and per
-    predicted tick ``k = 1..`` the resampler's state after it (``states``), its reading
-    (``rows``) and how many known rows had arrived by then (``arrived``), of ``consumed`` (the
-    known rows pushed, in order)."""
+    the tick (``t_ns``, the grid step ``dt_ns``), the parameters, mode and arrival offset it
+    predicted with, the known rows it was handed (``base``: how many rows before its first had
+    been handed to earlier ticks, counting from the first memo of the chain; ``last_t_s``: the
+    last row's time), and per predicted tick ``k = 1..`` the resampler's state after it
+    (``states``), its reading (``rows``) and how many known rows had arrived by then, counted as
+    ``base`` is (``arrived``), of ``consumed`` (the known rows pushed, in order)."""
 
     t_ns: int
     dt_ns: int
     params: object
     mode: str
+    offset_s: float
+    base: int
+    last_t_s: float
     states: tuple
     rows: tuple
     arrived: tuple
@@ -305,24 +310,14 @@ def presented_ahead_step(
     n = len(future)
     states: list[ResamplerState] = []
     rows: list[MotionRow] = []
-    arrived: list[int] = []
-    st, i, k = state, 0, 1
+    arrived: list[int] = []  # counted from base
+    st, i, k, base = state, 0, 1, 0
     if memo is not None and memo.t_ns + memo.dt_ns == t_ns and memo.dt_ns == dt_ns and memo.params is params and memo.mode == mode and memo.states and memo.states[0] == state:
-        first = memo.arrived[0]  # the rows the last tick took to arrive by now (they have: the states agree)
-        later = memo.consumed[first:]
+        base = memo.arrived[0]  # the rows the last tick took to arrive by now have (the states agree)
+        later = memo.consumed[base - memo.base:]  # the rows it took to arrive at the ticks after
         if tuple(future[:len(later)]) == later:
-            for j in range(1, min(len(memo.states), n_ticks + 1)):  # the last tick's prediction j + 1 is this one's j
-                t = (t_ns + j * dt_ns) / 1e9
-                if t > last_arrival + 1e-9:
-                    break
-                while i < n and future[i].t_s + offset <= t + 1e-9:
-                    i += 1
-                if i != memo.arrived[j] - first:  # a row arrives at another tick by this offset
-                    i = arrived[-1] if arrived else 0
-                    break
-                states.append(memo.states[j])
-                rows.append(memo.rows[j])
-                arrived.append(i)
+            states, rows, arrived = _reused(memo, future, later, offset, t_ns, dt_ns, n_ticks, last_arrival)
+            i = arrived[-1] - base if arrived else 0
             k = len(rows) + 1
             if rows:
                 st = states[-1]
@@ -338,6 +333,35 @@ def presented_ahead_step(
             break
         states.append(st)
         rows.append(row)
-        arrived.append(i)
-    consumed = tuple(future[:arrived[-1]]) if arrived else ()
-    return AheadMemo(t_ns, dt_ns, params, mode, tuple(states), tuple(rows), tuple(arrived), consumed), rows
+        arrived.append(base + i)
+    consumed = tuple(future[:arrived[-1] - base]) if arrived else ()
+    return AheadMemo(t_ns, dt_ns, params, mode, offset, base, future[-1].t_s, tuple(states), tuple(rows), tuple(arrived), consumed), rows
+
+
+def _reused(memo: AheadMemo, future, later: tuple, offset: float, t_ns: int, dt_ns: int, n_ticks: int, last_arrival: float):
+    """The part of ``memo`` (the last tick's prediction, its state this tick's) that is this
+    tick's own: its predicted ticks from the second on, as long as each known row arrives at the
+    same one of them by this tick's ``offset``. Returns ``(states, rows, arrived)`` as lists."""
+    m = min(len(memo.states) - 1, n_ticks)  # the last tick's prediction j + 1 is this one's j
+    n, kept = len(future), len(later)
+    if offset == memo.offset_s and future[-1].t_s >= memo.last_t_s:
+        # the same rows arrive at the same ticks (the same offset and tick times), and the rows
+        # after them not before the last reused tick: nothing to check tick by tick
+        if m <= 0 or kept >= n or future[kept].t_s + offset > (t_ns + m * dt_ns) / 1e9 + 1e-9:
+            return list(memo.states[1:m + 1]), list(memo.rows[1:m + 1]), list(memo.arrived[1:m + 1])
+    states: list = []
+    rows: list = []
+    arrived: list = []
+    base, i = memo.arrived[0], 0
+    for j in range(1, m + 1):
+        t = (t_ns + j * dt_ns) / 1e9
+        if t > last_arrival + 1e-9:
+            break
+        while i < n and future[i].t_s + offset <= t + 1e-9:
+            i += 1
+        if base + i != memo.arrived[j]:  # a row arrives at another tick by this offset
+            break
+        states.append(memo.states[j])
+        rows.append(memo.rows[j])
+        arrived.append(base + i)
+    return states, rows, arrived
