@@ -19,23 +19,21 @@ A :class:`Block` holds a stretch of ticks as arrays; :func:`frames` turns one in
 
 from __future__ import annotations
 
-import math
 import warnings
 from typing import Iterable, Iterator, NamedTuple, Sequence
 
 import numpy as np
 
-from kinematics import G_MPS2
-
-from . import resample as rs
 from .chain import ChainState, algorithm_code, fade_tick, kkt_targets, tick
 from .columns import FRAME_FIELDS, OUTPUT_COLUMNS
 from .limits import LIMIT_ACCEL, LIMIT_ANGLE, LIMIT_BRAKE, LIMIT_NONE, LIMIT_RATE, LIMIT_RECOVER
 from .params import CueingParams
-from .pipeline import PipelineState, design, drive_params, feed_step, initial_state, preview_window_s
+from .offline_feed import END, FULL, MORE, P_LATEST, P_NEXT, P_READ, Grid, LatestSamples, _Samples, feed_ticks, n_ticks_to
+from .pipeline import PipelineState, design, drive_params, initial_state, preview_window_s
 from .resample import MotionRow
+from .resample_arrays import grown, of_state, read_params, to_state
 from .stages import LIMIT_AWF, LIMIT_AZIMUTH, washout_steady_state
-from .types import CueFrame, MotionSample
+from .types import CueFrame, MotionSample, SampleColumns
 
 _new = tuple.__new__
 
@@ -175,96 +173,19 @@ def _as_chain_state(state) -> ChainState:
 # --- the run ----------------------------------------------------------------------------------------
 
 
-class _Feed:
-    """The samples as :func:`cueing.pipeline.iter_ticks` delivers them (its preview window 0): the
-    same tick grid from ``t_start_s`` (default: the first sample), the same end (``t_end_s``, else
-    the last sample's tick), each sample at the first tick at or after its time; a lazy input is
-    read only as far as a tick needs, and what was delivered is dropped."""
-
-    def __init__(self, samples, t_start_s: float | None, t_end_s: float | None, dt_s: float, n_ticks: int | None = None, arrival_offset_s: float = 0.0):
-        self._offset = arrival_offset_s  # a sample arrives at its time less this (a replay's run time)
-        self._it = iter(samples)
-        self._buf: list[MotionSample] = []
-        self._base = 0  # index (in the whole input) of _buf[0]
-        self._done = False
-        self._last_t: float | None = None
-        self._i = 0  # the next sample to deliver
-        self.empty = not self._have(0) and t_start_s is None
-        if self.empty:
-            return
-        self.t0 = t0 = self._buf[0].t_s if t_start_s is None else t_start_s
-        self._dt = dt_s
-        if n_ticks is not None:
-            self._n_fixed: int | None = n_ticks
-        elif t_end_s is not None:
-            self._n_fixed = self._n_ticks(t_end_s)
-        elif isinstance(samples, Sequence):
-            self._n_fixed = self._n_ticks(samples[-1].t_s if len(samples) else t0)
-        else:
-            self._n_fixed = None
-        self._t0_ns, self._dt_ns = round(t0 * 1e9), round(dt_s * 1e9)
-
-    def _n_ticks(self, t_end: float) -> int:  # as tick_times counts them
-        return int(math.floor((t_end - self.t0) / self._dt + 1e-9)) + 1
-
-    def _have(self, idx: int) -> bool:
-        """Read up to sample ``idx``; False when the input ends before it."""
-        buf = self._buf
-        while not self._done and self._base + len(buf) <= idx:
-            try:
-                s = next(self._it)
-            except StopIteration:
-                self._done = True
-                break
-            buf.append(s)
-            self._last_t = s.t_s
-        return idx < self._base + len(buf)
-
-    def tick(self, k: int) -> tuple[float, list[MotionSample]] | None:
-        """Tick ``k``'s time and the samples delivered at it; None when the run has ended."""
-        t = (self._t0_ns + k * self._dt_ns) / 1e9
-        if self._n_fixed is None:  # read past this tick; the tick is run iff the last sample read is not before it
-            if self._done or self._last_t is None or self._last_t <= t + 1e-9 or k >= self._n_ticks(self._last_t):
-                while not self._done and (self._last_t is None or self._last_t <= t + 1e-9 or k >= self._n_ticks(self._last_t)):
-                    self._have(self._base + len(self._buf))
-                if k >= self._n_ticks(self._last_t if self._last_t is not None else self.t0):
-                    return None
-            # else: the last sample read is past this tick and its tick count is beyond k (the tick runs)
-        elif k >= self._n_fixed:
-            return None
-        i = j = self._i
-        base, buf, offset = self._base, self._buf, self._offset
-        while (j - base < len(buf) or self._have(j)) and (buf[j - base].t_s - offset if offset else buf[j - base].t_s) <= t + 1e-9:
-            j += 1
-        due = buf[i - base:j - base]
-        self._i = j
-        if j - base >= 4096:  # drop what was delivered
-            del buf[:j - base]
-            self._base = j
-        return t, due
-
-
 class _Buffers:
-    """A block's ticks as they are run: the per-tick values in lists (cheaper to append than numpy
-    items to set), the chain's outputs in arrays the compiled loop writes."""
+    """A block's ticks as they are run: what the feed writes (:func:`cueing.offline_feed.feed_ticks`)
+    and the chain's outputs, in arrays."""
 
     def __init__(self, n: int):
+        self.t = np.empty(n)
+        self.ref = np.empty((n, 7))  # MotionRow's fields (the time too: the chain reads it)
+        self.stale = np.empty(n, dtype=bool)
+        self.rejected = np.empty(n, dtype=np.int64)
+        self.playout = np.empty(n)
+        self.latest = np.empty(n, dtype=np.int64)
         self.chain = np.empty((n, _N_CHAIN))
         self.limits = np.empty((n, 3), dtype=np.int64)
-        self.clear()
-
-    def clear(self) -> None:
-        self.t: list[float] = []
-        self.ref: list[tuple] = []  # MotionRow's fields (the time too: the chain reads it)
-        self.stale: list[bool] = []
-        self.rejected: list[int] = []
-        self.playout: list[float] = []
-        self.latest: list = []
-
-    def block(self, n: int) -> Block:
-        ref = np.array(self.ref, dtype=float).reshape(n, 7)
-        return Block(np.array(self.t, dtype=float), ref[:, 1:], self.chain[:n].copy(), self.limits[:n].copy(),
-                     np.array(self.stale, dtype=bool), np.array(self.rejected, dtype=np.int64), np.array(self.playout, dtype=float), self.latest)
 
 
 def _check_limits(limits: np.ndarray) -> None:
@@ -272,79 +193,140 @@ def _check_limits(limits: np.ndarray) -> None:
         raise ValueError("the chain reported a limit name cueing.offline.LIMIT_NAMES does not know")
 
 
+_FEED: dict = {}
+
+
+def _compiled_feed():
+    if "feed" not in _FEED:
+        from .compiled import compile_chain_function
+
+        _FEED["feed"] = compile_chain_function(feed_ticks)
+    return _FEED["feed"]
+
+
+def _run_feed(loop, *args):
+    """The feed loop, compiled (``loop``) or, without it or when it fails to compile, as plain Python."""
+    if loop is not None:
+        try:
+            return loop(*args), loop
+        except Exception as exc:  # numba's compile errors
+            if type(exc).__module__.split(".")[0] != "numba":
+                raise
+            warnings.warn(f"the compiled feed failed to compile ({type(exc).__name__}); running it as plain Python", RuntimeWarning, stacklevel=3)
+            _FEED["feed"] = None
+    return feed_ticks(*args), None
+
+
 class Run:
     """:func:`run_blocks`' result: iterate (once) for the blocks; ``state`` is the pipeline's
     state after the last tick of the last block (as ``iter_ticks``' last), ``ticks`` how many
     ticks the blocks hold.
 
-    Per tick, :func:`cueing.pipeline.step` without the chain: the resampler, the staleness
-    rule; the live ticks' references wait in the block's buffer until a stale tick or the block's
-    end runs the chain over them (:meth:`_flush`); a stale tick runs ``fade_tick`` at once."""
+    Per block, the feed (:func:`cueing.offline_feed.feed_ticks`: the delivery, the resampler and
+    the staleness rule of :func:`cueing.pipeline.step`) over the block's ticks, then the chain: a
+    stretch of live ticks at once on the compiled chain, a stale tick by ``fade_tick``."""
 
     def __init__(self, params: CueingParams, samples, state: PipelineState | None, t_start_s, t_end_s, block_ticks: int, compiled, n_ticks=None, arrival_offset_s=0.0):
         self.params = params
-        self._feed = _Feed(samples, t_start_s, t_end_s, params.dt_s, n_ticks, arrival_offset_s)
         self._chain = _Chain(params, compiled)
+        self._loop = _compiled_feed() if compiled is not False else None
         st = state or initial_state(params)
-        self.state: PipelineState = st
+        self._state, self._state_ticks = st, 0
         self.ticks = 0
-        self.t0_s = None if self._feed.empty else self._feed.t0  # the first tick's time
-        self._resampler, self._primed, self._chain_state, self._stale, self._latest = st.resampler, st.washout_primed, st.chain, st.stale, st.latest
+        self._src = src = _Samples(samples)
+        self._ended = src.empty_first() and t_start_s is None
+        self.t0_s = None if self._ended else (float(src.rows[0, 0]) if t_start_s is None else t_start_s)  # the first tick's time
+        if self._ended:
+            return
+        t0, dt = self.t0_s, params.dt_s
+        grid = Grid(t0, dt, 0, 0, -1, arrival_offset_s)
+        if n_ticks is not None:
+            n_fixed = n_ticks
+        elif t_end_s is not None:
+            n_fixed = n_ticks_to(grid, t_end_s)
+        elif isinstance(samples, Sequence) and not (len(samples) and isinstance(samples[-1], SampleColumns)):
+            n_fixed = n_ticks_to(grid, samples[-1].t_s if len(samples) else t0)
+        else:
+            n_fixed = -1
+        self._grid = Grid(float(t0), float(dt), round(t0 * 1e9), round(dt * 1e9), int(n_fixed), float(arrival_offset_s))
+        if abs(self._grid.t0_ns) > 2**62:  # beyond the compiled loop's integers: the nanosecond grid in Python's
+            self._loop = None
+        self._read_params = read_params(params)
+        self._arrays = of_state(st.resampler)
+        self._pos = np.array([0, min(1, src.rows.shape[0]), -1], dtype=np.int64)
+        self._k = 0
+        self._before = st.latest
+        self._primed, self._chain_state, self._stale = st.washout_primed, st.chain, st.stale
         self._buf = _Buffers(block_ticks)
-        self._n = self._live_from = 0  # ticks in the block; the first of its live ticks not yet run
+
+    @property
+    def state(self) -> PipelineState:
+        if self._state_ticks != self.ticks:
+            st = self._state
+            latest = self._pos[P_LATEST]
+            sample = self._before if latest < 0 else self._src.sample(int(latest))
+            self._state = _new(PipelineState, (to_state(self._arrays), self._primed, self._chain_state, None, self._stale, sample, st.ticks + self.ticks - self._state_ticks))
+            self._state_ticks = self.ticks
+        return self._state
 
     def __iter__(self) -> Iterator[Block]:
-        if self._feed.empty:
-            return
-        k, size, feed = 0, self._buf.chain.shape[0], self._feed
-        while (due := feed.tick(k)) is not None:
-            self._tick(*due)
-            k += 1
-            if self._n == size:
-                yield self._block()
-        if self._n:
-            yield self._block()
+        while not self._ended:
+            n = self._fill()
+            if n:
+                yield self._block(n)
 
-    def _tick(self, t: float, due: list[MotionSample]) -> None:
-        params, buf, n = self.params, self._buf, self._n
-        resampler, latest, ref, stale = feed_step(params, self._resampler, self._latest, t, due)
-        self._resampler, self._latest = resampler, latest
-        buf.t.append(t)
-        buf.rejected.append(resampler.rejected)
-        buf.playout.append(resampler.playout_s if resampler.playout_s == resampler.playout_target_s else rs.playout_delay(resampler, t, params))
-        buf.latest.append(latest)
-        buf.stale.append(stale)
-        if stale:  # fade home; the filters restart in steady state on the first sample back
-            self._flush()
-            buf.ref.append(ref if ref is not None else MotionRow(t, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0))
-            self._chain_state, out = fade_tick(params, self._chain.drive, self._chain_state, not self._stale)
-            _store(buf.chain[n], buf.limits[n], out)
-            _check_limits(buf.limits[n])
-            self._primed = False
-            self._live_from = n + 1
-        else:
+    def _fill(self) -> int:
+        """The feed over the next block's ticks (fewer when the run ends): how many."""
+        buf, src, pos, n = self._buf, self._src, self._pos, 0
+        while True:
+            (why, self._k, n), self._loop = _run_feed(self._loop, self._read_params, self._arrays, self._grid, src.rows, src.base, src.done, pos, self._k,
+                                                     buf.t, buf.ref, buf.stale, buf.rejected, buf.playout, buf.latest, n)
+            if why == FULL:
+                return n
+            if why == END:
+                self._ended = True
+                return n
+            if why == MORE:
+                src.more(min(int(pos[P_NEXT]), max(0, int(pos[P_READ]) - 1)))
+            else:  # GROW: room in the playout window for every sample in hand
+                self._arrays = grown(self._arrays, src.base + src.rows.shape[0] - int(pos[P_NEXT]))
+
+    def _run_chain(self, n: int) -> None:
+        """The chain over the block's ``n`` ticks: stretches of live ticks compiled, stale ticks fading home."""
+        params, buf, chain = self.params, self._buf, self._chain
+        stale = buf.stale[:n]
+        stale_at = np.flatnonzero(stale).tolist() + [n]
+        k, s = 0, 0
+        while k < n:
+            if stale[k]:  # fade home; the filters restart in steady state on the first sample back
+                self._chain_state, out = fade_tick(params, chain.drive, self._chain_state, not self._stale)
+                _store(buf.chain[k], buf.limits[k], out)
+                _check_limits(buf.limits[k])
+                self._primed, self._stale = False, True
+                k += 1
+                continue
+            while stale_at[s] < k:
+                s += 1
+            e = stale_at[s]
             if not self._primed:
-                self._chain_state, self._primed = self._chain_state._replace(washout=washout_steady_state(self._chain.coefficients, ref)), True
-            buf.ref.append(ref)
-        self._stale = stale
-        self._n = n + 1
+                self._chain_state, self._primed = self._chain_state._replace(washout=washout_steady_state(chain.coefficients, _new(MotionRow, buf.ref[k].tolist()))), True
+            self._chain_state = chain.run(buf.ref[k:e], self._chain_state, buf.chain[k:e], buf.limits[k:e])
+            _check_limits(buf.limits[k:e])
+            self._stale = False
+            k = e
 
-    def _flush(self) -> None:
-        """The chain over the block's live ticks not yet run."""
-        a, b, buf = self._live_from, self._n, self._buf
-        if b > a:
-            self._chain_state = self._chain.run(np.array(buf.ref[a:b], dtype=float), self._chain_state, buf.chain[a:b], buf.limits[a:b])
-            _check_limits(buf.limits[a:b])
-        self._live_from = b
-
-    def _block(self) -> Block:
-        self._flush()
-        n, st = self._n, self.state
+    def _block(self, n: int) -> Block:
+        self._run_chain(n)
+        buf, src = self._buf, self._src
+        latest = buf.latest[:n].copy()
+        first = int(latest.min())
+        block = Block(buf.t[:n].copy(), buf.ref[:n, 1:].copy(), buf.chain[:n].copy(), buf.limits[:n].copy(), buf.stale[:n].copy(),
+                      buf.rejected[:n].copy(), buf.playout[:n].copy(), LatestSamples(latest, src.blocks_from(max(first, 0)), self._before))
+        keep = min(int(self._pos[P_NEXT]), max(0, int(self._pos[P_READ]) - 1))
+        if self._pos[P_LATEST] >= 0:
+            keep = min(keep, int(self._pos[P_LATEST]))
+        src.forget_before(keep)
         self.ticks += n
-        self.state = _new(PipelineState, (self._resampler, self._primed, self._chain_state, None, self._stale, self._latest, st.ticks + n))
-        block = self._buf.block(n)
-        self._buf.clear()
-        self._n = self._live_from = 0
         return block
 
 

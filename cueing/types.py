@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple, Sequence
+
+import numpy as np
 
 from kinematics import G_MPS2
 
@@ -128,3 +131,34 @@ class CueFrame:
             object.__setattr__(self, "cab_cmd_rate_radps", self.cab_rate_radps)
         if self.cab_cmd_accel_radps2 is None:
             object.__setattr__(self, "cab_cmd_accel_radps2", self.cab_accel_radps2)
+
+
+class SampleColumns(NamedTuple):
+    """A block of source samples as columns (what a columnar reader hands an offline run):
+    ``rows`` (n, 7): ``t_s``, the specific force x y z and the body rates p q r (the fields of
+    :class:`cueing.resample.MotionRow`), already valid (finite, within the magnitudes); ``attitude_rad``
+    (n, 3, yaw pitch roll) or None; ``samples``: the :class:`MotionSample` objects when they exist,
+    else :meth:`sample` makes one when asked."""
+
+    rows: np.ndarray
+    attitude_rad: np.ndarray | None = None
+    samples: Sequence[MotionSample] | None = None
+
+    @classmethod
+    def of_samples(cls, samples: Sequence[MotionSample]) -> "SampleColumns":
+        """The columns of a list of samples (which it keeps)."""
+        rows = np.array([(s.t_s, *s.specific_force_body_mps2, *s.omega_body_radps) for s in samples], dtype=float).reshape(len(samples), 7)
+        return cls(rows, None, samples)
+
+    @property
+    def n(self) -> int:
+        """How many samples."""
+        return self.rows.shape[0]
+
+    def sample(self, i: int) -> MotionSample:
+        """The ``i``-th sample as a :class:`MotionSample`."""
+        if self.samples is not None:
+            return self.samples[i]
+        t, fx, fy, fz, p, q, r = self.rows[i].tolist()
+        att = None if self.attitude_rad is None else tuple(self.attitude_rad[i].tolist())
+        return MotionSample(t, (fx, fy, fz), (p, q, r), attitude_rad=att)

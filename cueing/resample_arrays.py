@@ -1,0 +1,317 @@
+"""The array form of :mod:`cueing.resample`: the same resampler (playout buffer, resyncs,
+rejections, period estimate, the offset's drift creep), its state in flat arrays, so that a
+loop over many ticks compiles (numba: :mod:`cueing.offline` runs it so) and runs without one
+Python object per sample.
+
+:class:`ResamplerArrays` holds the state: ``rows`` (the buffered samples, :class:`MotionRow`'s
+seven fields a row, at most :data:`~cueing.resample.MAX_ROWS` + 1 of them, a window that slides
+along an array of twice that), ``observed`` (the playout window's observed offsets and their
+arrival ticks, a window that slides likewise; :func:`room` says when it must grow) and
+``scalars`` (the rest, at the ``S_*`` indices; NaN stands for None). :func:`push` and
+:func:`read` are :func:`cueing.resample.push` and :func:`~cueing.resample.read` step for step,
+writing the state in place (:func:`copied` first for a reading ahead, as
+:func:`cueing.resample.presented_ahead` does); :func:`of_state` and :func:`to_state` convert
+from and to :class:`~cueing.resample.ResamplerState`. ``tests/test_resample_arrays.py`` holds
+the two forms equal, bit for bit, on generated streams.
+
+``min`` and ``max`` are spelled out (:func:`_min`, :func:`_max`) as Python's are (the first
+argument unless the second is strictly beyond it), so compiled code picks the same zero's sign.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .resample import DEFAULT_PERIOD_S, DRIFT_PER_S, MAX_ROWS, PLAYOUT_GROW_PER_S, PLAYOUT_SLACK_S, RESYNC_GAP_S, MotionRow, ResamplerState
+
+#: the indices into :attr:`ResamplerArrays.scalars` (NaN: None)
+S_ROWS_HEAD, S_ROWS_N, S_OFFSET, S_PERIOD, S_LAST_ARRIVAL, S_REJECTED, S_RESYNCS = 0, 1, 2, 3, 4, 5, 6
+S_OBS_HEAD, S_OBS_N, S_PLAYOUT, S_TARGET, S_BACKLOG = 7, 8, 9, 10, 11
+N_SCALARS = 12
+#: the rows array's length: the most rows a push holds (MAX_ROWS + 1), twice (the window slides)
+ROWS_CAPACITY = 2 * (MAX_ROWS + 1)
+#: the observed window's first length (it grows when a run needs more: :func:`room`)
+OBSERVED_CAPACITY = 1024
+
+#: the resampler modes, by code (:attr:`ReadParams.mode`)
+MODES = ("hold", "linear", "extrapolate")
+HOLD, LINEAR, EXTRAPOLATE = 0, 1, 2
+
+
+class ReadParams(NamedTuple):
+    """The parameters :func:`push` and :func:`read` use (of a :class:`~cueing.params.CueingParams`):
+    ``playout`` whether the playout buffer is on (``playout_max_s > 0``), the mode's code
+    (:data:`MODES`)."""
+
+    playout: bool
+    mode: int
+    dt_s: float
+    stale_timeout_s: float
+    playout_window_s: float
+    playout_quantile: float
+    playout_max_s: float
+    playout_shrink_per_s: float
+
+
+def read_params(params) -> ReadParams:
+    """The :class:`ReadParams` of a :class:`~cueing.params.CueingParams`."""
+    if params.resampler not in MODES:
+        raise ValueError(f"unknown resampler mode {params.resampler!r}")
+    return ReadParams(params.playout_max_s > 0.0, MODES.index(params.resampler), float(params.dt_s), float(params.stale_timeout_s),
+                      float(params.playout_window_s), float(params.playout_quantile), float(params.playout_max_s), float(params.playout_shrink_per_s))
+
+
+class ResamplerArrays(NamedTuple):
+    """The resampler's state as arrays (module doc): written in place by :func:`push`."""
+
+    rows: np.ndarray  # (ROWS_CAPACITY, 7)
+    observed: np.ndarray  # (capacity, 2): observed offset t_tick - t_source, arrival tick
+    scalars: np.ndarray  # (N_SCALARS,)
+
+
+def _none(v) -> float:
+    return math.nan if v is None else float(v)
+
+
+def _some(v: float):
+    return None if v != v else v
+
+
+def of_state(state: ResamplerState, observed_capacity: int = OBSERVED_CAPACITY) -> ResamplerArrays:
+    """The arrays of a :class:`~cueing.resample.ResamplerState`."""
+    rows = np.zeros((ROWS_CAPACITY, 7))
+    if state.rows:
+        rows[:len(state.rows)] = state.rows
+    n_obs = len(state.observed)
+    observed = np.zeros((max(observed_capacity, 2 * n_obs + 2), 2))
+    if n_obs:
+        observed[:n_obs, 0] = state.observed
+        observed[:n_obs, 1] = state.observed_ticks
+    s = np.zeros(N_SCALARS)
+    s[S_ROWS_N] = len(state.rows)
+    s[S_OFFSET], s[S_PERIOD], s[S_LAST_ARRIVAL] = _none(state.offset_s), state.period_s, _none(state.last_arrival_tick_s)
+    s[S_REJECTED], s[S_RESYNCS], s[S_OBS_N] = state.rejected, state.resyncs, n_obs
+    s[S_PLAYOUT], s[S_TARGET], s[S_BACKLOG] = state.playout_s, state.playout_target_s, _none(state.backlog_tick_s)
+    return ResamplerArrays(rows, observed, s)
+
+
+def to_state(st: ResamplerArrays) -> ResamplerState:
+    """The :class:`~cueing.resample.ResamplerState` of the arrays (equal to the one
+    :func:`cueing.resample.push` would have made)."""
+    s = st.scalars.tolist()
+    h, n = int(s[S_ROWS_HEAD]), int(s[S_ROWS_N])
+    oh, on = int(s[S_OBS_HEAD]), int(s[S_OBS_N])
+    new = tuple.__new__
+    rows = tuple(new(MotionRow, r) for r in st.rows[h:h + n].tolist())
+    obs = st.observed[oh:oh + on]
+    return ResamplerState(rows, _some(s[S_OFFSET]), s[S_PERIOD], _some(s[S_LAST_ARRIVAL]), int(s[S_REJECTED]), int(s[S_RESYNCS]),
+                          tuple(obs[:, 0].tolist()), tuple(obs[:, 1].tolist()), s[S_PLAYOUT], s[S_TARGET], _some(s[S_BACKLOG]))
+
+
+def copied(st: ResamplerArrays) -> ResamplerArrays:
+    """An independent copy (to push rows known ahead of their arrival, as a preview does)."""
+    return ResamplerArrays(st.rows.copy(), st.observed.copy(), st.scalars.copy())
+
+
+def room(st: ResamplerArrays, n: int) -> bool:
+    """Whether ``n`` more pushes fit the observed window's array (else grow it: :func:`grown`)."""
+    return st.scalars[S_OBS_N] + n <= st.observed.shape[0] // 2
+
+
+def grown(st: ResamplerArrays, n: int) -> ResamplerArrays:
+    """The state with an observed window's array that takes ``n`` more pushes (:func:`room`)."""
+    s = st.scalars
+    h, k = int(s[S_OBS_HEAD]), int(s[S_OBS_N])
+    observed = np.zeros((4 * (k + n) + 2, 2))
+    observed[:k] = st.observed[h:h + k]
+    s[S_OBS_HEAD] = 0
+    return ResamplerArrays(st.rows, observed, s)
+
+
+def _min(a: float, b: float) -> float:
+    return b if b < a else a
+
+
+def _max(a: float, b: float) -> float:
+    return b if b > a else a
+
+
+def _bisect_right(a: np.ndarray, col: int, lo: int, hi: int, x: float) -> int:
+    """The first index in ``[lo, hi)`` whose ``a[i, col]`` is beyond ``x`` (``hi`` if none), as an
+    offset from ``lo`` (``bisect.bisect_right`` of the window)."""
+    start = lo
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x < a[mid, col]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo - start
+
+
+def playout_delay(p: ReadParams, st: ResamplerArrays, t_tick_s: float) -> float:
+    """:func:`cueing.resample.playout_delay` (with the parameters)."""
+    s = st.scalars
+    d, target = s[S_PLAYOUT], s[S_TARGET]
+    if d == target:
+        return d
+    since = t_tick_s - s[S_LAST_ARRIVAL]
+    if target > d:
+        return _min(target, d + PLAYOUT_GROW_PER_S * since)
+    return _max(target, d - p.playout_shrink_per_s * since)
+
+
+def _quantile(obs: np.ndarray, h: int, n: int, q: float) -> float:
+    values = np.sort(obs[h:h + n, 0])
+    return values[max(0, math.ceil(q * n) - 1)]
+
+
+def _slot(a: np.ndarray, s: np.ndarray, head_at: int, n_at: int) -> int:
+    """The index of a new last row of a sliding window of ``a`` (the window moved to the array's
+    start when it reaches the end), counted in."""
+    h, n = int(s[head_at]), int(s[n_at])
+    if h + n == a.shape[0]:
+        a[:n] = a[h:h + n].copy()
+        h = 0
+        s[head_at] = 0.0
+    s[n_at] = n + 1
+    return h + n
+
+
+def push(p: ReadParams, st: ResamplerArrays, t_tick_s: float, row: np.ndarray) -> bool:
+    """:func:`cueing.resample.push` of ``row`` (7 floats: :class:`MotionRow`'s fields) at tick
+    ``t_tick_s``, in place; False when the row is rejected (its time does not advance)."""
+    rows, obs, s = st.rows, st.observed, st.scalars
+    t_row = row[0]
+    period = s[S_PERIOD]
+    offset_reset = False
+    n = int(s[S_ROWS_N])
+    offset = s[S_OFFSET]
+    if n:
+        last_t = rows[int(s[S_ROWS_HEAD]) + n - 1, 0]
+        reset = False
+        if t_row <= last_t:
+            if t_row < last_t - RESYNC_GAP_S:
+                reset = True  # source clock restarted (reboot): new epoch
+            else:
+                s[S_REJECTED] += 1.0
+                return False
+        elif t_row - last_t > RESYNC_GAP_S:
+            reset = True
+        else:
+            gap = t_row - last_t
+            period = gap if n == 1 and period == DEFAULT_PERIOD_S else period + 0.1 * (gap - period)
+        if reset:
+            s[S_ROWS_HEAD], s[S_ROWS_N], s[S_OBS_HEAD], s[S_OBS_N] = 0.0, 0.0, 0.0, 0.0
+            offset = math.nan
+            s[S_RESYNCS] += 1.0
+            offset_reset = True
+    observed = t_tick_s - t_row
+    last_arrival = s[S_LAST_ARRIVAL]
+    if offset == offset and last_arrival == last_arrival:
+        offset += DRIFT_PER_S * (t_tick_s - last_arrival)  # the creep since the last arrival
+    if offset != offset or observed < offset:
+        offset = observed
+    rows[_slot(rows, s, S_ROWS_HEAD, S_ROWS_N)] = row
+    playout = target = 0.0
+    backlog = s[S_BACKLOG]
+    if p.playout:
+        playout = playout_delay(p, st, t_tick_s) if last_arrival == last_arrival else 0.0
+        if last_arrival != last_arrival or t_tick_s - last_arrival > p.stale_timeout_s or offset_reset:
+            backlog = t_tick_s  # what queued up while nothing came (a start, a stall) is not jitter
+        oh, on = int(s[S_OBS_HEAD]), int(s[S_OBS_N])
+        cut = _bisect_right(obs, 1, oh, oh + on, t_tick_s - p.playout_window_s)  # older than the window
+        if cut:
+            s[S_OBS_HEAD], s[S_OBS_N] = oh + cut, on - cut
+        if t_tick_s != backlog:
+            i = _slot(obs, s, S_OBS_HEAD, S_OBS_N)
+            obs[i, 0], obs[i, 1] = observed, t_tick_s
+        on = int(s[S_OBS_N])
+        lateness = _quantile(obs, int(s[S_OBS_HEAD]), on, p.playout_quantile) - offset if on else 0.0
+        target = _min(p.playout_max_s, _max(0.0, lateness - p.dt_s - PLAYOUT_SLACK_S))
+        reach = t_tick_s - offset - playout - 3.0 * period
+        h, n = int(s[S_ROWS_HEAD]), int(s[S_ROWS_N])
+        keep = _bisect_right(rows, 0, h, h + n, reach) - 1
+        start = max(0, min(keep, n - 4), n - MAX_ROWS)
+        if start:
+            s[S_ROWS_HEAD], s[S_ROWS_N] = h + start, n - start
+    else:
+        n = int(s[S_ROWS_N])
+        if n > 4:
+            s[S_ROWS_HEAD], s[S_ROWS_N] = s[S_ROWS_HEAD] + (n - 4), 4.0
+    s[S_OFFSET], s[S_PERIOD], s[S_LAST_ARRIVAL] = offset, period, t_tick_s
+    s[S_PLAYOUT], s[S_TARGET], s[S_BACKLOG] = playout, target, backlog
+    return True
+
+
+def _lerp(a: np.ndarray, b: np.ndarray, tau: float, out: np.ndarray) -> None:
+    span = b[0] - a[0]
+    w = (tau - a[0]) / span
+    out[0] = tau
+    for i in range(1, 7):
+        out[i] = a[i] + w * (b[i] - a[i])
+
+
+def read(p: ReadParams, st: ResamplerArrays, t_tick_s: float, out: np.ndarray) -> bool:
+    """:func:`cueing.resample.read` at tick ``t_tick_s``: the reference into ``out`` (7 floats);
+    False (``out`` untouched) before the first sample. The state is not changed."""
+    rows, s = st.rows, st.scalars
+    n = int(s[S_ROWS_N])
+    if not n:
+        return False
+    h = int(s[S_ROWS_HEAD])
+    # the offset estimate creeps up since the last arrival (clock drift); reading changes no state
+    offset = s[S_OFFSET] + DRIFT_PER_S * _max(0.0, t_tick_s - s[S_LAST_ARRIVAL])
+    newest = rows[h + n - 1]
+    if n == 1:
+        out[:] = newest
+        return True
+    period = s[S_PERIOD]
+    delay = playout_delay(p, st, t_tick_s) if s[S_PLAYOUT] or s[S_TARGET] else 0.0
+    if delay:
+        _read_delayed(p.mode, rows, h, n, t_tick_s - offset - delay, period, out)
+        return True
+    if n > 4:  # no delay: read as a four-row buffer always has
+        h, n = h + n - 4, 4
+    if p.mode == HOLD:
+        out[:] = newest
+        return True
+    tau = t_tick_s - offset
+    if p.mode == LINEAR:
+        tau -= period
+        if tau >= newest[0]:
+            out[:] = newest
+            return True
+        if tau <= rows[h, 0]:
+            out[:] = rows[h]
+            return True
+        for i in range(n - 1, 0, -1):
+            if rows[h + i - 1, 0] <= tau:
+                _lerp(rows[h + i - 1], rows[h + i], tau, out)
+                return True
+        out[:] = rows[h]
+        return True
+    _lerp(rows[h + n - 2], newest, _min(tau, newest[0] + period), out)
+    return True
+
+
+def _read_delayed(mode: int, rows: np.ndarray, h: int, n: int, tau: float, period: float, out: np.ndarray) -> None:
+    """:func:`cueing.resample._read_delayed` over the window ``rows[h:h + n]``."""
+    if mode == LINEAR:
+        tau -= period
+    newest = rows[h + n - 1]
+    i = _bisect_right(rows, 0, h, h + n, tau)  # rows[i - 1].t_s <= tau < rows[i].t_s
+    if i == 0:
+        out[:] = rows[h]
+    elif mode == HOLD:
+        out[:] = rows[h + i - 1]
+    elif i == n:
+        if mode == LINEAR:
+            out[:] = newest
+        else:
+            _lerp(rows[h + n - 2], newest, _min(tau, newest[0] + period), out)
+    else:
+        _lerp(rows[h + i - 1], rows[h + i], tau, out)
