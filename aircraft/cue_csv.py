@@ -14,12 +14,15 @@ from __future__ import annotations
 import csv
 import math
 import os
-from dataclasses import dataclass, field, replace
+from collections import deque
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
+import numpy as np
+
 from aircraft.timestamps import OUTLIERS, TimeCleaner
-from cueing.types import MotionSample
+from cueing.types import MAX_ABS_RATE_RADPS, MAX_ABS_SPECIFIC_FORCE_MPS2, MotionSample, SampleColumns
 
 INPUT_REQUIRED = ("t", "p", "q", "r", "fx", "fy", "fz")
 INPUT_OPTIONAL = ("phi", "theta", "psi")
@@ -113,6 +116,7 @@ class CueCsvStream(_Counts):
         self.columns = columns  # the header names read, in INPUT_REQUIRED's order
         self._idx = [names.index(c) for c in columns]
         self._opt = [names.index(c) for c in optional] if optional else None
+        self._usecols = self._idx + (list(reversed(self._opt)) if self._opt else [])  # t p q r fx fy fz [psi theta phi]
 
     @property
     def bytes_read(self) -> int:
@@ -131,51 +135,196 @@ class CueCsvStream(_Counts):
         self.close()
 
     def __iter__(self) -> Iterator[MotionSample]:
-        idx, opt, path = self._idx, self._opt, self.path
+        for block in self.blocks():
+            for i in range(block.n):
+                yield block.sample(i)
+
+    def blocks(self) -> Iterator[SampleColumns]:
+        """The good rows' samples as blocks of columns (:class:`~cueing.types.SampleColumns`), in
+        file order, the same samples iterating gives. The file is read in blocks of lines; a
+        block of plain numeric rows is parsed by numpy at once (:data:`BLOCK_BYTES`) and its time
+        column cleaned at once where the time line is settled (:meth:`TimeCleaner.push_run`); a
+        block numpy does not parse, and each odd row (not finite, too large, a time off the line),
+        takes the row-by-row path, so every rejection is counted as it would be row by row."""
         # the time column through the one trustworthy-clock stage (aircraft.timestamps): a far-off
         # stamp (t = 1e9 among rows 10 ms apart, a first row at t = 10 before rows from 0.02 s) is a
         # rejected row, not the run's new length; duplicates and times going back are rejected. It
         # holds back at most a few rows (a young time line, a candidate one) until they are final.
         cleaner = TimeCleaner()
         counted: dict[str, int] = {}
-
-        def final(pairs):
-            for reason, n in cleaner.reasons.items():
-                for _ in range(n - counted.get(reason, 0)):
-                    self.reject("bad time" if reason in OUTLIERS else "time not advancing")
-                counted[reason] = n
-            for s, t in pairs:
-                self.samples_yielded += 1
-                self.last_t_s = t
-                yield s if s.t_s == t else replace(s, t_s=t)
-
+        lines = _Lines(self._fh)
+        reader = csv.reader(lines)
         with self._fh:
             try:
-                for row in self._reader:
-                    if not row or all(not c.strip() for c in row):
-                        continue
-                    self.rows_read += 1
-                    try:
-                        vals = [float(row[i]) for i in idx]
-                        att = tuple(float(row[i]) for i in reversed(opt)) if opt else None  # psi, theta, phi: yaw, pitch, roll
-                    except (ValueError, IndexError):
-                        self.reject("not numbers")
-                        continue
-                    t, p, q, r, fx, fy, fz = vals
-                    if not math.isfinite(t):
-                        self.reject("bad time")
-                        continue
-                    try:
-                        s = MotionSample(t, (fx, fy, fz), (p, q, r), attitude_rad=att)
-                    except ValueError as exc:
-                        self.reject("NaN/Inf" if ("finite" in str(exc)) else "absurd magnitude")
-                        continue
-                    yield from final(cleaner.push(s, t))
-                yield from final(cleaner.finish())
+                while True:
+                    block = self._fh.readlines(BLOCK_BYTES)
+                    if not block:
+                        break
+                    out = _Out(self._opt is not None)
+                    values = self._parsed(block)
+                    if values is None:  # not plain numbers: the csv module, row by row
+                        lines.queue.extend(block)
+                        for row in reader:
+                            self._row(row, cleaner, out)
+                            if not lines.queue:
+                                break
+                    else:
+                        self._clean(values, cleaner, out)
+                    yield from self._final(out, cleaner, counted)
+                out = _Out(self._opt is not None)
+                out.pairs(cleaner.finish())
+                yield from self._final(out, cleaner, counted)
             except (UnicodeDecodeError, csv.Error) as exc:
-                raise CueCsvError(f"{path}: not a CSV text file ({exc})") from None
+                raise CueCsvError(f"{self.path}: not a CSV text file ({exc})") from None
         if not self.samples_yielded:
-            raise CueCsvError(f"{path}: no usable rows ({self.summary()})")
+            raise CueCsvError(f"{self.path}: no usable rows ({self.summary()})")
+
+    def _final(self, out: "_Out", cleaner: TimeCleaner, counted: dict[str, int]) -> Iterator[SampleColumns]:
+        """The rejections the cleaner made final counted, and the samples released (if any) as a block."""
+        for reason, n in cleaner.reasons.items():
+            k = n - counted.get(reason, 0)
+            if k:
+                why = "bad time" if reason in OUTLIERS else "time not advancing"
+                self.rejected += k
+                self.reasons[why] = self.reasons.get(why, 0) + k
+            counted[reason] = n
+        block = out.block()
+        if block is not None:
+            self.samples_yielded += block.n
+            self.last_t_s = float(block.rows[-1, 0])
+            yield block
+
+    def _parsed(self, block: list[str]) -> np.ndarray | None:
+        """A block of lines parsed by numpy: an (n, 7 or 10) array of its rows' columns (t p q r
+        fx fy fz [psi theta phi]), or None when it is not plain numbers in every row (quotes, text,
+        missing fields: the csv module reads it row by row)."""
+        rows = [line for line in block if not line.isspace()]  # blank lines are skipped, not rows
+        if not rows:
+            return np.zeros((0, len(self._usecols)))
+        if any('"' in line for line in rows):
+            return None
+        try:
+            values = np.loadtxt(rows, delimiter=",", usecols=self._usecols, comments=None, dtype=float, ndmin=2, encoding=None)
+        except ValueError:
+            return None
+        return values if values.shape == (len(rows), len(self._usecols)) else None
+
+    def _clean(self, values: np.ndarray, cleaner: TimeCleaner, out: "_Out") -> None:
+        """A parsed block's rows through the checks and the time cleaner: runs of good rows on a
+        settled time line at once, the others row by row."""
+        self.rows_read += values.shape[0]
+        t = values[:, 0]
+        rows = values[:, _ROW_ORDER]  # t fx fy fz p q r
+        att = values[:, 7:10] if values.shape[1] > 7 else None
+        with np.errstate(invalid="ignore"):
+            good = np.isfinite(t) & (np.abs(rows[:, 1:4]) <= MAX_ABS_SPECIFIC_FORCE_MPS2).all(axis=1) & (np.abs(rows[:, 4:7]) <= MAX_ABS_RATE_RADPS).all(axis=1)
+            if att is not None:
+                good &= np.isfinite(att).all(axis=1)
+        bad_at = np.flatnonzero(~good).tolist() + [len(t)]
+        i, b, span = 0, 0, 64
+        while i < len(t):
+            while bad_at[b] < i:
+                b += 1
+            if bad_at[b] > i:  # a good row: a run of them at once, if the time line takes them
+                e = min(bad_at[b], i + span)
+                out_t = cleaner.push_run(t[i:e])
+                m = len(out_t)
+                if m:
+                    out.rows(rows[i:i + m], out_t, None if att is None else att[i:i + m])
+                    span = span * 2 if m == e - i else 64  # a longer run next time, while they are whole
+                    i += m
+                    continue
+                span = 64
+            self._checked(rows[i].tolist(), None if att is None else tuple(att[i].tolist()), cleaner, out)
+            i += 1
+
+    def _row(self, row: list[str], cleaner: TimeCleaner, out: "_Out") -> None:
+        """One row read by the csv module."""
+        if not row or all(not c.strip() for c in row):
+            return
+        self.rows_read += 1
+        try:
+            vals = [float(row[i]) for i in self._idx]
+            att = tuple(float(row[i]) for i in reversed(self._opt)) if self._opt else None  # psi, theta, phi: yaw, pitch, roll
+        except (ValueError, IndexError):
+            self.reject("not numbers")
+            return
+        t, p, q, r, fx, fy, fz = vals
+        self._checked([t, fx, fy, fz, p, q, r], att, cleaner, out)
+
+    def _checked(self, vals: list[float], att, cleaner: TimeCleaner, out: "_Out") -> None:
+        """One row's numbers (t fx fy fz p q r, the attitude or None): checked, then to the time cleaner."""
+        t, fx, fy, fz, p, q, r = vals
+        if not math.isfinite(t):
+            self.reject("bad time")
+            return
+        try:
+            MotionSample(t, (fx, fy, fz), (p, q, r), attitude_rad=att)
+        except ValueError as exc:
+            self.reject("NaN/Inf" if ("finite" in str(exc)) else "absurd magnitude")
+            return
+        out.pairs(cleaner.push((vals, att), t))
+
+
+#: a block of lines read at once (about 15 000 rows of seven full-precision numbers)
+BLOCK_BYTES = 1 << 20
+#: the parsed columns (t p q r fx fy fz ...) in a sample row's order (t fx fy fz p q r)
+_ROW_ORDER = [0, 4, 5, 6, 1, 2, 3]
+
+
+class _Lines:
+    """The lines the csv module reads: those queued (a block that was not plain numbers), then
+    the file's own (a quoted field may go on past the block)."""
+
+    def __init__(self, fh) -> None:
+        self.queue: deque[str] = deque()
+        self._fh = fh
+
+    def __iter__(self) -> "_Lines":
+        return self
+
+    def __next__(self) -> str:
+        if self.queue:
+            return self.queue.popleft()
+        line = self._fh.readline()
+        if not line:
+            raise StopIteration
+        return line
+
+
+class _Out:
+    """The samples a block released, in order: runs of rows (arrays) and single rows, then one
+    :class:`~cueing.types.SampleColumns`."""
+
+    def __init__(self, attitude: bool) -> None:
+        self._parts: list[tuple[np.ndarray, np.ndarray | None]] = []
+        self._singles: list[list[float]] = []
+        self._single_att: list = []
+        self._attitude = attitude
+
+    def _flush(self) -> None:
+        if self._singles:
+            self._parts.append((np.array(self._singles, dtype=float).reshape(-1, 7), np.array(self._single_att, dtype=float).reshape(-1, 3) if self._attitude else None))
+            self._singles, self._single_att = [], []
+
+    def rows(self, rows: np.ndarray, t: np.ndarray, att: np.ndarray | None) -> None:
+        self._flush()
+        rows = rows.copy()
+        rows[:, 0] = t
+        self._parts.append((rows, None if att is None else att.copy()))
+
+    def pairs(self, pairs) -> None:
+        for (vals, att), t in pairs:
+            self._singles.append([t, *vals[1:]])
+            self._single_att.append(att)
+
+    def block(self) -> SampleColumns | None:
+        self._flush()
+        if not self._parts:
+            return None
+        rows = np.concatenate([r for r, _ in self._parts]) if len(self._parts) > 1 else self._parts[0][0]
+        att = (np.concatenate([a for _, a in self._parts]) if len(self._parts) > 1 else self._parts[0][1]) if self._attitude else None
+        return SampleColumns(rows, att)
 
 
 def read_cue_csv(path: str | Path) -> CueCsvInput:

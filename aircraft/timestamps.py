@@ -34,6 +34,8 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Iterable
 
+import numpy as np
+
 #: verdict reasons
 ACCEPT = "accept"  # on the time line
 GAP = "gap"  # a confirmed forward jump (a genuine gap in the stream); accepted
@@ -291,6 +293,48 @@ class TimeCleaner:
             kept = kept[:cut] + tail
         self._young = []
         return self._release(kept + [(i, tj) for i, tj, _ in adopted] + [(item, t)])
+
+    @property
+    def settled(self) -> bool:
+        """Whether the time line is confirmed with nothing held: no young line, no candidate."""
+        st = self.state
+        return (st.last_s is not None and st.n >= self.params.confirm_n and not st.cands and not self._pending and not self._young
+                and self._last_out is not None)
+
+    def push_run(self, ts: np.ndarray) -> np.ndarray:
+        """:meth:`push` of the longest leading run of the stamps ``ts`` whose verdicts are all
+        ACCEPT, each released at once: their output times (empty: none such; push the next one
+        by :meth:`push`). The items are the caller's (the stamps' rows).
+
+        Why every verdict of the run is ACCEPT: on a :attr:`settled` line (confirmed: ``n >=
+        confirm_n``; no candidates), a finite stamp within ``max_abs_s`` that is ahead of the
+        newest by ``d`` with ``0 < d <= min_jump_s`` is within the jump bound (which is at least
+        ``min_jump_s``), so :func:`step` accepts it, keeps the line confirmed (``n`` grows) and
+        its candidates empty; :meth:`push` appends it to the young list and, the line being
+        confirmed, releases that list at once: this one item. Its output time ``t + offset`` is
+        past the last one's unless rounding makes them equal (then :meth:`_release` would start an
+        epoch), so the run also stops there. The state after is :func:`step`'s: the newest stamp,
+        the count, the period's running mean (each step in turn, as :func:`step` takes it) and
+        the ACCEPT count."""
+        st = self.state
+        if not self.settled or not len(ts):
+            return ts[:0]
+        p = self.params
+        d = np.diff(ts, prepend=st.last_s)
+        ok = (d > 0.0) & (d <= p.min_jump_s) & (np.abs(ts) <= p.max_abs_s)
+        out = ts + self._offset
+        ok[0] &= out[0] > self._last_out
+        ok[1:] &= out[1:] > out[:-1]
+        m = len(ts) if ok.all() else int(np.argmin(ok))
+        if not m:
+            return ts[:0]
+        period, n = st.period_s, st.n
+        for dk in d[:m].tolist():
+            period = dk if period is None else period + (dk - period) / min(n, 50)
+            n += 1
+        self.state = ClockState(float(ts[m - 1]), n, period, (), _bump(st.counts, ACCEPT, m))
+        self._last_out = float(out[m - 1])
+        return out[:m]
 
     def finish(self) -> list[tuple[object, float]]:
         """The end of the stream: the young line is kept, candidates never confirmed are dropped."""

@@ -54,14 +54,14 @@ def test_the_pipeline_reads_only_as_far_as_the_tick_needs(algorithm):
     assert src.taken <= 30 * (1.0 + look_s) + 3  # never the whole hour
 
 
-def test_the_reader_yields_lazily_and_counts_rejects_as_it_goes(tmp_path):
+def test_the_reader_yields_lazily_a_block_at_a_time_and_counts_rejects_as_it_goes(tmp_path):
     f = tmp_path / "in.csv"
     rows = ["t,p,q,r,fx,fy,fz"] + [f"{k / 100},0,0,0,0,0,-9.81" if k % 10 else "x,0,0,0,0,0,0" for k in range(1, 100_001)]
     f.write_text("\n".join(rows) + "\n")
     stream = CueCsvStream(f)
     first = list(itertools.islice(iter(stream), 5))
     assert [s.t_s for s in first] == [0.01, 0.02, 0.03, 0.04, 0.05]
-    assert stream.rows_read == 5 and stream.rejected == 0
+    assert 5 <= stream.rows_read < 100_000 and stream.rejected == stream.rows_read // 10  # one block of lines read, not the file
     stream.close()
     whole = CueCsvStream(f)
     n = sum(1 for _ in whole)

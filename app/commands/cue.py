@@ -46,16 +46,16 @@ def run(args: argparse.Namespace) -> int:
     output = AtomicOutput(args.output, force=getattr(args, "force", False), inputs=[args.input, getattr(args, "config", None)])
     try:
         stream = CueCsvStream(args.input)
-        samples = iter(stream)
-        first = next(samples)  # a file without one usable row fails here, before any output
-        head = [first, *itertools.islice(samples, 999)]  # the rate and the bytes a row: how many ticks to expect
+        blocks = stream.blocks()  # the samples as blocks of columns
+        first = next(blocks)  # a file without one usable row fails here, before any output
     except CueCsvError as exc:
         raise UsageError(str(exc)) from None
     started = time.perf_counter()
-    t0 = first.t_s
+    t0 = float(first.rows[0, 0])
     interrupted = False
     fast = offline.covers(params)
-    run = offline.run_blocks(params, itertools.chain(head, samples), compiled=offline.compiled_for(_expected_ticks(stream, head, params.dt_s))) if fast else None
+    samples = itertools.chain([first], blocks)
+    run = offline.run_blocks(params, samples, compiled=offline.compiled_for(_expected_ticks(stream, first.rows[:, 0], params.dt_s))) if fast else None
     tally = _Tally(initial_state(params), t0)
     with output:
         try:
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
                 if fast:  # the compiled chain, in blocks of ticks (cueing/offline.py)
                     tally.blocks(run, writer, progress if bar.shown else None)
                 else:
-                    tally.frames(params, itertools.chain(head, samples), writer, progress if bar.shown else None)
+                    tally.frames(params, (b.sample(i) for b in samples for i in range(b.n)), writer, progress if bar.shown else None)
             except CueCsvError as exc:
                 if "cannot write" in str(exc):
                     raise
@@ -101,12 +101,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 
-def _expected_ticks(stream, head: list, dt_s: float) -> float:
+def _expected_ticks(stream, head_t_s, dt_s: float) -> float:
     """About how many ticks the input makes: its rows (the file's size over the bytes a row read
-    so far) at the rate of its first samples, over the tick."""
-    if len(head) < 2 or head[-1].t_s <= head[0].t_s or not stream.rows_read:
+    so far) at the rate of its first samples (their times ``head_t_s``), over the tick."""
+    if len(head_t_s) < 2 or head_t_s[-1] <= head_t_s[0] or not stream.rows_read:
         return 0.0
-    rate_hz = (len(head) - 1) / (head[-1].t_s - head[0].t_s)
+    rate_hz = (len(head_t_s) - 1) / float(head_t_s[-1] - head_t_s[0])
     rows = stream.size_bytes / max(stream.bytes_read / stream.rows_read, 1.0)
     return rows / rate_hz / dt_s
 
