@@ -90,23 +90,66 @@ def format_table(values: np.ndarray, numbers: np.ndarray) -> str:
     if values.shape[0] == 0:
         return ""
     if _ENCODE is not None:
-        with np.errstate(invalid="ignore"):
-            a = np.abs(numbers)
-            awkward = ~((a >= 1e-4) & (a < 1e16)) & (numbers != 0.0)
-        awkward[:, _TEXT_AT] = False
-        if awkward.any():
-            values = values.copy()
-            values[awkward] = [repr(v) for v in values[awkward].tolist()]
-        try:
-            text = _encode_rows(_ENCODE, values.tolist())
-        except (TypeError, ValueError, OverflowError):
-            text = None
+        values = values.copy()
+        values[:, _TEXT_AT] = _objects([_raw(v) for v in values[:, _TEXT_AT].ravel().tolist()]).reshape(-1, len(_TEXT_AT))
+        text = _table_bytes(values, numbers)
         if text is not None:
-            return text
+            return text.decode()
     return "".join(map(format_values, values.tolist()))
 
 
+def _objects(items: list) -> np.ndarray:
+    """A 1-d object array of ``items`` as they are (numpy would unpack a ``msgspec.Raw``)."""
+    out = np.empty(len(items), dtype=object)
+    for i, v in enumerate(items):
+        out[i] = v
+    return out
+
+
+def _raw(v):
+    """A text column's value as msgspec writes it unquoted (a string's own characters)."""
+    import msgspec
+
+    return msgspec.Raw(v.encode()) if isinstance(v, str) else v
+
+
+def _table_bytes(values: np.ndarray, numbers: np.ndarray) -> bytes | None:
+    """:func:`format_table`'s lines as bytes, through msgspec, for a table whose text columns hold
+    ``msgspec.Raw`` (written as they are, as :func:`format_values` writes them); the awkward
+    numbers go in as their ``repr`` (Raw too). None when msgspec did not take a value."""
+    import msgspec
+
+    with np.errstate(invalid="ignore"):
+        a = np.abs(numbers)
+        awkward = ~((a >= 1e-4) & (a < 1e16)) & (numbers != 0.0)
+    awkward[:, _TEXT_AT] = False
+    if awkward.any():
+        values[awkward] = _objects([msgspec.Raw(repr(v).encode()) for v in values[awkward].tolist()])
+    try:
+        b = _ENCODE(values.tolist())
+    except (TypeError, ValueError, OverflowError):
+        return None
+    if b"null" in b or b"true" in b or b"false" in b or b'"' in b:  # a value not a number, an int or a name
+        return None
+    return b[2:-2].replace(b"],[", b"\n") + b"\n"
+
+
+def format_block_bytes(block) -> bytes:
+    """The cue CSV lines of a :class:`cueing.offline.Block` (the text of :func:`format_rows` of its
+    frames' values), encoded: what the writers write."""
+    from cueing.offline import LIMIT_NAMES, table_arrays
+
+    if _ENCODE is not None:
+        values, numbers = table_arrays(block, tuple(map(_raw, LIMIT_NAMES)))
+        text = _table_bytes(values, numbers)
+        if text is not None:
+            return text
+    return "".join(map(format_values, table_arrays(block, LIMIT_NAMES)[0].tolist())).encode()
+
+
 _TEXT_AT = [i for i, c in enumerate(OUTPUT_COLUMNS) if c in TEXT_COLUMNS]
+
+
 
 
 def format_row(f: CueFrame) -> str:
@@ -141,7 +184,7 @@ class FrameCsvWriter:
     def write_block(self, block) -> None:
         """A :class:`cueing.offline.Block` of ticks, formatted as one (:func:`format_rows`)."""
         try:
-            self._fh.write(_format_block(block))
+            self._fh.write(format_block_bytes(block).decode())
         except OSError as exc:
             raise CueCsvError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
         self.rows += len(block.t)
@@ -291,12 +334,6 @@ class ParallelFrameCsvWriter:
         self.close()
 
 
-def _format_block(block) -> str:
-    from cueing.offline import table_arrays
-
-    return format_table(*table_arrays(block))
-
-
 def _die_with_parent(parent_pid: int) -> None:
     """Linux: SIGKILL this process when its parent dies (the pipe's end of file is the other way)."""
     import signal
@@ -324,13 +361,13 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
     _die_with_parent(parent_pid)
     error = ""
     try:
-        with open(path, "w", newline="", encoding="utf-8") as fh:
-            fh.write(",".join(OUTPUT_COLUMNS) + "\n")
+        with open(path, "wb") as fh:
+            fh.write((",".join(OUTPUT_COLUMNS) + "\n").encode())
             while True:
                 batch = conn.recv()
                 if batch is None:
                     break
-                fh.write(format_rows(batch) if isinstance(batch, list) else _format_block(batch))
+                fh.write(format_rows(batch).encode() if isinstance(batch, list) else format_block_bytes(batch))
     except EOFError:  # the parent died: what was written stays, as a partial file
         os._exit(1)
     except Exception as exc:  # disk full (OSError), a garbled pipe

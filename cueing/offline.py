@@ -408,35 +408,45 @@ def frames(block: Block) -> list[CueFrame]:
 
 
 def _field_columns(block: Block) -> dict[str, np.ndarray]:
-    """Each frame field's values over the block: (n,) or (n, 3) arrays (limit names: an object array)."""
+    """Each frame field's values over the block but the limit names: (n,) or (n, 3) arrays."""
     cols: dict[str, np.ndarray] = {"t_s": block.t, "ref_specific_force_mps2": block.ref[:, 0:3], "ref_omega_radps": block.ref[:, 3:6]}
     for name, first in CHAIN_FIELDS:
         cols[name] = block.chain[:, first] if name == "motor_attitude_error_rad" else block.chain[:, first:first + 3]
     cols["kkt_case"] = cols["kkt_case"].astype(np.int64)
-    cols["limit_active"] = np.array(LIMIT_NAMES, dtype=object)[block.limits]
     cols["stale"] = block.stale.astype(np.int64)
     cols["rejected_samples"] = block.rejected
     cols["playout_delay_s"] = block.playout
     return cols
 
 
-def table_arrays(block: Block) -> tuple[np.ndarray, np.ndarray]:
+def table_arrays(block: Block, names: Sequence = LIMIT_NAMES) -> tuple[np.ndarray, np.ndarray]:
     """The block's rows of the cue CSV (:data:`cueing.columns.OUTPUT_COLUMNS`, as
     :func:`cueing.columns.frame_values` gives them: floats, the KKT cases, ``stale`` and
-    ``rejected`` as ints, the limit names as strings) as an (n, columns) object array, built
-    column by column, and the same numbers as floats (0 at the limit names)."""
+    ``rejected`` as ints, the limit names as strings) as an (n, columns) object array, and the
+    same numbers as floats (0 at the limit names). ``names``: what stands for each limit name
+    (by code; a writer may want them pre-encoded)."""
     cols = _field_columns(block)
     n = block.t.shape[0]
-    obj = np.empty((n, len(OUTPUT_COLUMNS)), dtype=object)
     numbers = np.zeros((n, len(OUTPUT_COLUMNS)))
+    ints, text_at = [], 0
     at = 0
-    for name, names in FRAME_FIELDS:
-        width = len(names)
-        v = cols[name].reshape(n, width)
-        obj[:, at:at + width] = v  # numpy's floats and ints become Python's
-        if v.dtype != object:
+    for name, columns in FRAME_FIELDS:
+        width = len(columns)
+        if name == "limit_active":
+            text_at = at
+        else:
+            v = cols[name].reshape(n, width)
             numbers[:, at:at + width] = v
+            if v.dtype != float:
+                ints.append((at, v))
         at += width
+    obj = numbers.astype(object)  # numpy's floats become Python's
+    for at, v in ints:
+        obj[:, at:at + v.shape[1]] = v.astype(object)  # and its ints Python's ints
+    lookup = np.empty(len(names), dtype=object)
+    for i, name in enumerate(names):
+        lookup[i] = name
+    obj[:, text_at:text_at + 3] = lookup[block.limits]
     return obj, numbers
 
 
