@@ -234,12 +234,16 @@ class ParallelFrameCsvWriter:
     the file ends. The pipe holds at most a few batches, so memory stays bounded."""
 
     BATCH = 2048
+    #: the parent formats every this many-th block itself and sends the text: an offline run
+    #: makes its blocks in about half the time their formatting takes, and would wait otherwise
+    FORMAT_HERE_EVERY = 3
 
     def __init__(self, path: str | Path):
         import multiprocessing as mp
 
         self.path = Path(path)
         self.rows = 0
+        self._blocks = 0
         self._batch: list[tuple] = []
         try:
             ctx = mp.get_context("fork")
@@ -289,8 +293,9 @@ class ParallelFrameCsvWriter:
             self._batch = []
 
     def write_block(self, block) -> None:
-        """A :class:`cueing.offline.Block` of ticks: its arrays go to the writer, which builds the
-        rows (:func:`cueing.offline.table`) and formats them."""
+        """A :class:`cueing.offline.Block` of ticks: its arrays go to the writer, which formats
+        them (:func:`format_block_bytes`); every :attr:`FORMAT_HERE_EVERY`-th block is formatted
+        here and goes as its text."""
         if self._inline is not None:
             self._inline.write_block(block)
             self.rows += len(block.t)
@@ -300,7 +305,11 @@ class ParallelFrameCsvWriter:
             self._batch = []
         if self._conn.poll():
             self._fail(self._conn.recv())
-        self._send(block._replace(latest=[]))  # the arrays only (the samples are not written)
+        self._blocks += 1
+        if self._blocks % self.FORMAT_HERE_EVERY == 0:
+            self._send(format_block_bytes(block))
+        else:
+            self._send(block._replace(latest=[]))  # the arrays only (the samples are not written)
         self.rows += len(block.t)
 
     def _fail(self, error: str) -> None:
@@ -353,7 +362,10 @@ def _die_with_parent(parent_pid: int) -> None:
 
 
 def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
+    import gc
     import signal
+
+    gc.freeze()  # the parent's objects, inherited: never traversed by the collector here (nor their pages copied)
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -367,7 +379,10 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
                 batch = conn.recv()
                 if batch is None:
                     break
-                fh.write(format_rows(batch).encode() if isinstance(batch, list) else format_block_bytes(batch))
+                if isinstance(batch, bytes):  # formatted by the parent
+                    fh.write(batch)
+                else:
+                    fh.write(format_rows(batch).encode() if isinstance(batch, list) else format_block_bytes(batch))
     except EOFError:  # the parent died: what was written stays, as a partial file
         os._exit(1)
     except Exception as exc:  # disk full (OSError), a garbled pipe
