@@ -181,3 +181,55 @@ def test_a_first_outlier_ahead_of_any_size_loses_only_itself(first, n):
     stamps = [first] + grid(n, dt=0.02, t0=0.02)
     clean = ts.clean_times(stamps)
     assert clean.keep == (False,) + (True,) * n
+
+
+#: a stamp step: on time (jittered), a duplicate, late, a spike ahead, a reboot, a gap
+_STEPS = st.one_of(
+    st.floats(0.005, 0.05), st.floats(0.005, 0.05), st.floats(0.005, 0.05), st.floats(0.005, 0.05),
+    st.just(0.0), st.floats(-0.5, -0.001), st.floats(3.0, 1e6), st.floats(-1e4, -2.0), st.floats(1.9, 2.1),
+)
+
+
+@st.composite
+def _stamp_columns(draw):
+    n = draw(st.integers(1, 300))
+    t, out = draw(st.floats(-1e3, 1e6)), []
+    for step in draw(st.lists(_STEPS, min_size=n, max_size=n)):
+        t += step
+        spike = draw(st.sampled_from((0.0,) * 12 + (1e7, -50.0, 3.0)))  # one stamp off the line, the next back on it
+        out.append(t + spike)
+    return out
+
+
+@settings(max_examples=300, deadline=None)
+@given(stamps=_stamp_columns(), run_len=st.sampled_from((1, 3, 64, 1000)))
+def test_runs_pushed_at_once_give_the_per_stamp_verdicts_state_and_output_times(stamps, run_len):
+    import numpy as np
+
+    one = ts.TimeCleaner()
+    want = [pair for i, t in enumerate(stamps) for pair in one.push(i, t)] + one.finish()
+    cleaner, got, i = ts.TimeCleaner(), [], 0
+    arr = np.array(stamps)
+    while i < len(stamps):
+        out = cleaner.push_run(arr[i:i + run_len])
+        if len(out):
+            got += list(zip(range(i, i + len(out)), out.tolist()))
+            i += len(out)
+            continue
+        got += cleaner.push(i, stamps[i])
+        i += 1
+    got += cleaner.finish()
+    assert cleaner.state == one.state and cleaner.reasons == one.reasons and cleaner.epochs == one.epochs
+    assert got == want
+
+
+def test_a_settled_line_takes_a_run_at_once_and_stops_at_the_first_stamp_off_it():
+    import numpy as np
+
+    cleaner = ts.TimeCleaner()
+    for i, t in enumerate(grid(10)):
+        cleaner.push(i, t)
+    assert cleaner.settled
+    stamps = np.array(grid(20, t0=0.2) + [0.2 + 19 * 0.02] + grid(5, t0=0.7))  # a duplicate after 20
+    assert cleaner.push_run(stamps).tolist() == grid(20, t0=0.2)
+    assert len(cleaner.push_run(stamps[20:])) == 0  # the duplicate: push it on its own
