@@ -1,20 +1,25 @@
 """Offline runs on the compiled chain: ``polarstar cue``, ``compare``, ``replay --speed 0`` and
 headless ``fly`` give the frames :func:`cueing.pipeline.iter_ticks` gives, in blocks of columns.
 
-:func:`run_blocks` delivers the samples tick by tick as :func:`~cueing.pipeline.iter_ticks` does,
-runs the resampler (:func:`cueing.resample.push` / :func:`~cueing.resample.read`) and the
-staleness rule of :func:`cueing.pipeline.step` in Python, and the chain itself,
+:func:`run_blocks` takes the samples as :class:`~cueing.types.MotionSample` objects or as blocks
+of columns (:class:`~cueing.types.SampleColumns`: what ``CueCsvStream.blocks`` reads). Per block
+of ticks, the feed (:func:`cueing.offline_feed.feed_ticks`: the delivery of each sample at the
+first tick at or after its time as :func:`~cueing.pipeline.iter_ticks` delivers them, the
+resampler in its array form, :mod:`cueing.resample_arrays`, and the staleness rule of
+:func:`cueing.pipeline.feed_step`) runs as one compiled loop, then the chain,
 :func:`cueing.chain.tick` with :func:`~cueing.chain.kkt_targets`, compiled over each stretch of
-live ticks (:func:`_run_ticks`, numba through :func:`cueing.compiled.compile_chain_function`,
-the same compiled stages as the batch evaluator, cached on disk); a stale tick runs
-:func:`cueing.chain.fade_tick` in Python. Without numba (or when it fails to compile: a warning
-says so) the same loop runs as plain Python, with the same numbers. ``algorithm = "mpc"`` does not
-compile: :func:`covers` says which parameters run here, the others go through ``iter_ticks``.
+live ticks (:func:`_run_ticks`); a stale tick runs :func:`cueing.chain.fade_tick` in Python. Both
+loops are compiled by numba through :func:`cueing.compiled.compile_chain_function` (the same
+compiled stages as the batch evaluator, cached on disk). Without numba (or when it fails to
+compile: a warning says so) the same loops run as plain Python, with the same numbers.
+``algorithm = "mpc"`` does not compile: :func:`covers` says which parameters run here, the others
+go through ``iter_ticks``.
 
-A :class:`Block` holds a stretch of ticks as arrays; :func:`frames` turns one into
-:class:`~cueing.types.CueFrame` s, :func:`table` into the cue CSV's columns
+A :class:`Block` holds a stretch of ticks as arrays (the latest sample of each tick as an index,
+made into a sample only when asked: :class:`~cueing.offline_feed.LatestSamples`); :func:`frames`
+turns one into :class:`~cueing.types.CueFrame` s, :func:`table` into the cue CSV's columns
 (:data:`cueing.columns.OUTPUT_COLUMNS`). ``tests/test_offline.py`` holds them equal to
-``iter_ticks``' frames.
+``iter_ticks``' frames, ``tests/test_resample_arrays.py`` the feed to ``feed_step``'s ticks.
 """
 
 from __future__ import annotations
@@ -59,7 +64,7 @@ class Block(NamedTuple):
     """A stretch of ticks as columns: ``t`` (n,), ``ref`` (n, 6: fx fy fz p q r as presented),
     ``chain`` (n, 34: :data:`CHAIN_FIELDS`), ``limits`` (n, 3: codes into :data:`LIMIT_NAMES`),
     ``stale`` (n,), ``rejected`` (n,), ``playout`` (n,), ``latest`` (the latest source sample at
-    each tick, a list)."""
+    each tick: a sequence, :class:`~cueing.offline_feed.LatestSamples`)."""
 
     t: np.ndarray
     ref: np.ndarray
@@ -68,7 +73,7 @@ class Block(NamedTuple):
     stale: np.ndarray
     rejected: np.ndarray
     playout: np.ndarray
-    latest: list
+    latest: Sequence
 
 
 def compiled_for(n_ticks: float) -> bool | None:
