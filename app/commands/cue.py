@@ -122,12 +122,15 @@ class _Tally:
         """The compiled chain's blocks (:func:`cueing.offline.run_blocks`) to the writer."""
         import numpy as np
 
-        for block in run:
-            writer.write_block(block)
-            self.state, self.ticks = run.state, self.ticks + len(block.t)
-            self.peak = [max(p, float(a)) for p, a in zip(self.peak, np.abs(block.chain[:, 0:3]).max(axis=0))]
-            if progress is not None:
-                progress(float(block.t[-1]) - self.t0_s)
+        try:
+            for block in run:
+                writer.write_block(block)
+                self.ticks += len(block.t)
+                self.peak = [max(p, float(a)) for p, a in zip(self.peak, np.abs(block.chain[:, 0:3]).max(axis=0))]
+                if progress is not None:
+                    progress(float(block.t[-1]) - self.t0_s)
+        finally:
+            self.state = run.state  # after the last block written (made once: it is the resampler's whole buffer)
 
     def frames(self, params, samples, writer, progress) -> None:
         """:func:`cueing.pipeline.iter_ticks` frame by frame to the writer (the MPC)."""
