@@ -139,6 +139,21 @@ def test_a_chain_numba_cannot_compile_runs_as_plain_python_with_a_warning(monkey
     assert offline._LOOP["loop"] is None  # not tried again in this process
 
 
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_a_feed_numba_cannot_compile_runs_as_plain_python_with_a_warning(monkeypatch):
+    from numba.core.errors import TypingError
+
+    def cannot_compile(*args):
+        raise TypingError("a resampler numba cannot type")
+
+    monkeypatch.setitem(offline._FEED, "feed", cannot_compile)
+    flight = _with_gaps(samples_from_signals(("sine", 3.0, 2.0), ("sine", 1.0, 1.0), ("sine", 1.0, 3.0), ("noise", 1.0, 4), ("sine", 2.0, 0.7), 120, 30.0), [(1.5, 1.0)])
+    with pytest.warns(RuntimeWarning, match="feed failed to compile"):
+        _, got = _offline_frames(PARAMS["classical"], flight)
+    assert_same_frames(got, [f for _, f in iter_ticks(PARAMS["classical"], flight)])
+    assert offline._FEED["feed"] is None  # not tried again in this process
+
+
 def test_without_numba_the_same_loop_runs_as_plain_python(monkeypatch):
     import sys
 
@@ -146,6 +161,7 @@ def test_without_numba_the_same_loop_runs_as_plain_python(monkeypatch):
 
     monkeypatch.setitem(sys.modules, "numba", None)  # import numba now raises ImportError
     monkeypatch.setattr(offline, "_LOOP", {})
+    monkeypatch.setattr(offline, "_FEED", {})
     monkeypatch.setattr(compiled, "_CACHE", {})
     flight = samples_from_signals(("sine", 3.0, 2.0), ("sine", 1.0, 1.0), ("sine", 1.0, 3.0), ("noise", 1.0, 4), ("sine", 2.0, 0.7), 90, 30.0)
     _, got = _offline_frames(PARAMS["classical"], flight)
