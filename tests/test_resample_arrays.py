@@ -157,3 +157,16 @@ def test_the_compiled_feed_gives_feed_steps_ticks_bit_for_bit(compiled, samples,
         got += list(zip(b.t.tolist(), map(tuple, b.ref.tolist()), b.stale.tolist(), b.rejected.tolist(), b.playout.tolist(), b.latest))
     assert got == want
     assert run.state.resampler == resampler
+
+
+@pytest.mark.parametrize("compiled", LOOPS)
+def test_a_fast_source_grows_the_playout_window_and_gives_feed_steps_ticks(compiled):
+    """1000 Hz for 3 s: the 2 s window holds more offsets than the array's first length."""
+    params = CueingParams()
+    samples = [MotionSample(k / 1000.0, (0.001 * k, 0.0, -9.8), (0.0, 0.01, 0.0)) for k in range(3000)]
+    n_ticks = 300
+    want, resampler = _reference_feed(params, samples, 0.0, n_ticks, 0.0)
+    run = offline.run_blocks(params, iter(samples), t_start_s=0.0, n_ticks=n_ticks, compiled=compiled)
+    got = [row for b in run for row in zip(b.t.tolist(), map(tuple, b.ref.tolist()), b.stale.tolist(), b.rejected.tolist(), b.playout.tolist(), b.latest)]
+    assert got == want
+    assert run.state.resampler == resampler and len(resampler.observed) > ra.OBSERVED_CAPACITY // 2
