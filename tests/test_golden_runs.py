@@ -110,11 +110,12 @@ def test_a_parameter_changed_in_its_seventh_digit_is_caught(change, tmp_path):
     assert digest.differences(digest.read(golden.digest_path(base.name)), text), f"{change}: not caught"
 
 
-def test_an_input_moved_by_one_ulp_everywhere_gives_the_same_output(tmp_path):
+@pytest.mark.parametrize("name", ["aerobatic-gaps.roma.tight-bounds", "aerobatic-gaps.mpc.tight-bounds"])
+def test_an_input_moved_by_one_ulp_everywhere_gives_the_same_output(name, tmp_path):
     # what another CPU does to the chain: the last bit of a value, carried on through the filters,
-    # the integrators and the limiter; here every input value of a flight that saturates the
-    # limiter (the aerobatic flight with tight bounds) moves by one ulp
-    base = _by_name("aerobatic-gaps.roma.tight-bounds")
+    # the integrators, the limiter and the MPC's solves; here every input value of a flight that
+    # saturates the limiter (the aerobatic flight with tight bounds) moves by one ulp
+    base = _by_name(name)
     golden.execute(base, tmp_path)  # writes the shared input CSV
     original = tmp_path / f"{base.flight}.in.csv"
     lines = original.read_text().splitlines()
