@@ -82,7 +82,10 @@ def test_a_scripted_flight_live_on_a_fake_clock_flies_ahead_and_matches_its_offl
     with factory() as src:
         fly_headless(src, params.replace(mpc_preview_s=0.0), on_frame=causal.append)
     live = []
-    run_live(factory, params, RunConfig(view=False, duration_s=len(offline) * params.dt_s - 0.005), clock=FakeClock(), on_frame=live.append)
+    # on the plain-Python chain, so the frames compare bit for bit (the compiled tick is held to
+    # it within 1e-9 in test_live_compiled.py): what is tested is what the loop knew ahead
+    config = RunConfig(view=False, duration_s=len(offline) * params.dt_s - 0.005, compiled_chain=False)
+    run_live(factory, params, config, clock=FakeClock(), on_frame=live.append)
     assert len(live) == len(offline)
     assert live == offline  # bit for bit: the loop flew JSBSim a second ahead and knew what offline knew
     assert max(abs(a.cab_rad[1] - b.cab_rad[1]) for a, b in zip(offline, causal)) > 1e-5  # and the preview was used
@@ -96,7 +99,8 @@ def test_a_log_replayed_in_real_time_hands_the_mpc_the_same_future_as_the_offlin
     samples = onset_suite()["surge-pulse-0.3s"]
     _, expected = simulate(PREVIEW, samples)
     live = []
-    run_live(lambda: IteratorSource(samples), PREVIEW, RunConfig(view=False, duration_s=len(expected) * PREVIEW.dt_s - 0.005), clock=FakeClock(), on_frame=live.append)
+    config = RunConfig(view=False, duration_s=len(expected) * PREVIEW.dt_s - 0.005, compiled_chain=False)  # bit for bit, as above
+    run_live(lambda: IteratorSource(samples), PREVIEW, config, clock=FakeClock(), on_frame=live.append)
     assert live == expected
 
 
