@@ -3,6 +3,7 @@
     python benchmarks/bench_memory.py                      # 10^5 and 10^6 rows
     python benchmarks/bench_memory.py --rows 1e5,1e6,1e7   # and 10^7 (~290 MB of disk, minutes)
     python benchmarks/bench_memory.py --live 30            # the live loop and the dashboard, 30 s
+    python benchmarks/bench_memory.py --algorithm mpc      # cue with another algorithm (default classical)
 
 Each size is a fresh cue CSV in a temporary folder (deleted afterwards), rows at ``--rate-hz``
 (default 1000: an IMU log; 10^7 rows are 10^6 ticks). ``polarstar cue`` runs in its own process;
@@ -67,10 +68,11 @@ def _tree(pid: int) -> list[int]:
     return pids
 
 
-def measure(inp: Path, out: Path) -> dict:
-    """Run ``polarstar cue`` on ``inp``; its peak tree RSS (MB), the kernel's peak (MB), seconds."""
+def measure(inp: Path, out: Path, algorithm: str = "classical") -> dict:
+    """Run ``polarstar cue --algorithm ALGORITHM`` on ``inp``; its peak tree RSS (MB), the kernel's
+    peak (MB), seconds."""
     started = time.perf_counter()
-    p = subprocess.Popen([sys.executable, "-m", "app", "-q", "cue", str(inp), "-o", str(out)], cwd=ROOT)
+    p = subprocess.Popen([sys.executable, "-m", "app", "-q", "cue", str(inp), "-o", str(out), "--algorithm", algorithm], cwd=ROOT)
     peak_kb = 0
     while True:
         done, status, usage = os.wait4(p.pid, os.WNOHANG)
@@ -106,6 +108,8 @@ def main() -> int:
     ap.add_argument("--live", type=float, default=None, metavar="S", help="measure the live loop and the dashboard for S seconds instead")
     ap.add_argument("--rows", default="1e5,1e6", help="comma-separated row counts (default 1e5,1e6; add 1e7 for the target)")
     ap.add_argument("--rate-hz", type=float, default=1000.0, help="input rows per second of flight (default 1000)")
+    ap.add_argument("--algorithm", default="classical", help="the cue's algorithm (default classical: the compiled streaming path; "
+                    "cue's own default, the MPC, runs tick by tick, some 30 times slower)")
     args = ap.parse_args()
     if args.live is not None:
         r = measure_live(args.live)
@@ -121,7 +125,7 @@ def main() -> int:
         with tempfile.TemporaryDirectory(prefix="polarstar-mem-") as tmp:
             inp, out = Path(tmp) / "in.csv", Path(tmp) / "out.csv"
             size = write_input(inp, n, args.rate_hz)
-            r = measure(inp, out)
+            r = measure(inp, out, args.algorithm)
             ticks = sum(1 for _ in out.open()) - 1
         results.append(r)
         print(f"| {n:,} | {size / 1e6:.0f} | {ticks:,} | {r['tree_mb']:.0f} | {r['maxrss_mb']:.0f} | {r['s']:.0f} |", flush=True)
