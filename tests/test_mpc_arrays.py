@@ -32,8 +32,11 @@ def _run(seconds: float, stage=None):
     return states
 
 
-def test_the_array_tick_gives_the_python_stages_targets_and_cases(monkeypatch):
-    arrays = mpc_arrays.arrays_for(PARAMS)
+def _beside_the_python_stage(monkeypatch, params):
+    """Make the pipeline's MPC stage run the array tick beside the Python one on every tick (the
+    Python one's result goes on); returns the arrays and the list each tick appends to: (targets,
+    cases, aim) of the array tick and of the Python stage, interleaved."""
+    arrays = mpc_arrays.arrays_for(params)
     python_stage = pl.mpc_targets
     seen = []
 
@@ -41,11 +44,19 @@ def test_the_array_tick_gives_the_python_stages_targets_and_cases(monkeypatch):
         want = python_stage(params, context, state, ref, highpass, lowpass, classical)
         if context.mpc is None:
             mpc_arrays.put_state(arrays, None)
+        if params.mpc_preview_s > 0.0:
+            _, known = pl.mpc_preview(params, context.mpc.ahead if context.mpc is not None else None, context.resampler, context.t_s, ref, context.preview)
+            mpc_arrays.put_preview(arrays, params, known)
         got = mpc_arrays.mpc_array_targets(params, (*arrays, pl.drive_params(params)), state, ref, highpass, lowpass, classical)
-        seen.append((got[2], want[2], got[3], want[3]))
+        seen.append((got[2], want[2], got[3], want[3], got[4], want[4]))
         return want
 
     monkeypatch.setattr(pl, "mpc_targets", both)
+    return arrays, seen
+
+
+def test_the_array_tick_gives_the_python_stages_targets_and_cases(monkeypatch):
+    arrays, seen = _beside_the_python_stage(monkeypatch, PARAMS)
     states = _run(8.0)
     assert len(seen) > 500
     np.testing.assert_allclose([s[0] for s in seen], [s[1] for s in seen], rtol=0, atol=1e-12)
@@ -58,21 +69,7 @@ def test_the_array_tick_gives_the_python_stages_targets_and_cases(monkeypatch):
 @pytest.mark.parametrize("preview_s", [0.05, 0.3, 1.0])
 def test_the_array_tick_handed_a_preview_gives_the_python_stages_targets_cases_and_aim(monkeypatch, preview_s):
     params = PARAMS.replace(mpc_preview_s=preview_s)
-    arrays = mpc_arrays.arrays_for(params)
-    python_stage = pl.mpc_targets
-    seen = []
-
-    def both(params, context, state, ref, highpass, lowpass, classical):
-        want = python_stage(params, context, state, ref, highpass, lowpass, classical)
-        if context.mpc is None:
-            mpc_arrays.put_state(arrays, None)
-        _, known = pl.mpc_preview(params, context.mpc.ahead if context.mpc is not None else None, context.resampler, context.t_s, ref, context.preview)
-        mpc_arrays.put_preview(arrays, params, known)
-        got = mpc_arrays.mpc_array_targets(params, (*arrays, pl.drive_params(params)), state, ref, highpass, lowpass, classical)
-        seen.append((got[2], want[2], got[3], want[3], got[4], want[4]))
-        return want
-
-    monkeypatch.setattr(pl, "mpc_targets", both)
+    arrays, seen = _beside_the_python_stage(monkeypatch, params)
     state, _ = pl.simulate(params, [s for s in aerobatic() if s.t_s < 6.0])
     assert len(seen) > 500
     np.testing.assert_allclose([s[0] for s in seen], [s[1] for s in seen], rtol=0, atol=1e-12)
