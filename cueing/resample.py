@@ -285,9 +285,9 @@ def presented_ahead(
     arrive at the first tick at or after its source time plus the least offset known: the
     state's, or the least lateness of the playout window where that is smaller (the state's
     creeps up between arrivals to follow clock drift, and would take a row due on a tick to
-    come a tick late). The rows are so on time, and a playout delay can only shrink; the readings are this module's own :func:`push` and
-    :func:`read` on a copy of the state, so they are exactly what the chain will see if the rows
-    arrive so. Stops at the tick a row beyond ``future`` could have arrived by (the last known
+    come a tick late). The rows are so on time, and a playout delay can only shrink. The
+    readings are this module's own :func:`push` and :func:`read` on a copy of the state, so they
+    are exactly what the chain will see if the rows arrive so. Stops at the tick a row beyond ``future`` could have arrived by (the last known
     row's arrival), so nothing is extrapolated; may return fewer than ``n_ticks`` rows.
     :func:`presented_ahead_step` gives the same rows, reusing the last tick's prediction."""
     return presented_ahead_step(None, state, t_tick_s, dt_s, n_ticks, future, mode, params)[1]
