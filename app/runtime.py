@@ -96,6 +96,7 @@ def live_pipeline(params: CueingParams) -> Pipeline:
     compile started in the background (:func:`compile_chain_in_background`)."""
     from cueing import live
 
+    release_compiler_pages()  # what importing numba ran (its static initialisers), before the load runs the linker
     try:
         chain = live.load(params)
     except Exception as exc:  # noqa: BLE001 - a chain numba cannot load (or a state it cannot hold): run Python
@@ -103,7 +104,46 @@ def live_pipeline(params: CueingParams) -> Pipeline:
         return live.LivePipeline(params)
     if chain is None:
         compile_chain_in_background()
+    else:
+        release_compiler_pages()
     return live.LivePipeline(params, chain=chain)
+
+
+#: ``madvise``'s advice to reclaim the pages of a range now (Linux 5.4 and newer)
+MADV_PAGEOUT = 21
+
+
+def release_compiler_pages() -> int:
+    """Give back the pages of the compiler's own library (LLVM, in llvmlite's ``libllvmlite``) once
+    the compiled chain is loaded: loading runs LLVM's linker, importing numba runs its static
+    initialisers, and together they leave some 70 MB of its code resident that no tick runs (a
+    tick is machine code of its own). ``madvise(MADV_PAGEOUT)`` on its read-only mappings asks
+    the kernel to reclaim them; a later load (another algorithm's tick) reads back what it needs
+    from the file. Best effort: returns the bytes advised, 0 where the OS cannot (not Linux, an
+    older kernel) or numba is not loaded."""
+    if "llvmlite.binding" not in sys.modules or not sys.platform.startswith("linux"):
+        return 0
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        madvise = libc.madvise
+        madvise.argtypes = (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int)
+        with open("/proc/self/maps", encoding="ascii", errors="replace") as fh:
+            lines = fh.readlines()
+    except (OSError, AttributeError):
+        return 0
+    advised = 0
+    for line in lines:
+        fields = line.split()
+        if len(fields) < 6 or not fields[5].endswith("libllvmlite.so") or "w" in fields[1]:
+            continue
+        start, end = (int(x, 16) for x in fields[0].split("-"))
+        if madvise(start, end - start, MADV_PAGEOUT) == 0:
+            advised += end - start
+    if advised:
+        log.debug("released %.0f MB of the compiler's code pages", advised / 2**20)
+    return advised
 
 
 #: what the background compile runs: at the lowest priority (SCHED_IDLE where the OS has it),
@@ -441,6 +481,7 @@ class LiveRuntime:
                 log.warning("the compiled cueing tick did not load (%s: %s); the run goes on in Python", type(exc).__name__, exc)
                 loaded = False
             if loaded:
+                release_compiler_pages()
                 self._compiled_tick_loaded = True
 
         self._tick_loader = threading.Thread(target=work, name="polarstar-tick-load", daemon=True)

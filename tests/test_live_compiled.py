@@ -8,6 +8,8 @@ background compile."""
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -381,3 +383,31 @@ def test_a_live_run_loads_only_its_algorithms_tick_without_numbas_compiler_regis
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120).stdout.split()
     assert out == ["0", "1", "False", "True", "1"]
+
+
+def _compiler_pages_kb() -> dict:
+    """The resident kB of the compiler's library (libllvmlite) in this process: all, and private."""
+    out = {"Rss": 0, "Private_Clean": 0}
+    path = ""
+    with open("/proc/self/smaps") as fh:
+        for line in fh:
+            head = line.split()
+            if head and "-" in head[0] and not head[0].endswith(":"):
+                path = head[5] if len(head) > 5 else ""
+            elif path.endswith("libllvmlite.so") and head and head[0][:-1] in out:
+                out[head[0][:-1]] += int(head[1])
+    return out
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the pages are given back on Linux only")
+def test_the_compilers_pages_given_back_leave_the_chain_giving_the_same_frames(chain):
+    before = _compiler_pages_kb()
+    advised = runtime_module.release_compiler_pages()
+    after = _compiler_pages_kb()
+    if advised == 0:
+        pytest.skip("this kernel has no MADV_PAGEOUT")
+    # the pages only this process held are reclaimed (those other processes map stay)
+    assert after["Private_Clean"] <= 0.2 * before["Private_Clean"] + 1024
+    got, want, compiled, _ = _python_and_live(PARAMS["roma"], aerobatic()[:600], chain)
+    assert compiled.compiled
+    assert_same_frames(got, want)
