@@ -95,11 +95,15 @@ def solve_axis_qp(
     rate_bound: float,
     accel_bound: float,
     accel_weight: float,
+    *,
+    rate_weight: float = 1.0,
+    rest_until_tick: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """One axis over the whole record, per tick ``k``:
 
-    minimise ``sum ((alpha x + beta a + gamma - f_ref)/0.17)^2 + ((kappa v + delta - rate_ref)/3 deg/s)^2
-    + accel_weight a^2`` over the double integrator from rest at 0, within the bounds.
+    minimise ``sum ((alpha x + beta a + gamma - f_ref)/0.17)^2 + rate_weight ((kappa v + delta -
+    rate_ref)/3 deg/s)^2 + accel_weight a^2`` over the double integrator from rest at 0, within
+    the bounds, and at rest at home (``x = v = a = 0``) on the ticks ``k < rest_until_tick``.
     Returns ``(x, v, a, status)``.
     """
     import clarabel
@@ -107,7 +111,7 @@ def solve_axis_qp(
 
     N = f_ref.size
     T = dt_s
-    sf, sr = 1.0 / FORCE_UNIT_MPS2**2, 1.0 / RATE_UNIT_RADPS**2
+    sf, sr = 1.0 / FORCE_UNIT_MPS2**2, rate_weight / RATE_UNIT_RADPS**2
     ix, iv, ia = 0, N, 2 * N
     # P (upper triangle) and q of 1/2 z'Pz + q'z, z = [x, v, a]
     e_f = gamma - f_ref
@@ -125,13 +129,16 @@ def solve_axis_qp(
     I = sparse.identity(N, format="csc")
     Sh = sparse.eye(N, k=-1, format="csc")
     Z = sparse.csc_matrix((N, N))
-    Aeq = sparse.vstack([sparse.hstack([Z, I - Sh, -T * I]), sparse.hstack([I - Sh, -T * I, Z])])
-    beq = np.zeros(2 * N)
+    # at rest before rest_until_tick: a_k = 0 there (the double integrator from rest keeps x = v = 0)
+    k0 = min(max(0, int(rest_until_tick)), N)
+    rest = sparse.csc_matrix((np.ones(k0), (np.arange(k0), ia + np.arange(k0))), shape=(k0, 3 * N))
+    Aeq = sparse.vstack([sparse.hstack([Z, I - Sh, -T * I]), sparse.hstack([I - Sh, -T * I, Z]), rest])
+    beq = np.zeros(2 * N + k0)
     I3 = sparse.identity(3 * N, format="csc")
     ub = np.concatenate([np.full(N, angle_bound), np.full(N, rate_bound), np.full(N, accel_bound)])
     A = sparse.vstack([Aeq, I3, -I3]).tocsc()
     b = np.concatenate([beq, ub, ub])
-    cones = [clarabel.ZeroConeT(2 * N), clarabel.NonnegativeConeT(6 * N)]
+    cones = [clarabel.ZeroConeT(2 * N + k0), clarabel.NonnegativeConeT(6 * N)]
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.max_threads = 1
@@ -156,8 +163,14 @@ def optimum_from_reference(
     angle_bound_fraction: float = 1.0,
     passes: int = 3,
     regularisation: float = 1e-6,
+    rate_weight: float = 1.0,
+    rest_until_tick: int = 0,
 ) -> OptimumSolution:
-    """The optimum for references given per tick (arrays (n, 3)) and a yaw history (n,)."""
+    """The optimum for references given per tick (arrays (n, 3)) and a yaw history (n,).
+
+    ``rate_weight`` multiplies the rate terms of the cost (1: the metric's natural quadratic
+    form); ``rest_until_tick`` holds pitch and roll at rest at home on the ticks before it (see
+    :func:`causal_bound`)."""
     T, l, g = params.dt_s, params.head_offset_m, G_MPS2
     n = t_s.size
     yaw = np.asarray(yaw_rad, dtype=float)
@@ -201,7 +214,7 @@ def optimum_from_reference(
             xs, vs, as_, st = solve_axis_qp(
                 alpha, beta, gamma, f_ref, kappa, delta, rate_ref, T,
                 angle_bound_fraction * params.angle_bounds_rad[i], params.rate_bounds_radps[i],
-                params.accel_bounds_radps2[i], aw,
+                params.accel_bounds_radps2[i], aw, rate_weight=rate_weight, rest_until_tick=rest_until_tick,
             )
             x[axis], v[axis], a[axis] = xs, vs, as_
             status[i - 1] = st
@@ -217,14 +230,122 @@ def optimum_from_reference(
     )
 
 
-def optimum(params: CueingParams, samples: Sequence[MotionSample], **kw) -> OptimumSolution:
-    """The optimum for a flight: the reference at the ticks (as the pipeline resamples it) and
-    the yaw from the classical washout's run of the same samples."""
+def _reference(params: CueingParams, samples: Sequence[MotionSample]):
+    """``(t_s, ref_f_mps2, ref_omega_radps, yaw_rad)``: the reference at the ticks (as the pipeline
+    resamples it) and the yaw of the classical washout's run of the same samples."""
     _, frames = simulate(params.replace(algorithm="classical"), samples)
     cols = metrics.columns_from_frames(frames)
     rf = np.column_stack([cols[c] for c in metrics.REF_F_COLUMNS])
     rw = np.column_stack([cols[c] for c in metrics.REF_OMEGA_COLUMNS])
-    return optimum_from_reference(params, cols["t"], rf, rw, cols["yaw"], **kw)
+    return cols["t"], rf, rw, cols["yaw"]
+
+
+def optimum(params: CueingParams, samples: Sequence[MotionSample], **kw) -> OptimumSolution:
+    """The optimum for a flight: the reference at the ticks (as the pipeline resamples it) and
+    the yaw from the classical washout's run of the same samples."""
+    return optimum_from_reference(params, *_reference(params, samples), **kw)
+
+
+def cue_cost(ref_f_mps2, ref_omega_radps, cab_f_mps2, cab_omega_radps, rate_weight: float = 1.0) -> float:
+    """The optimum's objective without its regularisation: the sum over ticks of
+    ``((f - f_ref)/0.17)^2 + rate_weight ((rate - rate_ref)/3 deg/s)^2`` over (f_x, q) and
+    (f_y, p), for cues given per tick (arrays (n, 3))."""
+    ef = (np.asarray(cab_f_mps2)[:, :2] - np.asarray(ref_f_mps2)[:, :2]) / FORCE_UNIT_MPS2
+    ew = (np.asarray(cab_omega_radps)[:, :2] - np.asarray(ref_omega_radps)[:, :2]) / RATE_UNIT_RADPS
+    return float(np.sum(ef**2) + rate_weight * np.sum(ew**2))
+
+
+# --- the causal bound: the optimum a non-anticipating controller cannot beat ------------------------
+
+#: the rate weights the causal bound traces the (force, rate) trade with: a log grid, 0.01 to 100
+RATE_WEIGHTS: tuple[float, ...] = tuple(10.0 ** (k / 3) for k in range(-6, 7))
+
+
+def onset_tick(ref_f_mps2, ref_omega_radps, rel_tol: float = 1e-9) -> int:
+    """The first tick at which the reference (arrays (n, 3)) departs from its first value: any
+    channel by more than ``rel_tol * max(1, |first value|)`` (SI units). ``n`` when it never
+    does; 0 when the first value is not level trim (specific force ``(0, 0, -g)``, no rotation):
+    the cab need not rest then."""
+    ref = np.hstack([np.asarray(ref_f_mps2, dtype=float), np.asarray(ref_omega_radps, dtype=float)])
+    first = ref[0]
+    trim = np.array([0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0])
+    tol = rel_tol * np.maximum(1.0, np.abs(first))
+    if np.any(np.abs(first - trim) > tol):
+        return 0
+    moved = np.any(np.abs(ref - first) > tol, axis=1)
+    return int(np.argmax(moved)) if moved.any() else int(ref.shape[0])
+
+
+@dataclass(frozen=True)
+class CausalBound:
+    """The causal bound of a record: ``onset_tick`` (:func:`onset_tick`), and per rate weight
+    (``rate_weights``) the optimum at rest before the onset (``solutions``) and its normalised RMS
+    errors per cue axis (``errors``)."""
+
+    onset_tick: int
+    rate_weights: tuple[float, ...]
+    solutions: tuple[OptimumSolution, ...]
+    errors: tuple[dict[str, float], ...]
+
+    def pair_errors(self, axes: Sequence[str]) -> dict[str, float]:
+        """The errors at the rate weight whose geometric mean over ``axes`` (a cue pair, e.g.
+        ``("fx", "q")``) is least."""
+        return min(self.errors, key=lambda e: geomean(e[a] for a in axes))
+
+    def pair_score(self, axes: Sequence[str]) -> float:
+        """The bound on the geometric mean of ``axes``' threshold-normalised RMS errors."""
+        e = self.pair_errors(axes)
+        return geomean(e[a] for a in axes)
+
+
+def causal_bound_from_reference(
+    params: CueingParams,
+    t_s: np.ndarray,
+    ref_f_mps2: np.ndarray,
+    ref_omega_radps: np.ndarray,
+    yaw_rad: np.ndarray,
+    *,
+    rate_weights: Sequence[float] = RATE_WEIGHTS,
+    rel_tol: float = 1e-9,
+    **kw,
+) -> CausalBound:
+    """:func:`causal_bound` for references given per tick (arrays (n, 3)) and a yaw history (n,);
+    ``kw`` go to :func:`optimum_from_reference` (``passes``, ``angle_bound_fraction``, ...)."""
+    k0 = onset_tick(ref_f_mps2, ref_omega_radps, rel_tol)
+    sols = tuple(
+        optimum_from_reference(params, t_s, ref_f_mps2, ref_omega_radps, yaw_rad, rate_weight=float(w), rest_until_tick=k0, **kw)
+        for w in rate_weights
+    )
+    errs = tuple(metrics.normalised_rms_error(s.ref_f_mps2, s.ref_omega_radps, s.cab_f_mps2, s.cab_omega_radps) for s in sols)
+    return CausalBound(onset_tick=k0, rate_weights=tuple(float(w) for w in rate_weights), solutions=sols, errors=errs)
+
+
+def causal_bound(params: CueingParams, samples: Sequence[MotionSample], **kw) -> CausalBound:
+    """A lower bound on the error of any causal controller of a flight, and of any controller
+    with a latency budget scored against the undelayed aircraft, on the optimum's model.
+
+    A controller is causal (non-anticipating) when its cab at a tick depends on the reference up
+    to that tick only. A latency budget ``S`` does not change that: the cab shown at wall time
+    ``t`` was computed at ``t - S`` handed the ``S`` of samples since, which are exactly the
+    samples up to ``t``. Every controller here rests at home while the input holds level trim, so
+    a causal one rests on every tick before the reference first departs from its first value
+    (:func:`onset_tick`). The bound is the full-preview optimum with that rest added
+    (``rest_until_tick``): no causal or budgeted controller can do better on the same model and
+    bounds.
+
+    It is a relaxation, so optimistic (the safe side for a bound): after the onset it knows the
+    whole future, while a causal controller cannot tell a step from a pulse until the pulse ends.
+    For a step or a pulse from trim it is the most any controller can hope for; for a record with
+    no quiet start (random flight from its first tick) the onset is tick 0 and the bound is the
+    plain full-preview optimum: loose there.
+
+    A case's score is the geometric mean of its cue pair's errors, and the QP minimises their sum
+    of squares; the least geometric mean lies on the trade between the two, which the bound traces
+    by weighting the rate terms (``rate_weights``, a log grid from 0.01 to 100 including 1) and
+    :meth:`CausalBound.pair_score` takes the least found per pair. The reference and the yaw are
+    :func:`optimum`'s.
+    """
+    return causal_bound_from_reference(params, *_reference(params, samples), **kw)
 
 
 # --- comparison: every algorithm next to the limit ------------------------------------------------
