@@ -9,7 +9,11 @@ scored against the undelayed reference at the head (:func:`delayed_errors`): the
 perception-threshold RMS units (0.17 m/s^2, 3 deg/s) the pilot feels, delay included.
 
 :func:`delayed_optimum_errors` is the full-preview optimum (:mod:`cueing.evaluation.optimum`)
-delayed the same way: the room a budget of ``S`` opens for any algorithm.
+delayed the same way. No controller with the budget can reach it: the cab shown at ``t`` was
+computed from the samples up to ``t`` (the reference of ``t - S`` and the ``S`` of preview since),
+so it is a non-anticipating function of the aircraft, as a causal controller's cab is, while the
+delayed optimum knows the future beyond ``t``. The bound for every budget is the causal one,
+:func:`cueing.evaluation.optimum.causal_bound`.
 """
 
 from __future__ import annotations
@@ -107,6 +111,8 @@ def budget_errors(params: CueingParams, samples: Sequence[MotionSample], budget_
 
 def delayed_optimum_errors(params: CueingParams, solution, budget_s: float) -> dict[str, float]:
     """The full-preview optimum (an :class:`~cueing.evaluation.optimum.OptimumSolution`) delayed
-    by the budget, against the undelayed reference."""
+    by the budget, against the undelayed reference. It knows the future beyond the budget: no
+    controller with the budget reaches it (the bound for one is
+    :func:`cueing.evaluation.optimum.causal_bound`)."""
     s = solution
     return delayed_cue_errors(s.ref_f_mps2, s.ref_omega_radps, s.cab_f_mps2, s.cab_omega_radps, budget_ticks(params, budget_s))

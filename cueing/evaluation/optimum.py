@@ -23,6 +23,10 @@ the optimum of the metric's natural quadratic form.
 Bounds: ``|x| <= angle_bound_fraction * B`` (default 1.0: the hardware bound: the true physical
 limit), ``|v| <= V``, ``|a| <= A``.
 
+:func:`causal_bound` is the same optimum held at rest at home until the reference leaves trim,
+its rate terms weighted over a grid: a lower bound on what any causal controller, or any
+controller with a latency budget scored against the undelayed aircraft, can reach.
+
 :func:`compare_to_limit` runs the given algorithms and the optimum on the same samples and returns
 table rows; :func:`manoeuvre_suite` is a synthetic suite (steps, pulses, turns, random flight).
 """
@@ -342,8 +346,12 @@ def causal_bound(params: CueingParams, samples: Sequence[MotionSample], **kw) ->
     A case's score is the geometric mean of its cue pair's errors, and the QP minimises their sum
     of squares; the least geometric mean lies on the trade between the two, which the bound traces
     by weighting the rate terms (``rate_weights``, a log grid from 0.01 to 100 including 1) and
-    :meth:`CausalBound.pair_score` takes the least found per pair. The reference and the yaw are
-    :func:`optimum`'s.
+    :meth:`CausalBound.pair_score` takes the least found per pair. The geometric mean has no
+    floor set by physics: a cab that gives up one cue of the pair (the rate cue for the force
+    cue, or the other way) drives it toward the metric's floor, so on most cases the least lies
+    at an end of the grid and a wider grid lowers it further; the errors at weight 1 (the sum of
+    squares the QP minimises) are in :attr:`CausalBound.errors` too. The reference and the yaw
+    are :func:`optimum`'s.
     """
     return causal_bound_from_reference(params, *_reference(params, samples), **kw)
 
