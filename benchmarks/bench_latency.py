@@ -18,11 +18,20 @@ error is the geometric mean of its two axes'. Per case and budget:
 - ``classical``: the causal classical washout (no delay), in thresholds RMS;
 - ``mpc``: ``algorithm = "mpc"`` handed the samples up to S past each tick, its cab S late
   (``cueing.evaluation.latency.budget_errors``), as a ratio to classical;
-- ``optimum``: the full-preview optimum, S late, as a ratio to classical (the room the budget opens);
+- ``causal bound``: ``cueing.evaluation.optimum.causal_bound``, the least error any causal
+  controller, or any controller with a budget scored against the undelayed aircraft, can reach
+  on the optimum's model (the optimum at rest until the reference leaves trim, its rate weight
+  traced over a grid, the least geometric mean per case); one figure per case, whatever the
+  budget, as a ratio to classical; ``w = 1`` beside it is the same at rate weight 1 alone (the
+  sum of squares the metric's axes add up to);
+- ``optimum``: the full-preview optimum, S late, as a ratio to classical: it knows the future
+  beyond the budget, so no controller with the budget can reach it;
 - ``mpc, no delay``: the same mpc run scored undelayed (what the preview alone is worth; more
   preview should never be worse).
 
-The geometric means are over every scored axis of every case. Prints figures only (no assertions).
+The geometric means are over every scored axis of every case; the summary sets the causal bound
+and the mpc beside the targets (0.80 x classical causal, 0.60 with a 50 ms budget). Prints figures
+only (no assertions).
 """
 
 from __future__ import annotations
@@ -38,7 +47,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cueing.evaluation.latency import budget_frames, delayed_errors, delayed_optimum_errors, undelayed_errors  # noqa: E402
-from cueing.evaluation.optimum import _pair_excited, geomean, manoeuvre_suite, optimum  # noqa: E402
+from cueing.evaluation.optimum import _pair_excited, causal_bound, geomean, manoeuvre_suite, optimum  # noqa: E402
 from cueing.evaluation.scenarios import onset_suite  # noqa: E402
 from cueing.params import CueingParams  # noqa: E402
 from cueing.pipeline import simulate  # noqa: E402
@@ -47,6 +56,8 @@ from cueing.evaluation.optimum import _errors_of_frames  # noqa: E402
 
 PAIRS = (("long", ("fx", "q")), ("lat", ("fy", "p")))
 BUDGETS_S = (0.0, 0.025, 0.05, 0.1, 0.2)
+#: issue 26's targets, x the causal classical washout: (budget s, geometric mean, worst case)
+TARGETS = ((0.0, 0.80, 1.00), (0.05, 0.60, 0.90))
 
 
 def generated_suite(quick: bool = False) -> dict:
@@ -72,10 +83,11 @@ def independent_suite() -> dict:
 
 
 def measure(params: CueingParams, suite: dict, budgets, log=print) -> dict:
-    """Per case ``(manoeuvre, pair)``: ``classical`` errors per axis, and per budget the mpc's
-    honest errors, its undelayed ones and the delayed optimum's. Returns
-    ``{"cases": [(man, pair, axes)], "classical": {case: e}, "mpc": {(case, S): e}, ...}``."""
-    out = {"cases": [], "classical": {}, "mpc": {}, "mpc_undelayed": {}, "optimum": {}}
+    """Per case ``(manoeuvre, pair)``: ``classical`` errors per axis, the causal bound's (at the
+    case's best rate weight, and at weight 1), and per budget the mpc's honest errors, its
+    undelayed ones and the delayed optimum's. Returns ``{"cases": [(man, pair, axes)],
+    "classical": {case: e}, "bound": {case: e}, "bound_w1": {case: e}, "mpc": {(case, S): e}, ...}``."""
+    out = {"cases": [], "classical": {}, "bound": {}, "bound_w1": {}, "mpc": {}, "mpc_undelayed": {}, "optimum": {}}
     p_mpc = params.replace(algorithm="mpc")
     for man, samples in suite.items():
         t0 = time.perf_counter()
@@ -83,9 +95,12 @@ def measure(params: CueingParams, suite: dict, budgets, log=print) -> dict:
         e_cl = _errors_of_frames(fr)
         opt = optimum(params, samples)
         cases = [(man, name, axes) for name, axes in PAIRS if _pair_excited(axes[0], opt.ref_f_mps2, opt.ref_omega_radps)]
+        bound = causal_bound(params, samples)
         for c in cases:
             out["cases"].append(c)
             out["classical"][c[:2]] = e_cl
+            out["bound"][c[:2]] = bound.pair_errors(c[2])
+            out["bound_w1"][c[:2]] = bound.errors[bound.rate_weights.index(1.0)]
         for S in budgets:
             frames = budget_frames(p_mpc, samples, S)
             e_h = delayed_errors(p_mpc, frames, S)
@@ -99,46 +114,74 @@ def measure(params: CueingParams, suite: dict, budgets, log=print) -> dict:
     return out
 
 
-def ratio(m: dict, kind: str, case, S) -> float:
+def _errors(m: dict, kind: str, case, S) -> dict:
+    """A case's errors: per budget, or the same for every budget (the causal bound)."""
+    return m[kind][case] if kind in ("bound", "bound_w1") else m[kind][(case, S)]
+
+
+def ratio(m: dict, kind: str, case, S=None) -> float:
     axes = next(c[2] for c in m["cases"] if c[:2] == case)
-    e, cl = m[kind][(case, S)], m["classical"][case]
+    e, cl = _errors(m, kind, case, S), m["classical"][case]
     return geomean(e[a] for a in axes) / geomean(cl[a] for a in axes)
 
 
-def overall(m: dict, kind: str, S) -> float:
+def overall(m: dict, kind: str, S=None) -> float:
     """Geometric mean over every scored axis of every case, as a ratio to classical's."""
     num, den = [], []
     for man, pair, axes in m["cases"]:
-        num += [m[kind][((man, pair), S)][a] for a in axes]
+        num += [_errors(m, kind, (man, pair), S)[a] for a in axes]
         den += [m["classical"][(man, pair)][a] for a in axes]
     return geomean(num) / geomean(den)
+
+
+def worst(m: dict, kind: str, S=None) -> float:
+    return max(ratio(m, kind, c[:2], S) for c in m["cases"])
 
 
 def tables(m: dict, budgets) -> str:
     ms = [f"{S * 1e3:g} ms" for S in budgets]
     lines = []
     for kind, title in (
-        ("mpc", "mpc with a budget S: preview S, cab S late, against the undelayed aircraft (x classical)"),
-        ("optimum", "the full-preview optimum, S late (x classical)"),
+        ("mpc", "mpc with a budget S: preview S, cab S late, against the undelayed aircraft (x classical), beside the causal bound"),
+        ("optimum", "the full-preview optimum delayed S: it knows the future beyond the budget, not reachable (x classical)"),
         ("mpc_undelayed", "mpc handed S of preview, scored undelayed (x classical)"),
     ):
-        lines += ["", title, "", "| case | classical (thr RMS) | " + " | ".join(ms) + " |", "| --- | --- |" + " --- |" * len(budgets)]
+        bound = kind == "mpc"
+        extra = " causal bound | w = 1 |" if bound else ""
+        lines += ["", title, "", "| case | classical (thr RMS) | " + " | ".join(ms) + " |" + extra, "| --- | --- |" + " --- |" * (len(budgets) + 2 * bound)]
         for man, pair, axes in m["cases"]:
             cl = geomean(m["classical"][(man, pair)][a] for a in axes)
-            lines.append(f"| {man} {pair} | {cl:.2f} | " + " | ".join(f"{ratio(m, kind, (man, pair), S):.2f}" for S in budgets) + " |")
-        lines.append("| geometric mean | | " + " | ".join(f"{overall(m, kind, S):.2f}" for S in budgets) + " |")
-        lines.append("| worst case | | " + " | ".join(f"{max(ratio(m, kind, c[:2], S) for c in m['cases']):.2f}" for S in budgets) + " |")
+            b = f" {ratio(m, 'bound', (man, pair)):.2f} | {ratio(m, 'bound_w1', (man, pair)):.2f} |" if bound else ""
+            lines.append(f"| {man} {pair} | {cl:.2f} | " + " | ".join(f"{ratio(m, kind, (man, pair), S):.2f}" for S in budgets) + " |" + b)
+        b = f" {overall(m, 'bound'):.2f} | {overall(m, 'bound_w1'):.2f} |" if bound else ""
+        lines.append("| geometric mean | | " + " | ".join(f"{overall(m, kind, S):.2f}" for S in budgets) + " |" + b)
+        b = f" {worst(m, 'bound'):.2f} | {worst(m, 'bound_w1'):.2f} |" if bound else ""
+        lines.append("| worst case | | " + " | ".join(f"{worst(m, kind, S):.2f}" for S in budgets) + " |" + b)
+    return "\n".join(lines + ["", summary(m, budgets)])
+
+
+def summary(m: dict, budgets) -> str:
+    """The causal bound and the mpc beside issue 26's targets (x classical)."""
+    lines = ["summary (x classical): the causal bound holds for every budget", "",
+             "| run | geometric mean | worst case | target: geometric mean | target: worst case |", "| --- | --- | --- | --- | --- |",
+             f"| causal bound (any causal or budgeted controller) | {overall(m, 'bound'):.2f} | {worst(m, 'bound'):.2f} | | |",
+             f"| causal bound at rate weight 1 | {overall(m, 'bound_w1'):.2f} | {worst(m, 'bound_w1'):.2f} | | |"]
+    for S_t, g_t, w_t in TARGETS:
+        for S in budgets:
+            if abs(S - S_t) < 1e-12:
+                lines.append(f"| mpc, budget {S * 1e3:g} ms | {overall(m, 'mpc', S):.2f} | {worst(m, 'mpc', S):.2f} | {g_t:.2f} | {w_t:.2f} |")
     return "\n".join(lines)
 
 
 def svg_plot(m: dict, budgets, path: Path) -> None:
     """A plain SVG of the geometric means against the budget (no plotting library needed)."""
-    W, H, L, R, T, B = 560, 340, 60, 150, 20, 50
+    W, H, L, R, T, B = 620, 340, 60, 210, 20, 50
     xs = [S * 1e3 for S in budgets]
     series = [
         ("mpc, cab S late", "#1f77b4", [overall(m, "mpc", S) for S in budgets]),
-        ("mpc worst case", "#1f77b4", [max(ratio(m, "mpc", c[:2], S) for c in m["cases"]) for S in budgets]),
-        ("optimum, S late", "#2ca02c", [overall(m, "optimum", S) for S in budgets]),
+        ("mpc worst case", "#1f77b4", [worst(m, "mpc", S) for S in budgets]),
+        ("causal bound", "#9467bd", [overall(m, "bound") for _ in budgets]),
+        ("optimum S late (unreachable)", "#2ca02c", [overall(m, "optimum", S) for S in budgets]),
         ("classical (causal)", "#d62728", [1.0 for _ in budgets]),
     ]
     ymax = max(1.3, max(max(v) for _, _, v in series) * 1.05)
@@ -190,15 +233,15 @@ def jobs_table(params: CueingParams, suite: dict, m: dict, preview_s: float = 1.
             errs[(name, man)] = _errors_of_frames(fr)
     lines = ["", "each job's candidates, undelayed (x classical)", "", "| run | geometric mean | worst case | cases worse than classical |", "| --- | --- | --- | --- |"]
     for name in runs:
-        num, den, worst, n_worse = [], [], 0.0, 0
+        num, den, worst_r, n_worse = [], [], 0.0, 0
         for man, pair, axes in m["cases"]:
             e, cl = errs[(name, man)], m["classical"][(man, pair)]
             num += [e[a] for a in axes]
             den += [cl[a] for a in axes]
             r = geomean(e[a] for a in axes) / geomean(cl[a] for a in axes)
-            worst = max(worst, r)
+            worst_r = max(worst_r, r)
             n_worse += r > 1.0 + 1e-9
-        lines.append(f"| {name} | {geomean(num) / geomean(den):.2f} | {worst:.2f} | {n_worse} of {len(m['cases'])} |")
+        lines.append(f"| {name} | {geomean(num) / geomean(den):.2f} | {worst_r:.2f} | {n_worse} of {len(m['cases'])} |")
     return "\n".join(lines)
 
 
