@@ -175,7 +175,7 @@ def summary(m: dict, budgets) -> str:
 
 def svg_plot(m: dict, budgets, path: Path) -> None:
     """A plain SVG of the geometric means against the budget (no plotting library needed)."""
-    W, H, L, R, T, B = 620, 340, 60, 210, 20, 50
+    W, H, L, R, T, B = 640, 340, 60, 230, 20, 50
     xs = [S * 1e3 for S in budgets]
     series = [
         ("mpc, cab S late", "#1f77b4", [overall(m, "mpc", S) for S in budgets]),
