@@ -13,24 +13,26 @@ The suite is the project's generated one: the synthetic manoeuvres of
 ``cueing.evaluation.optimum.manoeuvre_suite`` (steps, pulses, turns, random flight) and the onset
 suite of ``cueing.evaluation.scenarios.onset_suite``. A case is one manoeuvre's cue pair
 (longitudinal f_x, q; lateral f_y, p) where the aircraft exceeds a perception threshold; its
-error is the geometric mean of its two axes'. Per case and budget:
+error is the root sum of squares of its two axes' (the whole cue of the pair, what the MPC and
+the optimum minimise), or with ``--measure geomean`` their geometric mean (which has no floor: a
+cab that gives up one cue of the pair scores near 0). Per case and budget:
 
 - ``classical``: the causal classical washout (no delay), in thresholds RMS;
 - ``mpc``: ``algorithm = "mpc"`` handed the samples up to S past each tick, its cab S late
   (``cueing.evaluation.latency.budget_errors``), as a ratio to classical;
 - ``causal bound``: ``cueing.evaluation.optimum.causal_bound``, the least error any causal
   controller, or any controller with a budget scored against the undelayed aircraft, can reach
-  on the optimum's model (the optimum at rest until the reference leaves trim, its rate weight
-  traced over a grid, the least geometric mean per case); one figure per case, whatever the
-  budget, as a ratio to classical; ``w = 1`` beside it is the same at rate weight 1 alone (the
-  sum of squares the metric's axes add up to);
+  on the optimum's model (the optimum at rest until the reference leaves trim: for the root sum
+  of squares at rate weight 1, the cost it minimises; for the geometric mean its rate weight
+  traced over a grid, the least per case, with ``w = 1`` beside it); one figure per case,
+  whatever the budget, as a ratio to classical;
 - ``optimum``: the full-preview optimum, S late, as a ratio to classical: it knows the future
   beyond the budget, so no controller with the budget can reach it;
 - ``mpc, no delay``: the same mpc run scored undelayed (what the preview alone is worth; more
   preview should never be worse).
 
-The geometric means are over every scored axis of every case; the summary sets the causal bound
-and the mpc beside the targets (0.80 x classical causal, 0.60 with a 50 ms budget). Prints figures
+The overall figure is the geometric mean of the cases' ratios; the summary sets the causal bound
+and the mpc, in both measures, beside the targets (0.80 x classical causal, 0.60 with a 50 ms budget). Prints figures
 only (no assertions).
 """
 
@@ -119,27 +121,42 @@ def _errors(m: dict, kind: str, case, S) -> dict:
     return m[kind][case] if kind in ("bound", "bound_w1") else m[kind][(case, S)]
 
 
-def ratio(m: dict, kind: str, case, S=None) -> float:
+#: how a case's two axes make one error: ``geomean``, the geometric mean of their threshold RMS
+#: (the issue's measure; it has no floor: a cab that gives up one cue of the pair scores near 0),
+#: or ``rss``, the root of their sum of squares (the whole cue of the pair: what the MPC and the
+#: optimum minimise, with the causal bound at rate weight 1 as its floor)
+MEASURES = ("geomean", "rss")
+
+
+def _case_error(e: dict, axes, measure: str) -> float:
+    return geomean(e[a] for a in axes) if measure == "geomean" else math.sqrt(sum(e[a] ** 2 for a in axes))
+
+
+def _bound_kind(kind: str, measure: str) -> str:
+    """The causal bound of a measure: the least over the rate weights for the geometric mean, the
+    weight-1 optimum (the sum of squares itself) for the root sum of squares."""
+    return "bound_w1" if kind == "bound" and measure == "rss" else kind
+
+
+def ratio(m: dict, kind: str, case, S=None, measure: str = "geomean") -> float:
     axes = next(c[2] for c in m["cases"] if c[:2] == case)
-    e, cl = _errors(m, kind, case, S), m["classical"][case]
-    return geomean(e[a] for a in axes) / geomean(cl[a] for a in axes)
+    e, cl = _errors(m, _bound_kind(kind, measure), case, S), m["classical"][case]
+    return _case_error(e, axes, measure) / _case_error(cl, axes, measure)
 
 
-def overall(m: dict, kind: str, S=None) -> float:
-    """Geometric mean over every scored axis of every case, as a ratio to classical's."""
-    num, den = [], []
-    for man, pair, axes in m["cases"]:
-        num += [_errors(m, kind, (man, pair), S)[a] for a in axes]
-        den += [m["classical"][(man, pair)][a] for a in axes]
-    return geomean(num) / geomean(den)
+def overall(m: dict, kind: str, S=None, measure: str = "geomean") -> float:
+    """The geometric mean over the cases of their ratios to classical (for ``geomean``, the same
+    as over every scored axis of every case)."""
+    return geomean(ratio(m, kind, c[:2], S, measure) for c in m["cases"])
 
 
-def worst(m: dict, kind: str, S=None) -> float:
-    return max(ratio(m, kind, c[:2], S) for c in m["cases"])
+def worst(m: dict, kind: str, S=None, measure: str = "geomean") -> float:
+    return max(ratio(m, kind, c[:2], S, measure) for c in m["cases"])
 
 
-def tables(m: dict, budgets) -> str:
+def tables(m: dict, budgets, measure: str = "rss") -> str:
     ms = [f"{S * 1e3:g} ms" for S in budgets]
+    how = "a case's error: the root sum of squares of its two axes" if measure == "rss" else "a case's error: the geometric mean of its two axes"
     lines = []
     for kind, title in (
         ("mpc", "mpc with a budget S: preview S, cab S late, against the undelayed aircraft (x classical), beside the causal bound"),
@@ -147,41 +164,46 @@ def tables(m: dict, budgets) -> str:
         ("mpc_undelayed", "mpc handed S of preview, scored undelayed (x classical)"),
     ):
         bound = kind == "mpc"
-        extra = " causal bound | w = 1 |" if bound else ""
-        lines += ["", title, "", "| case | classical (thr RMS) | " + " | ".join(ms) + " |" + extra, "| --- | --- |" + " --- |" * (len(budgets) + 2 * bound)]
+        kinds = (("bound", "causal bound"),) if measure == "rss" else (("bound", "causal bound"), ("bound_w1", "w = 1"))
+        extra = "".join(f" {label} |" for _, label in kinds) if bound else ""
+        lines += ["", f"{title}; {how}", "", "| case | classical (thr RMS) | " + " | ".join(ms) + " |" + extra,
+                  "| --- | --- |" + " --- |" * (len(budgets) + len(kinds) * bound)]
         for man, pair, axes in m["cases"]:
-            cl = geomean(m["classical"][(man, pair)][a] for a in axes)
-            b = f" {ratio(m, 'bound', (man, pair)):.2f} | {ratio(m, 'bound_w1', (man, pair)):.2f} |" if bound else ""
-            lines.append(f"| {man} {pair} | {cl:.2f} | " + " | ".join(f"{ratio(m, kind, (man, pair), S):.2f}" for S in budgets) + " |" + b)
-        b = f" {overall(m, 'bound'):.2f} | {overall(m, 'bound_w1'):.2f} |" if bound else ""
-        lines.append("| geometric mean | | " + " | ".join(f"{overall(m, kind, S):.2f}" for S in budgets) + " |" + b)
-        b = f" {worst(m, 'bound'):.2f} | {worst(m, 'bound_w1'):.2f} |" if bound else ""
-        lines.append("| worst case | | " + " | ".join(f"{worst(m, kind, S):.2f}" for S in budgets) + " |" + b)
+            cl = _case_error(m["classical"][(man, pair)], axes, measure)
+            b = "".join(f" {ratio(m, k, (man, pair), None, measure):.2f} |" for k, _ in kinds) if bound else ""
+            lines.append(f"| {man} {pair} | {cl:.2f} | " + " | ".join(f"{ratio(m, kind, (man, pair), S, measure):.2f}" for S in budgets) + " |" + b)
+        for name, f in (("geometric mean", overall), ("worst case", worst)):
+            b = "".join(f" {f(m, k, None, measure):.2f} |" for k, _ in kinds) if bound else ""
+            lines.append(f"| {name} | | " + " | ".join(f"{f(m, kind, S, measure):.2f}" for S in budgets) + " |" + b)
     return "\n".join(lines + ["", summary(m, budgets)])
 
 
 def summary(m: dict, budgets) -> str:
-    """The causal bound and the mpc beside issue 26's targets (x classical)."""
-    lines = ["summary (x classical): the causal bound holds for every budget", "",
-             "| run | geometric mean | worst case | target: geometric mean | target: worst case |", "| --- | --- | --- | --- | --- |",
-             f"| causal bound (any causal or budgeted controller) | {overall(m, 'bound'):.2f} | {worst(m, 'bound'):.2f} | | |",
-             f"| causal bound at rate weight 1 | {overall(m, 'bound_w1'):.2f} | {worst(m, 'bound_w1'):.2f} | | |"]
+    """The causal bound and the mpc beside issue 26's targets (x classical), in both measures."""
+    lines = ["summary (x classical): the causal bound holds for every budget; a case's error as the geometric mean of its two axes, "
+             "and as their root sum of squares (the whole cue of the pair)", "",
+             "| run | geometric mean of the pair: overall | worst case | root sum of squares: overall | worst case | target: overall | target: worst case |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    def row(name, kind, S=None, target=("", "")):
+        g = [f"{f(m, kind, S, meas):.2f}" for meas in MEASURES for f in (overall, worst)]
+        return f"| {name} | " + " | ".join(g) + f" | {target[0]} | {target[1]} |"
+    lines.append(row("causal bound (any causal or budgeted controller)", "bound"))
     for S_t, g_t, w_t in TARGETS:
         for S in budgets:
             if abs(S - S_t) < 1e-12:
-                lines.append(f"| mpc, budget {S * 1e3:g} ms | {overall(m, 'mpc', S):.2f} | {worst(m, 'mpc', S):.2f} | {g_t:.2f} | {w_t:.2f} |")
+                lines.append(row(f"mpc, budget {S * 1e3:g} ms", "mpc", S, (f"{g_t:.2f}", f"{w_t:.2f}")))
     return "\n".join(lines)
 
 
-def svg_plot(m: dict, budgets, path: Path) -> None:
+def svg_plot(m: dict, budgets, path: Path, measure: str = "rss") -> None:
     """A plain SVG of the geometric means against the budget (no plotting library needed)."""
     W, H, L, R, T, B = 640, 340, 60, 230, 20, 50
     xs = [S * 1e3 for S in budgets]
     series = [
-        ("mpc, cab S late", "#1f77b4", [overall(m, "mpc", S) for S in budgets]),
-        ("mpc worst case", "#1f77b4", [worst(m, "mpc", S) for S in budgets]),
-        ("causal bound", "#9467bd", [overall(m, "bound") for _ in budgets]),
-        ("optimum S late (unreachable)", "#2ca02c", [overall(m, "optimum", S) for S in budgets]),
+        ("mpc, cab S late", "#1f77b4", [overall(m, "mpc", S, measure) for S in budgets]),
+        ("mpc worst case", "#1f77b4", [worst(m, "mpc", S, measure) for S in budgets]),
+        ("causal bound", "#9467bd", [overall(m, "bound", None, measure) for _ in budgets]),
+        ("optimum S late (unreachable)", "#2ca02c", [overall(m, "optimum", S, measure) for S in budgets]),
         ("classical (causal)", "#d62728", [1.0 for _ in budgets]),
     ]
     ymax = max(1.3, max(max(v) for _, _, v in series) * 1.05)
@@ -215,7 +237,7 @@ def svg_plot(m: dict, budgets, path: Path) -> None:
     path.write_text("\n".join(out) + "\n")
 
 
-def jobs_table(params: CueingParams, suite: dict, m: dict, preview_s: float = 1.0) -> str:
+def jobs_table(params: CueingParams, suite: dict, m: dict, preview_s: float = 1.0, measure: str = "rss") -> str:
     """Each job's candidates, scored as :func:`measure` scores (x the causal classical washout,
     geometric mean and worst case over the cases of ``m``): live links (causal: classical, roma,
     mpc; the mpc with a budget is the trade above) and logs / scripted flights (the whole future
@@ -233,15 +255,9 @@ def jobs_table(params: CueingParams, suite: dict, m: dict, preview_s: float = 1.
             errs[(name, man)] = _errors_of_frames(fr)
     lines = ["", "each job's candidates, undelayed (x classical)", "", "| run | geometric mean | worst case | cases worse than classical |", "| --- | --- | --- | --- |"]
     for name in runs:
-        num, den, worst_r, n_worse = [], [], 0.0, 0
-        for man, pair, axes in m["cases"]:
-            e, cl = errs[(name, man)], m["classical"][(man, pair)]
-            num += [e[a] for a in axes]
-            den += [cl[a] for a in axes]
-            r = geomean(e[a] for a in axes) / geomean(cl[a] for a in axes)
-            worst_r = max(worst_r, r)
-            n_worse += r > 1.0 + 1e-9
-        lines.append(f"| {name} | {geomean(num) / geomean(den):.2f} | {worst_r:.2f} | {n_worse} of {len(m['cases'])} |")
+        rs = [_case_error(errs[(name, man)], axes, measure) / _case_error(m["classical"][(man, pair)], axes, measure) for man, pair, axes in m["cases"]]
+        n_worse = sum(r > 1.0 + 1e-9 for r in rs)
+        lines.append(f"| {name} | {geomean(rs):.2f} | {max(rs):.2f} | {n_worse} of {len(m['cases'])} |")
     return "\n".join(lines)
 
 
@@ -253,6 +269,8 @@ def main() -> int:
     ap.add_argument("--independent", action="store_true", help="the flights the project does not tune on instead (random flight of other seeds, "
                     "the onset steps and pulses at 0.6x and 1.4x)")
     ap.add_argument("--svg", type=Path, default=None, help="also write the plot of the geometric means here")
+    ap.add_argument("--measure", choices=MEASURES, default="rss", help="a case's error in the tables and the plot: the root sum of squares "
+                    "of its two axes (rss, default: the whole cue of the pair) or their geometric mean (geomean); the summary gives both")
     ap.add_argument("--jobs", action="store_true", help="also each job's candidates: classical, roma, causal mpc, mpc with 1 s of preview")
     args = ap.parse_args()
     budgets = tuple(args.budgets) if args.budgets else ((0.0, 0.05, 0.1) if args.quick else BUDGETS_S)
@@ -262,11 +280,11 @@ def main() -> int:
     t0 = time.perf_counter()
     m = measure(CueingParams(), suite, budgets)
     print(f"\n{len(m['cases'])} cases, {len(suite)} manoeuvres{' (quick: shortened)' if args.quick else ''}, {time.perf_counter() - t0:.0f} s")
-    print(tables(m, budgets))
+    print(tables(m, budgets, args.measure))
     if args.jobs:
-        print(jobs_table(CueingParams(), suite, m))
+        print(jobs_table(CueingParams(), suite, m, measure=args.measure))
     if args.svg is not None:
-        svg_plot(m, budgets, args.svg)
+        svg_plot(m, budgets, args.svg, args.measure)
         print(f"\nplot: {args.svg}")
     return 0
 
