@@ -3,31 +3,40 @@ budget's preview, docs/mpc.md). Ticks handed less than ``cueing.mpc.PREVIEW_FULL
 are partly causal (the rate weight between the causal and the preview one, the guard loosened in
 proportion), so a few ticks of preview no longer switch the MPC onto its full-preview tuning."""
 
+import math
+
 import pytest
 
 from cueing import mpc
 from cueing.evaluation.latency import budget_frames, undelayed_errors
-from cueing.evaluation.optimum import geomean
 from cueing.evaluation.scenarios import onset_suite
 from cueing.mpc_design import preview_rate_weight
 from cueing.params import DEFAULT_PARAMS
 
 MPC = DEFAULT_PARAMS.replace(algorithm="mpc")
-PREVIEWS_S = (0.0, 0.025, 0.05, 0.1)
 SUITE = onset_suite()
 
 
-@pytest.mark.parametrize("name, axes", [("surge-pulse-0.3s", ("fx", "q")), ("surge-pulse-1s", ("fx", "q")), ("surge-step", ("fx", "q")), ("sway-step", ("fy", "p"))])
+#: the previews checked, 0 to 1 s (the latency budgets and the scripted flights' default)
+PREVIEWS_S = (0.0, 0.025, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0)
+
+
+def pair_error(e: dict, axes) -> float:
+    """A case's error: the root sum of squares of its two axes' threshold RMS, the whole cue of the
+    pair (what the MPC minimises; the geometric mean of the two has no floor: a cab that gives up
+    one cue of the pair scores near 0 on it)."""
+    return math.sqrt(sum(e[a] ** 2 for a in axes))
+
+
+@pytest.mark.parametrize("name, axes", [("surge-pulse-0.3s", ("fx", "q")), ("surge-pulse-1s", ("fx", "q")), ("surge-step", ("fx", "q")),
+                                        ("sway-step", ("fy", "p")), ("sway-pulse-0.3s", ("fy", "p"))])
 def test_more_preview_is_never_worse_on_generated_onsets(name, axes):
-    # scored undelayed: what the preview alone is worth (with 50 ms the 0.3 s pulse was 1.84x the causal run's error)
-    scores = []
-    for s in PREVIEWS_S:
-        e = undelayed_errors(MPC, budget_frames(MPC, SUITE[name], s), s)
-        scores.append(geomean(e[a] for a in axes))
-    # with the guard's least blend (mpc_guard_least_blend) the 100 ms preview of the 0.3 s pulse is
-    # 1.04x the 50 ms one (its rate weight lower, the guard's hold the same), still 0.96x the causal run
-    for shorter, longer, s in zip(scores, scores[1:], PREVIEWS_S[1:]):
-        assert longer <= shorter * 1.05 and longer <= scores[0] * 1.005, (name, s, scores)
+    # scored undelayed: what the preview alone is worth (with 50 ms the 0.3 s pulse was once 1.84x
+    # the causal run's error); 0.5 % for the 0.3 s sway pulse, whose error stays within 0.3 % of the
+    # causal run's up to 200 ms of preview
+    scores = [pair_error(undelayed_errors(MPC, budget_frames(MPC, SUITE[name], s), s), axes) for s in PREVIEWS_S]
+    for i in range(1, len(scores)):
+        assert scores[i] <= min(scores[:i]) * 1.005, (name, PREVIEWS_S[i], scores)
 
 
 def test_the_preview_fraction_grows_with_the_ticks_known_and_is_whole_at_the_full_length():
