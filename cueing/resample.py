@@ -37,7 +37,7 @@ a jump of more than ``RESYNC_GAP_S`` restarts the buffer (a new epoch, e.g. an a
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -92,11 +92,23 @@ class ResamplerState:
     playout_s: float = 0.0  # the playout delay at the last arrival
     playout_target_s: float = 0.0  # where it was heading then (the window's quantile, bounded)
     backlog_tick_s: float | None = None  # the first arrival tick after a silence: a backlog, not jitter
+    observed_ranked: tuple[float, ...] = ()  # ``observed`` in ascending order (its quantile without a sort per push)
 
 
-def _quantile(values: tuple[float, ...], q: float) -> float:
-    """The ``q`` quantile of ``values`` (the smallest value with at least a fraction ``q`` at or below it)."""
-    return sorted(values)[max(0, math.ceil(q * len(values)) - 1)]
+def _quantile(ranked: tuple[float, ...], q: float) -> float:
+    """The ``q`` quantile of values in ascending order (the smallest value with at least a
+    fraction ``q`` at or below it)."""
+    return ranked[max(0, math.ceil(q * len(ranked)) - 1)]
+
+
+def _ranked_without(ranked: tuple[float, ...], gone: tuple[float, ...]) -> tuple[float, ...]:
+    """``ranked`` (ascending) with one value equal to each of ``gone`` taken out."""
+    out = list(ranked)
+    for v in gone:
+        i = bisect_left(out, v)
+        if i < len(out) and out[i] == v:
+            del out[i]
+    return tuple(out)
 
 
 def playout_delay(state: ResamplerState, t_tick_s: float, params=None) -> float:
@@ -119,7 +131,7 @@ def push(state: ResamplerState, t_tick_s: float, row: MotionRow, params=None) ->
     offset = state.offset_s
     period = state.period_s
     resyncs = state.resyncs
-    observed_window, observed_ticks = state.observed, state.observed_ticks
+    observed_window, observed_ticks, ranked = state.observed, state.observed_ticks, state.observed_ranked
     backlog = state.backlog_tick_s
     offset_reset = False
     if rows:
@@ -127,11 +139,11 @@ def push(state: ResamplerState, t_tick_s: float, row: MotionRow, params=None) ->
         if row.t_s <= last_t:
             if row.t_s < last_t - RESYNC_GAP_S:
                 # source clock restarted (reboot): new epoch
-                rows, offset, resyncs, observed_window, observed_ticks, offset_reset = (), None, resyncs + 1, (), (), True
+                rows, offset, resyncs, observed_window, observed_ticks, ranked, offset_reset = (), None, resyncs + 1, (), (), (), True
             else:
                 return _replace(state, rejected=state.rejected + 1)
         elif row.t_s - last_t > RESYNC_GAP_S:
-            rows, offset, resyncs, observed_window, observed_ticks, offset_reset = (), None, resyncs + 1, (), (), True
+            rows, offset, resyncs, observed_window, observed_ticks, ranked, offset_reset = (), None, resyncs + 1, (), (), (), True
         else:
             gap = row.t_s - last_t
             period = gap if len(rows) == 1 and state.period_s == DEFAULT_PERIOD_S else period + 0.1 * (gap - period)
@@ -149,10 +161,13 @@ def push(state: ResamplerState, t_tick_s: float, row: MotionRow, params=None) ->
             backlog = t_tick_s  # what queued up while nothing came (a start, a stall) is not jitter
         cut = bisect_right(observed_ticks, t_tick_s - params.playout_window_s)  # older than the window
         if cut:
+            ranked = _ranked_without(ranked, observed_window[:cut])
             observed_window, observed_ticks = observed_window[cut:], observed_ticks[cut:]
         if t_tick_s != backlog:
             observed_window, observed_ticks = observed_window + (observed,), observed_ticks + (t_tick_s,)
-        lateness = _quantile(observed_window, params.playout_quantile) - offset if observed_window else 0.0
+            i = bisect_right(ranked, observed)
+            ranked = ranked[:i] + (observed,) + ranked[i:]
+        lateness = _quantile(ranked, params.playout_quantile) - offset if observed_window else 0.0
         # lateness within a tick and a millisecond is the tick grid's own (a sample is seen at the
         # tick after it arrives; offline runs see exactly that): no delay for it
         target = min(params.playout_max_s, max(0.0, lateness - params.dt_s - PLAYOUT_SLACK_S))
@@ -165,7 +180,7 @@ def push(state: ResamplerState, t_tick_s: float, row: MotionRow, params=None) ->
             rows = rows[start:]
     else:
         rows = rows[-4:]
-    return ResamplerState(rows, offset, period, t_tick_s, state.rejected, resyncs, observed_window, observed_ticks, playout, target, backlog)
+    return ResamplerState(rows, offset, period, t_tick_s, state.rejected, resyncs, observed_window, observed_ticks, playout, target, backlog, ranked)
 
 
 def _replace(state: ResamplerState, **kw) -> ResamplerState:

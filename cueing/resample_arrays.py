@@ -70,6 +70,7 @@ class ResamplerArrays(NamedTuple):
     rows: np.ndarray  # (ROWS_CAPACITY, 7)
     observed: np.ndarray  # (capacity, 2): observed offset t_tick - t_source, arrival tick
     scalars: np.ndarray  # (N_SCALARS,)
+    ranked: np.ndarray  # (capacity,): the window's observed offsets in ascending order, the first S_OBS_N
 
 
 def _none(v) -> float:
@@ -95,7 +96,9 @@ def of_state(state: ResamplerState, observed_capacity: int = OBSERVED_CAPACITY) 
     s[S_OFFSET], s[S_PERIOD], s[S_LAST_ARRIVAL] = _none(state.offset_s), state.period_s, _none(state.last_arrival_tick_s)
     s[S_REJECTED], s[S_RESYNCS], s[S_OBS_N] = state.rejected, state.resyncs, n_obs
     s[S_PLAYOUT], s[S_TARGET], s[S_BACKLOG] = state.playout_s, state.playout_target_s, _none(state.backlog_tick_s)
-    return ResamplerArrays(rows, observed, s)
+    ranked = np.zeros(observed.shape[0])
+    ranked[:n_obs] = np.sort(np.asarray(state.observed, dtype=float))
+    return ResamplerArrays(rows, observed, s, ranked)
 
 
 def to_state(st: ResamplerArrays) -> ResamplerState:
@@ -108,12 +111,13 @@ def to_state(st: ResamplerArrays) -> ResamplerState:
     rows = tuple(new(MotionRow, r) for r in st.rows[h:h + n].tolist())
     obs = st.observed[oh:oh + on]
     return ResamplerState(rows, _some(s[S_OFFSET]), s[S_PERIOD], _some(s[S_LAST_ARRIVAL]), int(s[S_REJECTED]), int(s[S_RESYNCS]),
-                          tuple(obs[:, 0].tolist()), tuple(obs[:, 1].tolist()), s[S_PLAYOUT], s[S_TARGET], _some(s[S_BACKLOG]))
+                          tuple(obs[:, 0].tolist()), tuple(obs[:, 1].tolist()), s[S_PLAYOUT], s[S_TARGET], _some(s[S_BACKLOG]),
+                          tuple(st.ranked[:on].tolist()))
 
 
 def copied(st: ResamplerArrays) -> ResamplerArrays:
     """An independent copy (to push rows known ahead of their arrival, as a preview does)."""
-    return ResamplerArrays(st.rows.copy(), st.observed.copy(), st.scalars.copy())
+    return ResamplerArrays(st.rows.copy(), st.observed.copy(), st.scalars.copy(), st.ranked.copy())
 
 
 def room(st: ResamplerArrays, n: int) -> bool:
@@ -127,8 +131,10 @@ def grown(st: ResamplerArrays, n: int) -> ResamplerArrays:
     h, k = int(s[S_OBS_HEAD]), int(s[S_OBS_N])
     observed = np.zeros((4 * (k + n) + 2, 2))
     observed[:k] = st.observed[h:h + k]
+    ranked = np.zeros(observed.shape[0])
+    ranked[:k] = st.ranked[:k]
     s[S_OBS_HEAD] = 0
-    return ResamplerArrays(st.rows, observed, s)
+    return ResamplerArrays(st.rows, observed, s, ranked)
 
 
 def _min(a: float, b: float) -> float:
@@ -164,9 +170,37 @@ def playout_delay(p: ReadParams, st: ResamplerArrays, t_tick_s: float) -> float:
     return _max(target, d - p.playout_shrink_per_s * since)
 
 
-def _quantile(obs: np.ndarray, h: int, n: int, q: float) -> float:
-    values = np.sort(obs[h:h + n, 0])
-    return values[max(0, math.ceil(q * n) - 1)]
+def _quantile(ranked: np.ndarray, n: int, q: float) -> float:
+    """:func:`cueing.resample._quantile` of the window's offsets, read off the window kept in
+    order (:func:`_rank`, :func:`_unrank`): the same order statistic without a sort per push (a
+    1000 Hz source holds 2000 offsets in its window)."""
+    return ranked[max(0, math.ceil(q * n) - 1)]
+
+
+def _rank(ranked: np.ndarray, n: int, v: float) -> None:
+    """Insert ``v`` into the ``n`` ordered values of ``ranked`` (after any equal to it)."""
+    lo, hi = 0, n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if ranked[mid] <= v:
+            lo = mid + 1
+        else:
+            hi = mid
+    ranked[lo + 1:n + 1] = ranked[lo:n]
+    ranked[lo] = v
+
+
+def _unrank(ranked: np.ndarray, n: int, v: float) -> None:
+    """Remove one value equal to ``v`` from the ``n`` ordered values of ``ranked``."""
+    lo, hi = 0, n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if ranked[mid] < v:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < n and ranked[lo] == v:
+        ranked[lo:n - 1] = ranked[lo + 1:n]
 
 
 def _slot(a: np.ndarray, s: np.ndarray, head_at: int, n_at: int) -> int:
@@ -184,7 +218,7 @@ def _slot(a: np.ndarray, s: np.ndarray, head_at: int, n_at: int) -> int:
 def push(p: ReadParams, st: ResamplerArrays, t_tick_s: float, row: np.ndarray) -> bool:
     """:func:`cueing.resample.push` of ``row`` (7 floats: :class:`MotionRow`'s fields) at tick
     ``t_tick_s``, in place; False when the row is rejected (its time does not advance)."""
-    rows, obs, s = st.rows, st.observed, st.scalars
+    rows, obs, s, ranked = st.rows, st.observed, st.scalars, st.ranked
     t_row = row[0]
     period = s[S_PERIOD]
     offset_reset = False
@@ -225,12 +259,15 @@ def push(p: ReadParams, st: ResamplerArrays, t_tick_s: float, row: np.ndarray) -
         oh, on = int(s[S_OBS_HEAD]), int(s[S_OBS_N])
         cut = _bisect_right(obs, 1, oh, oh + on, t_tick_s - p.playout_window_s)  # older than the window
         if cut:
+            for c in range(cut):
+                _unrank(ranked, on - c, obs[oh + c, 0])
             s[S_OBS_HEAD], s[S_OBS_N] = oh + cut, on - cut
         if t_tick_s != backlog:
+            _rank(ranked, int(s[S_OBS_N]), observed)
             i = _slot(obs, s, S_OBS_HEAD, S_OBS_N)
             obs[i, 0], obs[i, 1] = observed, t_tick_s
         on = int(s[S_OBS_N])
-        lateness = _quantile(obs, int(s[S_OBS_HEAD]), on, p.playout_quantile) - offset if on else 0.0
+        lateness = _quantile(ranked, on, p.playout_quantile) - offset if on else 0.0
         target = _min(p.playout_max_s, _max(0.0, lateness - p.dt_s - PLAYOUT_SLACK_S))
         reach = t_tick_s - offset - playout - 3.0 * period
         h, n = int(s[S_ROWS_HEAD]), int(s[S_ROWS_N])

@@ -153,3 +153,22 @@ def test_the_pipeline_frames_carry_the_playout_delay_of_a_bursty_feed():
 def test_playout_parameters_out_of_range_are_refused_naming_the_field(field, value):
     with pytest.raises(ParamsError, match=field):
         DEFAULT_PARAMS.replace(**{field: value})
+
+
+@settings(max_examples=30, deadline=None)
+@given(rate_hz=st.sampled_from([30.0, 250.0, 1000.0]), seed=st.integers(0, 2**31 - 1), jitter_ms=st.floats(0.0, 40.0), window_s=st.floats(0.1, 3.0))
+def test_the_playout_window_is_kept_in_order_as_it_slides(rate_hz, seed, jitter_ms, window_s):
+    # the quantile is read off the window kept in order (no sort per push): after every push the
+    # ranked offsets are the window's, sorted, as the window slides and repeats values
+    params = DEFAULT_PARAMS.replace(playout_window_s=window_s)
+    rng = np.random.default_rng(seed)
+    times = np.arange(0.0, 4.0, 1.0 / rate_hz)
+    arrivals = times + rng.uniform(0.0, jitter_ms * 1e-3, times.size).round(3)  # rounded: equal offsets recur
+    state, i = rs.ResamplerState(), 0
+    for k in range(int(4.0 / DT) + 5):
+        t = k * DT
+        while i < times.size and arrivals[i] <= t + 1e-9:
+            state = rs.push(state, t, MotionRow(float(times[i]), 0.0, 0.0, -9.8, 0.0, 0.0, 0.0), params)
+            i += 1
+            assert state.observed_ranked == tuple(sorted(state.observed))
+    assert len(state.observed) > 0
