@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 LIMIT_MB = 300.0
 
 
@@ -118,8 +119,10 @@ def main() -> int:
               f"(target <= {LIVE_LIMIT_MB:.0f} MB each: {'yes' if ok else 'NO'}); load average {os.getloadavg()[0]:.2f}")
         return 0 if ok else 1
     sizes = [int(float(x)) for x in args.rows.split(",") if x.strip()]
-    print("| rows | input MB | ticks | peak RSS, cue + writer (MB) | kernel peak, one process (MB) | s |")
-    print("| ---: | ---: | ---: | ---: | ---: | ---: |")
+    from cueing.offline import COMPILE_MIN_TICKS
+
+    print("| rows | input MB | ticks | path | peak RSS, cue + writer (MB) | kernel peak, one process (MB) | s |")
+    print("| ---: | ---: | ---: | --- | ---: | ---: | ---: |")
     results = []
     for n in sizes:
         with tempfile.TemporaryDirectory(prefix="polarstar-mem-") as tmp:
@@ -127,11 +130,14 @@ def main() -> int:
             size = write_input(inp, n, args.rate_hz)
             r = measure(inp, out, args.algorithm)
             ticks = sum(1 for _ in out.open()) - 1
+        # classical and roma run compiled from COMPILE_MIN_TICKS ticks on (numba and LLVM loaded), in plain Python below
+        r["path"] = "compiled" if ticks >= COMPILE_MIN_TICKS and args.algorithm != "mpc" else "python"
         results.append(r)
-        print(f"| {n:,} | {size / 1e6:.0f} | {ticks:,} | {r['tree_mb']:.0f} | {r['maxrss_mb']:.0f} | {r['s']:.0f} |", flush=True)
+        print(f"| {n:,} | {size / 1e6:.0f} | {ticks:,} | {r['path']} | {r['tree_mb']:.0f} | {r['maxrss_mb']:.0f} | {r['s']:.0f} |", flush=True)
     worst = max(r["tree_mb"] for r in results)
-    flat = worst <= 1.25 * min(r["tree_mb"] for r in results) + 10
-    print(f"\nflat: {'yes' if flat else 'NO'}; worst {worst:.0f} MB (target < {LIMIT_MB:.0f} MB): {'yes' if worst < LIMIT_MB else 'NO'}")
+    # flat: no growth with the length among the runs on one path
+    flat = all(max(g) <= 1.25 * min(g) + 10 for g in ([r["tree_mb"] for r in results if r["path"] == path] for path in ("python", "compiled")) if g)
+    print(f"\nflat (on each path): {'yes' if flat else 'NO'}; worst {worst:.0f} MB (target < {LIMIT_MB:.0f} MB): {'yes' if worst < LIMIT_MB else 'NO'}")
     return 0 if flat and worst < LIMIT_MB else 1
 
 
