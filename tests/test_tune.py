@@ -297,3 +297,16 @@ def test_a_quick_tune_flies_less_skips_the_limit_and_prints_a_summary(tmp_path, 
     assert "not computed (--quick)" in summary and len(summary.splitlines()) <= 8
     assert f"{QUICK_EVALUATIONS['classical']} points of {QUICK_EVALUATIONS['classical']}" in report and "nan" not in report.lower()
     assert len(_points(out)) == QUICK_EVALUATIONS["classical"]
+
+
+def test_a_latency_budgets_limit_is_the_causal_bound_not_the_optimum_delayed():
+    # a cab S late depends on the aircraft up to the present only: its limit rests until the onset
+    from cueing.evaluation.optimum import causal_bound
+
+    params, flight = CueingParams(), onset_suite()["surge-step"]
+    late = tuning.flight_limit(params, flight, 0.05)
+    now = tuning.flight_limit(params, flight, 0.0)
+    bound = causal_bound(params, flight, rate_weights=(1.0,)).errors[0]
+    assert late.errors == tuple(bound[a] for a in tuning.AXES) and late.scored == now.scored
+    fx, q = tuning.AXES.index("fx"), tuning.AXES.index("q")
+    assert late.errors[fx] ** 2 + late.errors[q] ** 2 > 1.5 * (now.errors[fx] ** 2 + now.errors[q] ** 2)

@@ -245,13 +245,23 @@ def scored_axes(params: CueingParams, samples: Sequence[MotionSample]) -> tuple[
 
 
 def flight_limit(params: CueingParams, samples: Sequence[MotionSample], budget_s: float = 0.0) -> FlightLimit:
-    """The full-preview optimum on the rig of ``params`` (cueing/evaluation/optimum.py), late by
-    the latency budget ``budget_s`` (0: not late), and, from the same resampled reference, which
-    axes the flight scores (``compare``'s rule)."""
+    """A flight's limit on the rig of ``params`` and, from the same resampled reference, which
+    axes the flight scores (``compare``'s rule). Without a latency budget (``budget_s`` 0) the
+    limit is the full-preview optimum (cueing/evaluation/optimum.py). With one, it is the causal
+    bound (:func:`~cueing.evaluation.optimum.causal_bound`, at rate weight 1: the sum of squares
+    the optimum minimises): a cab ``budget_s`` late, scored against the undelayed aircraft,
+    depends on the aircraft up to the present only, so it cannot reach the optimum delayed."""
+    if budget_s > 0.0:
+        from .optimum import causal_bound
+
+        bound = causal_bound(params, samples, rate_weights=(1.0,))
+        e = bound.errors[0]
+        ref = bound.solutions[0]
+        return FlightLimit(tuple(float(e[a]) for a in AXES), _scored_of_reference(ref.ref_f_mps2, ref.ref_omega_radps))
     from .latency import delayed_optimum_errors
 
     opt = optimum(params, samples)
-    e = delayed_optimum_errors(params, opt, budget_s)
+    e = delayed_optimum_errors(params, opt, 0.0)
     return FlightLimit(tuple(float(e[a]) for a in AXES), _scored_of_reference(opt.ref_f_mps2, opt.ref_omega_radps))
 
 
