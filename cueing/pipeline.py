@@ -280,23 +280,22 @@ def tick_times(t_start_s: float, t_end_s: float, dt_s: float) -> Iterator[float]
         yield (t0_ns + k * dt_ns) / 1e9
 
 
-def iter_ticks(
+def deliveries(
     params: CueingParams,
     samples: Iterable[MotionSample],
-    state: PipelineState | None = None,
     t_start_s: float | None = None,
     t_end_s: float | None = None,
-) -> Iterator[tuple[PipelineState, CueFrame]]:
-    """The offline run as a stream of ``(state, frame)``: ticks every ``dt_s`` from ``t_start_s``
-    (default: the first sample's time) to ``t_end_s`` (default: the last sample's time); each
-    sample is delivered at the first tick at or after its timestamp.
+) -> Iterator[tuple[float, Sequence[MotionSample], Sequence[MotionSample]]]:
+    """The offline run's ticks as :func:`iter_ticks` runs them, before the chain: per tick ``(t_s,
+    samples, preview)``, what :func:`step` (or a :class:`Pipeline`'s ``step``) takes. Ticks every
+    ``dt_s`` from ``t_start_s`` (default: the first sample's time) to ``t_end_s`` (default: the
+    last sample's time); each sample is delivered at the first tick at or after its timestamp;
+    ``preview``: the samples not yet delivered within :func:`preview_window_s` of the tick.
 
     ``samples`` may be any iterable (a reader streaming a file): it is read lazily, only as far
     as a tick needs (its own samples, the MPC preview, whether another tick follows), and the
     samples already delivered are dropped, so memory stays bounded whatever the input's length.
     A lazy input must be in time order for the end to be found (the last sample's time)."""
-    coeffs = design(params)
-    st = state or initial_state(params)
     it = iter(samples)
     buf: list[MotionSample] = []
     base = 0  # index (in the whole input) of buf[0]
@@ -353,12 +352,30 @@ def iter_ticks(
             while have(k_end) and buf[k_end - base].t_s <= t + look:
                 k_end += 1
             preview = buf[j - base:k_end - base]
-        st, frame = step(params, st, t, buf[i - base:j - base], coeffs, preview)
+        delivered = buf[i - base:j - base]
         i = j
         k += 1
         if i - base >= 4096:  # drop what was delivered
             del buf[:i - base]
             base = i
+        yield t, delivered, preview
+
+
+def iter_ticks(
+    params: CueingParams,
+    samples: Iterable[MotionSample],
+    state: PipelineState | None = None,
+    t_start_s: float | None = None,
+    t_end_s: float | None = None,
+) -> Iterator[tuple[PipelineState, CueFrame]]:
+    """The offline run as a stream of ``(state, frame)``: :func:`step` on each of the run's
+    :func:`deliveries` (ticks every ``dt_s`` from ``t_start_s``, default the first sample's time,
+    to ``t_end_s``, default the last sample's time; each sample delivered at the first tick at or
+    after its timestamp; the input read lazily, memory bounded whatever its length)."""
+    coeffs = design(params)
+    st = state or initial_state(params)
+    for t, delivered, preview in deliveries(params, samples, t_start_s, t_end_s):
+        st, frame = step(params, st, t, delivered, coeffs, preview)
         yield st, frame
 
 
