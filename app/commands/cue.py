@@ -3,7 +3,9 @@
 The input is streamed: rows are read, cued and handed to the writer as they come, so memory stays
 bounded whatever the file's length (``benchmarks/bench_memory.py``). Classical and ROMA run on the
 compiled chain in blocks of ticks (:mod:`cueing.offline`: the same numbers as the live path), the
-MPC tick by tick through :func:`cueing.pipeline.iter_ticks`. The output is written as
+MPC tick by tick, on the live loop's compiled tick (:class:`cueing.live.LivePipeline`, the same
+frames as a live run) where it is cached or the run is long enough to compile it, else through
+:func:`cueing.pipeline.iter_ticks`. The output is written as
 ``OUT.csv.partial`` and renamed into place when the run ends (``app/output_files.py``); Ctrl-C or
 SIGTERM stops the run, flushes what was cued, keeps it as the partial file and prints the summary.
 """
@@ -55,7 +57,9 @@ def run(args: argparse.Namespace) -> int:
     interrupted = False
     fast = offline.covers(params)
     samples = itertools.chain([first], blocks)
-    run = offline.run_blocks(params, samples, compiled=offline.compiled_for(_expected_ticks(stream, first.rows[:, 0], params.dt_s))) if fast else None
+    expected = _expected_ticks(stream, first.rows[:, 0], params.dt_s)
+    run = offline.run_blocks(params, samples, compiled=offline.compiled_for(expected)) if fast else None
+    chain = None if fast else _live_chain(params, expected)
     tally = _Tally(initial_state(params), t0)
     with output:
         try:
@@ -74,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
                 if fast:  # the compiled chain, in blocks of ticks (cueing/offline.py)
                     tally.blocks(run, writer, progress if bar.shown else None)
                 else:
-                    tally.frames(params, (b.sample(i) for b in samples for i in range(b.n)), writer, progress if bar.shown else None)
+                    tally.frames(params, (b.sample(i) for b in samples for i in range(b.n)), writer, progress if bar.shown else None, chain)
             except CueCsvError as exc:
                 if "cannot write" in str(exc):
                     raise
@@ -111,12 +115,27 @@ def _expected_ticks(stream, head_t_s, dt_s: float) -> float:
     return rows / rate_hz / dt_s
 
 
+def _live_chain(params, n_ticks: float):
+    """The live loop's compiled ticks for a run tick by tick (the MPC): from numba's cache, or
+    compiled into it when the run is long enough to pay for that (as the blocks' chain,
+    :func:`cueing.offline.compiled_for`); None for the plain-Python pipeline (no numba, no cache,
+    a short run, or a chain that would not load)."""
+    from cueing import live, offline
+
+    try:
+        return live.load(params, compile=offline.compiled_for(n_ticks) is None)
+    except Exception as exc:  # noqa: BLE001 - a chain numba cannot load: the run goes on in Python, the same numbers within 1e-9
+        log.warning("the compiled cueing chain did not load (%s: %s); this run uses the plain-Python chain", type(exc).__name__, exc)
+        return None
+
+
 class _Tally:
     """What a run has done so far (kept when it is interrupted): the pipeline's last state, the
     ticks written, the peak |yaw|, |pitch|, |roll| of the realised cab."""
 
     def __init__(self, state, t0_s: float):
         self.state, self.t0_s, self.ticks, self.peak = state, t0_s, 0, [0.0, 0.0, 0.0]
+        self.compiled = False  # whether the frames ran on the live loop's compiled tick
 
     def blocks(self, run, writer, progress) -> None:
         """The compiled chain's blocks (:func:`cueing.offline.run_blocks`) to the writer."""
@@ -132,12 +151,31 @@ class _Tally:
         finally:
             self.state = run.state  # after the last block written (made once: it is the resampler's whole buffer)
 
-    def frames(self, params, samples, writer, progress) -> None:
-        """:func:`cueing.pipeline.iter_ticks` frame by frame to the writer (the MPC)."""
-        from cueing.pipeline import iter_ticks
+    def frames(self, params, samples, writer, progress, chain=None) -> None:
+        """The run frame by frame to the writer (the MPC): on ``chain`` (the live loop's compiled
+        ticks, :class:`cueing.live.LivePipeline` over :func:`cueing.pipeline.deliveries`) when
+        it runs these parameters, else :func:`cueing.pipeline.iter_ticks`."""
+        from cueing.live import LivePipeline
+        from cueing.pipeline import deliveries, iter_ticks
 
+        pipe = LivePipeline(params, self.state, chain) if chain is not None else None
+        if pipe is not None and pipe.compiled:
+            self.compiled = True
+            try:
+                self._write_frames((pipe.step(t, delivered, preview) for t, delivered, preview in deliveries(params, samples)), writer, progress)
+            finally:
+                self.state = pipe.state
+            return
+
+        def python_frames():
+            for self.state, frame in iter_ticks(params, samples, self.state):
+                yield frame
+
+        self._write_frames(python_frames(), writer, progress)
+
+    def _write_frames(self, frames, writer, progress) -> None:
         peak = self.peak
-        for self.state, frame in iter_ticks(params, samples, self.state):
+        for frame in frames:
             writer.write(frame)
             self.ticks += 1
             if self.ticks % 100 == 0 and progress is not None:
