@@ -86,7 +86,19 @@ def _cues(angles, rates, accels, l):
     return f, w
 
 
-def solve_axis_qp(
+@dataclass(frozen=True)
+class _AxisQP:
+    """One axis's QP over a record in Clarabel's form: minimise ``1/2 z'Pz + q'z`` over ``z = [x,
+    v, a]`` (each of the record's length), with ``A_eq z = b_eq`` and ``|z| <= ub``."""
+
+    P: object
+    q: np.ndarray
+    A_eq: object
+    b_eq: np.ndarray
+    ub: np.ndarray
+
+
+def _axis_qp(
     alpha: np.ndarray,
     beta: np.ndarray,
     gamma: np.ndarray,
@@ -102,15 +114,8 @@ def solve_axis_qp(
     *,
     rate_weight: float = 1.0,
     rest_until_tick: int = 0,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
-    """One axis over the whole record, per tick ``k``:
-
-    minimise ``sum ((alpha x + beta a + gamma - f_ref)/0.17)^2 + rate_weight ((kappa v + delta -
-    rate_ref)/3 deg/s)^2 + accel_weight a^2`` over the double integrator from rest at 0, within
-    the bounds, and at rest at home (``x = v = a = 0``) on the ticks ``k < rest_until_tick``.
-    Returns ``(x, v, a, status)``.
-    """
-    import clarabel
+) -> _AxisQP:
+    """The QP of :func:`solve_axis_qp` (same arguments), not solved."""
     from scipy import sparse
 
     N = f_ref.size
@@ -138,23 +143,113 @@ def solve_axis_qp(
     rest = sparse.csc_matrix((np.ones(k0), (np.arange(k0), ia + np.arange(k0))), shape=(k0, 3 * N))
     Aeq = sparse.vstack([sparse.hstack([Z, I - Sh, -T * I]), sparse.hstack([I - Sh, -T * I, Z]), rest])
     beq = np.zeros(2 * N + k0)
-    I3 = sparse.identity(3 * N, format="csc")
     ub = np.concatenate([np.full(N, angle_bound), np.full(N, rate_bound), np.full(N, accel_bound)])
-    A = sparse.vstack([Aeq, I3, -I3]).tocsc()
-    b = np.concatenate([beq, ub, ub])
-    cones = [clarabel.ZeroConeT(2 * N + k0), clarabel.NonnegativeConeT(6 * N)]
+    return _AxisQP(P=P, q=q, A_eq=Aeq, b_eq=beq, ub=ub)
+
+
+def _solve_qp(qp: _AxisQP) -> tuple[np.ndarray, str]:
+    """Solve a QP of the form of :class:`_AxisQP` (Clarabel, one thread): ``(z, status)``."""
+    import clarabel
+    from scipy import sparse
+
+    n_eq, n = qp.A_eq.shape[0], qp.ub.size
+    I3 = sparse.identity(n, format="csc")
+    A = sparse.vstack([qp.A_eq, I3, -I3]).tocsc()
+    b = np.concatenate([qp.b_eq, qp.ub, qp.ub])
+    cones = [clarabel.ZeroConeT(n_eq), clarabel.NonnegativeConeT(2 * n)]
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.max_threads = 1
-    solver = clarabel.DefaultSolver(P, q, A, b, cones, settings)
+    solver = clarabel.DefaultSolver(qp.P, qp.q, A, b, cones, settings)
     sol = solver.solve()
-    z = np.asarray(sol.x)
-    return z[ix : ix + N], z[iv : iv + N], z[ia : ia + N], str(sol.status)
+    return np.asarray(sol.x), str(sol.status)
+
+
+def solve_axis_qp(
+    alpha: np.ndarray,
+    beta: np.ndarray,
+    gamma: np.ndarray,
+    f_ref: np.ndarray,
+    kappa: np.ndarray,
+    delta: np.ndarray,
+    rate_ref: np.ndarray,
+    dt_s: float,
+    angle_bound: float,
+    rate_bound: float,
+    accel_bound: float,
+    accel_weight: float,
+    *,
+    rate_weight: float = 1.0,
+    rest_until_tick: int = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """One axis over the whole record, per tick ``k``:
+
+    minimise ``sum ((alpha x + beta a + gamma - f_ref)/0.17)^2 + rate_weight ((kappa v + delta -
+    rate_ref)/3 deg/s)^2 + accel_weight a^2`` over the double integrator from rest at 0, within
+    the bounds, and at rest at home (``x = v = a = 0``) on the ticks ``k < rest_until_tick``.
+    Returns ``(x, v, a, status)``.
+    """
+    N = f_ref.size
+    qp = _axis_qp(
+        alpha, beta, gamma, f_ref, kappa, delta, rate_ref, dt_s, angle_bound, rate_bound, accel_bound, accel_weight,
+        rate_weight=rate_weight, rest_until_tick=rest_until_tick,
+    )
+    z, status = _solve_qp(qp)
+    return z[:N], z[N : 2 * N], z[2 * N : 3 * N], status
 
 
 def _geomean_score(ref_f, ref_w, cab_f, cab_w) -> float:
     e = metrics.normalised_rms_error(ref_f, ref_w, cab_f, cab_w)
     return float(math.exp(np.mean([math.log(max(e[a], metrics.GEOMEAN_FLOOR)) for a in SCORED_AXES])))
+
+
+def _yaw_derivatives(yaw_rad, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A yaw history (n,) and its rate and acceleration, differenced from rest."""
+    yaw = np.asarray(yaw_rad, dtype=float)
+    dyaw = np.diff(np.concatenate([[0.0], yaw])) / dt_s
+    ddyaw = np.diff(np.concatenate([[0.0], dyaw])) / dt_s
+    return yaw, dyaw, ddyaw
+
+
+def _pose(yaw3, x, v, a):
+    """The cab's (n, 3) angles, rates and accelerations (yaw, pitch, roll) from the yaw history
+    ``yaw3`` (:func:`_yaw_derivatives`) and the pitch and roll iterates (dicts by axis name)."""
+    yaw, dyaw, ddyaw = yaw3
+    ang = np.column_stack([yaw, x["pitch"], x["roll"]])
+    rat = np.column_stack([dyaw, v["pitch"], v["roll"]])
+    acc = np.column_stack([ddyaw, a["pitch"], a["roll"]])
+    return ang, rat, acc
+
+
+def _linearised_axis(axis: str, yaw3, x, v, a, ref_f_mps2, ref_omega_radps, l: float) -> tuple[np.ndarray, ...]:
+    """The cue pair of ``axis`` ("pitch": f_x, q; "roll": f_y, p) linearised about the iterate
+    (dicts by axis name): ``(alpha, beta, gamma, f_ref, kappa, delta, rate_ref)`` of
+    :func:`solve_axis_qp`, relinearising ``g sin(x)``, the cross-axis factors and the centripetal
+    terms (in ``gamma``, ``delta``: the exact cues less their linear part)."""
+    g = G_MPS2
+    n = ref_f_mps2.shape[0]
+    f, w = _cues(*_pose(yaw3, x, v, a), l)
+    xh, vh, ah = x[axis], v[axis], a[axis]
+    if axis == "pitch":
+        c_other = np.cos(x["roll"])
+        alpha = g * np.cos(xh)  # d f_x / d pitch (gravity term)
+        beta = -l * c_other  # d f_x / d pitch''
+        kappa = c_other  # d q / d pitch'
+        f_now, w_now = f[:, 0], w[:, 1]
+        f_ref, rate_ref = ref_f_mps2[:, 0], ref_omega_radps[:, 1]
+    else:
+        alpha = -g * np.cos(x["pitch"]) * np.cos(xh)  # d f_y / d roll
+        beta = np.full(n, l)  # d f_y / d roll''
+        kappa = np.ones(n)  # d p / d roll'
+        f_now, w_now = f[:, 1], w[:, 0]
+        f_ref, rate_ref = ref_f_mps2[:, 1], ref_omega_radps[:, 0]
+    gamma = f_now - alpha * xh - beta * ah
+    delta = w_now - kappa * vh
+    return alpha, beta, gamma, f_ref, kappa, delta, rate_ref
+
+
+#: the Gauss-Newton order of the axes: (index in (yaw, pitch, roll), name)
+_GN_AXES = ((1, "pitch"), (2, "roll"))
 
 
 def optimum_from_reference(
@@ -175,11 +270,9 @@ def optimum_from_reference(
     ``rate_weight`` multiplies the rate terms of the cost (1: the metric's natural quadratic
     form); ``rest_until_tick`` holds pitch and roll at rest at home on the ticks before it (see
     :func:`causal_bound`)."""
-    T, l, g = params.dt_s, params.head_offset_m, G_MPS2
+    T, l = params.dt_s, params.head_offset_m
     n = t_s.size
-    yaw = np.asarray(yaw_rad, dtype=float)
-    dyaw = np.diff(np.concatenate([[0.0], yaw])) / T
-    ddyaw = np.diff(np.concatenate([[0.0], dyaw])) / T
+    yaw3 = _yaw_derivatives(yaw_rad, T)
     x = {"pitch": np.zeros(n), "roll": np.zeros(n)}
     v = {"pitch": np.zeros(n), "roll": np.zeros(n)}
     a = {"pitch": np.zeros(n), "roll": np.zeros(n)}
@@ -187,45 +280,19 @@ def optimum_from_reference(
     history = []
     aw = regularisation * (l / FORCE_UNIT_MPS2) ** 2
 
-    def assemble():
-        ang = np.column_stack([yaw, x["pitch"], x["roll"]])
-        rat = np.column_stack([dyaw, v["pitch"], v["roll"]])
-        acc = np.column_stack([ddyaw, a["pitch"], a["roll"]])
-        return ang, rat, acc
-
     for _ in range(passes):
-        for i, axis in ((1, "pitch"), (2, "roll")):
-            ang, rat, acc = assemble()
-            f, w = _cues(ang, rat, acc, l)
-            xh, vh, ah = x[axis], v[axis], a[axis]
-            if axis == "pitch":
-                other = x["roll"]
-                c_other = np.cos(other)
-                alpha = g * np.cos(xh)  # d f_x / d pitch (gravity term)
-                beta = -l * c_other  # d f_x / d pitch''
-                kappa = c_other  # d q / d pitch'
-                f_now, w_now = f[:, 0], w[:, 1]
-                f_ref, rate_ref = ref_f_mps2[:, 0], ref_omega_radps[:, 1]
-            else:
-                other = x["pitch"]
-                alpha = -g * np.cos(other) * np.cos(xh)  # d f_y / d roll
-                beta = np.full(n, l)  # d f_y / d roll''
-                kappa = np.ones(n)  # d p / d roll'
-                f_now, w_now = f[:, 1], w[:, 0]
-                f_ref, rate_ref = ref_f_mps2[:, 1], ref_omega_radps[:, 0]
-            gamma = f_now - alpha * xh - beta * ah
-            delta = w_now - kappa * vh
+        for i, axis in _GN_AXES:
+            lin = _linearised_axis(axis, yaw3, x, v, a, ref_f_mps2, ref_omega_radps, l)
             xs, vs, as_, st = solve_axis_qp(
-                alpha, beta, gamma, f_ref, kappa, delta, rate_ref, T,
+                *lin, T,
                 angle_bound_fraction * params.angle_bounds_rad[i], params.rate_bounds_radps[i],
                 params.accel_bounds_radps2[i], aw, rate_weight=rate_weight, rest_until_tick=rest_until_tick,
             )
             x[axis], v[axis], a[axis] = xs, vs, as_
             status[i - 1] = st
-        ang, rat, acc = assemble()
-        f, w = _cues(ang, rat, acc, l)
+        f, w = _cues(*_pose(yaw3, x, v, a), l)
         history.append(_geomean_score(ref_f_mps2, ref_omega_radps, f, w))
-    ang, rat, acc = assemble()
+    ang, rat, acc = _pose(yaw3, x, v, a)
     f, w = _cues(ang, rat, acc, l)
     return OptimumSolution(
         t_s=t_s, angles_rad=ang, rates_radps=rat, accels_radps2=acc, cab_f_mps2=f, cab_omega_radps=w,
