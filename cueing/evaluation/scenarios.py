@@ -91,4 +91,30 @@ def onset_suite(rate_hz: float = 30.0) -> dict[str, list[MotionSample]]:
     }
 
 
+def onset_family(
+    rate_hz: float = 30.0,
+    amplitude_mps2: float = 2.0,
+    edge_s: float = 0.1,
+    onset_s: float = 1.0,
+    duration_s: float = 8.0,
+) -> dict[str, list[MotionSample]]:
+    """Flights a causal controller cannot tell apart at their onset: from level trim at rest, a
+    surge step and surge pulses of 0.3 s and 1 s, all of ``amplitude_mps2`` with raised-cosine
+    edges of ``edge_s`` starting at ``onset_s``, and the same three for sway (``duration_s`` long,
+    at ``rate_hz``). The three of an axis are equal until each pulse starts to end (``onset_s +
+    pulse - edge_s``), surge and sway until the onset: the family of
+    :func:`cueing.evaluation.optimum.joint_causal_bound`."""
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    z = np.zeros_like(t)
+    g = np.full_like(t, -G_MPS2)
+    shapes = {
+        "step": amplitude_mps2 * _edge(t, onset_s, duration_s + 1e3, edge_s),
+        "pulse-0.3s": amplitude_mps2 * _edge(t, onset_s, onset_s + 0.3, edge_s),
+        "pulse-1s": amplitude_mps2 * _edge(t, onset_s, onset_s + 1.0, edge_s),
+    }
+    out = {f"surge-{name}": _samples(t, f, z, g, z, z, z) for name, f in shapes.items()}
+    out.update({f"sway-{name}": _samples(t, z, f, g, z, z, z) for name, f in shapes.items()})
+    return out
+
+
 BUILTIN = {"aerobatic": aerobatic}
