@@ -27,6 +27,9 @@ limit), ``|v| <= V``, ``|a| <= A``.
 its rate terms weighted over a grid: a lower bound on what any causal controller, or any
 controller with a latency budget scored against the undelayed aircraft, can reach.
 
+Its joint form over a family of flights a causal controller cannot tell apart at first is
+:mod:`cueing.evaluation.joint`.
+
 :func:`compare_to_limit` runs the given algorithms and the optimum on the same samples and returns
 table rows; :func:`manoeuvre_suite` is a synthetic suite (steps, pulses, turns, random flight).
 """
