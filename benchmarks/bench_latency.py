@@ -8,6 +8,7 @@ aircraft, at the head, in perception-threshold RMS units: 0.17 m/s^2, 3 deg/s).
     python benchmarks/bench_latency.py --svg docs/img/latency_trade.svg   # also the plot
     python benchmarks/bench_latency.py --jobs               # also classical, roma, causal mpc, mpc with 1 s preview
     python benchmarks/bench_latency.py --independent        # on generated flights the project does not tune on
+    python benchmarks/bench_latency.py --family             # only the joint causal bound on steps and pulses (seconds)
 
 The suite is the project's generated one: the synthetic manoeuvres of
 ``cueing.evaluation.optimum.manoeuvre_suite`` (steps, pulses, turns, random flight) and the onset
@@ -31,6 +32,13 @@ cab that gives up one cue of the pair scores near 0). Per case and budget:
 - ``mpc, no delay``: the same mpc run scored undelayed (what the preview alone is worth; more
   preview should never be worse).
 
+``--family`` instead scores the onset family (``cueing.evaluation.scenarios.onset_family``: a
+surge step and surge pulses of 0.3 s and 1 s sharing their onset, the same for sway) per flight,
+by the root sum of squares: classical, the causal mpc (no preview), the per-flight causal bound
+and the joint causal bound (``cueing.evaluation.joint``: one causal cab over the flights, on every
+tick their references share), at equal weights (the least sum of the flights' cue costs) and
+weighted for the least geometric mean of the ratios to classical, beside the 0.80 target.
+
 The overall figure is the geometric mean of the cases' ratios; the summary sets the causal bound
 and the mpc, in both measures, beside the targets (0.80 x classical causal, 0.60 with a 50 ms budget). Prints figures
 only (no assertions).
@@ -50,7 +58,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cueing.evaluation.latency import budget_frames, delayed_errors, delayed_optimum_errors, undelayed_errors  # noqa: E402
 from cueing.evaluation.optimum import _pair_excited, causal_bound, geomean, manoeuvre_suite, optimum  # noqa: E402
-from cueing.evaluation.scenarios import onset_suite  # noqa: E402
+from cueing.evaluation.joint import joint_bound_least_geomean, joint_causal_bound  # noqa: E402
+from cueing.evaluation.scenarios import onset_family, onset_suite  # noqa: E402
 from cueing.params import CueingParams  # noqa: E402
 from cueing.pipeline import simulate  # noqa: E402
 from cueing.types import MotionSample  # noqa: E402
@@ -261,6 +270,37 @@ def jobs_table(params: CueingParams, suite: dict, m: dict, preview_s: float = 1.
     return "\n".join(lines)
 
 
+def family_table(params: CueingParams) -> str:
+    """The onset family per flight (x classical, a flight's error the root sum of squares of its
+    excited pair): the causal mpc, the per-flight causal bound and the joint causal bound at
+    equal weights and weighted for the least geometric mean, with their geometric means and
+    worst cases beside issue 26's causal targets."""
+    family = onset_family()
+    cols = {"classical": [], "causal mpc": [], "causal bound": []}
+    axes_of = {}
+    for name, samples in family.items():
+        bound = causal_bound(params, samples, rate_weights=(1.0,))
+        ref_f, ref_w = bound.solutions[0].ref_f_mps2, bound.solutions[0].ref_omega_radps
+        axes = axes_of[name] = next(axes for _, axes in PAIRS if _pair_excited(axes[0], ref_f, ref_w))
+        for kind, p in (("classical", params.replace(algorithm="classical")), ("causal mpc", params.replace(algorithm="mpc", mpc_preview_s=0.0))):
+            cols[kind].append(_case_error(_errors_of_frames(simulate(p, samples)[1]), axes, "rss"))
+        cols["causal bound"].append(_case_error(bound.errors[0], axes, "rss"))
+    cl = cols["classical"]
+    for kind, jb in (("joint bound, equal weights", joint_causal_bound(params, family)),
+                     ("joint bound, least geomean", joint_bound_least_geomean(params, family, cl))):
+        cols[kind] = [_case_error(jb.flight_errors(name), axes_of[name], "rss") for name in family]
+    kinds = [k for k in cols if k != "classical"]
+    ratios = {k: [v / c for v, c in zip(cols[k], cl)] for k in kinds}
+    lines = ["", "the onset family: one causal controller cannot tell a step from a pulse until the pulse ends (x classical; "
+             "a flight's error: the root sum of squares of its pair)", "",
+             "| flight | classical (thr RMS) | " + " | ".join(kinds) + " | target |", "| --- | --- |" + " --- |" * (len(kinds) + 1)]
+    for i, name in enumerate(family):
+        lines.append(f"| {name} | {cl[i]:.2f} | " + " | ".join(f"{ratios[k][i]:.2f}" for k in kinds) + " | |")
+    for label, f, target in (("geometric mean", geomean, TARGETS[0][1]), ("worst case", max, TARGETS[0][2])):
+        lines.append(f"| {label} | | " + " | ".join(f"{f(ratios[k]):.2f}" for k in kinds) + f" | {target:.2f} |")
+    return "\n".join(lines)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shortened manoeuvres and budgets 0, 50, 100 ms (to iterate)")
@@ -272,7 +312,12 @@ def main() -> int:
     ap.add_argument("--measure", choices=MEASURES, default="rss", help="a case's error in the tables and the plot: the root sum of squares "
                     "of its two axes (rss, default: the whole cue of the pair) or their geometric mean (geomean); the summary gives both")
     ap.add_argument("--jobs", action="store_true", help="also each job's candidates: classical, roma, causal mpc, mpc with 1 s of preview")
+    ap.add_argument("--family", action="store_true", help="only the onset family: classical, causal mpc, causal bound and the joint causal bound "
+                    "per flight (seconds)")
     args = ap.parse_args()
+    if args.family:
+        print(family_table(CueingParams()))
+        return 0
     budgets = tuple(args.budgets) if args.budgets else ((0.0, 0.05, 0.1) if args.quick else BUDGETS_S)
     suite = independent_suite() if args.independent else generated_suite(args.quick)
     if args.only:
