@@ -164,9 +164,35 @@ def playout_delay(p: ReadParams, st: ResamplerArrays, t_tick_s: float) -> float:
     return _max(target, d - p.playout_shrink_per_s * since)
 
 
+#: a quantile with at most this many of the values at or above it (the playout quantile near 1)
+#: is found in one pass over them, not by sorting them
+TOP_K = 16
+
+
 def _quantile(obs: np.ndarray, h: int, n: int, q: float) -> float:
-    values = np.sort(obs[h:h + n, 0])
-    return values[max(0, math.ceil(q * n) - 1)]
+    """:func:`cueing.resample._quantile` of ``obs[h:h + n, 0]``: the ``k``-th largest value
+    (``k`` = ``n`` less its index in the sorted values), in one pass keeping the ``k`` largest
+    when ``k`` is at most :data:`TOP_K`, else by sorting."""
+    r = max(0, math.ceil(q * n) - 1)
+    k = n - r
+    if k < 1 or k > TOP_K:
+        return np.sort(obs[h:h + n, 0])[r]
+    top = np.empty(k)  # the k largest so far, in descending order
+    m = 0
+    for i in range(h, h + n):
+        v = obs[i, 0]
+        if m < k:
+            j = m
+            m += 1
+        elif v > top[k - 1]:
+            j = k - 1
+        else:
+            continue
+        while j > 0 and top[j - 1] < v:
+            top[j] = top[j - 1]
+            j -= 1
+        top[j] = v
+    return top[k - 1]
 
 
 def _slot(a: np.ndarray, s: np.ndarray, head_at: int, n_at: int) -> int:

@@ -170,3 +170,12 @@ def test_a_fast_source_grows_the_playout_window_and_gives_feed_steps_ticks(compi
     got = [row for b in run for row in zip(b.t.tolist(), map(tuple, b.ref.tolist()), b.stale.tolist(), b.rejected.tolist(), b.playout.tolist(), b.latest)]
     assert got == want
     assert run.state.resampler == resampler and len(resampler.observed) > ra.OBSERVED_CAPACITY // 2
+
+
+@settings(max_examples=200, deadline=None)
+@given(values=st.lists(st.sampled_from((0.0, 0.01, 0.02, -0.01, 0.013, 0.5)) | st.floats(-1.0, 1.0), min_size=1, max_size=80),
+       q=st.sampled_from((0.5, 0.9, 0.95, 0.99, 1.0)) | st.floats(0.5, 1.0), head=st.integers(0, 5))
+def test_the_array_quantile_is_the_resamplers_on_any_window(values, q, head):
+    obs = np.zeros((head + len(values) + 3, 2))
+    obs[head:head + len(values), 0] = values
+    assert ra._quantile(obs, head, len(values), q) == rs._quantile(tuple(values), q)
