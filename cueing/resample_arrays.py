@@ -9,10 +9,13 @@ along an array of twice that), ``observed`` (the playout window's observed offse
 arrival ticks, a window that slides likewise; :func:`room` says when it must grow) and
 ``scalars`` (the rest, at the ``S_*`` indices; NaN stands for None). :func:`push` and
 :func:`read` are :func:`cueing.resample.push` and :func:`~cueing.resample.read` step for step,
-writing the state in place (:func:`copied` first for a reading ahead, as
-:func:`cueing.resample.presented_ahead` does); :func:`of_state` and :func:`to_state` convert
-from and to :class:`~cueing.resample.ResamplerState`. ``tests/test_resample_arrays.py`` holds
-the two forms equal, bit for bit, on generated streams.
+writing the state in place, and :func:`presented_ahead` is
+:func:`cueing.resample.presented_ahead` (on a copy: :func:`copied`, or :func:`copy_into` an
+array already there); :func:`of_state` and :func:`to_state` convert from and to
+:class:`~cueing.resample.ResamplerState`. ``tests/test_resample_arrays.py`` holds the two forms
+equal, bit for bit, on generated streams. :class:`AheadArrays` keeps what a live tick's
+reading ahead runs on (the live loop's MPC preview, :mod:`cueing.live`) from tick to tick at the
+cost of what changed.
 
 ``min`` and ``max`` are spelled out (:func:`_min`, :func:`_max`) as Python's are (the first
 argument unless the second is strictly beyond it), so compiled code picks the same zero's sign.
@@ -20,6 +23,7 @@ argument unless the second is strictly beyond it), so compiled code picks the sa
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import NamedTuple
 
@@ -82,14 +86,13 @@ def _some(v: float):
 
 def of_state(state: ResamplerState, observed_capacity: int = OBSERVED_CAPACITY) -> ResamplerArrays:
     """The arrays of a :class:`~cueing.resample.ResamplerState`."""
+    n, n_obs = len(state.rows), len(state.observed)
     rows = np.zeros((ROWS_CAPACITY, 7))
-    if state.rows:
-        rows[:len(state.rows)] = state.rows
-    n_obs = len(state.observed)
+    if n:  # (np.fromiter: numpy's reading of nested sequences costs ten times as much)
+        rows[:n] = np.fromiter(itertools.chain.from_iterable(state.rows), float, 7 * n).reshape(n, 7)
     observed = np.zeros((max(observed_capacity, 2 * n_obs + 2), 2))
     if n_obs:
-        observed[:n_obs, 0] = state.observed
-        observed[:n_obs, 1] = state.observed_ticks
+        observed[:n_obs] = np.fromiter(itertools.chain(state.observed, state.observed_ticks), float, 2 * n_obs).reshape(2, n_obs).T
     s = np.zeros(N_SCALARS)
     s[S_ROWS_N] = len(state.rows)
     s[S_OFFSET], s[S_PERIOD], s[S_LAST_ARRIVAL] = _none(state.offset_s), state.period_s, _none(state.last_arrival_tick_s)
@@ -114,6 +117,19 @@ def to_state(st: ResamplerArrays) -> ResamplerState:
 def copied(st: ResamplerArrays) -> ResamplerArrays:
     """An independent copy (to push rows known ahead of their arrival, as a preview does)."""
     return ResamplerArrays(st.rows.copy(), st.observed.copy(), st.scalars.copy())
+
+
+def copy_into(src: ResamplerArrays, dst: ResamplerArrays) -> None:
+    """``dst`` takes ``src``'s state (in place, nothing allocated: what compiled code copies a
+    state with for a reading ahead), its windows at the start of its arrays; they must hold the
+    windows (``dst`` of :data:`ROWS_CAPACITY` rows takes any state's rows)."""
+    s, d = src.scalars, dst.scalars
+    h, n = int(s[S_ROWS_HEAD]), int(s[S_ROWS_N])
+    dst.rows[:n] = src.rows[h:h + n]
+    oh, on = int(s[S_OBS_HEAD]), int(s[S_OBS_N])
+    dst.observed[:on] = src.observed[oh:oh + on]
+    d[:] = s
+    d[S_ROWS_HEAD], d[S_OBS_HEAD] = 0.0, 0.0
 
 
 def room(st: ResamplerArrays, n: int) -> bool:
@@ -341,3 +357,117 @@ def _read_delayed(mode: int, rows: np.ndarray, h: int, n: int, tau: float, perio
             _lerp(rows[h + n - 2], newest, _min(tau, newest[0] + period), out)
     else:
         _lerp(rows[h + i - 1], rows[h + i], tau, out)
+
+
+def presented_ahead(p: ReadParams, st: ResamplerArrays, t_ns: int, dt_ns: int, n_ticks: int, future: np.ndarray, out: np.ndarray) -> int:
+    """:func:`cueing.resample.presented_ahead` on the arrays: the reference the resampler will
+    present at the ticks ``(t_ns + k dt_ns) / 1e9``, k = 1 .. ``n_ticks``, given the rows known
+    ahead of their arrival (``future``, one row of :class:`MotionRow`'s fields each, in time
+    order), each taken to arrive as that function takes it. ``st`` (a copy: :func:`copied`,
+    :func:`copy_into`) is pushed in place, and must have room (:func:`room`) for every row of
+    ``future``; the reading at tick k goes into ``out[k - 1]``. Returns how many ticks were read
+    (0: the state has no offset yet, or nothing is known ahead)."""
+    s, obs = st.scalars, st.observed
+    offset = s[S_OFFSET]
+    m = future.shape[0]
+    if offset != offset or m == 0:
+        return 0
+    oh, on = int(s[S_OBS_HEAD]), int(s[S_OBS_N])
+    if on:  # the least lateness of the playout window, where it is below the state's offset
+        least = obs[oh, 0]
+        for j in range(oh + 1, oh + on):
+            least = _min(least, obs[j, 0])
+        offset = _min(offset, least)
+    last_arrival = future[m - 1, 0] + offset
+    i = count = 0
+    for k in range(1, n_ticks + 1):
+        t = (t_ns + k * dt_ns) / 1e9
+        if t > last_arrival + 1e-9:
+            break
+        while i < m and future[i, 0] + offset <= t + 1e-9:
+            push(p, st, t, future[i])
+            i += 1
+        if not read(p, st, t, out[k - 1]):
+            break
+        count = k
+    return count
+
+
+class AheadArrays:
+    """What compiled code reads ahead on (:func:`presented_ahead`), tick after tick, each kept at
+    the cost of what changed: the resampler's state as arrays (``arrays``), following a
+    :class:`~cueing.resample.ResamplerState` (:meth:`follow`); the samples handed ahead of their
+    arrival as rows (:meth:`rows`, each converted once); the copy of the state the reading ahead
+    pushes into (:meth:`scratch`)."""
+
+    def __init__(self):
+        self.state = ResamplerState()  # the state the arrays stand for
+        self.arrays = of_state(self.state)
+        self._scratch = of_state(self.state)
+        self._samples: list = []  # the samples whose rows are self._rows[self._head:]
+        self._rows = np.zeros((64, 7))
+        self._head = 0
+
+    def follow(self, before: ResamplerState, samples, after: ResamplerState) -> np.ndarray:
+        """Make the arrays stand for ``after``, the state a tick's feed made of ``before`` with the
+        ``samples`` that arrived (:class:`~cueing.types.MotionSample`'s): returned are the rows
+        the caller pushes into :attr:`arrays` at that tick (as the feed pushed them; their push is
+        :func:`cueing.resample.push`, bit for bit), and that only when the arrays stood for
+        ``before``; else they are converted (:func:`of_state`) and nothing is to be pushed. The
+        rows of samples the last :meth:`rows` began with are its own (a view it writes past)."""
+        arrived = self._rows[:0]
+        if after is not self.state:
+            if before is self.state:
+                k = len(samples)
+                if self._samples[:k] == (samples if type(samples) is list else list(samples)):  # (the same objects: compared by identity)
+                    arrived = self._rows[self._head:self._head + k]
+                else:
+                    arrived = np.array([_row_of(s) for s in samples], dtype=float).reshape(k, 7)
+                if not room(self.arrays, k):
+                    self.arrays = grown(self.arrays, k)
+            else:
+                self.arrays = of_state(after)
+            self.state = after
+        return arrived
+
+    def rows(self, samples) -> np.ndarray:
+        """The ``samples`` (not yet arrived) as rows of :class:`MotionRow`'s fields (a view): a
+        tick's are the last one's (the same objects) less those that arrived, plus the newest, so
+        only those are converted."""
+        held, n = self._samples, len(samples)
+        m = len(held)
+        j = 0
+        if n:
+            first = samples[0]
+            while j < m and held[j] is not first:  # where these begin among the samples held
+                j += 1
+        keep = min(m - j, n)
+        if keep:
+            seen = samples[:keep]
+            if held[j:j + keep] != (seen if type(seen) is list else list(seen)):  # (compared by identity)
+                j, keep = m, 0
+        del held[:j]
+        del held[keep:]
+        rows, h = self._rows, self._head + j
+        if n > keep:
+            if h + n > rows.shape[0]:  # the rows to a new array's start (a longer one when they need it)
+                moved = np.zeros((max(rows.shape[0], 2 * n), 7))
+                moved[:keep] = rows[h:h + keep]
+                self._rows, rows, h = moved, moved, 0
+            rows[h + keep:h + n] = [_row_of(s) for s in samples[keep:]]
+            held.extend(samples[keep:])
+        self._head = h
+        return rows[h:h + n]
+
+    def scratch(self, pushes: int) -> ResamplerArrays:
+        """The arrays a reading ahead copies the state into (:func:`copy_into`) and pushes
+        ``pushes`` rows into."""
+        need = int(self.arrays.scalars[S_OBS_N]) + pushes
+        if 2 * need + 2 > self._scratch.observed.shape[0]:
+            self._scratch = of_state(ResamplerState(), 4 * need + 2)
+        return self._scratch
+
+
+def _row_of(s) -> tuple:
+    """A :class:`~cueing.types.MotionSample`'s row (:meth:`MotionRow.of`'s fields)."""
+    return (s.t_s, *s.specific_force_body_mps2, *s.omega_body_radps)

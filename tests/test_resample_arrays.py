@@ -179,3 +179,67 @@ def test_the_array_quantile_is_the_resamplers_on_any_window(values, q, head):
     obs = np.zeros((head + len(values) + 3, 2))
     obs[head:head + len(values), 0] = values
     assert ra._quantile(obs, head, len(values), q) == rs._quantile(tuple(values), q)
+
+
+def _compiled(func):
+    from cueing.compiled import compile_chain_function
+
+    return compile_chain_function(func)
+
+
+AHEAD = [pytest.param(_compiled, id="compiled", marks=pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")), pytest.param(lambda f: f, id="python")]
+
+
+@pytest.mark.parametrize("how", AHEAD)
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(stream=streams(), params=PARAMS, window=st.sampled_from((0.05, 0.3, 1.07)), n_ticks=st.sampled_from((1, 30, 100)))
+def test_reading_ahead_on_the_arrays_gives_presented_aheads_rows_bit_for_bit(how, stream, params, window, n_ticks):
+    presented_ahead, copy_into = how(ra.presented_ahead), how(ra.copy_into)
+    p = ra.read_params(params)
+    state = rs.ResamplerState()
+    arrays = ra.of_state(state)
+    dt_ns = round(params.dt_s * 1e9)
+    out = np.empty((n_ticks, 7))
+    for at, (t_tick, row) in enumerate(stream):
+        state = rs.push(state, t_tick, row, params)
+        ra.push(p, arrays, t_tick, np.array(row))
+        future = [r for _, r in stream[at + 1:] if r.t_s <= row.t_s + window]
+        want = rs.presented_ahead(state, t_tick, params.dt_s, n_ticks, future, params.resampler, params)
+        scratch = ra.of_state(rs.ResamplerState(), 4 * (len(state.observed) + len(future)) + 2)
+        copy_into(ra.of_state(state) if at % 2 else arrays, scratch)  # the state converted, or the arrays pushed along
+        rows = np.array(future, dtype=float).reshape(len(future), 7)
+        k = presented_ahead(p, scratch, round(t_tick * 1e9), dt_ns, n_ticks, rows, out)
+        assert [tuple(r) for r in out[:k].tolist()] == [tuple(r) for r in want]
+    assert ra.to_state(arrays) == state
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(samples=sample_streams(), params=PARAMS, window=st.integers(0, 40), handed=st.lists(st.sampled_from(("slice", "slice", "slice", "copies", "tuple", "skip")), min_size=1, max_size=400))
+def test_the_ahead_arrays_follow_the_feeds_state_and_give_each_previews_rows(samples, params, window, handed):
+    # each tick: the feed takes the samples due, and the rest of the next `window` are handed
+    # ahead: as a slice of the same objects (as the sources hand them), as equal copies, as a
+    # tuple, or not at all (a causal or stale tick: the arrays then no longer follow the state)
+    ahead = ra.AheadArrays()
+    p = ra.read_params(params)
+    resampler, latest = rs.ResamplerState(), None
+    t0 = samples[0].t_s
+    i = 0
+    for k in range(len(handed)):
+        t = t0 + k * params.dt_s
+        j = i
+        while j < len(samples) and samples[j].t_s <= t + 1e-9:
+            j += 1
+        before = resampler
+        resampler, latest, _, _ = feed_step(params, resampler, latest, t, samples[i:j])
+        how = handed[k]
+        preview = samples[j:j + window]
+        preview = {"slice": preview, "copies": [MotionSample(s.t_s, s.specific_force_body_mps2, s.omega_body_radps) for s in preview], "tuple": tuple(preview)}.get(how)
+        if preview is not None:
+            arrived = ahead.follow(before, samples[i:j], resampler)
+            rows = ahead.rows(preview)
+            for row in arrived:
+                ra.push(p, ahead.arrays, t, row)
+            assert ra.to_state(ahead.arrays) == resampler
+            assert [tuple(r) for r in rows.tolist()] == [tuple(MotionRow.of(s)) for s in preview]
+            assert ahead.scratch(len(preview)).observed.shape[0] >= 2 * (len(resampler.observed) + len(preview)) + 2
+        i = j
