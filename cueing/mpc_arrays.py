@@ -542,6 +542,26 @@ def put_preview(arrays: MpcArrays, params: CueingParams, preview) -> None:
         at += N
 
 
+def put_presented(floats: np.ndarray, presented: np.ndarray, ticks: int, step: int) -> None:
+    """:func:`put_preview` for compiled code (:mod:`cueing.live`): the preview from the reference
+    the chain will see (``presented``: rows of :class:`~cueing.resample.MotionRow`'s fields, this
+    tick's first, ``ticks`` of them; 0: a causal tick) into the arrays' ``floats``, of preview step
+    ``step`` (:func:`~cueing.mpc.preview_fraction` of ``ticks - 1``, in steps, which the caller
+    checks the arrays hold)."""
+    n, N, r = _dims(floats)
+    pv = _layout(n, N, r)[2]
+    if ticks == 0:
+        floats[pv] = 0.0
+        return
+    floats[pv], floats[pv + 1] = ticks, step
+    k = min(ticks, N)
+    at = pv + 2
+    for column in (1, 2, 4, 5):  # fx, fy, p, q
+        for j in range(k):
+            floats[at + j] = presented[j, column]
+        at += N
+
+
 def put_state(arrays: MpcArrays, st: MpcState | None) -> None:
     """``st`` (None: the MPC's first tick) into the arrays' memory, plans and active sets."""
     floats, ints, _ = arrays

@@ -164,7 +164,7 @@ def _assert_same_mpc_states(mine, theirs):
     if mine.shadow is not None:
         np.testing.assert_allclose(mine.shadow, theirs.shadow, rtol=0, atol=MPC_TOL)
     np.testing.assert_allclose(mine.plan_pitch + mine.plan_roll + mine.blend, theirs.plan_pitch + theirs.plan_roll + theirs.blend, rtol=0, atol=MPC_TOL)
-    assert mine.ahead == theirs.ahead  # the preview's memo, Python data beside the arrays
+    assert mine.ahead is None  # the compiled preview keeps no memo (the Python path's: cueing.resample.presented_ahead_step)
 
 
 def test_the_mpc_runs_compiled_in_the_live_pipeline_with_the_python_frames(chain):
@@ -184,25 +184,32 @@ def test_the_mpc_handed_a_preview_runs_compiled_in_the_live_pipeline_with_the_py
     _assert_same_mpc_states(compiled.state.mpc, python.state.mpc)
 
 
-def test_the_previews_memo_is_kept_beside_the_arrays_and_read_back_with_the_state(chain):
+def test_the_previewing_state_goes_between_the_compiled_and_the_python_pipeline_with_the_same_frames(chain):
+    # the compiled preview keeps no memo; the Python pipeline keeps its own (cueing.mpc.MpcState.ahead),
+    # and takes up a state without one, as the compiled pipeline takes up a state with one
     params = CueingParams(algorithm="mpc", mpc_preview_s=1.0)
     flight = aerobatic()
     python, compiled = Pipeline(params), live.LivePipeline(params, chain=chain)
     look, t0, i = preview_window_s(params), flight[0].t_s, 0
-    for k in range(300):  # 3 s of the flight, its next second handed as the preview
+    got, want = [], []
+    for k in range(900):  # 9 s of the flight, its next second handed as the preview
         t = t0 + k * params.dt_s
         j = i
         while flight[j].t_s <= t + 1e-9:
             j += 1
         ahead = [s for s in flight[j : j + 100] if s.t_s <= t + look]
-        python.step(t, flight[i:j], ahead)
-        compiled.step(t, flight[i:j], ahead)
+        if k == 300:
+            assert compiled.state.mpc.ahead is None and python.state.mpc.ahead is not None
+            python.state, compiled.state = compiled.state, python.state
+        if k == 600:
+            python.state, compiled.state = compiled.state, python.state
+        want.append(python.step(t, flight[i:j], ahead))
+        got.append(compiled.step(t, flight[i:j], ahead))
         i = j
     assert compiled.compiled
-    mine, theirs = compiled.state.mpc, python.state.mpc
-    assert mine.ahead is not None and mine.ahead == theirs.ahead
-    compiled.state = compiled.state  # put back into the arrays, the memo beside them
-    assert compiled.state.mpc.ahead == theirs.ahead
+    assert_same_frames(got, want, MPC_TOL)
+    assert compiled.state.mpc.ahead is None and python.state.mpc.ahead is not None
+    _assert_same_mpc_states(compiled.state.mpc, python.state.mpc)
 
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
@@ -343,7 +350,7 @@ def test_a_runtime_switched_to_another_algorithm_runs_python_until_its_tick_load
         gate.open = True
         return True
 
-    monkeypatch.setattr(live, "load", lambda params=None, compile=False: live.LiveChain(chain.tick, chain.glue, gate))
+    monkeypatch.setattr(live, "load", lambda params=None, compile=False: live.LiveChain(chain.tick, chain.glue, gate, chain.mpc_preview))
     monkeypatch.setattr(live, "warm", warm)
     flight = aerobatic()[:3000]
     rt = LiveRuntime(lambda: IteratorSource(flight, name="synthetic"), PARAMS["roma"], compiled_chain=True)
