@@ -8,7 +8,7 @@ offline runs), and its MPC ticks with :func:`cueing.mpc_arrays.mpc_array_targets
 designs and state in the arrays of :class:`cueing.mpc_arrays.MpcArrays`). The MPC's preview (what
 :func:`cueing.pipeline.mpc_preview` gives, the reference the resampler will present at the coming
 ticks) is compiled too, into the arrays before the tick: ``live_mpc_preview`` of the generated
-module runs :func:`cueing.resample_arrays.presented_ahead` on a copy of the resampler's state,
+module runs :func:`cueing.resample_arrays.presented_ahead_step` on a copy of the resampler's state,
 kept in arrays by pushing each tick's arrivals into them, with each preview sample converted once
 (:class:`cueing.resample_arrays.AheadArrays`); it keeps no memo (the Python path's,
 :attr:`cueing.mpc.MpcState.ahead`, stays None). Everything else
@@ -121,7 +121,7 @@ parameters: the live tick that numba compiles (its state and parameters in float
 from cueing.chain import kkt_targets, tick
 from cueing.mpc_arrays import mpc_array_targets, put_presented
 from cueing.offline import _store
-from cueing.resample_arrays import copy_into, presented_ahead, push
+from cueing.resample_arrays import presented_ahead_step, push
 {imports}
 
 #: floats of the chain's state, of its parameters, of the washout's coefficients, of the drives' parameters
@@ -181,19 +181,19 @@ def live_mpc_tick(params, strings, coefficients, drive, floats, ints, words, row
     _store(out, limits, o)
 
 
-def live_mpc_preview(read, resampler, t_s, arrived, scratch, t_ns, dt_ns, n_ticks, future, ref, presented, steps, floats):
+def live_mpc_preview(read, resampler, t_s, arrived, followed, scratch, memo, t_ns, dt_ns, n_ticks, future, ref, presented, steps, floats):
     """cueing.pipeline.mpc_preview on arrays: the rows that ``arrived`` at the tick ``t_s``
     pushed into the resampler's state (``resampler``, as the feed pushed them), then the
     reference it will present at the coming ticks, from the rows known ahead (``future``)
-    (cueing.resample_arrays.presented_ahead, on a copy in ``scratch``), after this tick's ``ref``
-    in ``presented``, into the MPC's ``floats`` (cueing.mpc_arrays.put_presented, of preview step
+    (cueing.resample_arrays.presented_ahead_step, on a copy in ``scratch``, reusing the last
+    tick's prediction, ``memo`` and ``presented[1:]``), after this tick's ``ref`` in
+    ``presented``, into the MPC's ``floats`` (cueing.mpc_arrays.put_presented, of preview step
     ``steps[ticks known]``). Returns how many ticks after this one are known."""
     for i in range(arrived.shape[0]):
         push(read, resampler, t_s, arrived[i])
-    copy_into(resampler, scratch)
     for i in range(7):
         presented[0, i] = ref[i]
-    k = presented_ahead(read, scratch, t_ns, dt_ns, n_ticks, future, presented[1:])
+    k = presented_ahead_step(read, resampler, scratch, memo, t_s, t_ns, dt_ns, n_ticks, arrived, followed, future, presented[1:])
     put_presented(floats, presented, k + 1 if k else 0, steps[k])
     return k
 '''
@@ -532,7 +532,7 @@ class _Preview:
             raise LookupError("the MPC's arrays do not hold the designs of its preview")
         self.steps = np.array(steps, dtype=np.int64)
         self.presented = np.zeros((self.n_ticks + 1, 7))
-        self.ahead = AheadArrays()
+        self.ahead = AheadArrays(self.n_ticks)
         self.entry = None
 
     def arguments(self, t_s: float, before, samples: Sequence[MotionSample], resampler, preview: Sequence[MotionSample], ref: MotionRow) -> tuple:
@@ -540,10 +540,10 @@ class _Preview:
         resampler's state ``before`` it took ``samples`` and after (``resampler``), the samples
         not yet arrived (``preview``), the tick's reference."""
         ahead = self.ahead
-        arrived = ahead.follow(before, samples, resampler)
+        arrived, followed = ahead.follow(before, samples, resampler)
         future = ahead.rows(preview)
-        return (self.read, ahead.arrays, t_s, arrived, ahead.scratch(arrived.shape[0] + future.shape[0]), round(t_s * 1e9), self.dt_ns, self.n_ticks,
-                future, ref, self.presented, self.steps)
+        scratch, memo = ahead.scratch(arrived.shape[0] + future.shape[0], future.shape[0])
+        return (self.read, ahead.arrays, t_s, arrived, followed, scratch, memo, round(t_s * 1e9), self.dt_ns, self.n_ticks, future, ref, self.presented, self.steps)
 
 
 class LivePipeline(Pipeline):

@@ -367,20 +367,35 @@ def presented_ahead(p: ReadParams, st: ResamplerArrays, t_ns: int, dt_ns: int, n
     :func:`copy_into`) is pushed in place, and must have room (:func:`room`) for every row of
     ``future``; the reading at tick k goes into ``out[k - 1]``. Returns how many ticks were read
     (0: the state has no offset yet, or nothing is known ahead)."""
+    offset = _offset_ahead(st)
+    if offset != offset or future.shape[0] == 0:
+        return 0
+    return _read_ahead(p, st, t_ns, dt_ns, 1, n_ticks, future, 0, offset, out, np.empty(n_ticks + 1, dtype=np.int64))
+
+
+def _offset_ahead(st: ResamplerArrays) -> float:
+    """The arrival offset :func:`cueing.resample.presented_ahead` takes the known rows to arrive
+    by: the state's, or the least lateness of the playout window where it is smaller (NaN: none yet)."""
     s, obs = st.scalars, st.observed
     offset = s[S_OFFSET]
-    m = future.shape[0]
-    if offset != offset or m == 0:
-        return 0
     oh, on = int(s[S_OBS_HEAD]), int(s[S_OBS_N])
-    if on:  # the least lateness of the playout window, where it is below the state's offset
+    if on and offset == offset:
         least = obs[oh, 0]
         for j in range(oh + 1, oh + on):
             least = _min(least, obs[j, 0])
         offset = _min(offset, least)
+    return offset
+
+
+def _read_ahead(p: ReadParams, st: ResamplerArrays, t_ns: int, dt_ns: int, start: int, n_ticks: int, future: np.ndarray, i: int, offset: float,
+                out: np.ndarray, pushed: np.ndarray) -> int:
+    """:func:`presented_ahead`'s ticks from ``start`` on, ``st`` the state after tick ``start - 1``
+    (``future[:i]`` pushed); per tick k, how many rows of ``future`` have arrived by it into
+    ``pushed[k]``. Returns the last tick read (``start - 1``: none)."""
+    m = future.shape[0]
     last_arrival = future[m - 1, 0] + offset
-    i = count = 0
-    for k in range(1, n_ticks + 1):
+    count = start - 1
+    for k in range(start, n_ticks + 1):
         t = (t_ns + k * dt_ns) / 1e9
         if t > last_arrival + 1e-9:
             break
@@ -389,33 +404,98 @@ def presented_ahead(p: ReadParams, st: ResamplerArrays, t_ns: int, dt_ns: int, n
             i += 1
         if not read(p, st, t, out[k - 1]):
             break
+        pushed[k] = i
         count = k
     return count
 
 
-class AheadArrays:
-    """What compiled code reads ahead on (:func:`presented_ahead`), tick after tick, each kept at
-    the cost of what changed: the resampler's state as arrays (``arrays``), following a
-    :class:`~cueing.resample.ResamplerState` (:meth:`follow`); the samples handed ahead of their
-    arrival as rows (:meth:`rows`, each converted once); the copy of the state the reading ahead
-    pushes into (:meth:`scratch`)."""
+class AheadMemo(NamedTuple):
+    """What :func:`presented_ahead_step` keeps of a tick's prediction for the next (the arrays'
+    form of :class:`cueing.resample.AheadMemo`; its rows are the readings it wrote, its last state
+    the copy it pushed into): ``ints`` (the tick's ``t_ns``; how many ticks it read, ``K``, -1:
+    nothing to reuse; then per tick k = 1 .. K how many known rows had arrived by it), ``offset``
+    (one float: the arrival offset it took) and ``rows`` (the known rows it pushed, in order: at
+    least as many rows as a tick is handed)."""
 
-    def __init__(self):
+    ints: np.ndarray
+    offset: np.ndarray
+    rows: np.ndarray
+
+
+def _same_rows(a: np.ndarray, a0: int, b: np.ndarray, b0: int, n: int) -> bool:
+    for r in range(n):
+        for c in range(7):
+            if a[a0 + r, c] != b[b0 + r, c]:
+                return False
+    return True
+
+
+def presented_ahead_step(p: ReadParams, st: ResamplerArrays, scratch: ResamplerArrays, memo: AheadMemo, t_s: float, t_ns: int, dt_ns: int,
+                         n_ticks: int, arrived: np.ndarray, followed: bool, future: np.ndarray, out: np.ndarray) -> int:
+    """:func:`presented_ahead` of ``st`` (not changed) at the tick ``t_s`` (``t_ns``) as a stage,
+    as :func:`cueing.resample.presented_ahead_step` is: where the last tick's prediction (``memo``,
+    its readings in ``out``, its last state in ``scratch``) still holds, it is kept, shifted by a
+    tick, and only the ticks beyond it are run. It holds when ``st`` is the state it predicted for
+    this tick (``followed``: ``st`` is the last tick's state with this tick's ``arrived`` rows
+    pushed at ``t_s``, and those are the rows it took to arrive at this tick, this tick's time
+    its), the arrival offset is its, and the rest of the rows it pushed are ``future``'s first,
+    the next arriving after its last tick. ``scratch`` must have room for ``future``'s pushes
+    after a copy of ``st``; ``memo.rows`` as many rows as ``future``. Returns how many ticks were
+    read, their readings as :func:`presented_ahead`'s."""
+    ints, kept, known = memo
+    m = future.shape[0]
+    offset = _offset_ahead(st)
+    if offset != offset or m == 0:
+        ints[1] = -1
+        return 0
+    K, start, i = ints[1], 1, 0
+    if followed and K >= 1 and t_ns == ints[0] + dt_ns and t_s == t_ns / 1e9 and offset == kept[0]:
+        a1, total = ints[3], ints[2 + K]
+        last_t = (t_ns + (K - 1) * dt_ns) / 1e9  # its last tick
+        rest = total - a1
+        if (arrived.shape[0] == a1 and rest <= m and _same_rows(arrived, 0, known, 0, a1) and _same_rows(future, 0, known, a1, rest)
+                and (rest == m or future[rest, 0] + offset > last_t + 1e-9) and last_t <= future[m - 1, 0] + offset + 1e-9
+                and scratch.scalars[S_OBS_N] + (m - rest) + 1 < scratch.observed.shape[0]):
+            for k in range(1, K):
+                for c in range(7):  # (element by element: a row's view costs more than its copy)
+                    out[k - 1, c] = out[k, c]
+                ints[2 + k] = ints[3 + k] - a1
+            start, i = K, rest
+    if start == 1:
+        copy_into(st, scratch)
+    count = _read_ahead(p, scratch, t_ns, dt_ns, start, n_ticks, future, i, offset, out, ints[2:])
+    ints[0], ints[1], kept[0] = t_ns, count, offset
+    if count:
+        n = ints[2 + count]
+        known[:n] = future[:n]
+    return count
+
+
+class AheadArrays:
+    """What compiled code reads ahead on (:func:`presented_ahead_step`) for ``n_ticks`` ticks,
+    tick after tick, each kept at the cost of what changed: the resampler's state as arrays
+    (``arrays``), following a :class:`~cueing.resample.ResamplerState` (:meth:`follow`); the
+    samples handed ahead of their arrival as rows (:meth:`rows`, each converted once); the copy of
+    the state the reading ahead pushes into and its memo (:meth:`scratch`)."""
+
+    def __init__(self, n_ticks: int):
         self.state = ResamplerState()  # the state the arrays stand for
         self.arrays = of_state(self.state)
         self._scratch = of_state(self.state)
+        self._memo = AheadMemo(np.full(n_ticks + 3, -1, dtype=np.int64), np.zeros(1), np.zeros((64, 7)))
         self._samples: list = []  # the samples whose rows are self._rows[self._head:]
         self._rows = np.zeros((64, 7))
         self._head = 0
 
-    def follow(self, before: ResamplerState, samples, after: ResamplerState) -> np.ndarray:
+    def follow(self, before: ResamplerState, samples, after: ResamplerState) -> tuple[np.ndarray, bool]:
         """Make the arrays stand for ``after``, the state a tick's feed made of ``before`` with the
-        ``samples`` that arrived (:class:`~cueing.types.MotionSample`'s): returned are the rows
-        the caller pushes into :attr:`arrays` at that tick (as the feed pushed them; their push is
-        :func:`cueing.resample.push`, bit for bit), and that only when the arrays stood for
-        ``before``; else they are converted (:func:`of_state`) and nothing is to be pushed. The
-        rows of samples the last :meth:`rows` began with are its own (a view it writes past)."""
-        arrived = self._rows[:0]
+        ``samples`` that arrived (:class:`~cueing.types.MotionSample`'s). Returns ``(rows,
+        followed)``: the rows the caller pushes into :attr:`arrays` at that tick (as the feed
+        pushed them; their push is :func:`cueing.resample.push`, bit for bit), and whether the
+        arrays stood for ``before`` (else they are converted, :func:`of_state`, and no rows are to
+        be pushed). The rows of samples the last :meth:`rows` began with are its own (a view it
+        writes past)."""
+        arrived, followed = self._rows[:0], True
         if after is not self.state:
             if before is self.state:
                 k = len(samples)
@@ -426,9 +506,9 @@ class AheadArrays:
                 if not room(self.arrays, k):
                     self.arrays = grown(self.arrays, k)
             else:
-                self.arrays = of_state(after)
+                self.arrays, followed = of_state(after), False
             self.state = after
-        return arrived
+        return arrived, followed
 
     def rows(self, samples) -> np.ndarray:
         """The ``samples`` (not yet arrived) as rows of :class:`MotionRow`'s fields (a view): a
@@ -459,13 +539,19 @@ class AheadArrays:
         self._head = h
         return rows[h:h + n]
 
-    def scratch(self, pushes: int) -> ResamplerArrays:
+    def scratch(self, pushes: int, handed: int) -> tuple[ResamplerArrays, AheadMemo]:
         """The arrays a reading ahead copies the state into (:func:`copy_into`) and pushes
-        ``pushes`` rows into."""
+        ``pushes`` rows into, and its memo, for ``handed`` rows known ahead (new ones when these
+        are too short: the memo then holds nothing to reuse)."""
         need = int(self.arrays.scalars[S_OBS_N]) + pushes
+        memo = self._memo
         if 2 * need + 2 > self._scratch.observed.shape[0]:
             self._scratch = of_state(ResamplerState(), 4 * need + 2)
-        return self._scratch
+            memo.ints[1] = -1
+        if handed > memo.rows.shape[0]:
+            self._memo = memo = AheadMemo(memo.ints, memo.offset, np.zeros((2 * handed, 7)))
+            memo.ints[1] = -1
+        return self._scratch, memo
 
 
 def _row_of(s) -> tuple:

@@ -1,16 +1,24 @@
 """The MPC's preview is the reference the resampler will present at the coming ticks
 (:func:`cueing.resample.presented_ahead`). Its stage form (:func:`presented_ahead_step`) reuses
-the last tick's prediction where it still holds; these tests hold the two equal on generated
-streams, and check that the reuse happens on an ordinary offline stream."""
+the last tick's prediction where it still holds, and so does the arrays' form the live loop runs
+compiled (:func:`cueing.resample_arrays.presented_ahead_step`, on
+:class:`~cueing.resample_arrays.AheadArrays`); these tests hold them equal to the direct
+prediction on generated streams, and check that the reuse happens on an ordinary offline stream."""
 
 import math
 
+import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cueing import resample as rs
+from cueing import resample_arrays as ra
 from cueing.params import DEFAULT_PARAMS
+from cueing.pipeline import feed_step
 from cueing.resample import MotionRow
+from cueing.resample_arrays import presented_ahead_step, push
+from cueing.types import MotionSample
 
 PARAMS = DEFAULT_PARAMS.replace(algorithm="mpc", mpc_preview_s=1.0)
 DT = PARAMS.dt_s
@@ -70,3 +78,94 @@ def test_an_offline_stream_reuses_the_last_ticks_prediction():
             ticks += 1
         memo_before = memo
     assert ticks > 400 and fresh_ticks <= ticks / 100
+
+
+# --- the arrays' stage (cueing.resample_arrays.presented_ahead_step, the live loop's compiled preview) ---
+
+
+def _ahead_tick(p, st, t_s, arrived, followed, scratch, memo, t_ns, dt_ns, n_ticks, future, out):
+    """A tick as the live loop's compiled preview runs it: the arrivals pushed, then the stage."""
+    for i in range(arrived.shape[0]):
+        push(p, st, t_s, arrived[i])
+    return presented_ahead_step(p, st, scratch, memo, t_s, t_ns, dt_ns, n_ticks, arrived, followed, future, out)
+
+
+def _compiled_tick():
+    from cueing.compiled import compile_chain_function
+
+    return compile_chain_function(_ahead_tick)
+
+
+try:
+    import numba  # noqa: F401
+
+    HAVE_NUMBA = True
+except ImportError:
+    HAVE_NUMBA = False
+
+TICKS = [pytest.param(_compiled_tick, id="compiled", marks=pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")), pytest.param(lambda: _ahead_tick, id="python")]
+
+
+def _run_arrays(tick, samples, lateness, ticks, window_s, skip=()):
+    """As :func:`_run`, the samples (MotionSample) through the feed, and at every tick not in
+    ``skip`` (a causal tick) the arrays' stage (cueing.resample_arrays.AheadArrays, as the live
+    loop runs it). Yields per tick the stage's rows and the direct ones."""
+    ahead, p, dt_ns = ra.AheadArrays(N_AHEAD), ra.read_params(PARAMS), round(DT * 1e9)
+    out = np.zeros((N_AHEAD, 7))
+    state, latest, i = rs.ResamplerState(), None, 0
+    arrival = [s.t_s + d for s, d in zip(samples, lateness)]
+    for k in range(ticks):
+        t = k * dt_ns / 1e9
+        j = i
+        while j < len(samples) and arrival[j] <= t + 1e-9:
+            j += 1
+        before = state
+        state, latest, _, _ = feed_step(PARAMS, state, latest, t, samples[i:j])
+        future = [s for s in samples[j:] if s.t_s <= t + window_s]
+        if k not in skip and future:
+            arrived, followed = ahead.follow(before, samples[i:j], state)
+            rows = ahead.rows(future)
+            scratch, memo = ahead.scratch(arrived.shape[0] + rows.shape[0], rows.shape[0])
+            n = tick(p, ahead.arrays, t, arrived, followed, scratch, memo, round(t * 1e9), dt_ns, N_AHEAD, rows, out)
+            fresh = rs.presented_ahead(state, t, DT, N_AHEAD, [MotionRow.of(s) for s in future], PARAMS.resampler, PARAMS)
+            yield [tuple(r) for r in out[:n].tolist()], [tuple(r) for r in fresh]
+        i = j
+
+
+def _samples(times):
+    return [MotionSample(r.t_s, (r.fx_mps2, r.fy_mps2, r.fz_mps2), (r.p_radps, r.q_radps, r.r_radps)) for r in _rows(times)]
+
+
+@pytest.mark.parametrize("how", TICKS)
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    periods=st.lists(st.floats(0.02, 0.05), min_size=20, max_size=60),
+    late=st.lists(st.floats(0.0, 0.06), min_size=60, max_size=60),
+    gap_at=st.integers(0, 59),
+    gap_s=st.sampled_from([0.0, 0.3, 2.5]),
+    window_s=st.sampled_from([0.05, 0.3, 1.07]),
+    skip=st.sets(st.integers(0, 300), max_size=20),
+)
+def test_the_arrays_stage_gives_the_direct_prediction_bit_for_bit_on_jittered_streams(how, periods, late, gap_at, gap_s, window_s, skip):
+    times, t = [], 0.013
+    for j, p in enumerate(periods):
+        t += p + (gap_s if j == gap_at else 0.0)
+        times.append(t)
+    for got, want in _run_arrays(how(), _samples(times), late, int(times[-1] / DT) + 5, window_s, skip):
+        assert got == want
+
+
+def test_the_arrays_stage_on_an_offline_stream_reuses_the_last_ticks_prediction(monkeypatch):
+    copies, copy_into = [], ra.copy_into
+
+    def counted(src, dst):  # a tick predicted afresh copies the state
+        copies.append(1)
+        copy_into(src, dst)
+
+    monkeypatch.setattr(ra, "copy_into", counted)
+    samples = _samples([j / 30.0 for j in range(1, 200)])
+    ticks = 0
+    for got, want in _run_arrays(_ahead_tick, samples, [0.0] * len(samples), 500, PARAMS.mpc_preview_s + 2 / 30):
+        assert got == want
+        ticks += 1
+    assert ticks > 400 and len(copies) <= ticks / 100

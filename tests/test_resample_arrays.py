@@ -219,7 +219,7 @@ def test_the_ahead_arrays_follow_the_feeds_state_and_give_each_previews_rows(sam
     # each tick: the feed takes the samples due, and the rest of the next `window` are handed
     # ahead: as a slice of the same objects (as the sources hand them), as equal copies, as a
     # tuple, or not at all (a causal or stale tick: the arrays then no longer follow the state)
-    ahead = ra.AheadArrays()
+    ahead = ra.AheadArrays(100)
     p = ra.read_params(params)
     resampler, latest = rs.ResamplerState(), None
     t0 = samples[0].t_s
@@ -235,11 +235,13 @@ def test_the_ahead_arrays_follow_the_feeds_state_and_give_each_previews_rows(sam
         preview = samples[j:j + window]
         preview = {"slice": preview, "copies": [MotionSample(s.t_s, s.specific_force_body_mps2, s.omega_body_radps) for s in preview], "tuple": tuple(preview)}.get(how)
         if preview is not None:
-            arrived = ahead.follow(before, samples[i:j], resampler)
+            arrived, followed = ahead.follow(before, samples[i:j], resampler)
+            assert followed or k == 0 or handed[k - 1] == "skip"  # the arrays follow from tick to tick
             rows = ahead.rows(preview)
             for row in arrived:
                 ra.push(p, ahead.arrays, t, row)
             assert ra.to_state(ahead.arrays) == resampler
             assert [tuple(r) for r in rows.tolist()] == [tuple(MotionRow.of(s)) for s in preview]
-            assert ahead.scratch(len(preview)).observed.shape[0] >= 2 * (len(resampler.observed) + len(preview)) + 2
+            scratch, memo = ahead.scratch(len(preview), len(preview))
+            assert scratch.observed.shape[0] >= 2 * (len(resampler.observed) + len(preview)) + 2 and memo.rows.shape[0] >= len(preview)
         i = j
