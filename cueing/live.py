@@ -10,10 +10,11 @@ designs and state in the arrays of :class:`cueing.mpc_arrays.MpcArrays`). The MP
 ticks) is compiled too, into the arrays before the tick: ``live_mpc_preview`` of the generated
 module runs :func:`cueing.resample_arrays.presented_ahead_step` on a copy of the resampler's state,
 kept in arrays by pushing each tick's arrivals into them, with each preview sample converted once
-(:class:`cueing.resample_arrays.AheadArrays`); it keeps no memo (the Python path's,
-:attr:`cueing.mpc.MpcState.ahead`, stays None). Everything else
-is :func:`cueing.pipeline.step`'s own code in Python: the feed (resampler, staleness), the fade
-home on a stale feed, the MPC without the arrays (another daqp release).
+and the last tick's prediction reused where it holds, all in
+:class:`cueing.resample_arrays.AheadArrays` (the Python path's memo,
+:attr:`cueing.mpc.MpcState.ahead`, stays None). Everything else is :func:`cueing.pipeline.step`'s
+own code in Python: the feed (resampler, staleness), the fade home on a stale feed, the MPC
+without the arrays (another daqp release).
 
 Between ticks the chain's state stays in a float array, the form the compiled tick reads and
 writes (:func:`load` generates the code that turns a :class:`~cueing.chain.ChainState` into the
@@ -488,7 +489,7 @@ class _Ticker:
 
     def get_mpc(self, mpc):
         """The MPC's state from its arrays (``mpc``, the state the pipeline holds, for other
-        algorithms); its ``ahead`` None (the compiled preview keeps no memo)."""
+        algorithms); its ``ahead`` None (the compiled preview's memo is in its arrays)."""
         if self.mpc is None:
             return mpc
         from . import mpc_arrays

@@ -11,10 +11,11 @@ arrays (:class:`MpcArrays`) that numba-compiled code reads and writes: the MPC's
 numba's boundary than the tick itself.
 
 A tick's preview (the reference the resampler will present at the coming ticks,
-:func:`cueing.pipeline.mpc_preview`) is formed in Python and written into the arrays before the
-tick (:func:`put_preview`); the arrays hold the designs of every preview fraction the parameters
-can hand a tick (:func:`cueing.mpc.preview_fraction`: up to
-:data:`~cueing.mpc.PREVIEW_FRACTION_STEPS` + 1 per axis), laid out once per parameter set.
+:func:`cueing.pipeline.mpc_preview`) is written into the arrays before the tick
+(:func:`put_preview`; :func:`put_presented` from compiled code, :mod:`cueing.live`); the arrays
+hold the designs of every preview fraction the parameters can hand a tick
+(:func:`cueing.mpc.preview_fraction`: up to :data:`~cueing.mpc.PREVIEW_FRACTION_STEPS` + 1 per
+axis), laid out once per parameter set.
 
 The QPs are solved by DAQP's own C routine ``daqp_quadprog``, called at its address (the
 ``daqp`` extension exports it; :func:`cueing.compiled.call_c3`, compiled to a direct call), with the problem

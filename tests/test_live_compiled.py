@@ -164,7 +164,7 @@ def _assert_same_mpc_states(mine, theirs):
     if mine.shadow is not None:
         np.testing.assert_allclose(mine.shadow, theirs.shadow, rtol=0, atol=MPC_TOL)
     np.testing.assert_allclose(mine.plan_pitch + mine.plan_roll + mine.blend, theirs.plan_pitch + theirs.plan_roll + theirs.blend, rtol=0, atol=MPC_TOL)
-    assert mine.ahead is None  # the compiled preview keeps no memo (the Python path's: cueing.resample.presented_ahead_step)
+    assert mine.ahead is None  # the compiled preview's memo is in its arrays (the Python path's: cueing.resample.presented_ahead_step)
 
 
 def test_the_mpc_runs_compiled_in_the_live_pipeline_with_the_python_frames(chain):
@@ -185,8 +185,8 @@ def test_the_mpc_handed_a_preview_runs_compiled_in_the_live_pipeline_with_the_py
 
 
 def test_the_previewing_state_goes_between_the_compiled_and_the_python_pipeline_with_the_same_frames(chain):
-    # the compiled preview keeps no memo; the Python pipeline keeps its own (cueing.mpc.MpcState.ahead),
-    # and takes up a state without one, as the compiled pipeline takes up a state with one
+    # the compiled preview keeps its memo in its arrays, the Python pipeline its own in the state
+    # (cueing.mpc.MpcState.ahead): each takes up the other's state, with the memo or without
     params = CueingParams(algorithm="mpc", mpc_preview_s=1.0)
     flight = aerobatic()
     python, compiled = Pipeline(params), live.LivePipeline(params, chain=chain)
