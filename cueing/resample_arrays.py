@@ -437,8 +437,8 @@ def presented_ahead_step(p: ReadParams, st: ResamplerArrays, scratch: ResamplerA
     its readings in ``out``, its last state in ``scratch``) still holds, it is kept, shifted by a
     tick, and only the ticks beyond it are run. It holds when ``st`` is the state it predicted for
     this tick (``followed``: ``st`` is the last tick's state with this tick's ``arrived`` rows
-    pushed at ``t_s``, and those are the rows it took to arrive at this tick, this tick's time
-    its), the arrival offset is its, and the rest of the rows it pushed are ``future``'s first,
+    pushed at ``t_s``, and those are the rows it took to arrive at this tick, at its time for the
+    tick when there are any), the arrival offset is its, and the rest of the rows it pushed are ``future``'s first,
     the next arriving after its last tick. ``scratch`` must have room for ``future``'s pushes
     after a copy of ``st``; ``memo.rows`` as many rows as ``future``. Returns how many ticks were
     read, their readings as :func:`presented_ahead`'s."""
@@ -449,11 +449,11 @@ def presented_ahead_step(p: ReadParams, st: ResamplerArrays, scratch: ResamplerA
         ints[1] = -1
         return 0
     K, start, i = ints[1], 1, 0
-    if followed and K >= 1 and t_ns == ints[0] + dt_ns and t_s == t_ns / 1e9 and offset == kept[0]:
+    if followed and K >= 1 and t_ns == ints[0] + dt_ns and offset == kept[0]:
         a1, total = ints[3], ints[2 + K]
         last_t = (t_ns + (K - 1) * dt_ns) / 1e9  # its last tick
         rest = total - a1
-        if (arrived.shape[0] == a1 and rest <= m and _same_rows(arrived, 0, known, 0, a1) and _same_rows(future, 0, known, a1, rest)
+        if (arrived.shape[0] == a1 and (a1 == 0 or t_s == t_ns / 1e9) and rest <= m and _same_rows(arrived, 0, known, 0, a1) and _same_rows(future, 0, known, a1, rest)
                 and (rest == m or future[rest, 0] + offset > last_t + 1e-9) and last_t <= future[m - 1, 0] + offset + 1e-9
                 and scratch.scalars[S_OBS_N] + (m - rest) + 1 < scratch.observed.shape[0]):
             for k in range(1, K):

@@ -106,16 +106,17 @@ except ImportError:
 TICKS = [pytest.param(_compiled_tick, id="compiled", marks=pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")), pytest.param(lambda: _ahead_tick, id="python")]
 
 
-def _run_arrays(tick, samples, lateness, ticks, window_s, skip=()):
+def _run_arrays(tick, samples, lateness, ticks, window_s, skip=(), on_grid=True):
     """As :func:`_run`, the samples (MotionSample) through the feed, and at every tick not in
     ``skip`` (a causal tick) the arrays' stage (cueing.resample_arrays.AheadArrays, as the live
-    loop runs it). Yields per tick the stage's rows and the direct ones."""
+    loop runs it); the ticks on the nanosecond grid, or (``on_grid`` False) at ``0.01 + k dt``,
+    a float off it now and then. Yields per tick the stage's rows and the direct ones."""
     ahead, p, dt_ns = ra.AheadArrays(N_AHEAD), ra.read_params(PARAMS), round(DT * 1e9)
     out = np.zeros((N_AHEAD, 7))
     state, latest, i = rs.ResamplerState(), None, 0
     arrival = [s.t_s + d for s, d in zip(samples, lateness)]
     for k in range(ticks):
-        t = k * dt_ns / 1e9
+        t = k * dt_ns / 1e9 if on_grid else 0.01 + k * DT
         j = i
         while j < len(samples) and arrival[j] <= t + 1e-9:
             j += 1
@@ -145,13 +146,14 @@ def _samples(times):
     gap_s=st.sampled_from([0.0, 0.3, 2.5]),
     window_s=st.sampled_from([0.05, 0.3, 1.07]),
     skip=st.sets(st.integers(0, 300), max_size=20),
+    on_grid=st.booleans(),
 )
-def test_the_arrays_stage_gives_the_direct_prediction_bit_for_bit_on_jittered_streams(how, periods, late, gap_at, gap_s, window_s, skip):
+def test_the_arrays_stage_gives_the_direct_prediction_bit_for_bit_on_jittered_streams(how, periods, late, gap_at, gap_s, window_s, skip, on_grid):
     times, t = [], 0.013
     for j, p in enumerate(periods):
         t += p + (gap_s if j == gap_at else 0.0)
         times.append(t)
-    for got, want in _run_arrays(how(), _samples(times), late, int(times[-1] / DT) + 5, window_s, skip):
+    for got, want in _run_arrays(how(), _samples(times), late, int(times[-1] / DT) + 5, window_s, skip, on_grid):
         assert got == want
 
 
