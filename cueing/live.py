@@ -543,7 +543,7 @@ class _Preview:
         ahead = self.ahead
         arrived, followed = ahead.follow(before, samples, resampler)
         future = ahead.rows(preview)
-        scratch, memo = ahead.scratch(arrived.shape[0] + future.shape[0], future.shape[0])
+        scratch, memo = ahead.scratch(future.shape[0])
         return (self.read, ahead.arrays, t_s, arrived, followed, scratch, memo, round(t_s * 1e9), self.dt_ns, self.n_ticks, future, ref, self.presented, self.steps)
 
 

@@ -437,11 +437,11 @@ def presented_ahead_step(p: ReadParams, st: ResamplerArrays, scratch: ResamplerA
     its readings in ``out``, its last state in ``scratch``) still holds, it is kept, shifted by a
     tick, and only the ticks beyond it are run. It holds when ``st`` is the state it predicted for
     this tick (``followed``: ``st`` is the last tick's state with this tick's ``arrived`` rows
-    pushed at ``t_s``, and those are the rows it took to arrive at this tick, at its time for the
-    tick when there are any), the arrival offset is its, and the rest of the rows it pushed are ``future``'s first,
-    the next arriving after its last tick. ``scratch`` must have room for ``future``'s pushes
-    after a copy of ``st``; ``memo.rows`` as many rows as ``future``. Returns how many ticks were
-    read, their readings as :func:`presented_ahead`'s."""
+    pushed at ``t_s``; those are the rows it took to arrive at this tick, and when there are any,
+    ``t_s`` is its time for the tick), the arrival offset is its, and the rest of the rows it
+    pushed are ``future``'s first, the next arriving after its last tick. ``scratch`` must have
+    room for ``future``'s pushes after a copy of ``st``; ``memo.rows`` as many rows as
+    ``future``. Returns how many ticks were read, their readings as :func:`presented_ahead`'s."""
     ints, kept, known = memo
     m = future.shape[0]
     offset = _offset_ahead(st)
@@ -499,7 +499,7 @@ class AheadArrays:
         if after is not self.state:
             if before is self.state:
                 k = len(samples)
-                if self._samples[:k] == (samples if type(samples) is list else list(samples)):  # (the same objects: compared by identity)
+                if self._samples[:k] == (samples if type(samples) is list else list(samples)):  # (the same objects as a rule: a list compares those by identity)
                     arrived = self._rows[self._head:self._head + k]
                 else:
                     arrived = np.array([_row_of(s) for s in samples], dtype=float).reshape(k, 7)
@@ -524,7 +524,7 @@ class AheadArrays:
         keep = min(m - j, n)
         if keep:
             seen = samples[:keep]
-            if held[j:j + keep] != (seen if type(seen) is list else list(seen)):  # (compared by identity)
+            if held[j:j + keep] != (seen if type(seen) is list else list(seen)):  # (by identity, or equal samples)
                 j, keep = m, 0
         del held[:j]
         del held[keep:]
@@ -539,11 +539,11 @@ class AheadArrays:
         self._head = h
         return rows[h:h + n]
 
-    def scratch(self, pushes: int, handed: int) -> tuple[ResamplerArrays, AheadMemo]:
+    def scratch(self, handed: int) -> tuple[ResamplerArrays, AheadMemo]:
         """The arrays a reading ahead copies the state into (:func:`copy_into`) and pushes
-        ``pushes`` rows into, and its memo, for ``handed`` rows known ahead (new ones when these
-        are too short: the memo then holds nothing to reuse)."""
-        need = int(self.arrays.scalars[S_OBS_N]) + pushes
+        ``handed`` rows known ahead into, and its memo (new ones when these are too short: the
+        memo then holds nothing to reuse)."""
+        need = len(self.state.observed) + handed  # (the state's window: the arrays' once followed)
         memo = self._memo
         if 2 * need + 2 > self._scratch.observed.shape[0]:
             self._scratch = of_state(ResamplerState(), 4 * need + 2)

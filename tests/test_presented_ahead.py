@@ -126,7 +126,7 @@ def _run_arrays(tick, samples, lateness, ticks, window_s, skip=(), on_grid=True)
         if k not in skip and future:
             arrived, followed = ahead.follow(before, samples[i:j], state)
             rows = ahead.rows(future)
-            scratch, memo = ahead.scratch(arrived.shape[0] + rows.shape[0], rows.shape[0])
+            scratch, memo = ahead.scratch(rows.shape[0])
             n = tick(p, ahead.arrays, t, arrived, followed, scratch, memo, round(t * 1e9), dt_ns, N_AHEAD, rows, out)
             fresh = rs.presented_ahead(state, t, DT, N_AHEAD, [MotionRow.of(s) for s in future], PARAMS.resampler, PARAMS)
             yield [tuple(r) for r in out[:n].tolist()], [tuple(r) for r in fresh]

@@ -242,6 +242,6 @@ def test_the_ahead_arrays_follow_the_feeds_state_and_give_each_previews_rows(sam
                 ra.push(p, ahead.arrays, t, row)
             assert ra.to_state(ahead.arrays) == resampler
             assert [tuple(r) for r in rows.tolist()] == [tuple(MotionRow.of(s)) for s in preview]
-            scratch, memo = ahead.scratch(len(preview), len(preview))
+            scratch, memo = ahead.scratch(len(preview))
             assert scratch.observed.shape[0] >= 2 * (len(resampler.observed) + len(preview)) + 2 and memo.rows.shape[0] >= len(preview)
         i = j
