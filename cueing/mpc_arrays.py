@@ -11,10 +11,11 @@ arrays (:class:`MpcArrays`) that numba-compiled code reads and writes: the MPC's
 numba's boundary than the tick itself.
 
 A tick's preview (the reference the resampler will present at the coming ticks,
-:func:`cueing.pipeline.mpc_preview`) is formed in Python and written into the arrays before the
-tick (:func:`put_preview`); the arrays hold the designs of every preview fraction the parameters
-can hand a tick (:func:`cueing.mpc.preview_fraction`: up to
-:data:`~cueing.mpc.PREVIEW_FRACTION_STEPS` + 1 per axis), laid out once per parameter set.
+:func:`cueing.pipeline.mpc_preview`) is written into the arrays before the tick
+(:func:`put_preview`; :func:`put_presented` from compiled code, :mod:`cueing.live`); the arrays
+hold the designs of every preview fraction the parameters can hand a tick
+(:func:`cueing.mpc.preview_fraction`: up to :data:`~cueing.mpc.PREVIEW_FRACTION_STEPS` + 1 per
+axis), laid out once per parameter set.
 
 The QPs are solved by DAQP's own C routine ``daqp_quadprog``, called at its address (the
 ``daqp`` extension exports it; :func:`cueing.compiled.call_c3`, compiled to a direct call), with the problem
@@ -539,6 +540,26 @@ def put_preview(arrays: MpcArrays, params: CueingParams, preview) -> None:
     at = pv + 2
     for column in preview:
         floats[at : at + k] = column if k == ticks else column[:k]
+        at += N
+
+
+def put_presented(floats: np.ndarray, presented: np.ndarray, ticks: int, step: int) -> None:
+    """:func:`put_preview` for compiled code (:mod:`cueing.live`): the preview from the reference
+    the chain will see (``presented``: rows of :class:`~cueing.resample.MotionRow`'s fields, this
+    tick's first, ``ticks`` of them; 0: a causal tick) into the arrays' ``floats``, of preview step
+    ``step`` (:func:`~cueing.mpc.preview_fraction` of ``ticks - 1``, in steps, which the caller
+    checks the arrays hold)."""
+    n, N, r = _dims(floats)
+    pv = _layout(n, N, r)[2]
+    if ticks == 0:
+        floats[pv] = 0.0
+        return
+    floats[pv], floats[pv + 1] = ticks, step
+    k = min(ticks, N)
+    at = pv + 2
+    for column in (1, 2, 4, 5):  # fx, fy, p, q
+        for j in range(k):
+            floats[at + j] = presented[j, column]
         at += N
 
 

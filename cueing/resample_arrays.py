@@ -9,10 +9,13 @@ along an array of twice that), ``observed`` (the playout window's observed offse
 arrival ticks, a window that slides likewise; :func:`room` says when it must grow) and
 ``scalars`` (the rest, at the ``S_*`` indices; NaN stands for None). :func:`push` and
 :func:`read` are :func:`cueing.resample.push` and :func:`~cueing.resample.read` step for step,
-writing the state in place (:func:`copied` first for a reading ahead, as
-:func:`cueing.resample.presented_ahead` does); :func:`of_state` and :func:`to_state` convert
-from and to :class:`~cueing.resample.ResamplerState`. ``tests/test_resample_arrays.py`` holds
-the two forms equal, bit for bit, on generated streams.
+writing the state in place, and :func:`presented_ahead` is
+:func:`cueing.resample.presented_ahead` (on a copy: :func:`copied`, or :func:`copy_into` an
+array already there); :func:`of_state` and :func:`to_state` convert from and to
+:class:`~cueing.resample.ResamplerState`. ``tests/test_resample_arrays.py`` holds the two forms
+equal, bit for bit, on generated streams. :class:`AheadArrays` keeps what a live tick's
+reading ahead runs on (the live loop's MPC preview, :mod:`cueing.live`) from tick to tick at the
+cost of what changed.
 
 ``min`` and ``max`` are spelled out (:func:`_min`, :func:`_max`) as Python's are (the first
 argument unless the second is strictly beyond it), so compiled code picks the same zero's sign.
@@ -20,6 +23,7 @@ argument unless the second is strictly beyond it), so compiled code picks the sa
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import NamedTuple
 
@@ -83,14 +87,13 @@ def _some(v: float):
 
 def of_state(state: ResamplerState, observed_capacity: int = OBSERVED_CAPACITY) -> ResamplerArrays:
     """The arrays of a :class:`~cueing.resample.ResamplerState`."""
+    n, n_obs = len(state.rows), len(state.observed)
     rows = np.zeros((ROWS_CAPACITY, 7))
-    if state.rows:
-        rows[:len(state.rows)] = state.rows
-    n_obs = len(state.observed)
+    if n:  # (np.fromiter: numpy's reading of nested sequences costs ten times as much)
+        rows[:n] = np.fromiter(itertools.chain.from_iterable(state.rows), float, 7 * n).reshape(n, 7)
     observed = np.zeros((max(observed_capacity, 2 * n_obs + 2), 2))
     if n_obs:
-        observed[:n_obs, 0] = state.observed
-        observed[:n_obs, 1] = state.observed_ticks
+        observed[:n_obs] = np.fromiter(itertools.chain(state.observed, state.observed_ticks), float, 2 * n_obs).reshape(2, n_obs).T
     s = np.zeros(N_SCALARS)
     s[S_ROWS_N] = len(state.rows)
     s[S_OFFSET], s[S_PERIOD], s[S_LAST_ARRIVAL] = _none(state.offset_s), state.period_s, _none(state.last_arrival_tick_s)
@@ -118,6 +121,20 @@ def to_state(st: ResamplerArrays) -> ResamplerState:
 def copied(st: ResamplerArrays) -> ResamplerArrays:
     """An independent copy (to push rows known ahead of their arrival, as a preview does)."""
     return ResamplerArrays(st.rows.copy(), st.observed.copy(), st.scalars.copy(), st.ranked.copy())
+
+
+def copy_into(src: ResamplerArrays, dst: ResamplerArrays) -> None:
+    """``dst`` takes ``src``'s state (in place, nothing allocated: what compiled code copies a
+    state with for a reading ahead), its windows at the start of its arrays; they must hold the
+    windows (``dst`` of :data:`ROWS_CAPACITY` rows takes any state's rows)."""
+    s, d = src.scalars, dst.scalars
+    h, n = int(s[S_ROWS_HEAD]), int(s[S_ROWS_N])
+    dst.rows[:n] = src.rows[h:h + n]
+    oh, on = int(s[S_OBS_HEAD]), int(s[S_OBS_N])
+    dst.observed[:on] = src.observed[oh:oh + on]
+    dst.ranked[:on] = src.ranked[:on]
+    d[:] = s
+    d[S_ROWS_HEAD], d[S_OBS_HEAD] = 0.0, 0.0
 
 
 def room(st: ResamplerArrays, n: int) -> bool:
@@ -352,3 +369,203 @@ def _read_delayed(mode: int, rows: np.ndarray, h: int, n: int, tau: float, perio
             _lerp(rows[h + n - 2], newest, _min(tau, newest[0] + period), out)
     else:
         _lerp(rows[h + i - 1], rows[h + i], tau, out)
+
+
+def presented_ahead(p: ReadParams, st: ResamplerArrays, t_ns: int, dt_ns: int, n_ticks: int, future: np.ndarray, out: np.ndarray) -> int:
+    """:func:`cueing.resample.presented_ahead` on the arrays: the reference the resampler will
+    present at the ticks ``(t_ns + k dt_ns) / 1e9``, k = 1 .. ``n_ticks``, given the rows known
+    ahead of their arrival (``future``, one row of :class:`MotionRow`'s fields each, in time
+    order), each taken to arrive as that function takes it. ``st`` (a copy: :func:`copied`,
+    :func:`copy_into`) is pushed in place, and must have room (:func:`room`) for every row of
+    ``future``; the reading at tick k goes into ``out[k - 1]``. Returns how many ticks were read
+    (0: the state has no offset yet, or nothing is known ahead)."""
+    offset = _offset_ahead(st)
+    if offset != offset or future.shape[0] == 0:
+        return 0
+    return _read_ahead(p, st, t_ns, dt_ns, 1, n_ticks, future, 0, offset, out, np.empty(n_ticks + 1, dtype=np.int64))
+
+
+def _offset_ahead(st: ResamplerArrays) -> float:
+    """The arrival offset :func:`cueing.resample.presented_ahead` takes the known rows to arrive
+    by: the state's, or the least lateness of the playout window where it is smaller (NaN: none yet)."""
+    s, obs = st.scalars, st.observed
+    offset = s[S_OFFSET]
+    oh, on = int(s[S_OBS_HEAD]), int(s[S_OBS_N])
+    if on and offset == offset:
+        least = obs[oh, 0]
+        for j in range(oh + 1, oh + on):
+            least = _min(least, obs[j, 0])
+        offset = _min(offset, least)
+    return offset
+
+
+def _read_ahead(p: ReadParams, st: ResamplerArrays, t_ns: int, dt_ns: int, start: int, n_ticks: int, future: np.ndarray, i: int, offset: float,
+                out: np.ndarray, pushed: np.ndarray) -> int:
+    """:func:`presented_ahead`'s ticks from ``start`` on, ``st`` the state after tick ``start - 1``
+    (``future[:i]`` pushed); per tick k, how many rows of ``future`` have arrived by it into
+    ``pushed[k]``. Returns the last tick read (``start - 1``: none)."""
+    m = future.shape[0]
+    last_arrival = future[m - 1, 0] + offset
+    count = start - 1
+    for k in range(start, n_ticks + 1):
+        t = (t_ns + k * dt_ns) / 1e9
+        if t > last_arrival + 1e-9:
+            break
+        while i < m and future[i, 0] + offset <= t + 1e-9:
+            push(p, st, t, future[i])
+            i += 1
+        if not read(p, st, t, out[k - 1]):
+            break
+        pushed[k] = i
+        count = k
+    return count
+
+
+class AheadMemo(NamedTuple):
+    """What :func:`presented_ahead_step` keeps of a tick's prediction for the next (the arrays'
+    form of :class:`cueing.resample.AheadMemo`; its rows are the readings it wrote, its last state
+    the copy it pushed into): ``ints`` (the tick's ``t_ns``; how many ticks it read, ``K``, -1:
+    nothing to reuse; then per tick k = 1 .. K how many known rows had arrived by it), ``offset``
+    (one float: the arrival offset it took) and ``rows`` (the known rows it pushed, in order: at
+    least as many rows as a tick is handed)."""
+
+    ints: np.ndarray
+    offset: np.ndarray
+    rows: np.ndarray
+
+
+def _same_rows(a: np.ndarray, a0: int, b: np.ndarray, b0: int, n: int) -> bool:
+    for r in range(n):
+        for c in range(7):
+            if a[a0 + r, c] != b[b0 + r, c]:
+                return False
+    return True
+
+
+def presented_ahead_step(p: ReadParams, st: ResamplerArrays, scratch: ResamplerArrays, memo: AheadMemo, t_s: float, t_ns: int, dt_ns: int,
+                         n_ticks: int, arrived: np.ndarray, followed: bool, future: np.ndarray, out: np.ndarray) -> int:
+    """:func:`presented_ahead` of ``st`` (not changed) at the tick ``t_s`` (``t_ns``) as a stage,
+    as :func:`cueing.resample.presented_ahead_step` is: where the last tick's prediction (``memo``,
+    its readings in ``out``, its last state in ``scratch``) still holds, it is kept, shifted by a
+    tick, and only the ticks beyond it are run. It holds when ``st`` is the state it predicted for
+    this tick (``followed``: ``st`` is the last tick's state with this tick's ``arrived`` rows
+    pushed at ``t_s``; those are the rows it took to arrive at this tick, and when there are any,
+    ``t_s`` is its time for the tick), the arrival offset is its, and the rest of the rows it
+    pushed are ``future``'s first, the next arriving after its last tick. ``scratch`` must have
+    room for ``future``'s pushes after a copy of ``st``; ``memo.rows`` as many rows as
+    ``future``. Returns how many ticks were read, their readings as :func:`presented_ahead`'s."""
+    ints, kept, known = memo
+    m = future.shape[0]
+    offset = _offset_ahead(st)
+    if offset != offset or m == 0:
+        ints[1] = -1
+        return 0
+    K, start, i = ints[1], 1, 0
+    if followed and K >= 1 and t_ns == ints[0] + dt_ns and offset == kept[0]:
+        a1, total = ints[3], ints[2 + K]
+        last_t = (t_ns + (K - 1) * dt_ns) / 1e9  # its last tick
+        rest = total - a1
+        if (arrived.shape[0] == a1 and (a1 == 0 or t_s == t_ns / 1e9) and rest <= m and _same_rows(arrived, 0, known, 0, a1) and _same_rows(future, 0, known, a1, rest)
+                and (rest == m or future[rest, 0] + offset > last_t + 1e-9) and last_t <= future[m - 1, 0] + offset + 1e-9
+                and scratch.scalars[S_OBS_N] + (m - rest) + 1 < scratch.observed.shape[0]):
+            for k in range(1, K):
+                for c in range(7):  # (element by element: a row's view costs more than its copy)
+                    out[k - 1, c] = out[k, c]
+                ints[2 + k] = ints[3 + k] - a1
+            start, i = K, rest
+    if start == 1:
+        copy_into(st, scratch)
+    count = _read_ahead(p, scratch, t_ns, dt_ns, start, n_ticks, future, i, offset, out, ints[2:])
+    ints[0], ints[1], kept[0] = t_ns, count, offset
+    if count:
+        n = ints[2 + count]
+        known[:n] = future[:n]
+    return count
+
+
+class AheadArrays:
+    """What compiled code reads ahead on (:func:`presented_ahead_step`) for ``n_ticks`` ticks,
+    tick after tick, each kept at the cost of what changed: the resampler's state as arrays
+    (``arrays``), following a :class:`~cueing.resample.ResamplerState` (:meth:`follow`); the
+    samples handed ahead of their arrival as rows (:meth:`rows`, each converted once); the copy of
+    the state the reading ahead pushes into and its memo (:meth:`scratch`)."""
+
+    def __init__(self, n_ticks: int):
+        self.state = ResamplerState()  # the state the arrays stand for
+        self.arrays = of_state(self.state)
+        self._scratch = of_state(self.state)
+        self._memo = AheadMemo(np.full(n_ticks + 3, -1, dtype=np.int64), np.zeros(1), np.zeros((64, 7)))
+        self._samples: list = []  # the samples whose rows are self._rows[self._head:]
+        self._rows = np.zeros((64, 7))
+        self._head = 0
+
+    def follow(self, before: ResamplerState, samples, after: ResamplerState) -> tuple[np.ndarray, bool]:
+        """Make the arrays stand for ``after``, the state a tick's feed made of ``before`` with the
+        ``samples`` that arrived (:class:`~cueing.types.MotionSample`'s). Returns ``(rows,
+        followed)``: the rows the caller pushes into :attr:`arrays` at that tick (as the feed
+        pushed them; their push is :func:`cueing.resample.push`, bit for bit), and whether the
+        arrays stood for ``before`` (else they are converted, :func:`of_state`, and no rows are to
+        be pushed). The rows of samples the last :meth:`rows` began with are its own (a view it
+        writes past)."""
+        arrived, followed = self._rows[:0], True
+        if after is not self.state:
+            if before is self.state:
+                k = len(samples)
+                if self._samples[:k] == (samples if type(samples) is list else list(samples)):  # (the same objects as a rule: a list compares those by identity)
+                    arrived = self._rows[self._head:self._head + k]
+                else:
+                    arrived = np.array([_row_of(s) for s in samples], dtype=float).reshape(k, 7)
+                if not room(self.arrays, k):
+                    self.arrays = grown(self.arrays, k)
+            else:
+                self.arrays, followed = of_state(after), False
+            self.state = after
+        return arrived, followed
+
+    def rows(self, samples) -> np.ndarray:
+        """The ``samples`` (not yet arrived) as rows of :class:`MotionRow`'s fields (a view): a
+        tick's are the last one's (the same objects) less those that arrived, plus the newest, so
+        only those are converted."""
+        held, n = self._samples, len(samples)
+        m = len(held)
+        j = 0
+        if n:
+            first = samples[0]
+            while j < m and held[j] is not first:  # where these begin among the samples held
+                j += 1
+        keep = min(m - j, n)
+        if keep:
+            seen = samples[:keep]
+            if held[j:j + keep] != (seen if type(seen) is list else list(seen)):  # (by identity, or equal samples)
+                j, keep = m, 0
+        del held[:j]
+        del held[keep:]
+        rows, h = self._rows, self._head + j
+        if n > keep:
+            if h + n > rows.shape[0]:  # the rows to a new array's start (a longer one when they need it)
+                moved = np.zeros((max(rows.shape[0], 2 * n), 7))
+                moved[:keep] = rows[h:h + keep]
+                self._rows, rows, h = moved, moved, 0
+            rows[h + keep:h + n] = [_row_of(s) for s in samples[keep:]]
+            held.extend(samples[keep:])
+        self._head = h
+        return rows[h:h + n]
+
+    def scratch(self, handed: int) -> tuple[ResamplerArrays, AheadMemo]:
+        """The arrays a reading ahead copies the state into (:func:`copy_into`) and pushes
+        ``handed`` rows known ahead into, and its memo (new ones when these are too short: the
+        memo then holds nothing to reuse)."""
+        need = len(self.state.observed) + handed  # (the state's window: the arrays' once followed)
+        memo = self._memo
+        if 2 * need + 2 > self._scratch.observed.shape[0]:
+            self._scratch = of_state(ResamplerState(), 4 * need + 2)
+            memo.ints[1] = -1
+        if handed > memo.rows.shape[0]:
+            self._memo = memo = AheadMemo(memo.ints, memo.offset, np.zeros((2 * handed, 7)))
+            memo.ints[1] = -1
+        return self._scratch, memo
+
+
+def _row_of(s) -> tuple:
+    """A :class:`~cueing.types.MotionSample`'s row (:meth:`MotionRow.of`'s fields)."""
+    return (s.t_s, *s.specific_force_body_mps2, *s.omega_body_radps)
