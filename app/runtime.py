@@ -95,8 +95,14 @@ def live_pipeline(params: CueingParams) -> Pipeline:
     is cached (the tick of ``params``' algorithm loaded now, before the loop starts), else on the plain-Python chain, with the
     compile started in the background (:func:`compile_chain_in_background`)."""
     from cueing import live
+    from cueing.compiled import cache_dir
 
-    release_compiler_pages()  # what importing numba ran (its static initialisers), before the load runs the linker
+    if cache_dir() is not None:  # numba imported first, so what its import ran (LLVM's static initialisers) goes before the load's linker runs
+        try:
+            import numba  # noqa: F401
+        except ImportError:
+            pass
+        release_compiler_pages()
     try:
         chain = live.load(params)
     except Exception as exc:  # noqa: BLE001 - a chain numba cannot load (or a state it cannot hold): run Python
