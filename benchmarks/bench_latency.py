@@ -52,8 +52,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cueing.evaluation.latency import budget_frames, delayed_errors, delayed_optimum_errors, undelayed_errors  # noqa: E402

@@ -319,7 +319,7 @@ def presented_ahead_step(
     ``(memo, rows)``; the rows are exactly :func:`presented_ahead`'s."""
     if state.offset_s is None or not future:
         return None, []
-    offset = min(state.offset_s, min(state.observed)) if state.observed else state.offset_s
+    offset = min(state.offset_s, state.observed_ranked[0]) if state.observed else state.offset_s
     last_arrival = future[-1].t_s + offset
     t_ns, dt_ns = round(t_tick_s * 1e9), round(dt_s * 1e9)
     n = len(future)

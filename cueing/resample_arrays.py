@@ -388,14 +388,10 @@ def presented_ahead(p: ReadParams, st: ResamplerArrays, t_ns: int, dt_ns: int, n
 def _offset_ahead(st: ResamplerArrays) -> float:
     """The arrival offset :func:`cueing.resample.presented_ahead` takes the known rows to arrive
     by: the state's, or the least lateness of the playout window where it is smaller (NaN: none yet)."""
-    s, obs = st.scalars, st.observed
+    s = st.scalars
     offset = s[S_OFFSET]
-    oh, on = int(s[S_OBS_HEAD]), int(s[S_OBS_N])
-    if on and offset == offset:
-        least = obs[oh, 0]
-        for j in range(oh + 1, oh + on):
-            least = _min(least, obs[j, 0])
-        offset = _min(offset, least)
+    if s[S_OBS_N] and offset == offset:
+        offset = _min(offset, st.ranked[0])  # the window's least (the first of equal ones, as a scan finds it)
     return offset
 
 
@@ -514,7 +510,7 @@ class AheadArrays:
                 if self._samples[:k] == (samples if type(samples) is list else list(samples)):  # (the same objects as a rule: a list compares those by identity)
                     arrived = self._rows[self._head:self._head + k]
                 else:
-                    arrived = np.array([_row_of(s) for s in samples], dtype=float).reshape(k, 7)
+                    arrived = np.array([MotionRow.of(s) for s in samples], dtype=float).reshape(k, 7)
                 if not room(self.arrays, k):
                     self.arrays = grown(self.arrays, k)
             else:
@@ -546,7 +542,7 @@ class AheadArrays:
                 moved = np.zeros((max(rows.shape[0], 2 * n), 7))
                 moved[:keep] = rows[h:h + keep]
                 self._rows, rows, h = moved, moved, 0
-            rows[h + keep:h + n] = [_row_of(s) for s in samples[keep:]]
+            rows[h + keep:h + n] = [MotionRow.of(s) for s in samples[keep:]]
             held.extend(samples[keep:])
         self._head = h
         return rows[h:h + n]
@@ -564,8 +560,3 @@ class AheadArrays:
             self._memo = memo = AheadMemo(memo.ints, memo.offset, np.zeros((2 * handed, 7)))
             memo.ints[1] = -1
         return self._scratch, memo
-
-
-def _row_of(s) -> tuple:
-    """A :class:`~cueing.types.MotionSample`'s row (:meth:`MotionRow.of`'s fields)."""
-    return (s.t_s, *s.specific_force_body_mps2, *s.omega_body_radps)

@@ -46,19 +46,30 @@ def _run(rows, lateness, ticks, window_s):
         yield reused, fresh, memo
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(
+#: a jittered stream: the sample periods, each sample's lateness, one gap (where, how long), and
+#: how far ahead the rows are known
+JITTERED_STREAMS = dict(
     periods=st.lists(st.floats(0.02, 0.05), min_size=20, max_size=60),
     late=st.lists(st.floats(0.0, 0.06), min_size=60, max_size=60),
     gap_at=st.integers(0, 59),
     gap_s=st.sampled_from([0.0, 0.3, 2.5]),
     window_s=st.sampled_from([0.05, 0.3, 1.07]),
 )
-def test_the_reused_prediction_is_exactly_the_direct_one_on_jittered_streams(periods, late, gap_at, gap_s, window_s):
+
+
+def _jittered_times(periods, gap_at, gap_s) -> list[float]:
+    """The sample times of a :data:`JITTERED_STREAMS` stream."""
     times, t = [], 0.013
     for j, p in enumerate(periods):
         t += p + (gap_s if j == gap_at else 0.0)
         times.append(t)
+    return times
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(**JITTERED_STREAMS)
+def test_the_reused_prediction_is_exactly_the_direct_one_on_jittered_streams(periods, late, gap_at, gap_s, window_s):
+    times = _jittered_times(periods, gap_at, gap_s)
     rows = _rows(times)
     for reused, fresh, _ in _run(rows, late, int(times[-1] / DT) + 5, window_s):
         assert reused == fresh
@@ -139,20 +150,9 @@ def _samples(times):
 
 @pytest.mark.parametrize("how", TICKS)
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(
-    periods=st.lists(st.floats(0.02, 0.05), min_size=20, max_size=60),
-    late=st.lists(st.floats(0.0, 0.06), min_size=60, max_size=60),
-    gap_at=st.integers(0, 59),
-    gap_s=st.sampled_from([0.0, 0.3, 2.5]),
-    window_s=st.sampled_from([0.05, 0.3, 1.07]),
-    skip=st.sets(st.integers(0, 300), max_size=20),
-    on_grid=st.booleans(),
-)
+@given(**JITTERED_STREAMS, skip=st.sets(st.integers(0, 300), max_size=20), on_grid=st.booleans())
 def test_the_arrays_stage_gives_the_direct_prediction_bit_for_bit_on_jittered_streams(how, periods, late, gap_at, gap_s, window_s, skip, on_grid):
-    times, t = [], 0.013
-    for j, p in enumerate(periods):
-        t += p + (gap_s if j == gap_at else 0.0)
-        times.append(t)
+    times = _jittered_times(periods, gap_at, gap_s)
     for got, want in _run_arrays(how(), _samples(times), late, int(times[-1] / DT) + 5, window_s, skip, on_grid):
         assert got == want
 
