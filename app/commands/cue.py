@@ -4,8 +4,8 @@ The input is streamed: rows are read, cued and handed to the writer as they come
 bounded whatever the file's length (``benchmarks/bench_memory.py``). Classical and ROMA run on the
 compiled chain in blocks of ticks (:mod:`cueing.offline`: the same numbers as the live path), the
 MPC tick by tick, on the live loop's compiled tick (:class:`cueing.live.LivePipeline`, the same
-frames as a live run) where it is cached or the run is long enough to compile it, else through
-:func:`cueing.pipeline.iter_ticks`. The output is written as
+frames as a live run) once a run has four minutes of ticks, as the blocks' chain
+(:func:`cueing.offline.compiled_for`), else through :func:`cueing.pipeline.iter_ticks`. The output is written as
 ``OUT.csv.partial`` and renamed into place when the run ends (``app/output_files.py``); Ctrl-C or
 SIGTERM stops the run, flushes what was cued, keeps it as the partial file and prints the summary.
 """
@@ -116,14 +116,17 @@ def _expected_ticks(stream, head_t_s, dt_s: float) -> float:
 
 
 def _live_chain(params, n_ticks: float):
-    """The live loop's compiled ticks for a run tick by tick (the MPC): from numba's cache, or
-    compiled into it when the run is long enough to pay for that (as the blocks' chain,
-    :func:`cueing.offline.compiled_for`); None for the plain-Python pipeline (no numba, no cache,
-    a short run, or a chain that would not load)."""
+    """The live loop's compiled ticks for a run tick by tick (the MPC) long enough to pay for
+    them, as the blocks' chain decides (:func:`cueing.offline.compiled_for`): from numba's cache,
+    or compiled into it. None for the plain-Python pipeline (a short run, whatever the cache
+    holds, so its output does not depend on it; no numba, no cache, or a chain that would not
+    load)."""
     from cueing import live, offline
 
+    if offline.compiled_for(n_ticks) is False:
+        return None
     try:
-        return live.load(params, compile=offline.compiled_for(n_ticks) is None)
+        return live.load(params, compile=True)
     except Exception as exc:  # noqa: BLE001 - a chain numba cannot load: the run goes on in Python, the same numbers within 1e-9
         log.warning("the compiled cueing chain did not load (%s: %s); this run uses the plain-Python chain", type(exc).__name__, exc)
         return None
