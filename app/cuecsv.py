@@ -134,17 +134,50 @@ def _table_bytes(values: np.ndarray, numbers: np.ndarray) -> bytes | None:
     return b[2:-2].replace(b"],[", b"\n") + b"\n"
 
 
-def format_block_bytes(block) -> bytes:
+def format_block_bytes(block, compiled: bool = False) -> bytes:
     """The cue CSV lines of a :class:`cueing.offline.Block` (the text of :func:`format_rows` of its
-    frames' values), encoded: what the writers write."""
-    from cueing.offline import LIMIT_NAMES, table_arrays
+    frames' values), encoded: what the writers write. ``compiled``: by numba's copy of ``repr``
+    (:mod:`app.float_text`, loaded by :func:`load_compiled_numbers`) where it loaded."""
+    from cueing.offline import LIMIT_NAMES, table_arrays, table_numbers
 
+    table = _COMPILED_NUMBERS.get("table") if compiled else None
+    if table is not None:
+        from app import float_text
+
+        numbers, integer = table_numbers(block)
+        kinds = np.where(integer, float_text.KIND_INT, float_text.KIND_FLOAT).astype(np.int8)
+        kinds[_TEXT_AT] = float_text.KIND_NAME
+        return table(numbers, kinds, *_COMPILED_NUMBERS["names"], float_text.POW5, float_text.POW5_INV).tobytes()
     if _ENCODE is not None:
         values, numbers = table_arrays(block, tuple(map(_raw, LIMIT_NAMES)))
         text = _table_bytes(values, numbers)
         if text is not None:
             return text
     return "".join(map(format_values, table_arrays(block, LIMIT_NAMES)[0].tolist())).encode()
+
+
+_COMPILED_NUMBERS: dict = {}
+
+
+def load_compiled_numbers() -> bool:
+    """Load numba's compiled ``repr`` of the blocks' numbers (:func:`app.float_text.compiled`: from
+    numba's cache, or compiled into it, a few seconds once) for :func:`format_block_bytes`; False
+    where it is not to be had (the writers then format as without it: the same text)."""
+    if "table" not in _COMPILED_NUMBERS:
+        from app import float_text
+
+        _COMPILED_NUMBERS["names"] = _name_table()
+        _COMPILED_NUMBERS["table"] = float_text.compiled()
+    return _COMPILED_NUMBERS["table"] is not None
+
+
+def _name_table() -> tuple[np.ndarray, np.ndarray]:
+    """The limit names (:data:`cueing.offline.LIMIT_NAMES`) as :func:`app.float_text.table_bytes`
+    takes them: their bytes end to end, and where each ends."""
+    from cueing.offline import LIMIT_NAMES
+
+    encoded = [name.encode() for name in LIMIT_NAMES]
+    return np.frombuffer(b"".join(encoded) or b"\0", dtype=np.uint8).copy(), np.cumsum([len(e) for e in encoded]).astype(np.int64)
 
 
 _TEXT_AT = [i for i, c in enumerate(OUTPUT_COLUMNS) if c in TEXT_COLUMNS]
@@ -160,9 +193,12 @@ def format_row(f: CueFrame) -> str:
 class FrameCsvWriter:
     """Streams frames to a cue CSV (header first). Use as a context manager."""
 
-    def __init__(self, path: str | Path, *, exclusive: bool = False):
-        """``exclusive``: create the file; one that exists is refused (never overwritten)."""
+    def __init__(self, path: str | Path, *, exclusive: bool = False, compiled_numbers: bool = False):
+        """``exclusive``: create the file; one that exists is refused (never overwritten).
+        ``compiled_numbers``: blocks are formatted by numba's copy of ``repr``
+        (:func:`load_compiled_numbers`; for a long run: the same text, faster)."""
         self.path = Path(path)
+        self._compiled = compiled_numbers and load_compiled_numbers()
         try:
             self._fh = self.path.open("x" if exclusive else "w", newline="", encoding="utf-8")
         except OSError as exc:
@@ -184,7 +220,7 @@ class FrameCsvWriter:
     def write_block(self, block) -> None:
         """A :class:`cueing.offline.Block` of ticks, formatted as one (:func:`format_rows`)."""
         try:
-            self._fh.write(format_block_bytes(block).decode())
+            self._fh.write(format_block_bytes(block, self._compiled).decode())
         except OSError as exc:
             raise CueCsvError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
         self.rows += len(block.t)
@@ -236,12 +272,16 @@ class ParallelFrameCsvWriter:
     BATCH = 2048
     #: the parent formats every this many-th block itself and sends the text: an offline run
     #: makes its blocks in about half the time their formatting takes, and would wait otherwise
+    #: (with the compiled formatter the writer formats them all: the parent is then the busier)
     FORMAT_HERE_EVERY = 3
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, *, compiled_numbers: bool = False):
+        """``compiled_numbers``: as :class:`FrameCsvWriter`'s (loaded here, so that the writer
+        process has it from the fork)."""
         import multiprocessing as mp
 
         self.path = Path(path)
+        self._compiled = compiled_numbers and load_compiled_numbers()
         self.rows = 0
         self._blocks = 0
         self._batch: list[tuple] = []
@@ -250,7 +290,7 @@ class ParallelFrameCsvWriter:
         except ValueError:
             ctx = None
         if ctx is None:
-            self._inline: FrameCsvWriter | None = FrameCsvWriter(path)
+            self._inline: FrameCsvWriter | None = FrameCsvWriter(path, compiled_numbers=self._compiled)
             return
         self._inline = None
         try:
@@ -258,7 +298,7 @@ class ParallelFrameCsvWriter:
         except OSError as exc:
             raise CueCsvError(f"{self.path}: cannot write ({exc.strerror})") from None
         self._conn, child = ctx.Pipe(duplex=True)
-        self._proc = ctx.Process(target=_writer_main, args=(str(self.path), child, self._conn, os.getpid()), daemon=True)
+        self._proc = ctx.Process(target=_writer_main, args=(str(self.path), child, self._conn, os.getpid(), self._compiled), daemon=True)
         self._proc.start()
         child.close()
 
@@ -306,7 +346,7 @@ class ParallelFrameCsvWriter:
         if self._conn.poll():
             self._fail(self._conn.recv())
         self._blocks += 1
-        if self._blocks % self.FORMAT_HERE_EVERY == 0:
+        if not self._compiled and self._blocks % self.FORMAT_HERE_EVERY == 0:
             self._send(format_block_bytes(block))
         else:
             self._send(block._replace(latest=[]))  # the arrays only (the samples are not written)
@@ -361,7 +401,7 @@ def _die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
+def _writer_main(path: str, conn, parent_end, parent_pid: int, compiled: bool = False) -> None:
     import gc
     import signal
 
@@ -382,7 +422,7 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
                 if isinstance(batch, bytes):  # formatted by the parent
                     fh.write(batch)
                 else:
-                    fh.write(format_rows(batch).encode() if isinstance(batch, list) else format_block_bytes(batch))
+                    fh.write(format_rows(batch).encode() if isinstance(batch, list) else format_block_bytes(batch, compiled))
     except EOFError:  # the parent died: what was written stays, as a partial file
         os._exit(1)
     except Exception as exc:  # disk full (OSError), a garbled pipe

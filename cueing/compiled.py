@@ -105,13 +105,14 @@ def _call_c3_stub(address, a, b, c):  # pragma: no cover - replaced by its numba
 #: modules whose functions are inlined into their callers when compiled (``inline_jit``): the
 #: chain's composition (cueing.chain), whose state and outputs, passed between calls that numba
 #: does not inline, cost half as much time again as the stages themselves
-_INLINED_MODULES = ("cueing.chain",)
+_INLINED_MODULES = ("cueing.chain", "app.float_text")
 
 
 def _compiled(func: Callable, jit: Callable, memo: dict, inline_jit: Callable | None = None, apart: tuple[str, ...] = ()) -> Callable:
-    """``jit`` of a copy of ``func`` whose module globals have each function of this package that
-    it calls swapped for its own compiled copy (recursively), and ``tuple.__new__`` (the stages'
-    fast NamedTuple constructor) for a compiled one: the same code, compiled."""
+    """``jit`` of a copy of ``func`` whose module globals have each function of this package (or
+    of ``func``'s own module) that it calls swapped for its own compiled copy (recursively), and
+    ``tuple.__new__`` (the stages' fast NamedTuple constructor) for a compiled one: the same code,
+    compiled."""
     done = memo.get(func)
     if done is not None:
         return done
@@ -126,7 +127,7 @@ def _compiled(func: Callable, jit: Callable, memo: dict, inline_jit: Callable | 
             g[name] = _compiled(hypot_rounded, jit, memo)
         elif v is math:
             g[name] = _math_for(jit, memo)
-        elif isinstance(v, types.FunctionType) and v.__module__.split(".")[0] in _OWN_PACKAGES:
+        elif isinstance(v, types.FunctionType) and (v.__module__.split(".")[0] in _OWN_PACKAGES or v.__module__ == func.__module__):
             g[name] = _compiled(v, jit, memo, inline_jit, apart)
     copy = types.FunctionType(func.__code__, g, func.__name__, func.__defaults__, func.__closure__)
     copy.__qualname__ = func.__qualname__
@@ -182,8 +183,9 @@ def cache_dir() -> str | None:
 
 
 def compile_chain_function(func: Callable, apart: tuple[str, ...] = ()) -> Callable | None:
-    """``func`` (a loop over :func:`cueing.chain.tick`, in this package) compiled by numba with
-    every function of this package it calls (:func:`_compiled`), nogil, cached on disk in
+    """``func`` (a loop over :func:`cueing.chain.tick`, in this package, or any function of plain
+    numeric code) compiled by numba with every function of this package or of its own module it
+    calls (:func:`_compiled`), nogil, cached on disk in
     :func:`cache_dir` (a later process loads it in a fraction of a second); None when numba is not
     installed. Compiling happens at the first call (numba's errors surface there). ``apart``: names
     of the chain's functions (:data:`_INLINED_MODULES`) compiled on their own, not inlined: there a

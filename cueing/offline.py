@@ -30,7 +30,7 @@ from typing import Iterable, Iterator, NamedTuple, Sequence
 import numpy as np
 
 from .chain import ChainState, algorithm_code, fade_tick, kkt_targets, tick
-from .columns import FRAME_FIELDS, OUTPUT_COLUMNS
+from .columns import FRAME_FIELDS, LIMIT_COLUMNS, OUTPUT_COLUMNS
 from .limits import LIMIT_ACCEL, LIMIT_ANGLE, LIMIT_BRAKE, LIMIT_NONE, LIMIT_RATE, LIMIT_RECOVER
 from .params import CueingParams
 from .offline_feed import END, FULL, MORE, P_LATEST, P_NEXT, P_READ, Grid, LatestSamples, _Samples, feed_ticks, n_ticks_to
@@ -424,30 +424,36 @@ def _field_columns(block: Block) -> dict[str, np.ndarray]:
     return cols
 
 
+def table_numbers(block: Block) -> tuple[np.ndarray, np.ndarray]:
+    """The block's rows of the cue CSV (:data:`cueing.columns.OUTPUT_COLUMNS`) as floats, an
+    (n, columns) array: the numbers, the KKT cases, ``stale`` and ``rejected`` (integers, exact
+    as floats), and each limit name's code into :data:`LIMIT_NAMES`; and per column whether it
+    holds integers (a bool array: the codes too)."""
+    cols = _field_columns(block)
+    n = block.t.shape[0]
+    numbers = np.zeros((n, len(OUTPUT_COLUMNS)))
+    integer = np.zeros(len(OUTPUT_COLUMNS), dtype=bool)
+    at = 0
+    for name, columns in FRAME_FIELDS:
+        width = len(columns)
+        v = block.limits if name == "limit_active" else cols[name].reshape(n, width)
+        numbers[:, at:at + width] = v
+        integer[at:at + width] = v.dtype != float
+        at += width
+    return numbers, integer
+
+
 def table_arrays(block: Block, names: Sequence = LIMIT_NAMES) -> tuple[np.ndarray, np.ndarray]:
     """The block's rows of the cue CSV (:data:`cueing.columns.OUTPUT_COLUMNS`, as
     :func:`cueing.columns.frame_values` gives them: floats, the KKT cases, ``stale`` and
     ``rejected`` as ints, the limit names as strings) as an (n, columns) object array, and the
     same numbers as floats (0 at the limit names). ``names``: what stands for each limit name
     (by code; a writer may want them pre-encoded)."""
-    cols = _field_columns(block)
-    n = block.t.shape[0]
-    numbers = np.zeros((n, len(OUTPUT_COLUMNS)))
-    ints, text_at = [], 0
-    at = 0
-    for name, columns in FRAME_FIELDS:
-        width = len(columns)
-        if name == "limit_active":
-            text_at = at
-        else:
-            v = cols[name].reshape(n, width)
-            numbers[:, at:at + width] = v
-            if v.dtype != float:
-                ints.append((at, v))
-        at += width
+    numbers, integer = table_numbers(block)
+    text_at = OUTPUT_COLUMNS.index(LIMIT_COLUMNS[0])
+    numbers[:, text_at:text_at + 3] = 0.0
     obj = numbers.astype(object)  # numpy's floats become Python's
-    for at, v in ints:
-        obj[:, at:at + v.shape[1]] = v.astype(object)  # and its ints Python's ints
+    obj[:, integer] = numbers[:, integer].astype(np.int64).astype(object)  # and its ints Python's ints
     lookup = np.empty(len(names), dtype=object)
     for i, name in enumerate(names):
         lookup[i] = name

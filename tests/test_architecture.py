@@ -170,7 +170,7 @@ def test_the_dashboard_check_sees_a_direct_and_a_round_about_import_of_the_runti
     via = {m: set(t) for m, t in GRAPH.items()}
     via["app.sources"] = via["app.sources"] | {"app.commands.common"}  # the package imports app.sources
     assert "app.commands.common" in _dashboard_reaches_outside(via)
-    assert _dashboard_reaches_outside({**GRAPH, "app.dashboard.scene": GRAPH["app.dashboard.scene"] | {"app.cuecsv"}}) == ["app.cuecsv"]
+    assert _dashboard_reaches_outside({**GRAPH, "app.dashboard.scene": GRAPH["app.dashboard.scene"] | {"app.cuecsv"}}) == ["app.cuecsv", "app.float_text"]  # and what it imports
 
 
 @pytest.mark.parametrize("name", sorted(m for m in MODULES if m.split(".")[0] in PURE))

@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     tally = _Tally(initial_state(params), t0)
     with output:
         try:
-            writer = ParallelFrameCsvWriter(output.path)
+            writer = ParallelFrameCsvWriter(output.path, compiled_numbers=offline.compiled_for(expected) is not False)
         except CueCsvError as exc:
             raise UsageError(str(exc)) from None
         with writer, Progress(args, total=1.0, desc="cue", unit="s sim") as bar:

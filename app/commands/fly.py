@@ -304,7 +304,8 @@ def run(args: argparse.Namespace) -> int:
             from app.cuecsv import FrameCsvWriter
 
             stack.enter_context(output)
-            writer = stack.enter_context(FrameCsvWriter(output.path))
+            long_run = source.duration_s is not None and offline.compiled_for(source.duration_s / params.dt_s) is not False
+            writer = stack.enter_context(FrameCsvWriter(output.path, compiled_numbers=long_run))
         sink = RunSink(summary, writer)
         try:
             if source.duration_s is not None and offline.covers(params):  # the compiled chain, in blocks

@@ -151,8 +151,9 @@ def run(args: argparse.Namespace, *, clock=None) -> int:
             from app.cuecsv import FrameCsvWriter
             from cueing import offline
 
-            sink = RunSink(peaks, stack.enter_context(FrameCsvWriter(output.path)) if output is not None else None)
             span_s = flight.samples[-1].t_s - flight.samples[0].t_s if flight.samples else 0.0
+            long_run = offline.compiled_for(span_s / params.dt_s) is not False
+            sink = RunSink(peaks, stack.enter_context(FrameCsvWriter(output.path, compiled_numbers=long_run)) if output is not None else None)
             try:
                 with Progress(args, total=span_s, desc="replay", unit="s log") as bar:
                     if flight.samples and offline.covers(params):  # the compiled chain, in blocks
