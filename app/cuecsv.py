@@ -9,7 +9,7 @@ from __future__ import annotations
 import csv
 import os
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, NamedTuple
 
 import numpy as np
 
@@ -138,22 +138,35 @@ def format_block_bytes(block, compiled: bool = False) -> bytes:
     """The cue CSV lines of a :class:`cueing.offline.Block` (the text of :func:`format_rows` of its
     frames' values), encoded: what the writers write. ``compiled``: by numba's copy of ``repr``
     (:mod:`app.float_text`, loaded by :func:`load_compiled_numbers`) where it loaded."""
-    from cueing.offline import LIMIT_NAMES, table_arrays, table_numbers
+    from cueing.offline import LIMIT_NAMES, table_arrays
 
-    table = _COMPILED_NUMBERS.get("table") if compiled else None
-    if table is not None:
-        from app import float_text
-
-        numbers, integer = table_numbers(block)
-        kinds = np.where(integer, float_text.KIND_INT, float_text.KIND_FLOAT).astype(np.int8)
-        kinds[_TEXT_AT] = float_text.KIND_NAME
-        return table(numbers, kinds, *_COMPILED_NUMBERS["names"], float_text.POW5, float_text.POW5_INV).tobytes()
+    if compiled and _COMPILED_NUMBERS.get("table") is not None:
+        return _table_text(*_block_table(block))
     if _ENCODE is not None:
         values, numbers = table_arrays(block, tuple(map(_raw, LIMIT_NAMES)))
         text = _table_bytes(values, numbers)
         if text is not None:
             return text
     return "".join(map(format_values, table_arrays(block, LIMIT_NAMES)[0].tolist())).encode()
+
+
+def _block_table(block) -> tuple[np.ndarray, np.ndarray]:
+    """A block's rows as :func:`app.float_text.table_bytes` takes them: the numbers (the limit
+    names as their codes) and each column's kind."""
+    from app import float_text
+    from cueing.offline import table_numbers
+
+    numbers, integer = table_numbers(block)
+    kinds = np.where(integer, float_text.KIND_INT, float_text.KIND_FLOAT).astype(np.int8)
+    kinds[_TEXT_AT] = float_text.KIND_NAME
+    return numbers, kinds
+
+
+def _table_text(numbers: np.ndarray, kinds: np.ndarray) -> bytes:
+    """The CSV lines of :func:`_block_table`'s table, by the compiled formatter (loaded)."""
+    from app import float_text
+
+    return _COMPILED_NUMBERS["table"](numbers, kinds, *_COMPILED_NUMBERS["names"], float_text.POW5, float_text.POW5_INV).tobytes()
 
 
 _COMPILED_NUMBERS: dict = {}
@@ -307,13 +320,16 @@ class ParallelFrameCsvWriter:
         """The writer process's pid (None when writing in-process)."""
         return None if self._inline is not None else self._proc.pid
 
-    def _send(self, batch) -> None:
+    def _send(self, batch, raw=None) -> None:
+        """``batch`` to the writer (pickled), then the buffer ``raw`` as it is, if any."""
         import signal
 
         # a message cut in half by Ctrl-C would garble the pipe: the signals wait until it is sent
         old = signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))
         try:
             self._conn.send(batch)
+            if raw is not None:
+                self._conn.send_bytes(raw)
         except OSError:  # the writer is gone: its reason comes with close()
             pass
         finally:
@@ -346,7 +362,10 @@ class ParallelFrameCsvWriter:
         if self._conn.poll():
             self._fail(self._conn.recv())
         self._blocks += 1
-        if not self._compiled and self._blocks % self.FORMAT_HERE_EVERY == 0:
+        if self._compiled:  # the table of numbers, unpickled: the writer reads it into an array
+            numbers, kinds = _block_table(block)
+            self._send(_TableHeader(numbers.shape, kinds.tobytes()), numbers)
+        elif self._blocks % self.FORMAT_HERE_EVERY == 0:
             self._send(format_block_bytes(block))
         else:
             self._send(block._replace(latest=[]))  # the arrays only (the samples are not written)
@@ -383,6 +402,14 @@ class ParallelFrameCsvWriter:
         self.close()
 
 
+class _TableHeader(NamedTuple):
+    """What comes before a block's table of numbers on the writer's pipe (the table follows as
+    raw bytes: :func:`_block_table`)."""
+
+    shape: tuple
+    kinds: bytes
+
+
 def _die_with_parent(parent_pid: int) -> None:
     """Linux: SIGKILL this process when its parent dies (the pipe's end of file is the other way)."""
     import signal
@@ -412,6 +439,7 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int, compiled: bool = 
     parent_end.close()  # only the parent holds it now: its death is our end of file
     _die_with_parent(parent_pid)
     error = ""
+    raw_next = False  # whether the next message is a table's raw bytes (after its header)
     try:
         with open(path, "wb") as fh:
             fh.write((",".join(OUTPUT_COLUMNS) + "\n").encode())
@@ -421,20 +449,30 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int, compiled: bool = 
                     break
                 if isinstance(batch, bytes):  # formatted by the parent
                     fh.write(batch)
+                elif isinstance(batch, _TableHeader):  # a block's table of numbers, as raw bytes after it
+                    raw_next = True
+                    numbers = np.empty(batch.shape)
+                    conn.recv_bytes_into(numbers.reshape(-1))  # flat: the buffer's length in items is its size
+                    raw_next = False
+                    fh.write(_table_text(numbers, np.frombuffer(batch.kinds, dtype=np.int8)))
                 else:
                     fh.write(format_rows(batch).encode() if isinstance(batch, list) else format_block_bytes(batch, compiled))
     except EOFError:  # the parent died: what was written stays, as a partial file
         os._exit(1)
     except Exception as exc:  # disk full (OSError), a garbled pipe
-        error = getattr(exc, "strerror", None) or str(exc)
+        error = (getattr(exc, "strerror", None) or str(exc))[:500]  # short: a long one would fill the pipe
         try:
             conn.send(error)  # early: the parent stops at its next batch
         except OSError:
             os._exit(1)
         while True:  # drain, so the sender never blocks on a full pipe
             try:
-                if conn.recv() is None:
+                if raw_next:
+                    conn.recv_bytes()
+                batch = conn.recv()
+                if batch is None:
                     break
+                raw_next = isinstance(batch, _TableHeader)
             except (EOFError, OSError):
                 os._exit(1)
     conn.send(error)

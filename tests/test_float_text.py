@@ -121,3 +121,20 @@ def test_the_plain_python_functions_numba_compiles_write_reprs_text_too():
     for v in (0, 7, -7, 10**18, -(10**18), 2**63 - 1):
         end = float_text.put_int(out, 0, v)
         assert out[:end].tobytes().decode() == str(v)
+
+
+def test_the_parallel_writer_sends_tables_that_its_process_writes_as_the_in_process_writer_does(tmp_path):
+    from app.cuecsv import FrameCsvWriter, ParallelFrameCsvWriter
+    from cueing import offline
+    from cueing.params import CueingParams
+    from cueing.types import MotionSample
+
+    samples = [MotionSample(k / 30, (3.0 * math.sin(k / 20), 0.5, -9.8), (0.4 * math.sin(k / 9), 0.02, 0.3)) for k in range(3000)]
+    blocks = list(offline.run_blocks(CueingParams(algorithm="roma"), samples, compiled=False))
+    with ParallelFrameCsvWriter(tmp_path / "parallel.csv", compiled_numbers=True) as w:
+        for b in blocks:
+            w.write_block(b)
+    with FrameCsvWriter(tmp_path / "plain.csv") as w:
+        for b in blocks:
+            w.write_block(b)
+    assert (tmp_path / "parallel.csv").read_bytes() == (tmp_path / "plain.csv").read_bytes()
