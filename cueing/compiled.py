@@ -271,3 +271,49 @@ def coefficients_tuple(c):
     return type(c)(*(_Biquad(b.b0, b.b1, b.b2, b.a1, b.a2) for b in c))
 
 
+def load_cached(dispatcher, sig: tuple) -> bool:
+    """Load ``dispatcher``'s code for the argument types ``sig`` from numba's disk cache as numba's
+    own loading does, but without first installing its lowering registries (some 200 modules,
+    scipy.linalg among them, and ~30 MB that only a compile uses): the same machine code. False
+    when it is not cached, or this numba's internals differ."""
+    try:
+        from numba.core.compiler_lock import global_compiler_lock
+        from numba.core.runtime import rtsys
+
+        with global_compiler_lock:
+            if sig in dispatcher.overloads:
+                return True
+            ctx = dispatcher.targetctx
+            rtsys.initialize(ctx)  # the runtime the compiled code's array arguments use
+            cres = dispatcher._cache._load_overload(sig, ctx)
+            if cres is None:
+                return False
+            ctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
+            dispatcher.add_overload(cres)
+            return True
+    except (ImportError, AttributeError, TypeError):
+        return False
+
+
+def entry_point(dispatcher, args: tuple, load: str):
+    """numba's entry point of ``dispatcher`` for the types of ``args`` (found once: the
+    dispatcher's own typing of the arguments on every call costs more than a short call), loaded
+    as ``load`` says: ``""`` only if loaded already, ``"cache"`` from numba's disk cache
+    (:func:`load_cached`), ``"load"`` by numba's own loading when that fails, or its compile (which
+    runs it on ``args``). LookupError: not loaded for these types. The entry point takes
+    arguments of exactly these types."""
+    sig = tuple(dispatcher.typeof_pyval(a) for a in args)
+    if load and sig not in dispatcher.overloads and not load_cached(dispatcher, sig) and load != "cache":
+        dispatcher(*args)  # numba's own loading, or its compile
+    found = dispatcher.overloads.get(sig)
+    if found is None:
+        raise LookupError("the compiled code is not loaded for these arguments' types")
+    return found.entry_point
+
+
+def preload(dispatcher, args: tuple) -> None:
+    """Load ``dispatcher``'s code for the types of ``args`` from numba's disk cache
+    (:func:`load_cached`: without the lowering registries that numba's own loading installs first,
+    half a second of a short run), when it is not loaded yet; a call with such arguments then finds
+    it. (Not cached: the call compiles it, as ever.)"""
+    load_cached(dispatcher, tuple(dispatcher.typeof_pyval(a) for a in args))

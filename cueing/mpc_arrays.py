@@ -12,7 +12,8 @@ numba's boundary than the tick itself.
 
 A tick's preview (the reference the resampler will present at the coming ticks,
 :func:`cueing.pipeline.mpc_preview`) is written into the arrays before the tick
-(:func:`put_preview`; :func:`put_presented` from compiled code, :mod:`cueing.live`); the arrays
+(:func:`put_preview`; :func:`preview_step` and :func:`put_presented` from compiled code,
+:mod:`cueing.live` and :mod:`cueing.offline_mpc`); the arrays
 hold the designs of every preview fraction the parameters can hand a tick
 (:func:`cueing.mpc.preview_fraction`: up to :data:`~cueing.mpc.PREVIEW_FRACTION_STEPS` + 1 per
 axis), laid out once per parameter set.
@@ -41,6 +42,7 @@ from .limits import limit_axis
 from .mpc import AXES, PREVIEW_FRACTION_STEPS, GuardMemory, MpcState, axis_parameter_vectors, guard_step, on_reachable_line, plan_tilt_direction, preview_fraction, preview_ticks, trend_step
 from .mpc_design import AxisDesign, axis_design
 from .params import CueingParams
+from .resample_arrays import presented_ahead_step, push
 from .stages import at_level, kkt_yaw
 from .thresholds import FORCE_UNIT_MPS2
 
@@ -561,6 +563,24 @@ def put_presented(floats: np.ndarray, presented: np.ndarray, ticks: int, step: i
         for j in range(k):
             floats[at + j] = presented[j, column]
         at += N
+
+
+def preview_step(read, resampler, t_s, arrived, followed, scratch, memo, t_ns, dt_ns, n_ticks, future, ref, presented, steps, floats) -> int:
+    """:func:`cueing.pipeline.mpc_preview` on arrays, for compiled code (:mod:`cueing.live`,
+    :mod:`cueing.offline_mpc`): the rows that ``arrived`` at the tick ``t_s`` pushed into the
+    resampler's state (``resampler``, as the feed pushed them), then the reference it will present
+    at the coming ticks, from the rows known ahead (``future``)
+    (:func:`cueing.resample_arrays.presented_ahead_step`, on a copy in ``scratch``, reusing the
+    last tick's prediction, ``memo`` and ``presented[1:]``), after this tick's ``ref`` in
+    ``presented``, into the MPC's ``floats`` (:func:`put_presented`, of preview step
+    ``steps[ticks known]``). Returns how many ticks after this one are known."""
+    for i in range(arrived.shape[0]):
+        push(read, resampler, t_s, arrived[i])
+    for i in range(7):
+        presented[0, i] = ref[i]
+    k = presented_ahead_step(read, resampler, scratch, memo, t_s, t_ns, dt_ns, n_ticks, arrived, followed, future, presented[1:])
+    put_presented(floats, presented, k + 1 if k else 0, steps[k])
+    return k
 
 
 def put_state(arrays: MpcArrays, st: MpcState | None) -> None:

@@ -12,14 +12,16 @@ live ticks (:func:`_run_ticks`); a stale tick runs :func:`cueing.chain.fade_tick
 loops are compiled by numba through :func:`cueing.compiled.compile_chain_function` (the same
 compiled stages as the batch evaluator, cached on disk). Without numba (or when it fails to
 compile: a warning says so) the same loops run as plain Python, with the same numbers.
-``algorithm = "mpc"`` does not compile: :func:`covers` says which parameters run here, the others
-go through ``iter_ticks``.
+``algorithm = "mpc"`` runs its live ticks on the MPC's arrays (:mod:`cueing.offline_mpc`: the
+live loop's compiled MPC tick and preview, a stretch of ticks at once), within 1e-9 of
+``iter_ticks``; :func:`covers` says which runs go here, the others through ``iter_ticks``.
 
 A :class:`Block` holds a stretch of ticks as arrays (the latest sample of each tick as an index,
 made into a sample only when asked: :class:`~cueing.offline_feed.LatestSamples`); :func:`frames`
 turns one into :class:`~cueing.types.CueFrame` s, :func:`table` into the cue CSV's columns
 (:data:`cueing.columns.OUTPUT_COLUMNS`). ``tests/test_offline.py`` holds them equal to
-``iter_ticks``' frames, ``tests/test_resample_arrays.py`` the feed to ``feed_step``'s ticks.
+``iter_ticks``' frames (``tests/test_offline_mpc.py`` the MPC's), ``tests/test_resample_arrays.py``
+the feed to ``feed_step``'s ticks.
 """
 
 from __future__ import annotations
@@ -31,27 +33,19 @@ import numpy as np
 
 from .chain import ChainState, algorithm_code, fade_tick, kkt_targets, tick
 from .columns import FRAME_FIELDS, OUTPUT_COLUMNS
-from .limits import LIMIT_ACCEL, LIMIT_ANGLE, LIMIT_BRAKE, LIMIT_NONE, LIMIT_RATE, LIMIT_RECOVER
+from .compiled import preload
 from .params import CueingParams
 from .offline_feed import END, FULL, MORE, P_LATEST, P_NEXT, P_READ, Grid, LatestSamples, _Samples, feed_ticks, n_ticks_to
 from .pipeline import PipelineState, design, drive_params, initial_state, preview_window_s
 from .resample import MotionRow
 from .resample_arrays import grown, of_state, read_params, to_state
-from .stages import LIMIT_AWF, LIMIT_AZIMUTH, washout_steady_state
+from .stages import washout_steady_state
+from .tick_columns import CHAIN_FIELDS, LIMIT_NAMES, N_CHAIN
+from .tick_columns import check_limits as _check_limits
+from .tick_columns import store as _store
 from .types import CueFrame, MotionSample, SampleColumns
 
 _new = tuple.__new__
-
-#: the limit names a tick can report, by code (the compiled loop writes codes; -1: a name not here)
-LIMIT_NAMES = (LIMIT_NONE, LIMIT_ANGLE, LIMIT_RATE, LIMIT_ACCEL, LIMIT_BRAKE, LIMIT_RECOVER, LIMIT_AWF, LIMIT_AZIMUTH)
-
-#: the chain's columns per tick in :attr:`Block.chain`: (field of the frame, first column)
-CHAIN_FIELDS = (
-    ("cab_rad", 0), ("motors_rad", 3), ("cab_specific_force_mps2", 6), ("cab_omega_radps", 9), ("kkt_case", 12),
-    ("cab_rate_radps", 15), ("cab_accel_radps2", 18), ("motor_speed_radps", 21), ("cab_cmd_rad", 24),
-    ("cab_cmd_rate_radps", 27), ("cab_cmd_accel_radps2", 30), ("motor_attitude_error_rad", 33),
-)
-_N_CHAIN = 34
 
 #: the ticks of one block (a bounded memory whatever the input's length)
 BLOCK_TICKS = 4096
@@ -83,39 +77,25 @@ def compiled_for(n_ticks: float) -> bool | None:
     return None if n_ticks >= COMPILE_MIN_TICKS else False
 
 
-def covers(params: CueingParams) -> bool:
-    """Whether :func:`run_blocks` runs ``params`` (classical and ROMA; the MPC does not compile)."""
-    return params.algorithm != "mpc" and preview_window_s(params) == 0.0
+def covers(params: CueingParams, n_ticks: float | None = None) -> bool:
+    """Whether :func:`run_blocks` runs ``params`` for a run of about ``n_ticks`` ticks: classical
+    and ROMA always; the MPC (:mod:`cueing.offline_mpc`, its preview as
+    :func:`cueing.pipeline.deliveries` hands it) on a run long enough to pay for compiling it
+    (:func:`compiled_for`) where numba and its disk cache are there, as the MPC's compiled loop
+    gives ``iter_ticks``' frames within 1e-9, not bit for bit: other MPC runs (no ``n_ticks``
+    given, a short run) go through ``iter_ticks``, whatever numba's cache holds."""
+    if params.algorithm != "mpc":
+        return preview_window_s(params) == 0.0
+    if n_ticks is None or compiled_for(n_ticks) is False:
+        return False
+    import importlib.util
+
+    from .compiled import cache_dir
+
+    return importlib.util.find_spec("numba") is not None and cache_dir() is not None
 
 
 # --- the loop that is compiled ----------------------------------------------------------------------
-
-
-def _limit_code(name) -> int:
-    for i in range(len(LIMIT_NAMES)):
-        if LIMIT_NAMES[i] == name:
-            return i
-    return -1
-
-
-def _store(out, limits, o) -> None:
-    """One tick's :class:`~cueing.chain.TickOutput` into its row of the chain's columns."""
-    drive, (cmd, cmd_rates, cmd_accels), (f_cab, w_cab) = o.drive, o.command, o.cues
-    out[0], out[1], out[2] = drive.attitude_rad
-    out[3], out[4], out[5] = drive.motors_rad
-    out[6], out[7], out[8] = f_cab
-    out[9], out[10], out[11] = w_cab
-    out[12], out[13], out[14] = o.kkt_case
-    out[15], out[16], out[17] = drive.attitude_rate_radps
-    out[18], out[19], out[20] = drive.attitude_accel_radps2
-    out[21], out[22], out[23] = drive.motor_speed_radps
-    out[24], out[25], out[26] = cmd
-    out[27], out[28], out[29] = cmd_rates
-    out[30], out[31], out[32] = cmd_accels
-    out[33] = drive.attitude_error_rad
-    limits[0] = _limit_code(o.limit_active[0])
-    limits[1] = _limit_code(o.limit_active[1])
-    limits[2] = _limit_code(o.limit_active[2])
 
 
 def _run_ticks(params, c, drive, algorithm, ref, state, out, limits):
@@ -159,7 +139,9 @@ class _Chain:
     def run(self, ref: np.ndarray, state: ChainState, out: np.ndarray, limits: np.ndarray) -> ChainState:
         if self.loop is not None:
             try:
-                return _as_chain_state(self.loop(*self.args, self.code, ref, state, out, limits))
+                args = (*self.args, self.code, ref, state, out, limits)
+                preload(self.loop, args)
+                return _as_chain_state(self.loop(*args))
             except Exception as exc:  # numba's compile errors (a numba release that cannot type a stage)
                 if type(exc).__module__.split(".")[0] != "numba":
                     raise
@@ -189,13 +171,9 @@ class _Buffers:
         self.rejected = np.empty(n, dtype=np.int64)
         self.playout = np.empty(n)
         self.latest = np.empty(n, dtype=np.int64)
-        self.chain = np.empty((n, _N_CHAIN))
+        self.next = np.empty(n, dtype=np.int64)  # per tick, the first sample not delivered by it
+        self.chain = np.empty((n, N_CHAIN))
         self.limits = np.empty((n, 3), dtype=np.int64)
-
-
-def _check_limits(limits: np.ndarray) -> None:
-    if limits.size and int(limits.min()) < 0:
-        raise ValueError("the chain reported a limit name cueing.offline.LIMIT_NAMES does not know")
 
 
 _FEED: dict = {}
@@ -213,6 +191,7 @@ def _run_feed(loop, *args):
     """The feed loop, compiled (``loop``) or, without it or when it fails to compile, as plain Python."""
     if loop is not None:
         try:
+            preload(loop, args)
             return loop(*args), loop
         except Exception as exc:  # numba's compile errors
             if type(exc).__module__.split(".")[0] != "numba":
@@ -233,7 +212,8 @@ class Run:
 
     def __init__(self, params: CueingParams, samples, state: PipelineState | None, t_start_s, t_end_s, block_ticks: int, compiled, n_ticks=None, arrival_offset_s=0.0):
         self.params = params
-        self._chain = _Chain(params, compiled)
+        self._mpc = None  # the MPC's chain (cueing.offline_mpc.MpcChain), for algorithm = "mpc"
+        self._chain = _Chain(params, compiled) if params.algorithm != "mpc" else None
         self._loop = _compiled_feed() if compiled is not False else None
         st = state or initial_state(params)
         self._state, self._state_ticks = st, 0
@@ -263,6 +243,11 @@ class Run:
         self._before = st.latest
         self._primed, self._chain_state, self._stale = st.washout_primed, st.chain, st.stale
         self._buf = _Buffers(block_ticks)
+        self._mpc_restart = False  # whether a stale tick forgot the MPC's state (pipeline.step)
+        if params.algorithm == "mpc":
+            from .offline_mpc import MpcChain
+
+            self._mpc = MpcChain(params, compiled, st.mpc, self._arrays, int(self._pos[P_NEXT]))
 
     @property
     def state(self) -> PipelineState:
@@ -270,7 +255,8 @@ class Run:
             st = self._state
             latest = self._pos[P_LATEST]
             sample = self._before if latest < 0 else self._src.sample(int(latest))
-            self._state = _new(PipelineState, (to_state(self._arrays), self._primed, self._chain_state, None, self._stale, sample, st.ticks + self.ticks - self._state_ticks))
+            mpc = self._mpc.state() if self._mpc is not None and not self._stale else None
+            self._state = _new(PipelineState, (to_state(self._arrays), self._primed, self._chain_state, mpc, self._stale, sample, st.ticks + self.ticks - self._state_ticks))
             self._state_ticks = self.ticks
         return self._state
 
@@ -285,40 +271,65 @@ class Run:
         buf, src, pos, n = self._buf, self._src, self._pos, 0
         while True:
             (why, self._k, n), self._loop = _run_feed(self._loop, self._read_params, self._arrays, self._grid, src.rows, src.base, src.done, pos, self._k,
-                                                     buf.t, buf.ref, buf.stale, buf.rejected, buf.playout, buf.latest, n)
+                                                     buf.t, buf.ref, buf.stale, buf.rejected, buf.playout, buf.latest, buf.next, n)
             if why == FULL:
                 return n
             if why == END:
                 self._ended = True
                 return n
             if why == MORE:
-                src.more(min(int(pos[P_NEXT]), max(0, int(pos[P_READ]) - 1)))
+                src.more(self._keep())
             else:  # GROW: room in the playout window for every sample in hand
                 self._arrays = grown(self._arrays, src.base + src.rows.shape[0] - int(pos[P_NEXT]))
 
+    def _keep(self) -> int:
+        """The first sample the window must keep: the next to deliver, the last read (the end of
+        a lazy input is found from it) and the MPC's next to follow."""
+        keep = min(int(self._pos[P_NEXT]), max(0, int(self._pos[P_READ]) - 1))
+        return min(keep, self._mpc.first_needed) if self._mpc is not None else keep
+
+    def _reach(self, n: int) -> None:
+        """Read on until the window holds the samples of the preview of the block's last tick (and one after)."""
+        src, t_end = self._src, float(self._buf.t[n - 1]) + self._mpc.look
+        while not src.done and (src.rows.shape[0] == 0 or src.rows[-1, 0] <= t_end):
+            src.more(self._keep())
+
     def _run_chain(self, n: int) -> None:
         """The chain over the block's ``n`` ticks: stretches of live ticks compiled, stale ticks fading home."""
-        params, buf, chain = self.params, self._buf, self._chain
+        params, buf, chain, mpc = self.params, self._buf, self._chain, self._mpc
+        if mpc is not None:
+            if mpc.look:
+                self._reach(n)
+            mpc.block(buf.t[:n], buf.ref[:n], buf.next[:n], self._src.rows, self._src.base, self._arrays, buf.chain[:n], buf.limits[:n])
         stale = buf.stale[:n]
         stale_at = np.flatnonzero(stale).tolist() + [n]
         k, s = 0, 0
         while k < n:
             if stale[k]:  # fade home; the filters restart in steady state on the first sample back
-                self._chain_state, out = fade_tick(params, chain.drive, self._chain_state, not self._stale)
+                self._chain_state, out = fade_tick(params, drive_params(params), self._chain_state, not self._stale)
                 _store(buf.chain[k], buf.limits[k], out)
                 _check_limits(buf.limits[k])
-                self._primed, self._stale = False, True
+                self._primed, self._stale, self._mpc_restart = False, True, True
                 k += 1
                 continue
             while stale_at[s] < k:
                 s += 1
             e = stale_at[s]
             if not self._primed:
-                self._chain_state, self._primed = self._chain_state._replace(washout=washout_steady_state(chain.coefficients, _new(MotionRow, buf.ref[k].tolist()))), True
-            self._chain_state = chain.run(buf.ref[k:e], self._chain_state, buf.chain[k:e], buf.limits[k:e])
-            _check_limits(buf.limits[k:e])
+                coefficients = (chain or mpc).coefficients
+                self._chain_state, self._primed = self._chain_state._replace(washout=washout_steady_state(coefficients, _new(MotionRow, buf.ref[k].tolist()))), True
+            if mpc is not None:
+                if self._mpc_restart:  # the MPC starts afresh after a stale tick
+                    mpc.start(None)
+                    self._mpc_restart = False
+                self._chain_state = mpc.run(self._chain_state, k, e)
+            else:
+                self._chain_state = chain.run(buf.ref[k:e], self._chain_state, buf.chain[k:e], buf.limits[k:e])
+                _check_limits(buf.limits[k:e])
             self._stale = False
             k = e
+        if mpc is not None:
+            mpc.run(self._chain_state, n, n)  # the MPC's copy of the resampler's state follows the last stale ticks
 
     def _block(self, n: int) -> Block:
         self._run_chain(n)
@@ -353,9 +364,14 @@ def run_blocks(
     installed, False = plain Python. ``n_ticks``: run exactly this many ticks from ``t_start_s``
     (a headless flight's count; the feed goes stale when the samples end before).
     ``arrival_offset_s``: each sample is delivered at the first tick at or after its time less
-    this (a log replayed from run time 0, stamped with its own clock). Only for :func:`covers`'
-    parameters."""
-    if not covers(params):
+    this (a log replayed from run time 0, stamped with its own clock; not for the MPC, whose
+    preview is ``iter_ticks``'). The MPC runs here whatever the run's length (:func:`covers` says
+    when a caller should send it here); LookupError when its arrays are not available
+    (:func:`cueing.mpc_arrays.arrays_for`)."""
+    if params.algorithm == "mpc":
+        if arrival_offset_s:
+            raise ValueError("the MPC's blocks deliver each sample at its own time (no arrival offset): use cueing.pipeline.iter_ticks")
+    elif not covers(params):
         raise ValueError(f"the compiled chain does not run {params.algorithm!r}: use cueing.pipeline.iter_ticks")
     return Run(params, samples, state, t_start_s, t_end_s, block_ticks, compiled, n_ticks, arrival_offset_s)
 
@@ -363,12 +379,12 @@ def run_blocks(
 def simulate(params: CueingParams, samples: Sequence[MotionSample], **kw) -> tuple[PipelineState, list[CueFrame]]:
     """:func:`cueing.pipeline.simulate`'s result (the same keywords), on the compiled chain where
     it runs these parameters (:func:`covers`), else through ``simulate`` itself."""
-    if not covers(params):
+    samples = list(samples)
+    span_s = (samples[-1].t_s - samples[0].t_s) if samples else 0.0
+    if not covers(params, span_s / params.dt_s):
         from .pipeline import simulate as simulate_live
 
         return simulate_live(params, samples, **kw)
-    samples = list(samples)
-    span_s = (samples[-1].t_s - samples[0].t_s) if samples else 0.0
     run = run_blocks(params, samples, kw.get("state"), kw.get("t_start_s"), kw.get("t_end_s"), compiled=compiled_for(span_s / params.dt_s))
     out: list[CueFrame] = []
     for block in run:

@@ -6,7 +6,8 @@ arrival offset), in one loop that compiles.
 delivery and the end of a run as :func:`cueing.pipeline.iter_ticks` finds them, the resampler in
 its array form (:mod:`cueing.resample_arrays`) and the staleness rule, over a window of samples
 given as an (m, 7) array (:class:`~cueing.resample.MotionRow`'s fields), writing each tick's time,
-reference, staleness, rejected count, playout delay and latest sample (an index) into arrays. It
+reference, staleness, rejected count, playout delay, latest sample and next sample to deliver
+(indices) into arrays. It
 stops when the arrays are full, the run ends, it needs samples beyond the window (the caller
 reads more) or the playout window's array must grow; each of these before the tick it concerns,
 so calling again goes on exactly where it stopped. :class:`_Samples` is the caller's side: the
@@ -66,10 +67,11 @@ def _read_to(grid: Grid, k: int, t: float, rows: np.ndarray, base: int, n_read: 
 
 def feed_ticks(p: ReadParams, st: ResamplerArrays, grid: Grid, rows: np.ndarray, base: int, done: bool, pos: np.ndarray, k: int,
                out_t: np.ndarray, out_ref: np.ndarray, out_stale: np.ndarray, out_rejected: np.ndarray, out_playout: np.ndarray,
-               out_latest: np.ndarray, n: int) -> tuple[int, int, int]:
+               out_latest: np.ndarray, out_next: np.ndarray, n: int) -> tuple[int, int, int]:
     """The feed from tick ``k`` on, into the outputs from index ``n``: ``rows`` the samples
     ``base`` on (``done``: the input ends with them), ``pos`` (:data:`P_NEXT` ...) updated in
-    place. Returns ``(why, k, n)``: why it stopped (:data:`FULL` ...), the next tick, the outputs written."""
+    place; ``out_next`` takes, per tick, the index of the first sample not delivered by it (a
+    tick's samples are those from the last tick's on). Returns ``(why, k, n)``: why it stopped (:data:`FULL` ...), the next tick, the outputs written."""
     m = rows.shape[0]
     offset = grid.arrival_offset_s
     while n < out_t.shape[0]:
@@ -121,6 +123,7 @@ def feed_ticks(p: ReadParams, st: ResamplerArrays, grid: Grid, rows: np.ndarray,
         out_rejected[n] = int(st.scalars[S_REJECTED])
         out_playout[n] = playout_delay(p, st, t)
         out_latest[n] = latest
+        out_next[n] = j
         k += 1
         n += 1
     return FULL, k, n

@@ -551,7 +551,11 @@ class AheadArrays:
         """The arrays a reading ahead copies the state into (:func:`copy_into`) and pushes
         ``handed`` rows known ahead into, and its memo (new ones when these are too short: the
         memo then holds nothing to reuse)."""
-        need = len(self.state.observed) + handed  # (the state's window: the arrays' once followed)
+        return self.sized(len(self.state.observed), handed)  # (the state's window: the arrays' once followed)
+
+    def sized(self, window: int, handed: int) -> tuple[ResamplerArrays, AheadMemo]:
+        """:meth:`scratch` for a state whose playout window holds up to ``window`` offsets."""
+        need = window + handed
         memo = self._memo
         if 2 * need + 2 > self._scratch.observed.shape[0]:
             self._scratch = of_state(ResamplerState(), 4 * need + 2)
