@@ -101,8 +101,9 @@ class MpcChain:
 
     @property
     def first_needed(self) -> int:
-        """The first sample the next ticks read (the window must keep it)."""
-        return int(self.pos[F_NEXT])
+        """The first sample the next ticks read (the window must keep it; without a preview the
+        MPC reads none)."""
+        return int(self.pos[F_NEXT]) if self.preview.n_ticks else 2**62
 
     def block(self, t: np.ndarray, ref: np.ndarray, nexts: np.ndarray, rows: np.ndarray, base: int, feed: ResamplerArrays, out: np.ndarray,
               limits: np.ndarray) -> None:
