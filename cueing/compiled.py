@@ -315,5 +315,7 @@ def preload(dispatcher, args: tuple) -> None:
     """Load ``dispatcher``'s code for the types of ``args`` from numba's disk cache
     (:func:`load_cached`: without the lowering registries that numba's own loading installs first,
     half a second of a short run), when it is not loaded yet; a call with such arguments then finds
-    it. (Not cached: the call compiles it, as ever.)"""
-    load_cached(dispatcher, tuple(dispatcher.typeof_pyval(a) for a in args))
+    it. (Not cached: the call compiles it, as ever; not a numba dispatcher: nothing to load.)"""
+    typeof = getattr(dispatcher, "typeof_pyval", None)
+    if typeof is not None:
+        load_cached(dispatcher, tuple(typeof(a) for a in args))
