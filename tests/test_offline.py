@@ -107,12 +107,16 @@ def test_start_and_end_times_and_chunks_are_those_of_simulate(compiled):
     assert_same_frames(got, want)
 
 
-def test_an_empty_input_runs_no_tick_and_the_mpc_is_refused():
+def test_an_empty_input_runs_no_tick_and_the_mpc_is_covered_only_on_a_run_long_enough_to_compile():
     run, frames = _offline_frames(PARAMS["classical"], [])
     assert frames == [] and run.ticks == 0
-    assert not offline.covers(CueingParams(algorithm="mpc"))
-    with pytest.raises(ValueError, match="mpc"):
-        offline.run_blocks(CueingParams(algorithm="mpc"), [])
+    mpc = CueingParams(algorithm="mpc")
+    assert not offline.covers(mpc) and not offline.covers(mpc, offline.COMPILE_MIN_TICKS - 1)
+    assert offline.covers(mpc, offline.COMPILE_MIN_TICKS) == HAVE_NUMBA
+    run, frames = _offline_frames(mpc, [])
+    assert frames == [] and run.ticks == 0
+    with pytest.raises(ValueError, match="arrival offset"):
+        offline.run_blocks(mpc, [], arrival_offset_s=1.0)
 
 
 def test_the_blocks_table_is_the_frames_values():
@@ -223,7 +227,7 @@ def test_polarstar_cue_writes_the_same_file_on_the_compiled_path_and_the_live_on
         fast, slow = tmp_path / f"fast-{algorithm}.csv", tmp_path / f"slow-{algorithm}.csv"
         assert main(["cue", str(src), "-o", str(fast), "--algorithm", algorithm, "-q"]) == 0
         with monkeypatch.context() as m:
-            m.setattr(offline, "covers", lambda params: False)  # the live path: iter_ticks, frame by frame
+            m.setattr(offline, "covers", lambda params, n_ticks=None: False)  # the live path: iter_ticks, frame by frame
             assert main(["cue", str(src), "-o", str(slow), "--algorithm", algorithm, "-q"]) == 0
         assert fast.read_bytes() == slow.read_bytes()
         assert b",1,0," in fast.read_bytes()  # the stale stretch is there (stale 1, rejected 0)

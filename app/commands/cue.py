@@ -2,10 +2,11 @@
 
 The input is streamed: rows are read, cued and handed to the writer as they come, so memory stays
 bounded whatever the file's length (``benchmarks/bench_memory.py``). Classical and ROMA run on the
-compiled chain in blocks of ticks (:mod:`cueing.offline`: the same numbers as the live path), the
-MPC tick by tick, on the live loop's compiled tick (:class:`cueing.live.LivePipeline`, the same
-frames as a live run) once a run has four minutes of ticks, as the blocks' chain
-(:func:`cueing.offline.compiled_for`), else through :func:`cueing.pipeline.iter_ticks`. The output is written as
+compiled chain in blocks of ticks (:mod:`cueing.offline`: the same numbers as the live path); so
+does the MPC once a run has four minutes of ticks (:func:`cueing.offline.covers`: the live loop's
+compiled MPC tick, within 1e-9 of the Python MPC), else tick by tick through
+:func:`cueing.pipeline.iter_ticks` (plain Python: a short run's output does not depend on numba's
+cache). The output is written as
 ``OUT.csv.partial`` and renamed into place when the run ends (``app/output_files.py``); Ctrl-C or
 SIGTERM stops the run, flushes what was cued, keeps it as the partial file and prints the summary.
 """
@@ -55,11 +56,10 @@ def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     t0 = float(first.rows[0, 0])
     interrupted = False
-    fast = offline.covers(params)
     samples = itertools.chain([first], blocks)
     expected = _expected_ticks(stream, first.rows[:, 0], params.dt_s)
-    run = offline.run_blocks(params, samples, compiled=offline.compiled_for(expected)) if fast else None
-    chain = None if fast else _live_chain(params, expected)
+    run = _blocks(params, samples, expected)
+    fast = run is not None
     tally = _Tally(initial_state(params), t0)
     with output:
         try:
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
                 if fast:  # the compiled chain, in blocks of ticks (cueing/offline.py)
                     tally.blocks(run, writer, progress if bar.shown else None)
                 else:
-                    tally.frames(params, (b.sample(i) for b in samples for i in range(b.n)), writer, progress if bar.shown else None, chain)
+                    tally.frames(params, (b.sample(i) for b in samples for i in range(b.n)), writer, progress if bar.shown else None)
             except CueCsvError as exc:
                 if "cannot write" in str(exc):
                     raise
@@ -115,20 +115,18 @@ def _expected_ticks(stream, head_t_s, dt_s: float) -> float:
     return rows / rate_hz / dt_s
 
 
-def _live_chain(params, n_ticks: float):
-    """The live loop's compiled ticks for a run tick by tick (the MPC) long enough to pay for
-    them, as the blocks' chain decides (:func:`cueing.offline.compiled_for`): from numba's cache,
-    or compiled into it. None for the plain-Python pipeline (a short run, whatever the cache
-    holds, so its output does not depend on it; no numba, no cache, or a chain that would not
-    load)."""
-    from cueing import live, offline
+def _blocks(params, samples, n_ticks: float):
+    """The run in blocks of ticks (:func:`cueing.offline.run_blocks`) where they run these
+    parameters for a run of about ``n_ticks`` (:func:`cueing.offline.covers`: the MPC from four
+    minutes of ticks on), else None (the run goes frame by frame)."""
+    from cueing import offline
 
-    if offline.compiled_for(n_ticks) is False:
+    if not offline.covers(params, n_ticks):
         return None
     try:
-        return live.load(params, compile=True)
-    except Exception as exc:  # noqa: BLE001 - a chain numba cannot load: the run goes on in Python, the same numbers within 1e-9
-        log.warning("the compiled cueing chain did not load (%s: %s); this run uses the plain-Python chain", type(exc).__name__, exc)
+        return offline.run_blocks(params, samples, compiled=offline.compiled_for(n_ticks))
+    except LookupError as exc:  # the MPC's arrays not available (another DAQP release): frame by frame, in Python
+        log.warning("the compiled MPC is not available (%s); this run uses the plain-Python chain", exc)
         return None
 
 
@@ -138,7 +136,6 @@ class _Tally:
 
     def __init__(self, state, t0_s: float):
         self.state, self.t0_s, self.ticks, self.peak = state, t0_s, 0, [0.0, 0.0, 0.0]
-        self.compiled = False  # whether the frames ran on the live loop's compiled tick
 
     def blocks(self, run, writer, progress) -> None:
         """The compiled chain's blocks (:func:`cueing.offline.run_blocks`) to the writer."""
@@ -154,21 +151,9 @@ class _Tally:
         finally:
             self.state = run.state  # after the last block written (made once: it is the resampler's whole buffer)
 
-    def frames(self, params, samples, writer, progress, chain=None) -> None:
-        """The run frame by frame to the writer (the MPC): on ``chain`` (the live loop's compiled
-        ticks, :class:`cueing.live.LivePipeline` over :func:`cueing.pipeline.deliveries`) when
-        it runs these parameters, else :func:`cueing.pipeline.iter_ticks`."""
-        from cueing.live import LivePipeline
-        from cueing.pipeline import deliveries, iter_ticks
-
-        pipe = LivePipeline(params, self.state, chain) if chain is not None else None
-        if pipe is not None and pipe.compiled:
-            self.compiled = True
-            try:
-                self._write_frames((pipe.step(t, delivered, preview) for t, delivered, preview in deliveries(params, samples)), writer, progress)
-            finally:
-                self.state = pipe.state
-            return
+    def frames(self, params, samples, writer, progress) -> None:
+        """The run frame by frame to the writer (:func:`cueing.pipeline.iter_ticks`: a short MPC run)."""
+        from cueing.pipeline import iter_ticks
 
         def python_frames():
             for self.state, frame in iter_ticks(params, samples, self.state):
