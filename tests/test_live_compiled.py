@@ -418,23 +418,3 @@ def test_the_compilers_pages_given_back_leave_the_chain_giving_the_same_frames(c
     got, want, compiled, _ = _python_and_live(PARAMS["roma"], aerobatic()[:600], chain)
     assert compiled.compiled
     assert_same_frames(got, want)
-
-
-def test_cue_runs_the_mpc_on_the_compiled_tick_with_the_python_pipelines_frames(chain):
-    # polarstar cue hands the MPC's run to the live loop's compiled tick over the offline deliveries
-    from app.commands.cue import _Tally
-    from cueing.pipeline import initial_state, iter_ticks
-
-    params = CueingParams(algorithm="mpc", mpc_preview_s=1.0)
-    flight = [s for s in aerobatic() if s.t_s < 40.0 and not 20.0 <= s.t_s < 21.0]  # a stale second: the fade, then the preview afresh
-
-    class Writer:
-        frames: list = []
-        write = frames.append
-
-    tally = _Tally(initial_state(params), flight[0].t_s)
-    tally.frames(params, iter(flight), Writer, None, chain)
-    want = [frame for _, frame in iter_ticks(params, flight)]
-    assert_same_frames(Writer.frames, want, MPC_TOL)
-    assert tally.compiled and tally.ticks == len(want) and tally.state.ticks == len(want)
-    assert tally.state.mpc is not None and tally.state.mpc.solves > 0

@@ -144,3 +144,33 @@ def test_polarstar_cue_writes_the_mpcs_blocks_within_the_tolerance_of_the_python
     a, b = (np.array([[float(r[i]) for i in numbers] for r in rows]) for rows in (got, want))
     np.testing.assert_allclose(a, b, rtol=0, atol=MPC_TOL)
     assert any(r[head.index("stale")] == "1" for r in got)
+
+
+def test_cues_tally_of_the_mpcs_blocks_keeps_the_ticks_the_peaks_and_the_state_and_an_interrupt_keeps_what_was_written():
+    from app.commands.cue import _Tally
+    from cueing.pipeline import initial_state
+
+    params = CueingParams(algorithm="mpc", mpc_preview_s=1.0)
+    flight = [s for s in aerobatic() if s.t_s < 40.0 and not 20.0 <= s.t_s < 21.0]  # a stale second: the fade, then the preview afresh
+    want_state, want = simulate(params, flight)
+
+    class Writer:
+        def __init__(self, stop_after: int | None = None):
+            self.frames, self.stop_after = [], stop_after
+
+        def write_block(self, block):
+            if self.stop_after is not None and len(self.frames) >= self.stop_after:
+                raise KeyboardInterrupt
+            self.frames += offline.frames(block)
+
+    writer, done = Writer(), []
+    tally = _Tally(initial_state(params), flight[0].t_s)
+    tally.blocks(offline.run_blocks(params, iter(flight), block_ticks=1000), writer, done.append)
+    assert_same_frames(writer.frames, want, MPC_TOL)
+    assert tally.ticks == len(want) and tally.state.ticks == len(want) and len(done) == 4
+    assert tally.peak == pytest.approx([max(abs(f.cab_rad[a]) for f in want) for a in range(3)], abs=MPC_TOL)
+    _assert_same_states(tally.state, want_state)
+    writer, tally = Writer(stop_after=2000), _Tally(initial_state(params), flight[0].t_s)
+    with pytest.raises(KeyboardInterrupt):
+        tally.blocks(offline.run_blocks(params, iter(flight), block_ticks=1000), writer, None)
+    assert tally.ticks == len(writer.frames) == 2000 and tally.state.ticks >= 2000
