@@ -315,7 +315,9 @@ def preload(dispatcher, args: tuple) -> None:
     """Load ``dispatcher``'s code for the types of ``args`` from numba's disk cache
     (:func:`load_cached`: without the lowering registries that numba's own loading installs first,
     half a second of a short run), when it is not loaded yet; a call with such arguments then finds
-    it. (Not cached: the call compiles it, as ever; not a numba dispatcher: nothing to load.)"""
+    it. Once it holds code for some types it is left to find (or load) its own: typing the
+    arguments costs about a millisecond. (Not cached: the call compiles it, as ever; not a numba
+    dispatcher: nothing to load.)"""
     typeof = getattr(dispatcher, "typeof_pyval", None)
-    if typeof is not None:
+    if typeof is not None and not dispatcher.overloads:
         load_cached(dispatcher, tuple(typeof(a) for a in args))
