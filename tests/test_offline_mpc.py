@@ -174,3 +174,21 @@ def test_cues_tally_of_the_mpcs_blocks_keeps_the_ticks_the_peaks_and_the_state_a
     with pytest.raises(KeyboardInterrupt):
         tally.blocks(offline.run_blocks(params, iter(flight), block_ticks=1000), writer, None)
     assert tally.ticks == len(writer.frames) == 2000 and tally.state.ticks >= 2000
+
+
+@pytest.mark.jsbsim
+@pytest.mark.parametrize("preview_s", [0.0, 1.0])
+def test_a_headless_mpc_flight_in_blocks_gives_fly_headless_frames(preview_s, monkeypatch):
+    from aircraft.manoeuvres import make_manoeuvre_source
+    from app.commands.fly import fly_headless, fly_headless_blocks
+
+    params = CueingParams(algorithm="mpc", mpc_preview_s=preview_s)
+    monkeypatch.setattr(offline, "COMPILE_MIN_TICKS", 0)
+    want: list = []
+    with make_manoeuvre_source("pull-up", duration_s=4.0) as src:
+        fly_headless(src, params, on_frame=want.append)
+    got: list = []
+    with make_manoeuvre_source("pull-up", duration_s=4.0) as src:
+        assert offline.covers(params, src.duration_s / params.dt_s)
+        assert fly_headless_blocks(src, params, on_block=lambda block: got.extend(offline.frames(block))) == len(want)
+    assert_same_frames(got, want, MPC_TOL)

@@ -206,8 +206,9 @@ def fly_headless(source, params, *, on_frame: Callable | None = None, progress: 
 
 def fly_headless_blocks(source, params, *, on_block: Callable, progress: Callable[[float, float | None], None] | None = None) -> int:
     """:func:`fly_headless` on the compiled chain (:func:`cueing.offline.run_blocks`): the same
-    ticks and frames, handed over as blocks of columns. For a source with a duration and
-    parameters the compiled chain runs (:func:`cueing.offline.covers`); returns the ticks run."""
+    ticks and frames (the MPC's within 1e-9), handed over as blocks of columns. For a source with
+    a duration and parameters the compiled chain runs for it (:func:`cueing.offline.covers`);
+    returns the ticks run."""
     from cueing import offline
 
     dt_ns, t_end = round(params.dt_s * 1e9), source.duration_s
@@ -307,7 +308,7 @@ def run(args: argparse.Namespace) -> int:
             writer = stack.enter_context(FrameCsvWriter(output.path))
         sink = RunSink(summary, writer)
         try:
-            if source.duration_s is not None and offline.covers(params):  # the compiled chain, in blocks
+            if source.duration_s is not None and offline.covers(params, source.duration_s / params.dt_s):  # the compiled chain, in blocks
                 fly_headless_blocks(source, params, on_block=sink.block, progress=progress)
             else:
                 fly_headless(source, params, on_frame=sink.frame, progress=progress)
