@@ -109,8 +109,8 @@ def main() -> int:
     ap.add_argument("--live", type=float, default=None, metavar="S", help="measure the live loop and the dashboard for S seconds instead")
     ap.add_argument("--rows", default="1e5,1e6", help="comma-separated row counts (default 1e5,1e6; add 1e7 for the target)")
     ap.add_argument("--rate-hz", type=float, default=1000.0, help="input rows per second of flight (default 1000)")
-    ap.add_argument("--algorithm", default="classical", help="the cue's algorithm (default classical: the compiled streaming path; "
-                    "cue's own default, the MPC, runs tick by tick, some 30 times slower)")
+    ap.add_argument("--algorithm", default="classical", help="the cue's algorithm (default classical; cue's own default, the MPC, runs in "
+                    "the same compiled blocks, some ten times slower a tick)")
     args = ap.parse_args()
     if args.live is not None:
         r = measure_live(args.live)
@@ -130,8 +130,8 @@ def main() -> int:
             size = write_input(inp, n, args.rate_hz)
             r = measure(inp, out, args.algorithm)
             ticks = sum(1 for _ in out.open()) - 1
-        # classical and roma run compiled from COMPILE_MIN_TICKS ticks on (numba and LLVM loaded), in plain Python below
-        r["path"] = "compiled" if ticks >= COMPILE_MIN_TICKS and args.algorithm != "mpc" else "python"
+        # every algorithm runs compiled from COMPILE_MIN_TICKS ticks on (numba and LLVM loaded), in plain Python below
+        r["path"] = "compiled" if ticks >= COMPILE_MIN_TICKS else "python"
         results.append(r)
         print(f"| {n:,} | {size / 1e6:.0f} | {ticks:,} | {r['path']} | {r['tree_mb']:.0f} | {r['maxrss_mb']:.0f} | {r['s']:.0f} |", flush=True)
     worst = max(r["tree_mb"] for r in results)
