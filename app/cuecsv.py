@@ -454,7 +454,7 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int, compiled: bool = 
                     numbers = np.empty(batch.shape)
                     conn.recv_bytes_into(numbers.reshape(-1))  # flat: the buffer's length in items is its size
                     raw_next = False
-                    fh.write(_table_text(numbers, np.frombuffer(batch.kinds, dtype=np.int8)))
+                    fh.write(_table_text(numbers, np.frombuffer(batch.kinds, dtype=np.int8).copy()))
                 else:
                     fh.write(format_rows(batch).encode() if isinstance(batch, list) else format_block_bytes(batch, compiled))
     except EOFError:  # the parent died: what was written stays, as a partial file

@@ -417,15 +417,25 @@ _COMPILED: dict = {}
 def compiled():
     """:func:`table_bytes` compiled by numba (:func:`cueing.compiled.compile_chain_function`: from
     numba's disk cache where it holds it, else compiled into it, a few seconds once), or None
-    without numba or when it fails to compile."""
+    without numba or when it fails to compile. It takes its arrays as :func:`probe_table` makes
+    them (writable, C order): other types would compile again."""
     if "table_bytes" not in _COMPILED:
-        from cueing.compiled import compile_chain_function
+        from cueing.compiled import compile_chain_function, preload
 
         table = compile_chain_function(table_bytes)
         try:
             if table is not None:  # numba compiles at the first call: its failures surface here
-                table(np.zeros((1, 3)), np.array([KIND_FLOAT, KIND_INT, KIND_NAME], dtype=np.int8), np.frombuffer(b"ab", dtype=np.uint8), np.array([0, 2], dtype=np.int64), POW5, POW5_INV)
+                args = probe_table()
+                preload(table, args)
+                table(*args)
         except Exception:  # noqa: BLE001 - a numba release that does not take this code: repr's own path
             table = None
         _COMPILED["table_bytes"] = table
     return _COMPILED["table_bytes"]
+
+
+def probe_table() -> tuple:
+    """Arguments of :func:`table_bytes` of the types every caller passes: a float, an integer and a
+    name column of one row, the names ``a`` and ``b``."""
+    return (np.zeros((1, 3)), np.array([KIND_FLOAT, KIND_INT, KIND_NAME], dtype=np.int8), np.array([97, 98], dtype=np.uint8),
+            np.array([1, 2], dtype=np.int64), POW5, POW5_INV)

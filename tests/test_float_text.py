@@ -30,7 +30,7 @@ AWKWARD = [0.0, -0.0, 1e-4, 9.999999999999999e-05, 1e-5, 1.5e-5, -2.5e-7, 5e-324
 def _reprs(values) -> list[str]:
     """The compiled text of each value, one per line (a one-column float table)."""
     x = np.ascontiguousarray(values, dtype=float).reshape(-1, 1)
-    text = TABLE(x, np.array([float_text.KIND_FLOAT], dtype=np.int8), np.frombuffer(b"-", dtype=np.uint8), np.array([1]),
+    text = TABLE(x, np.array([float_text.KIND_FLOAT], dtype=np.int8), np.array([45], dtype=np.uint8), np.array([1], dtype=np.int64),
                  float_text.POW5, float_text.POW5_INV).tobytes().decode()
     return text.split("\n")[:-1]
 
@@ -79,7 +79,7 @@ def test_a_table_of_floats_integers_and_names_is_the_csv_text_repr_and_str_write
     rows = [[float(rng.normal()), int(rng.integers(-10**12, 10**12)), names[k % 3], AWKWARD[k % len(AWKWARD)], k] for k in range(300)]
     kinds = np.array([float_text.KIND_FLOAT, float_text.KIND_INT, float_text.KIND_NAME, float_text.KIND_FLOAT, float_text.KIND_INT], dtype=np.int8)
     numbers = np.array([[r[0], r[1], names.index(r[2]), r[3], r[4]] for r in rows], dtype=float)
-    name_bytes = np.frombuffer(b"".join(n.encode() for n in names), dtype=np.uint8)
+    name_bytes = np.frombuffer(b"".join(n.encode() for n in names), dtype=np.uint8).copy()
     ends = np.cumsum([len(n) for n in names]).astype(np.int64)
     text = TABLE(numbers, kinds, name_bytes, ends, float_text.POW5, float_text.POW5_INV).tobytes().decode()
     assert text == "".join(f"{r[0]!r},{r[1]},{r[2]},{r[3]!r},{r[4]}\n" for r in rows)
@@ -89,7 +89,7 @@ def test_a_name_code_outside_the_table_is_refused_not_read_past_the_table():
     numbers = np.array([[1.0, 3.0]])
     kinds = np.array([float_text.KIND_FLOAT, float_text.KIND_NAME], dtype=np.int8)
     with pytest.raises(ValueError, match="outside the table"):
-        TABLE(numbers, kinds, np.frombuffer(b"ab", dtype=np.uint8), np.array([1, 2]), float_text.POW5, float_text.POW5_INV)
+        TABLE(numbers, kinds, np.array([97, 98], dtype=np.uint8), np.array([1, 2], dtype=np.int64), float_text.POW5, float_text.POW5_INV)
 
 
 def test_cue_csv_blocks_are_the_same_bytes_formatted_compiled_or_not():
