@@ -285,7 +285,8 @@ class ParallelFrameCsvWriter:
     BATCH = 2048
     #: the parent formats every this many-th block itself and sends the text: an offline run
     #: makes its blocks in about half the time their formatting takes, and would wait otherwise
-    #: (with the compiled formatter the writer formats them all: the parent is then the busier)
+    #: (with the compiled formatter the writer formats them all, sent each block's numbers as raw
+    #: bytes: formatting a block there still takes a little longer than making it here)
     FORMAT_HERE_EVERY = 3
 
     def __init__(self, path: str | Path, *, compiled_numbers: bool = False):
@@ -473,7 +474,7 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int, compiled: bool = 
                 if batch is None:
                     break
                 raw_next = isinstance(batch, _TableHeader)
-            except (EOFError, OSError):
+            except Exception:  # noqa: BLE001 - the pipe is beyond reading: gone, the parent sees its end
                 os._exit(1)
     conn.send(error)
     conn.close()
