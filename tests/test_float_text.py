@@ -138,3 +138,23 @@ def test_the_parallel_writer_sends_tables_that_its_process_writes_as_the_in_proc
         for b in blocks:
             w.write_block(b)
     assert (tmp_path / "parallel.csv").read_bytes() == (tmp_path / "plain.csv").read_bytes()
+
+
+def test_a_parallel_writer_of_tables_on_a_full_disk_says_so_and_does_not_hang():
+    import os
+
+    from app.cuecsv import ParallelFrameCsvWriter
+    from aircraft.cue_csv import CueCsvError
+    from cueing import offline
+    from cueing.params import CueingParams
+    from cueing.types import MotionSample
+
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full")
+    samples = [MotionSample(k / 30, (3.0 * math.sin(k / 20), 0.5, -9.8), (0.4 * math.sin(k / 9), 0.02, 0.3)) for k in range(3000)]
+    blocks = list(offline.run_blocks(CueingParams(algorithm="classical"), samples, compiled=False))
+    with pytest.raises(CueCsvError, match="cannot write .No space left on device"):
+        with ParallelFrameCsvWriter("/dev/full", compiled_numbers=True) as w:
+            for _ in range(30):  # far more than the pipe holds: the writer must drain what follows its failure
+                for b in blocks:
+                    w.write_block(b)
