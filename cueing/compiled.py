@@ -13,9 +13,12 @@ numba is imported only here, and only when a loop is compiled.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import math
+import signal
+import threading
 import types
 from dataclasses import fields
 from typing import Callable, NamedTuple
@@ -311,6 +314,35 @@ def entry_point(dispatcher, args: tuple, load: str):
     if found is None:
         raise LookupError("the compiled code is not loaded for these arguments' types")
     return found.entry_point
+
+
+@contextlib.contextmanager
+def interrupts_deferred():
+    """Ctrl-C and SIGTERM held back while compiled code runs on the main thread, then handled as
+    they would have been. numba builds what a call returns (the chain's NamedTuple state) by
+    running Python code (it unpickles the classes); a signal handler that raises there (the CLI's
+    KeyboardInterrupt) makes numba call a null object: a segfault, not an interrupt. Meanwhile
+    the handlers only note the signal; after the call the noted ones go to the handlers that were
+    in place (SIG_DFL: the signal sent again). Elsewhere than the main thread: nothing changes
+    (only the main thread runs Python's signal handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    noted: list[int] = []
+    kept = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in kept:
+        signal.signal(s, lambda signum, _frame: noted.append(signum))
+    try:
+        yield
+    finally:
+        for s, handler in kept.items():
+            signal.signal(s, handler)
+        for s in noted:
+            handler = kept[s]
+            if callable(handler):
+                handler(s, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(s)
 
 
 def preload(dispatcher, args: tuple) -> None:

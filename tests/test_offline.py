@@ -276,3 +276,26 @@ def test_compares_simulate_is_simulate_for_every_algorithm():
         got_state, got = offline.simulate(params, flight)
         assert_same_frames(got, want)
         assert got_state.chain == state.chain
+
+
+def test_a_signal_while_compiled_code_runs_is_handled_after_the_call_not_inside_it():
+    import signal
+
+    from cueing.compiled import interrupts_deferred
+
+    seen = []
+
+    def handler(signum, _frame):
+        seen.append("handled")
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with interrupts_deferred():
+                signal.raise_signal(signal.SIGTERM)  # numba would be unpickling here
+                seen.append("the call went on")
+        assert seen == ["the call went on", "handled"]
+        assert signal.getsignal(signal.SIGTERM) is handler  # put back
+    finally:
+        signal.signal(signal.SIGTERM, old)
