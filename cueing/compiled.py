@@ -18,7 +18,6 @@ import ctypes
 import hashlib
 import math
 import signal
-import threading
 import types
 from dataclasses import fields
 from typing import Callable, NamedTuple
@@ -325,13 +324,14 @@ def interrupts_deferred():
     the handlers only note the signal; after the call the noted ones go to the handlers that were
     in place (SIG_DFL: the signal sent again). Elsewhere than the main thread: nothing changes
     (only the main thread runs Python's signal handlers)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
     noted: list[int] = []
     kept = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    for s in kept:
-        signal.signal(s, lambda signum, _frame: noted.append(signum))
+    try:
+        for s in kept:
+            signal.signal(s, lambda signum, _frame: noted.append(signum))
+    except ValueError:  # not the main thread: its handlers are not ours to change, nor run here
+        yield
+        return
     try:
         yield
     finally:

@@ -299,3 +299,25 @@ def test_a_signal_while_compiled_code_runs_is_handled_after_the_call_not_inside_
         assert signal.getsignal(signal.SIGTERM) is handler  # put back
     finally:
         signal.signal(signal.SIGTERM, old)
+
+
+def test_off_the_main_thread_deferring_interrupts_changes_nothing():
+    import signal
+    import threading
+
+    from cueing.compiled import interrupts_deferred
+
+    before = signal.getsignal(signal.SIGINT)
+    errors = []
+
+    def work():
+        try:
+            with interrupts_deferred():
+                pass
+        except Exception as exc:  # noqa: BLE001 - what the test looks for
+            errors.append(exc)
+
+    t = threading.Thread(target=work)
+    t.start()
+    t.join()
+    assert errors == [] and signal.getsignal(signal.SIGINT) is before
