@@ -345,6 +345,16 @@ def interrupts_deferred():
                 signal.raise_signal(s)
 
 
+def call_loaded(dispatcher, args: tuple):
+    """``dispatcher(*args)`` for a compiled loop called from Python: its code loaded from numba's
+    disk cache first (:func:`preload`), the call run with interrupts deferred
+    (:func:`interrupts_deferred`: a Ctrl-C while numba builds what the loop returns would crash
+    it)."""
+    preload(dispatcher, args)
+    with interrupts_deferred():
+        return dispatcher(*args)
+
+
 def preload(dispatcher, args: tuple) -> None:
     """Load ``dispatcher``'s code for the types of ``args`` from numba's disk cache
     (:func:`load_cached`: without the lowering registries that numba's own loading installs first,

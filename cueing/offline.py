@@ -33,7 +33,7 @@ import numpy as np
 
 from .chain import ChainState, algorithm_code, fade_tick, kkt_targets, tick
 from .columns import FRAME_FIELDS, LIMIT_COLUMNS, OUTPUT_COLUMNS
-from .compiled import interrupts_deferred, preload
+from .compiled import call_loaded
 from .params import CueingParams
 from .offline_feed import END, FULL, MORE, P_LATEST, P_NEXT, P_READ, Grid, LatestSamples, _Samples, feed_ticks, n_ticks_to
 from .pipeline import PipelineState, design, drive_params, initial_state, preview_window_s
@@ -140,10 +140,7 @@ class _Chain:
         if self.loop is not None:
             try:
                 args = (*self.args, self.code, ref, state, out, limits)
-                preload(self.loop, args)
-                with interrupts_deferred():
-                    state = self.loop(*args)
-                return _as_chain_state(state)
+                return _as_chain_state(call_loaded(self.loop, args))
             except Exception as exc:  # numba's compile errors (a numba release that cannot type a stage)
                 if type(exc).__module__.split(".")[0] != "numba":
                     raise
@@ -193,10 +190,7 @@ def _run_feed(loop, *args):
     """The feed loop, compiled (``loop``) or, without it or when it fails to compile, as plain Python."""
     if loop is not None:
         try:
-            preload(loop, args)
-            with interrupts_deferred():
-                out = loop(*args)
-            return out, loop
+            return call_loaded(loop, args), loop
         except Exception as exc:  # numba's compile errors
             if type(exc).__module__.split(".")[0] != "numba":
                 raise

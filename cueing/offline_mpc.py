@@ -20,7 +20,7 @@ import warnings
 import numpy as np
 
 from .chain import ChainState, tick
-from .compiled import interrupts_deferred, preload
+from .compiled import call_loaded
 from .live import Preview
 from .mpc_arrays import arrays_for, get_state, mpc_array_targets, preview_step, put_state
 from .params import CueingParams
@@ -139,9 +139,7 @@ class MpcChain:
                 self.look, pv.n_ticks, pv.dt_ns, pv.presented, pv.steps)
         if self.loop is not None:
             try:
-                preload(self.loop, args)
-                with interrupts_deferred():
-                    state = self.loop(*args)
+                state = call_loaded(self.loop, args)
                 check_limits(limits[k0:k1])
                 return state if type(state) is ChainState else ChainState(*state)
             except Exception as exc:  # numba's compile errors (a numba release that cannot type a stage)
