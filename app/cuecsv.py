@@ -312,7 +312,7 @@ class ParallelFrameCsvWriter:
         except OSError as exc:
             raise CueCsvError(f"{self.path}: cannot write ({exc.strerror})") from None
         self._conn, child = ctx.Pipe(duplex=True)
-        self._proc = ctx.Process(target=_writer_main, args=(str(self.path), child, self._conn, os.getpid(), self._compiled), daemon=True)
+        self._proc = ctx.Process(target=_writer_main, args=(str(self.path), child, self._conn, os.getpid()), daemon=True)
         self._proc.start()
         child.close()
 
@@ -429,7 +429,7 @@ def _die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def _writer_main(path: str, conn, parent_end, parent_pid: int, compiled: bool = False) -> None:
+def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
     import gc
     import signal
 
@@ -457,7 +457,7 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int, compiled: bool = 
                     raw_next = False
                     fh.write(_table_text(numbers, np.frombuffer(batch.kinds, dtype=np.int8).copy()))
                 else:
-                    fh.write(format_rows(batch).encode() if isinstance(batch, list) else format_block_bytes(batch, compiled))
+                    fh.write(format_rows(batch).encode() if isinstance(batch, list) else format_block_bytes(batch))
     except EOFError:  # the parent died: what was written stays, as a partial file
         os._exit(1)
     except Exception as exc:  # disk full (OSError), a garbled pipe
