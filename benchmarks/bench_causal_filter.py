@@ -8,6 +8,7 @@ flights (``cueing.evaluation.causal_filter``).
     python benchmarks/bench_causal_filter.py                # fit on the generated suite, score on it, the independent flights and the onset family
     python benchmarks/bench_causal_filter.py --taps 500     # another filter length (ticks at 100 Hz; default 300: 3 s)
     python benchmarks/bench_causal_filter.py --no-worst     # only the plain least-squares fit (seconds)
+    python benchmarks/bench_causal_filter.py --no-logs      # without the real flight logs
 
 Training: the generated suite of ``bench_latency.py`` (``manoeuvre_suite`` and ``onset_suite``).
 Each excited case (a flight's cue pair) weighs one over its ticks times the classical washout's
@@ -19,14 +20,19 @@ error on it squared, so the fit minimises the mean squared ratio to classical. T
 
 Scored causally on the training suite, on the independent flights of ``bench_latency.py
 --independent`` (random flight of other seeds, the onset steps and pulses at 0.6x and 1.4x) and
-on the onset family (``onset_family``: a step and pulses of 0.3 s and 1 s sharing their onset):
-each filter's angle the target of the platform limiter (hardware bounds), the exact head cues
-with the classical run's yaw, as the causal bound is scored. A case's error is the root sum of
+on the onset family (``onset_family``: a step and pulses of 0.3 s and 1 s sharing their onset).
+Each fit twice: on the model (its angle the target of the platform limiter, hardware bounds, the
+exact head cues with the classical run's yaw, as the causal bound is scored), and, as ``<fit>,
+chain``, through the whole chain (``simulate_through_chain``: the filter as the chain's targets
+stage, the AWF, the azimuth gate, the feasible motion and the drives after it, as the classical
+washout and the mpc are scored). A case's error is the root sum of
 squares of its pair's two axes' threshold RMS; figures are x the causal classical washout
 (``algorithm = "classical"``, the whole chain), beside the causal mpc (``mpc_preview_s = 0``)
 and the per-flight causal bound at rate weight 1 (``causal_bound``); on the onset family also
 the joint causal bound (``joint_causal_bound``: equal weights, and weighted for the least
-geometric mean). Then each filter's step and pulse responses. Prints figures only.
+geometric mean). Then the real flight logs (the ArduPilot tlog and the PX4 ULog of tests/data,
+replayed causally, as ``bench_targets.py`` scores them), and each filter's step and pulse
+responses. Prints figures only.
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ import numpy as np  # noqa: E402
 
 from bench_latency import PAIRS, generated_suite, independent_suite  # noqa: E402
 from cueing.evaluation import metrics  # noqa: E402
-from cueing.evaluation.causal_filter import PITCH, ROLL, fit_causal_filter, pair_reference, run_filter  # noqa: E402
+from cueing.evaluation.causal_filter import PITCH, ROLL, fit_causal_filter, pair_reference, run_filter, simulate_through_chain  # noqa: E402
 from cueing.evaluation.joint import joint_bound_least_geomean, joint_causal_bound  # noqa: E402
 from cueing.evaluation.optimum import _errors_of_frames, _pair_excited, causal_bound, geomean  # noqa: E402
 from cueing.evaluation.scenarios import onset_family  # noqa: E402
@@ -88,14 +94,16 @@ def fit(params: CueingParams, train: dict, taps: int, worst_ratio=None) -> list:
     return filters
 
 
-def score(params: CueingParams, fl: dict, fits: dict) -> dict:
-    """Each fit's errors per flight (causal run, limiter after the filter) into ``fl``."""
+def score(params: CueingParams, fl: dict, fits: dict, samples: dict) -> dict:
+    """Each fit's errors per flight into ``fl``: on the model (causal run, limiter after the filter)
+    and through the whole chain (``"<fit>, chain"``: the filter as the chain's targets stage)."""
     for name, d in fl.items():
         d["limited"] = {}
         for label, filters in fits.items():
             run = run_filter(params, filters, d["ref_f"], d["ref_w"], d["yaw"])
             d[label] = run.errors
             d["limited"][label] = sum(run.limited_ticks.values())
+            d[f"{label}, chain"] = _errors_of_frames(simulate_through_chain(params, filters, samples[name]))
     return fl
 
 
@@ -145,18 +153,44 @@ def responses(filters, dt_s: float) -> str:
     return "\n".join(lines)
 
 
+def log_table(params: CueingParams, fits: dict, mpc: bool = True) -> str:
+    """The real flight logs (the ArduPilot tlog, the airborne part of the PX4 ULog), replayed
+    causally: each fit through the chain beside the classical washout and the causal mpc,
+    threshold RMS against the recorded aircraft per cue axis and their geometric mean (as
+    ``bench_targets.py --causal-trade`` scores the logs)."""
+    from aircraft.logs import read_log, read_ulog, time_window
+    from bench_targets import AXES, TLOG, ULOG, ULOG_WINDOW_S, causal_frames, errors_against
+
+    logs = {"ArduPilot tlog (4 Hz)": list(read_log(TLOG).samples),
+            "PX4 ULog, airborne": list(time_window(read_ulog(ULOG), *ULOG_WINDOW_S).samples)}
+    lines = ["", "real flight logs, replayed causally (not trained on; threshold RMS against the recorded aircraft; "
+             "geomean: over f_x, f_y, p, q)", "", "| log | run | " + " | ".join(AXES) + " | geomean | x classical |",
+             "| --- | --- |" + " --- |" * (len(AXES) + 2)]
+    for log_name, samples in logs.items():
+        runs = {"classical": causal_frames(params.replace(algorithm="classical"), samples)}
+        if mpc:
+            runs["causal mpc"] = causal_frames(params.replace(algorithm="mpc", mpc_preview_s=0.0), samples)
+        runs.update({f"{label}, chain": simulate_through_chain(params, filters, samples) for label, filters in fits.items()})
+        scores = {name: errors_against(frames, samples) for name, frames in runs.items()}
+        base = geomean(scores["classical"][a] for a in AXES)
+        for name, e in scores.items():
+            g = geomean(e[a] for a in AXES)
+            lines.append(f"| {log_name} | {name} | " + " | ".join(f"{e[a]:.2f}" for a in AXES) + f" | {g:.3f} | {g / base:.3f} |")
+    return "\n".join(lines)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--taps", type=int, default=300, help="FIR taps per input (ticks; default 300: 3 s at 100 Hz)")
     ap.add_argument("--no-worst", action="store_true", help="only the plain least-squares fit (no per-case cones)")
     ap.add_argument("--no-mpc", action="store_true", help="leave out the causal mpc")
+    ap.add_argument("--no-logs", action="store_true", help="leave out the real flight logs")
     args = ap.parse_args()
     params = CueingParams()
     t0 = time.perf_counter()
-    train = flights(params, generated_suite(), not args.no_mpc)
-    indep = flights(params, independent_suite(), not args.no_mpc)
-    fam_samples = onset_family()
-    fam = flights(params, fam_samples, not args.no_mpc)
+    suites = {"train": generated_suite(), "independent": independent_suite(), "family": onset_family()}
+    train, indep, fam = (flights(params, s, not args.no_mpc) for s in suites.values())
+    fam_samples = suites["family"]
     for name, d in fam.items():
         d["samples"] = fam_samples[name]
     t1 = time.perf_counter()
@@ -164,11 +198,11 @@ def main() -> int:
     if not args.no_worst:
         fits["fir, r <= 1"] = fit(params, train, args.taps, worst_ratio=1.0)
     t2 = time.perf_counter()
-    for fl in (train, indep, fam):
-        score(params, fl, fits)
+    for fl, samples in zip((train, indep, fam), suites.values()):
+        score(params, fl, fits, samples)
     family_joint(params, fam)
     t3 = time.perf_counter()
-    kinds = list(fits) + ([] if args.no_mpc else ["causal mpc"]) + ["causal bound"]
+    kinds = list(fits) + [f"{f}, chain" for f in fits] + ([] if args.no_mpc else ["causal mpc"]) + ["causal bound"]
     print(f"references, classical, mpc and bounds {t1 - t0:.0f} s; fits {t2 - t1:.0f} s ({args.taps} taps per input, "
           f"{args.taps * params.dt_s:g} s); scoring and the joint bounds {t3 - t2:.0f} s")
     for f in fits.values():
@@ -177,6 +211,8 @@ def main() -> int:
     print(table(f"training: the generated suite ({how})", train, kinds))
     print(table(f"independent flights, not trained on ({how})", indep, kinds))
     print(table(f"the onset family, not trained on ({how})", fam, kinds + ["joint bound", "joint bound, least geomean"]))
+    if not args.no_logs:
+        print(log_table(params, fits, not args.no_mpc))
     print(responses(fits, params.dt_s))
     return 0
 

@@ -115,3 +115,47 @@ def test_a_run_inside_the_bounds_is_the_filter_itself_and_only_depends_on_the_pa
     later[300:, 0] += 1.0  # a change from tick 300 leaves the cab before it as it was
     run = run_filter(P, [flt], later, ref_w, yaw)
     assert np.array_equal(run.angles_rad[:300], limited.angles_rad[:300])
+
+
+def _step_samples(axis, amplitude, duration_s=8.0):
+    """A specific-force step on the axis's pair at 1 s (0.1 s ramp), at 100 Hz, from trim."""
+    from cueing.types import MotionSample
+    out = []
+    for k in range(int(duration_s * 100) + 1):
+        t = k * 0.01
+        f = amplitude * min(max((t - 1.0) / 0.1, 0.0), 1.0)
+        fx, fy = (f, 0.0) if axis is PITCH else (0.0, f)
+        out.append(MotionSample(t, (fx, fy, -G_MPS2), (0.0, 0.0, 0.0)))
+    return out
+
+
+def test_through_the_chain_a_surge_step_moves_the_cab_as_the_filter_does_on_its_own():
+    # surge tilts in pitch only: no azimuth swing, and a small step stays inside every bound, so
+    # the whole chain's cab is the filter's angle of the reference (the feasible stage closes on
+    # it exactly); the roll filter, fed nothing, keeps the cab level in roll
+    from cueing.evaluation.causal_filter import simulate_through_chain
+    from cueing.evaluation.metrics import columns_from_frames
+    t = np.arange(0.0, 8.0, T)
+    step = 0.5 * np.clip((t - 1.0) / 0.1, 0.0, 1.0)
+    flt = fit_causal_filter(P, PITCH, [(step, np.zeros_like(t))], taps=150, bounds=False)
+    roll = fit_causal_filter(P, ROLL, [(0.3 * step, np.zeros_like(t))], taps=150, bounds=False)
+    cols = columns_from_frames(simulate_through_chain(P, [flt, roll], _step_samples(PITCH, 0.5)))
+    ref = np.column_stack([cols["ref_fx"], cols["ref_fy"], cols["ref_fz"]])
+    own = flt.angle(ref[:, 0], np.asarray(cols["ref_q"]))
+    assert np.max(np.abs(own)) > math.radians(1.0)
+    assert np.allclose(cols["pitch"], own, rtol=0.0, atol=1e-12)
+    assert np.max(np.abs(cols["roll"])) < 1e-12
+
+
+def test_through_the_chain_the_cab_never_leaves_its_bounds_whatever_the_filter_asks():
+    # a filter with ten times the gravity tilt asks for far more than the platform can give: the
+    # chain's AWF and limiter hold the cab inside its angle bound and the realised rates inside
+    # the rate bounds
+    from cueing.evaluation.causal_filter import simulate_through_chain
+    from cueing.evaluation.metrics import columns_from_frames
+    greedy = CausalFilter(ROLL, T, np.array([-10.0 / G_MPS2]), np.zeros(1))
+    cols = columns_from_frames(simulate_through_chain(P, [greedy], _step_samples(ROLL, 3.0)))
+    roll = np.asarray(cols["roll"])
+    assert np.max(np.abs(roll)) > 0.5 * P.roll_bound_rad
+    assert np.max(np.abs(roll)) <= P.roll_bound_rad + 1e-9
+    assert np.max(np.abs(np.diff(roll))) / T <= P.rate_bounds_radps[2] * (1 + 1e-6)

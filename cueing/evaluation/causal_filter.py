@@ -26,21 +26,30 @@ fit crosses them, until none does: a QP, Clarabel).
 target of the platform limiter (:func:`cueing.limits.limit_axis`, hardware bounds: on the
 training flights it is the identity), and the exact :func:`kinematics.head.head_cues` of the
 resulting pose with the classical run's yaw, as the optimum and the causal bound are scored.
+
+:func:`simulate_through_chain` runs the filters as the targets stage of the whole chain
+(:func:`filter_targets`, in place of the classical washout's or the MPC's): the same resampled
+reference, the AWF, the azimuth gate, the feasible motion and the drives after it, and frames as
+:func:`cueing.pipeline.simulate` gives them, so the filter is scored as every algorithm is.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
 from kinematics import G_MPS2
 
 from . import metrics
+from .. import pipeline
+from ..chain import fade_tick, tick
 from ..limits import limit_axis
 from ..params import CueingParams
+from ..resample import MotionRow
+from ..stages import kkt_yaw, washout_steady_state
 from ..thresholds import FORCE_UNIT_MPS2, RATE_UNIT_RADPS
 from .optimum import _cues, _pose, _yaw_derivatives
 
@@ -295,3 +304,61 @@ def run_filter(params: CueingParams, filters: Sequence[CausalFilter], ref_f_mps2
     ang, rat, acc = _pose(_yaw_derivatives(yaw_rad, T), x, v, a)
     f, w = _cues(ang, rat, acc, l)
     return FilterRun(ang, rat, acc, f, w, metrics.normalised_rms_error(ref_f_mps2, ref_omega_radps, f, w), limited)
+
+
+class FilterContext(NamedTuple):
+    """:func:`filter_targets`' context: per tilt axis the filter's taps ``(h_force, h_rate)``, and
+    the reference's last ``taps`` ticks, newest first, as columns ``(f_x, f_y, p, q)``."""
+
+    pitch: tuple[np.ndarray, np.ndarray]
+    roll: tuple[np.ndarray, np.ndarray]
+    history: np.ndarray
+
+
+def filter_context(filters: Sequence[CausalFilter]) -> FilterContext:
+    """The context of :func:`filter_targets` for a fitted pair of filters, the history at rest."""
+    taps = {f.axis.name: (f.h_force_radpmps2, f.h_rate_rad) for f in filters}
+    n = max(h.size for pair in taps.values() for h in pair)
+    padded = {k: tuple(np.pad(h, (0, n - h.size)) for h in pair) for k, pair in taps.items()}
+    zero = (np.zeros(n), np.zeros(n))
+    return FilterContext(padded.get("pitch", zero), padded.get("roll", zero), np.zeros((n, 4)))
+
+
+def filter_targets(params: CueingParams, context: FilterContext, state, ref: MotionRow, highpass_force, lowpass_force, classical):
+    """The filters as a targets stage of :func:`cueing.chain.tick` (the shape of
+    :func:`cueing.chain.kkt_targets`): yaw by the KKT solution of its washout, pitch and roll the
+    filters' angles of the reference up to this tick; the targets are also the goals the cab
+    closes on where it is behind. Returns ``(context, onset, targets, cases, ahead, goals)``."""
+    history = np.roll(context.history, 1, axis=0)
+    history[0] = (ref.fx_mps2, ref.fy_mps2, ref.p_radps, ref.q_radps)
+    (hf_p, hr_p), (hf_r, hr_r) = context.pitch, context.roll
+    pitch = float(hf_p @ history[:, 0] + hr_p @ history[:, 3])
+    roll = float(hf_r @ history[:, 1] + hr_r @ history[:, 2])
+    yaw, case_yaw = kkt_yaw(params, state.angles, classical[0])
+    targets = (yaw, pitch, roll)
+    return context._replace(history=history), state.onset, targets, (case_yaw, 1, 1), None, targets
+
+
+def simulate_through_chain(params: CueingParams, filters: Sequence[CausalFilter], samples: Sequence) -> list:
+    """The filters' causal run through the whole chain on ``samples`` (:class:`~cueing.types.MotionSample`,
+    in time order): the offline run's ticks (:func:`cueing.pipeline.deliveries`, no preview), each
+    through the feed and :func:`cueing.chain.tick` with :func:`filter_targets`, or the fade home
+    while the feed is stale, as :func:`cueing.pipeline.step` runs an algorithm. Returns the frames."""
+    params = params.replace(mpc_preview_s=0.0)
+    coefficients, drive = pipeline.design(params), pipeline.drive_params(params)
+    st, context = pipeline.initial_state(params), filter_context(filters)
+    frames = []
+    for t_s, delivered, _ in pipeline.deliveries(params, samples):
+        resampler, latest, ref, stale = pipeline.feed_step(params, st.resampler, st.latest, t_s, delivered)
+        chain, primed = st.chain, st.washout_primed
+        if stale:
+            ref = ref if ref is not None else MotionRow(t_s, 0.0, 0.0, -G_MPS2, 0.0, 0.0, 0.0)
+            chain, out = fade_tick(params, drive, chain, not st.stale)
+            context, primed = filter_context(filters), False
+        else:
+            if not primed:
+                chain, primed = chain._replace(washout=washout_steady_state(coefficients, ref)), True
+            context, chain, out = tick(params, coefficients, drive, chain, ref, filter_targets, context)
+        st = st._replace(resampler=resampler, washout_primed=primed, chain=chain, stale=stale, latest=latest, ticks=st.ticks + 1)
+        frames.append(pipeline._frame(params, t_s, ref, resampler, out, stale, latest))
+    return frames
