@@ -156,26 +156,30 @@ def responses(filters, dt_s: float) -> str:
 def log_table(params: CueingParams, fits: dict, mpc: bool = True) -> str:
     """The real flight logs (the ArduPilot tlog, the airborne part of the PX4 ULog), replayed
     causally: each fit through the chain beside the classical washout and the causal mpc,
-    threshold RMS against the recorded aircraft per cue axis and their geometric mean (as
-    ``bench_targets.py --causal-trade`` scores the logs)."""
+    threshold RMS against the recorded aircraft per cue axis (as ``bench_targets.py
+    --causal-trade`` scores the logs). Per pair (long: f_x, q; lat: f_y, p) the root sum of
+    squares, as the suites score a case, x classical and their geometric mean; beside it the
+    geometric mean over the four axes, x classical."""
     from aircraft.logs import read_log, read_ulog, time_window
     from bench_targets import AXES, TLOG, ULOG, ULOG_WINDOW_S, causal_frames, errors_against
 
     logs = {"ArduPilot tlog (4 Hz)": list(read_log(TLOG).samples),
             "PX4 ULog, airborne": list(time_window(read_ulog(ULOG), *ULOG_WINDOW_S).samples)}
-    lines = ["", "real flight logs, replayed causally (not trained on; threshold RMS against the recorded aircraft; "
-             "geomean: over f_x, f_y, p, q)", "", "| log | run | " + " | ".join(AXES) + " | geomean | x classical |",
-             "| --- | --- |" + " --- |" * (len(AXES) + 2)]
+    lines = ["", "real flight logs, replayed causally (not trained on; threshold RMS against the recorded aircraft)", "",
+             "| log | run | " + " | ".join(AXES) + " | long x classical | lat x classical | pairs' geomean | axes' geomean x classical |",
+             "| --- | --- |" + " --- |" * (len(AXES) + 4)]
     for log_name, samples in logs.items():
         runs = {"classical": causal_frames(params.replace(algorithm="classical"), samples)}
         if mpc:
             runs["causal mpc"] = causal_frames(params.replace(algorithm="mpc", mpc_preview_s=0.0), samples)
         runs.update({f"{label}, chain": simulate_through_chain(params, filters, samples) for label, filters in fits.items()})
         scores = {name: errors_against(frames, samples) for name, frames in runs.items()}
-        base = geomean(scores["classical"][a] for a in AXES)
+        base = scores["classical"]
         for name, e in scores.items():
-            g = geomean(e[a] for a in AXES)
-            lines.append(f"| {log_name} | {name} | " + " | ".join(f"{e[a]:.2f}" for a in AXES) + f" | {g:.3f} | {g / base:.3f} |")
+            pairs = [_rss(e, axes) / _rss(base, axes) for _, axes in PAIRS]
+            axes_ratio = geomean(e[a] for a in AXES) / geomean(base[a] for a in AXES)
+            lines.append(f"| {log_name} | {name} | " + " | ".join(f"{e[a]:.2f}" for a in AXES)
+                         + "".join(f" | {r:.3f}" for r in pairs) + f" | {geomean(pairs):.3f} | {axes_ratio:.3f} |")
     return "\n".join(lines)
 
 

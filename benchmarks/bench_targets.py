@@ -4,7 +4,7 @@ fly, as a short preview on a causal link (the cab not delayed), lower the cue er
     python benchmarks/bench_targets.py                 # the recorded streams (about 2 minutes)
     python benchmarks/bench_targets.py --simulated     # also the generated suite, a simulated target
     python benchmarks/bench_targets.py --horizons 0.1  # other preview lengths (s)
-    python benchmarks/bench_targets.py --causal-trade  # only the causal MPC's guard trade (about 10 minutes)
+    python benchmarks/bench_targets.py --causal-trade  # only the causal MPC's guard trade (about 8 minutes)
 
 What the recorded streams hold:
 
@@ -41,15 +41,14 @@ A target earns its place as a predictor only where ``target`` beats ``held`` at 
 what any rate predictor could give. Every preview reaches as far as an offline run's (``cueing.pipeline.preview_window_s``, on the
 recorded samples' times), so the MPC weighs every variant's ticks alike.
 
-``--causal-trade``: what the held preview's gain is made of, and the causal MPC's
-``mpc_guard_least_blend`` (the least share of its own command the guard keeps; the held preview of
-``H`` loosens the guard by the preview fraction ``H / 0.5 s``, in eighths, the same way) at 0, 1/8, 1/4,
-3/8, 1/2, 3/4 and 1 (as a held preview of 0, 50, 100, 200, 250, 375 and 500 ms loosens it), beside
-the held previews of 100 and 200 ms (``mpc_guard_least_blend = 0``), and a held preview's rate weight
-alone: on the tuning data (the generated suite of ``benchmarks/bench_latency.py``, x classical, and
-the tlog, threshold RMS against the recorded aircraft) and the check data (bench_latency's
-``--independent`` flights, x classical, and the ULog's airborne part). Every MPC run is causal, the
-cab not delayed; the held previews reach as an offline run's would.
+``--causal-trade``: the causal MPC's guard and rate weight: ``mpc_guard_least_blend`` (the least
+share of its own command the guard keeps) at 0, 1/4, 1/2 and 1 (no guard), each at the causal rate
+weight ``mpc_weight_rate`` 1 and 10, and the default with 100 ms held as preview (the cab not
+delayed). Scored on the generated suite of ``benchmarks/bench_latency.py`` and its
+``--independent`` flights (a case an excited cue pair, its error the root sum of squares of the
+pair's threshold RMS, x the causal classical washout: geometric mean and worst case), and on the
+real logs (the tlog, the ULog's airborne part), each pair against the recorded aircraft, x
+classical. Every MPC run is causal; the held preview reaches as an offline run's would.
 
 ``--simulated`` (clearly simulated): the generated suite of ``benchmarks/bench_latency.py`` with a
 target that is the reference's own p and q :data:`SIM_LEAD_S` ahead (the lead measured on the PX4
@@ -75,7 +74,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from aircraft.logs import read_log, read_ulog, time_window  # noqa: E402
 from cueing.evaluation import metrics  # noqa: E402
 from cueing.evaluation.optimum import _errors_of_frames, _pair_excited, geomean  # noqa: E402
-from cueing.mpc_design import preview_rate_weight  # noqa: E402
 from cueing.params import CueingParams  # noqa: E402
 from cueing.pipeline import design, initial_state, preview_window_s, step  # noqa: E402
 from cueing.types import MotionSample  # noqa: E402
@@ -353,26 +351,22 @@ def simulated_table(params: CueingParams, horizons_s: Sequence[float], quick: bo
     return [f"{len(cases)} cases on {len(suite)} manoeuvres{' (quick: shortened)' if quick else ''}", ""] + lines
 
 
-#: the causal trade's guard settings (``mpc_guard_least_blend``): a held preview of 0, 50, 100, 200,
-#: 250, 375 and 500 ms loosens the guard by these
-LEAST_BLENDS = (0.0, 0.125, 0.25, 0.375, 0.5, 0.75, 1.0)
+#: the causal trade's guard settings (``mpc_guard_least_blend``) and causal rate weights
+#: (``mpc_weight_rate``)
+LEAST_BLENDS = (0.0, 0.25, 0.5, 1.0)
+RATE_WEIGHTS = (1.0, 10.0)
 
 
 def causal_variants(params: CueingParams) -> dict[str, tuple[CueingParams, float]]:
     """The causal trade's runs: ``name -> (params, held preview s)`` (0: no preview)."""
     p = params.replace(algorithm="mpc", mpc_preview_s=0.0)
-    out = {f"least blend {L:g}" + (" (the guard's whole hold)" if L == 0.0 else ""): (p.replace(mpc_guard_least_blend=L), 0.0) for L in LEAST_BLENDS}
-    for H in (0.1, 0.2):
-        out[f"held {H * 1e3:g} ms, least blend 0"] = (p.replace(mpc_guard_least_blend=0.0), H)
-    fraction = preview_fraction_of(p, 0.2)
-    out["the 200 ms held preview's rate weight alone"] = (p.replace(mpc_guard_least_blend=0.0, mpc_weight_rate=preview_rate_weight(p, fraction)), 0.0)
+    out = {}
+    for w in RATE_WEIGHTS:
+        for L in LEAST_BLENDS:
+            name = f"rate weight {w:g}, least blend {L:g}" + (" (the guard's whole hold)" if L == 0.0 else " (no guard)" if L == 1.0 else "")
+            out[name] = (p.replace(mpc_weight_rate=w, mpc_guard_least_blend=L), 0.0)
+    out["rate weight 1, least blend 0.25, held 100 ms"] = (p.replace(mpc_weight_rate=1.0, mpc_guard_least_blend=0.25), 0.1)
     return out
-
-
-def preview_fraction_of(params: CueingParams, held_s: float) -> float:
-    from cueing.mpc import preview_fraction
-
-    return preview_fraction(params, int(round(held_s / params.dt_s)))
 
 
 def held_frames(params: CueingParams, samples: Sequence[MotionSample], held_s: float) -> list:
@@ -384,10 +378,16 @@ def held_frames(params: CueingParams, samples: Sequence[MotionSample], held_s: f
     return causal_frames(ph, samples, lambda j, t: preview(samples, j, t, reach, None))
 
 
+def _pair(e: dict, axes) -> float:
+    """A case's error: the root sum of squares of its pair's threshold RMS (as bench_latency.py)."""
+    return math.sqrt(sum(e[a] ** 2 for a in axes))
+
+
 def suite_ratios(params: CueingParams, suite: dict, variants: dict, log=print) -> dict[str, tuple[float, float]]:
-    """Per variant: (geometric mean over every scored axis of every case, worst case), x the causal
-    classical washout (as ``benchmarks/bench_latency.py`` scores)."""
-    cases, errs = [], {}
+    """Per variant: (geometric mean over the cases, worst case) of a case's error x the causal
+    classical washout's, a case a manoeuvre's excited pair scored by :func:`_pair` (as
+    ``benchmarks/bench_latency.py`` scores)."""
+    ratios: dict[str, list[float]] = {name: [] for name in variants}
     for man, samples in suite.items():
         t0 = time.perf_counter()
         samples = list(samples)
@@ -395,30 +395,24 @@ def suite_ratios(params: CueingParams, suite: dict, variants: dict, log=print) -
         cols = metrics.columns_from_frames(fr)
         ref_f = np.column_stack([cols[c] for c in metrics.REF_F_COLUMNS])
         ref_w = np.column_stack([cols[c] for c in metrics.REF_OMEGA_COLUMNS])
-        cases += [(man, axes) for _, axes in PAIRS if _pair_excited(axes[0], ref_f, ref_w)]
-        errs[("classical", man)] = _errors_of_frames(fr)
+        cases = [axes for _, axes in PAIRS if _pair_excited(axes[0], ref_f, ref_w)]
+        cl = _errors_of_frames(fr)
         for name, (p, held_s) in variants.items():
-            errs[(name, man)] = _errors_of_frames(held_frames(p, samples, held_s))
+            e = _errors_of_frames(held_frames(p, samples, held_s))
+            ratios[name] += [_pair(e, axes) / _pair(cl, axes) for axes in cases]
         log(f"  {man}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return {name: (geomean(r), max(r)) for name, r in ratios.items()}
+
+
+def log_ratios(params: CueingParams, samples: Sequence[MotionSample], variants: dict, log=print) -> dict[str, tuple[float, float]]:
+    """Per variant: each pair's error (long: f_x, q; lat: f_y, p; :func:`_pair` of the cue errors
+    against the recorded aircraft, :func:`errors_against`) x the causal classical washout's."""
+    cl = errors_against(causal_frames(params.replace(algorithm="classical"), samples), samples)
     out = {}
-    for name in variants:
-        num, den, worst = [], [], 0.0
-        for man, axes in cases:
-            e, cl = errs[(name, man)], errs[("classical", man)]
-            num += [e[a] for a in axes]
-            den += [cl[a] for a in axes]
-            worst = max(worst, geomean(e[a] for a in axes) / geomean(cl[a] for a in axes))
-        out[name] = (geomean(num) / geomean(den), worst)
-    return out
-
-
-def log_errors(params: CueingParams, samples: Sequence[MotionSample], variants: dict, log=print) -> dict[str, float]:
-    """Per variant (and ``classical``): the geometric mean over f_x, f_y, p, q of the cue errors
-    against the recorded aircraft (:func:`errors_against`)."""
-    out = {"classical": geomean(errors_against(causal_frames(params.replace(algorithm="classical"), samples), samples)[a] for a in AXES)}
     for name, (p, held_s) in variants.items():
         t0 = time.perf_counter()
-        out[name] = geomean(errors_against(held_frames(p, samples, held_s), samples)[a] for a in AXES)
+        e = errors_against(held_frames(p, samples, held_s), samples)
+        out[name] = tuple(_pair(e, axes) / _pair(cl, axes) for _, axes in PAIRS)
         log(f"  {name}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return out
 
@@ -429,14 +423,14 @@ def causal_trade_lines(params: CueingParams, quick: bool) -> list[str]:
     variants = causal_variants(params)
     tune_suite = suite_ratios(params, generated_suite(quick), variants)
     check_suite = suite_ratios(params, independent_suite(), variants)
-    tlog = log_errors(params, list(read_log(TLOG).samples), variants)
-    ulog = log_errors(params, list(time_window(read_ulog(ULOG), *ULOG_WINDOW_S).samples), variants)
-    lines = ["| run | tuning: generated suite, x classical (worst case) | tuning: tlog | check: independent flights, x classical (worst case) | check: PX4 ULog |",
-             "| --- | --- | --- | --- | --- |",
-             f"| classical | 1 | {tlog['classical']:.3f} | 1 | {ulog['classical']:.3f} |"]
+    tlog = log_ratios(params, list(read_log(TLOG).samples), variants)
+    ulog = log_ratios(params, list(time_window(read_ulog(ULOG), *ULOG_WINDOW_S).samples), variants)
+    lines = ["| run | generated suite (worst case) | independent flights (worst case) | tlog: long, lat | PX4 ULog: long, lat | the four log pairs' geomean |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for name in variants:
         (g, w), (gi, wi) = tune_suite[name], check_suite[name]
-        lines.append(f"| {name} | {g:.3f} ({w:.3f}) | {tlog[name]:.3f} | {gi:.3f} ({wi:.3f}) | {ulog[name]:.3f} |")
+        lines.append(f"| {name} | {g:.3f} ({w:.3f}) | {gi:.3f} ({wi:.3f}) | {tlog[name][0]:.3f}, {tlog[name][1]:.3f} "
+                     f"| {ulog[name][0]:.3f}, {ulog[name][1]:.3f} | {geomean(tlog[name] + ulog[name]):.3f} |")
     return lines
 
 

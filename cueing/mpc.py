@@ -456,7 +456,7 @@ _UNITS = (FORCE_UNIT_MPS2, FORCE_UNIT_MPS2, RATE_UNIT_RADPS, RATE_UNIT_RADPS)
 
 
 def _guard_step(params: CueingParams, st: MpcState, ref_now, angles, rates, a_prev, b):
-    """The guard: toward never worse than the classical washout, axis by axis, over the last
+    """The guard: toward never worse than the classical washout, pair by pair, over the last
     ``mpc_guard_window_s`` (measured in docs/mpc.md; not a guarantee).
 
     The classical washout's own cab (its targets ``b`` through the KKT step with no onset weight,
@@ -464,7 +464,8 @@ def _guard_step(params: CueingParams, st: MpcState, ref_now, angles, rates, a_pr
     same in both) runs alongside as a shadow. Both cabs' cue errors at the head against the
     reference (the last tick's, whose cab is now known) are summed, squared in threshold units,
     with exponential forgetting over the window. Per tilt axis the blend weight is
-    ``clip(bias + (min over its two cues of (E_classical + floor) / (E_cab + floor) - 1) / margin, 0, 1)``,
+    ``clip(bias + ((E_classical + floor) / (E_cab + floor) - 1) / margin, 0, 1)``, ``E`` the sum
+    over the axis's two cues (pitch: f_x, q; roll: f_y, p),
     moving at most ``T / mpc_guard_blend_s`` per tick;
     the applied acceleration is ``a_track + w (a_mpc - a_track)``, where ``a_track`` is the shadow's
     acceleration plus a critically damped pull (``mpc_guard_track_radps``) of the cab onto the
@@ -513,9 +514,12 @@ def _windowed(keep: float, T: float, e, cue, ref):
 
 
 def _blend_wanted(params: CueingParams, e_cab, e_cl, i: int, j: int) -> float:
-    """The guard's wanted blend weight of the tilt axis whose cues are ``i`` and ``j``."""
+    """The guard's wanted blend weight of the tilt axis whose cues are ``i`` and ``j``: by the
+    ratio of the pair's summed errors, the whole cue of the pair (what the MPC minimises, and how
+    a case is scored), so a cab that trades a little rate cue for much force cue is not pulled
+    back."""
     floor = params.mpc_guard_floor
-    ratio = min((e_cl[i] + floor) / (e_cab[i] + floor), (e_cl[j] + floor) / (e_cab[j] + floor))
+    ratio = (e_cl[i] + e_cl[j] + floor) / (e_cab[i] + e_cab[j] + floor)
     return min(1.0, max(0.0, params.mpc_guard_bias + (ratio - 1.0) / params.mpc_guard_margin))
 
 

@@ -227,7 +227,9 @@ class CueingParams:
     # N = mpc_horizon_s / dt_s ticks (block lengths grow quadratically: N / moves^2 < 1.5)
     mpc_moves: int = 20
     mpc_weight_force: float = 1.0
-    mpc_weight_rate: float = 10.0
+    # causal ticks: the rate cue weighs as much as the force cue, as every case is scored (the
+    # guard below keeps the pair no worse than the classical washout's; docs/mpc.md)
+    mpc_weight_rate: float = 1.0
     # angle, accel, jerk, terminal and false-cue values from a `polarstar tune --algorithm mpc` run,
     # kept because bench_mpc.py's own suite (a different one) scores better with them, causal and
     # with preview (docs/mpc.md, "Defaults from the tune"); the tune's causal rate weight was not kept
@@ -245,8 +247,8 @@ class CueingParams:
     mpc_max_iterations: int = 200  # an integer
     # causal ticks (nothing known ahead): the guard (docs/mpc.md): the classical washout's own cab
     # runs alongside; per tilt axis the command blends from the MPC's toward a pull onto that cab
-    # (w = clip(bias + (r - 1) / margin, 0, 1), r the ratio of windowed squared cue errors, classical
-    # over the cab's, each plus the floor); 0 = no guard
+    # (w = clip(bias + (r - 1) / margin, 0, 1), r the ratio of windowed squared cue errors of the
+    # axis's pair, classical over the cab's, each plus the floor); 0 = no guard
     mpc_guard_window_s: float = 30.0
     mpc_guard_margin: float = 0.3
     mpc_guard_floor: float = 0.05
@@ -255,9 +257,10 @@ class CueingParams:
     mpc_guard_blend_s: float = 0.5
     # the least share of the MPC's own command the guard keeps on causal ticks: its blend weight w
     # is loosened to 1 - (1 - w)(1 - least) (a tick with a short preview: by its preview fraction
-    # where that is more); 0.5 is the most that keeps the causal MPC no worse than the classical
-    # washout on every axis of the onset suite (docs/mpc.md, "Causal: the guard")
-    mpc_guard_least_blend: float = 0.5
+    # where that is more); 0.25 is the most that keeps the causal MPC no worse than the classical
+    # washout on any case of the generated suite and of the independent flights (docs/mpc.md,
+    # "Causal: the guard")
+    mpc_guard_least_blend: float = 0.25
     # the rate weight on ticks handed the known future (mpc_weight_rate is the causal ticks')
     mpc_preview_weight_rate: float = 0.4
 

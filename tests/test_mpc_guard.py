@@ -1,6 +1,7 @@
 """The causal MPC's guard (``mpc_guard_window_s``): the classical washout's own cab runs alongside,
 and each tilt axis blends from the MPC's command toward a pull onto that cab when the MPC's recent
-cue errors come near the classical washout's (docs/mpc.md, "Causal: the guard")."""
+cue errors of the axis's pair (pitch: f_x, q; roll: f_y, p) come near the classical washout's
+(docs/mpc.md, "Causal: the guard")."""
 
 import math
 
@@ -36,32 +37,46 @@ def test_with_no_blend_toward_the_mpc_the_guarded_cab_moves_exactly_as_the_class
 
 
 def test_the_guard_blends_back_toward_the_classical_washout_where_the_mpc_does_worse():
-    # with equal force and rate weights the unguarded causal MPC is worse than classical on the
-    # random surge/sway record (its hold prediction of a noisy reference: q 1.6x); the guard keeps
-    # it within a few per cent on every axis with its whole hold (no least blend: a least blend of
-    # 0.5 leaves this mistuned MPC 1.11x on one axis)
+    # unguarded, the causal MPC is worse than classical on the random surge/sway record (its hold
+    # prediction of a noisy reference: 1.17x and 1.22x on the two pairs); the guard keeps both
+    # pairs within 1 % of classical with its whole hold, and below it with the default least blend
     samples = onset_suite()["random-surge-sway"]
-    p = CAUSAL.replace(mpc_weight_rate=1.0, mpc_guard_least_blend=0.0)
-    _, fr = simulate(CLASSICAL, samples)
-    e_cl = _errors_of_frames(fr)
-    _, fr = simulate(p.replace(mpc_guard_window_s=0.0), samples)
-    e_free = _errors_of_frames(fr)
-    _, fr = simulate(p, samples)
-    assert_within_bounds(p, fr)
-    e = _errors_of_frames(fr)
-    assert max(e_free[a] / e_cl[a] for a in ("fx", "fy", "q")) > 1.08
-    assert max(e[a] / e_cl[a] for a in ("fx", "fy", "p", "q")) < 1.03
+    e_cl = pair_errors(_errors_of_frames(simulate(CLASSICAL, samples)[1]))
+    e_free = pair_errors(_errors_of_frames(simulate(CAUSAL.replace(mpc_guard_window_s=0.0), samples)[1]))
+    assert min(a / b for a, b in zip(e_free, e_cl)) > 1.1
+    for p, most in ((CAUSAL.replace(mpc_guard_least_blend=0.0), 1.01), (CAUSAL, 1.0)):
+        _, fr = simulate(p, samples)
+        assert_within_bounds(p, fr)
+        assert max(a / b for a, b in zip(pair_errors(_errors_of_frames(fr)), e_cl)) < most
+
+
+def pair_errors(e: dict) -> tuple[float, float]:
+    """A flight's two cases: the root sum of squares of the longitudinal pair (f_x, q) and of the
+    lateral pair (f_y, p), in thresholds RMS (how bench_latency.py scores a case)."""
+    return math.hypot(e["fx"], e["q"]), math.hypot(e["fy"], e["p"])
 
 
 def test_the_guarded_causal_mpc_has_less_error_than_the_classical_washout_on_random_flight():
     samples = manoeuvre_suite(duration_scale=0.5)["random"]
     _, fr = simulate(CLASSICAL, samples)
-    e_cl = _errors_of_frames(fr)
+    e_cl = pair_errors(_errors_of_frames(fr))
     _, fr = simulate(CAUSAL, samples)
-    e = _errors_of_frames(fr)
-    ratios = [e[a] / e_cl[a] for a in ("fx", "fy", "p", "q")]
-    assert max(ratios) <= 1.0
-    assert math.prod(ratios) ** 0.25 < 0.95
+    e = pair_errors(_errors_of_frames(fr))
+    ratios = [a / b for a, b in zip(e, e_cl)]
+    assert max(ratios) < 0.95
+
+
+def test_the_guard_judges_a_pair_by_its_whole_cue_not_by_its_worse_axis():
+    # a cab that gives up a little rate cue (q: 1 -> 2 thresholds^2 s) for much force cue (f_x:
+    # 4 -> 1) has the smaller pair error: the guard leaves it the MPC's whole command; the reverse
+    # trade is pulled onto the classical washout's cab
+    p = CAUSAL
+    gains = (1.0, 0.0, 0.0, 2.0)  # windowed squared errors (f_x, f_y, p, q)
+    loses = (4.0, 0.0, 0.0, 1.0)
+    assert mpc._blend_wanted(p, gains, loses, 0, 3) == 1.0
+    assert mpc._blend_wanted(p, loses, gains, 0, 3) == 0.0
+    # equal pair errors: the bias
+    assert mpc._blend_wanted(p, (2.0, 0.0, 0.0, 3.0), (4.0, 0.0, 0.0, 1.0), 0, 3) == pytest.approx(p.mpc_guard_bias)
 
 
 def test_ticks_handed_a_full_preview_do_not_run_the_guard():
@@ -97,19 +112,17 @@ def test_ticks_handed_the_future_solve_with_their_own_rate_weight():
     assert seen is mpc.axis_design(p.replace(mpc_weight_rate=0.5), "pitch", False)  # the same QP, cached once
 
 
-def test_the_causal_mpc_is_no_worse_than_the_classical_washout_on_any_axis_of_the_onset_suite():
-    # the causal rule, with the drive limits on: the guard steers toward it (not a guarantee); the
-    # closest pair, random-surge-sway q, is at 1.023x since the classical washout's cab closes on
-    # its targets gently and without overshoot (cueing/feasible.py) and tilts straight for its goal
-    # (cueing/stages.py tilt_step), so within 3 %
+def test_the_causal_mpc_is_no_worse_than_the_classical_washout_on_any_case_of_the_onset_suite():
+    # the causal rule, with the drive limits on, a case a flight's excited pair: the guard steers
+    # toward it (not a guarantee); the closest, the 0.3 s surge pulse, is at 0.9997x
     for name, samples in onset_suite().items():
         _, fr = simulate(CLASSICAL, samples)
-        e_cl = _errors_of_frames(fr)
+        e_cl = pair_errors(_errors_of_frames(fr))
         _, fr = simulate(CAUSAL, samples)
         assert_within_bounds(CAUSAL, fr)
-        e = _errors_of_frames(fr)
-        worse = [a for a in ("fx", "fy", "p", "q") if e_cl[a] > 0.05 and e[a] > 1.03 * e_cl[a]]
-        assert not worse, f"{name}: {[(a, e[a], e_cl[a]) for a in worse]}"
+        e = pair_errors(_errors_of_frames(fr))
+        worse = [(k, a, b) for k, a, b in zip(("long", "lat"), e, e_cl) if b > 0.05 and a > b]
+        assert not worse, f"{name}: {worse}"
 
 
 def test_the_least_blend_moves_the_guarded_cab_from_the_classical_washouts_to_the_free_mpcs():
@@ -125,23 +138,22 @@ def test_the_least_blend_moves_the_guarded_cab_from_the_classical_washouts_to_th
     assert apart[3] == pytest.approx(np.max(np.abs(free - classical)), abs=1e-9)
 
 
-def test_the_guards_least_blend_brings_the_causal_mpc_near_classical_on_the_recorded_px4_flight():
+def test_on_the_recorded_px4_flight_the_guard_leaves_the_causal_mpc_its_gain_on_both_pairs():
     # the airborne part of a real PX4 log, delivered sample by sample as a live link delivers it
-    # (no preview): with the guard's least blend the causal MPC is at 1.02x classical (geometric
-    # mean over f_x, f_y, p, q); with the guard's whole hold it is 1.18x
+    # (no preview): the causal MPC gives far more of the specific force for a little more rate cue,
+    # 0.41x and 0.68x the classical washout's pair errors; judged by the pair's whole cue the guard
+    # never pulls it back, so the guarded run is the unguarded one (judged by the worse axis it
+    # was pulled toward classical, to 0.73x and 1.10x)
     from pathlib import Path
 
     from aircraft.logs import read_ulog, time_window
 
     log = Path(__file__).parent / "data" / "px4_quad_real_battery_brownout.ulg"
     samples = list(time_window(read_ulog(log), 5.0, 67.0).samples)
-
-    def score(p):
-        _, fr = simulate(p, samples)
-        assert_within_bounds(p, fr)
-        e = _errors_of_frames(fr)
-        return math.prod(e[a] for a in ("fx", "fy", "p", "q")) ** 0.25
-
-    classical = score(CLASSICAL)
-    assert score(CAUSAL) < 1.05 * classical
-    assert score(CAUSAL.replace(mpc_guard_least_blend=0.0)) > 1.10 * classical
+    e_cl = pair_errors(_errors_of_frames(simulate(CLASSICAL, samples)[1]))
+    _, guarded = simulate(CAUSAL, samples)
+    assert_within_bounds(CAUSAL, guarded)
+    e = pair_errors(_errors_of_frames(guarded))
+    assert e[0] < 0.5 * e_cl[0] and e[1] < 0.75 * e_cl[1]
+    _, free = simulate(CAUSAL.replace(mpc_guard_window_s=0.0), samples)
+    np.testing.assert_allclose(cab(guarded), cab(free), atol=1e-9)
