@@ -23,8 +23,10 @@ comparison table of ``compare``, and the dashboard's URL line (``polarstar: dash
 from __future__ import annotations
 
 import argparse
+import atexit
 import contextlib
 import difflib
+import gc
 import importlib
 import logging
 import signal
@@ -202,7 +204,20 @@ def configure_logging(verbosity: int, command: str | None = None) -> None:
         logging.getLogger(name).setLevel(ours)
 
 
+def _exit_collects_young_objects_only() -> None:
+    """From now on, the interpreter's exit leaves out of its last garbage collections every object
+    alive when the exit handlers run (``gc.freeze`` from an exit handler, registered once per
+    process): those collections would walk them all, 0.1 s for the objects a compiled run holds
+    (numba's among them). Every exit handler still runs, and what reference counting frees is
+    freed as before; only unreachable cycles left at exit stay uncollected (CPython does not
+    promise to finalize objects that are alive at exit)."""
+    if not getattr(_exit_collects_young_objects_only, "registered", False):
+        atexit.register(gc.freeze)
+        _exit_collects_young_objects_only.registered = True  # type: ignore[attr-defined]
+
+
 def main(argv: list[str] | None = None) -> int:
+    _exit_collects_young_objects_only()
     try:
         parser = build_parser()
     except KeyboardInterrupt:

@@ -266,6 +266,18 @@ def test_a_missing_input_fails_with_status_2_before_any_numeric_library_loads(ar
     assert loaded and not {m.split(".")[0] for m in loaded} & set(HEAVY)
 
 
+def test_the_exit_handlers_registered_before_main_run_after_what_is_alive_is_frozen():
+    """main() has the interpreter's exit freeze what is alive then (its last collections skip it),
+    and every exit handler still runs, those registered before main() too."""
+    code = ("import atexit, gc\n"
+            "atexit.register(lambda: print('handler ran; frozen:', gc.get_freeze_count() > 0))\n"
+            "from app.cli import main\n"
+            "main(['--version'])")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines()[-1] == "handler ran; frozen: True"
+
+
 def test_a_mistyped_option_gets_the_sub_commands_usage_and_the_option_meant(capsys):
     with pytest.raises(SystemExit) as info:
         main(["fly", "--duraton", "5"])
