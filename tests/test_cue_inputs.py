@@ -75,3 +75,20 @@ def test_an_unknown_sample_is_a_usage_error_naming_the_known_ones(tmp_path, caps
 def test_the_sample_is_a_plain_input_csv():
     header = sample_path("steady-turn").read_text().splitlines()[0].split(",")
     assert header == ["t", "p", "q", "r", "fx", "fy", "fz", "phi", "theta", "psi"]
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_a_cue_run_leaves_the_garbage_collector_as_it_found_it(tmp_path, enabled):
+    """cue holds the collector off while it starts; it collects again afterwards (unless it was
+    off before), whether the run ended or failed."""
+    import gc
+
+    was = gc.isenabled()
+    try:
+        (gc.enable if enabled else gc.disable)()
+        assert main(["cue", "sample:steady-turn", "-o", str(tmp_path / "out.csv"), "--algorithm", "classical", "-q"]) == 0
+        assert gc.isenabled() is enabled
+        assert main(["cue", str(tmp_path / "missing.csv"), "-o", str(tmp_path / "b.csv"), "-q"]) == 2
+        assert gc.isenabled() is enabled
+    finally:
+        (gc.enable if was else gc.disable)()

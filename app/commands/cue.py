@@ -14,6 +14,7 @@ SIGTERM stops the run, flushes what was cued, keeps it as the partial file and p
 from __future__ import annotations
 
 import argparse
+import gc
 import itertools
 import logging
 import time
@@ -39,6 +40,37 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    with _StartUp() as start_up:
+        return _run(args, start_up)
+
+
+class _StartUp:
+    """The garbage collector held off while a run starts, until :meth:`done`: the imports (numba's
+    among them) and the compiled loops make some 80 000 objects that live as long as the run,
+    and its collections over them took 40-60 ms of an hour's cue. :meth:`done` freezes what was
+    made (``gc.freeze``: out of the collector's later scans, as the live loop's start is,
+    app/run.py) and lets it collect again; leaving the context lets it collect in any case."""
+
+    def __enter__(self) -> "_StartUp":
+        self._was_enabled, self._open = gc.isenabled(), True
+        gc.disable()
+        return self
+
+    def done(self) -> None:
+        if self._open:
+            gc.freeze()
+            self._end()
+
+    def _end(self) -> None:
+        if self._open and self._was_enabled:
+            gc.enable()
+        self._open = False
+
+    def __exit__(self, *exc) -> None:
+        self._end()
+
+
+def _run(args: argparse.Namespace, start_up: _StartUp) -> int:
     args.input = input_path(args.input)  # a typo fails here, before the numeric modules load
     params = params_from_args(args)
     from aircraft.cue_csv import CueCsvError, CueCsvStream
@@ -66,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
             writer = ParallelFrameCsvWriter(output.path, compiled_numbers=offline.compiled_for(expected) is not False)
         except CueCsvError as exc:
             raise UsageError(str(exc)) from None
+        start_up.done()
         with writer, Progress(args, total=1.0, desc="cue", unit="s sim") as bar:
 
             def progress(done_s: float) -> None:  # the total sim time, estimated from the share of the file read
