@@ -264,12 +264,13 @@ _E16 = np.uint64(10**16)
 
 def _put_8(out, at: int, v, count: int) -> None:
     """The last ``count`` (<= 8) of the eight decimal digits of ``v`` (uint64 below 10^8, leading
-    zeros too) into ``out`` from ``at``. Two digits at a time by a multiply each (James Anhalt's
-    method): ``v * ceil(2^48 / 10^6)`` holds the first two digits above a 48-bit fraction, and the
+    zeros too) into ``out`` from ``at``. Fewer than eight: two at a time from the last (divisions
+    by a constant). All eight: two at a time by a multiply each (James Anhalt's method):
+    ``v * ceil(2^48 / 10^6)`` holds the first two digits above a 48-bit fraction, and the
     fraction times 100 the next two; its excess, below 0.3 * 2^-48 per unit of ``v``, stays under
     a last digit's unit, so every ``v`` below 10^8 comes out exact."""
-    y = v * np.uint64(281474977)
     if count == 8:  # the usual case, unrolled
+        y = v * np.uint64(281474977)
         d = int(y >> _U48)
         out[at] = _PAIRS[2 * d]
         out[at + 1] = _PAIRS[2 * d + 1]
@@ -286,15 +287,16 @@ def _put_8(out, at: int, v, count: int) -> None:
         out[at + 6] = _PAIRS[2 * d]
         out[at + 7] = _PAIRS[2 * d + 1]
         return
-    skip = 8 - count
-    for pair in range(4):
-        d = int(y >> _U48)
-        k = 2 * pair
-        if k >= skip:
-            out[at + k - skip] = _PAIRS[2 * d]
-        if k + 1 >= skip:
-            out[at + k + 1 - skip] = _PAIRS[2 * d + 1]
-        y = (y & _F48) * _HUNDRED
+    end = at + count  # fewer: two at a time from the last, by divisions by a constant
+    while end - at >= 2:
+        q = v // _HUNDRED
+        d = int(v - q * _HUNDRED)
+        out[end - 2] = _PAIRS[2 * d]
+        out[end - 1] = _PAIRS[2 * d + 1]
+        v = q
+        end -= 2
+    if end > at:
+        out[at] = 48 + int(v % _TEN)
 
 
 def _put_digits(out, at: int, v, width: int) -> int:
@@ -343,13 +345,13 @@ def put_repr(out, at: int, x: float, pos, inv) -> int:
     while n > 1 and digits < _POW10[n - 1]:
         n -= 1
     point = e + n  # the decimal point after this many digits
-    if point <= -4 or point > 16:  # d.ddde-XX, d.ddde+XX
-        lead = digits // _POW10[n - 1]
-        out[at] = 48 + int(lead)
+    if point <= -4 or point > 16:  # d.ddde-XX, d.ddde+XX: the digits one place on, the first moved back
+        end = _put_digits(out, at + 1, digits, n)
+        out[at] = out[at + 1]
         at += 1
         if n > 1:
             out[at] = 46  # '.'
-            at = _put_digits(out, at + 1, digits - lead * _POW10[n - 1], n - 1)
+            at = end
         out[at] = 101  # 'e'
         x10 = point - 1
         out[at + 1] = 45 if x10 < 0 else 43
@@ -370,11 +372,11 @@ def put_repr(out, at: int, x: float, pos, inv) -> int:
         out[at] = 46
         out[at + 1] = 48
         return at + 2
-    scale = _POW10[n - point]  # ddd.ddd
-    whole = digits // scale
-    at = _put_digits(out, at, whole, point)
-    out[at] = 46
-    return _put_digits(out, at + 1, digits - whole * scale, n - point)
+    end = _put_digits(out, at + 1, digits, n)  # ddd.ddd: the digits one place on, the whole part moved back
+    for k in range(point):
+        out[at + k] = out[at + k + 1]
+    out[at + point] = 46
+    return end
 
 
 def table_bytes(numbers, kinds, names, name_ends, pos, inv):
