@@ -384,7 +384,8 @@ def table_bytes(numbers, kinds, names, name_ends, pos, inv):
     ``c`` as ``repr`` (``kinds[c]`` :data:`KIND_FLOAT`), as an integer (:data:`KIND_INT`) or as
     the name its value codes for (:data:`KIND_NAME`: name ``i`` is
     ``names[name_ends[i - 1]:name_ends[i]]``, bytes as uint8; ValueError for a code outside
-    them). Commas between, a newline after each row."""
+    them). Commas between, a newline after each row. A float with the same 64 bits as the one
+    of an earlier column of its row (:func:`same_columns`) has its text copied from there."""
     rows, columns = numbers.shape
     longest = 0
     start = 0
@@ -392,12 +393,24 @@ def table_bytes(numbers, kinds, names, name_ends, pos, inv):
         longest = max(longest, name_ends[i] - start)
         start = name_ends[i]
     out = np.empty(rows * columns * (max(24, longest) + 1), dtype=np.uint8)
+    bits = numbers.view(np.uint64)
+    same = same_columns(bits, kinds)
+    starts = np.zeros(columns, dtype=np.int64)  # where each column's text begins in the row
     at = 0
     for r in range(rows):
         for c in range(columns):
             kind = kinds[c]
+            starts[c] = at
             if kind == 0:
-                at = put_repr(out, at, numbers[r, c], pos, inv)
+                k = same[c]
+                if k >= 0 and bits[r, c] == bits[r, k]:  # the same double: the same text
+                    first = starts[k]
+                    length = starts[k + 1] - 1 - first  # column k's text, up to its comma
+                    for b in range(length):
+                        out[at + b] = out[first + b]
+                    at += length
+                else:
+                    at = put_repr(out, at, numbers[r, c], pos, inv)
             elif kind == 1:
                 at = put_int(out, at, int(numbers[r, c]))
             else:
@@ -411,6 +424,26 @@ def table_bytes(numbers, kinds, names, name_ends, pos, inv):
             out[at] = 44 if c < columns - 1 else 10
             at += 1
     return out[:at]
+
+
+def same_columns(bits, kinds):
+    """For each float column (:data:`KIND_FLOAT`) of a table (``bits``: its numbers' 64 bits,
+    uint64 (rows, columns)), the first earlier float column that holds the same non-zero bits in
+    its middle row, else -1 (and -1 for the other columns): where :func:`table_bytes` looks for
+    a copy first (a column that repeats another, as a command repeats what was realised)."""
+    rows, columns = bits.shape
+    same = np.full(columns, -1, dtype=np.int64)
+    if rows == 0:
+        return same
+    r = rows // 2
+    for c in range(columns):
+        if kinds[c] != 0 or bits[r, c] == _ZERO:
+            continue
+        for k in range(c):
+            if kinds[k] == 0 and bits[r, k] == bits[r, c]:
+                same[c] = k
+                break
+    return same
 
 
 _COMPILED: dict = {}

@@ -85,6 +85,28 @@ def test_a_table_of_floats_integers_and_names_is_the_csv_text_repr_and_str_write
     assert text == "".join(f"{r[0]!r},{r[1]},{r[2]},{r[3]!r},{r[4]}\n" for r in rows)
 
 
+@given(st.lists(st.tuples(st.floats(), st.floats(), st.sampled_from([0, 1, 2]), st.booleans()), min_size=1, max_size=40))
+@settings(max_examples=300, deadline=None)
+def test_a_column_repeating_another_is_written_as_repr_writes_it_where_it_does_and_where_it_does_not(rows):
+    """Columns 2 and 4 repeat column 0 or 1 on some rows only (0.0 against -0.0, a NaN, an int
+    column between): each number is still its own ``repr``."""
+    table = []
+    for a, b, pick, int_between in rows:
+        c = (a, b, -a if a == 0.0 else a + 1.0)[pick]
+        table.append([a, b, c, float(int_between), b if pick else c])
+    kinds = np.array([float_text.KIND_FLOAT, float_text.KIND_FLOAT, float_text.KIND_FLOAT, float_text.KIND_INT, float_text.KIND_FLOAT],
+                     dtype=np.int8)
+    numbers = np.array(table, dtype=float)
+    text = TABLE(numbers, kinds, np.array([97], dtype=np.uint8), np.array([1], dtype=np.int64), float_text.POW5, float_text.POW5_INV)
+    assert text.tobytes().decode() == "".join(f"{a!r},{b!r},{c!r},{int(i)},{e!r}\n" for a, b, c, i, e in numbers.tolist())
+
+
+def test_the_columns_looked_at_first_are_earlier_float_columns_with_the_same_non_zero_bits_in_the_middle_row():
+    numbers = np.array([[1.0, 2.0, 2.0, 2.0, 0.0, 0.0, -0.0], [5.0, 2.0, 7.0, 2.0, 0.0, 0.0, -0.0], [9.0, 9.0, 9.0, 9.0, 0.0, 0.0, -0.0]])
+    kinds = np.array([0, 0, 1, 0, 0, 0, 0], dtype=np.int8)
+    assert float_text.same_columns(numbers.view(np.uint64), kinds).tolist() == [-1, -1, -1, 1, -1, -1, -1]
+
+
 def test_a_name_code_outside_the_table_is_refused_not_read_past_the_table():
     numbers = np.array([[1.0, 3.0]])
     kinds = np.array([float_text.KIND_FLOAT, float_text.KIND_NAME], dtype=np.int8)
