@@ -198,10 +198,10 @@ class CueCsvStream(_Counts):
         """A block of lines parsed by numpy: an (n, 7 or 10) array of its rows' columns (t p q r
         fx fy fz [psi theta phi]), or None when it is not plain numbers in every row (quotes, text,
         missing fields: the csv module reads it row by row)."""
-        rows = [line for line in block if not line.isspace()]  # blank lines are skipped, not rows
+        rows = [line for line in block if not line.isspace()] if any(map(str.isspace, block)) else block  # blank lines are skipped, not rows
         if not rows:
             return np.zeros((0, len(self._usecols)))
-        if any('"' in line for line in rows):
+        if '"' in "".join(rows):
             return None
         try:
             values = np.loadtxt(rows, delimiter=",", usecols=self._usecols, comments=None, dtype=float, ndmin=2, encoding=None)
