@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import re
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -201,12 +202,15 @@ class CueCsvStream(_Counts):
         rows = [line for line in block if not line.isspace()] if any(map(str.isspace, block)) else block  # blank lines are skipped, not rows
         if not rows:
             return np.zeros((0, len(self._usecols)))
-        if '"' in "".join(rows):
+        text = "".join(rows)
+        if '"' in text:
             return None
-        try:
-            values = np.loadtxt(rows, delimiter=",", usecols=self._usecols, comments=None, dtype=float, ndmin=2, encoding=None)
-        except ValueError:
-            return None
+        values = _numbers_as_json(text, self._usecols)
+        if values is None:
+            try:
+                values = np.loadtxt(rows, delimiter=",", usecols=self._usecols, comments=None, dtype=float, ndmin=2, encoding=None)
+            except ValueError:
+                return None
         return values if values.shape == (len(rows), len(self._usecols)) else None
 
     def _clean(self, values: np.ndarray, cleaner: TimeCleaner, out: "_Out") -> None:
@@ -264,6 +268,35 @@ class CueCsvStream(_Counts):
             self.reject("NaN/Inf" if ("finite" in str(exc)) else "absurd magnitude")
             return
         out.pairs(cleaner.push((vals, att), t))
+
+
+_JSON: dict = {}
+#: an integer minus zero: JSON's is the integer 0, numpy's (and float()'s) -0.0
+_INTEGER_MINUS_ZERO = re.compile(r"(?<![eE])-0(?![.\deE])")
+
+
+def _numbers_as_json(text: str, usecols: list[int]) -> np.ndarray | None:
+    """The columns ``usecols`` of the lines ``text`` (no blank line among them) read by msgspec as
+    one JSON array of rows, twice as fast as numpy's loadtxt; None unless every line is numbers
+    in JSON's syntax (a narrower one than loadtxt's: no ``+1``, ``.5``, ``nan`` or ``1e999``)
+    and every row as long. Where it reads them, loadtxt reads the same doubles (both round
+    correctly), but for an integer ``-0``, which is left to loadtxt."""
+    if "[" in text or "]" in text or _INTEGER_MINUS_ZERO.search(text):
+        return None
+    decode = _JSON.get("decode")
+    if decode is None:
+        try:
+            import msgspec
+        except ImportError:
+            return None
+        decode = _JSON["decode"] = msgspec.json.Decoder(list[list[float]]).decode
+        _JSON["errors"] = (msgspec.DecodeError, msgspec.ValidationError)
+    try:
+        rows = decode("[[" + text.rstrip().replace("\n", "],[") + "]]")
+        values = np.array(rows, dtype=float)  # ValueError: rows of unequal lengths
+    except (ValueError, *_JSON["errors"]):
+        return None
+    return values[:, usecols] if values.ndim == 2 and values.shape[1] > max(usecols) else None
 
 
 #: a block of lines read at once (about 15 000 rows of seven full-precision numbers)

@@ -94,3 +94,36 @@ def test_the_blocks_are_the_samples_iterating_gives(tmp_path, attitude):
     samples = list(CueCsvStream(path))
     assert [b.sample(i) for b in blocks for i in range(b.n)] == samples
     assert samples[7].attitude_rad == ((0.3, 0.2, 0.1) if attitude else None)
+
+
+#: number fields in many spellings: JSON's and the wider ones loadtxt takes (signs, bare points,
+#: nan, overflow, leading zeros, an integer minus zero, padding), and fields neither takes
+FIELDS = st.one_of(
+    st.floats(allow_nan=False).map(repr),
+    st.floats(width=32).map(repr),
+    st.integers(-(10**30), 10**30).map(str),
+    st.sampled_from(["-0", "0", "-0.0", "-0e5", "1e-0", "+1", ".5", "1.", "00", "nan", "-inf", "1e999", "-1e-999", " 2 ", "\t3",
+                     "7e+2", "4E-3", "", "x", "[1", "1]", "1],[2", "null", "true", "1 2"]),
+)
+
+
+@given(st.lists(st.lists(FIELDS, min_size=7, max_size=7), min_size=1, max_size=12), st.booleans())
+@settings(max_examples=400, deadline=None)
+def test_a_block_read_as_json_is_the_doubles_loadtxt_reads_or_left_to_it(rows, ragged):
+    import numpy as np
+
+    lines = [",".join(r) + "\n" for r in rows]
+    if ragged:
+        lines[-1] = lines[-1].rstrip("\n") + ",1\n"
+    usecols = [0, 1, 2, 3, 4, 5, 6]
+    got = cue_csv._numbers_as_json("".join(lines), usecols)
+    if got is None:
+        return
+    want = np.loadtxt(lines, delimiter=",", usecols=usecols, comments=None, dtype=float, ndmin=2, encoding=None)
+    assert got.shape == want.shape and np.array_equal(got.view(np.uint64), want.view(np.uint64))
+
+
+def test_json_leaves_to_loadtxt_what_it_reads_otherwise_or_could_misread():
+    for text in ("-0,1\n", "1,-0\n", "1],[2\n", "[1,2]\n", "+1,2\n", "1e999,2\n", "1,2\n3\n"):
+        assert cue_csv._numbers_as_json(text, [0, 1]) is None, text
+    assert cue_csv._numbers_as_json("-0.0,1e-0\n-0e5,7\n", [1, 0]).tolist() == [[1.0, -0.0], [7.0, -0.0]]
