@@ -271,8 +271,9 @@ class CueCsvStream(_Counts):
 
 
 _JSON: dict = {}
-#: an integer minus zero: JSON's is the integer 0, numpy's (and float()'s) -0.0
-_INTEGER_MINUS_ZERO = re.compile(r"(?<![eE])-0(?![.\deE])")
+#: an integer minus zero (JSON's is the integer 0, numpy's and float()'s -0.0), or an exponent -0
+#: (no look-behind for the "e": the search would take 50 times as long)
+_INTEGER_MINUS_ZERO = re.compile(r"-0(?![.\deE])")
 
 
 def _numbers_as_json(text: str, usecols: list[int]) -> np.ndarray | None:
@@ -280,7 +281,7 @@ def _numbers_as_json(text: str, usecols: list[int]) -> np.ndarray | None:
     one JSON array of rows, twice as fast as numpy's loadtxt; None unless every line is numbers
     in JSON's syntax (a narrower one than loadtxt's: no ``+1``, ``.5``, ``nan`` or ``1e999``)
     and every row as long. Where it reads them, loadtxt reads the same doubles (both round
-    correctly), but for an integer ``-0``, which is left to loadtxt."""
+    correctly), but for an integer ``-0``, which is left to loadtxt (with an exponent ``e-0``)."""
     if "[" in text or "]" in text or _INTEGER_MINUS_ZERO.search(text):
         return None
     decode = _JSON.get("decode")

@@ -124,6 +124,6 @@ def test_a_block_read_as_json_is_the_doubles_loadtxt_reads_or_left_to_it(rows, r
 
 
 def test_json_leaves_to_loadtxt_what_it_reads_otherwise_or_could_misread():
-    for text in ("-0,1\n", "1,-0\n", "1],[2\n", "[1,2]\n", "+1,2\n", "1e999,2\n", "1,2\n3\n"):
+    for text in ("-0,1\n", "1,-0\n", "1,2\n3,-0", "1],[2\n", "[1,2]\n", "+1,2\n", "1e999,2\n", "1,2\n3\n"):
         assert cue_csv._numbers_as_json(text, [0, 1]) is None, text
-    assert cue_csv._numbers_as_json("-0.0,1e-0\n-0e5,7\n", [1, 0]).tolist() == [[1.0, -0.0], [7.0, -0.0]]
+    assert cue_csv._numbers_as_json("-0.0,1e-5\n-0e5,7\n", [1, 0]).tolist() == [[1e-5, -0.0], [7.0, -0.0]]
