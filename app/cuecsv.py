@@ -141,7 +141,7 @@ def format_block_bytes(block, compiled: bool = False) -> bytes:
     from cueing.offline import LIMIT_NAMES, table_arrays
 
     if compiled and _COMPILED_NUMBERS.get("table") is not None:
-        return _table_text(*_block_table(block))
+        return _table_text(*_block_table(block)).tobytes()
     if _ENCODE is not None:
         values, numbers = table_arrays(block, tuple(map(_raw, LIMIT_NAMES)))
         text = _table_bytes(values, numbers)
@@ -162,11 +162,12 @@ def _block_table(block) -> tuple[np.ndarray, np.ndarray]:
     return numbers, kinds
 
 
-def _table_text(numbers: np.ndarray, kinds: np.ndarray) -> bytes:
-    """The CSV lines of :func:`_block_table`'s table, by the compiled formatter (loaded)."""
+def _table_text(numbers: np.ndarray, kinds: np.ndarray) -> np.ndarray:
+    """The CSV lines of :func:`_block_table`'s table, by the compiled formatter (loaded): their
+    bytes as a uint8 array (a file writes it as it is, without a copy as ``bytes``)."""
     from app import float_text
 
-    return _COMPILED_NUMBERS["table"](numbers, kinds, *_COMPILED_NUMBERS["names"], float_text.POW5, float_text.POW5_INV).tobytes()
+    return _COMPILED_NUMBERS["table"](numbers, kinds, *_COMPILED_NUMBERS["names"], float_text.POW5, float_text.POW5_INV)
 
 
 _COMPILED_NUMBERS: dict = {}
