@@ -328,10 +328,7 @@ class TimeCleaner:
         m = len(ts) if ok.all() else int(np.argmin(ok))
         if not m:
             return ts[:0]
-        period, n = st.period_s, st.n
-        for dk in d[:m].tolist():
-            period = dk if period is None else period + (dk - period) / min(n, 50)
-            n += 1
+        period, n = _running_period(st.period_s, st.n, d[:m].tolist())
         self.state = ClockState(float(ts[m - 1]), n, period, (), _bump(st.counts, ACCEPT, m))
         self._last_out = float(out[m - 1])
         return out[:m]
@@ -344,6 +341,21 @@ class TimeCleaner:
         self._pending = {}
         young, self._young = self._young, []
         return self._release(young)
+
+
+def _running_period(period: float | None, n: int, steps: list[float]) -> tuple[float | None, int]:
+    """:func:`step`'s running mean of the period and its count after accepting ``steps`` (the
+    stamps' differences) in turn from ``period`` and ``n``: the same operations in the same order
+    (a divisor of ``n`` up to 50, then 50), in two plain loops."""
+    k = 0
+    if period is None and steps:
+        period, k, n = steps[0], 1, n + 1
+    while k < len(steps) and n < 50:
+        period = period + (steps[k] - period) / n
+        n, k = n + 1, k + 1
+    for dk in steps[k:]:
+        period = period + (dk - period) / 50
+    return period, n + len(steps) - k
 
 
 def clean_times(ts: Iterable[float], params: ClockParams = DEFAULT_CLOCK, *, epoch_gap_s: float | None = None) -> CleanTimes:
