@@ -264,12 +264,13 @@ _E16 = np.uint64(10**16)
 
 def _put_8(out, at: int, v, count: int) -> None:
     """The last ``count`` (<= 8) of the eight decimal digits of ``v`` (uint64 below 10^8, leading
-    zeros too) into ``out`` from ``at``. Two digits at a time by a multiply each (James Anhalt's
-    method): ``v * ceil(2^48 / 10^6)`` holds the first two digits above a 48-bit fraction, and the
+    zeros too) into ``out`` from ``at``. Fewer than eight: two at a time from the last (divisions
+    by a constant). All eight: two at a time by a multiply each (James Anhalt's method):
+    ``v * ceil(2^48 / 10^6)`` holds the first two digits above a 48-bit fraction, and the
     fraction times 100 the next two; its excess, below 0.3 * 2^-48 per unit of ``v``, stays under
     a last digit's unit, so every ``v`` below 10^8 comes out exact."""
-    y = v * np.uint64(281474977)
     if count == 8:  # the usual case, unrolled
+        y = v * np.uint64(281474977)
         d = int(y >> _U48)
         out[at] = _PAIRS[2 * d]
         out[at + 1] = _PAIRS[2 * d + 1]
@@ -286,15 +287,16 @@ def _put_8(out, at: int, v, count: int) -> None:
         out[at + 6] = _PAIRS[2 * d]
         out[at + 7] = _PAIRS[2 * d + 1]
         return
-    skip = 8 - count
-    for pair in range(4):
-        d = int(y >> _U48)
-        k = 2 * pair
-        if k >= skip:
-            out[at + k - skip] = _PAIRS[2 * d]
-        if k + 1 >= skip:
-            out[at + k + 1 - skip] = _PAIRS[2 * d + 1]
-        y = (y & _F48) * _HUNDRED
+    end = at + count  # fewer: two at a time from the last, by divisions by a constant
+    while end - at >= 2:
+        q = v // _HUNDRED
+        d = int(v - q * _HUNDRED)
+        out[end - 2] = _PAIRS[2 * d]
+        out[end - 1] = _PAIRS[2 * d + 1]
+        v = q
+        end -= 2
+    if end > at:
+        out[at] = 48 + int(v % _TEN)
 
 
 def _put_digits(out, at: int, v, width: int) -> int:
@@ -343,13 +345,13 @@ def put_repr(out, at: int, x: float, pos, inv) -> int:
     while n > 1 and digits < _POW10[n - 1]:
         n -= 1
     point = e + n  # the decimal point after this many digits
-    if point <= -4 or point > 16:  # d.ddde-XX, d.ddde+XX
-        lead = digits // _POW10[n - 1]
-        out[at] = 48 + int(lead)
+    if point <= -4 or point > 16:  # d.ddde-XX, d.ddde+XX: the digits one place on, the first moved back
+        end = _put_digits(out, at + 1, digits, n)
+        out[at] = out[at + 1]
         at += 1
         if n > 1:
             out[at] = 46  # '.'
-            at = _put_digits(out, at + 1, digits - lead * _POW10[n - 1], n - 1)
+            at = end
         out[at] = 101  # 'e'
         x10 = point - 1
         out[at + 1] = 45 if x10 < 0 else 43
@@ -370,11 +372,11 @@ def put_repr(out, at: int, x: float, pos, inv) -> int:
         out[at] = 46
         out[at + 1] = 48
         return at + 2
-    scale = _POW10[n - point]  # ddd.ddd
-    whole = digits // scale
-    at = _put_digits(out, at, whole, point)
-    out[at] = 46
-    return _put_digits(out, at + 1, digits - whole * scale, n - point)
+    end = _put_digits(out, at + 1, digits, n)  # ddd.ddd: the digits one place on, the whole part moved back
+    for k in range(point):
+        out[at + k] = out[at + k + 1]
+    out[at + point] = 46
+    return end
 
 
 def table_bytes(numbers, kinds, names, name_ends, pos, inv):
@@ -382,7 +384,8 @@ def table_bytes(numbers, kinds, names, name_ends, pos, inv):
     ``c`` as ``repr`` (``kinds[c]`` :data:`KIND_FLOAT`), as an integer (:data:`KIND_INT`) or as
     the name its value codes for (:data:`KIND_NAME`: name ``i`` is
     ``names[name_ends[i - 1]:name_ends[i]]``, bytes as uint8; ValueError for a code outside
-    them). Commas between, a newline after each row."""
+    them). Commas between, a newline after each row. A float with the same 64 bits as the one
+    of an earlier column of its row (:func:`same_columns`) has its text copied from there."""
     rows, columns = numbers.shape
     longest = 0
     start = 0
@@ -390,12 +393,24 @@ def table_bytes(numbers, kinds, names, name_ends, pos, inv):
         longest = max(longest, name_ends[i] - start)
         start = name_ends[i]
     out = np.empty(rows * columns * (max(24, longest) + 1), dtype=np.uint8)
+    bits = numbers.view(np.uint64)
+    same = same_columns(bits, kinds)
+    starts = np.zeros(columns, dtype=np.int64)  # where each column's text begins in the row
     at = 0
     for r in range(rows):
         for c in range(columns):
             kind = kinds[c]
+            starts[c] = at
             if kind == 0:
-                at = put_repr(out, at, numbers[r, c], pos, inv)
+                k = same[c]
+                if k >= 0 and bits[r, c] == bits[r, k]:  # the same double: the same text
+                    first = starts[k]
+                    length = starts[k + 1] - 1 - first  # column k's text, up to its comma
+                    for b in range(length):
+                        out[at + b] = out[first + b]
+                    at += length
+                else:
+                    at = put_repr(out, at, numbers[r, c], pos, inv)
             elif kind == 1:
                 at = put_int(out, at, int(numbers[r, c]))
             else:
@@ -409,6 +424,26 @@ def table_bytes(numbers, kinds, names, name_ends, pos, inv):
             out[at] = 44 if c < columns - 1 else 10
             at += 1
     return out[:at]
+
+
+def same_columns(bits, kinds):
+    """For each float column (:data:`KIND_FLOAT`) of a table (``bits``: its numbers' 64 bits,
+    uint64 (rows, columns)), the first earlier float column that holds the same non-zero bits in
+    its middle row, else -1 (and -1 for the other columns): where :func:`table_bytes` looks for
+    a copy first (a column that repeats another, as a command repeats what was realised)."""
+    rows, columns = bits.shape
+    same = np.full(columns, -1, dtype=np.int64)
+    if rows == 0:
+        return same
+    r = rows // 2
+    for c in range(columns):
+        if kinds[c] != 0 or bits[r, c] == _ZERO:
+            continue
+        for k in range(c):
+            if kinds[k] == 0 and bits[r, k] == bits[r, c]:
+                same[c] = k
+                break
+    return same
 
 
 _COMPILED: dict = {}
