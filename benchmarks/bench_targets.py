@@ -4,7 +4,7 @@ fly, as a short preview on a causal link (the cab not delayed), lower the cue er
     python benchmarks/bench_targets.py                 # the recorded streams (about 2 minutes)
     python benchmarks/bench_targets.py --simulated     # also the generated suite, a simulated target
     python benchmarks/bench_targets.py --horizons 0.1  # other preview lengths (s)
-    python benchmarks/bench_targets.py --causal-trade  # only the causal MPC's guard trade (about 8 minutes)
+    python benchmarks/bench_targets.py --causal-trade  # only the causal MPC's guard trade (about 7 minutes)
 
 What the recorded streams hold:
 
@@ -43,8 +43,9 @@ recorded samples' times), so the MPC weighs every variant's ticks alike.
 
 ``--causal-trade``: the causal MPC's guard and rate weight: ``mpc_guard_least_blend`` (the least
 share of its own command the guard keeps) at 0, 1/4, 1/2 and 1 (no guard), each at the causal rate
-weight ``mpc_weight_rate`` 1 and 10, and the default with 100 ms held as preview (the cab not
-delayed). Scored on the generated suite of ``benchmarks/bench_latency.py`` and its
+weight ``mpc_weight_rate`` 1 and 10; the guard's pull onto the shadow at 5 rad/s
+(``mpc_guard_track_radps``, default 10) at least blends 1/4 and 1/8; and the default with 100 ms
+held as preview (the cab not delayed). Scored on the generated suite of ``benchmarks/bench_latency.py`` and its
 ``--independent`` flights (a case an excited cue pair, its error the root sum of squares of the
 pair's threshold RMS, x the causal classical washout: geometric mean and worst case), and on the
 real logs (the tlog, the ULog's airborne part), each pair against the recorded aircraft, x
@@ -365,6 +366,8 @@ def causal_variants(params: CueingParams) -> dict[str, tuple[CueingParams, float
         for L in LEAST_BLENDS:
             name = f"rate weight {w:g}, least blend {L:g}" + (" (the guard's whole hold)" if L == 0.0 else " (no guard)" if L == 1.0 else "")
             out[name] = (p.replace(mpc_weight_rate=w, mpc_guard_least_blend=L), 0.0)
+    for L in (0.25, 0.125):
+        out[f"rate weight 1, least blend {L:g}, the pull onto the shadow at 5 rad/s"] = (p.replace(mpc_weight_rate=1.0, mpc_guard_least_blend=L, mpc_guard_track_radps=5.0), 0.0)
     out["rate weight 1, least blend 0.25, held 100 ms"] = (p.replace(mpc_weight_rate=1.0, mpc_guard_least_blend=0.25), 0.1)
     return out
 
