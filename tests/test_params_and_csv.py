@@ -187,3 +187,36 @@ def test_the_core_sources_never_read_a_clock():
                 names = [a.name for a in node.names] if isinstance(node, ast.Import) else ([node.module] if isinstance(node, ast.ImportFrom) else [])
                 for n in names:
                     assert (n or "").split(".")[0] not in {"time", "datetime", "socket", "threading", "jsbsim", "pymavlink", "viser"}, f"{f.name} imports {n}"
+
+
+def test_a_ctrl_c_during_the_writers_fork_interrupts_after_it_instead_of_being_lost(tmp_path, monkeypatch):
+    # a SIGINT that lands in the fork runs in an at-fork handler (logging's), where Python only
+    # prints the KeyboardInterrupt and goes on: the run would then never stop. The writer starts
+    # with the signals held, so the interrupt comes as the start returns, in the caller's code
+    import multiprocessing.process
+    import os
+    import signal
+
+    from app.cuecsv import ParallelFrameCsvWriter
+
+    start = multiprocessing.process.BaseProcess.start
+    held = []
+
+    def start_with_a_ctrl_c(self):
+        held.append(signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, ()))
+        os.kill(os.getpid(), signal.SIGINT)  # pending while held
+        start(self)
+
+    monkeypatch.setattr(multiprocessing.process.BaseProcess, "start", start_with_a_ctrl_c)
+    started = []
+    monkeypatch.setattr(multiprocessing.process.BaseProcess, "kill", lambda self, kill=multiprocessing.process.BaseProcess.kill: (started.append(self), kill(self)))
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            ParallelFrameCsvWriter(tmp_path / "o.csv")
+        assert held == [True]
+        assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, ())
+    finally:
+        signal.signal(signal.SIGINT, old)
+    # the writer it had started is not left behind
+    assert len(started) == 1 and not started[0].is_alive()
