@@ -15,6 +15,7 @@ import numpy as np
 
 from aircraft.cue_csv import CueCsvError
 from cueing.columns import OUTPUT_COLUMNS, TEXT_COLUMNS, frame_values
+from cueing.compiled import interrupts_deferred
 from cueing.types import CueFrame
 
 #: the values of one output row (numbers, then the limit names, flags and counters)
@@ -294,7 +295,6 @@ class ParallelFrameCsvWriter:
         """``compiled_numbers``: as :class:`FrameCsvWriter`'s (loaded here, so that the writer
         process has it from the fork)."""
         import multiprocessing as mp
-        import signal
 
         self.path = Path(path)
         self._compiled = compiled_numbers and load_compiled_numbers()
@@ -315,19 +315,20 @@ class ParallelFrameCsvWriter:
             raise CueCsvError(f"{self.path}: cannot write ({exc.strerror})") from None
         self._conn, child = ctx.Pipe(duplex=True)
         self._proc = ctx.Process(target=_writer_main, args=(str(self.path), child, self._conn, os.getpid()), daemon=True)
-        # a Ctrl-C in the fork would land in an at-fork handler (logging's), which only prints it:
-        # the signals wait until the writer is started, then interrupt the run as anywhere else
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))
+        # a Ctrl-C in the fork would run its handler in an at-fork handler (logging's), which only
+        # prints the KeyboardInterrupt: the handlers note it until the writer is started, then it
+        # interrupts the run as anywhere else (a thread's signal mask would not do: the signal goes
+        # to any thread that does not block it, and the main thread still runs the handler)
         try:
-            self._proc.start()
+            with interrupts_deferred():
+                self._proc.start()
+        except BaseException:
+            if self._proc.pid is not None:  # interrupted before the caller holds the writer: none is left behind
+                self._proc.kill()
+                self._proc.join()
+            raise
         finally:
             child.close()
-            try:
-                signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a held Ctrl-C is raised from here
-            except BaseException:
-                self._proc.kill()  # interrupted before the caller holds the writer: none is left behind
-                self._proc.join()
-                raise
 
     @property
     def pid(self) -> int | None:
@@ -450,7 +451,6 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))  # blocked for the fork (ignored now)
     parent_end.close()  # only the parent holds it now: its death is our end of file
     _die_with_parent(parent_pid)
     error = ""

@@ -190,33 +190,43 @@ def test_the_core_sources_never_read_a_clock():
 
 
 def test_a_ctrl_c_during_the_writers_fork_interrupts_after_it_instead_of_being_lost(tmp_path, monkeypatch):
-    # a SIGINT that lands in the fork runs in an at-fork handler (logging's), where Python only
-    # prints the KeyboardInterrupt and goes on: the run would then never stop. The writer starts
-    # with the signals held, so the interrupt comes as the start returns, in the caller's code
+    # a SIGINT that lands in the fork runs its handler in an at-fork handler (logging's), where
+    # Python only prints the KeyboardInterrupt and goes on: the run would then never stop. The
+    # writer starts with the handlers noting the signal, so the interrupt comes after the start,
+    # in the caller's code; another thread running meanwhile (the signal may go to it) changes
+    # nothing
     import multiprocessing.process
     import os
     import signal
+    import threading
 
     from app.cuecsv import ParallelFrameCsvWriter
 
     start = multiprocessing.process.BaseProcess.start
-    held = []
+    calls = []
 
     def start_with_a_ctrl_c(self):
-        held.append(signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, ()))
-        os.kill(os.getpid(), signal.SIGINT)  # pending while held
+        os.kill(os.getpid(), signal.SIGINT)
+        calls.append("signalled")
         start(self)
+        calls.append("started")
 
+    killed = []
+    kill = multiprocessing.process.BaseProcess.kill
     monkeypatch.setattr(multiprocessing.process.BaseProcess, "start", start_with_a_ctrl_c)
-    started = []
-    monkeypatch.setattr(multiprocessing.process.BaseProcess, "kill", lambda self, kill=multiprocessing.process.BaseProcess.kill: (started.append(self), kill(self)))
+    monkeypatch.setattr(multiprocessing.process.BaseProcess, "kill", lambda self: (killed.append(self), kill(self)))
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
     old = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         with pytest.raises(KeyboardInterrupt):
             ParallelFrameCsvWriter(tmp_path / "o.csv")
-        assert held == [True]
-        assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, ())
+        assert calls == ["signalled", "started"]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
         signal.signal(signal.SIGINT, old)
+        stop.set()
+        other.join()
     # the writer it had started is not left behind
-    assert len(started) == 1 and not started[0].is_alive()
+    assert len(killed) == 1 and not killed[0].is_alive()
