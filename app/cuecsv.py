@@ -337,18 +337,15 @@ class ParallelFrameCsvWriter:
 
     def _send(self, batch, raw=None) -> None:
         """``batch`` to the writer (pickled), then the buffer ``raw`` as it is, if any."""
-        import signal
-
-        # a message cut in half by Ctrl-C would garble the pipe: the signals wait until it is sent
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))
-        try:
-            self._conn.send(batch)
-            if raw is not None:
-                self._conn.send_bytes(raw)
-        except OSError:  # the writer is gone: its reason comes with close()
-            pass
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        # a message cut in half by Ctrl-C would garble the pipe: the handlers note the signals until
+        # it is sent (as for the fork in __init__: a thread's mask would not hold them)
+        with interrupts_deferred():
+            try:
+                self._conn.send(batch)
+                if raw is not None:
+                    self._conn.send_bytes(raw)
+            except OSError:  # the writer is gone: its reason comes with close()
+                pass
 
     def write(self, f: CueFrame) -> None:
         if self._inline is not None:

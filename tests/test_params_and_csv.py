@@ -230,3 +230,42 @@ def test_a_ctrl_c_during_the_writers_fork_interrupts_after_it_instead_of_being_l
         other.join()
     # the writer it had started is not left behind
     assert len(killed) == 1 and not killed[0].is_alive()
+
+
+def test_a_ctrl_c_while_a_block_goes_to_the_writer_waits_until_the_whole_block_is_sent(tmp_path, monkeypatch):
+    # a message cut in half would garble the writer's pipe: the interrupt comes after the send,
+    # whole, even with another thread running (the signal may go to it)
+    import os
+    import signal
+    import threading
+
+    from app.cuecsv import ParallelFrameCsvWriter, row_values
+    from cueing.pipeline import simulate
+    from cueing.types import MotionSample
+
+    _, frames = simulate(DEFAULT_PARAMS, [MotionSample(k / 30, (0.1, 0.0, -9.8), (0.0, 0.0, 0.0)) for k in range(300)])
+    w = ParallelFrameCsvWriter(tmp_path / "o.csv")
+    send = w._conn.send
+    sent = []
+
+    def send_with_a_ctrl_c(obj):
+        os.kill(os.getpid(), signal.SIGINT)
+        send(obj)
+        sent.append(obj)
+
+    monkeypatch.setattr(w._conn, "send", send_with_a_ctrl_c)
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            w._send([row_values(f) for f in frames])
+        assert len(sent) == 1
+    finally:
+        signal.signal(signal.SIGINT, old)
+        stop.set()
+        other.join()
+    monkeypatch.undo()
+    w.close()
+    assert len(read_output_csv(tmp_path / "o.csv")["t"]) == len(frames)
