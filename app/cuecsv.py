@@ -7,6 +7,7 @@ Floats are written with ``repr``, so they read back exactly. The input cue CSV i
 from __future__ import annotations
 
 import csv
+import mmap
 import os
 from pathlib import Path
 from typing import Iterable, NamedTuple
@@ -151,13 +152,13 @@ def format_block_bytes(block, compiled: bool = False) -> bytes:
     return "".join(map(format_values, table_arrays(block, LIMIT_NAMES)[0].tolist())).encode()
 
 
-def _block_table(block) -> tuple[np.ndarray, np.ndarray]:
+def _block_table(block, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """A block's rows as :func:`app.float_text.table_bytes` takes them: the numbers (the limit
-    names as their codes) and each column's kind."""
+    names as their codes; in ``out`` if given, an (n, columns) float array) and each column's kind."""
     from app import float_text
     from cueing.offline import table_numbers
 
-    numbers, integer = table_numbers(block)
+    numbers, integer = table_numbers(block, out)
     kinds = np.where(integer, float_text.KIND_INT, float_text.KIND_FLOAT).astype(np.int8)
     kinds[_TEXT_AT] = float_text.KIND_NAME
     return numbers, kinds
@@ -287,17 +288,21 @@ class ParallelFrameCsvWriter:
     BATCH = 2048
     #: the parent formats every this many-th block itself and sends the text: an offline run
     #: makes its blocks in about half the time their formatting takes, and would wait otherwise
-    #: (with the compiled formatter the writer formats them all, sent each block's numbers as raw
-    #: bytes: formatting a block there still takes a little longer than making it here)
+    #: (with the compiled formatter the writer formats them all: see :attr:`TABLES`)
     FORMAT_HERE_EVERY = 3
+    #: with the compiled formatter, blocks go to the writer as tables of numbers in memory the two
+    #: processes share (an anonymous shared mapping, made before the fork), this many tables of a
+    #: block's rows: the parent fills a free one and sends its number; the writer formats it and
+    #: sends the number back (the pipe carries no numbers, and the tables bound what is in flight)
+    TABLES = 3
 
     def __init__(self, path: str | Path, *, compiled_numbers: bool = False):
-        """``compiled_numbers``: as :class:`FrameCsvWriter`'s (loaded here, so that the writer
-        process has it from the fork)."""
+        """``compiled_numbers``: as :class:`FrameCsvWriter`'s. The writer process loads the
+        compiled formatter itself, while this one goes on (it says at the first block whether it
+        has it; without it, it formats as without it: the same text)."""
         import multiprocessing as mp
 
         self.path = Path(path)
-        self._compiled = compiled_numbers and load_compiled_numbers()
         self.rows = 0
         self._blocks = 0
         self._batch: list[tuple] = []
@@ -306,6 +311,7 @@ class ParallelFrameCsvWriter:
         except ValueError:
             ctx = None
         if ctx is None:
+            self._compiled = compiled_numbers and load_compiled_numbers()
             self._inline: FrameCsvWriter | None = FrameCsvWriter(path, compiled_numbers=self._compiled)
             return
         self._inline = None
@@ -313,8 +319,17 @@ class ParallelFrameCsvWriter:
             self.path.open("w").close()  # fail here, in the caller, on an unwritable path
         except OSError as exc:
             raise CueCsvError(f"{self.path}: cannot write ({exc.strerror})") from None
+        self._compiled: bool | None = None if compiled_numbers else False  # None: until the writer says
+        self._tables: np.ndarray | None = None
+        self._free: list[int] = []
+        if compiled_numbers:
+            from cueing.offline import BLOCK_TICKS
+
+            shape = (self.TABLES, BLOCK_TICKS, len(OUTPUT_COLUMNS))
+            self._tables = np.frombuffer(mmap.mmap(-1, int(np.prod(shape)) * 8), dtype=np.float64).reshape(shape)
+            self._free = list(range(self.TABLES))
         self._conn, child = ctx.Pipe(duplex=True)
-        self._proc = ctx.Process(target=_writer_main, args=(str(self.path), child, self._conn, os.getpid()), daemon=True)
+        self._proc = ctx.Process(target=_writer_main, args=(str(self.path), child, self._conn, os.getpid(), self._tables), daemon=True)
         # a Ctrl-C in the fork would run its handler in an at-fork handler (logging's), which only
         # prints the KeyboardInterrupt: the handlers note it until the writer is started, then it
         # interrupts the run as anywhere else (a thread's signal mask would not do: the signal goes
@@ -335,17 +350,31 @@ class ParallelFrameCsvWriter:
         """The writer process's pid (None when writing in-process)."""
         return None if self._inline is not None else self._proc.pid
 
-    def _send(self, batch, raw=None) -> None:
-        """``batch`` to the writer (pickled), then the buffer ``raw`` as it is, if any."""
+    def _send(self, batch) -> None:
+        """``batch`` to the writer (pickled)."""
         # a message cut in half by Ctrl-C would garble the pipe: the handlers note the signals until
         # it is sent (as for the fork in __init__: a thread's mask would not hold them)
         with interrupts_deferred():
             try:
                 self._conn.send(batch)
-                if raw is not None:
-                    self._conn.send_bytes(raw)
             except OSError:  # the writer is gone: its reason comes with close()
                 pass
+
+    def _receive(self, wait: bool = False) -> None:
+        """The writer's messages so far (``wait``: at least one): whether it has the compiled
+        formatter, the tables it has written (free again); a failure it reports (disk full) raises."""
+        while wait or self._conn.poll():
+            wait = False
+            try:
+                msg = self._conn.recv()
+            except (EOFError, OSError):
+                msg = "the writer process ended early"
+            if isinstance(msg, _Ready):
+                self._compiled = msg.compiled
+            elif isinstance(msg, _Written):
+                self._free.append(msg.table)
+            else:
+                self._fail(msg)
 
     def write(self, f: CueFrame) -> None:
         if self._inline is not None:
@@ -355,8 +384,7 @@ class ParallelFrameCsvWriter:
         self._batch.append(row_values(f))
         self.rows += 1
         if len(self._batch) >= self.BATCH:
-            if self._conn.poll():  # the writer reported a failure early (disk full): stop now
-                self._fail(self._conn.recv())
+            self._receive()  # a failure the writer reported early (disk full) stops the run now
             self._send(self._batch)
             self._batch = []
 
@@ -371,17 +399,33 @@ class ParallelFrameCsvWriter:
         if self._batch:
             self._send(self._batch)
             self._batch = []
-        if self._conn.poll():
-            self._fail(self._conn.recv())
+        self._receive()
+        while self._compiled is None:  # the writer has not yet said whether it loaded the formatter
+            self._receive(wait=True)
         self._blocks += 1
-        if self._compiled:  # the table of numbers, unpickled: the writer reads it into an array
-            numbers, kinds = _block_table(block)
-            self._send(_TableHeader(numbers.shape, kinds.tobytes()), numbers)
+        if self._compiled:
+            self._send_tables(block)
         elif self._blocks % self.FORMAT_HERE_EVERY == 0:
             self._send(format_block_bytes(block))
         else:
             self._send(block._replace(latest=[]))  # the arrays only (the samples are not written)
         self.rows += len(block.t)
+
+    def _send_tables(self, block) -> None:
+        """The block's table of numbers into free shared tables (filled in place; a block longer
+        than a table goes in pieces), each then named to the writer."""
+        n, rows = len(block.t), self._tables.shape[1]
+        whole = None if n <= rows else _block_table(block)
+        for a in range(0, n, rows):
+            while not self._free:
+                self._receive(wait=True)
+            table = self._free.pop()
+            m = min(rows, n - a)
+            if whole is None:
+                kinds = _block_table(block, self._tables[table, :m])[1]
+            else:
+                self._tables[table, :m], kinds = whole[0][a:a + m], whole[1]
+            self._send(_Table(table, m, kinds.tobytes()))
 
     def _fail(self, error: str) -> None:
         self._conn.close()
@@ -398,10 +442,12 @@ class ParallelFrameCsvWriter:
             self._send(self._batch)
             self._batch = []
         self._send(None)
-        try:
-            error = self._conn.recv()  # the writer says when the file is complete
-        except (EOFError, OSError):
-            error = "the writer process ended early"
+        error = None
+        while not isinstance(error, str):  # the writer says when the file is complete (after the tables it wrote)
+            try:
+                error = self._conn.recv()
+            except (EOFError, OSError):
+                error = "the writer process ended early"
         self._conn.close()
         self._proc.join(timeout=30)
         if error:
@@ -414,12 +460,25 @@ class ParallelFrameCsvWriter:
         self.close()
 
 
-class _TableHeader(NamedTuple):
-    """What comes before a block's table of numbers on the writer's pipe (the table follows as
-    raw bytes: :func:`_block_table`)."""
+class _Table(NamedTuple):
+    """To the writer: its shared table ``table`` holds ``rows`` rows of a block's numbers
+    (:func:`_block_table`; ``kinds``: the columns' kinds, as bytes), to be written."""
 
-    shape: tuple
+    table: int
+    rows: int
     kinds: bytes
+
+
+class _Ready(NamedTuple):
+    """From the writer, first: whether it loaded the compiled formatter (the parent sends tables if so)."""
+
+    compiled: bool
+
+
+class _Written(NamedTuple):
+    """From the writer: its shared table ``table`` is written (free again)."""
+
+    table: int
 
 
 def _die_with_parent(parent_pid: int) -> None:
@@ -440,7 +499,7 @@ def _die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
+def _writer_main(path: str, conn, parent_end, parent_pid: int, tables: np.ndarray | None) -> None:
     import gc
     import signal
 
@@ -451,8 +510,9 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
     parent_end.close()  # only the parent holds it now: its death is our end of file
     _die_with_parent(parent_pid)
     error = ""
-    raw_next = False  # whether the next message is a table's raw bytes (after its header)
     try:
+        if tables is not None:  # the parent waits for this at its first block, not before
+            conn.send(_Ready(load_compiled_numbers()))
         with open(path, "wb") as fh:
             fh.write((",".join(OUTPUT_COLUMNS) + "\n").encode())
             while True:
@@ -461,12 +521,9 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
                     break
                 if isinstance(batch, bytes):  # formatted by the parent
                     fh.write(batch)
-                elif isinstance(batch, _TableHeader):  # a block's table of numbers, as raw bytes after it
-                    raw_next = True
-                    numbers = np.empty(batch.shape)
-                    conn.recv_bytes_into(numbers.reshape(-1))  # flat: the buffer's length in items is its size
-                    raw_next = False
-                    fh.write(_table_text(numbers, np.frombuffer(batch.kinds, dtype=np.int8).copy()))
+                elif isinstance(batch, _Table):  # rows of a block's numbers in a shared table
+                    fh.write(_table_text(tables[batch.table, :batch.rows], np.frombuffer(batch.kinds, dtype=np.int8).copy()))
+                    conn.send(_Written(batch.table))
                 else:
                     fh.write(format_rows(batch).encode() if isinstance(batch, list) else format_block_bytes(batch))
     except EOFError:  # the parent died: what was written stays, as a partial file
@@ -479,12 +536,8 @@ def _writer_main(path: str, conn, parent_end, parent_pid: int) -> None:
             os._exit(1)
         while True:  # drain, so the sender never blocks on a full pipe
             try:
-                if raw_next:
-                    conn.recv_bytes()
-                batch = conn.recv()
-                if batch is None:
+                if conn.recv() is None:
                     break
-                raw_next = isinstance(batch, _TableHeader)
             except Exception:  # noqa: BLE001 - the pipe is beyond reading: gone, the parent sees its end
                 os._exit(1)
     conn.send(error)

@@ -438,14 +438,17 @@ def _field_columns(block: Block) -> dict[str, np.ndarray]:
     return cols
 
 
-def table_numbers(block: Block) -> tuple[np.ndarray, np.ndarray]:
+def table_numbers(block: Block, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The block's rows of the cue CSV (:data:`cueing.columns.OUTPUT_COLUMNS`) as floats, an
     (n, columns) array: the numbers, the KKT cases, ``stale`` and ``rejected`` (integers, exact
     as floats), and each limit name's code into :data:`LIMIT_NAMES`; and per column whether it
-    holds integers (a bool array: the codes too)."""
+    holds integers (a bool array: the codes too). ``out``: an (n, columns) float array to fill
+    (every column is written) and return, in place of a new one."""
     cols = _field_columns(block)
     n = block.t.shape[0]
-    numbers = np.zeros((n, len(OUTPUT_COLUMNS)))
+    numbers = np.zeros((n, len(OUTPUT_COLUMNS))) if out is None else out
+    if numbers.shape != (n, len(OUTPUT_COLUMNS)):
+        raise ValueError(f"table_numbers: out is {numbers.shape}, the block's table is {(n, len(OUTPUT_COLUMNS))}")
     integer = np.zeros(len(OUTPUT_COLUMNS), dtype=bool)
     at = 0
     for name, columns in FRAME_FIELDS:

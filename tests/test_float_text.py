@@ -145,21 +145,55 @@ def test_the_plain_python_functions_numba_compiles_write_reprs_text_too():
         assert out[:end].tobytes().decode() == str(v)
 
 
-def test_the_parallel_writer_sends_tables_that_its_process_writes_as_the_in_process_writer_does(tmp_path):
-    from app.cuecsv import FrameCsvWriter, ParallelFrameCsvWriter
+def _writer_blocks(algorithm: str, n_samples: int = 3000, **run_options) -> list:
+    """A turning flight's blocks (:func:`cueing.offline.run_blocks`, plain Python), as the writers take them."""
     from cueing import offline
     from cueing.params import CueingParams
     from cueing.types import MotionSample
 
-    samples = [MotionSample(k / 30, (3.0 * math.sin(k / 20), 0.5, -9.8), (0.4 * math.sin(k / 9), 0.02, 0.3)) for k in range(3000)]
-    blocks = list(offline.run_blocks(CueingParams(algorithm="roma"), samples, compiled=False))
-    with ParallelFrameCsvWriter(tmp_path / "parallel.csv", compiled_numbers=True) as w:
+    samples = [MotionSample(k / 30, (3.0 * math.sin(k / 20), 0.5, -9.8), (0.4 * math.sin(k / 9), 0.02, 0.3)) for k in range(n_samples)]
+    return list(offline.run_blocks(CueingParams(algorithm=algorithm), samples, compiled=False, **run_options))
+
+
+def _assert_parallel_writes_as_in_process(tmp_path, blocks):
+    """The parallel writer (compiled numbers asked for) writes ``blocks`` as the in-process writer
+    does, byte for byte; returns it, closed."""
+    from app import cuecsv
+
+    with cuecsv.ParallelFrameCsvWriter(tmp_path / "parallel.csv", compiled_numbers=True) as parallel:
         for b in blocks:
-            w.write_block(b)
-    with FrameCsvWriter(tmp_path / "plain.csv") as w:
+            parallel.write_block(b)
+    with cuecsv.FrameCsvWriter(tmp_path / "plain.csv") as w:
         for b in blocks:
             w.write_block(b)
     assert (tmp_path / "parallel.csv").read_bytes() == (tmp_path / "plain.csv").read_bytes()
+    return parallel
+
+
+def test_the_parallel_writer_sends_tables_that_its_process_writes_as_the_in_process_writer_does(tmp_path):
+    assert _assert_parallel_writes_as_in_process(tmp_path, _writer_blocks("roma"))._compiled is True
+
+
+@pytest.mark.parametrize("block_ticks", [1000, 10000])
+def test_the_parallel_writers_shared_tables_are_reused_and_a_longer_block_goes_in_pieces(tmp_path, block_ticks):
+    # 1000-tick blocks: many more blocks than shared tables, so each table is written, given back
+    # and filled again; 10000-tick blocks: each longer than a table (4096 rows), sent in pieces
+    from app.cuecsv import ParallelFrameCsvWriter
+    from cueing import offline
+
+    blocks = _writer_blocks("classical", 6000, block_ticks=block_ticks)
+    assert len(blocks) > 3 * ParallelFrameCsvWriter.TABLES if block_ticks == 1000 else max(len(b.t) for b in blocks) > offline.BLOCK_TICKS
+    _assert_parallel_writes_as_in_process(tmp_path, blocks)
+
+
+def test_a_writer_process_without_the_compiled_formatter_writes_the_same_text(tmp_path, monkeypatch):
+    # the writer process loads the formatter itself (the fork inherits this stand-in for a numba
+    # that cannot load it); it says so, and the blocks go to it as arrays, formatted as without it
+    from app import cuecsv
+
+    blocks = _writer_blocks("roma")
+    monkeypatch.setattr(cuecsv, "load_compiled_numbers", lambda: False)
+    assert _assert_parallel_writes_as_in_process(tmp_path, blocks)._compiled is False
 
 
 def test_a_parallel_writer_of_tables_on_a_full_disk_says_so_and_does_not_hang():
@@ -167,14 +201,10 @@ def test_a_parallel_writer_of_tables_on_a_full_disk_says_so_and_does_not_hang():
 
     from app.cuecsv import ParallelFrameCsvWriter
     from aircraft.cue_csv import CueCsvError
-    from cueing import offline
-    from cueing.params import CueingParams
-    from cueing.types import MotionSample
 
     if not os.path.exists("/dev/full"):
         pytest.skip("no /dev/full")
-    samples = [MotionSample(k / 30, (3.0 * math.sin(k / 20), 0.5, -9.8), (0.4 * math.sin(k / 9), 0.02, 0.3)) for k in range(3000)]
-    blocks = list(offline.run_blocks(CueingParams(algorithm="classical"), samples, compiled=False))
+    blocks = _writer_blocks("classical")
     with pytest.raises(CueCsvError, match="cannot write .No space left on device"):
         with ParallelFrameCsvWriter("/dev/full", compiled_numbers=True) as w:
             for _ in range(30):  # far more than the pipe holds: the writer must drain what follows its failure
