@@ -94,7 +94,7 @@ def _run(args: argparse.Namespace, start_up: _StartUp) -> int:
     fast = run is not None
     tally = _Tally(initial_state(params), t0)
     with output:
-        try:
+        try:  # after the chain: the writer process inherits numba as loaded, and loads its formatter alone
             writer = ParallelFrameCsvWriter(output.path, compiled_numbers=offline.compiled_for(expected) is not False)
         except CueCsvError as exc:
             raise UsageError(str(exc)) from None
