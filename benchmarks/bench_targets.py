@@ -43,9 +43,9 @@ recorded samples' times), so the MPC weighs every variant's ticks alike.
 
 ``--causal-trade``: the causal MPC's guard and rate weight: ``mpc_guard_least_blend`` (the least
 share of its own command the guard keeps) at 0, 1/4, 1/2 and 1 (no guard), each at the causal rate
-weight ``mpc_weight_rate`` 1 and 10; the guard's pull onto the shadow at 5 rad/s
-(``mpc_guard_track_radps``, default 10) at least blends 1/4 and 1/8; and the default with 100 ms
-held as preview (the cab not delayed). Scored on the generated suite of ``benchmarks/bench_latency.py`` and its
+weight ``mpc_weight_rate`` 1 and 10; the cap on the guard's pull onto the shadow
+(``mpc_guard_pull_max_radps2``, default 1.5) at 1, 1.25 and 2 rad/s^2 and none; and the default
+with 100 ms held as preview (the cab not delayed). Scored on the generated suite of ``benchmarks/bench_latency.py`` and its
 ``--independent`` flights (a case an excited cue pair, its error the root sum of squares of the
 pair's threshold RMS, x the causal classical washout: geometric mean and worst case), and on the
 real logs (the tlog, the ULog's airborne part), each pair against the recorded aircraft, x
@@ -356,6 +356,9 @@ def simulated_table(params: CueingParams, horizons_s: Sequence[float], quick: bo
 #: (``mpc_weight_rate``)
 LEAST_BLENDS = (0.0, 0.25, 0.5, 1.0)
 RATE_WEIGHTS = (1.0, 10.0)
+#: the caps on the guard's pull onto the shadow tried beside the default (``mpc_guard_pull_max_radps2``;
+#: 1000: in effect none)
+PULL_CAPS = (1.0, 1.25, 2.0, 1000.0)
 
 
 def causal_variants(params: CueingParams) -> dict[str, tuple[CueingParams, float]]:
@@ -366,8 +369,9 @@ def causal_variants(params: CueingParams) -> dict[str, tuple[CueingParams, float
         for L in LEAST_BLENDS:
             name = f"rate weight {w:g}, least blend {L:g}" + (" (the guard's whole hold)" if L == 0.0 else " (no guard)" if L == 1.0 else "")
             out[name] = (p.replace(mpc_weight_rate=w, mpc_guard_least_blend=L), 0.0)
-    for L in (0.25, 0.125):
-        out[f"rate weight 1, least blend {L:g}, the pull onto the shadow at 5 rad/s"] = (p.replace(mpc_weight_rate=1.0, mpc_guard_least_blend=L, mpc_guard_track_radps=5.0), 0.0)
+    for cap in PULL_CAPS:
+        name = f"rate weight 1, least blend 0.25, the pull onto the shadow at most {cap:g} rad/s^2" if cap < 1000.0 else "rate weight 1, least blend 0.25, the pull uncapped"
+        out[name] = (p.replace(mpc_weight_rate=1.0, mpc_guard_least_blend=0.25, mpc_guard_pull_max_radps2=cap), 0.0)
     out["rate weight 1, least blend 0.25, held 100 ms"] = (p.replace(mpc_weight_rate=1.0, mpc_guard_least_blend=0.25), 0.1)
     return out
 

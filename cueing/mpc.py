@@ -322,7 +322,7 @@ def mpc_step(params: CueingParams, mpc: MpcState | None, ref, angles, rates, b, 
     acc_p, acc_r = sol_p.accel_radps2, sol_r.accel_radps2
     guard = None
     if params.mpc_guard_window_s > 0.0 and seen < 1.0:  # causal and short-preview ticks
-        guard = _guard_step(params, st, ref_now, angles, rates, a_prev, b)
+        guard = _guard_step(params, st, ref_now, angles, rates, a_prev, b, seen)
         (w_p, w_r), (cl_p, cl_r) = guard[4], guard[5]
         loose = max(seen, params.mpc_guard_least_blend)  # a short preview loosens the hold in proportion
         if loose > 0.0:
@@ -455,7 +455,7 @@ PLAN_AIM_TILT_RAD = 1e-9
 _UNITS = (FORCE_UNIT_MPS2, FORCE_UNIT_MPS2, RATE_UNIT_RADPS, RATE_UNIT_RADPS)
 
 
-def _guard_step(params: CueingParams, st: MpcState, ref_now, angles, rates, a_prev, b):
+def _guard_step(params: CueingParams, st: MpcState, ref_now, angles, rates, a_prev, b, seen: float):
     """The guard: toward never worse than the classical washout, pair by pair, over the last
     ``mpc_guard_window_s`` (measured in docs/mpc.md; not a guarantee).
 
@@ -483,7 +483,7 @@ def _guard_step(params: CueingParams, st: MpcState, ref_now, angles, rates, a_pr
         st.error_classical,
         st.blend,
     )
-    return guard_step(params, memory, st.shadow is not None, st.ref_prev is not None, st.shadow_targets is not None, angles, rates, a_prev, b)
+    return guard_step(params, memory, st.shadow is not None, st.ref_prev is not None, st.shadow_targets is not None, angles, rates, a_prev, b, seen)
 
 
 class GuardMemory(NamedTuple):
@@ -523,10 +523,11 @@ def _blend_wanted(params: CueingParams, e_cab, e_cl, i: int, j: int) -> float:
     return min(1.0, max(0.0, params.mpc_guard_bias + (ratio - 1.0) / params.mpc_guard_margin))
 
 
-def guard_step(params: CueingParams, memory: GuardMemory, running: bool, have_ref: bool, have_targets: bool, angles, rates, a_prev, b):
+def guard_step(params: CueingParams, memory: GuardMemory, running: bool, have_ref: bool, have_targets: bool, angles, rates, a_prev, b, seen: float):
     """:func:`_guard_step` on the guard's memory: ``running`` the guard ran last tick (else it
     starts from the cab, and ``memory`` is not read), ``have_ref`` its ``ref_prev`` is a tick's
-    reference, ``have_targets`` its ``shadow_targets`` are the shadow's last targets."""
+    reference, ``have_targets`` its ``shadow_targets`` are the shadow's last targets, ``seen``
+    the tick's preview fraction (:func:`preview_fraction`; 0: causal)."""
     T, l = params.dt_s, params.head_offset_m
     yaw, pitch, roll = angles
     dyaw, dpitch, droll = rates
@@ -564,8 +565,13 @@ def guard_step(params: CueingParams, memory: GuardMemory, running: bool, have_re
             tracked_target(targets[2], memory.shadow_targets[1], shadow[1], shadow[3], P.roll_accel_bound_radps2, T),
         )
     (_, x_p, x_r), (_, v_p, v_r), (_, a_p, a_r), _ = limits_step(P, at, (dyaw, shadow[2], shadow[3]), targets, awf_active)
+    # the pull onto the shadow, at most the cap: a cab far from the shadow is not swung onto it;
+    # a tick handed a short preview (its fraction ``seen``) loosens the cap as it loosens the blend
     wn = P.mpc_guard_track_radps
-    track = (a_p + wn * wn * (shadow[0] - pitch) + 2.0 * wn * (shadow[2] - dpitch), a_r + wn * wn * (shadow[1] - roll) + 2.0 * wn * (shadow[3] - droll))
+    cap = P.mpc_guard_pull_max_radps2 / (1.0 - seen) if seen < 1.0 else math.inf
+    pull_p = wn * wn * (shadow[0] - pitch) + 2.0 * wn * (shadow[2] - dpitch)
+    pull_r = wn * wn * (shadow[1] - roll) + 2.0 * wn * (shadow[3] - droll)
+    track = (a_p + min(cap, max(-cap, pull_p)), a_r + min(cap, max(-cap, pull_r)))
     shadow = (x_p, x_r, v_p, v_r, a_p, a_r)
     return shadow, dyaw, e_cab, e_cl, blend, track, aimed
 

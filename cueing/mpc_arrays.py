@@ -367,7 +367,7 @@ def _mpc_tick(params, floats, ints, words, ref, angles, rates, b, lp_f):
             (floats[mem + _BLEND], floats[mem + _BLEND + 1]),
         )
         running = floats[mem + _HAS_SHADOW] != 0.0
-        shadow, yaw_rate, e_cab, e_cl, blend, track, aimed = guard_step(params, memory, running, have_ref, floats[mem + _HAS_TARGETS] != 0.0, angles, rates, a_prev, b)
+        shadow, yaw_rate, e_cab, e_cl, blend, track, aimed = guard_step(params, memory, running, have_ref, floats[mem + _HAS_TARGETS] != 0.0, angles, rates, a_prev, b, seen)
         loose = max(seen, params.mpc_guard_least_blend)  # a short preview loosens the hold in proportion (cueing.mpc.mpc_step)
         w_p, w_r = blend
         if loose > 0.0:

@@ -111,6 +111,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "mpc_guard_bias": (0.0, 1.0),
     "mpc_guard_blend_s": (0.01, 100.0),
     "mpc_guard_least_blend": (0.0, 1.0),
+    "mpc_guard_pull_max_radps2": (0.01, 1000.0),
     "mpc_preview_weight_rate": (0.0, 1e3),
 }
 
@@ -261,6 +262,12 @@ class CueingParams:
     # washout on any case of the generated suite and of the independent flights (docs/mpc.md,
     # "Causal: the guard")
     mpc_guard_least_blend: float = 0.25
+    # the most angular acceleration the pull onto the classical washout's cab adds (per tilt
+    # axis): where the MPC's cab lies far from that cab (a slow, coarse feed), an uncapped pull
+    # swings it over each time the weight dips, and the head feels the swing; 1.5 is the least
+    # that keeps every case of the generated suite and of the independent flights no worse than
+    # the classical washout (docs/mpc.md, "Causal: the guard")
+    mpc_guard_pull_max_radps2: float = 1.5
     # the rate weight on ticks handed the known future (mpc_weight_rate is the causal ticks')
     mpc_preview_weight_rate: float = 0.4
 

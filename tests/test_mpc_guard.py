@@ -99,7 +99,8 @@ def test_the_guard_state_reports_its_blend_weights_and_both_cabs_errors():
     assert g.shadow is not None
 
 
-@pytest.mark.parametrize("name, value", [("mpc_guard_window_s", -1.0), ("mpc_guard_margin", 0.0), ("mpc_guard_bias", 1.5), ("mpc_preview_weight_rate", -0.1)])
+@pytest.mark.parametrize("name, value", [("mpc_guard_window_s", -1.0), ("mpc_guard_margin", 0.0), ("mpc_guard_bias", 1.5), ("mpc_preview_weight_rate", -0.1),
+                                         ("mpc_guard_pull_max_radps2", 0.0)])
 def test_guard_and_preview_weight_parameters_are_validated_by_name(name, value):
     with pytest.raises(ParamsError, match=name):
         DEFAULT_PARAMS.replace(**{name: value})
@@ -157,3 +158,36 @@ def test_on_the_recorded_px4_flight_the_guard_leaves_the_causal_mpc_its_gain_on_
     assert e[0] < 0.5 * e_cl[0] and e[1] < 0.75 * e_cl[1]
     _, free = simulate(CAUSAL.replace(mpc_guard_window_s=0.0), samples)
     np.testing.assert_allclose(cab(guarded), cab(free), atol=1e-9)
+
+
+def test_the_pull_onto_the_shadow_adds_at_most_its_cap_to_the_shadows_acceleration():
+    # a cab 0.2 rad and 1 rad/s away from the shadow: the critically damped pull at 10 rad/s
+    # would ask 20 + 20 rad/s^2; the guard adds at most the cap, and an uncapped one all of it
+    p = CAUSAL
+    memory = mpc.GuardMemory((0.2, -0.1, 1.0, -0.5, 0.0, 0.0), (0.0, 0.0), 0.0, (0.0,) * 4, (1.0,) * 4, (1.0,) * 4, (1.0, 1.0))
+    for cap in (1.5, 1000.0):
+        q = p.replace(mpc_guard_pull_max_radps2=cap)
+        shadow, _, _, _, _, track, _ = mpc.guard_step(q, memory, True, False, False, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0), 0.0)
+        pull = (track[0] - shadow[4], track[1] - shadow[5])
+        if cap < 1000.0:
+            assert pull == (pytest.approx(cap), pytest.approx(-cap))
+        else:
+            assert abs(pull[0]) > 30.0 and abs(pull[1]) > 15.0
+
+
+def test_on_the_recorded_4_hz_ardupilot_flight_the_capped_pull_keeps_the_causal_mpc_below_classical():
+    # a slow feed (MAVProxy at 4 Hz): the MPC's cab and the classical washout's lie far apart, and
+    # each time the blend weight dips an uncapped pull swings the cab over (1.03x and 1.04x the
+    # classical washout's pair errors); capped, the causal MPC is at 0.80x and 0.77x
+    from pathlib import Path
+
+    from aircraft.logs import read_log
+
+    samples = list(read_log(Path(__file__).parent / "data" / "ardupilot_quadplane_sitl_vtol.tlog").samples)
+    e_cl = pair_errors(_errors_of_frames(simulate(CLASSICAL, samples)[1]))
+    _, capped = simulate(CAUSAL, samples)
+    assert_within_bounds(CAUSAL, capped)
+    e = pair_errors(_errors_of_frames(capped))
+    assert e[0] < 0.85 * e_cl[0] and e[1] < 0.85 * e_cl[1]
+    e_free = pair_errors(_errors_of_frames(simulate(CAUSAL.replace(mpc_guard_pull_max_radps2=1000.0), samples)[1]))
+    assert e_free[0] > e_cl[0] and e_free[1] > e_cl[1]

@@ -93,6 +93,7 @@ COVERED_FIELDS = frozenset(
         "mpc_false_cue_mps2", "mpc_false_cue_s", "mpc_bound_margin", "mpc_max_iterations",
         "mpc_preview_weight_rate", "mpc_guard_window_s", "mpc_guard_bias", "mpc_guard_margin",
         "mpc_guard_floor", "mpc_guard_track_radps", "mpc_guard_blend_s", "mpc_guard_least_blend",
+        "mpc_guard_pull_max_radps2",
     }
 )
 
