@@ -153,11 +153,22 @@ def _switch_interval(interval_s: float | None) -> Iterator[None]:
 @contextlib.contextmanager
 def _terminate_ends_run(stop: threading.Event) -> Iterator[None]:
     """SIGTERM sets ``stop``: the run ends at the next tick and closes what it opened, as on Ctrl-C
-    (a recording is complete). Only the main thread may handle signals: elsewhere, nothing changes."""
+    (a recording is complete). Only the main thread may handle signals: elsewhere, nothing changes.
+    Only the first SIGTERM sets it: a second one (``timeout`` forwards its own, a service manager
+    signals the whole group) can come while the first handler is inside ``stop.set()``, holding
+    the event's lock, and its handler, run on the same thread, would wait for that lock for ever."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.signal(signal.SIGTERM, lambda _signum, _frame: stop.set())
+    fired: list[int] = []
+
+    def on_term(signum, _frame):
+        if fired:
+            return
+        fired.append(signum)  # before set(): a handler nested in it returns above
+        stop.set()
+
+    old = signal.signal(signal.SIGTERM, on_term)
     try:
         yield
     finally:

@@ -395,6 +395,43 @@ def test_sigterm_ends_a_run_at_the_next_tick_with_the_recording_complete(tmp_pat
     assert signal.getsignal(signal.SIGTERM) is before  # put back as it was
 
 
+def test_a_second_sigterm_while_the_first_sets_the_stop_event_does_not_wait_for_its_lock():
+    # two SIGTERMs at once (timeout forwards its own, a service manager signals the group): the
+    # second's handler runs on the main thread inside the first's stop.set(), which holds the
+    # event's lock; had it called set() again it would wait for that lock for ever (the event
+    # here notes the nested call in place of hanging)
+    import os
+    import signal
+    import threading
+
+    class Watched(threading.Event):
+        def __init__(self):
+            super().__init__()
+            self.depth, self.nested = 0, False
+
+        def set(self):
+            if self.depth:
+                self.nested = True
+                return
+            self.depth += 1
+            try:
+                signal.raise_signal(signal.SIGTERM)  # the second one, while this one is being handled
+                super().set()
+            finally:
+                self.depth -= 1
+
+    seen, stop = [], Watched()
+
+    def on_frame(frame):
+        seen.append(frame)
+        if len(seen) == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    stats = run_live(lambda: IteratorSource(_samples()), DEFAULT_PARAMS, RunConfig(view=False, duration_s=10.0), clock=FakeClock(), stop_event=stop, on_frame=on_frame)
+    assert stats.frames == len(seen) == 3 and stop.is_set()
+    assert not stop.nested
+
+
 def test_live_command_options_default_to_loopback_and_no_motor_output():
     import argparse
 
