@@ -1,5 +1,6 @@
 """Parameters (validation, TOML) and the cue CSV / ``polarstar cue`` command, bad input included."""
 
+import contextlib
 import math
 import subprocess
 import sys
@@ -189,6 +190,25 @@ def test_the_core_sources_never_read_a_clock():
                     assert (n or "").split(".")[0] not in {"time", "datetime", "socket", "threading", "jsbsim", "pymavlink", "viser"}, f"{f.name} imports {n}"
 
 
+@contextlib.contextmanager
+def _ctrl_c_raises_with_another_thread_running():
+    """SIGINT raises KeyboardInterrupt (Python's own handler) while a second thread runs (the
+    signal may go to it); both put back after."""
+    import signal
+    import threading
+
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+        stop.set()
+        other.join()
+
+
 def test_a_ctrl_c_during_the_writers_fork_interrupts_after_it_instead_of_being_lost(tmp_path, monkeypatch):
     # a SIGINT that lands in the fork runs its handler in an at-fork handler (logging's), where
     # Python only prints the KeyboardInterrupt and goes on: the run would then never stop. The
@@ -198,7 +218,6 @@ def test_a_ctrl_c_during_the_writers_fork_interrupts_after_it_instead_of_being_l
     import multiprocessing.process
     import os
     import signal
-    import threading
 
     from app.cuecsv import ParallelFrameCsvWriter
 
@@ -215,19 +234,11 @@ def test_a_ctrl_c_during_the_writers_fork_interrupts_after_it_instead_of_being_l
     kill = multiprocessing.process.BaseProcess.kill
     monkeypatch.setattr(multiprocessing.process.BaseProcess, "start", start_with_a_ctrl_c)
     monkeypatch.setattr(multiprocessing.process.BaseProcess, "kill", lambda self: (killed.append(self), kill(self)))
-    stop = threading.Event()
-    other = threading.Thread(target=stop.wait)
-    other.start()
-    old = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
+    with _ctrl_c_raises_with_another_thread_running():
         with pytest.raises(KeyboardInterrupt):
             ParallelFrameCsvWriter(tmp_path / "o.csv")
         assert calls == ["signalled", "started"]
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    finally:
-        signal.signal(signal.SIGINT, old)
-        stop.set()
-        other.join()
     # the writer it had started is not left behind
     assert len(killed) == 1 and not killed[0].is_alive()
 
@@ -237,7 +248,6 @@ def test_a_ctrl_c_while_a_block_goes_to_the_writer_waits_until_the_whole_block_i
     # whole, even with another thread running (the signal may go to it)
     import os
     import signal
-    import threading
 
     from app.cuecsv import ParallelFrameCsvWriter, row_values
     from cueing.pipeline import simulate
@@ -254,18 +264,10 @@ def test_a_ctrl_c_while_a_block_goes_to_the_writer_waits_until_the_whole_block_i
         sent.append(obj)
 
     monkeypatch.setattr(w._conn, "send", send_with_a_ctrl_c)
-    stop = threading.Event()
-    other = threading.Thread(target=stop.wait)
-    other.start()
-    old = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
+    with _ctrl_c_raises_with_another_thread_running():
         with pytest.raises(KeyboardInterrupt):
             w._send([row_values(f) for f in frames])
         assert len(sent) == 1
-    finally:
-        signal.signal(signal.SIGINT, old)
-        stop.set()
-        other.join()
     monkeypatch.undo()
     w.close()
     assert len(read_output_csv(tmp_path / "o.csv")["t"]) == len(frames)
