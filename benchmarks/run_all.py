@@ -3,9 +3,11 @@
     python benchmarks/run_all.py            # the full record (about 8 minutes)
     python benchmarks/run_all.py --quick    # shorter runs, same table (about 2 minutes)
 
-Each benchmark runs in its own process (so their peak memory is measured apart, and no two
-compete for the 2 cores); their whole output goes to ``benchmarks/last_run.log``. The table gives
-each figure with its target (issues 3, 4, 6, 7, 9) and whether it was met in this run.
+Each benchmark runs in its own process (no two compete for the 2 cores); their whole output goes
+to ``benchmarks/last_run.log``. The table gives each figure with its target (issues 3, 4, 6, 7, 9,
+28) and whether it was met in this run. Peak memory is ``bench_memory.py``'s: polarstar's own
+processes sampled apart (the live loop's, the dashboard's, a cue and its writer), not the
+benchmarks' processes, which hold their own workloads besides.
 
 So that a record says how idle the machine was, it prints the load average (1, 5, 15 min) at the
 start and at the end, and beside the loop figures the floor: the same figures for an empty 10 ms
@@ -83,13 +85,15 @@ def main() -> int:
         ("bench_loop.py", ["--seconds", "20" if q else "120", "--baseline-seconds", "5" if q else "10"]),
         ("bench_loop.py", ["--seconds", "10" if q else "30", "--no-view", "--baseline-seconds", "0"]),
         ("bench_mpc.py", []),
+        ("bench_memory.py", ["--live", "10" if q else "15"]),
+        ("bench_memory.py", ["--rows", "1e6"]),
     ]
     outputs: dict[str, str] = {}
     rss: dict[str, float] = {}
     for script, a in steps:
         if not (HERE / script).exists():
             continue
-        key = script + (" --no-view" if "--no-view" in a else "")
+        key = script + (" --no-view" if "--no-view" in a else " --live" if "--live" in a else "")
         print(f"running {script} {' '.join(a)} ...", file=sys.stderr, flush=True)
         out, mb = run(script, *a)
         outputs[key], rss[key] = out, mb
@@ -112,7 +116,11 @@ def main() -> int:
         med = find(rf"live loop tick, {alg}\s+([\d.]+)", core)
         add(f"live loop tick, {alg} (median)", med, "us", f"<= {target} us", lambda v, t=target: v <= t)
         add(f"live loop tick, {alg} (p99)", find(rf"live loop tick, {alg}\s+[\d.]+\s+([\d.]+)", core), "us")
-    add("polarstar cue, one hour of 30 Hz input", find(r"= (\d+)x real time \(target", core), "x real time", ">= 300x", lambda v: v >= 300)
+    for alg in ("classical", "roma"):  # bench_core's cue lines: "  classical   1.36 s =  2649x real time; yardstick  14.03 s; ratio 0.10 ..."
+        cue = rf"^\s+{alg}\s+([\d.]+) s =\s+(\d+)x real time; yardstick\s+([\d.]+) s; ratio ([\d.]+)"
+        add(f"polarstar cue, one hour of 30 Hz input, {alg}", find(cue, core, 2), "x real time", ">= 2000x", lambda v: v >= 2000)
+        add(f"the same, its time over a plain csv-module yardstick's in the same run ({find(cue, core, 3) or 'n/a'} s)", find(cue, core, 4), "",
+            "<= 1", lambda v: v <= 1)
     js = outputs.get("bench_jsbsim.py", "")
     add("JSBSim alone (c172x)", find(r"JSBSim alone.*?(\d+)x real time", js), "x real time")
     add("headless fly with CSV (JSBSim + cueing)", find(r"headless fly \+ cue CSV.*?(\d+)x real time", js), "x real time", ">= 100x", lambda v: v >= 100)
@@ -131,7 +139,7 @@ def main() -> int:
             add(f"floor: empty 10 ms loop jitter max (before the run {label}, same priority)", number(rec, "floor_max_us"), "us")
             add(f"floor: empty 10 ms loop missed ticks (before the run {label})", number(rec, "floor_missed"), "")
         add(f"loop jitter p50, {label}", number(rec, "p50_us"), "us")
-        add(f"loop jitter p99, {label}", number(rec, "p99_us"), "us", "<= 1000 us", lambda v: v <= 1000)
+        add(f"loop jitter p99, {label}", number(rec, "p99_us"), "us", "<= 500 us", lambda v: v <= 500)
         add(f"loop jitter max, {label}", number(rec, "max_us"), "us")
         add(f"loop overruns, {label}", number(rec, "overruns"), "", "0", lambda v: v == 0)
         add(f"loop missed ticks, {label}", number(rec, "missed_ticks"), "", "0", lambda v: v == 0)
@@ -144,15 +152,14 @@ def main() -> int:
     if mpc:
         add("mpc per tick, both axes (median)", find(r"median\s*[=:]?\s*([\d.]+)\s*(?:us|µs)", mpc), "us", "<= 1000 us", lambda v: v <= 1000)
         add("mpc per tick, both axes (p99)", find(r"p99\s*[=:]?\s*([\d.]+)\s*(?:us|µs)", mpc), "us", "<= 2000 us", lambda v: v <= 2000)
-    # peak memory of polarstar itself (each process's own max RSS); the MPC benchmark's offline
-    # optimum over a whole suite is a benchmark workload, listed apart
-    for key, label in (
-        ("bench_core.py", "peak memory, polarstar cue on one hour"),
-        ("bench_jsbsim.py", "peak memory, headless fly (JSBSim + cueing)"),
-        ("bench_loop.py", "peak memory, live loop + JSBSim (loop process; the dashboard runs in its own)"),
-    ):
-        if key in rss:
-            add(label, rss[key], "MB", "<= 250 MB", lambda v: v <= 250)
+    # peak memory of polarstar's own processes (bench_memory.py samples them apart); the other
+    # benchmarks' processes hold their own workloads besides (the MPC benchmark's offline optimum
+    # over a whole suite is listed apart, as a benchmark workload)
+    live = outputs.get("bench_memory.py --live", "")
+    add("peak memory, live loop process (fly with the dashboard, JSBSim, the default algorithm)", find(r"loop process (\d+) MB", live), "MB", "<= 150 MB", lambda v: v <= 150)
+    add("peak memory, dashboard process (its own, beside the loop's)", find(r"dashboard process (\d+) MB", live), "MB", "<= 150 MB", lambda v: v <= 150)
+    cue_mem = outputs.get("bench_memory.py", "")
+    add("peak memory, polarstar cue of 10^6 rows at 1000 Hz (the compiled path; cue + its writer)", find(r"^\| 1,000,000 \|[^|]*\|[^|]*\|[^|]*\| (\d+) \|", cue_mem), "MB", "< 300 MB", lambda v: v < 300)
     if "bench_mpc.py" in rss:
         add("peak memory, MPC benchmark (offline optimum of a 14-flight suite)", rss["bench_mpc.py"], "MB")
 
