@@ -30,8 +30,56 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 from pathlib import Path
+
+
+def _meter_main(parent: int, every_s: float) -> int:
+    """The meter's process: reads ``browser SID`` and ``stop`` lines on stdin; at ``stop`` prints the
+    CPU seconds of the browser's session and of ``parent``'s dashboard child."""
+    import select
+
+    tick = os.sysconf("SC_CLK_TCK")
+    seen: dict[tuple[str, int], float] = {}
+    browser_sid: int | None = None
+
+    def sample() -> None:
+        for entry in os.listdir("/proc"):
+            if not entry.isdigit():
+                continue
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+                ppid, sid = int(fields[1]), int(fields[3])
+                cpu = (int(fields[11]) + int(fields[12])) / tick
+                kind = None
+                if browser_sid is not None and sid == browser_sid:
+                    kind = "browser"
+                elif ppid == parent:
+                    with open(f"/proc/{entry}/cmdline", "rb") as f:
+                        if b"\x00-m\x00app.dashboard\x00" in f.read():
+                            kind = "dashboard"
+            except (OSError, ValueError, IndexError):
+                continue
+            if kind is not None:
+                seen[(kind, int(entry))] = max(cpu, seen.get((kind, int(entry)), 0.0))
+
+    while True:
+        ready, _, _ = select.select([sys.stdin], [], [], every_s)
+        line = sys.stdin.readline() if ready else None
+        if line is not None and line.startswith("browser "):
+            browser_sid = int(line.split()[1])
+        sample()
+        if line == "" or (line is not None and line.strip() == "stop"):
+            break
+    totals = {"browser": 0.0, "dashboard": 0.0}
+    for (kind, _), cpu in seen.items():
+        totals[kind] += cpu
+    print(f"{totals['browser']} {totals['dashboard']}", flush=True)
+    return 0
+
+
+if __name__ == "__main__" and sys.argv[1:2] == ["--cpu-meter-of"]:  # _CpuMeter's process: it needs none of
+    raise SystemExit(_meter_main(int(sys.argv[2]), float(sys.argv[4])))  # polarstar's imports below
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -83,54 +131,28 @@ def _priority(prio: int | None) -> str:
 
 
 class _CpuMeter:
-    """CPU seconds used by the browser (its session) and by the dashboard process, sampled every
-    ``every_s`` from /proc while they live (and at the end): the work they cost, a figure the
-    machine's load does not move much. Sampling is Python work on a normal-priority thread of the
-    loop's process: preempted while holding the GIL, it makes the real-time loop wait for it, so
-    it samples seldom (the browser's processes live through the run; only their last sample counts)."""
+    """CPU seconds used by the browser (its session) and by the dashboard process, sampled from
+    /proc every ``every_s`` while they live (and at the end): the work they cost, a figure the
+    machine's load does not move much.
 
-    def __init__(self, every_s: float = 15.0) -> None:
-        self.every_s = every_s
-        self.browser_sid: int | None = None
-        self._seen: dict[tuple[str, int], float] = {}
-        self._stop = threading.Event()
-        self._tick = os.sysconf("SC_CLK_TCK")
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+    The sampling runs in a process of its own (this file, ``--cpu-meter-of PID``), never on a thread
+    of the loop's process: a normal-priority thread there, preempted by the browser while holding
+    the GIL, keeps the real-time loop waiting for as long as the scheduler takes to run it again
+    (measured: ticks 10-20 ms late, two overruns in ten minutes, at the moments it sampled)."""
 
-    def _sample(self) -> None:
-        me = os.getpid()
-        for entry in os.listdir("/proc"):
-            if not entry.isdigit():
-                continue
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
-                ppid, sid = int(fields[1]), int(fields[3])
-                cpu = (int(fields[11]) + int(fields[12])) / self._tick
-                kind = None
-                if self.browser_sid is not None and sid == self.browser_sid:
-                    kind = "browser"
-                elif ppid == me:
-                    with open(f"/proc/{entry}/cmdline", "rb") as f:
-                        if b"\x00-m\x00app.dashboard\x00" in f.read():
-                            kind = "dashboard"
-            except (OSError, ValueError, IndexError):
-                continue
-            if kind is not None:
-                self._seen[(kind, int(entry))] = max(cpu, self._seen.get((kind, int(entry)), 0.0))
+    def __init__(self, every_s: float = 5.0) -> None:
+        self._proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--cpu-meter-of", str(os.getpid()), "--cpu-meter-every", str(every_s)],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
 
-    def _run(self) -> None:
-        while not self._stop.wait(self.every_s):
-            self._sample()
+    def watch_browser(self, sid: int) -> None:
+        """Count the processes of session ``sid`` (the browser's) from now on."""
+        self._proc.stdin.write(f"browser {int(sid)}\n")
+        self._proc.stdin.flush()
 
     def stop(self) -> dict[str, float]:
-        self._sample()
-        self._stop.set()
-        out = {"browser": 0.0, "dashboard": 0.0}
-        for (kind, _), cpu in self._seen.items():
-            out[kind] += cpu
-        return out
+        out, _ = self._proc.communicate("stop\n", timeout=30)
+        browser, dashboard = (float(x) for x in out.split())
+        return {"browser": browser, "dashboard": dashboard}
 
 
 def run_once(args, factory, dashboard_options: dict, label: str):
@@ -146,7 +168,7 @@ def run_once(args, factory, dashboard_options: dict, label: str):
                 print(f"no {CHROMIUM}: running without a browser", file=sys.stderr)
             else:
                 browser = _start_browser(url, profile, args.window_size)
-                meter.browser_sid = browser.pid  # its own session (start_new_session)
+                meter.watch_browser(browser.pid)  # its own session (start_new_session)
 
     class _Out:
         """Catches the URL line run_live prints, to attach the browser."""
