@@ -6,6 +6,7 @@
     python benchmarks/bench_loop.py --no-view       # the loop alone
     python benchmarks/bench_loop.py --compare-nice  # A/B in one invocation: dashboard at nice 0, then niced
     python benchmarks/bench_loop.py --rt-priority 0 # the loop at normal priority (default: auto, as polarstar fly)
+    python benchmarks/bench_loop.py --record        # every frame recorded to a CSV as well, as fly -o does
 
 Prints, for each run, the machine's floor (an empty 10 ms loop timed just before, at the same
 priority) and the load average beside the tick jitter (lateness of each tick's start against its
@@ -186,8 +187,12 @@ def run_once(args, factory, dashboard_options: dict, label: str):
           f"browser={'chromium ' + args.window_size if with_browser else 'no'}, rt_priority asked {args.rt_priority}, "
           f"dashboard options {dashboard_options}; {_load()}", flush=True)
     meter = _CpuMeter()
+    record_csv = os.path.join(profile, "record.csv") if args.record else None  # removed with the profile
     try:
-        stats = run_live(factory, DEFAULT_PARAMS, RunConfig(view=not args.no_view, port=args.port, duration_s=args.seconds, source_label=f"manoeuvre {args.manoeuvre}", rt_priority=args.rt_priority, dashboard_options=dashboard_options), out=_Out())
+        stats = run_live(factory, DEFAULT_PARAMS, RunConfig(view=not args.no_view, port=args.port, duration_s=args.seconds, source_label=f"manoeuvre {args.manoeuvre}",
+                                                             rt_priority=args.rt_priority, dashboard_options=dashboard_options, record_csv=record_csv), out=_Out())
+        if record_csv is not None:
+            print(f"[{label}] recorded {stats.csv_rows} rows", flush=True)
     finally:
         cpu = meter.stop()
         if browser is not None:
@@ -237,6 +242,7 @@ def main() -> int:
     ap.add_argument("--rt-priority", default="auto",
                     help="SCHED_FIFO priority of the loop thread: auto (default, as polarstar fly: 50 where the OS allows it), 1-99, 0 for normal priority")
     ap.add_argument("--port", type=int, default=0)
+    ap.add_argument("--record", action="store_true", help="record every frame to a CSV as well (a temporary file, removed after)")
     ap.add_argument("--baseline-seconds", type=float, default=10.0, help="time an empty loop first: the machine's own jitter (0: skip)")
     ap.add_argument("--compare-nice", action="store_true",
                     help="A/B in one invocation: the dashboard process at nice 0 (A), then at its default niceness (B)")
