@@ -17,6 +17,7 @@ from cueing.types import CueFrame
 
 from .bus import SinkStatus, TickInfo
 from .cuecsv import FrameCsvWriter
+from .priority import try_fifo
 
 
 class CsvRecorder:
@@ -26,8 +27,12 @@ class CsvRecorder:
 
     name = "CSV"
 
-    def __init__(self, path: str | Path, capacity: int = 60_000, *, exclusive: bool = False) -> None:
+    def __init__(self, path: str | Path, capacity: int = 60_000, *, exclusive: bool = False, rt_priority: int | None = None) -> None:
+        """``rt_priority``: ``SCHED_FIFO`` for the writer thread (:func:`app.priority.try_fifo`; a
+        live run at real-time priority passes :data:`app.priority.HELPER_RT_PRIORITY`), so that
+        other programs never preempt it while it holds the loop's GIL. None: normal priority."""
         self.path = Path(path)
+        self.rt_priority = rt_priority
         self._writer = FrameCsvWriter(self.path, exclusive=exclusive)
         self._q: queue.Queue = queue.Queue(maxsize=capacity)
         self.rows = 0
@@ -46,6 +51,7 @@ class CsvRecorder:
             self.dropped += 1
 
     def _run(self) -> None:
+        try_fifo(self.rt_priority)
         while True:
             frame = self._q.get()
             if frame is None:

@@ -33,6 +33,7 @@ from .dashboard import run_dashboard
 from .dashboard.process import DashboardProcess
 from .live_options import AUTO_RT_PRIORITY, add_live_arguments, device_flags, parse_rt_priority  # noqa: F401  (re-exported)
 from .loop import NS_PER_S, Clock, LoopMonitor, LoopStats, MonotonicClock, RunGrid, SlackCollector, run_loop
+from .priority import HELPER_RT_PRIORITY, set_fifo
 from .rig.motor_udp import MotorUdpOutput
 from .rig.options import OUTPUT_OPTIONS, read_output_table
 from .rig.output import RigOutput
@@ -121,7 +122,7 @@ def realtime(priority: int | None, *, report: bool = True) -> Iterator[int | Non
         return
     try:
         old = (os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_getparam(0))
-        os.sched_setscheduler(0, os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_param(int(priority)))
+        set_fifo(priority)
     except (AttributeError, OSError, ValueError) as exc:
         if report:
             log.warning("real-time priority refused (SCHED_FIFO %d: %s); the loop runs at normal priority "
@@ -420,6 +421,7 @@ def _open_runtime(stack: contextlib.ExitStack, source_factory: SourceFactory, pa
         source_factory, params, source_label=config.source_label, outputs=outputs, record_csv=config.record_csv,
         link_policy=config.link_policy, record_dir=config.record_dir, log_dir=config.log_dir,
         latency_budget_s=config.latency_budget_s, compiled_chain=config.compiled_chain,
+        helper_rt_priority=HELPER_RT_PRIORITY if niced else None,
     )))
 
 

@@ -203,6 +203,7 @@ class LiveRuntime:
         log_dir: str | Path | None = None,
         latency_budget_s: float = 0.0,
         compiled_chain: bool = False,
+        helper_rt_priority: int | None = None,
     ) -> None:
         """``record_dir``: where the dashboard's recordings go (by file name only); ``log_dir``: the
         folder the dashboard may replay logs from (None: none). ``record_csv``, from the command
@@ -213,12 +214,15 @@ class LiveRuntime:
         chain's compiled copy (:class:`cueing.live.LivePipeline`, the same numbers) when numba
         has it cached, loaded here (1-2 s); when it is not cached yet, this run goes on the
         plain-Python chain and a process of its own compiles it for the next
-        (:func:`compile_chain_in_background`)."""
+        (:func:`compile_chain_in_background`). ``helper_rt_priority``: ``SCHED_FIFO`` for the CSV
+        writer's thread (:mod:`app.priority`; a run whose loop is real-time passes
+        :data:`~app.priority.HELPER_RT_PRIORITY`; None: normal priority)."""
         if not (latency_budget_s >= 0.0 and latency_budget_s <= MAX_LATENCY_BUDGET_S):
             raise ValueError(f"the latency budget must be in [0, {MAX_LATENCY_BUDGET_S:g}] s, got {latency_budget_s!r}")
         self.latency_budget_s = float(latency_budget_s)
         self._hold = latency.HoldState()
         self.record_dir = Path(record_dir)
+        self.helper_rt_priority = helper_rt_priority
         self.log_dir = Path(log_dir) if log_dir is not None else None
         self.link_policy = link_policy if link_policy is not None else LinkPolicy()  # dashboard switches: loopback listen only
         self.sources_refused = 0
@@ -233,7 +237,7 @@ class LiveRuntime:
         self._factory = source_factory
         self.source_label = source_label
         self.source: Source = as_source(source_factory())
-        self.recorder: CsvRecorder | None = CsvRecorder(record_csv) if record_csv is not None else None
+        self.recorder: CsvRecorder | None = CsvRecorder(record_csv, rt_priority=helper_rt_priority) if record_csv is not None else None
         self._closed_recorders: list[CsvRecorder] = []
         self.paused = False
         self.run_index = 0  # grid slots run unpaused since the last reset
@@ -348,7 +352,7 @@ class LiveRuntime:
                 return
             self._stop_recording()
             try:
-                self.recorder = CsvRecorder(path, exclusive=cmd.confined)
+                self.recorder = CsvRecorder(path, exclusive=cmd.confined, rt_priority=self.helper_rt_priority)
             except Exception as exc:
                 exists = cmd.confined and path.exists()
                 self._set_error(f"cannot record to {path}: " + ("it exists, and a recording never overwrites a file" if exists else str(exc)))

@@ -128,10 +128,11 @@ def test_no_import_circle_between_modules():
 #: the dashboard package (app/dashboard/) and what of the app it may reach, directly or through what it
 #: imports: the bus (commands, frames, status, the views' protocols), the loop (its own refresh loop) and
 #: app.sources, only for ``LogReplay``: the source factory the replay field posts, which the runtime
-#: recognises to check its path against the log folder (app.sources itself sits on the bus). The
-#: layers below the app (aircraft, cueing, kinematics) are open to it, as to every app module.
+#: recognises to check its path against the log folder (app.sources itself sits on the bus), and
+#: app.priority (a leaf: the bridge thread's SCHED_FIFO request). The layers below the app (aircraft,
+#: cueing, kinematics) are open to it, as to every app module.
 DASHBOARD = "app.dashboard"
-DASHBOARD_MAY_REACH = frozenset({"app.bus", "app.loop", "app.sources"})
+DASHBOARD_MAY_REACH = frozenset({"app.bus", "app.loop", "app.priority", "app.sources"})
 
 
 def _in_dashboard(module: str) -> bool:

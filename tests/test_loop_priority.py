@@ -17,7 +17,11 @@ import threading
 import pytest
 
 from app.loop import FakeClock, MonotonicClock
+from app.bus import StartRecording
+from app.cuecsv import read_output_csv
+from app.priority import HELPER_RT_PRIORITY
 from app.run import AUTO_RT_PRIORITY, RunConfig, add_live_arguments, live_config, loop_rt_priority, run_live
+from app.runtime import LiveRuntime
 from app.sources import IteratorSource
 from cueing.params import DEFAULT_PARAMS
 from cueing.types import MotionSample
@@ -73,6 +77,48 @@ def test_rt_priority_0_asks_for_nothing_and_n_asks_for_n(requests):
     assert requests == [] and stats.rt_priority is None
     stats = _run(rt_priority=20)
     assert requests[0][1:] == (os.SCHED_FIFO | RESET_ON_FORK, 20) and stats.rt_priority == 20
+
+
+def _writer_requests(requests, main_ident: int) -> list[tuple[int, int]]:
+    """The (policy, priority) asked for by threads other than ``main_ident``'s (the CSV writer's)."""
+    return [(policy, prio) for ident, policy, prio in requests if ident != main_ident]
+
+
+def test_a_recording_of_a_real_time_run_writes_from_a_sched_fifo_thread_below_the_loop(requests, tmp_path):
+    # a normal-priority thread holding the GIL, preempted by another program, holds up the loop
+    stats = _run(record_csv=tmp_path / "rec.csv")
+    assert stats.csv_rows == stats.frames > 0 and stats.rt_priority == AUTO_RT_PRIORITY
+    assert _writer_requests(requests, threading.get_ident()) == [(os.SCHED_FIFO | RESET_ON_FORK, HELPER_RT_PRIORITY)]
+    assert 0 < HELPER_RT_PRIORITY < AUTO_RT_PRIORITY - 1  # below the loop and the bridge
+
+
+def test_a_recording_of_a_normal_priority_run_asks_for_nothing(requests, tmp_path):
+    stats = _run(record_csv=tmp_path / "rec.csv", rt_priority=0)
+    assert stats.csv_rows == stats.frames > 0 and requests == []
+
+
+def test_a_recording_started_from_the_dashboard_asks_for_the_helper_priority_too(requests, tmp_path):
+    rt = LiveRuntime(lambda: IteratorSource(_feed()), DEFAULT_PARAMS, record_dir=tmp_path, helper_rt_priority=HELPER_RT_PRIORITY)
+    rt.step(0)
+    rt.post(StartRecording("part.csv"))
+    for n in range(1, 5):
+        rt.step(n)
+    rt.close()
+    assert rt.status().csv_rows == 4
+    assert _writer_requests(requests, threading.get_ident()) == [(os.SCHED_FIFO | RESET_ON_FORK, HELPER_RT_PRIORITY)]
+
+
+def test_a_refused_helper_priority_leaves_the_recording_whole(monkeypatch, tmp_path):
+    def refuse(pid, policy, param):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    rt = LiveRuntime(lambda: IteratorSource(_feed()), DEFAULT_PARAMS, record_csv=tmp_path / "rec.csv", helper_rt_priority=HELPER_RT_PRIORITY)
+    for n in range(20):
+        rt.step(n)
+    rt.close()
+    status = rt.status()
+    assert status.csv_rows == 20 and len(read_output_csv(tmp_path / "rec.csv")["t"]) == 20
 
 
 def test_a_fake_clock_run_asks_for_nothing(requests):
@@ -144,7 +190,7 @@ def _dashboard_pids() -> list[int]:
 
 
 @pytest.mark.skipif(not _fifo_allowed(), reason="the OS refuses SCHED_FIFO here (no root, CAP_SYS_NICE or RLIMIT_RTPRIO)")
-def test_only_the_loop_thread_and_the_dashboard_bridge_run_sched_fifo():
+def test_only_the_loop_thread_the_dashboard_bridge_and_the_csv_writer_run_sched_fifo(tmp_path):
     stop, running = threading.Event(), threading.Event()
     result: dict = {}
     frames = [0]
@@ -157,7 +203,7 @@ def test_only_the_loop_thread_and_the_dashboard_bridge_run_sched_fifo():
     def run() -> None:
         result["loop_tid"] = threading.get_native_id()
         try:
-            result["stats"] = run_live(lambda: IteratorSource(_feed(100_000), name="synthetic"), DEFAULT_PARAMS, RunConfig(view=True, port=0, duration_s=120.0), stop_event=stop, on_frame=on_frame, out=io.StringIO())
+            result["stats"] = run_live(lambda: IteratorSource(_feed(100_000), name="synthetic"), DEFAULT_PARAMS, RunConfig(view=True, port=0, duration_s=120.0, record_csv=tmp_path / "rec.csv"), stop_event=stop, on_frame=on_frame, out=io.StringIO())
         except BaseException as exc:  # reported below
             result["error"] = exc
             running.set()
@@ -178,6 +224,6 @@ def test_only_the_loop_thread_and_the_dashboard_bridge_run_sched_fifo():
     fifo = {tid: prio for tid, (policy, prio) in mine.items() if policy == os.SCHED_FIFO}
     loop = result["loop_tid"]
     assert fifo.pop(loop) == AUTO_RT_PRIORITY
-    assert list(fifo.values()) == [AUTO_RT_PRIORITY - 1], mine  # the bridge, one below; nothing else
+    assert sorted(fifo.values()) == [HELPER_RT_PRIORITY, AUTO_RT_PRIORITY - 1], mine  # the writer, the bridge; nothing else
     assert len(dashboards) == 1 and len(theirs[dashboards[0]]) > 1  # viser's threads, the refresh...
     assert all(policy == os.SCHED_OTHER for policy, _ in theirs[dashboards[0]].values()), theirs

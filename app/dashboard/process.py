@@ -29,6 +29,7 @@ from multiprocessing.connection import Connection
 
 from ..bus import FrameBus, MonitorView, RuntimeStatus, RuntimeView, SinkStatus, SourceStatus
 from ..loop import LoopStats
+from ..priority import try_fifo
 from .panel import Dashboard
 
 BRIDGE_PERIOD_S = 0.025
@@ -218,11 +219,7 @@ class DashboardProcess:
         self._thread.start()
 
     def _bridge(self) -> None:
-        if self.bridge_rt_priority is not None:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_param(self.bridge_rt_priority))
-            except (AttributeError, OSError, ValueError):
-                pass  # the loop's own request reports a refusal
+        try_fifo(self.bridge_rt_priority)  # refused: the loop's own request reports it
         rt, conn = self.runtime, self._conn
         seq, n = 0, 0
         try:
