@@ -7,6 +7,7 @@
     python benchmarks/bench_loop.py --compare-nice  # A/B in one invocation: dashboard at nice 0, then niced
     python benchmarks/bench_loop.py --rt-priority 0 # the loop at normal priority (default: auto, as polarstar fly)
     python benchmarks/bench_loop.py --record        # every frame recorded to a CSV as well, as fly -o does
+    python benchmarks/bench_loop.py --source px4    # a PX4-like autopilot on loopback instead of JSBSim, as connect
 
 Prints, for each run, the machine's floor (an empty 10 ms loop timed just before, at the same
 priority) and the load average beside the tick jitter (lateness of each tick's start against its
@@ -156,6 +157,49 @@ class _CpuMeter:
         return {"browser": browser, "dashboard": dashboard}
 
 
+#: the autopilot of ``--source px4``, in a process of its own as PX4 SITL would be: the test suite's
+#: PX4-like peer (HEARTBEAT, then HIGHRES_IMU and ATTITUDE at the rate asked), flying a gentle weave
+PEER_SCRIPT = r"""
+import math, sys, time
+sys.path[:0] = [{root!r}, {tests!r}]
+from mavlink_peers import G0, AutopilotPeer
+def weave(t):
+    return (0.8 * math.sin(0.4 * t), 1.5 * math.sin(0.25 * t), -G0), (0.15 * math.sin(0.25 * t), 0.05 * math.sin(0.4 * t), 0.12 * math.sin(0.25 * t)), (0.0, 0.0, 0.0)
+seconds = float(sys.argv[2])
+peer = AutopilotPeer(int(sys.argv[1]), kind="px4", motion=weave, max_lifetime_s=seconds)
+time.sleep(seconds)
+peer.close()
+"""
+
+
+class _Px4Feed:
+    """The source factory of ``--source px4``: a MAVLink source on a free loopback port, and the peer
+    process started towards it once it listens (:meth:`close` ends the peer)."""
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds = seconds
+        self.peer: subprocess.Popen | None = None
+
+    def __call__(self):
+        from aircraft.mavlink.receiver import MavlinkSource
+
+        self.close()  # a reset from the dashboard builds the source again
+        src = MavlinkSource("udpin:127.0.0.1:0")
+        root = Path(__file__).resolve().parents[1]
+        self.peer = subprocess.Popen([sys.executable, "-c", PEER_SCRIPT.format(root=str(root), tests=str(root / "tests")), str(src.local_address[1]), str(self.seconds)])
+        if not src.wait_heartbeat(10.0):
+            self.close()
+            src.close()
+            raise RuntimeError("no HEARTBEAT from the PX4-like peer within 10 s")
+        return src
+
+    def close(self) -> None:
+        if self.peer is not None:
+            self.peer.kill()
+            self.peer.wait(timeout=10)
+            self.peer = None
+
+
 def run_once(args, factory, dashboard_options: dict, label: str):
     """One run of the loop with the dashboard (and a browser, unless told otherwise); returns its stats."""
     browser: subprocess.Popen | None = None
@@ -183,16 +227,18 @@ def run_once(args, factory, dashboard_options: dict, label: str):
         def flush(self) -> None:
             sys.stdout.flush()
 
-    print(f"[{label}] {args.seconds:g} s, JSBSim {args.manoeuvre}, view={'no' if args.no_view else 'yes'}, "
+    what = f"JSBSim {args.manoeuvre}" if args.source == "jsbsim" else "a PX4-like peer on loopback (MAVLink, 50 Hz)"
+    print(f"[{label}] {args.seconds:g} s, {what}, view={'no' if args.no_view else 'yes'}, "
           f"browser={'chromium ' + args.window_size if with_browser else 'no'}, rt_priority asked {args.rt_priority}, "
           f"dashboard options {dashboard_options}; {_load()}", flush=True)
     meter = _CpuMeter()
     record_csv = os.path.join(profile, "record.csv") if args.record else None  # removed with the profile
     try:
-        stats = run_live(factory, DEFAULT_PARAMS, RunConfig(view=not args.no_view, port=args.port, duration_s=args.seconds, source_label=f"manoeuvre {args.manoeuvre}",
-                                                             rt_priority=args.rt_priority, dashboard_options=dashboard_options, record_csv=record_csv), out=_Out())
-        if record_csv is not None:
-            print(f"[{label}] recorded {stats.csv_rows} rows", flush=True)
+        stats = run_live(factory, DEFAULT_PARAMS, RunConfig(view=not args.no_view, port=args.port, duration_s=args.seconds, source_label=what,
+                                                             rt_priority=args.rt_priority, dashboard_options=dashboard_options, record_csv=record_csv,
+                                                             **({} if args.switch_interval is None else {"switch_interval_s": args.switch_interval})), out=_Out())
+        print(f"[{label}] source {stats.source.name}: {stats.source.samples} samples, {stats.source.rejected} rejected"
+              + (f"; recorded {stats.csv_rows} rows" if record_csv is not None else ""), flush=True)
     finally:
         cpu = meter.stop()
         if browser is not None:
@@ -234,6 +280,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=120.0, help="length of each run (default 120)")
     ap.add_argument("--manoeuvre", default="steady-turn")
+    ap.add_argument("--source", choices=("jsbsim", "px4"), default="jsbsim",
+                    help="what feeds the loop: JSBSim flying --manoeuvre (default), or a PX4-like autopilot in its own process on loopback (as polarstar connect)")
     ap.add_argument("--browser", dest="browser", action="store_true", default=True,
                     help="attach one headless chromium to the dashboard (the default)")
     ap.add_argument("--no-browser", dest="browser", action="store_false", help="serve the dashboard but attach no browser")
@@ -242,6 +290,7 @@ def main() -> int:
     ap.add_argument("--rt-priority", default="auto",
                     help="SCHED_FIFO priority of the loop thread: auto (default, as polarstar fly: 50 where the OS allows it), 1-99, 0 for normal priority")
     ap.add_argument("--port", type=int, default=0)
+    ap.add_argument("--switch-interval", type=float, metavar="S", default=None, help="Python's GIL switch interval during the run (default: the run's own, RunConfig.switch_interval_s)")
     ap.add_argument("--record", action="store_true", help="record every frame to a CSV as well (a temporary file, removed after)")
     ap.add_argument("--baseline-seconds", type=float, default=10.0, help="time an empty loop first: the machine's own jitter (0: skip)")
     ap.add_argument("--compare-nice", action="store_true",
@@ -262,6 +311,10 @@ def main() -> int:
     def factory():
         return make_manoeuvre_source(args.manoeuvre, duration_s=duration)
 
+    px4 = _Px4Feed(duration) if args.source == "px4" else None
+    if px4 is not None:
+        factory = px4  # noqa: F811
+
     variants = [("B: dashboard default", {})]
     if args.compare_nice:
         variants = [("A: dashboard nice 0", {"nice": 0}), (f"B: dashboard nice {DASHBOARD_NICE}", {})]
@@ -273,7 +326,11 @@ def main() -> int:
     for label, options in variants:
         load_before = _load_key()
         floor = _floor(args.baseline_seconds, args.rt_priority) if args.baseline_seconds > 0 else None
-        stats, load, cpu = run_once(args, factory, options, label)
+        try:
+            stats, load, cpu = run_once(args, factory, options, label)
+        finally:
+            if px4 is not None:
+                px4.close()
         results.append((label, stats, load, floor, cpu, load_before, _load_key()))
     print()
     for label, stats, load, floor, cpu, load_before, load_after in results:
