@@ -304,8 +304,9 @@ class RunConfig:
       and the run's other threads for nice -10. Needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO >= N;
       refused, the run goes on at normal priority after one log line (never an error). The
       priority the loop ran at is in the stats (``LiveStats.rt_priority``).
-    - ``switch_interval_s``: Python's GIL switch interval during the run (default 0.5 ms instead of
-      5 ms): how long the loop may wait for the GIL held by the dashboard or a source thread.
+    - ``switch_interval_s``: Python's GIL switch interval during the run (default 0.1 ms instead of
+      5 ms): how long the loop may wait for the GIL held by the dashboard bridge, a source's or the
+      CSV writer's thread before that thread is told to let it go.
     - ``link_policy``: which MAVLink links a source switch (the dashboard's) may open
       (:class:`aircraft.mavlink.link.LinkPolicy`; default: listen on loopback only).
     - ``record_dir``: the folder the dashboard records into (by plain file name, never overwriting);
@@ -333,7 +334,7 @@ class RunConfig:
     outputs: Sequence[Callable[[], RigOutput]] = ()
     source_label: str = ""
     rt_priority: int | str | None = "auto"
-    switch_interval_s: float | None = 0.0005
+    switch_interval_s: float | None = 0.0001
     link_policy: LinkPolicy | None = None
     record_dir: str | Path = "."
     log_dir: str | Path | None = None

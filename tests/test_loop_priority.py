@@ -12,6 +12,7 @@ import io
 import logging
 import math
 import os
+import sys
 import threading
 
 import pytest
@@ -119,6 +120,20 @@ def test_a_refused_helper_priority_leaves_the_recording_whole(monkeypatch, tmp_p
     rt.close()
     status = rt.status()
     assert status.csv_rows == 20 and len(read_output_csv(tmp_path / "rec.csv")["t"]) == 20
+
+
+def test_a_live_run_lets_the_loop_wait_at_most_a_tenth_of_a_millisecond_for_the_gil():
+    # a thread holding the GIL when the loop wakes is told to let it go after the switch interval
+    before = sys.getswitchinterval()
+    during: list[float] = []
+    run_live(lambda: IteratorSource(_feed(), name="synthetic"), DEFAULT_PARAMS, RunConfig(view=False, duration_s=0.05, rt_priority=0),
+             on_frame=lambda _f: during.append(sys.getswitchinterval()), out=io.StringIO())
+    assert during and during == pytest.approx([1e-4] * len(during)) and before > 1e-4
+    assert sys.getswitchinterval() == before  # put back when the run ends
+    during.clear()
+    run_live(lambda: IteratorSource(_feed(), name="synthetic"), DEFAULT_PARAMS, RunConfig(view=False, duration_s=0.05, rt_priority=0, switch_interval_s=None),
+             on_frame=lambda _f: during.append(sys.getswitchinterval()), out=io.StringIO())
+    assert set(during) == {before}  # None: left as it is
 
 
 def test_a_fake_clock_run_asks_for_nothing(requests):
