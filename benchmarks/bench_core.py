@@ -14,7 +14,10 @@ processes, alternating which checkout is imported first, and the median of their
 
 The cue figures run ``polarstar cue`` on generated input, then a plain csv-module yardstick (read
 the same input, write as many rows of as many float columns) in the same run, and print the
-ratio of the two with the load average beside it.
+ratio of the two with the load average beside it. Before them, one run per algorithm on five
+minutes of input (long enough for the compiled chain) fills numba's disk cache, as any earlier
+run would; its time is printed apart: on a cold cache (a fresh install, ``NUMBA_CACHE_DIR`` a new
+folder) it is the one-off compile.
 
 The live-loop figures time ``LivePipeline.step`` (what the live loop runs each tick: the feed,
 the chain compiled where numba has it, the frame; cueing/live.py) and the plain-Python
@@ -414,8 +417,18 @@ def cue_throughput(hours: float, algorithms=("classical", "roma")) -> list[tuple
     from app.cli import main
     from cueing.columns import OUTPUT_COLUMNS
 
+    from cueing.offline import COMPILE_MIN_TICKS
+
     out = []
     with tempfile.TemporaryDirectory() as d:
+        # first, untimed as a figure: a run just long enough for the compiled chain, per algorithm,
+        # so that numba's disk cache holds what the timed runs load (a cold cache compiles it once)
+        warm = Path(d) / "warm.csv"
+        write_cue_input(warm, 1.25 * COMPILE_MIN_TICKS / 100 / 3600)
+        for alg in algorithms:
+            a = time.perf_counter()
+            assert main(["cue", str(warm), "-o", str(Path(d) / f"warm-{alg}.csv"), "--algorithm", alg, "-q"]) == 0
+            print(f"  {alg:9s} first run of {1.25 * COMPILE_MIN_TICKS / 100:.0f} s of input (loads the compiled chain, or compiles it on a cold cache): {time.perf_counter() - a:.2f} s", flush=True)
         src = Path(d) / "in.csv"
         write_cue_input(src, hours)
         for alg in algorithms:
@@ -433,7 +446,7 @@ def cue_throughput(hours: float, algorithms=("classical", "roma")) -> list[tuple
 
 def cue_figures(args) -> None:
     print(f"\npolarstar cue on {args.hours:g} h of 30 Hz input (CSV in and out), against a plain csv-module yardstick in the same run "
-          "(read the input, write as many rows of as many float columns); targets: at most the yardstick's time, >= 2000x real time idle")
+          "(read the input, write as many rows of as many float columns); targets: at most the yardstick's time, >= 2000x real time idle", flush=True)
     for alg, x, el, yard, load in cue_throughput(args.hours, ("classical", "roma") if not args.cue_algorithms else tuple(args.cue_algorithms.split(","))):
         print(f"  {alg:9s} {el:6.2f} s = {x:5.0f}x real time; yardstick {yard:6.2f} s; ratio {el / yard:.2f} of the yardstick   (load average {load:.2f})")
 
