@@ -232,6 +232,33 @@ def test_a_tcp_link_that_drops_is_counted_and_reopened_when_the_autopilot_is_bac
         peer.close()
 
 
+def test_a_dropped_link_is_counted_and_shown_down_at_once(monkeypatch):
+    # a reader of the stats between the two (the dashboard, a test) never sees a drop on a link "up"
+    import aircraft.mavlink.receiver as receiver
+
+    seen = []
+    real_warning = receiver.log.warning
+
+    def warning(msg, *args):
+        if "went away" in str(args[1:2]):
+            seen.append(src.stats())  # the drop is logged after it is counted
+        real_warning(msg, *args)
+
+    monkeypatch.setattr(receiver.log, "warning", warning)
+    peer = AutopilotPeer(0, kind="ardupilot", transport="pty", honour_requests=True)
+    try:
+        src = MavlinkSource(peer.device, baud=57600, reassert_s=0.5, reopen_s=60.0)
+        try:
+            assert Collector(src).at_least(5), src.stats()
+            peer.close()
+            assert wait_for(lambda: bool(seen), TIMEOUT_S), src.stats()
+            assert seen[0].link_drops == 1 and seen[0].link_state.startswith("down"), seen[0]
+        finally:
+            src.close()
+    finally:
+        peer.close()
+
+
 def test_a_serial_device_streams_over_a_pseudo_terminal_and_a_hang_up_is_counted():
     peer = AutopilotPeer(0, kind="ardupilot", transport="pty", honour_requests=True)
     try:

@@ -241,14 +241,15 @@ class MavlinkSource(Closing):
             self._stop.wait(timeout_s)
 
     def _dropped(self, exc: LinkDropped) -> None:
-        with self._lock:
+        with self._lock:  # the drop counted and the link down together: stats never show one without the other
             self._link_drops += 1
             self._last_error = str(exc)
+            if not exc.listening:
+                self._link_up = False
         log.warning("MAVLink %s: %s; %s", self.url, exc, "waiting for it to connect again" if exc.listening else f"reopening every {self.reopen_s:g} s")
         if exc.listening:  # a tcpin server: the listening socket is still there
             self._last_request_s = None  # ask for the streams again as soon as the client is back
             return
-        self._link_up = False
         self._close_conn()
         self._next_reopen_s = self._clock()
 
@@ -267,7 +268,7 @@ class MavlinkSource(Closing):
         self._conn = conn
         with self._lock:
             self._link_reopens += 1
-        self._link_up = True
+            self._link_up = True
         self._last_request_s = None  # the autopilot may have forgotten our requests
         self._last_heartbeat_sent_s = None
         log.info("MAVLink %s: reopened", self.url)
