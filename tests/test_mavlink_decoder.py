@@ -291,9 +291,11 @@ def test_generated_far_future_stamps_are_the_only_losses_and_never_a_clock_reset
     for i, d in spikes:
         # live, a first record cannot be taken back once delivered (see the offline test below); two
         # spiked stamps that agree with each other (within 1 s) are not isolated outliers but a second
-        # time line, which the decoder may count as a duplicate instead: keep the spikes independent
+        # time line, which the decoder may count as a duplicate instead; two about 1 s apart sit on
+        # the epoch rule's edge (EPOCH_RESET_S), where one may count as reordered: keep the spikes
+        # independent, at least 2 s apart
         far = lambda k, dk: 20_000 * k + dk  # noqa: E731
-        if all(abs(i - j) >= 2 and abs(far(i, d) - far(j, dj)) > 1_000_000 for j, dj in hit.items()) and (offline or i > 0):
+        if all(abs(i - j) >= 2 and abs(far(i, d) - far(j, dj)) > 2_000_000 for j, dj in hit.items()) and (offline or i > 0):
             hit[i] = d
     msgs = []
     for k in range(200):
