@@ -21,14 +21,15 @@ import os
 #: program at normal priority, below the loop thread and the dashboard bridge.
 HELPER_RT_PRIORITY = 1
 
-_RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0)
+#: the flag that keeps a thread's ``SCHED_FIFO`` from the threads and processes it starts (0 where the OS has none)
+RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0)
 
 
 def set_fifo(priority: int) -> None:
     """``SCHED_FIFO`` at ``priority`` (1-99) for the calling thread, not inherited by the threads and
     processes it starts. Raises OSError when the OS refuses (root, CAP_SYS_NICE or an RLIMIT_RTPRIO
     >= ``priority`` are needed), AttributeError where the OS has no such call."""
-    os.sched_setscheduler(0, os.SCHED_FIFO | _RESET_ON_FORK, os.sched_param(int(priority)))
+    os.sched_setscheduler(0, os.SCHED_FIFO | RESET_ON_FORK, os.sched_param(int(priority)))
 
 
 def try_fifo(priority: int | None) -> bool:

@@ -33,7 +33,7 @@ from .dashboard import run_dashboard
 from .dashboard.process import DashboardProcess
 from .live_options import AUTO_RT_PRIORITY, add_live_arguments, device_flags, parse_rt_priority  # noqa: F401  (re-exported)
 from .loop import NS_PER_S, Clock, LoopMonitor, LoopStats, MonotonicClock, RunGrid, SlackCollector, run_loop
-from .priority import HELPER_RT_PRIORITY, set_fifo
+from .priority import HELPER_RT_PRIORITY, RESET_ON_FORK, set_fifo
 from .rig.motor_udp import MotorUdpOutput
 from .rig.options import OUTPUT_OPTIONS, read_output_table
 from .rig.output import RigOutput
@@ -121,7 +121,7 @@ def realtime(priority: int | None, *, report: bool = True) -> Iterator[int | Non
         yield None
         return
     try:
-        old = (os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_getparam(0))
+        old = (os.sched_getscheduler(0) & ~RESET_ON_FORK, os.sched_getparam(0))
         set_fifo(priority)
     except (AttributeError, OSError, ValueError) as exc:
         if report:
