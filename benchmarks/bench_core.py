@@ -416,19 +416,18 @@ def cue_throughput(hours: float, algorithms=("classical", "roma")) -> list[tuple
     algorithm: (name, x real time, seconds, yardstick seconds, load average)."""
     from app.cli import main
     from cueing.columns import OUTPUT_COLUMNS
-
     from cueing.offline import COMPILE_MIN_TICKS
 
     out = []
     with tempfile.TemporaryDirectory() as d:
         # first, untimed as a figure: a run just long enough for the compiled chain, per algorithm,
         # so that numba's disk cache holds what the timed runs load (a cold cache compiles it once)
-        warm = Path(d) / "warm.csv"
-        write_cue_input(warm, 1.25 * COMPILE_MIN_TICKS / 100 / 3600)
+        warm, warm_s = Path(d) / "warm.csv", 1.25 * COMPILE_MIN_TICKS * DEFAULT_PARAMS.dt_s
+        write_cue_input(warm, warm_s / 3600)
         for alg in algorithms:
             a = time.perf_counter()
             assert main(["cue", str(warm), "-o", str(Path(d) / f"warm-{alg}.csv"), "--algorithm", alg, "-q"]) == 0
-            print(f"  {alg:9s} first run of {1.25 * COMPILE_MIN_TICKS / 100:.0f} s of input (loads the compiled chain, or compiles it on a cold cache): {time.perf_counter() - a:.2f} s", flush=True)
+            print(f"  {alg:9s} first run of {warm_s:.0f} s of input (loads the compiled chain, or compiles it on a cold cache): {time.perf_counter() - a:.2f} s", flush=True)
         src = Path(d) / "in.csv"
         write_cue_input(src, hours)
         for alg in algorithms:

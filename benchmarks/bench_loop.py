@@ -26,6 +26,7 @@ performance record needs): ``priority`` (``fifo:N`` or ``normal``), ``floor_p99_
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import shutil
 import signal
@@ -308,12 +309,8 @@ def main() -> int:
 
     duration = args.seconds + 30.0  # the flight outlasts the run
 
-    def factory():
-        return make_manoeuvre_source(args.manoeuvre, duration_s=duration)
-
     px4 = _Px4Feed(duration) if args.source == "px4" else None
-    if px4 is not None:
-        factory = px4  # noqa: F811
+    factory = px4 or functools.partial(make_manoeuvre_source, args.manoeuvre, duration_s=duration)
 
     variants = [("B: dashboard default", {})]
     if args.compare_nice:
